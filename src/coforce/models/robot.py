@@ -1,0 +1,169 @@
+"""A thin wrapper over Pinocchio: any URDF arm with a named end-effector frame.
+
+The :class:`Robot` is immutable model data; every user (plant, each controller) makes
+its own scratch with :meth:`Robot.new_data` and passes it in. Nothing is shared.
+
+Quantities (SPEC A.1, eq. A4):
+    H(q)       joint-space inertia incl. motor inertia (``model.armature``)   (N, N)
+    C(q, q̇)    Pinocchio's Coriolis matrix with Ḣ − 2C skew; it *is* the paper's ½Ḣ + C  (N, N)
+    G(q)       generalized gravity                                            (N,)
+    p_WE       end-effector position in world                                 (3,)
+    J_v, J̇_v   positional Jacobian of the end-effector and its time derivative (3, N)
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from coforce.errors import ModelError
+
+__all__ = ["Robot", "RobotTerms", "BUILTIN_ROBOTS"]
+
+BUILTIN_ROBOTS = ("puma560",)
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+@dataclass(slots=True)
+class RobotTerms:
+    """Kinematic and dynamic terms at one (q, q̇); arrays are fresh copies owned by the caller."""
+
+    p_WE: np.ndarray  # (3,)
+    R_WE: np.ndarray  # (3, 3)
+    J_v: np.ndarray  # (3, N)
+    Jdot_v: np.ndarray  # (3, N)
+    H: np.ndarray | None = None  # (N, N)
+    C: np.ndarray | None = None  # (N, N), = ½Ḣ + C of (A4)
+    G: np.ndarray | None = None  # (N,)
+
+
+class Robot:
+    """Robot model: a Pinocchio ``Model`` plus the end-effector frame.
+
+    Build with :meth:`from_urdf` or :meth:`from_builtin`. Treat as immutable after
+    construction (do not edit ``model``): controllers and plants may share a Robot,
+    never a ``Data``.
+    """
+
+    def __init__(self, model: pin.Model, ee_frame: str, *, name: str = "robot"):
+        if not model.existFrame(ee_frame):
+            names = [f.name for f in model.frames if f.name != "universe"]
+            raise ModelError(f"end-effector frame {ee_frame!r} not in model {name!r}; frames are: {', '.join(names)}")
+        if model.nq != model.nv:
+            raise ModelError(f"model {name!r} has nq={model.nq} != nv={model.nv}; only revolute/prismatic arms are supported")
+        self.model = model
+        self.name = name
+        self.ee_frame = ee_frame
+        self.ee_id = model.getFrameId(ee_frame)
+        self.n = model.nv
+
+    # ----------------------------------------------------------------- construction
+    @classmethod
+    def from_urdf(
+        cls,
+        path: str | Path,
+        ee_frame: str,
+        *,
+        armature: np.ndarray | list[float] | None = None,
+        tool_offset_m: tuple[float, float, float] | None = None,
+        gravity: tuple[float, float, float] = (0.0, 0.0, -9.81),
+        name: str | None = None,
+    ) -> "Robot":
+        """Load a fixed-base arm from a URDF file.
+
+        Args:
+            path: URDF file.
+            ee_frame: name of a frame (link or joint) in the URDF.
+            armature: reflected motor inertia per joint [kg m²], added to H's diagonal.
+            tool_offset_m: if given, a new frame ``tool`` at this offset (in ``ee_frame``
+                axes) becomes the end-effector.
+            gravity: gravity vector in world [m/s²].
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise ModelError(f"URDF file {str(path)!r} does not exist")
+        try:
+            model = pin.buildModelFromUrdf(str(path))
+        except Exception as exc:  # pinocchio raises ValueError/RuntimeError with long text
+            raise ModelError(f"{path}: cannot parse URDF: {str(exc).splitlines()[0]}") from None
+        model.gravity = pin.Motion(np.array(gravity, float), np.zeros(3))
+        if armature is not None:
+            arm = np.asarray(armature, float)
+            if arm.shape != (model.nv,) or np.any(arm < 0) or not np.all(np.isfinite(arm)):
+                raise ModelError(f"armature must be {model.nv} non-negative numbers, got {arm.tolist()}")
+            model.armature = arm
+        robot_name = name or model.name or path.stem
+        if not model.existFrame(ee_frame):
+            names = [f.name for f in model.frames if f.name != "universe"]
+            raise ModelError(f"{path}: end-effector frame {ee_frame!r} not found; frames are: {', '.join(names)}")
+        if tool_offset_m is not None:
+            parent = model.frames[model.getFrameId(ee_frame)]
+            placement = parent.placement * pin.SE3(np.eye(3), np.asarray(tool_offset_m, float))
+            model.addFrame(pin.Frame("tool", parent.parentJoint, model.getFrameId(ee_frame), placement, pin.FrameType.OP_FRAME))
+            ee_frame = "tool"
+        return cls(model, ee_frame, name=robot_name)
+
+    @classmethod
+    def from_builtin(
+        cls, name: str = "puma560", *, armature: bool = True, tool_offset_m: tuple[float, float, float] | None = None
+    ) -> "Robot":
+        """Load a shipped model (``puma560``); ``armature=False`` drops the motor inertia."""
+        if name not in BUILTIN_ROBOTS:
+            raise ModelError(f"unknown built-in robot {name!r}; built-in robots are: {', '.join(BUILTIN_ROBOTS)}")
+        folder = resources.files("coforce.models") / "assets" / name
+        meta = tomllib.loads((folder / f"{name}.toml").read_text())
+        arm = None
+        if armature:
+            arm = np.asarray(meta["motor_inertia_kgm2"]) * np.asarray(meta["gear_ratio"]) ** 2
+        with resources.as_file(folder / meta["urdf"]) as urdf:
+            return cls.from_urdf(urdf, meta["ee_frame"], armature=arm, tool_offset_m=tool_offset_m, name=name)
+
+    # ----------------------------------------------------------------- evaluation
+    def new_data(self) -> pin.Data:
+        """A fresh scratch ``Data``; never share one between plant and controllers."""
+        return self.model.createData()
+
+    def ee_position(self, data: pin.Data, q: np.ndarray) -> np.ndarray:
+        """p_WE(q), shape (3,)."""
+        pin.forwardKinematics(self.model, data, q)
+        return pin.updateFramePlacement(self.model, data, self.ee_id).translation.copy()
+
+    def ee_pose(self, data: pin.Data, q: np.ndarray) -> pin.SE3:
+        """Pose of the end-effector in world (a copy)."""
+        pin.forwardKinematics(self.model, data, q)
+        return pin.SE3(pin.updateFramePlacement(self.model, data, self.ee_id))
+
+    def ee_jacobian6(self, data: pin.Data, q: np.ndarray) -> np.ndarray:
+        """Spatial Jacobian [v; ω] of the end-effector, world-aligned axes, shape (6, N)."""
+        return pin.computeFrameJacobian(self.model, data, q, self.ee_id, _LWA)
+
+    def ee_jacobian6_rate(self, data: pin.Data, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(J, J̇) of the end-effector, world-aligned axes, each (6, N); [ẍ; ω̇] = J q̈ + J̇ q̇."""
+        pin.computeJointJacobiansTimeVariation(self.model, data, q, dq)
+        pin.updateFramePlacement(self.model, data, self.ee_id)
+        J6 = pin.getFrameJacobian(self.model, data, self.ee_id, _LWA).copy()
+        return J6, pin.getFrameJacobianTimeVariation(self.model, data, self.ee_id, _LWA).copy()
+
+    def terms(self, data: pin.Data, q: np.ndarray, dq: np.ndarray, *, dynamics: bool = True) -> RobotTerms:
+        """All terms the controllers and the plant need at (q, q̇).
+
+        ``J̇_v`` is the linear part of Pinocchio's frame Jacobian time variation in the
+        LOCAL_WORLD_ALIGNED convention, so that ``ẍ_E = J_v q̈ + J̇_v q̇`` (tested by finite
+        differences in tests/test_robot.py).
+        """
+        model = self.model
+        pin.computeJointJacobiansTimeVariation(model, data, q, dq)  # forward kinematics, J and J̇
+        oMf = pin.updateFramePlacement(model, data, self.ee_id)
+        J6 = pin.getFrameJacobian(model, data, self.ee_id, _LWA)
+        dJ6 = pin.getFrameJacobianTimeVariation(model, data, self.ee_id, _LWA)
+        out = RobotTerms(p_WE=oMf.translation.copy(), R_WE=oMf.rotation.copy(), J_v=J6[:3].copy(), Jdot_v=dJ6[:3].copy())
+        if dynamics:
+            out.H = pin.crba(model, data, q).copy()  # (A4) H(q), armature included
+            out.C = pin.computeCoriolisMatrix(model, data, q, dq).copy()  # (A4) ½Ḣ + C
+            out.G = pin.computeGeneralizedGravity(model, data, q).copy()  # (A4) G(q)
+        return out

@@ -1,0 +1,211 @@
+"""Moving (rheonomic) surfaces φ(x, t) = 0 in task space, and their joint-space terms.
+
+A surface gives, at an end-effector position x (world, m) and time t (s):
+
+    φ(x, t)            (M,)    constraint value; normalise it so ∂φ/∂x has unit rows and the
+                               multiplier f is the normal force in newtons (SPEC A.1)
+    ∂φ/∂x              (M, 3)
+    ∂φ/∂t              (M,)
+    d/dt ∂φ/∂x         (M, 3)  = ∂²φ/∂x² ẋ + ∂²φ/∂x∂t, along the motion ẋ
+    d/dt ∂φ/∂t         (M,)    = ∂²φ/∂t∂x ẋ + ∂²φ/∂t²
+
+:func:`constraint_terms` turns them into the joint-space quantities of (A2)–(A3):
+
+    J_φ = ∂φ/∂x · J_v,  p = −∂φ/∂t,  J̇_φ = (d/dt ∂φ/∂x) J_v + ∂φ/∂x · J̇_v,  ṗ = −d/dt ∂φ/∂t.
+
+Writing your own surface
+------------------------
+Subclass :class:`Surface`, set ``m`` and implement ``phi``; implement ``grad_x`` and
+``partial_t`` too if you can (the defaults are central differences). The second-order
+terms default to a directional central difference of ``grad_x``/``partial_t`` along
+(ẋ, 1), accurate to about 1e-7 relative when the first derivatives are analytic::
+
+    class Wave(Surface):
+        m = 1
+        def phi(self, x, t):        # z = 0.2 + 0.01 sin(2πt) sin(10x)
+            return np.array([x[2] - 0.2 - 0.01 * np.sin(2*np.pi*t) * np.sin(10*x[0])])
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["Surface", "TiltingPlane", "MovingSphere", "SurfaceTerms", "constraint_terms", "RANK_TOL"]
+
+#: smallest admissible eigenvalue of J_φ J_φᵀ (or J_φ H⁻¹ J_φᵀ); below it the constraint
+#: Jacobian is treated as rank-deficient (chosen: 1e-10, i.e. σ_min ≈ 1e-5).
+RANK_TOL = 1e-10
+
+
+class Surface:
+    """Base class of a moving surface with ``m`` scalar constraints (see module docstring)."""
+
+    m: int = 1
+    #: relative step of the default finite differences (chosen: ~cube root of eps for
+    #: central differences of analytic first derivatives)
+    fd_step: float = 1e-6
+
+    def phi(self, x: np.ndarray, t: float) -> np.ndarray:
+        raise NotImplementedError
+
+    def grad_x(self, x: np.ndarray, t: float) -> np.ndarray:
+        """∂φ/∂x, (M, 3). Default: central differences of :meth:`phi`."""
+        h = self.fd_step * max(1.0, float(np.max(np.abs(x))))
+        cols = []
+        for k in range(3):
+            e = np.zeros(3)
+            e[k] = h
+            cols.append((self.phi(x + e, t) - self.phi(x - e, t)) / (2 * h))
+        return np.stack(cols, axis=1)
+
+    def partial_t(self, x: np.ndarray, t: float) -> np.ndarray:
+        """∂φ/∂t, (M,). Default: central difference of :meth:`phi`."""
+        h = self.fd_step * max(1.0, abs(t))
+        return (self.phi(x, t + h) - self.phi(x, t - h)) / (2 * h)
+
+    def grad_x_rate(self, x: np.ndarray, xdot: np.ndarray, t: float) -> np.ndarray:
+        """d/dt ∂φ/∂x along (ẋ, 1), (M, 3). Default: directional central difference."""
+        h = self.fd_step
+        return (self.grad_x(x + h * xdot, t + h) - self.grad_x(x - h * xdot, t - h)) / (2 * h)
+
+    def partial_t_rate(self, x: np.ndarray, xdot: np.ndarray, t: float) -> np.ndarray:
+        """d/dt ∂φ/∂t along (ẋ, 1), (M,). Default: directional central difference."""
+        h = self.fd_step
+        return (self.partial_t(x + h * xdot, t + h) - self.partial_t(x - h * xdot, t - h)) / (2 * h)
+
+
+@dataclass(frozen=True)
+class TiltingPlane(Surface):
+    """A plane through ``center`` whose unit normal tilts with a sinusoidal angle (A38–A39).
+
+        n(α) = cos α · n0 + sin α · b0,   α(t) = α0 + A sin(ω t + ψ),   φ = n(α(t))ᵀ (x − c).
+
+    The paper's plane (A38) is n0 = (0, 0, 1), b0 = (−1, 0, 0), so n = (−sin α, 0, cos α);
+    α0 = π/4, A = π/12, ω = π rad/s (A39).
+    """
+
+    center: tuple[float, float, float] = (0.55, 0.0, 0.2)
+    alpha0_rad: float = np.pi / 4
+    amplitude_rad: float = np.pi / 12
+    omega_rad_s: float = np.pi
+    phase_rad: float = 0.0
+    n0: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    b0: tuple[float, float, float] = (-1.0, 0.0, 0.0)
+    m: int = 1
+
+    def __post_init__(self) -> None:
+        n0, b0 = np.asarray(self.n0, float), np.asarray(self.b0, float)
+        if abs(np.linalg.norm(n0) - 1) > 1e-9 or abs(np.linalg.norm(b0) - 1) > 1e-9 or abs(n0 @ b0) > 1e-9:
+            raise ValueError("TiltingPlane: n0 and b0 must be orthonormal")
+
+    # α and its derivatives (A39)
+    def alpha(self, t: float) -> tuple[float, float, float]:
+        w, a = self.omega_rad_s, self.amplitude_rad
+        arg = w * t + self.phase_rad
+        return (self.alpha0_rad + a * np.sin(arg), a * w * np.cos(arg), -a * w * w * np.sin(arg))
+
+    def normal(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """n, ṅ, n̈ at time t."""
+        al, ald, aldd = self.alpha(t)
+        n0, b0 = np.asarray(self.n0), np.asarray(self.b0)
+        n = np.cos(al) * n0 + np.sin(al) * b0
+        dn = -np.sin(al) * n0 + np.cos(al) * b0  # dn/dα
+        return n, ald * dn, aldd * dn - ald * ald * n
+
+    def phi(self, x, t):
+        n, _, _ = self.normal(t)
+        return np.array([n @ (x - np.asarray(self.center))])  # (A38)
+
+    def grad_x(self, x, t):
+        return self.normal(t)[0][None, :]
+
+    def partial_t(self, x, t):
+        _, dn, _ = self.normal(t)
+        return np.array([dn @ (x - np.asarray(self.center))])
+
+    def grad_x_rate(self, x, xdot, t):
+        return self.normal(t)[1][None, :]
+
+    def partial_t_rate(self, x, xdot, t):
+        _, dn, ddn = self.normal(t)
+        return np.array([ddn @ (x - np.asarray(self.center)) + dn @ xdot])
+
+
+@dataclass(frozen=True)
+class MovingSphere(Surface):
+    """A sphere of radius R whose centre oscillates: c(t) = c0 + a sin(ω t).
+
+    φ = ‖x − c(t)‖ − R (unit gradient, so f is the normal force in N; f > 0 pushes
+    the end-effector outwards).
+    """
+
+    center: tuple[float, float, float] = (0.5, 0.0, 0.0)
+    radius_m: float = 0.2
+    amplitude_m: tuple[float, float, float] = (0.0, 0.0, 0.05)
+    omega_rad_s: float = np.pi
+    m: int = 1
+
+    def __post_init__(self) -> None:
+        if not self.radius_m > 0:
+            raise ValueError("MovingSphere: radius_m must be > 0")
+
+    def _c(self, t):
+        a, w = np.asarray(self.amplitude_m), self.omega_rad_s
+        return np.asarray(self.center) + a * np.sin(w * t), a * w * np.cos(w * t), -a * w * w * np.sin(w * t)
+
+    def phi(self, x, t):
+        c, _, _ = self._c(t)
+        return np.array([np.linalg.norm(x - c) - self.radius_m])
+
+    def grad_x(self, x, t):
+        c, _, _ = self._c(t)
+        d = x - c
+        return (d / np.linalg.norm(d))[None, :]
+
+    def partial_t(self, x, t):
+        c, dc, _ = self._c(t)
+        d = x - c
+        return np.array([-(d @ dc) / np.linalg.norm(d)])
+
+    def grad_x_rate(self, x, xdot, t):
+        c, dc, _ = self._c(t)
+        d = x - c
+        rho = np.linalg.norm(d)
+        u = d / rho
+        v = xdot - dc
+        return ((v - u * (u @ v)) / rho)[None, :]
+
+    def partial_t_rate(self, x, xdot, t):
+        c, dc, ddc = self._c(t)
+        d = x - c
+        rho = np.linalg.norm(d)
+        u = d / rho
+        v = xdot - dc
+        du = (v - u * (u @ v)) / rho
+        return np.array([-(du @ dc) - u @ ddc])
+
+
+@dataclass(slots=True)
+class SurfaceTerms:
+    """Joint-space constraint terms at (q, q̇, t) (A1–A3)."""
+
+    phi: np.ndarray  # (M,)  φ(x(q), t)                         (A1)
+    J_phi: np.ndarray  # (M, N) ∂φ/∂q                           (A2)
+    p: np.ndarray  # (M,)  −∂φ/∂t                                (A3)
+    Jdot_phi: np.ndarray  # (M, N)
+    pdot: np.ndarray  # (M,)
+
+
+def constraint_terms(surface: Surface, p_WE: np.ndarray, J_v: np.ndarray, Jdot_v: np.ndarray, dq: np.ndarray, t: float) -> SurfaceTerms:
+    """J_φ, p, J̇_φ, ṗ from the surface and the end-effector kinematics (SPEC A.2)."""
+    xdot = J_v @ dq
+    g = surface.grad_x(p_WE, t)  # (M, 3)
+    return SurfaceTerms(
+        phi=surface.phi(p_WE, t),  # (A1)
+        J_phi=g @ J_v,  # (A2) J_φ = ∂φ/∂x J_v
+        p=-surface.partial_t(p_WE, t),  # (A3) p = −∂φ/∂t
+        Jdot_phi=surface.grad_x_rate(p_WE, xdot, t) @ J_v + g @ Jdot_v,
+        pdot=-surface.partial_t_rate(p_WE, xdot, t),
+    )

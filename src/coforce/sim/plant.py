@@ -1,0 +1,141 @@
+"""The constrained plant: an arm whose end-effector is held on a moving surface.
+
+Dynamics (A4) with the constraint (A1) enforced as an index-1 DAE:
+
+    H q̈ − J_φᵀ f = τ − (½Ḣ + C) q̇ − G                                 (A4)
+    J_φ q̈        = ṗ − J̇_φ q̇ − 2α (J_φ q̇ − p) − β² φ                  (A2, differentiated)
+
+The second row is φ̈ + 2αφ̇ + β²φ = 0 (Baumgarte drift stabilisation; φ̇ = J_φ q̇ − p).
+The KKT system is solved by its Schur complement: with D = J_φ H⁻¹ J_φᵀ,
+
+    f  = D⁻¹ (rhs − J_φ H⁻¹ (τ − C q̇ − G)),     q̈ = H⁻¹ (τ − C q̇ − G + J_φᵀ f).
+
+The integrator step ``dt_s`` is independent of the controller period (ZOH torque); after
+each step the state is optionally projected back onto φ = 0 and J_φ q̇ = p (one or two
+Gauss–Newton steps with J⁺), which keeps |φ| at round-off.
+
+The plant has its own Pinocchio Data and may use a different Robot/Surface than the
+controller (model error).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from coforce.errors import ConstraintError, NumericalError
+from coforce.models.robot import Robot
+from coforce.models.surfaces import RANK_TOL, Surface, constraint_terms
+
+__all__ = ["PlantOptions", "ConstrainedPlant", "INTEGRATORS"]
+
+INTEGRATORS = ("rk4", "rk2", "euler")
+
+
+@dataclass(frozen=True)
+class PlantOptions:
+    """Integrator settings (all chosen; the paper gives none).
+
+    dt_s: integrator step [s]; must divide the controller period.
+    integrator: "rk4" (default), "rk2" (Heun) or "euler" (semi-implicit Euler).
+    baumgarte_alpha_per_s, baumgarte_beta_per_s: drift stabilisation φ̈ + 2αφ̇ + β²φ = 0.
+    project: project (q, q̇) onto φ = 0, J_φ q̇ = p after every step.
+    """
+
+    dt_s: float = 1e-3
+    integrator: str = "rk4"
+    baumgarte_alpha_per_s: float = 20.0
+    baumgarte_beta_per_s: float = 20.0
+    project: bool = True
+
+    def __post_init__(self):
+        if not self.dt_s > 0:
+            raise ValueError(f"dt_s must be > 0, got {self.dt_s}")
+        if self.integrator not in INTEGRATORS:
+            raise ValueError(f"integrator must be one of {', '.join(INTEGRATORS)}, got {self.integrator!r}")
+        if self.baumgarte_alpha_per_s < 0 or self.baumgarte_beta_per_s < 0:
+            raise ValueError("Baumgarte gains must be >= 0")
+
+
+class ConstrainedPlant:
+    """Arm + moving surface; :meth:`dynamics` solves the KKT system, :meth:`step` integrates."""
+
+    def __init__(self, robot: Robot, surface: Surface, options: PlantOptions = PlantOptions()):
+        self.robot = robot
+        self.surface = surface
+        self.options = options
+        self._data = robot.new_data()  # the plant's own scratch
+
+    def dynamics(self, t: float, q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(q̈, f) at (t, q, q̇) under torque τ: the KKT solve of the module docstring."""
+        rt = self.robot.terms(self._data, q, dq, dynamics=False)
+        st = constraint_terms(self.surface, rt.p_WE, rt.J_v, rt.Jdot_v, dq, t)
+        model, data = self.robot.model, self._data
+        H = pin.crba(model, data, q)  # (A4) H, armature included
+        h = pin.nonLinearEffects(model, data, q, dq)  # (½Ḣ + C) q̇ + G
+        J = st.J_phi
+        a, b = self.options.baumgarte_alpha_per_s, self.options.baumgarte_beta_per_s
+        rhs = st.pdot - st.Jdot_phi @ dq - 2 * a * (J @ dq - st.p) - b * b * st.phi
+        X = np.linalg.solve(H, np.column_stack([tau - h, J.T]))  # H⁻¹[τ − Cq̇ − G, J_φᵀ]
+        a_free, HiJT = X[:, 0], X[:, 1:]
+        D = J @ HiJT  # (M, M) J_φ H⁻¹ J_φᵀ
+        if D.shape == (1, 1):
+            if not D[0, 0] > RANK_TOL:
+                raise ConstraintError(f"t = {t:.6g} s: constraint Jacobian is singular (J H⁻¹ Jᵀ = {D[0, 0]:.3g})")
+            f = (rhs - J @ a_free) / D[0, 0]
+        else:
+            f = np.linalg.solve(D, rhs - J @ a_free)
+        return a_free + HiJT @ f, f
+
+    def contact_force(self, t: float, q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """The multiplier f (A4) at this state under torque τ [N for a normalised φ]."""
+        return self.dynamics(t, q, dq, tau)[1]
+
+    def residual(self, t: float, q: np.ndarray, dq: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(φ, J_φ q̇ − p) at this state."""
+        dq = np.zeros(self.robot.n) if dq is None else dq
+        rt = self.robot.terms(self._data, q, dq, dynamics=False)
+        st = constraint_terms(self.surface, rt.p_WE, rt.J_v, rt.Jdot_v, dq, t)
+        return st.phi, st.J_phi @ dq - st.p
+
+    def project(self, t: float, q: np.ndarray, dq: np.ndarray, *, tol: float = 1e-13) -> tuple[np.ndarray, np.ndarray]:
+        """Move (q, q̇) onto φ(q, t) = 0 and J_φ q̇ = p with minimum-norm corrections."""
+        for _ in range(4):
+            rt = self.robot.terms(self._data, q, dq, dynamics=False)
+            st = constraint_terms(self.surface, rt.p_WE, rt.J_v, rt.Jdot_v, dq, t)
+            J = st.J_phi
+            JJt = J @ J.T
+            if np.max(np.abs(st.phi)) < tol:
+                break
+            q = q - J.T @ np.linalg.solve(JJt, st.phi)
+        dq = dq - J.T @ np.linalg.solve(JJt, J @ dq - st.p)
+        return q, dq
+
+    def step(self, t: float, q: np.ndarray, dq: np.ndarray, tau: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Advance (q, q̇) by h under constant τ. Returns (q, q̇, f(t)) — f at the step's start."""
+        method = self.options.integrator
+        a1, f1 = self.dynamics(t, q, dq, tau)
+        if method == "euler":  # semi-implicit (symplectic) Euler
+            dq_n = dq + h * a1
+            q_n = q + h * dq_n
+        elif method == "rk2":  # Heun
+            a2, _ = self.dynamics(t + h, q + h * dq, dq + h * a1, tau)
+            q_n = q + 0.5 * h * (dq + dq + h * a1)
+            dq_n = dq + 0.5 * h * (a1 + a2)
+        else:  # classical RK4
+            h2 = 0.5 * h
+            v2 = dq + h2 * a1
+            a2, _ = self.dynamics(t + h2, q + h2 * dq, v2, tau)
+            v3 = dq + h2 * a2
+            a3, _ = self.dynamics(t + h2, q + h2 * v2, v3, tau)
+            v4 = dq + h * a3
+            a4, _ = self.dynamics(t + h, q + h * v3, v4, tau)
+            q_n = q + (h / 6) * (dq + 2 * v2 + 2 * v3 + v4)
+            dq_n = dq + (h / 6) * (a1 + 2 * a2 + 2 * a3 + a4)
+        if not (np.all(np.isfinite(q_n)) and np.all(np.isfinite(dq_n))):
+            raise NumericalError("the state became NaN/Inf during integration (torque or step too large?)", time_s=t)
+        if self.options.project:
+            q_n, dq_n = self.project(t + h, q_n, dq_n)
+        return q_n, dq_n, f1

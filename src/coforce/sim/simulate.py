@@ -1,0 +1,153 @@
+"""The closed loop: sampled controller (ZOH) + constrained plant + sensor.
+
+Timing of one control sample k (t_k = k·period):
+
+1. The force sensor reads the contact force at t_k under the torque held *so far*
+   (τ_{k−1}): a causal reading, taken **before** the torque update of the sample.
+2. The controller computes τ_k from (t_k, q, q̇, f_meas) and its memory.
+3. The logged true force ``f`` is the multiplier at t_k under τ_k, **after** the update:
+   the force that acts at the start of [t_k, t_{k+1}). The logged ``f_meas`` is step 1's.
+4. The plant integrates [t_k, t_{k+1}) with τ_k held, in ``period/dt`` steps.
+
+Before t = 0 the held torque is ``tau_init`` (chosen default: the static torque
+G(q₀) − J_φᵀ f_d(0) that holds the arm still against gravity while pressing with f_d).
+
+Numerical trouble (NaN/Inf, singular constraint, divergence) stops the loop with a
+diagnosis; the samples up to that point are kept (status "aborted"). Ctrl-C keeps them too
+(status "interrupted").
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from coforce.errors import CoforceError, NumericalError
+from coforce.results.trajectory import Trajectory
+from coforce.signals import Measurement
+from coforce.sim.plant import ConstrainedPlant
+from coforce.sim.sensors import ForceSensor
+from coforce.trajectories.joint import DesiredTrajectory
+
+__all__ = ["simulate", "SimulationResult"]
+
+
+@dataclass
+class SimulationResult:
+    trajectory: Trajectory
+    status: str  # "complete" | "aborted" | "interrupted"
+    diagnosis: str | None
+    wall_time_s: float
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "complete"
+
+
+def simulate(
+    plant: ConstrainedPlant,
+    controller,
+    *,
+    q0: np.ndarray,
+    dq0: np.ndarray,
+    duration_s: float,
+    desired: DesiredTrajectory | None = None,
+    sensor: ForceSensor | None = None,
+    tau_init: np.ndarray | None = None,
+    divergence_rad: float = 1.0,
+    max_residual: float = 1e-3,
+) -> SimulationResult:
+    """Run the closed loop for ``duration_s`` and return the logged trajectory.
+
+    Args:
+        plant: the constrained plant (its own model may differ from the controller's).
+        controller: any object of the controller contract; if it has ``step`` returning
+            ``(command, memory, info)`` the info's ``V`` (and ``dF``) are logged.
+        q0, dq0: initial state (should satisfy φ = 0 and J_φ q̇ = p).
+        desired: the desired trajectory, logged as ``q_d``/``dq_d``/``f_d``.
+        sensor: force sensor model (ideal if None).
+        divergence_rad: stop when max |q − q_d| exceeds this (chosen: 1 rad).
+        max_residual: stop when |φ| exceeds this (the constraint is lost).
+    """
+    T = controller.period_s
+    n_sub = int(round(T / plant.options.dt_s))
+    if n_sub < 1 or abs(n_sub * plant.options.dt_s - T) > 1e-12 * max(1.0, T):
+        raise CoforceError(f"integrator step {plant.options.dt_s} s must divide the control period {T} s")
+    h = T / n_sub
+    K = int(round(duration_s / T)) + 1
+    N, Mc = plant.robot.n, plant.surface.m
+    sensor = sensor or ForceSensor(period_s=T)
+    sensor.reset()
+    desired_at = desired.at if desired is not None else None
+
+    sig = {
+        "q": np.full((K, N), np.nan), "dq": np.full((K, N), np.nan), "tau": np.full((K, N), np.nan),
+        "q_d": np.full((K, N), np.nan), "dq_d": np.full((K, N), np.nan),
+        "f": np.full((K, Mc), np.nan), "f_d": np.full((K, Mc), np.nan), "f_meas": np.full((K, Mc), np.nan),
+        "p_WE": np.full((K, 3), np.nan), "phi": np.full((K, Mc), np.nan),
+        "V": np.full(K, np.nan), "dF": np.full((K, Mc), np.nan),
+    }
+    units = {"q": "rad", "dq": "rad/s", "tau": "N*m (N for prismatic joints)", "q_d": "rad", "dq_d": "rad/s",
+             "f": "N", "f_d": "N", "f_meas": "N", "p_WE": "m", "phi": "m (normalised constraint)",
+             "V": "J", "dF": "N*s"}
+    t_axis = np.arange(K) * T
+    has_step = hasattr(controller, "step")
+    mem = controller.initial_memory()
+    q, dq = np.array(q0, float), np.array(dq0, float)
+    if tau_init is None:
+        tau_init = np.zeros(N)
+    tau_held = np.asarray(tau_init, float)
+    status, diagnosis, k_done = "complete", None, K
+    t_wall = time.perf_counter()
+    k = 0
+    try:
+        for k in range(K):
+            t = k * T
+            f_before = plant.contact_force(t, q, dq, tau_held)
+            y = Measurement(t=t, q=q.copy(), dq=dq.copy(), f=sensor.measure(f_before))
+            if has_step:
+                cmd, mem, info = controller.step(t, y, mem)
+            else:
+                (cmd, mem), info = controller(t, y, mem), {}
+            tau = np.asarray(cmd.tau, float)
+            if not np.all(np.isfinite(tau)):
+                raise NumericalError("the controller returned a NaN/Inf torque", time_s=t)
+            # log the state at t_k
+            sig["q"][k], sig["dq"][k], sig["tau"][k], sig["f_meas"][k] = q, dq, tau, y.f
+            if desired_at is not None:
+                d = desired_at(t)
+                sig["q_d"][k], sig["dq_d"][k], sig["f_d"][k] = d.q, d.dq, d.f
+            if "V" in info:
+                sig["V"][k] = info["V"]
+            if "dF" in info:
+                sig["dF"][k] = info["dF"]
+            phi, _ = plant.residual(t, q)
+            sig["phi"][k] = phi
+            sig["p_WE"][k] = plant.robot.ee_position(plant._data, q)
+            if float(np.max(np.abs(phi))) > max_residual:
+                raise NumericalError(f"constraint lost: |phi| = {np.max(np.abs(phi)):.3g} > {max_residual}", time_s=t)
+            if desired_at is not None and float(np.max(np.abs(q - sig["q_d"][k]))) > divergence_rad:
+                raise NumericalError(
+                    f"diverged: max |q - q_d| = {np.max(np.abs(q - sig['q_d'][k])):.3g} rad > {divergence_rad} rad", time_s=t
+                )
+            if k == K - 1:
+                sig["f"][k] = plant.contact_force(t, q, dq, tau)
+                break
+            tt = t
+            for i in range(n_sub):
+                q, dq, f_start = plant.step(tt, q, dq, tau, h)
+                if i == 0:
+                    sig["f"][k] = f_start  # force after the torque update (see module docstring)
+                tt = t + (i + 1) * h
+            tau_held = tau
+    except CoforceError as exc:
+        status, diagnosis, k_done = "aborted", str(exc), k
+    except KeyboardInterrupt:
+        status, diagnosis, k_done = "interrupted", "interrupted by the user (Ctrl-C)", k
+    wall = time.perf_counter() - t_wall
+    traj = Trajectory(t_axis, sig, units, {"period_s": T, "dt_s": h})
+    if k_done < K:
+        traj = traj.truncated(k_done)
+    return SimulationResult(trajectory=traj, status=status, diagnosis=diagnosis, wall_time_s=wall)
