@@ -136,26 +136,32 @@ class _LiuArimoto:
         self._data = robot.new_data()  # this controller's own scratch, shared with nobody
 
     def _law(self, t: float, y: Measurement, lam: float, dF: np.ndarray, Kf: np.ndarray | None) -> _Reference:
+        """One evaluation of (A10)–(A13) (lam = 0, Kf = None) or (A19)–(A22).
+
+        With a = q̇_d − γΔq and b = q̈_d − γΔq̇, Q = I − J⁺J and Q̇ = −(J̇⁺J + J⁺J̇), the
+        references are evaluated in the algebraically identical compact form
+
+            q̇_r = a + J⁺(w − J a),                         w = p + λΔF        (A10)/(A19)
+            q̈_r = b + J⁺(ṗ + λΔf − J b − J̇ a) + J̇⁺(w − J a)                 (A11)/(A20)
+
+        (expand Q b + Q̇ a + J̇⁺w + J⁺(ṗ + λΔf) to see it), which needs no N×N matrix.
+        """
         g = self.gains.gamma
         d = self.desired.at(t)
         rt = self.robot.terms(self._data, y.q, y.dq)
         st = constraint_terms(self.surface, rt.p_WE, rt.J_v, rt.Jdot_v, y.dq, t)
         J, Jd = st.J_phi, st.Jdot_phi  # (M, N)
-        Jp, Jpd = pinv_and_rate(J, Jd)  # (N, M), (A7)
-        e = y.q - d.q  # Δq
-        de = y.dq - d.dq  # Δq̇
-        a = d.dq - g * e  # q̇_d − γΔq
-        b = d.ddq - g * de  # q̈_d − γΔq̇
-        df = y.f - d.f  # Δf (measured)
-        w = st.p + lam * dF  # p + λΔF
-        Qa = a - Jp @ (J @ a)  # Q(q̇_d − γΔq)
-        Qb = b - Jp @ (J @ b)
-        Qdot_a = -(Jpd @ (J @ a) + Jp @ (Jd @ a))  # Q̇(q̇_d − γΔq), Q̇ = −(J̇⁺J + J⁺J̇)
-        dq_r = Qa + Jp @ w  # (A10) / (A19)
-        ddq_r = Qb + Qdot_a + Jpd @ w + Jp @ (st.pdot + lam * df)  # (A11) / (A20)
-        s = y.dq - dq_r  # (A12) / (A21)
-        f_ff = d.f if Kf is None else d.f - Kf @ dF
-        tau = rt.H @ ddq_r + rt.C @ dq_r + rt.G - self._Ks @ s - J.T @ f_ff  # (A13) / (A22)
+        Jp, Jpd = pinv_and_rate(J, Jd)  # (N, M) J⁺ (A7) and J̇⁺
+        a = d.dq - g * (y.q - d.q)  # q̇_d − γΔq
+        b = d.ddq - g * (y.dq - d.dq)  # q̈_d − γΔq̇
+        df = y.f - d.f  # Δf (measured force)
+        Ja = J @ a
+        w_Ja = st.p + lam * dF - Ja  # p + λΔF − J a
+        dq_r = a + Jp @ w_Ja  # (A10)/(A19): Q a + J⁺(p + λΔF)
+        ddq_r = b + Jp @ (st.pdot + lam * df - J @ b - Jd @ a) + Jpd @ w_Ja  # (A11)/(A20)
+        s = y.dq - dq_r  # (A12)/(A21)
+        f_ff = d.f if Kf is None else d.f - Kf @ dF  # f_d  or  f_d − K_f ΔF
+        tau = rt.H @ ddq_r + rt.C @ dq_r + rt.G - self._Ks @ s - J.T @ f_ff  # (A13)/(A22)
         return _Reference(tau=tau, s=s, dq_r=dq_r, ddq_r=ddq_r, H=rt.H, J_phi=J, df=df)
 
 

@@ -37,6 +37,13 @@ def _inv_small(A: np.ndarray) -> np.ndarray:
 
 def pinv_and_rate(J: np.ndarray, Jdot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Return ``(J⁺, J̇⁺)``, both (N, M), for a full-row-rank J (M, N) (A7 and its derivative)."""
+    if J.shape[0] == 1:  # M = 1: A = |j|² is a scalar
+        j, jd = J[0], Jdot[0]
+        a = float(j @ j)
+        if not a > RANK_TOL:
+            raise ConstraintError(f"constraint Jacobian J_phi is singular (J_phi J_phiᵀ = {a:.3g})")
+        Jp = J.T / a  # (A7)
+        return Jp, Jdot.T / a - Jp * (2.0 * float(jd @ j) / a)
     Ainv = _inv_small(J @ J.T)  # (M, M)
     Jp = J.T @ Ainv  # (A7)
     Jp_dot = Jdot.T @ Ainv - Jp @ ((Jdot @ J.T + J @ Jdot.T) @ Ainv)

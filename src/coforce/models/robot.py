@@ -34,7 +34,6 @@ class RobotTerms:
     """Kinematic and dynamic terms at one (q, q̇); arrays are fresh copies owned by the caller."""
 
     p_WE: np.ndarray  # (3,)
-    R_WE: np.ndarray  # (3, 3)
     J_v: np.ndarray  # (3, N)
     Jdot_v: np.ndarray  # (3, N)
     H: np.ndarray | None = None  # (N, N)
@@ -154,16 +153,17 @@ class Robot:
 
         ``J̇_v`` is the linear part of Pinocchio's frame Jacobian time variation in the
         LOCAL_WORLD_ALIGNED convention, so that ``ẍ_E = J_v q̈ + J̇_v q̇`` (tested by finite
-        differences in tests/test_robot.py).
+        differences in tests/test_robot.py). The arrays are owned by the caller (Pinocchio's
+        bindings return copies, not views of ``data``).
         """
         model = self.model
         pin.computeJointJacobiansTimeVariation(model, data, q, dq)  # forward kinematics, J and J̇
-        oMf = pin.updateFramePlacement(model, data, self.ee_id)
+        p_WE = pin.updateFramePlacement(model, data, self.ee_id).translation.copy()
         J6 = pin.getFrameJacobian(model, data, self.ee_id, _LWA)
         dJ6 = pin.getFrameJacobianTimeVariation(model, data, self.ee_id, _LWA)
-        out = RobotTerms(p_WE=oMf.translation.copy(), R_WE=oMf.rotation.copy(), J_v=J6[:3].copy(), Jdot_v=dJ6[:3].copy())
+        out = RobotTerms(p_WE=p_WE, J_v=J6[:3], Jdot_v=dJ6[:3])
         if dynamics:
-            out.H = pin.crba(model, data, q).copy()  # (A4) H(q), armature included
-            out.C = pin.computeCoriolisMatrix(model, data, q, dq).copy()  # (A4) ½Ḣ + C
-            out.G = pin.computeGeneralizedGravity(model, data, q).copy()  # (A4) G(q)
+            out.H = pin.crba(model, data, q)  # (A4) H(q), armature included
+            out.C = pin.computeCoriolisMatrix(model, data, q, dq)  # (A4) ½Ḣ + C
+            out.G = pin.computeGeneralizedGravity(model, data, q)  # (A4) G(q)
         return out

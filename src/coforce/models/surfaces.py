@@ -28,6 +28,7 @@ terms default to a directional central difference of ``grad_x``/``partial_t`` al
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -75,6 +76,12 @@ class Surface:
         h = self.fd_step
         return (self.partial_t(x + h * xdot, t + h) - self.partial_t(x - h * xdot, t - h)) / (2 * h)
 
+    def evaluate(self, x: np.ndarray, xdot: np.ndarray, t: float) -> tuple[np.ndarray, ...]:
+        """All five terms at once: (φ, ∂φ/∂x, ∂φ/∂t, d/dt ∂φ/∂x, d/dt ∂φ/∂t).
+
+        Override for speed when the terms share work (the built-in surfaces do)."""
+        return (self.phi(x, t), self.grad_x(x, t), self.partial_t(x, t), self.grad_x_rate(x, xdot, t), self.partial_t_rate(x, xdot, t))
+
 
 @dataclass(frozen=True)
 class TiltingPlane(Surface):
@@ -99,20 +106,48 @@ class TiltingPlane(Surface):
         n0, b0 = np.asarray(self.n0, float), np.asarray(self.b0, float)
         if abs(np.linalg.norm(n0) - 1) > 1e-9 or abs(np.linalg.norm(b0) - 1) > 1e-9 or abs(n0 @ b0) > 1e-9:
             raise ValueError("TiltingPlane: n0 and b0 must be orthonormal")
+        object.__setattr__(self, "_n0", n0)
+        object.__setattr__(self, "_b0", b0)
+        object.__setattr__(self, "_c", np.asarray(self.center, float))
 
     # α and its derivatives (A39)
     def alpha(self, t: float) -> tuple[float, float, float]:
         w, a = self.omega_rad_s, self.amplitude_rad
         arg = w * t + self.phase_rad
-        return (self.alpha0_rad + a * np.sin(arg), a * w * np.cos(arg), -a * w * w * np.sin(arg))
+        sn, cs = math.sin(arg), math.cos(arg)
+        return (self.alpha0_rad + a * sn, a * w * cs, -a * w * w * sn)  # (A39) and its derivatives
 
     def normal(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """n, ṅ, n̈ at time t."""
         al, ald, aldd = self.alpha(t)
-        n0, b0 = np.asarray(self.n0), np.asarray(self.b0)
-        n = np.cos(al) * n0 + np.sin(al) * b0
-        dn = -np.sin(al) * n0 + np.cos(al) * b0  # dn/dα
+        ca, sa = math.cos(al), math.sin(al)
+        n = ca * self._n0 + sa * self._b0
+        dn = ca * self._b0 - sa * self._n0  # dn/dα
         return n, ald * dn, aldd * dn - ald * ald * n
+
+    def evaluate(self, x, xdot, t):
+        # Plain floats: for 3-vectors they are several times faster than numpy calls.
+        w, A = self.omega_rad_s, self.amplitude_rad
+        arg = w * t + self.phase_rad
+        sn, cs = math.sin(arg), math.cos(arg)
+        al, ald, aldd = self.alpha0_rad + A * sn, A * w * cs, -A * w * w * sn  # (A39)
+        ca, sa = math.cos(al), math.sin(al)
+        (n0x, n0y, n0z), (b0x, b0y, b0z) = self.n0, self.b0
+        nx, ny, nz = ca * n0x + sa * b0x, ca * n0y + sa * b0y, ca * n0z + sa * b0z
+        ux, uy, uz = ca * b0x - sa * n0x, ca * b0y - sa * n0y, ca * b0z - sa * n0z  # dn/dα
+        dnx, dny, dnz = ald * ux, ald * uy, ald * uz
+        k = ald * ald
+        ddnx, ddny, ddnz = aldd * ux - k * nx, aldd * uy - k * ny, aldd * uz - k * nz
+        cx, cy, cz = self.center
+        rx, ry, rz = float(x[0]) - cx, float(x[1]) - cy, float(x[2]) - cz
+        vx, vy, vz = float(xdot[0]), float(xdot[1]), float(xdot[2])
+        return (
+            np.array([nx * rx + ny * ry + nz * rz]),  # (A38) φ = nᵀ(x − c)
+            np.array([[nx, ny, nz]]),  # ∂φ/∂x = nᵀ
+            np.array([dnx * rx + dny * ry + dnz * rz]),  # ∂φ/∂t = ṅᵀ(x − c)
+            np.array([[dnx, dny, dnz]]),  # d/dt ∂φ/∂x = ṅᵀ
+            np.array([ddnx * rx + ddny * ry + ddnz * rz + dnx * vx + dny * vy + dnz * vz]),  # n̈ᵀ(x − c) + ṅᵀẋ
+        )
 
     def phi(self, x, t):
         n, _, _ = self.normal(t)
@@ -150,10 +185,13 @@ class MovingSphere(Surface):
     def __post_init__(self) -> None:
         if not self.radius_m > 0:
             raise ValueError("MovingSphere: radius_m must be > 0")
+        object.__setattr__(self, "_c0", np.asarray(self.center, float))
+        object.__setattr__(self, "_a", np.asarray(self.amplitude_m, float))
 
     def _c(self, t):
-        a, w = np.asarray(self.amplitude_m), self.omega_rad_s
-        return np.asarray(self.center) + a * np.sin(w * t), a * w * np.cos(w * t), -a * w * w * np.sin(w * t)
+        a, w = self._a, self.omega_rad_s
+        sn, cs = math.sin(w * t), math.cos(w * t)
+        return self._c0 + a * sn, a * (w * cs), a * (-w * w * sn)
 
     def phi(self, x, t):
         c, _, _ = self._c(t)
@@ -186,6 +224,15 @@ class MovingSphere(Surface):
         du = (v - u * (u @ v)) / rho
         return np.array([-(du @ dc) - u @ ddc])
 
+    def evaluate(self, x, xdot, t):
+        c, dc, ddc = self._c(t)
+        d = x - c
+        rho = math.sqrt(d @ d)
+        u = d / rho
+        v = xdot - dc
+        du = (v - u * (u @ v)) / rho
+        return (np.array([rho - self.radius_m]), u[None, :], np.array([-(u @ dc)]), du[None, :], np.array([-(du @ dc) - u @ ddc]))
+
 
 @dataclass(slots=True)
 class SurfaceTerms:
@@ -200,12 +247,11 @@ class SurfaceTerms:
 
 def constraint_terms(surface: Surface, p_WE: np.ndarray, J_v: np.ndarray, Jdot_v: np.ndarray, dq: np.ndarray, t: float) -> SurfaceTerms:
     """J_φ, p, J̇_φ, ṗ from the surface and the end-effector kinematics (SPEC A.2)."""
-    xdot = J_v @ dq
-    g = surface.grad_x(p_WE, t)  # (M, 3)
+    phi, g, pt, g_rate, pt_rate = surface.evaluate(p_WE, J_v @ dq, t)  # g: (M, 3)
     return SurfaceTerms(
-        phi=surface.phi(p_WE, t),  # (A1)
+        phi=phi,  # (A1)
         J_phi=g @ J_v,  # (A2) J_φ = ∂φ/∂x J_v
-        p=-surface.partial_t(p_WE, t),  # (A3) p = −∂φ/∂t
-        Jdot_phi=surface.grad_x_rate(p_WE, xdot, t) @ J_v + g @ Jdot_v,
-        pdot=-surface.partial_t_rate(p_WE, xdot, t),
+        p=-pt,  # (A3) p = −∂φ/∂t
+        Jdot_phi=g_rate @ J_v + g @ Jdot_v,  # J̇_φ = (d/dt ∂φ/∂x) J_v + ∂φ/∂x J̇_v
+        pdot=-pt_rate,  # ṗ = −(∂²φ/∂t∂x ẋ + ∂²φ/∂t²)
     )

@@ -41,14 +41,15 @@ class PlantOptions:
     dt_s: integrator step [s]; must divide the controller period.
     integrator: "rk4" (default), "rk2" (Heun) or "euler" (semi-implicit Euler).
     baumgarte_alpha_per_s, baumgarte_beta_per_s: drift stabilisation φ̈ + 2αφ̇ + β²φ = 0.
-    project: project (q, q̇) onto φ = 0, J_φ q̇ = p after every step.
+    project: project (q, q̇) onto φ = 0, J_φ q̇ = p after every step (off by default: RK4 at
+        1 ms with the default Baumgarte gains keeps |φ| ≈ 1e-12 on the paper's run).
     """
 
     dt_s: float = 1e-3
     integrator: str = "rk4"
     baumgarte_alpha_per_s: float = 20.0
     baumgarte_beta_per_s: float = 20.0
-    project: bool = True
+    project: bool = False
 
     def __post_init__(self):
         if not self.dt_s > 0:
@@ -57,6 +58,26 @@ class PlantOptions:
             raise ValueError(f"integrator must be one of {', '.join(INTEGRATORS)}, got {self.integrator!r}")
         if self.baumgarte_alpha_per_s < 0 or self.baumgarte_beta_per_s < 0:
             raise ValueError("Baumgarte gains must be >= 0")
+
+
+@dataclass(slots=True)
+class StateTerms:
+    """Everything of the KKT solve that depends on (t, q, q̇) but not on τ.
+
+    The constrained dynamics is affine in τ, so one factorisation serves every torque:
+    ``ddq, f = plant.solve(terms, tau)`` costs a few matrix-vector products.
+    """
+
+    t: float
+    phi: np.ndarray  # (M,)
+    J: np.ndarray  # (M, N) J_φ
+    p: np.ndarray  # (M,)
+    p_WE: np.ndarray  # (3,)
+    Minv: np.ndarray  # (N, N) H⁻¹
+    a0: np.ndarray  # (N,) −H⁻¹((½Ḣ + C) q̇ + G)
+    HiJT: np.ndarray  # (N, M) H⁻¹ J_φᵀ
+    Dinv: np.ndarray  # (M, M) (J_φ H⁻¹ J_φᵀ)⁻¹
+    rhs: np.ndarray  # (M,) ṗ − J̇_φ q̇ − 2α(J_φ q̇ − p) − β²φ
 
 
 class ConstrainedPlant:
@@ -68,26 +89,38 @@ class ConstrainedPlant:
         self.options = options
         self._data = robot.new_data()  # the plant's own scratch
 
-    def dynamics(self, t: float, q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(q̈, f) at (t, q, q̇) under torque τ: the KKT solve of the module docstring."""
-        rt = self.robot.terms(self._data, q, dq, dynamics=False)
-        st = constraint_terms(self.surface, rt.p_WE, rt.J_v, rt.Jdot_v, dq, t)
+    def prepare(self, t: float, q: np.ndarray, dq: np.ndarray) -> StateTerms:
+        """The τ-independent part of the KKT solve at (t, q, q̇)."""
         model, data = self.robot.model, self._data
-        H = pin.crba(model, data, q)  # (A4) H, armature included
+        rt = self.robot.terms(data, q, dq, dynamics=False)
+        st = constraint_terms(self.surface, rt.p_WE, rt.J_v, rt.Jdot_v, dq, t)
+        Minv = pin.computeMinverse(model, data, q)  # H⁻¹, armature included
         h = pin.nonLinearEffects(model, data, q, dq)  # (½Ḣ + C) q̇ + G
         J = st.J_phi
-        a, b = self.options.baumgarte_alpha_per_s, self.options.baumgarte_beta_per_s
-        rhs = st.pdot - st.Jdot_phi @ dq - 2 * a * (J @ dq - st.p) - b * b * st.phi
-        X = np.linalg.solve(H, np.column_stack([tau - h, J.T]))  # H⁻¹[τ − Cq̇ − G, J_φᵀ]
-        a_free, HiJT = X[:, 0], X[:, 1:]
+        al, be = self.options.baumgarte_alpha_per_s, self.options.baumgarte_beta_per_s
+        rhs = st.pdot - st.Jdot_phi @ dq - 2 * al * (J @ dq - st.p) - be * be * st.phi
+        HiJT = Minv @ J.T
         D = J @ HiJT  # (M, M) J_φ H⁻¹ J_φᵀ
         if D.shape == (1, 1):
             if not D[0, 0] > RANK_TOL:
                 raise ConstraintError(f"t = {t:.6g} s: constraint Jacobian is singular (J H⁻¹ Jᵀ = {D[0, 0]:.3g})")
-            f = (rhs - J @ a_free) / D[0, 0]
+            Dinv = 1.0 / D
         else:
-            f = np.linalg.solve(D, rhs - J @ a_free)
-        return a_free + HiJT @ f, f
+            if not np.linalg.eigvalsh(D)[0] > RANK_TOL:
+                raise ConstraintError(f"t = {t:.6g} s: constraint Jacobian has rank < {D.shape[0]}")
+            Dinv = np.linalg.inv(D)
+        return StateTerms(t=t, phi=st.phi, J=J, p=st.p, p_WE=rt.p_WE, Minv=Minv, a0=-(Minv @ h), HiJT=HiJT, Dinv=Dinv, rhs=rhs)
+
+    @staticmethod
+    def solve(st: StateTerms, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(q̈, f) under torque τ (module docstring): f = D⁻¹(rhs − J_φ H⁻¹(τ − Cq̇ − G))."""
+        a_free = st.Minv @ tau + st.a0  # H⁻¹(τ − (½Ḣ + C)q̇ − G)
+        f = st.Dinv @ (st.rhs - st.J @ a_free)
+        return a_free + st.HiJT @ f, f  # (A4): H q̈ = τ − Cq̇ − G + J_φᵀ f
+
+    def dynamics(self, t: float, q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(q̈, f) at (t, q, q̇) under torque τ: the KKT solve of the module docstring."""
+        return self.solve(self.prepare(t, q, dq), tau)
 
     def contact_force(self, t: float, q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """The multiplier f (A4) at this state under torque τ [N for a normalised φ]."""
@@ -100,23 +133,29 @@ class ConstrainedPlant:
         st = constraint_terms(self.surface, rt.p_WE, rt.J_v, rt.Jdot_v, dq, t)
         return st.phi, st.J_phi @ dq - st.p
 
-    def project(self, t: float, q: np.ndarray, dq: np.ndarray, *, tol: float = 1e-13) -> tuple[np.ndarray, np.ndarray]:
-        """Move (q, q̇) onto φ(q, t) = 0 and J_φ q̇ = p with minimum-norm corrections."""
-        for _ in range(4):
+    def project(self, t: float, q: np.ndarray, dq: np.ndarray, *, tol: float = 1e-13, iterations: int = 4) -> tuple[np.ndarray, np.ndarray]:
+        """Move (q, q̇) onto φ(q, t) = 0 and J_φ q̇ = p with minimum-norm corrections
+        (Gauss–Newton q ← q − J⁺φ, then q̇ ← q̇ − J⁺(J_φ q̇ − p))."""
+        for _ in range(iterations):
             rt = self.robot.terms(self._data, q, dq, dynamics=False)
             st = constraint_terms(self.surface, rt.p_WE, rt.J_v, rt.Jdot_v, dq, t)
             J = st.J_phi
-            JJt = J @ J.T
+            Jp = J.T / float(J[0] @ J[0]) if J.shape[0] == 1 else J.T @ np.linalg.inv(J @ J.T)  # J⁺ (A7)
             if np.max(np.abs(st.phi)) < tol:
                 break
-            q = q - J.T @ np.linalg.solve(JJt, st.phi)
-        dq = dq - J.T @ np.linalg.solve(JJt, J @ dq - st.p)
+            q = q - Jp @ st.phi
+        dq = dq - Jp @ (J @ dq - st.p)
         return q, dq
 
-    def step(self, t: float, q: np.ndarray, dq: np.ndarray, tau: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Advance (q, q̇) by h under constant τ. Returns (q, q̇, f(t)) — f at the step's start."""
+    def step(
+        self, t: float, q: np.ndarray, dq: np.ndarray, tau: np.ndarray, h: float, *, start: StateTerms | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Advance (q, q̇) by h under constant τ. Returns (q, q̇, f(t)) — f at the step's start.
+
+        ``start`` may pass the already prepared terms at (t, q, q̇) to save one evaluation.
+        """
         method = self.options.integrator
-        a1, f1 = self.dynamics(t, q, dq, tau)
+        a1, f1 = self.solve(start if start is not None else self.prepare(t, q, dq), tau)
         if method == "euler":  # semi-implicit (symplectic) Euler
             dq_n = dq + h * a1
             q_n = q + h * dq_n
@@ -137,5 +176,5 @@ class ConstrainedPlant:
         if not (np.all(np.isfinite(q_n)) and np.all(np.isfinite(dq_n))):
             raise NumericalError("the state became NaN/Inf during integration (torque or step too large?)", time_s=t)
         if self.options.project:
-            q_n, dq_n = self.project(t + h, q_n, dq_n)
+            q_n, dq_n = self.project(t + h, q_n, dq_n, iterations=1)
         return q_n, dq_n, f1

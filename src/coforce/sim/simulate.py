@@ -105,7 +105,8 @@ def simulate(
     try:
         for k in range(K):
             t = k * T
-            f_before = plant.contact_force(t, q, dq, tau_held)
+            st = plant.prepare(t, q, dq)  # τ-independent KKT terms at t_k, shared below
+            f_before = plant.solve(st, tau_held)[1]
             y = Measurement(t=t, q=q.copy(), dq=dq.copy(), f=sensor.measure(f_before))
             if has_step:
                 cmd, mem, info = controller.step(t, y, mem)
@@ -123,24 +124,20 @@ def simulate(
                 sig["V"][k] = info["V"]
             if "dF" in info:
                 sig["dF"][k] = info["dF"]
-            phi, _ = plant.residual(t, q)
-            sig["phi"][k] = phi
-            sig["p_WE"][k] = plant.robot.ee_position(plant._data, q)
+            phi = st.phi
+            sig["phi"][k], sig["p_WE"][k] = phi, st.p_WE
             if float(np.max(np.abs(phi))) > max_residual:
                 raise NumericalError(f"constraint lost: |phi| = {np.max(np.abs(phi)):.3g} > {max_residual}", time_s=t)
             if desired_at is not None and float(np.max(np.abs(q - sig["q_d"][k]))) > divergence_rad:
                 raise NumericalError(
                     f"diverged: max |q - q_d| = {np.max(np.abs(q - sig['q_d'][k])):.3g} rad > {divergence_rad} rad", time_s=t
                 )
+            sig["f"][k] = plant.solve(st, tau)[1]  # force after the torque update (module docstring)
             if k == K - 1:
-                sig["f"][k] = plant.contact_force(t, q, dq, tau)
                 break
-            tt = t
-            for i in range(n_sub):
-                q, dq, f_start = plant.step(tt, q, dq, tau, h)
-                if i == 0:
-                    sig["f"][k] = f_start  # force after the torque update (see module docstring)
-                tt = t + (i + 1) * h
+            q, dq, _ = plant.step(t, q, dq, tau, h, start=st)
+            for i in range(1, n_sub):
+                q, dq, _ = plant.step(t + i * h, q, dq, tau, h)
             tau_held = tau
     except CoforceError as exc:
         status, diagnosis, k_done = "aborted", str(exc), k

@@ -1,0 +1,157 @@
+"""Command-line interface: ``coforce list | run | reproduce | bench``.
+
+Exit codes: 0 success; 1 a claim failed (reproduce); 2 bad input (one line naming the file
+and field, no traceback unless ``--debug``); 3 a run stopped on numerical trouble (its data
+up to that point is kept, ``meta.json`` says ``"status": "aborted"`` and why); 130 Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from coforce.errors import CoforceError
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+                  help="Model-based motion and force control of constrained robots (Liu & Arimoto 1996, ...).")
+
+OutOpt = typer.Option(Path("coforce-out"), "--out", help="output folder; each run writes OUT/<scenario>/")
+
+
+@app.command("list")
+def list_cmd() -> None:
+    """The shipped scenarios with one-line descriptions."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from coforce.scenarios.build import library_names, library_path
+    from coforce.scenarios.schema import load_scenario
+
+    table = Table(show_header=True, header_style="bold")
+    table.add_column("scenario")
+    table.add_column("controller")
+    table.add_column("description")
+    for name in library_names():
+        sc, _ = load_scenario(library_path(name))
+        table.add_row(name, sc.scenario.controller, sc.scenario.description)
+    Console().print(table)
+
+
+def _fmt(x) -> str:
+    if x is None:
+        return "—"
+    if isinstance(x, float):
+        return f"{x:.4g}"
+    return str(x)
+
+
+@app.command("run")
+def run_cmd(
+    scenario: str = typer.Argument(..., help="a scenario name (see `coforce list`) or a .toml file"),
+    out: Path = OutOpt,
+    duration: Optional[float] = typer.Option(None, "--duration", help="override scenario.duration_s [s]"),
+    set_: list[str] = typer.Option([], "--set", help="override a field: dotted.key=value (TOML syntax), repeatable"),
+) -> None:
+    """Run one scenario and write its run folder."""
+    from rich.console import Console
+
+    from coforce.runner import run_scenario
+
+    if duration is not None and not duration > 0:
+        raise CoforceError(f"--duration must be > 0, got {duration}")
+    r = run_scenario(scenario, out_dir=out, duration_s=duration, overrides=set_)
+    c = Console()
+    c.print(f"[bold]{r.name}[/]: {r.status} → {r.folder}")
+    for k in ("final_joint_error_rad", "final_force_error_N", "max_constraint_residual", "force_settling_time_s", "realtime_factor"):
+        if k in r.metrics:
+            c.print(f"  {k:28s} {_fmt(r.metrics[k])}")
+    if r.status != "complete":
+        print(f"coforce: run {r.status}: {r.diagnosis} (data up to that point kept in {r.folder})", file=sys.stderr)
+        raise typer.Exit(130 if r.status == "interrupted" else 3)
+
+
+@app.command("reproduce")
+def reproduce_cmd(
+    names: list[str] = typer.Argument(None, help="paper scenarios to run (default: all)"),
+    out: Path = OutOpt,
+    duration: Optional[float] = typer.Option(None, "--duration", help="override every scenario's duration [s] (claims are for the full run)"),
+) -> None:
+    """Run the paper scenarios, check every published claim, print the table (exit 0 only if all hold)."""
+    from rich.console import Console
+    from rich.table import Table
+
+    from coforce.reproduce import reproduce
+
+    c = Console() if sys.stdout.isatty() else Console(width=150)
+    runs, claims = reproduce(names or None, out_dir=out, duration_s=duration, progress=lambda n: c.print(f"running [bold]{n}[/] …"))
+    table = Table(title="Published claims: measured values", show_lines=False)
+    for col in ("scenario", "claim", "metric", "measured", "needed", "result"):
+        table.add_column(col, overflow="fold")
+    for cl in claims:
+        needed = f"{cl.op} {cl.reference_label}" if cl.reference_label == _fmt(cl.reference) or cl.reference is None else f"{cl.op} {_fmt(cl.reference)} ({cl.reference_label})"
+        table.add_row(cl.scenario, cl.text, cl.metric, _fmt(cl.measured), needed, "[green]pass[/]" if cl.passed else "[red]FAIL[/]")
+    c.print(table)
+    for r in runs.values():
+        if r.status != "complete":
+            c.print(f"[red]{r.name}: {r.status}: {r.diagnosis}[/]")
+    n_fail = sum(not cl.passed for cl in claims)
+    c.print(f"{len(claims) - n_fail}/{len(claims)} claims hold; run folders in {out}/")
+    if n_fail or any(r.status != "complete" for r in runs.values()):
+        raise typer.Exit(1)
+
+
+@app.command("bench")
+def bench_cmd(
+    quick: bool = typer.Option(False, "--quick", help="fewer repeats (under a minute)"),
+    json_out: Optional[Path] = typer.Option(None, "--json", help="also write the figures to this JSON file"),
+) -> None:
+    """Measure controller step time, pin.rnea time and the simulation real-time factor."""
+    from coforce.bench import print_bench, run_bench
+
+    res = run_bench(quick=quick)
+    print_bench(res)
+    if json_out is not None:
+        import json
+
+        json_out.write_text(json.dumps(res, indent=2) + "\n")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point: turns CoforceError and usage errors into one line and exit code 2."""
+    import click
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv
+    argv = [a for a in argv if a != "--debug"]
+    try:
+        rc = app(args=argv, prog_name="coforce", standalone_mode=False)
+        code = rc if isinstance(rc, int) else 0
+    except CoforceError as exc:
+        if debug:
+            raise
+        print(f"coforce: error: {exc}", file=sys.stderr)
+        code = 2
+    except click.exceptions.UsageError as exc:
+        if debug:
+            raise
+        print(f"coforce: error: {exc.format_message()}", file=sys.stderr)
+        code = 2
+    except click.exceptions.Abort:
+        print("coforce: aborted", file=sys.stderr)
+        code = 130
+    except KeyboardInterrupt:
+        print("coforce: interrupted", file=sys.stderr)
+        code = 130
+    return code
+
+
+def entry() -> None:
+    """The ``coforce`` console script."""
+    sys.exit(main())
+
+
+if __name__ == "__main__":
+    entry()

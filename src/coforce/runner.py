@@ -1,0 +1,61 @@
+"""Run one scenario into its run folder: build → simulate → store → metrics → figures."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from coforce.report.plots import plot_run
+from coforce.results.metrics import compute_metrics
+from coforce.results.store import RunFolder
+from coforce.scenarios.build import load_and_build
+from coforce.sim.simulate import simulate
+
+__all__ = ["RunResult", "run_scenario"]
+
+
+@dataclass
+class RunResult:
+    name: str
+    folder: Path
+    status: str
+    diagnosis: str | None
+    metrics: dict
+    scenario: object
+
+
+def run_scenario(
+    name_or_file: str,
+    *,
+    out_dir: Path = Path("coforce-out"),
+    duration_s: float | None = None,
+    overrides: list[str] | None = None,
+    figures: bool = True,
+) -> RunResult:
+    """Run a library scenario or TOML file; write ``out_dir/<name>/``. Bad input raises
+    :class:`ScenarioError` before anything is written."""
+    overrides = list(overrides or [])
+    if duration_s is not None:
+        overrides.append(f"scenario.duration_s={float(duration_s)!r}")
+    t_build = time.perf_counter()
+    setup, raw = load_and_build(name_or_file, overrides)
+    build_s = time.perf_counter() - t_build
+    sc = setup.scenario
+    folder = RunFolder.create(out_dir, sc.name, scenario_raw=raw, seed=sc.scenario.seed)
+    res = simulate(
+        setup.plant, setup.controller, q0=setup.q0, dq0=setup.dq0, duration_s=sc.scenario.duration_s,
+        desired=setup.desired, sensor=setup.sensor, tau_init=setup.tau_init, divergence_rad=sc.sim.divergence_rad,
+    )
+    tr = res.trajectory
+    tr.attrs.update({"scenario": sc.name, "controller": sc.scenario.controller,
+                     "force_logging": "f: true force after the torque update of the sample; f_meas: sensor, before it"})
+    folder.write_trajectory(tr)
+    metrics = compute_metrics(tr, wall_time_s=res.wall_time_s) if len(tr) >= 2 else {}
+    metrics["status"] = res.status
+    folder.write_json("metrics.json", metrics)
+    if figures and len(tr) >= 2:
+        plot_run(tr, folder.path / "figures", name=sc.name)
+    folder.finish(status=res.status, diagnosis=res.diagnosis, wall_time_s=res.wall_time_s,
+                  extra={"build_time_s": build_s, "simulated_s": float(tr.t[-1]) if len(tr) else 0.0})
+    return RunResult(sc.name, folder.path, res.status, res.diagnosis, metrics, sc)

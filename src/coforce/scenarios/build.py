@@ -1,0 +1,153 @@
+"""Scenario → the objects of a run (robot, surface, desired trajectory, plant, controller)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from coforce.control.liu_arimoto import ExplicitForceController, ExplicitGains, ImplicitForceController, ImplicitGains, InvalidGain
+from coforce.control.projection import pinv_and_rate
+from coforce.errors import ConstraintError, ModelError, ScenarioError
+from coforce.models.robot import Robot
+from coforce.models.surfaces import MovingSphere, Surface, TiltingPlane, constraint_terms
+from coforce.scenarios.schema import Scenario, load_scenario
+from coforce.sim.plant import ConstrainedPlant, PlantOptions
+from coforce.sim.sensors import ForceSensor
+from coforce.trajectories.joint import DesiredTrajectory
+from coforce.trajectories.tasks import circle_on_tilting_plane, joint_trajectory
+
+__all__ = ["Setup", "build", "library_names", "resolve_scenario", "library_path", "initial_state"]
+
+
+@dataclass
+class Setup:
+    scenario: Scenario
+    robot: Robot
+    surface: Surface
+    desired: DesiredTrajectory
+    plant: ConstrainedPlant
+    controller: ImplicitForceController | ExplicitForceController
+    sensor: ForceSensor
+    q0: np.ndarray
+    dq0: np.ndarray
+    tau_init: np.ndarray
+
+
+def library_path(name: str) -> Path:
+    return Path(str(resources.files("coforce.scenarios") / "library" / f"{name}.toml"))
+
+
+def library_names() -> list[str]:
+    folder = resources.files("coforce.scenarios") / "library"
+    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
+
+
+def resolve_scenario(name_or_file: str) -> Path:
+    """A library name (``liu-arimoto-explicit``) or a path to a TOML file."""
+    p = Path(name_or_file)
+    if p.suffix == ".toml" or p.exists():
+        if not p.is_file():
+            raise ScenarioError("file not found", source=str(p))
+        return p
+    if name_or_file in library_names():
+        return library_path(name_or_file)
+    raise ScenarioError(f"no scenario named {name_or_file!r}; scenarios are: {', '.join(library_names())} (or give a .toml path)")
+
+
+def _robot(sc: Scenario, base: Path | None, source: str) -> Robot:
+    spec = sc.robot
+    tool = tuple(spec.tool_offset_m) if spec.tool_offset_m is not None else None
+    try:
+        if spec.urdf is not None:
+            path = Path(spec.urdf)
+            if not path.is_absolute() and base is not None:
+                path = base / path
+            if not path.is_file():
+                raise ScenarioError(f"URDF file {str(path)!r} does not exist", source=source, field="robot.urdf")
+            return Robot.from_urdf(path, spec.ee_frame, armature=spec.armature_kgm2, tool_offset_m=tool)
+        robot = Robot.from_builtin(spec.builtin, armature=spec.armature, tool_offset_m=tool)
+        if spec.ee_frame is not None and spec.ee_frame != robot.ee_frame:
+            raise ScenarioError("ee_frame can only be set with urdf (use tool_offset_m for a built-in robot)", source=source, field="robot.ee_frame")
+        return robot
+    except ModelError as exc:
+        raise ScenarioError(str(exc), source=source, field="robot") from None
+
+
+def _surface(sc: Scenario) -> Surface:
+    s = sc.surface
+    if s.type == "tilting_plane":
+        return TiltingPlane(center=tuple(s.center_m), alpha0_rad=s.alpha0_rad, amplitude_rad=s.amplitude_rad,
+                            omega_rad_s=s.omega_rad_s, phase_rad=s.phase_rad, n0=tuple(s.n0), b0=tuple(s.b0))
+    return MovingSphere(center=tuple(s.center_m), radius_m=s.radius_m, amplitude_m=tuple(s.amplitude_m), omega_rad_s=s.omega_rad_s)
+
+
+def _need_len(values, n: int, field: str, source: str, what: str) -> np.ndarray:
+    a = np.asarray(values, float)
+    if a.shape != (n,):
+        raise ScenarioError(f"needs {n} values ({what}), got {len(values)}", source=source, field=field)
+    return a
+
+
+def initial_state(robot: Robot, plant: ConstrainedPlant, desired: DesiredTrajectory, offset: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """q(0) = q_d(0) + Q·offset corrected onto φ = 0; q̇(0) = Q q̇_d(0) + J⁺p (so J_φ q̇ = p)."""
+    d0 = desired.at(0.0)
+    rt = robot.terms(robot.new_data(), d0.q, d0.dq, dynamics=False)
+    st = constraint_terms(plant.surface, rt.p_WE, rt.J_v, rt.Jdot_v, d0.dq, 0.0)
+    Jp, _ = pinv_and_rate(st.J_phi, st.Jdot_phi)
+    tangent = offset - Jp @ (st.J_phi @ offset)  # Q·offset (A6)
+    q0, dq0 = plant.project(0.0, d0.q + tangent, d0.dq, iterations=8)
+    phi, dphi = plant.residual(0.0, q0, dq0)
+    if np.max(np.abs(phi)) > 1e-10 or np.max(np.abs(dphi)) > 1e-10:
+        raise ConstraintError(f"cannot put the initial state on the surface (|phi| = {np.max(np.abs(phi)):.2g})")
+    return q0, dq0
+
+
+def build(sc: Scenario, *, base_dir: Path | None = None, source: str = "scenario") -> Setup:
+    """Build every object of a run; semantic errors name the scenario field."""
+    robot = _robot(sc, base_dir, source)
+    n = robot.n
+    surface = _surface(sc)
+    m = surface.m
+    Ks = _need_len(sc.gains.K_s, n, "gains.K_s", source, f"one per joint of {robot.name}")
+    f_d = _need_len(sc.task.f_d_N, m, "task.f_d_N", source, "one per constraint")
+    guess = _need_len(sc.task.ik_guess_rad, n, "task.ik_guess_rad", source, f"one per joint of {robot.name}")
+    offset = _need_len(sc.initial.joint_offset_rad, n, "initial.joint_offset_rad", source, f"one per joint of {robot.name}")
+    T = sc.control.period_s
+    task = circle_on_tilting_plane(surface, radius_m=sc.task.radius_m, omega_rad_s=sc.task.omega_rad_s,
+                                   phase_rad=sc.task.phase_rad, orient=sc.task.orient)
+    try:
+        desired = joint_trajectory(robot, task, duration_s=sc.scenario.duration_s, dt_s=T, q_guess=guess, f_d=f_d)
+    except ModelError as exc:
+        raise ScenarioError(f"the desired circle cannot be followed: {exc}", source=source, field="task") from None
+    try:
+        plant = ConstrainedPlant(robot, surface, PlantOptions(
+            dt_s=sc.sim.dt_s, integrator=sc.sim.integrator, baumgarte_alpha_per_s=sc.sim.baumgarte_alpha_per_s,
+            baumgarte_beta_per_s=sc.sim.baumgarte_beta_per_s, project=sc.sim.project))
+        q0, dq0 = initial_state(robot, plant, desired, offset)
+        st = plant.prepare(0.0, q0, dq0)
+    except ConstraintError as exc:
+        raise ScenarioError(f"singular or infeasible start: {exc}", source=source, field="initial") from None
+    try:
+        if sc.scenario.controller == "explicit":
+            Kf = _need_len(sc.gains.K_f, m, "gains.K_f", source, "one per constraint")
+            gains = ExplicitGains(gamma=sc.gains.gamma, K_s=tuple(Ks), lam=sc.gains.lam, K_f=tuple(Kf))
+            controller = ExplicitForceController(robot, surface, desired, gains, period_s=T)
+        else:
+            gains = ImplicitGains(gamma=sc.gains.gamma, K_s=tuple(Ks))
+            controller = ImplicitForceController(robot, surface, desired, gains, period_s=T)
+    except InvalidGain as exc:
+        raise ScenarioError(str(exc), source=source, field="gains") from None
+    sensor = ForceSensor(period_s=T, noise_std_N=sc.sensor.noise_std_N, bias_N=sc.sensor.bias_N, delay_s=sc.sensor.delay_s, seed=sc.scenario.seed)
+    rt = robot.terms(robot.new_data(), q0, dq0)
+    tau_init = rt.G - st.J.T @ f_d  # chosen: static hold pressing with f_d before t = 0
+    return Setup(sc, robot, surface, desired, plant, controller, sensor, q0, dq0, tau_init)
+
+
+def load_and_build(name_or_file: str, overrides: list[str] | None = None) -> tuple[Setup, dict]:
+    path = resolve_scenario(name_or_file)
+    sc, raw = load_scenario(path, overrides)
+    source = str(path) if not overrides else f"{path} (with --set)"
+    return build(sc, base_dir=path.parent, source=source), raw

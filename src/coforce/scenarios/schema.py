@@ -1,0 +1,282 @@
+"""Scenario files: typed, validated data (TOML → pydantic). No code is executed from files.
+
+Every field has its unit in its name or description. Unknown keys, wrong types and
+out-of-range values are rejected with one line naming the file and the dotted field.
+Values the paper does not give are marked ``# chosen`` in the shipped files.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from coforce.errors import ScenarioError
+
+__all__ = ["Scenario", "load_scenario", "parse_scenario", "apply_overrides", "METRIC_NAMES"]
+
+Pos = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNeg = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Vec3 = Annotated[list[Finite], Field(min_length=3, max_length=3)]
+
+#: metrics a claim may name (see coforce.results.metrics)
+METRIC_NAMES = (
+    "final_joint_error_rad",
+    "final_force_error_N",
+    "max_constraint_residual",
+    "joint_error_decay_rate_per_s",
+    "force_error_decay_rate_per_s",
+    "force_settling_time_s",
+    "lyapunov_increase_fraction",
+    "lyapunov_first_increase_ratio",
+    "initial_joint_error_rad",
+    "joint_error_reduction",
+    "force_error_reduction",
+    "min_contact_force_N",
+    "force_error_time_to_1N_s",
+    "force_error_time_to_0p1N_s",
+    "wall_time_s",
+    "realtime_factor",
+)
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class ScenarioMeta(_Strict):
+    name: Annotated[str, Field(pattern=r"^[a-z0-9][a-z0-9_-]*$")]
+    description: str = ""
+    citation: str = ""
+    controller: Literal["implicit", "explicit"]
+    duration_s: Pos
+    seed: Annotated[int, Field(ge=0)] = 0
+    notes: list[str] = []
+
+
+class RobotSpec(_Strict):
+    """Either ``builtin`` (a shipped model) or ``urdf`` (a path, relative to the scenario file)."""
+
+    builtin: Literal["puma560"] | None = "puma560"
+    urdf: str | None = None
+    ee_frame: str | None = None
+    armature: bool = True
+    armature_kgm2: list[NonNeg] | None = None
+    tool_offset_m: Vec3 | None = None
+
+    @model_validator(mode="after")
+    def _one_source(self):
+        if self.urdf is not None and self.ee_frame is None:
+            raise ValueError("ee_frame is required with urdf")
+        return self
+
+
+class TiltingPlaneSpec(_Strict):
+    type: Literal["tilting_plane"]
+    center_m: Vec3 = [0.55, 0.0, 0.2]
+    alpha0_rad: Finite = math.pi / 4
+    amplitude_rad: Finite = math.pi / 12
+    omega_rad_s: Finite = math.pi
+    phase_rad: Finite = 0.0
+    n0: Vec3 = [0.0, 0.0, 1.0]
+    b0: Vec3 = [-1.0, 0.0, 0.0]
+
+    @model_validator(mode="after")
+    def _orthonormal(self):
+        n, b = self.n0, self.b0
+        if abs(math.fsum(x * x for x in n) - 1) > 1e-9 or abs(math.fsum(x * x for x in b) - 1) > 1e-9 or abs(math.fsum(x * y for x, y in zip(n, b))) > 1e-9:
+            raise ValueError("n0 and b0 must be orthonormal unit vectors")
+        return self
+
+
+class MovingSphereSpec(_Strict):
+    type: Literal["moving_sphere"]
+    center_m: Vec3
+    radius_m: Pos
+    amplitude_m: Vec3 = [0.0, 0.0, 0.0]
+    omega_rad_s: Finite = 0.0
+
+
+class CircleTask(_Strict):
+    """The paper's circle in the moving plane (needs a tilting_plane surface)."""
+
+    type: Literal["circle"]
+    radius_m: Pos
+    omega_rad_s: Finite
+    phase_rad: Finite = 0.0
+    f_d_N: Annotated[list[Finite], Field(min_length=1)]
+    ik_guess_rad: list[Finite]
+    orient: bool = True
+
+
+class InitialSpec(_Strict):
+    """Initial joint error Δq(0) = Q·joint_offset_rad (projected on the tangent space, then
+    corrected onto φ = 0); q̇(0) = Q q̇_d(0) + J⁺p (consistent with J_φ q̇ = p)."""
+
+    joint_offset_rad: list[Finite]
+
+
+class GainsSpec(_Strict):
+    gamma: Pos
+    K_s: Annotated[list[Pos], Field(min_length=1)]
+    lam: Pos | None = None
+    K_f: list[Pos] | None = None
+
+
+class ControlSpec(_Strict):
+    period_s: Pos = 1e-3
+
+
+class SimSpec(_Strict):
+    dt_s: Pos = 1e-3
+    integrator: Literal["rk4", "rk2", "euler"] = "rk4"
+    baumgarte_alpha_per_s: NonNeg = 20.0
+    baumgarte_beta_per_s: NonNeg = 20.0
+    project: bool = False
+    divergence_rad: Pos = 1.0
+
+
+class SensorSpec(_Strict):
+    noise_std_N: NonNeg = 0.0
+    bias_N: Finite = 0.0
+    delay_s: NonNeg = 0.0
+
+
+class Claim(_Strict):
+    """A published claim checked by ``coforce reproduce``: ``metric op value`` or, with
+    ``other``, ``metric op (the same metric of scenario other)``."""
+
+    id: Annotated[str, Field(pattern=r"^[a-z0-9][a-z0-9_-]*$")]
+    text: str
+    source: str = ""
+    metric: str
+    op: Literal["<", "<=", ">", ">="]
+    value: Finite | None = None
+    other: str | None = None
+
+    @field_validator("metric")
+    @classmethod
+    def _known(cls, v):
+        if v not in METRIC_NAMES:
+            raise ValueError(f"unknown metric {v!r}; metrics are: {', '.join(METRIC_NAMES)}")
+        return v
+
+    @model_validator(mode="after")
+    def _one_rhs(self):
+        if (self.value is None) == (self.other is None):
+            raise ValueError("give exactly one of value or other")
+        return self
+
+
+class Scenario(_Strict):
+    scenario: ScenarioMeta
+    robot: RobotSpec = RobotSpec()
+    surface: Annotated[TiltingPlaneSpec | MovingSphereSpec, Field(discriminator="type")]
+    task: CircleTask
+    initial: InitialSpec
+    gains: GainsSpec
+    control: ControlSpec = ControlSpec()
+    sim: SimSpec = SimSpec()
+    sensor: SensorSpec = SensorSpec()
+    claims: list[Claim] = []
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        if self.scenario.controller == "explicit" and (self.gains.lam is None or self.gains.K_f is None):
+            raise ValueError("the explicit controller needs gains.lam and gains.K_f")
+        if self.task.type == "circle" and self.surface.type != "tilting_plane":
+            raise ValueError("task.type = 'circle' needs surface.type = 'tilting_plane'")
+        n_sub = self.control.period_s / self.sim.dt_s
+        if abs(n_sub - round(n_sub)) > 1e-9 or round(n_sub) < 1:
+            raise ValueError(f"sim.dt_s ({self.sim.dt_s}) must divide control.period_s ({self.control.period_s})")
+        return self
+
+    @property
+    def name(self) -> str:
+        return self.scenario.name
+
+
+def _loc(loc: tuple) -> str:
+    parts = []
+    for x in loc:
+        if isinstance(x, int):
+            parts[-1] = f"{parts[-1]}[{x}]" if parts else f"[{x}]"
+        elif x in ("tilting_plane", "moving_sphere"):
+            continue  # discriminator tags pydantic inserts into the path
+        else:
+            parts.append(str(x))
+    return ".".join(parts)
+
+
+def _first_error(exc: ValidationError, source: str) -> ScenarioError:
+    err = exc.errors()[0]
+    field = _loc(err["loc"]) or None
+    msg = err["msg"]
+    if err["type"] == "extra_forbidden":
+        msg = "unknown key (check its spelling; see the shipped scenarios for the allowed keys)"
+    elif err["type"] == "missing":
+        msg = "required field is missing"
+    elif "input" in err and err["type"] not in ("model_type",):
+        msg = f"{msg} (got {err['input']!r})"
+    msg = msg.removeprefix("Value error, ")
+    n = len(exc.errors())
+    if n > 1:
+        msg += f" (and {n - 1} more error{'s' if n > 2 else ''})"
+    return ScenarioError(msg, source=source, field=field)
+
+
+def parse_scenario(data: dict, *, source: str) -> Scenario:
+    """Validate a scenario dict; raise :class:`ScenarioError` with file and field."""
+    try:
+        return Scenario.model_validate(data)
+    except ValidationError as exc:
+        raise _first_error(exc, source) from None
+
+
+def read_toml(path: Path) -> dict:
+    try:
+        return tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ScenarioError("file not found", source=str(path)) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"not valid TOML: {exc}", source=str(path)) from None
+    except UnicodeDecodeError:
+        raise ScenarioError("not a text (UTF-8) file", source=str(path)) from None
+
+
+def apply_overrides(data: dict, overrides: list[str]) -> dict:
+    """Apply ``dotted.key=value`` overrides (value in TOML syntax; bare words are strings)."""
+    import copy
+
+    data = copy.deepcopy(data)
+    for item in overrides:
+        if "=" not in item:
+            raise ScenarioError(f"expected dotted.key=value, got {item!r}", source="--set")
+        key, raw = item.split("=", 1)
+        key = key.strip()
+        try:
+            value = tomllib.loads(f"v = {raw}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = raw
+        parts = key.split(".")
+        node = data
+        for p in parts[:-1]:
+            if p not in node or not isinstance(node[p], dict):
+                if p in node:
+                    raise ScenarioError(f"{p!r} is not a table", source="--set", field=key)
+                node[p] = {}
+            node = node[p]
+        node[parts[-1]] = value
+    return data
+
+
+def load_scenario(path: str | Path, overrides: list[str] | None = None) -> tuple[Scenario, dict]:
+    """Read, override and validate a scenario file. Returns (scenario, raw dict as run)."""
+    path = Path(path)
+    data = apply_overrides(read_toml(path), overrides or [])
+    source = str(path) if not overrides else f"{path} (with --set)"
+    return parse_scenario(data, source=source), data
