@@ -121,8 +121,7 @@ def bench_cmd(
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point: turns CoforceError and usage errors into one line and exit code 2."""
-    import click
-
+    usage_errors, aborts = _click_exceptions()
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
     argv = [a for a in argv if a != "--debug"]
@@ -134,18 +133,35 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f"coforce: error: {exc}", file=sys.stderr)
         code = 2
-    except click.exceptions.UsageError as exc:
+    except usage_errors as exc:
         if debug:
             raise
-        print(f"coforce: error: {exc.format_message()}", file=sys.stderr)
+        msg = exc.format_message()
+        if msg:  # empty for `coforce` without a command: the help was printed
+            print(f"coforce: error: {msg}", file=sys.stderr)
         code = 2
-    except click.exceptions.Abort:
+    except aborts:
         print("coforce: aborted", file=sys.stderr)
         code = 130
     except KeyboardInterrupt:
         print("coforce: interrupted", file=sys.stderr)
         code = 130
     return code
+
+
+def _click_exceptions() -> tuple[tuple[type, ...], tuple[type, ...]]:
+    """Usage-error and abort exception types of the click that typer uses (recent typer
+    vendors click as ``typer._click``; older typer uses the ``click`` package)."""
+    usage, abort = [], []
+    for modname in ("typer._click.exceptions", "click.exceptions"):
+        try:
+            mod = __import__(modname, fromlist=["UsageError"])
+        except ImportError:
+            continue
+        usage.append(mod.UsageError)
+        if hasattr(mod, "Abort"):
+            abort.append(mod.Abort)
+    return tuple(usage), tuple(abort)
 
 
 def entry() -> None:

@@ -18,7 +18,8 @@ Writing your own surface
 Subclass :class:`Surface`, set ``m`` and implement ``phi``; implement ``grad_x`` and
 ``partial_t`` too if you can (the defaults are central differences). The second-order
 terms default to a directional central difference of ``grad_x``/``partial_t`` along
-(ẋ, 1), accurate to about 1e-7 relative when the first derivatives are analytic::
+(ẋ, 1), accurate to about 1e-7 relative when the first derivatives are analytic and to
+about 1e-5 when they are the defaults too (tested in tests/test_surfaces.py)::
 
     class Wave(Surface):
         m = 1
@@ -66,14 +67,21 @@ class Surface:
         h = self.fd_step * max(1.0, abs(t))
         return (self.phi(x, t + h) - self.phi(x, t - h)) / (2 * h)
 
+    def _rate_step(self, method: str) -> float:
+        # Outer step of the directional difference. If the first derivative is itself the
+        # default central difference, a nested 1e-6 × 1e-6 difference loses ~eps/h² ≈ 1e-4
+        # to round-off; 1e-4 outside balances round-off (~2e-6) and truncation (~1e-8).
+        nested = getattr(type(self), method) is getattr(Surface, method)
+        return 1e-4 if nested else self.fd_step
+
     def grad_x_rate(self, x: np.ndarray, xdot: np.ndarray, t: float) -> np.ndarray:
         """d/dt ∂φ/∂x along (ẋ, 1), (M, 3). Default: directional central difference."""
-        h = self.fd_step
+        h = self._rate_step("grad_x")
         return (self.grad_x(x + h * xdot, t + h) - self.grad_x(x - h * xdot, t - h)) / (2 * h)
 
     def partial_t_rate(self, x: np.ndarray, xdot: np.ndarray, t: float) -> np.ndarray:
         """d/dt ∂φ/∂t along (ẋ, 1), (M,). Default: directional central difference."""
-        h = self.fd_step
+        h = self._rate_step("partial_t")
         return (self.partial_t(x + h * xdot, t + h) - self.partial_t(x - h * xdot, t - h)) / (2 * h)
 
     def evaluate(self, x: np.ndarray, xdot: np.ndarray, t: float) -> tuple[np.ndarray, ...]:

@@ -1,0 +1,37 @@
+"""Shared fixtures: the PUMA 560 stand-in, the paper's plane, a prepared paper scenario."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from coforce.models import Robot, TiltingPlane
+
+# A configuration on the paper's circle (IK branch of the shipped scenarios).
+Q_NOMINAL = np.array([0.357, 1.513, -3.544, -0.629, -0.433, 0.841])
+
+
+@pytest.fixture(scope="session")
+def puma() -> Robot:
+    return Robot.from_builtin("puma560", tool_offset_m=(0.0, 0.0, 0.1))
+
+
+@pytest.fixture(scope="session")
+def plane() -> TiltingPlane:
+    return TiltingPlane()
+
+
+@pytest.fixture(scope="session")
+def explicit_setup():
+    from coforce.scenarios.build import library_path, load_and_build
+
+    setup, _ = load_and_build(str(library_path("liu-arimoto-explicit")), ["scenario.duration_s=1.0"])
+    return setup
+
+
+@pytest.fixture(scope="session")
+def implicit_setup():
+    from coforce.scenarios.build import library_path, load_and_build
+
+    setup, _ = load_and_build(str(library_path("liu-arimoto-implicit")), ["scenario.duration_s=1.0"])
+    return setup

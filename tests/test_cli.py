@@ -1,0 +1,157 @@
+"""CLI and scenario files: the run folder contract, and one clear line for every bad input."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from coforce.cli import main
+from coforce.scenarios.build import library_names, library_path
+
+EXPLICIT = library_path("liu-arimoto-explicit")
+
+
+def _write(tmp_path: Path, edit) -> Path:
+    data = tomllib.loads(EXPLICIT.read_text())
+    edit(data)
+    from coforce.results.store import write_toml
+
+    p = tmp_path / "bad.toml"
+    p.write_text(write_toml(data))
+    return p
+
+
+def _run_cli(args, timeout=120):
+    env = dict(os.environ, PYTHONWARNINGS="ignore")
+    return subprocess.run([sys.executable, "-m", "coforce.cli", *args], capture_output=True, text=True, timeout=timeout, env=env)
+
+
+def test_list_shows_every_library_scenario(capsys):
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    for name in library_names():
+        assert name in out
+
+
+def test_run_writes_the_run_folder(tmp_path):
+    rc = main(["run", "liu-arimoto-explicit", "--out", str(tmp_path), "--duration", "0.2", "--set", "gains.gamma=2.5"])
+    assert rc == 0
+    run = tmp_path / "liu-arimoto-explicit"
+    meta = json.loads((run / "meta.json").read_text())
+    assert meta["status"] == "complete" and meta["seed"] == 0 and "coforce_version" in meta and meta["wall_time_s"] > 0
+    as_run = tomllib.loads((run / "scenario.toml").read_text())
+    assert as_run["gains"]["gamma"] == 2.5 and as_run["scenario"]["duration_s"] == 0.2  # overrides applied
+    metrics = json.loads((run / "metrics.json").read_text())
+    for key in ("final_joint_error_rad", "final_force_error_N", "max_constraint_residual", "joint_error_decay_rate_per_s",
+                "force_error_decay_rate_per_s", "force_settling_time_s", "lyapunov_increase_fraction", "wall_time_s", "realtime_factor"):
+        assert key in metrics
+    with h5py.File(run / "trajectory.h5") as h5:
+        K = h5["t"].shape[0]
+        assert K == 201 and h5["t"].attrs["units"] == "s"
+        shapes = {"q": (K, 6), "dq": (K, 6), "q_d": (K, 6), "tau": (K, 6), "f": (K, 1), "f_d": (K, 1), "f_meas": (K, 1),
+                  "p_WE": (K, 3), "phi": (K, 1)}
+        for name, shape in shapes.items():
+            assert h5[name].shape == shape, name
+            assert h5[name].attrs["units"], name
+        assert np.all(np.isfinite(h5["q"][()]))
+        # the stored constraint residual agrees with the metric
+        assert np.max(np.abs(h5["phi"][()])) == pytest.approx(metrics["max_constraint_residual"])
+    assert (run / "figures" / "overview.png").stat().st_size > 10_000
+    # no temporary files left behind
+    assert not list(run.glob(".*.tmp"))
+
+
+def test_numerical_trouble_keeps_the_data(tmp_path):
+    """A diverging run (absurd gains at 1 ms) stops with a diagnosis, exit 3, and keeps the
+    samples up to the stop, marked aborted."""
+    p = _write(tmp_path, lambda d: d["gains"].update(K_s=[5000.0] * 6))
+    r = _run_cli(["run", str(p), "--out", str(tmp_path / "out"), "--duration", "1.0"])
+    assert r.returncode == 3, r.stderr
+    assert "Traceback" not in r.stderr and "aborted" in r.stderr
+    run = tmp_path / "out" / "liu-arimoto-explicit"
+    meta = json.loads((run / "meta.json").read_text())
+    assert meta["status"] == "aborted" and meta["diagnosis"]
+    with h5py.File(run / "trajectory.h5") as h5:
+        K = h5["t"].shape[0]
+        assert 1 <= K < 1001
+        assert np.all(np.isfinite(h5["q"][()]))
+
+
+BAD_INPUTS = [
+    ("unknown key", lambda d: d["gains"].update(gama=2.0), "gains.gama", "unknown key"),
+    ("wrong type", lambda d: d["gains"].update(gamma="fast"), "gains.gamma", "number"),
+    ("out of range", lambda d: d["gains"].update(gamma=-1.0), "gains.gamma", "greater than 0"),
+    ("K_s length", lambda d: d["gains"].update(K_s=[1.0, 2.0]), "gains.K_s", "needs 6"),
+    ("missing K_f", lambda d: d["gains"].pop("K_f"), "", "K_f"),
+    ("bad controller", lambda d: d["scenario"].update(controller="pid"), "scenario.controller", "implicit"),
+    ("unreachable circle", lambda d: d["surface"].update(center_m=[2.5, 0.0, 0.2]), "task", "cannot be followed"),
+    ("non-orthonormal plane", lambda d: d["surface"].update(n0=[0.0, 0.0, 2.0]), "surface", "orthonormal"),
+    ("dt does not divide period", lambda d: d["sim"].update(dt_s=0.0007), "", "divide"),
+    ("unknown metric", lambda d: d["claims"][0].update(metric="speed"), "claims[0].metric", "unknown metric"),
+    ("unknown robot", lambda d: d["robot"].update(builtin="kuka"), "robot.builtin", "puma560"),
+    ("missing urdf", lambda d: d["robot"].update(urdf="nope.urdf", ee_frame="tool"), "robot.urdf", "does not exist"),
+    ("NaN", lambda d: d["task"].update(radius_m=float("nan")), "task.radius_m", ""),
+]
+
+
+@pytest.mark.parametrize("label,edit,field,words", BAD_INPUTS, ids=[b[0] for b in BAD_INPUTS])
+def test_bad_input_gives_one_clear_line(tmp_path, capsys, label, edit, field, words):
+    p = _write(tmp_path, edit)
+    rc = main(["run", str(p), "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    lines = [x for x in err.splitlines() if x.strip()]
+    assert len(lines) == 1, err
+    assert str(p) in lines[0] and field in lines[0] and words in lines[0], lines[0]
+    assert not (tmp_path / "out").exists()  # nothing written for bad input
+
+
+@pytest.mark.parametrize(
+    "args,words",
+    [
+        (["run", "no-such-scenario"], "scenarios are:"),
+        (["run", "missing.toml"], "file not found"),
+        (["run", "liu-arimoto-explicit", "--set", "gains"], "dotted.key=value"),
+        (["run", "liu-arimoto-explicit", "--set", "gains.K_s=[1,2,3]"], "gains.K_s"),
+        (["run", "liu-arimoto-explicit", "--duration", "-1"], "--duration"),
+        (["run", "liu-arimoto-explicit", "--bogus"], "--bogus"),
+        (["reproduce", "not-a-paper-scenario"], "unknown scenario"),
+    ],
+)
+def test_bad_command_lines(tmp_path, capsys, args, words):
+    rc = main(args + (["--out", str(tmp_path)] if args[0] in ("run", "reproduce") and "--bogus" not in args else []))
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    assert len([x for x in err.splitlines() if x.strip()]) == 1 and words in err, err
+
+
+def test_not_toml_and_debug_traceback(tmp_path):
+    p = tmp_path / "x.toml"
+    p.write_text("this is = = not toml")
+    r = _run_cli(["run", str(p)])
+    assert r.returncode == 2 and "not valid TOML" in r.stderr and "Traceback" not in r.stderr
+    r = _run_cli(["--debug", "run", str(p)])
+    assert r.returncode != 0 and "Traceback" in r.stderr  # --debug shows where it came from
+
+
+def test_library_scenarios_validate_and_mark_chosen_values():
+    """Every shipped scenario validates, cites its source and has claims; gains are the paper's."""
+    from coforce.scenarios.schema import load_scenario
+
+    for name in library_names():
+        sc, raw = load_scenario(library_path(name))
+        assert sc.scenario.citation and sc.claims
+        text = library_path(name).read_text()
+        assert "chosen" in text
+        assert sc.gains.gamma == 2.0 and list(sc.gains.K_s) == [50.0, 30.0, 50.0, 10.0, 10.0, 0.5]
+        if sc.scenario.controller == "explicit":
+            assert sc.gains.lam == 0.01 and list(sc.gains.K_f) == [100.0]
+        assert sc.task.f_d_N == [10.0] and sc.task.radius_m == 0.07
