@@ -33,9 +33,9 @@ from dataclasses import dataclass
 
 import numpy as np
 from coforce.control.projection import pinv_and_rate
-from coforce.errors import CoforceError
+from coforce.errors import CoforceError, ConstraintError
 from coforce.models.robot import Robot
-from coforce.models.surfaces import Surface, constraint_terms
+from coforce.models.surfaces import RANK_TOL, Surface, constraint_terms
 from coforce.signals import Command, Measurement
 from coforce.trajectories.joint import DesiredTrajectory
 
@@ -133,6 +133,7 @@ class _LiuArimoto:
         self._Ks = _diag_pd("K_s", gains.K_s, n)
         if self._Ks.shape != (n, n):
             raise InvalidGain(f"K_s needs {n} entries for robot {robot.name!r}, got shape {self._Ks.shape}")
+        self._Ks_diag = np.diag(self._Ks).copy() if np.count_nonzero(self._Ks - np.diag(np.diag(self._Ks))) == 0 else None
         self._data = robot.new_data()  # this controller's own scratch, shared with nobody
 
     def _law(self, t: float, y: Measurement, lam: float, dF: np.ndarray, Kf: np.ndarray | None) -> _Reference:
@@ -151,17 +152,32 @@ class _LiuArimoto:
         rt = self.robot.terms(self._data, y.q, y.dq)
         st = constraint_terms(self.surface, rt.p_WE, rt.J_v, rt.Jdot_v, y.dq, t)
         J, Jd = st.J_phi, st.Jdot_phi  # (M, N)
-        Jp, Jpd = pinv_and_rate(J, Jd)  # (N, M) J⁺ (A7) and J̇⁺
         a = d.dq - g * (y.q - d.q)  # q̇_d − γΔq
         b = d.ddq - g * (y.dq - d.dq)  # q̈_d − γΔq̇
         df = y.f - d.f  # Δf (measured force)
-        Ja = J @ a
-        w_Ja = st.p + lam * dF - Ja  # p + λΔF − J a
-        dq_r = a + Jp @ w_Ja  # (A10)/(A19): Q a + J⁺(p + λΔF)
-        ddq_r = b + Jp @ (st.pdot + lam * df - J @ b - Jd @ a) + Jpd @ w_Ja  # (A11)/(A20)
-        s = y.dq - dq_r  # (A12)/(A21)
-        f_ff = d.f if Kf is None else d.f - Kf @ dF  # f_d  or  f_d − K_f ΔF
-        tau = rt.H @ ddq_r + rt.C @ dq_r + rt.G - self._Ks @ s - J.T @ f_ff  # (A13)/(A22)
+        if J.shape[0] == 1 and self._Ks_diag is not None:
+            # M = 1 (the paper's case): the same equations with rows as vectors and the M×M
+            # quantities as floats, which halves the cost of this function.
+            j, jd = J[0], Jd[0]
+            jj = float(j @ j)
+            if not jj > RANK_TOL:
+                raise ConstraintError(f"constraint Jacobian J_phi is singular (J_phi J_phiᵀ = {jj:.3g})")
+            jp = j / jj  # J⁺ (A7)
+            jpd = (jd - jp * (2.0 * float(jd @ j))) / jj  # J̇⁺
+            w_Ja = float(st.p[0]) + lam * float(dF[0]) - float(j @ a)  # p + λΔF − J a
+            dq_r = a + jp * w_Ja  # (A10)/(A19)
+            ddq_r = b + jp * (float(st.pdot[0]) + lam * float(df[0]) - float(j @ b) - float(jd @ a)) + jpd * w_Ja  # (A11)/(A20)
+            s = y.dq - dq_r  # (A12)/(A21)
+            f_ff = float(d.f[0]) if Kf is None else float(d.f[0]) - float(Kf[0, 0]) * float(dF[0])  # f_d (− K_f ΔF)
+            tau = rt.H @ ddq_r + rt.C @ dq_r + rt.G - self._Ks_diag * s - j * f_ff  # (A13)/(A22)
+        else:
+            Jp, Jpd = pinv_and_rate(J, Jd)  # (N, M) J⁺ (A7) and J̇⁺
+            w_Ja = st.p + lam * dF - J @ a  # p + λΔF − J a
+            dq_r = a + Jp @ w_Ja  # (A10)/(A19): Q a + J⁺(p + λΔF)
+            ddq_r = b + Jp @ (st.pdot + lam * df - J @ b - Jd @ a) + Jpd @ w_Ja  # (A11)/(A20)
+            s = y.dq - dq_r  # (A12)/(A21)
+            f_ff = d.f if Kf is None else d.f - Kf @ dF  # f_d  or  f_d − K_f ΔF
+            tau = rt.H @ ddq_r + rt.C @ dq_r + rt.G - self._Ks @ s - J.T @ f_ff  # (A13)/(A22)
         return _Reference(tau=tau, s=s, dq_r=dq_r, ddq_r=ddq_r, H=rt.H, J_phi=J, df=df)
 
 
@@ -188,8 +204,7 @@ class ImplicitForceController(_LiuArimoto):
         return Command(tau=r.tau, robot=y.robot), None, {"V": V, "s": r.s}
 
     def __call__(self, t: float, y: Measurement, m: None) -> tuple[Command, None]:
-        cmd, m2, _ = self.step(t, y, m)
-        return cmd, m2
+        return Command(tau=self._law(t, y, 0.0, self._zero, None).tau, robot=y.robot), None
 
 
 class ExplicitForceController(_LiuArimoto):
@@ -220,5 +235,5 @@ class ExplicitForceController(_LiuArimoto):
         return Command(tau=r.tau, robot=y.robot), m_next, {"V": V, "s": r.s, "dF": m.dF}
 
     def __call__(self, t: float, y: Measurement, m: ExplicitMemory) -> tuple[Command, ExplicitMemory]:
-        cmd, m2, _ = self.step(t, y, m)
-        return cmd, m2
+        r = self._law(t, y, self.gains.lam, m.dF, self._Kf)
+        return Command(tau=r.tau, robot=y.robot), ExplicitMemory(dF=m.dF + self.period_s * r.df)  # ΔF += T·Δf

@@ -3,6 +3,7 @@
 from coforce.models.robot import Robot, RobotTerms
 from coforce.models.surfaces import (
     MovingSphere,
+    StackedSurface,
     Surface,
     SurfaceTerms,
     TiltingPlane,
@@ -16,5 +17,6 @@ __all__ = [
     "SurfaceTerms",
     "TiltingPlane",
     "MovingSphere",
+    "StackedSurface",
     "constraint_terms",
 ]

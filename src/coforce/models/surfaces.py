@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Surface", "TiltingPlane", "MovingSphere", "SurfaceTerms", "constraint_terms", "RANK_TOL"]
+__all__ = ["Surface", "TiltingPlane", "MovingSphere", "StackedSurface", "SurfaceTerms", "constraint_terms", "RANK_TOL"]
 
 #: smallest admissible eigenvalue of J_φ J_φᵀ (or J_φ H⁻¹ J_φᵀ); below it the constraint
 #: Jacobian is treated as rank-deficient (chosen: 1e-10, i.e. σ_min ≈ 1e-5).
@@ -147,8 +147,9 @@ class TiltingPlane(Surface):
         k = ald * ald
         ddnx, ddny, ddnz = aldd * ux - k * nx, aldd * uy - k * ny, aldd * uz - k * nz
         cx, cy, cz = self.center
-        rx, ry, rz = float(x[0]) - cx, float(x[1]) - cy, float(x[2]) - cz
-        vx, vy, vz = float(xdot[0]), float(xdot[1]), float(xdot[2])
+        x0, x1, x2 = x.tolist()
+        vx, vy, vz = xdot.tolist()
+        rx, ry, rz = x0 - cx, x1 - cy, x2 - cz
         return (
             np.array([nx * rx + ny * ry + nz * rz]),  # (A38) φ = nᵀ(x − c)
             np.array([[nx, ny, nz]]),  # ∂φ/∂x = nᵀ
@@ -240,6 +241,36 @@ class MovingSphere(Surface):
         v = xdot - dc
         du = (v - u * (u @ v)) / rho
         return (np.array([rho - self.radius_m]), u[None, :], np.array([-(u @ dc)]), du[None, :], np.array([-(du @ dc) - u @ ddc]))
+
+
+class StackedSurface(Surface):
+    """Several surfaces at once (M = Σ m_k rows), e.g. two planes whose intersection is a
+    line the end-effector must follow. The rows of J_φ must stay independent (rank M)."""
+
+    def __init__(self, *surfaces: Surface):
+        if len(surfaces) < 2:
+            raise ValueError("StackedSurface needs at least two surfaces")
+        self.surfaces = tuple(surfaces)
+        self.m = sum(sf.m for sf in surfaces)
+
+    def phi(self, x, t):
+        return np.concatenate([sf.phi(x, t) for sf in self.surfaces])
+
+    def grad_x(self, x, t):
+        return np.vstack([sf.grad_x(x, t) for sf in self.surfaces])
+
+    def partial_t(self, x, t):
+        return np.concatenate([sf.partial_t(x, t) for sf in self.surfaces])
+
+    def grad_x_rate(self, x, xdot, t):
+        return np.vstack([sf.grad_x_rate(x, xdot, t) for sf in self.surfaces])
+
+    def partial_t_rate(self, x, xdot, t):
+        return np.concatenate([sf.partial_t_rate(x, xdot, t) for sf in self.surfaces])
+
+    def evaluate(self, x, xdot, t):
+        parts = [sf.evaluate(x, xdot, t) for sf in self.surfaces]
+        return tuple((np.vstack if k in (1, 3) else np.concatenate)([p[k] for p in parts]) for k in range(5))
 
 
 @dataclass(slots=True)

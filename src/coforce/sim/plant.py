@@ -29,7 +29,9 @@ from coforce.errors import ConstraintError, NumericalError
 from coforce.models.robot import Robot
 from coforce.models.surfaces import RANK_TOL, Surface, constraint_terms
 
-__all__ = ["PlantOptions", "ConstrainedPlant", "INTEGRATORS"]
+__all__ = ["PlantOptions", "ConstrainedPlant", "StateTerms", "INTEGRATORS"]
+
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 INTEGRATORS = ("rk4", "rk2", "euler")
 
@@ -90,15 +92,24 @@ class ConstrainedPlant:
         self._data = robot.new_data()  # the plant's own scratch
 
     def prepare(self, t: float, q: np.ndarray, dq: np.ndarray) -> StateTerms:
-        """The τ-independent part of the KKT solve at (t, q, q̇)."""
-        model, data = self.robot.model, self._data
-        rt = self.robot.terms(data, q, dq, dynamics=False)
-        st = constraint_terms(self.surface, rt.p_WE, rt.J_v, rt.Jdot_v, dq, t)
+        """The τ-independent part of the KKT solve at (t, q, q̇).
+
+        Written flat (no intermediate RobotTerms/SurfaceTerms objects): it runs five times
+        per control sample. The same formulas as ``constraint_terms`` (A2)–(A3).
+        """
+        model, data, fid = self.robot.model, self._data, self.robot.ee_id
+        pin.computeJointJacobiansTimeVariation(model, data, q, dq)  # forward kinematics, J, J̇
+        p_WE = pin.updateFramePlacement(model, data, fid).translation.copy()
+        J_v = pin.getFrameJacobian(model, data, fid, _LWA)[:3]
+        Jdot_v = pin.getFrameJacobianTimeVariation(model, data, fid, _LWA)[:3]
+        phi, g, pt, g_rate, pt_rate = self.surface.evaluate(p_WE, J_v @ dq, t)
+        J = g @ J_v  # (A2) J_φ = ∂φ/∂x J_v                      (M, N)
+        Jdot = g_rate @ J_v + g @ Jdot_v  # J̇_φ                   (M, N)
         Minv = pin.computeMinverse(model, data, q)  # H⁻¹, armature included
         h = pin.nonLinearEffects(model, data, q, dq)  # (½Ḣ + C) q̇ + G
-        J = st.J_phi
         al, be = self.options.baumgarte_alpha_per_s, self.options.baumgarte_beta_per_s
-        rhs = st.pdot - st.Jdot_phi @ dq - 2 * al * (J @ dq - st.p) - be * be * st.phi
+        # p = −∂φ/∂t (A3), ṗ = −d/dt ∂φ/∂t, so J_φq̇ − p = J_φq̇ + ∂φ/∂t
+        rhs = -pt_rate - Jdot @ dq - 2 * al * (J @ dq + pt) - (be * be) * phi
         HiJT = Minv @ J.T
         D = J @ HiJT  # (M, M) J_φ H⁻¹ J_φᵀ
         if D.shape == (1, 1):
@@ -109,7 +120,7 @@ class ConstrainedPlant:
             if not np.linalg.eigvalsh(D)[0] > RANK_TOL:
                 raise ConstraintError(f"t = {t:.6g} s: constraint Jacobian has rank < {D.shape[0]}")
             Dinv = np.linalg.inv(D)
-        return StateTerms(t=t, phi=st.phi, J=J, p=st.p, p_WE=rt.p_WE, Minv=Minv, a0=-(Minv @ h), HiJT=HiJT, Dinv=Dinv, rhs=rhs)
+        return StateTerms(t=t, phi=phi, J=J, p=-pt, p_WE=p_WE, Minv=Minv, a0=-(Minv @ h), HiJT=HiJT, Dinv=Dinv, rhs=rhs)
 
     @staticmethod
     def solve(st: StateTerms, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
