@@ -243,3 +243,63 @@ def test_lyapunov_never_increases_in_the_short_period_limit(request, which):
     medium, _ = _run(setup, 5e-4, 1.0)
     assert coarse["lyapunov_first_increase_ratio"] > 0  # at 1 ms there is a floor
     assert medium["lyapunov_first_increase_ratio"] < coarse["lyapunov_first_increase_ratio"]
+
+
+# ----------------------------------------------------------------------------- M = 2
+def _two_planes():
+    """The paper's tilting plane and a fixed vertical plane y = 0.01: the end-effector must
+    follow their (moving) intersection line. M = 2 exercises the general (matrix) path."""
+    from coforce.models import StackedSurface
+
+    return StackedSurface(TiltingPlane(), TiltingPlane(center=(0.55, 0.01, 0.2), alpha0_rad=0.0, amplitude_rad=0.0,
+                                                       n0=(0.0, 1.0, 0.0), b0=(1.0, 0.0, 0.0)))
+
+
+def test_general_path_for_two_constraints(puma):
+    surf = _two_planes()
+    plant = ConstrainedPlant(puma, surf)
+    rng = np.random.default_rng(11)
+    t = 0.2
+    q, dq = plant.project(t, Q_NOMINAL + 0.01 * rng.standard_normal(6), 0.3 * rng.standard_normal(6), iterations=20)
+    phi, dphi = plant.residual(t, q, dq)
+    assert np.max(np.abs(phi)) < 1e-12 and np.max(np.abs(dphi)) < 1e-12
+    des = AnalyticDesired(Q_NOMINAL)
+
+    def des_f(tt):
+        d1 = des.at(tt)
+        return DesiredSample(d1.q, d1.dq, d1.ddq, np.array([10.0, 3.0]))
+
+    class Des2:
+        at = staticmethod(des_f)
+
+    exp = ExplicitForceController(puma, surf, Des2(), ExplicitGains(gamma=2.0, K_s=KS, lam=0.01, K_f=(100.0, 50.0)), period_s=1e-3)
+    dF = np.array([0.2, -0.1])
+    f_meas = np.array([9.0, 2.0])
+    ref = exp.reference(t, Measurement(t, q, dq, f_meas), ExplicitMemory(dF=dF))
+    rt, st, P = _proj(puma, surf, t, q, dq)
+    assert st.J_phi.shape == (2, 6)
+    d = Des2.at(t)
+    dq_r = P.Q @ (d.dq - 2.0 * (q - d.q)) + P.Jp @ (st.p + 0.01 * dF)  # (A19)
+    ddq_r = (P.Q @ (d.ddq - 2.0 * (dq - d.dq)) + P.Q_dot @ (d.dq - 2.0 * (q - d.q))
+             + P.Jp_dot @ (st.p + 0.01 * dF) + P.Jp @ (st.pdot + 0.01 * (f_meas - d.f)))  # (A20)
+    np.testing.assert_allclose(ref.dq_r, dq_r, atol=1e-12)
+    np.testing.assert_allclose(ref.ddq_r, ddq_r, atol=1e-9)
+    np.testing.assert_allclose(st.J_phi @ ref.s, -0.01 * dF, atol=1e-12)  # (A26) with M = 2
+    # q̈_r is the derivative of q̇_r (general path)
+    h = 1e-6
+    df = f_meas - d.f
+    plus = exp.reference(t + h, Measurement(t + h, q + h * dq, dq, f_meas), ExplicitMemory(dF + h * df)).dq_r
+    minus = exp.reference(t - h, Measurement(t - h, q - h * dq, dq, f_meas), ExplicitMemory(dF - h * df)).dq_r
+    np.testing.assert_allclose((plus - minus) / (2 * h), ref.ddq_r, rtol=1e-6, atol=1e-6)
+    # the plant's two multipliers against the full KKT solve
+    import pinocchio as pin
+
+    plant0 = ConstrainedPlant(puma, surf, PlantOptions(baumgarte_alpha_per_s=0.0, baumgarte_beta_per_s=0.0))
+    ddq, f = plant0.dynamics(t, q, dq, ref.tau)
+    dd = puma.new_data()
+    H = pin.crba(puma.model, dd, q)
+    hh = pin.rnea(puma.model, dd, q, dq, np.zeros(6))
+    K = np.block([[H, -st.J_phi.T], [st.J_phi, np.zeros((2, 2))]])
+    sol = np.linalg.solve(K, np.concatenate([ref.tau - hh, st.pdot - st.Jdot_phi @ dq]))
+    np.testing.assert_allclose(ddq, sol[:6], atol=1e-8)
+    np.testing.assert_allclose(f, sol[6:], atol=1e-8)
