@@ -155,3 +155,27 @@ def test_library_scenarios_validate_and_mark_chosen_values():
         if sc.scenario.controller == "explicit":
             assert sc.gains.lam == 0.01 and list(sc.gains.K_f) == [100.0]
         assert sc.task.f_d_N == [10.0] and sc.task.radius_m == 0.07
+
+
+def test_singular_start_is_rejected(tmp_path, capsys):
+    """A circle whose first point asks for the PUMA's zero pose (q5 = 0: joints 4 and 6 aligned,
+    the wrist singularity) is rejected on load with the field and the time of the singularity."""
+    from coforce.models import Robot
+
+    arm = Robot.from_builtin("puma560")  # no tool offset: the flange at the wrist centre
+    pose = arm.ee_pose(arm.new_data(), np.zeros(6))
+    R = pose.rotation
+    r = 0.07
+    n0, b0 = -R[:, 2], R[:, 0]  # tool z = −n0 and tool x = b0 at α = 0 (see circle_on_tilting_plane)
+    center = pose.translation - r * b0  # the circle starts at c + r·b0
+
+    def edit(d):
+        d["robot"].pop("tool_offset_m")
+        d["surface"].update(center_m=center.tolist(), alpha0_rad=0.0, amplitude_rad=0.0, n0=n0.tolist(), b0=b0.tolist())
+        d["task"]["ik_guess_rad"] = [0.0, 0.01, -0.01, 0.0, 0.0, 0.0]
+
+    p = _write(tmp_path, edit)
+    rc = main(["run", str(p), "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert rc == 2 and len(err.strip().splitlines()) == 1, err
+    assert "task" in err and "singular configuration at t = 0 s" in err, err

@@ -32,14 +32,18 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import pinocchio as pin
+
 from coforce.control.projection import pinv_and_rate
 from coforce.errors import CoforceError, ConstraintError
 from coforce.models.robot import Robot
-from coforce.models.surfaces import RANK_TOL, Surface, constraint_terms
+from coforce.models.surfaces import RANK_TOL, Surface
 from coforce.signals import Command, Measurement
 from coforce.trajectories.joint import DesiredTrajectory
 
 __all__ = ["ImplicitGains", "ExplicitGains", "ImplicitForceController", "ExplicitForceController", "ExplicitMemory"]
+
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 class InvalidGain(CoforceError, ValueError):
     """A gain is out of its admissible range (named in the message)."""
@@ -113,7 +117,6 @@ class _Reference:
     s: np.ndarray
     dq_r: np.ndarray
     ddq_r: np.ndarray
-    H: np.ndarray
     J_phi: np.ndarray
     df: np.ndarray
 
@@ -133,10 +136,10 @@ class _LiuArimoto:
         self._Ks = _diag_pd("K_s", gains.K_s, n)
         if self._Ks.shape != (n, n):
             raise InvalidGain(f"K_s needs {n} entries for robot {robot.name!r}, got shape {self._Ks.shape}")
-        self._Ks_diag = np.diag(self._Ks).copy() if np.count_nonzero(self._Ks - np.diag(np.diag(self._Ks))) == 0 else None
         self._data = robot.new_data()  # this controller's own scratch, shared with nobody
+        self._model, self._fid, self._gamma = robot.model, robot.ee_id, float(gains.gamma)  # hot-path locals
 
-    def _law(self, t: float, y: Measurement, lam: float, dF: np.ndarray, Kf: np.ndarray | None) -> _Reference:
+    def _law(self, t: float, y: Measurement, lam: float, dF: np.ndarray, Kf: np.ndarray | None) -> tuple:
         """One evaluation of (A10)–(A13) (lam = 0, Kf = None) or (A19)–(A22).
 
         With a = q̇_d − γΔq and b = q̈_d − γΔq̇, Q = I − J⁺J and Q̇ = −(J̇⁺J + J⁺J̇), the
@@ -145,40 +148,61 @@ class _LiuArimoto:
             q̇_r = a + J⁺(w − J a),                         w = p + λΔF        (A10)/(A19)
             q̈_r = b + J⁺(ṗ + λΔf − J b − J̇ a) + J̇⁺(w − J a)                 (A11)/(A20)
 
-        (expand Q b + Q̇ a + J̇⁺w + J⁺(ṗ + λΔf) to see it), which needs no N×N matrix.
+        (expand Q b + Q̇ a + J̇⁺w + J⁺(ṗ + λΔf) to see it), which needs no N×N matrix
+        (``A.dot(x)`` is used for ``A @ x`` in this hot path: half the dispatch cost). The
+        torque (A13)/(A22) is evaluated as
+
+            τ = rnea(q, q̇, q̈_r) − (C + K_s) s − J_φᵀ f_ff,     f_ff = f_d (− K_f ΔF),
+
+        because RNEA gives H q̈_r + C q̇ + G and C q̇ = C q̇_r + C s: the same law, without
+        forming H or G. ``tests/test_liu_arimoto.py`` checks it against the textbook form.
+        The kinematics are written flat (as in the plant) for speed.
         """
-        g = self.gains.gamma
+        model, data, fid = self._model, self._data, self._fid
+        q, dq = y.q, y.dq
+        g = self._gamma
         d = self.desired.at(t)
-        rt = self.robot.terms(self._data, y.q, y.dq)
-        st = constraint_terms(self.surface, rt.p_WE, rt.J_v, rt.Jdot_v, y.dq, t)
-        J, Jd = st.J_phi, st.Jdot_phi  # (M, N)
-        a = d.dq - g * (y.q - d.q)  # q̇_d − γΔq
-        b = d.ddq - g * (y.dq - d.dq)  # q̈_d − γΔq̇
+        pin.computeJointJacobiansTimeVariation(model, data, q, dq)  # FK, J, J̇
+        p_WE = pin.updateFramePlacement(model, data, fid).translation
+        J_v = pin.getFrameJacobian(model, data, fid, _LWA)[:3]  # (3, N)
+        Jdot_v = pin.getFrameJacobianTimeVariation(model, data, fid, _LWA)[:3]
+        _, gx, pt, gx_rate, pt_rate = self.surface.evaluate(p_WE, J_v.dot(dq), t)
+        J = gx.dot(J_v)  # (A2) J_φ = ∂φ/∂x J_v                                   (M, N)
+        Jd = gx_rate.dot(J_v) + gx.dot(Jdot_v)  # J̇_φ = (d/dt ∂φ/∂x) J_v + ∂φ/∂x J̇_v   (M, N)
+        C = pin.computeCoriolisMatrix(model, data, q, dq)  # (A4) ½Ḣ + C
+        a = d.dq - g * (q - d.q)  # q̇_d − γΔq
+        b = d.ddq - g * (dq - d.dq)  # q̈_d − γΔq̇
         df = y.f - d.f  # Δf (measured force)
-        if J.shape[0] == 1 and self._Ks_diag is not None:
-            # M = 1 (the paper's case): the same equations with rows as vectors and the M×M
-            # quantities as floats, which halves the cost of this function.
+        if J.shape[0] == 1:
+            # M = 1 (the paper's case): J⁺ = jᵀ/|j|² (A7) and J̇⁺ = (j̇ − 2(j̇·j) J⁺)/|j|², so
+            # every J⁺x and J̇⁺x collapses to scalar multiples of the rows j and j̇:
+            #   q̇_r = a + k j,                            k = (p + λΔF − j·a)/|j|²   (A10)/(A19)
+            #   q̈_r = b + ((c − 2k (j̇·j))/|j|²) j + k j̇,  c = ṗ + λΔf − j·b − j̇·a    (A11)/(A20)
             j, jd = J[0], Jd[0]
-            jj = float(j @ j)
+            jj = float(j.dot(j))
             if not jj > RANK_TOL:
                 raise ConstraintError(f"constraint Jacobian J_phi is singular (J_phi J_phiᵀ = {jj:.3g})")
-            jp = j / jj  # J⁺ (A7)
-            jpd = (jd - jp * (2.0 * float(jd @ j))) / jj  # J̇⁺
-            w_Ja = float(st.p[0]) + lam * float(dF[0]) - float(j @ a)  # p + λΔF − J a
-            dq_r = a + jp * w_Ja  # (A10)/(A19)
-            ddq_r = b + jp * (float(st.pdot[0]) + lam * float(df[0]) - float(j @ b) - float(jd @ a)) + jpd * w_Ja  # (A11)/(A20)
-            s = y.dq - dq_r  # (A12)/(A21)
+            k = (lam * float(dF[0]) - float(pt[0]) - float(j.dot(a))) / jj  # p = −∂φ/∂t (A3)
+            c = lam * float(df[0]) - float(pt_rate[0]) - float(j.dot(b)) - float(jd.dot(a))  # ṗ = −d/dt ∂φ/∂t
+            dq_r = a + k * j  # (A10)/(A19)
+            ddq_r = b + ((c - 2.0 * k * float(jd.dot(j))) / jj) * j + k * jd  # (A11)/(A20)
+            s = dq - dq_r  # (A12)/(A21)
             f_ff = float(d.f[0]) if Kf is None else float(d.f[0]) - float(Kf[0, 0]) * float(dF[0])  # f_d (− K_f ΔF)
-            tau = rt.H @ ddq_r + rt.C @ dq_r + rt.G - self._Ks_diag * s - j * f_ff  # (A13)/(A22)
+            tau = pin.rnea(model, data, q, dq, ddq_r) - (C + self._Ks).dot(s) - f_ff * j  # (A13)/(A22)
         else:
             Jp, Jpd = pinv_and_rate(J, Jd)  # (N, M) J⁺ (A7) and J̇⁺
-            w_Ja = st.p + lam * dF - J @ a  # p + λΔF − J a
+            w_Ja = lam * dF - pt - J @ a  # p + λΔF − J a
             dq_r = a + Jp @ w_Ja  # (A10)/(A19): Q a + J⁺(p + λΔF)
-            ddq_r = b + Jp @ (st.pdot + lam * df - J @ b - Jd @ a) + Jpd @ w_Ja  # (A11)/(A20)
-            s = y.dq - dq_r  # (A12)/(A21)
+            ddq_r = b + Jp @ (lam * df - pt_rate - J @ b - Jd @ a) + Jpd @ w_Ja  # (A11)/(A20)
+            s = dq - dq_r  # (A12)/(A21)
             f_ff = d.f if Kf is None else d.f - Kf @ dF  # f_d  or  f_d − K_f ΔF
-            tau = rt.H @ ddq_r + rt.C @ dq_r + rt.G - self._Ks @ s - J.T @ f_ff  # (A13)/(A22)
-        return _Reference(tau=tau, s=s, dq_r=dq_r, ddq_r=ddq_r, H=rt.H, J_phi=J, df=df)
+            tau = pin.rnea(model, data, q, dq, ddq_r) - (C + self._Ks) @ s - J.T @ f_ff  # (A13)/(A22)
+        return tau, s, dq_r, ddq_r, J, df  # the fields of _Reference (a tuple: this runs every period)
+
+    def _V(self, q: np.ndarray, s: np.ndarray) -> float:
+        """½ sᵀ H(q) s (the first term of A15/A24), with this controller's model."""
+        H = pin.crba(self.robot.model, self._data, q)
+        return 0.5 * float(s @ H @ s)
 
 
 class ImplicitForceController(_LiuArimoto):
@@ -195,16 +219,17 @@ class ImplicitForceController(_LiuArimoto):
         return None
 
     def reference(self, t: float, y: Measurement, m: None = None) -> _Reference:
-        return self._law(t, y, 0.0, self._zero, None)
+        """All intermediate quantities of one sample (for analysis and tests)."""
+        return _Reference(*self._law(t, y, 0.0, self._zero, None))
 
     def step(self, t: float, y: Measurement, m: None) -> tuple[Command, None, dict]:
         """One sample; also returns diagnostics ``{"V": (A15), "s": (A12)}`` for logging."""
-        r = self._law(t, y, 0.0, self._zero, None)
-        V = 0.5 * float(r.s @ r.H @ r.s)  # (A15) V = ½ sᵀHs
-        return Command(tau=r.tau, robot=y.robot), None, {"V": V, "s": r.s}
+        tau, s, *_ = self._law(t, y, 0.0, self._zero, None)
+        V = self._V(y.q, s)  # (A15) V = ½ sᵀHs
+        return Command(tau=tau, robot=y.robot), None, {"V": V, "s": s}
 
     def __call__(self, t: float, y: Measurement, m: None) -> tuple[Command, None]:
-        return Command(tau=self._law(t, y, 0.0, self._zero, None).tau, robot=y.robot), None
+        return Command(tau=self._law(t, y, 0.0, self._zero, None)[0], robot=y.robot), None
 
 
 class ExplicitForceController(_LiuArimoto):
@@ -225,15 +250,16 @@ class ExplicitForceController(_LiuArimoto):
         return ExplicitMemory(dF=np.zeros(self.surface.m))
 
     def reference(self, t: float, y: Measurement, m: ExplicitMemory) -> _Reference:
-        return self._law(t, y, self.gains.lam, m.dF, self._Kf)
+        """All intermediate quantities of one sample (for analysis and tests)."""
+        return _Reference(*self._law(t, y, self.gains.lam, m.dF, self._Kf))
 
     def step(self, t: float, y: Measurement, m: ExplicitMemory) -> tuple[Command, ExplicitMemory, dict]:
         """One sample; also returns diagnostics ``{"V": (A24), "s": (A21), "dF": ΔF}``."""
-        r = self._law(t, y, self.gains.lam, m.dF, self._Kf)
-        V = 0.5 * float(r.s @ r.H @ r.s) + 0.5 * self.gains.lam * float(m.dF @ m.dF)  # (A24)
-        m_next = ExplicitMemory(dF=m.dF + self.period_s * r.df)  # ΔF(t_{k+1}) = ΔF(t_k) + T·Δf(t_k)
-        return Command(tau=r.tau, robot=y.robot), m_next, {"V": V, "s": r.s, "dF": m.dF}
+        tau, s, _, _, _, df = self._law(t, y, self.gains.lam, m.dF, self._Kf)
+        V = self._V(y.q, s) + 0.5 * self.gains.lam * float(m.dF @ m.dF)  # (A24)
+        m_next = ExplicitMemory(dF=m.dF + self.period_s * df)  # ΔF(t_{k+1}) = ΔF(t_k) + T·Δf(t_k)
+        return Command(tau=tau, robot=y.robot), m_next, {"V": V, "s": s, "dF": m.dF}
 
     def __call__(self, t: float, y: Measurement, m: ExplicitMemory) -> tuple[Command, ExplicitMemory]:
-        r = self._law(t, y, self.gains.lam, m.dF, self._Kf)
-        return Command(tau=r.tau, robot=y.robot), ExplicitMemory(dF=m.dF + self.period_s * r.df)  # ΔF += T·Δf
+        tau, _, _, _, _, df = self._law(t, y, self.gains.lam, m.dF, self._Kf)
+        return Command(tau=tau, robot=y.robot), ExplicitMemory(dF=m.dF + self.period_s * df)  # ΔF += T·Δf

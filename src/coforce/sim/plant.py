@@ -102,16 +102,16 @@ class ConstrainedPlant:
         p_WE = pin.updateFramePlacement(model, data, fid).translation.copy()
         J_v = pin.getFrameJacobian(model, data, fid, _LWA)[:3]
         Jdot_v = pin.getFrameJacobianTimeVariation(model, data, fid, _LWA)[:3]
-        phi, g, pt, g_rate, pt_rate = self.surface.evaluate(p_WE, J_v @ dq, t)
-        J = g @ J_v  # (A2) J_φ = ∂φ/∂x J_v                      (M, N)
-        Jdot = g_rate @ J_v + g @ Jdot_v  # J̇_φ                   (M, N)
+        phi, g, pt, g_rate, pt_rate = self.surface.evaluate(p_WE, J_v.dot(dq), t)
+        J = g.dot(J_v)  # (A2) J_φ = ∂φ/∂x J_v                      (M, N)
+        Jdot = g_rate.dot(J_v) + g.dot(Jdot_v)  # J̇_φ                   (M, N)
         Minv = pin.computeMinverse(model, data, q)  # H⁻¹, armature included
         h = pin.nonLinearEffects(model, data, q, dq)  # (½Ḣ + C) q̇ + G
         al, be = self.options.baumgarte_alpha_per_s, self.options.baumgarte_beta_per_s
         # p = −∂φ/∂t (A3), ṗ = −d/dt ∂φ/∂t, so J_φq̇ − p = J_φq̇ + ∂φ/∂t
-        rhs = -pt_rate - Jdot @ dq - 2 * al * (J @ dq + pt) - (be * be) * phi
-        HiJT = Minv @ J.T
-        D = J @ HiJT  # (M, M) J_φ H⁻¹ J_φᵀ
+        rhs = -pt_rate - Jdot.dot(dq) - (2 * al) * (J.dot(dq) + pt) - (be * be) * phi
+        HiJT = Minv.dot(J.T)
+        D = J.dot(HiJT)  # (M, M) J_φ H⁻¹ J_φᵀ
         if D.shape == (1, 1):
             if not D[0, 0] > RANK_TOL:
                 raise ConstraintError(f"t = {t:.6g} s: constraint Jacobian is singular (J H⁻¹ Jᵀ = {D[0, 0]:.3g})")
@@ -120,14 +120,14 @@ class ConstrainedPlant:
             if not np.linalg.eigvalsh(D)[0] > RANK_TOL:
                 raise ConstraintError(f"t = {t:.6g} s: constraint Jacobian has rank < {D.shape[0]}")
             Dinv = np.linalg.inv(D)
-        return StateTerms(t=t, phi=phi, J=J, p=-pt, p_WE=p_WE, Minv=Minv, a0=-(Minv @ h), HiJT=HiJT, Dinv=Dinv, rhs=rhs)
+        return StateTerms(t=t, phi=phi, J=J, p=-pt, p_WE=p_WE, Minv=Minv, a0=-Minv.dot(h), HiJT=HiJT, Dinv=Dinv, rhs=rhs)
 
     @staticmethod
     def solve(st: StateTerms, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(q̈, f) under torque τ (module docstring): f = D⁻¹(rhs − J_φ H⁻¹(τ − Cq̇ − G))."""
-        a_free = st.Minv @ tau + st.a0  # H⁻¹(τ − (½Ḣ + C)q̇ − G)
-        f = st.Dinv @ (st.rhs - st.J @ a_free)
-        return a_free + st.HiJT @ f, f  # (A4): H q̈ = τ − Cq̇ − G + J_φᵀ f
+        a_free = st.Minv.dot(tau) + st.a0  # H⁻¹(τ − (½Ḣ + C)q̇ − G)
+        f = st.Dinv.dot(st.rhs - st.J.dot(a_free))
+        return a_free + st.HiJT.dot(f), f  # (A4): H q̈ = τ − Cq̇ − G + J_φᵀ f
 
     def dynamics(self, t: float, q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(q̈, f) at (t, q, q̇) under torque τ: the KKT solve of the module docstring."""

@@ -33,6 +33,11 @@ class DesiredTrajectory:
     ddq: np.ndarray  # (K, N)
     f: np.ndarray  # (K, M)
 
+    def __post_init__(self):
+        # one DesiredSample per grid point (row views), so the on-grid lookup the controller
+        # does every period allocates nothing
+        object.__setattr__(self, "_samples", [DesiredSample(*row) for row in zip(self.q, self.dq, self.ddq, self.f)])
+
     @property
     def duration_s(self) -> float:
         return (len(self.q) - 1) * self.dt_s
@@ -41,6 +46,8 @@ class DesiredTrajectory:
         u = t / self.dt_s
         k = int(round(u))
         last = len(self.q) - 1
+        if 0 <= k <= last and abs(u - k) < 1e-9:
+            return self._samples[k]
         if k > last or (k == last and u > last + 1e-9):
             z = np.zeros_like(self.q[-1])
             return DesiredSample(self.q[-1], z, z, self.f[-1])
