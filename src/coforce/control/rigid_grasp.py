@@ -1,0 +1,284 @@
+"""Motion and squeeze-force control of robots rigidly grasping a load (SPEC Part B.2–B.3).
+
+Per robot i (own signals only: position x_i, velocity ẋ_i, force sensor f_i, own clock t_i,
+own desired position from the shared load plan and its own grasp point):
+
+    F_m,i = −K_p,i (x_i − x_des,i) − K_d,i (ẋ_i − ẋ_des,i)                   (B14)
+    F_s,i = −k_I,i z_i + f_s,des,i,   ż_i = f_i − f_s,des,i                    (B20), C(s) = k_I/s
+    F_i   = F_m,i + F_s,i                                                     (B11)
+
+(B14) is written −K_d ẋ for a constant setpoint; for a moving setpoint the damping acts on
+the velocity error (chosen: it reduces to B14 at rest). Centralized squeeze control replaces
+the robot's own force error by its share of the projected squeeze error (needs all forces):
+
+    F_s = −k_I z + f_s,des,  ż = f_s − f_s,des,  f_s = P_N f,  P_N = I − A(AᵀA)⁻¹Aᵀ    (B18)
+    k̇_I,i = −α (k_I,i − k_I,0) + β ‖f_s,i − f_s,des,i‖²          (gain adaptation, SPEC B.3)
+
+Leader/follower baseline (the approach the paper argues against; our exact law): the leader
+(robot 0) runs (B14) plus the feedforward f_s,des,0 and servoes the load position; each
+follower runs an *admittance*: a reference (x_r, ẋ_r) driven by its own measured force error,
+
+    M_a ẍ_r + D_a ẋ_r = −(f_i − f_s,des,i),    F_i = f_s,des,i − K_p,i (x_i − x_r) − K_d,i (ẋ_i − ẋ_r),
+
+so a follower yields to the load's push and regulates its own contact force, with no
+knowledge of the motion plan.
+
+Implementation: every per-robot law is a row-wise function on stacked arrays (a leading
+robot axis, no operation mixes rows). A per-robot controller calls it with one row; a
+:class:`RobotBank` calls it with all rows at once (the same function, so it is the same law),
+which is how N = 1000 robots stay fast. Integrators use the rectangle rule at the period.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from coforce.models.grasp import Grasp, squeeze_projector
+from coforce.signals import Command, Measurement
+from coforce.trajectories.load import LoadPlan
+
+__all__ = [
+    "GraspGains",
+    "RobotPlan",
+    "PDMotionController",
+    "DecentralizedSqueezeController",
+    "AdmittanceFollower",
+    "CentralizedSqueezeController",
+    "RobotBank",
+    "desired_robot_states",
+]
+
+
+@dataclass(frozen=True)
+class GraspGains:
+    """One robot's gains: K_p [N/m], K_d [N·s/m], k_I [1/s] (C(s) = k_I/s)."""
+
+    K_p: float
+    K_d: float
+    k_I: float = 0.0
+
+    def __post_init__(self):
+        if not (np.isfinite(self.K_p) and self.K_p > 0 and np.isfinite(self.K_d) and self.K_d >= 0 and self.k_I >= 0):
+            raise ValueError(f"need K_p > 0, K_d >= 0, k_I >= 0; got {self}")
+
+
+def desired_robot_states(plan: LoadPlan, r: np.ndarray, clocks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """x_des,i = φ_i(x_c,des(t_i)) (B2) and ẋ_des,i = A_i ẋ_c,des (B3), each robot at its own
+    clock t_i and with its own grasp point r_i: rows are independent. Shapes (n, 2)."""
+    p, v, _ = plan.at(np.asarray(clocks, float))  # (n, 3)
+    c, s = np.cos(p[:, 0]), np.sin(p[:, 0])
+    rho = np.column_stack([c * r[:, 0] - s * r[:, 1], s * r[:, 0] + c * r[:, 1]])
+    x_des = p[:, 1:3] + rho
+    v_des = v[:, 1:3] + v[:, 0:1] * np.column_stack([-rho[:, 1], rho[:, 0]])
+    return x_des, v_des
+
+
+@dataclass(frozen=True)
+class RobotPlan:
+    """Robot i's desired trajectory: the shared load plan seen through its own grasp point."""
+
+    plan: LoadPlan
+    r: tuple[float, float]
+
+    def at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        x, v = desired_robot_states(self.plan, np.asarray([self.r], float), np.array([t]))
+        return x[0], v[0]
+
+
+# ----------------------------------------------------------------------------- row-wise laws
+def _pd(x, v, x_des, v_des, Kp, Kd):
+    return -Kp[:, None] * (x - x_des) - Kd[:, None] * (v - v_des)  # (B14)
+
+
+def _law_pd(P, x, v, f, x_des, v_des, mem, T):
+    """(B14) plus an optional constant feedforward (f_ff = 0 for identification)."""
+    return _pd(x, v, x_des, v_des, P["K_p"], P["K_d"]) + P["f_ff"], mem
+
+
+def _law_squeeze(P, x, v, f, x_des, v_des, z, T):
+    """(B14) + (B20): F = F_m − k_I z + f_s,des, z ← z + T (f − f_s,des)."""
+    F = _pd(x, v, x_des, v_des, P["K_p"], P["K_d"]) - P["k_I"][:, None] * z + P["f_des"]  # (B11), (B20)
+    return F, z + T * (f - P["f_des"])
+
+
+def _law_admittance(P, x, v, f, x_des, v_des, mem, T):
+    """Follower admittance: M_a ẍ_r + D_a ẋ_r = −(f − f_s,des); F = f_s,des + PD to (x_r, ẋ_r)."""
+    xr, vr = mem
+    F = P["f_des"] - P["K_p"][:, None] * (x - xr) - P["K_d"][:, None] * (v - vr)
+    ar = (-(f - P["f_des"]) - P["D_a"][:, None] * vr) / P["M_a"][:, None]
+    vr_n = vr + T * ar
+    return F, (xr + T * vr_n, vr_n)
+
+
+class _PerRobot:
+    """Common part of the per-robot controllers: robot index, own plan, period, gains."""
+
+    law = None  # row-wise function (P, x, v, f, x_des, v_des, memory, T) -> (F, memory)
+
+    def __init__(self, robot: int, plan: RobotPlan, gains: GraspGains, *, period_s: float):
+        if not period_s > 0:
+            raise ValueError("period_s must be > 0")
+        self.robot, self.plan, self.gains, self.period_s = int(robot), plan, gains, float(period_s)
+
+    def params(self) -> dict[str, np.ndarray]:
+        """This robot's parameters as one-row arrays (what a bank stacks)."""
+        return {"K_p": np.array([self.gains.K_p]), "K_d": np.array([self.gains.K_d]), "k_I": np.array([self.gains.k_I])}
+
+    def initial_memory(self):
+        return None
+
+    def _row_memory(self, m):
+        return m
+
+    def __call__(self, t: float, y: Measurement, m):
+        x_des, v_des = self.plan.at(t)  # t is this robot's own clock
+        F, m2 = type(self).law(self.params(), y.q[None, :], y.dq[None, :], y.f[None, :], x_des[None, :], v_des[None, :],
+                               self._row_memory(m), self.period_s)
+        return Command(tau=F[0], robot=self.robot), self._unrow(m2)
+
+    def _unrow(self, m):
+        return m
+
+
+class PDMotionController(_PerRobot):
+    """Decentralized PD motion control (B14); optional constant force feedforward ``f_ff``
+    (e.g. the squeeze setpoint, open loop). Memory: none."""
+
+    law = staticmethod(_law_pd)
+
+    def __init__(self, robot, plan, gains, *, period_s, f_ff=(0.0, 0.0)):
+        super().__init__(robot, plan, gains, period_s=period_s)
+        self.f_ff = np.asarray(f_ff, float)
+
+    def params(self):
+        return {**super().params(), "f_ff": self.f_ff[None, :]}
+
+
+class DecentralizedSqueezeController(_PerRobot):
+    """PD motion (B14) + decentralized integral squeeze-force control (B20), C(s) = k_I/s.
+    Memory: z_i = ∫(f_i − f_s,des,i) dt, shape (2,). Uses only this robot's force sensor."""
+
+    law = staticmethod(_law_squeeze)
+
+    def __init__(self, robot, plan, gains, *, period_s, f_des):
+        super().__init__(robot, plan, gains, period_s=period_s)
+        self.f_des = np.asarray(f_des, float)
+
+    def params(self):
+        return {**super().params(), "f_des": self.f_des[None, :]}
+
+    def initial_memory(self):
+        return np.zeros(2)
+
+    def _row_memory(self, m):
+        return m[None, :]
+
+    def _unrow(self, m):
+        return m[0]
+
+
+class AdmittanceFollower(_PerRobot):
+    """Leader/follower baseline, follower side (module docstring). Memory: (x_r, ẋ_r) starting
+    at the robot's own position. ``plan`` is not used by the law (a follower has no plan)."""
+
+    law = staticmethod(_law_admittance)
+
+    def __init__(self, robot, plan, gains, *, period_s, f_des, M_a_kg: float, D_a_N_s_m: float, x0):
+        super().__init__(robot, plan, gains, period_s=period_s)
+        if not (M_a_kg > 0 and D_a_N_s_m >= 0):
+            raise ValueError("admittance needs M_a > 0 and D_a >= 0")
+        self.f_des, self.M_a, self.D_a, self.x0 = np.asarray(f_des, float), float(M_a_kg), float(D_a_N_s_m), np.asarray(x0, float)
+
+    def params(self):
+        return {**super().params(), "f_des": self.f_des[None, :], "M_a": np.array([self.M_a]), "D_a": np.array([self.D_a])}
+
+    def initial_memory(self):
+        return (self.x0.copy(), np.zeros(2))
+
+    def _row_memory(self, m):
+        return (m[0][None, :], m[1][None, :])
+
+    def _unrow(self, m):
+        return (m[0][0], m[1][0])
+
+
+class RobotBank:
+    """All robots' per-robot controllers evaluated together, row-wise (see module docstring).
+
+    ``step(clocks, x, v, f, memory)`` returns (F (N, 2), memory, info). Row i of every input
+    is robot i's own signal; every law is row-wise, so row i of F depends on row i only
+    (tests/test_rigid_grasp.py checks the bank against the per-robot controllers one by one).
+    """
+
+    def __init__(self, controllers: list[_PerRobot], plan: LoadPlan, r: np.ndarray):
+        self.controllers = list(controllers)
+        self.period_s = self.controllers[0].period_s
+        if any(c.period_s != self.period_s for c in self.controllers):
+            raise ValueError("all robots of a bank need the same period")
+        self.plan, self.r = plan, np.asarray(r, float)
+        self.groups: list[tuple[type, np.ndarray, dict]] = []
+        for cls in dict.fromkeys(type(c) for c in self.controllers):
+            idx = np.array([i for i, c in enumerate(self.controllers) if type(c) is cls])
+            ps = [self.controllers[i].params() for i in idx]
+            self.groups.append((cls, idx, {k: np.concatenate([p[k] for p in ps]) for k in ps[0]}))
+
+    def initial_memory(self):
+        mems = []
+        for cls, idx, _ in self.groups:
+            ms = [self.controllers[i].initial_memory() for i in idx]
+            if ms[0] is None:
+                mems.append(None)
+            elif isinstance(ms[0], tuple):
+                mems.append(tuple(np.stack([m[j] for m in ms]) for j in range(len(ms[0]))))
+            else:
+                mems.append(np.stack(ms))
+        return mems
+
+    def step(self, clocks, x, v, f, memory):
+        x_des, v_des = desired_robot_states(self.plan, self.r, clocks)
+        F = np.empty_like(x)
+        out = []
+        for (cls, idx, P), mem in zip(self.groups, memory):
+            Fg, mg = cls.law(P, x[idx], v[idx], f[idx], x_des[idx], v_des[idx], mem, self.period_s)
+            F[idx] = Fg
+            out.append(mg)
+        return F, out, {"x_des": x_des, "v_des": v_des}
+
+
+class CentralizedSqueezeController:
+    """PD motion (B14) for every robot + centralized squeeze control (B18) with the optional
+    per-robot gain adaptation. It sees every robot's signals (that is what makes it central):
+    the load angle is estimated from the robot positions (2-D Procrustes on the known grasp
+    points) to form A and the projector P_N = I − A(AᵀA)⁻¹Aᵀ.
+
+    Memory: (z (N, 2), k_I (N,)).
+    """
+
+    def __init__(self, grasp: Grasp, plan: LoadPlan, gains: list[GraspGains], *, period_s: float, f_des: np.ndarray,
+                 adapt_alpha_per_s: float = 0.0, adapt_beta: float = 0.0):
+        self.grasp, self.plan, self.period_s = grasp, plan, float(period_s)
+        self.Kp = np.array([g.K_p for g in gains])
+        self.Kd = np.array([g.K_d for g in gains])
+        self.kI0 = np.array([g.k_I for g in gains])
+        self.f_des = np.asarray(f_des, float).reshape(grasp.n, 2)
+        self.alpha, self.beta = float(adapt_alpha_per_s), float(adapt_beta)
+
+    def initial_memory(self):
+        return (np.zeros((self.grasp.n, 2)), self.kI0.copy())
+
+    def _theta(self, x):
+        r, xc = self.grasp.r, x - x.mean(axis=0)
+        rc = r - r.mean(axis=0)
+        return float(np.arctan2(np.sum(rc[:, 0] * xc[:, 1] - rc[:, 1] * xc[:, 0]), np.sum(rc * xc)))
+
+    def step(self, clocks, x, v, f, memory):
+        z, kI = memory
+        x_des, v_des = desired_robot_states(self.plan, self.grasp.r, clocks)
+        P = squeeze_projector(self.grasp.A(self._theta(x)))
+        fs = (P @ f.ravel()).reshape(-1, 2)  # f_s = A⊥ᵀ(A⊥A⊥ᵀ)⁻¹A⊥ f  (B18)
+        err = fs - self.f_des
+        F = _pd(x, v, x_des, v_des, self.Kp, self.Kd) - kI[:, None] * z + self.f_des  # (B14) + (B18)
+        kI_n = kI + self.period_s * (-self.alpha * (kI - self.kI0) + self.beta * np.sum(err * err, axis=1))  # adaptation
+        return F, (z + self.period_s * err, kI_n), {"x_des": x_des, "v_des": v_des, "f_s": fs}

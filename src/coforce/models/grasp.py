@@ -1,0 +1,119 @@
+"""Rigid grasp of a planar load by N point robots (SPEC Part B.1, eqs. B1–B8).
+
+Load pose x_c = [θ, x, y] (rad, m, m); grasp points r_i in the load frame, (N, 2).
+
+    x_i = [x, y] + R(θ) r_i                                                  (B2)
+    ẋ_i = A_i ẋ_c,   A_i = [−(s r_iˣ + c r_iʸ)  1  0 ;  c r_iˣ − s r_iʸ  0  1]     (B3, B4)
+    ẍ_i = A_i ẍ_c + Ȧ_i ẋ_c,  Ȧ_i = θ̇ [−(c r_iˣ − s r_iʸ)  0  0 ; −(s r_iˣ + c r_iʸ)  0  0]   (B5, B6)
+
+Stacked over robots (B7, B8): A is (2N, 3) with rows [A_1; …; A_N]. The *squeeze subspace*
+N(Aᵀ) (dimension 2N − 3) holds the internal forces that do not move the load; R(A) is the
+motion-force space. With ρ_i = R(θ) r_i (world-frame grasp vector), A_i's first column is
+the perpendicular ρ_i^⊥ = (−ρ_iʸ, ρ_iˣ), which is what the vectorised code uses.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from coforce.errors import ModelError
+
+__all__ = ["Grasp", "grasp_points_on_circle", "squeeze_projector"]
+
+
+def grasp_points_on_circle(radius_m: float, angles_rad) -> np.ndarray:
+    """r_i = r_c [cos a_i, sin a_i] (the paper's robots sit on the load's rim, SPEC B.4)."""
+    a = np.asarray(angles_rad, float)
+    return radius_m * np.column_stack([np.cos(a), np.sin(a)])
+
+
+@dataclass(frozen=True)
+class Grasp:
+    """Grasp geometry: grasp points ``r`` (N, 2) in the load frame [m].
+
+    Raises :class:`ModelError` for fewer than two robots or a degenerate grasp (A without
+    full column rank, e.g. coincident grasp points), since N(Aᵀ) then has the wrong
+    dimension and the load's rotation is not controlled.
+    """
+
+    r: np.ndarray  # (N, 2)
+
+    def __post_init__(self):
+        r = np.asarray(self.r, float)
+        if r.ndim != 2 or r.shape[1] != 2:
+            raise ModelError(f"grasp points must be an (N, 2) array, got shape {r.shape}")
+        if r.shape[0] < 2:
+            raise ModelError(f"a rigid grasp needs at least two robots, got {r.shape[0]}")
+        if not np.all(np.isfinite(r)):
+            raise ModelError("grasp points must be finite")
+        d = np.linalg.norm(r[:, None, :] - r[None, :, :], axis=2) + np.eye(len(r))
+        if np.min(d) < 1e-6:
+            i, j = np.unravel_index(np.argmin(d), d.shape)
+            raise ModelError(f"grasp points {i} and {j} coincide: A is degenerate (rank < 3)")
+        object.__setattr__(self, "r", r)
+
+    @property
+    def n(self) -> int:
+        return self.r.shape[0]
+
+    @property
+    def squeeze_dim(self) -> int:
+        """dim N(Aᵀ) = 2N − 3."""
+        return 2 * self.n - 3
+
+    def rho(self, theta: float) -> np.ndarray:
+        """World-frame grasp vectors ρ_i = R(θ) r_i, (N, 2)."""
+        c, s = np.cos(theta), np.sin(theta)
+        r = self.r
+        return np.column_stack([c * r[:, 0] - s * r[:, 1], s * r[:, 0] + c * r[:, 1]])
+
+    def positions(self, xc: np.ndarray) -> np.ndarray:
+        """x_i = [x, y] + R(θ) r_i (B2), (N, 2)."""
+        return xc[1:3] + self.rho(xc[0])
+
+    def velocities(self, xc: np.ndarray, vc: np.ndarray) -> np.ndarray:
+        """ẋ_i = A_i ẋ_c (B3), (N, 2)."""
+        rho = self.rho(xc[0])
+        return vc[1:3] + vc[0] * np.column_stack([-rho[:, 1], rho[:, 0]])
+
+    def A(self, theta: float) -> np.ndarray:
+        """Stacked A (2N, 3) of (B4)/(B8)."""
+        rho = self.rho(theta)
+        n = self.n
+        out = np.zeros((2 * n, 3))
+        out[0::2, 0], out[1::2, 0] = -rho[:, 1], rho[:, 0]
+        out[0::2, 1] = 1.0
+        out[1::2, 2] = 1.0
+        return out
+
+    def A_dot(self, theta: float, theta_dot: float) -> np.ndarray:
+        """Stacked Ȧ (2N, 3) of (B6)."""
+        rho = self.rho(theta)
+        out = np.zeros((2 * self.n, 3))
+        out[0::2, 0], out[1::2, 0] = -theta_dot * rho[:, 0], -theta_dot * rho[:, 1]
+        return out
+
+    def squeeze_basis(self, theta: float) -> np.ndarray:
+        """Orthonormal basis of N(Aᵀ), (2N, 2N − 3), from the SVD of A."""
+        U, S, _ = np.linalg.svd(self.A(theta), full_matrices=True)
+        if S[-1] < 1e-9 * S[0]:
+            raise ModelError("degenerate grasp: A has rank < 3")
+        return U[:, 3:]
+
+    def inward_normals(self, theta: float) -> np.ndarray:
+        """Unit contact normals n_i = −ρ_i/‖ρ_i‖ (from the grasp point towards the load centre),
+        (N, 2). A force with f_i·n_i > 0 *squeezes* (pushes into the load)."""
+        rho = self.rho(theta)
+        return -rho / np.linalg.norm(rho, axis=1, keepdims=True)
+
+
+def squeeze_projector(A: np.ndarray, weight: np.ndarray | None = None) -> np.ndarray:
+    """Projector onto N(Aᵀ) along R(A): P = I − A (Aᵀ W A)⁻¹ Aᵀ W (W = I: orthogonal).
+
+    With W = I this is A⊥ᵀ(A⊥A⊥ᵀ)⁻¹A⊥ of (B18) for any full-row-rank A⊥ with N(A⊥) = R(A).
+    The split f = f_m + f_s depends on the units through W (SPEC B.3)."""
+    n = A.shape[0]
+    W = np.eye(n) if weight is None else np.asarray(weight, float)
+    return np.eye(n) - A @ np.linalg.solve(A.T @ W @ A, A.T @ W)
