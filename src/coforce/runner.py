@@ -41,6 +41,10 @@ def run_scenario(
     t_build = time.perf_counter()
     setup, raw = load_and_build(name_or_file, overrides)
     build_s = time.perf_counter() - t_build
+    if not hasattr(setup, "robot"):  # a rigid-grasp scenario
+        from coforce.grasp_runner import run_grasp
+
+        return run_grasp(setup, raw, out_dir=Path(out_dir), figures=figures, build_s=build_s)
     sc = setup.scenario
     folder = RunFolder.create(out_dir, sc.name, scenario_raw=raw, seed=sc.scenario.seed)
     res = simulate(

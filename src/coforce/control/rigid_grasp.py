@@ -15,13 +15,19 @@ the robot's own force error by its share of the projected squeeze error (needs a
     k̇_I,i = −α (k_I,i − k_I,0) + β ‖f_s,i − f_s,des,i‖²          (gain adaptation, SPEC B.3)
 
 Leader/follower baseline (the approach the paper argues against; our exact law): the leader
-(robot 0) runs (B14) plus the feedforward f_s,des,0 and servoes the load position; each
-follower runs an *admittance*: a reference (x_r, ẋ_r) driven by its own measured force error,
+(robot 0) runs (B14) plus the feedforward f_s,des,0 and servoes the load; each follower runs
+an *admittance*: a reference (x_r, ẋ_r) driven by its own measured force error, with a
+spring K_a to its own planned position, tracked by the follower's PD:
 
-    M_a ẍ_r + D_a ẋ_r = −(f_i − f_s,des,i),    F_i = f_s,des,i − K_p,i (x_i − x_r) − K_d,i (ẋ_i − ẋ_r),
+    M_a ẍ_r + D_a (ẋ_r − ẋ_des,i) + K_a (x_r − x_des,i) = −(f_i − f_s,des,i),
+    F_i = f_s,des,i − K_p,i (x_i − x_r) − K_d,i (ẋ_i − ẋ_r),
 
-so a follower yields to the load's push and regulates its own contact force, with no
-knowledge of the motion plan.
+so a follower yields to the force it feels and regulates its own contact force; the leader
+alone is stiff. Why the spring: point robots exert no torque, so with K_a = 0 only the leader
+holds the load and, under a squeeze, the load turns about the leader's grasp point (the
+followers' world-fixed inward forces give a negative rotational stiffness ≈ Σ (p_i − p_L)·f_i,
+about 6.4 N·m/rad here) — seen in simulation: the load spins to θ ≈ π. K_a must exceed
+about that over Σ|p_i − p_L|² (≈ 107 N/m for the paper's grasp).
 
 Implementation: every per-robot law is a row-wise function on stacked arrays (a leading
 robot axis, no operation mixes rows). A per-robot controller calls it with one row; a
@@ -104,10 +110,10 @@ def _law_squeeze(P, x, v, f, x_des, v_des, z, T):
 
 
 def _law_admittance(P, x, v, f, x_des, v_des, mem, T):
-    """Follower admittance: M_a ẍ_r + D_a ẋ_r = −(f − f_s,des); F = f_s,des + PD to (x_r, ẋ_r)."""
+    """Follower admittance (module docstring); F = f_s,des + PD to the reference (x_r, ẋ_r)."""
     xr, vr = mem
     F = P["f_des"] - P["K_p"][:, None] * (x - xr) - P["K_d"][:, None] * (v - vr)
-    ar = (-(f - P["f_des"]) - P["D_a"][:, None] * vr) / P["M_a"][:, None]
+    ar = (-(f - P["f_des"]) - P["D_a"][:, None] * (vr - v_des) - P["K_a"][:, None] * (xr - x_des)) / P["M_a"][:, None]
     vr_n = vr + T * ar
     return F, (xr + T * vr_n, vr_n)
 
@@ -181,18 +187,20 @@ class DecentralizedSqueezeController(_PerRobot):
 
 class AdmittanceFollower(_PerRobot):
     """Leader/follower baseline, follower side (module docstring). Memory: (x_r, ẋ_r) starting
-    at the robot's own position. ``plan`` is not used by the law (a follower has no plan)."""
+    at the robot's own position; the plan enters only as the admittance spring's rest point."""
 
     law = staticmethod(_law_admittance)
 
-    def __init__(self, robot, plan, gains, *, period_s, f_des, M_a_kg: float, D_a_N_s_m: float, x0):
+    def __init__(self, robot, plan, gains, *, period_s, f_des, M_a_kg: float, D_a_N_s_m: float, K_a_N_m: float = 0.0, x0):
         super().__init__(robot, plan, gains, period_s=period_s)
-        if not (M_a_kg > 0 and D_a_N_s_m >= 0):
-            raise ValueError("admittance needs M_a > 0 and D_a >= 0")
-        self.f_des, self.M_a, self.D_a, self.x0 = np.asarray(f_des, float), float(M_a_kg), float(D_a_N_s_m), np.asarray(x0, float)
+        if not (M_a_kg > 0 and D_a_N_s_m >= 0 and K_a_N_m >= 0):
+            raise ValueError("admittance needs M_a > 0, D_a >= 0, K_a >= 0")
+        self.f_des, self.M_a, self.D_a, self.K_a = np.asarray(f_des, float), float(M_a_kg), float(D_a_N_s_m), float(K_a_N_m)
+        self.x0 = np.asarray(x0, float)
 
     def params(self):
-        return {**super().params(), "f_des": self.f_des[None, :], "M_a": np.array([self.M_a]), "D_a": np.array([self.D_a])}
+        return {**super().params(), "f_des": self.f_des[None, :], "M_a": np.array([self.M_a]), "D_a": np.array([self.D_a]),
+                "K_a": np.array([self.K_a])}
 
     def initial_memory(self):
         return (self.x0.copy(), np.zeros(2))

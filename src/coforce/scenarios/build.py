@@ -146,8 +146,13 @@ def build(sc: Scenario, *, base_dir: Path | None = None, source: str = "scenario
     return Setup(sc, robot, surface, desired, plant, controller, sensor, q0, dq0, tau_init)
 
 
-def load_and_build(name_or_file: str, overrides: list[str] | None = None) -> tuple[Setup, dict]:
+def load_and_build(name_or_file: str, overrides: list[str] | None = None):
+    """(Setup or GraspSetup, raw dict as run) for a library name or a TOML file."""
     path = resolve_scenario(name_or_file)
     sc, raw = load_scenario(path, overrides)
     source = str(path) if not overrides else f"{path} (with --set)"
-    return build(sc, base_dir=path.parent, source=source), raw
+    if isinstance(sc, Scenario):
+        return build(sc, base_dir=path.parent, source=source), raw
+    from coforce.scenarios.grasp_build import build_grasp
+
+    return build_grasp(sc, source=source), raw

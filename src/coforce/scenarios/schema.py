@@ -41,6 +41,25 @@ METRIC_NAMES = (
     "force_error_time_to_0p1N_s",
     "wall_time_s",
     "realtime_factor",
+    # rigid grasp (coforce.results.grasp_metrics)
+    "final_load_error",
+    "final_load_position_error_m",
+    "final_load_angle_error_rad",
+    "final_squeeze_error_N",
+    "max_force_deviation_N",
+    "late_force_deviation_N",
+    "max_contact_angle_deg",
+    "rms_tracking_error_m",
+    "rms_tracking_error_late_m",
+    "max_load_angle_rad",
+    "predicted_final_load_error_m",
+    "offset_prediction_error_m",
+    "setpoint_residual_N",
+    "squeeze_dim_estimated",
+    "squeeze_dim_true",
+    "squeeze_principal_angle_deg",
+    "experiments_to_full_rank",
+    "identified_setpoint_angle_to_B21_deg",
 )
 
 
@@ -154,7 +173,7 @@ class Claim(_Strict):
     text: str
     source: str = ""
     metric: str
-    op: Literal["<", "<=", ">", ">="]
+    op: Literal["<", "<=", ">", ">=", "=="]
     value: Finite | None = None
     other: str | None = None
 
@@ -205,7 +224,7 @@ def _loc(loc: tuple) -> str:
     for x in loc:
         if isinstance(x, int):
             parts[-1] = f"{parts[-1]}[{x}]" if parts else f"[{x}]"
-        elif x in ("tilting_plane", "moving_sphere"):
+        elif x in ("tilting_plane", "moving_sphere", "trapezoid", "circle", "hold", "function-after[_one(), RobotsSpec]"):
             continue  # discriminator tags pydantic inserts into the path
         else:
             parts.append(str(x))
@@ -229,10 +248,23 @@ def _first_error(exc: ValidationError, source: str) -> ScenarioError:
     return ScenarioError(msg, source=source, field=field)
 
 
-def parse_scenario(data: dict, *, source: str) -> Scenario:
-    """Validate a scenario dict; raise :class:`ScenarioError` with file and field."""
+def parse_scenario(data: dict, *, source: str):
+    """Validate a scenario dict; raise :class:`ScenarioError` with file and field.
+
+    ``[scenario] kind`` selects the schema: "liu-arimoto" (default, :class:`Scenario`) or
+    "rigid-grasp" (:class:`coforce.scenarios.grasp_schema.GraspScenario`)."""
+    meta = data.get("scenario") if isinstance(data, dict) else None
+    kind = meta.get("kind", "liu-arimoto") if isinstance(meta, dict) else "liu-arimoto"
+    if kind == "rigid-grasp":
+        from coforce.scenarios.grasp_schema import GraspScenario as model
+    elif kind == "liu-arimoto":
+        model = Scenario
+        if isinstance(meta, dict) and "kind" in meta:
+            data = {**data, "scenario": {k: v for k, v in meta.items() if k != "kind"}}
+    else:
+        raise ScenarioError(f"unknown kind {kind!r}; kinds are: liu-arimoto, rigid-grasp", source=source, field="scenario.kind")
     try:
-        return Scenario.model_validate(data)
+        return model.model_validate(data)
     except ValidationError as exc:
         raise _first_error(exc, source) from None
 

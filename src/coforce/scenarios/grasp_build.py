@@ -1,0 +1,123 @@
+"""GraspScenario → the objects of a rigid-grasp run."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from coforce.control.rigid_grasp import (
+    AdmittanceFollower,
+    CentralizedSqueezeController,
+    DecentralizedSqueezeController,
+    GraspGains,
+    PDMotionController,
+    RobotBank,
+    RobotPlan,
+)
+from coforce.errors import ModelError, ScenarioError
+from coforce.models.grasp import Grasp, grasp_points_on_circle
+from coforce.scenarios.grasp_schema import GraspScenario
+from coforce.sim.grasp_plant import GraspPlant, LoadParams
+from coforce.sim.sensors import ForceSensor
+from coforce.trajectories.load import Circle, Hold, LoadPlan, Trapezoid
+
+__all__ = ["GraspSetup", "build_grasp", "setpoint_in_squeeze_subspace"]
+
+
+@dataclass
+class GraspSetup:
+    scenario: GraspScenario
+    grasp: Grasp
+    plant: GraspPlant
+    plan: LoadPlan
+    controller: object  # RobotBank | CentralizedSqueezeController | None (identification)
+    f_des: np.ndarray  # (N, 2) the squeeze setpoint the controllers use
+    offsets: np.ndarray  # (N,)
+    sensor: ForceSensor
+    Kp: np.ndarray  # (N,)
+    Kd: np.ndarray
+    kI: np.ndarray
+    notes: list[str] = field(default_factory=list)
+
+
+def _per_robot(v, n) -> np.ndarray:
+    return np.broadcast_to(np.asarray(v, float), (n,)).copy()
+
+
+def setpoint_in_squeeze_subspace(grasp: Grasp, f_d: np.ndarray, *, theta: float = 0.0) -> tuple[np.ndarray, float]:
+    """(projection of f_d onto N(Aᵀ(θ)), residual ‖Aᵀ f_d‖ [N])."""
+    B = grasp.squeeze_basis(theta)
+    f = np.asarray(f_d, float).ravel()
+    return (B @ (B.T @ f)).reshape(-1, 2), float(np.linalg.norm(grasp.A(theta).T @ f))
+
+
+def _plan(sc: GraspScenario) -> LoadPlan:
+    t = sc.task
+    start = (0.0, 0.0, 0.0)  # SPEC B.4: load centre at the origin, frames aligned
+    if t.type == "trapezoid":
+        return Trapezoid(start, tuple(t.goal), t.move_time_s, t.accel_time_s, t.start_s)
+    if t.type == "circle":
+        return Circle(start, t.radius_m, t.period_s, t.ramp_s, t.start_s)
+    return Hold(start)
+
+
+def build_grasp(sc: GraspScenario, *, source: str = "scenario") -> GraspSetup:
+    rb = sc.robots
+    n = rb.count
+    try:
+        r = grasp_points_on_circle(sc.load.radius_m, rb.grasp_angles_rad) if rb.grasp_angles_rad is not None else np.asarray(rb.grasp_points_m, float)
+        grasp = Grasp(r)
+    except ModelError as exc:
+        raise ScenarioError(str(exc), source=source, field="robots") from None
+    load = LoadParams(sc.load.mass_kg, sc.load.inertia_kgm2, sc.load.damping_N_s_m, sc.load.rot_damping_N_m_s)
+    plant = GraspPlant(grasp, _per_robot(rb.mass_kg, n), load, dt_s=sc.sim.dt_s, integrator=sc.sim.integrator)
+    plan = _plan(sc)
+    T = sc.control.period_s
+    Kp, Kd, kI = (_per_robot(v, n) for v in (sc.gains.K_p_N_m, sc.gains.K_d_N_s_m, sc.gains.k_I_per_s))
+    offsets = np.zeros(n) if sc.clocks is None else np.asarray(sc.clocks.offset_s, float)
+    notes: list[str] = []
+    f_des = np.zeros((n, 2))
+    if sc.force is not None:
+        f_raw = np.asarray(sc.force.f_d_N, float).reshape(n, 2)
+        f_proj, resid = setpoint_in_squeeze_subspace(grasp, f_raw)
+        norm = float(np.linalg.norm(f_raw))
+        mode = sc.force.setpoint
+        if mode == "strict" and resid > 1e-9:
+            raise ScenarioError(f"not in the squeeze subspace N(Aᵀ): |Aᵀ f_d| = {resid:.3g} N (setpoint = 'strict')", source=source, field="force.f_d_N")
+        if mode == "project":
+            if resid > sc.force.max_residual_fraction * max(norm, 1e-12):
+                raise ScenarioError(
+                    f"not a squeeze setpoint: |Aᵀ f_d| = {resid:.3g} N is more than {sc.force.max_residual_fraction:.0%} of |f_d| = {norm:.3g} N "
+                    "(it would push the load); give a force in N(Aᵀ), or set force.setpoint = 'as-is'", source=source, field="force.f_d_N")
+            f_des = f_proj
+            if resid > 1e-9:
+                notes.append(f"force.f_d_N projected onto N(Aᵀ): removed |Aᵀ f_d| = {resid:.3g} N (SPEC B.4 finding 1)")
+        elif mode == "as-is":
+            f_des = f_raw
+            if resid > 1e-9:
+                notes.append(f"force.f_d_N used as given, |Aᵀ f_d| = {resid:.3g} N: no equilibrium for the integral law")
+        else:
+            f_des = f_proj
+    ctl_kind = sc.scenario.controller
+    plans = [RobotPlan(plan, tuple(grasp.r[i])) for i in range(n)]
+    gains = [GraspGains(float(Kp[i]), float(Kd[i]), float(kI[i])) for i in range(n)]
+    if ctl_kind == "decentralized":
+        ctls = [DecentralizedSqueezeController(i, plans[i], gains[i], period_s=T, f_des=f_des[i]) for i in range(n)]
+        controller = RobotBank(ctls, plan, grasp.r)
+    elif ctl_kind == "pd":
+        ctls = [PDMotionController(i, plans[i], gains[i], period_s=T, f_ff=f_des[i]) for i in range(n)]
+        controller = RobotBank(ctls, plan, grasp.r)
+    elif ctl_kind == "leader-follower":
+        x0 = grasp.positions(plan.at(0.0)[0])
+        ctls = [PDMotionController(0, plans[0], gains[0], period_s=T, f_ff=f_des[0])]
+        ctls += [AdmittanceFollower(i, plans[i], gains[i], period_s=T, f_des=f_des[i], M_a_kg=sc.gains.follower_M_a_kg,
+                                    D_a_N_s_m=sc.gains.follower_D_a_N_s_m, K_a_N_m=sc.gains.follower_K_a_N_m, x0=x0[i]) for i in range(1, n)]
+        controller = RobotBank(ctls, plan, grasp.r)
+    elif ctl_kind == "centralized":
+        controller = CentralizedSqueezeController(grasp, plan, gains, period_s=T, f_des=f_des,
+                                                  adapt_alpha_per_s=sc.gains.adapt_alpha_per_s, adapt_beta=sc.gains.adapt_beta)
+    else:  # identify
+        controller = None
+    sensor = ForceSensor(period_s=T, noise_std_N=sc.sensor.noise_std_N, bias_N=sc.sensor.bias_N, delay_s=sc.sensor.delay_s, seed=sc.scenario.seed)
+    return GraspSetup(sc, grasp, plant, plan, controller, f_des, offsets, sensor, Kp, Kd, kI, notes)
