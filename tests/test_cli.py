@@ -85,20 +85,36 @@ def test_numerical_trouble_keeps_the_data(tmp_path):
         assert np.all(np.isfinite(h5["q"][()]))
 
 
+def _implicit_with_lam(d):
+    d["scenario"]["controller"] = "implicit"
+
+
 BAD_INPUTS = [
     ("unknown key", lambda d: d["gains"].update(gama=2.0), "gains.gama", "unknown key"),
+    ("unknown table", lambda d: d.update(gainz={"gamma": 2.0}), "gainz", "unknown key"),
     ("wrong type", lambda d: d["gains"].update(gamma="fast"), "gains.gamma", "number"),
+    ("bool for a number", lambda d: d["gains"].update(gamma=True), "gains.gamma", "number"),
+    ("string for a bool", lambda d: d["robot"].update(armature="off"), "robot.armature", "boolean"),
     ("out of range", lambda d: d["gains"].update(gamma=-1.0), "gains.gamma", "greater than 0"),
+    ("pulling force", lambda d: d["task"].update(f_d_N=[-10.0]), "task.f_d_N[0]", "greater than 0"),
     ("K_s length", lambda d: d["gains"].update(K_s=[1.0, 2.0]), "gains.K_s", "needs 6"),
-    ("missing K_f", lambda d: d["gains"].pop("K_f"), "", "K_f"),
+    ("missing K_f", lambda d: d["gains"].pop("K_f"), "gains.K_f", "needs K_f"),
+    ("lam with implicit", _implicit_with_lam, "gains.lam", "explicit controller"),
     ("bad controller", lambda d: d["scenario"].update(controller="pid"), "scenario.controller", "implicit"),
     ("unreachable circle", lambda d: d["surface"].update(center_m=[2.5, 0.0, 0.2]), "task", "cannot be followed"),
     ("non-orthonormal plane", lambda d: d["surface"].update(n0=[0.0, 0.0, 2.0]), "surface", "orthonormal"),
-    ("dt does not divide period", lambda d: d["sim"].update(dt_s=0.0007), "", "divide"),
+    ("dt does not divide period", lambda d: d["sim"].update(dt_s=0.0007), "sim.dt_s", "divide"),
+    ("run too short", lambda d: d["scenario"].update(duration_s=0.002), "scenario.duration_s", "at least 10"),
+    ("run too long", lambda d: d["scenario"].update(duration_s=1e9), "scenario.duration_s", "at most"),
+    ("delay not whole periods", lambda d: d.update(sensor={"delay_s": 0.0004}), "sensor.delay_s", "whole number"),
+    ("huge initial offset", lambda d: d["initial"].update(joint_offset_rad=[3.0, 0, 0, 0, 0, 0]), "initial.joint_offset_rad", "divergence"),
+    ("joint limits", lambda d: d["task"].update(ik_guess_rad=[0.357 + 6.283185307179586, 1.513, -3.544, -0.629, -0.433, 0.841]),
+     "task.ik_guess_rad", "limits"),
     ("unknown metric", lambda d: d["claims"][0].update(metric="speed"), "claims[0].metric", "unknown metric"),
     ("unknown robot", lambda d: d["robot"].update(builtin="kuka"), "robot.builtin", "puma560"),
-    ("missing urdf", lambda d: d["robot"].update(urdf="nope.urdf", ee_frame="tool"), "robot.urdf", "does not exist"),
-    ("NaN", lambda d: d["task"].update(radius_m=float("nan")), "task.radius_m", ""),
+    ("missing urdf", lambda d: [d["robot"].pop("builtin"), d["robot"].pop("armature"), d["robot"].update(urdf="nope.urdf", ee_frame="tool")],
+     "robot.urdf", "does not exist"),
+    ("NaN", lambda d: d["task"].update(radius_m=float("nan")), "task.radius_m", "finite"),
 ]
 
 
@@ -143,18 +159,38 @@ def test_not_toml_and_debug_traceback(tmp_path):
 
 
 def test_library_scenarios_validate_and_mark_chosen_values():
-    """Every shipped scenario validates, cites its source and has claims; gains are the paper's."""
+    """Every shipped scenario validates, cites its source and has claims, with the papers' values:
+    Liu & Arimoto's gains (SPEC A.6), Table I and (B21) for the rigid grasp (SPEC B.4)."""
+    from coforce.scenarios.grasp_schema import GraspScenario
     from coforce.scenarios.schema import load_scenario
 
     for name in library_names():
         sc, raw = load_scenario(library_path(name))
         assert sc.scenario.citation and sc.claims
-        text = library_path(name).read_text()
-        assert "chosen" in text
+        assert "chosen" in library_path(name).read_text()
+        if isinstance(sc, GraspScenario):
+            assert sc.robots.mass_kg == 1.5 and sc.load.radius_m == 0.1
+            assert sc.load.damping_N_s_m == 25.0 and sc.load.rot_damping_N_m_s == 0.5
+            np.testing.assert_allclose(sc.robots.grasp_angles_rad, [0.3, 0.3 + 2 * np.pi / 3, 0.3 - 2 * np.pi / 3])
+            if sc.force is not None:
+                assert sc.force.f_d_N == [-20.92, -6.51, 16.12, -14.93, 4.89, 21.35]
+            continue
         assert sc.gains.gamma == 2.0 and list(sc.gains.K_s) == [50.0, 30.0, 50.0, 10.0, 10.0, 0.5]
         if sc.scenario.controller == "explicit":
             assert sc.gains.lam == 0.01 and list(sc.gains.K_f) == [100.0]
         assert sc.task.f_d_N == [10.0] and sc.task.radius_m == 0.07
+
+
+def test_non_urdf_file_and_out_is_a_file(tmp_path):
+    junk = tmp_path / "junk.urdf"
+    junk.write_text("hello, I am not XML")
+    p = _write(tmp_path, lambda d: [d["robot"].pop("builtin"), d["robot"].pop("armature"), d["robot"].update(urdf=str(junk), ee_frame="tool")])
+    r = _run_cli(["run", str(p)])
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "not a URDF" in r.stderr, r.stderr
+    f = tmp_path / "a_file"
+    f.write_text("x")
+    r = _run_cli(["run", "liu-arimoto-explicit", "--out", str(f), "--duration", "0.05"])
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr, r.stderr
 
 
 def test_singular_start_is_rejected(tmp_path, capsys):

@@ -16,11 +16,15 @@ from coforce.results.store import read_trajectory
 
 
 def test_full_reproduction_all_claims_hold(tmp_path):
+    """Every paper scenario, full length, every claim (about a minute on 2 cores)."""
+    from coforce.reproduce import PAPER_SCENARIOS
+
     runs, claims = reproduce(out_dir=tmp_path)
-    assert set(runs) == {"liu-arimoto-implicit", "liu-arimoto-explicit"}
+    assert set(runs) == set(PAPER_SCENARIOS)
     failed = [f"{c.scenario}:{c.id} measured {c.measured} needed {c.op} {c.reference}" for c in claims if not c.passed]
     assert not failed, failed
-    assert len(claims) >= 16
+    assert len(claims) >= 35
+    assert (tmp_path / "rigid-grasp-speed-study" / "study.csv").exists()
     assert (tmp_path / "figures" / "liu-arimoto-figs2-3.png").exists()
     imp = runs["liu-arimoto-implicit"].metrics
     exp = runs["liu-arimoto-explicit"].metrics
@@ -47,6 +51,6 @@ def test_reproduce_cli_exit_code_and_table(tmp_path, capsys):
 
 def test_reproduce_fails_when_a_claim_fails(tmp_path, capsys):
     """A too-short run cannot show the settling claims: reproduce must say FAIL and exit 1."""
-    rc = main(["reproduce", "--out", str(tmp_path), "--duration", "0.05"])
+    rc = main(["reproduce", "liu-arimoto-implicit", "--out", str(tmp_path), "--duration", "0.05"])
     out = capsys.readouterr().out
     assert rc == 1 and "FAIL" in out

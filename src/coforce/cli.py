@@ -125,8 +125,11 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
     argv = [a for a in argv if a != "--debug"]
+    import numpy as np
+
     try:
-        rc = app(args=argv, prog_name="coforce", standalone_mode=False)
+        with np.errstate(all="ignore"):  # NaN/overflow is detected and diagnosed by the simulators
+            rc = app(args=argv, prog_name="coforce", standalone_mode=False)
         code = rc if isinstance(rc, int) else 0
     except CoforceError as exc:
         if debug:
@@ -143,6 +146,11 @@ def main(argv: list[str] | None = None) -> int:
     except aborts:
         print("coforce: aborted", file=sys.stderr)
         code = 130
+    except OSError as exc:  # e.g. --out names a file, or a folder that cannot be written
+        if debug:
+            raise
+        print(f"coforce: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "), file=sys.stderr)
+        code = 2
     except KeyboardInterrupt:
         print("coforce: interrupted", file=sys.stderr)
         code = 130

@@ -83,6 +83,8 @@ def reproduce(names: list[str] | None = None, *, out_dir: Path = Path("coforce-o
         if progress:
             progress(n)
         runs[n] = run_scenario(n, out_dir=out_dir, duration_s=duration_s)
+        if runs[n].status == "interrupted":  # Ctrl-C inside a run: keep its data, stop the rest
+            raise KeyboardInterrupt
     claims: list[ClaimResult] = []
     for n in names:
         claims += check_claims(runs[n], runs)

@@ -258,8 +258,14 @@ class RobotBank:
 class CentralizedSqueezeController:
     """PD motion (B14) for every robot + centralized squeeze control (B18) with the optional
     per-robot gain adaptation. It sees every robot's signals (that is what makes it central):
-    the load angle is estimated from the robot positions (2-D Procrustes on the known grasp
+    the load angle θ̂ is estimated from the robot positions (2-D Procrustes on the known grasp
     points) to form A and the projector P_N = I − A(AᵀA)⁻¹Aᵀ.
+
+    Setpoint (our choice, documented): ``f_des`` is the squeeze at θ = 0 and the controller turns
+    it with the load, f_s,des,i(θ̂) = R(θ̂) f_s,des,i, so it stays in N(Aᵀ(θ̂)). (B18) writes
+    f_s,des constant; for a rotating load a world-fixed setpoint leaves N(Aᵀ) and the integral
+    drives the load's orientation away (SPEC B.4 finding 1, and the slow mode of README finding 4).
+    The decentralized law cannot do this: no robot knows θ.
 
     Memory: (z (N, 2), k_I (N,)).
     """
@@ -284,9 +290,12 @@ class CentralizedSqueezeController:
     def step(self, clocks, x, v, f, memory):
         z, kI = memory
         x_des, v_des = desired_robot_states(self.plan, self.grasp.r, clocks)
-        P = squeeze_projector(self.grasp.A(self._theta(x)))
+        th = self._theta(x)
+        P = squeeze_projector(self.grasp.A(th))
         fs = (P @ f.ravel()).reshape(-1, 2)  # f_s = A⊥ᵀ(A⊥A⊥ᵀ)⁻¹A⊥ f  (B18)
-        err = fs - self.f_des
-        F = _pd(x, v, x_des, v_des, self.Kp, self.Kd) - kI[:, None] * z + self.f_des  # (B14) + (B18)
+        c, s_ = np.cos(th), np.sin(th)
+        f_des = self.f_des @ np.array([[c, s_], [-s_, c]])  # R(θ̂) f_s,des,i: the squeeze turns with the load
+        err = fs - f_des
+        F = _pd(x, v, x_des, v_des, self.Kp, self.Kd) - kI[:, None] * z + f_des  # (B14) + (B18)
         kI_n = kI + self.period_s * (-self.alpha * (kI - self.kI0) + self.beta * np.sum(err * err, axis=1))  # adaptation
         return F, (z + self.period_s * err, kI_n), {"x_des": x_des, "v_des": v_des, "f_s": fs}

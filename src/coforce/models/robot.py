@@ -41,6 +41,17 @@ class RobotTerms:
     G: np.ndarray | None = None  # (N,)
 
 
+def _check_urdf_xml(path: Path) -> None:
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(path).getroot()
+    except (ET.ParseError, UnicodeDecodeError) as exc:
+        raise ModelError(f"{path}: not a URDF (XML) file: {exc}") from None
+    if root.tag != "robot":
+        raise ModelError(f"{path}: not a URDF file: the root element is <{root.tag}>, expected <robot>")
+
+
 class Robot:
     """Robot model: a Pinocchio ``Model`` plus the end-effector frame.
 
@@ -86,6 +97,7 @@ class Robot:
         path = Path(path)
         if not path.is_file():
             raise ModelError(f"URDF file {str(path)!r} does not exist")
+        _check_urdf_xml(path)  # before urdfdom, which prints its own errors to stderr
         try:
             model = pin.buildModelFromUrdf(str(path))
         except Exception as exc:  # pinocchio raises ValueError/RuntimeError with long text

@@ -65,24 +65,25 @@ def plot_run(tr: Trajectory, folder: Path, *, name: str) -> list[Path]:
 
 
 def plot_comparison(runs: dict[str, Trajectory], path: Path, *, window_s: float = 2.0, title: str = "") -> Path:
-    """Side-by-side figure like the paper's Figs. 2–3: joint errors (top), force error
-    (middle) and log-scale force error (bottom), one column per run, first ``window_s``."""
+    """Side-by-side figure like the paper's Figs. 2–3: joint errors, contact force against f_d,
+    force error, and log-scale force error (rows), one column per run, first ``window_s``."""
     cols = len(runs)
-    fig, axes = plt.subplots(3, cols, figsize=(6 * cols, 10), constrained_layout=True, squeeze=False, sharey="row")
+    fig, axes = plt.subplots(4, cols, figsize=(6 * cols, 13), constrained_layout=True, squeeze=False, sharey="row")
     for j, (name, tr) in enumerate(runs.items()):
         k = tr.t <= window_s + 1e-12
         sub = tr.truncated(int(np.sum(k)))
         _joint_errors(axes[0, j], sub, f"{name}: joint errors")
+        _force(axes[1, j], sub, f"{name}: contact force")
         df = sub["f"][:, 0] - sub["f_d"][:, 0]
-        axes[1, j].plot(sub.t, df, lw=1.2)
-        axes[1, j].set_ylabel("force error Δf [N]")
-        axes[1, j].set_xlabel("t [s]")
-        axes[1, j].set_title(f"{name}: force error")
-        axes[1, j].grid(alpha=0.3)
-        axes[2, j].semilogy(sub.t, np.abs(df), lw=1.0)
-        axes[2, j].set_ylabel("|Δf| [N] (log)")
+        axes[2, j].plot(sub.t, df, lw=1.2)
+        axes[2, j].set_ylabel("force error Δf [N]")
         axes[2, j].set_xlabel("t [s]")
-        axes[2, j].grid(alpha=0.3, which="both")
+        axes[2, j].set_title(f"{name}: force error")
+        axes[2, j].grid(alpha=0.3)
+        axes[3, j].semilogy(sub.t, np.abs(df), lw=1.0)
+        axes[3, j].set_ylabel("|Δf| [N] (log)")
+        axes[3, j].set_xlabel("t [s]")
+        axes[3, j].grid(alpha=0.3, which="both")
     if title:
         fig.suptitle(title)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -94,8 +94,10 @@ class RunFolder:
         path = Path(out_dir) / name
         path.mkdir(parents=True, exist_ok=True)
         (path / "figures").mkdir(exist_ok=True)
-        for stale in ("metrics.json", "trajectory.h5"):
+        for stale in ("metrics.json", "trajectory.h5", "study.json", "study.csv"):
             (path / stale).unlink(missing_ok=True)  # never mix an old run's files with a new one
+        for old in (path / "figures").glob("*.png"):
+            old.unlink()
         rf = cls(path)
         rf.meta = {
             "coforce_version": __version__,

@@ -98,10 +98,11 @@ def initial_state(robot: Robot, plant: ConstrainedPlant, desired: DesiredTraject
     st = constraint_terms(plant.surface, rt.p_WE, rt.J_v, rt.Jdot_v, d0.dq, 0.0)
     Jp, _ = pinv_and_rate(st.J_phi, st.Jdot_phi)
     tangent = offset - Jp @ (st.J_phi @ offset)  # Q·offset (A6)
-    q0, dq0 = plant.project(0.0, d0.q + tangent, d0.dq, iterations=8)
+    q0, dq0 = plant.project(0.0, d0.q + tangent, d0.dq, iterations=8)  # q̇(0) = Q q̇_d + J⁺p (A8, A9)
     phi, dphi = plant.residual(0.0, q0, dq0)
-    if np.max(np.abs(phi)) > 1e-10 or np.max(np.abs(dphi)) > 1e-10:
-        raise ConstraintError(f"cannot put the initial state on the surface (|phi| = {np.max(np.abs(phi)):.2g})")
+    if not (np.max(np.abs(phi)) <= 1e-10 and np.max(np.abs(dphi)) <= 1e-10):
+        raise ConstraintError(f"cannot put the initial state on the surface (|phi| = {np.max(np.abs(phi)):.2g}, "
+                              f"|J_phi dq - p| = {np.max(np.abs(dphi)):.2g})")
     return q0, dq0
 
 
@@ -122,6 +123,16 @@ def build(sc: Scenario, *, base_dir: Path | None = None, source: str = "scenario
         desired = joint_trajectory(robot, task, duration_s=sc.scenario.duration_s, dt_s=T, q_guess=guess, f_d=f_d)
     except ModelError as exc:
         raise ScenarioError(f"the desired circle cannot be followed: {exc}", source=source, field="task") from None
+    if not all(np.all(np.isfinite(a)) for a in (desired.q, desired.dq, desired.ddq)):
+        raise ScenarioError("the desired trajectory is not finite (IK or its derivatives blew up)", source=source, field="task")
+    lo, hi = robot.model.lowerPositionLimit, robot.model.upperPositionLimit
+    limited = np.isfinite(lo) & np.isfinite(hi) & (hi > lo)
+    bad = limited & ((desired.q < lo - 1e-9) | (desired.q > hi + 1e-9))
+    if np.any(bad):
+        k, j = np.argwhere(bad)[0]
+        raise ScenarioError(f"the desired trajectory leaves joint {j + 1}'s limits [{lo[j]:.4g}, {hi[j]:.4g}] rad "
+                            f"(q_d = {desired.q[k, j]:.4g} rad at t = {k * T:.4g} s); choose another ik_guess_rad branch",
+                            source=source, field="task.ik_guess_rad")
     try:
         plant = ConstrainedPlant(robot, surface, PlantOptions(
             dt_s=sc.sim.dt_s, integrator=sc.sim.integrator, baumgarte_alpha_per_s=sc.sim.baumgarte_alpha_per_s,

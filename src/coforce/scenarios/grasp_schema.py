@@ -6,12 +6,11 @@ unknown keys rejected, every value the paper does not give marked "chosen" in th
 
 from __future__ import annotations
 
-import math
 from typing import Annotated, Literal
 
 from pydantic import Field, model_validator
 
-from coforce.scenarios.schema import Claim, Finite, NonNeg, Pos, SensorSpec, _Strict
+from coforce.scenarios.schema import Claim, Finite, NonNeg, Pos, SensorSpec, _Strict, check_timing
 
 __all__ = ["GraspScenario"]
 
@@ -146,29 +145,28 @@ class GraspScenario(_Strict):
 
     @model_validator(mode="after")
     def _consistent(self):
+        # messages start with the dotted field they are about (see schema._first_error)
         n = self.robots.count
+        where = "robots.grasp_angles_rad" if self.robots.grasp_angles_rad is not None else "robots.grasp_points_m"
         if n < 2:
-            raise ValueError(f"a rigid grasp needs at least two robots, got {n}")
+            raise ValueError(f"{where}: a rigid grasp needs at least two robots, got {n}")
         for name, v in (("robots.mass_kg", self.robots.mass_kg), ("gains.K_p_N_m", self.gains.K_p_N_m),
                         ("gains.K_d_N_s_m", self.gains.K_d_N_s_m), ("gains.k_I_per_s", self.gains.k_I_per_s)):
             if isinstance(v, list) and len(v) != n:
-                raise ValueError(f"{name} needs 1 or {n} values (one per robot), got {len(v)}")
+                raise ValueError(f"{name}: needs 1 or {n} values (one per robot), got {len(v)}")
         ctl = self.scenario.controller
         if ctl in ("decentralized", "centralized", "leader-follower") and self.force is None:
-            raise ValueError(f"controller {ctl!r} needs a [force] table with the squeeze setpoint f_d_N")
+            raise ValueError(f"force.f_d_N: controller {ctl!r} needs a [force] table with the squeeze setpoint")
         if self.force is not None and len(self.force.f_d_N) != 2 * n:
-            raise ValueError(f"force.f_d_N needs {2 * n} values (x and y per robot), got {len(self.force.f_d_N)}")
+            raise ValueError(f"force.f_d_N: needs {2 * n} values (x and y per robot), got {len(self.force.f_d_N)}")
         if self.clocks is not None and len(self.clocks.offset_s) != n:
-            raise ValueError(f"clocks.offset_s needs {n} values (one per robot), got {len(self.clocks.offset_s)}")
+            raise ValueError(f"clocks.offset_s: needs {n} values (one per robot), got {len(self.clocks.offset_s)}")
         if ctl == "identify" and self.identify is None:
-            raise ValueError("controller 'identify' needs an [identify] table")
-        if ctl in ("decentralized", "centralized") and isinstance(self.gains.k_I_per_s, float) and self.gains.k_I_per_s == 0:
-            raise ValueError("squeeze control needs gains.k_I_per_s > 0")
-        n_sub = self.control.period_s / self.sim.dt_s
-        if abs(n_sub - round(n_sub)) > 1e-9 or round(n_sub) < 1:
-            raise ValueError(f"sim.dt_s ({self.sim.dt_s}) must divide control.period_s ({self.control.period_s})")
-        if self.robots.grasp_angles_rad is not None and not all(math.isfinite(a) for a in self.robots.grasp_angles_rad):
-            raise ValueError("grasp angles must be finite")
+            raise ValueError("identify.experiments: controller 'identify' needs an [identify] table")
+        kI = self.gains.k_I_per_s
+        if ctl in ("decentralized", "centralized") and (min(kI) if isinstance(kI, list) else kI) <= 0:
+            raise ValueError("gains.k_I_per_s: squeeze control needs k_I > 0 on every robot")
+        check_timing(self.scenario.duration_s, self.control.period_s, self.sim.dt_s)
         return self
 
     @property

@@ -63,8 +63,16 @@ METRIC_NAMES = (
 )
 
 
+#: at most this many control samples per run (memory: ~0.5 kB per sample is logged)
+MAX_SAMPLES = 10_000_000
+#: at least this many samples, so that metrics and figures mean something
+MIN_SAMPLES = 10
+
+
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # strict: a string or a boolean is never silently turned into a number (ints are accepted
+    # for floats); extra="forbid": a misspelt key is an error, not a silent default
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 
 
 class ScenarioMeta(_Strict):
@@ -127,7 +135,7 @@ class CircleTask(_Strict):
     radius_m: Pos
     omega_rad_s: Finite
     phase_rad: Finite = 0.0
-    f_d_N: Annotated[list[Finite], Field(min_length=1)]
+    f_d_N: Annotated[list[Annotated[float, Field(gt=0, allow_inf_nan=False)]], Field(min_length=1)]  # pressing (unilateral contact)
     ik_guess_rad: list[Finite]
     orient: bool = True
 
@@ -205,13 +213,28 @@ class Scenario(_Strict):
 
     @model_validator(mode="after")
     def _consistent(self):
-        if self.scenario.controller == "explicit" and (self.gains.lam is None or self.gains.K_f is None):
-            raise ValueError("the explicit controller needs gains.lam and gains.K_f")
+        # messages start with the dotted field they are about (see _first_error)
+        if self.scenario.controller == "explicit" and self.gains.lam is None:
+            raise ValueError("gains.lam: the explicit controller needs lam (λ > 0)")
+        if self.scenario.controller == "explicit" and self.gains.K_f is None:
+            raise ValueError("gains.K_f: the explicit controller needs K_f (one entry per constraint)")
+        if self.scenario.controller == "implicit" and (self.gains.lam is not None or self.gains.K_f is not None):
+            raise ValueError("gains.lam: lam and K_f belong to the explicit controller; remove them for controller = 'implicit'")
         if self.task.type == "circle" and self.surface.type != "tilting_plane":
-            raise ValueError("task.type = 'circle' needs surface.type = 'tilting_plane'")
-        n_sub = self.control.period_s / self.sim.dt_s
-        if abs(n_sub - round(n_sub)) > 1e-9 or round(n_sub) < 1:
-            raise ValueError(f"sim.dt_s ({self.sim.dt_s}) must divide control.period_s ({self.control.period_s})")
+            raise ValueError("surface.type: task.type = 'circle' needs surface.type = 'tilting_plane'")
+        check_timing(self.scenario.duration_s, self.control.period_s, self.sim.dt_s)
+        if self.sensor.delay_s > 0 and abs(self.sensor.delay_s / self.control.period_s - round(self.sensor.delay_s / self.control.period_s)) > 1e-9:
+            raise ValueError(f"sensor.delay_s: must be a whole number of control periods ({self.control.period_s} s), got {self.sensor.delay_s}")
+        if self.sensor.delay_s > self.scenario.duration_s:
+            raise ValueError("sensor.delay_s: longer than the run")
+        if max(abs(x) for x in self.initial.joint_offset_rad) > self.sim.divergence_rad:
+            raise ValueError(f"initial.joint_offset_rad: offsets must stay below sim.divergence_rad = {self.sim.divergence_rad} rad")
+        if self.robot.urdf is not None and "builtin" in self.robot.model_fields_set:
+            raise ValueError("robot.builtin: give either builtin or urdf, not both")
+        if self.robot.urdf is None and self.robot.armature_kgm2 is not None:
+            raise ValueError("robot.armature_kgm2: only with urdf (a built-in robot has its own motor inertia; use armature = false to drop it)")
+        if self.robot.urdf is not None and "armature" in self.robot.model_fields_set:
+            raise ValueError("robot.armature: only for a built-in robot; with urdf give armature_kgm2")
         return self
 
     @property
@@ -219,30 +242,53 @@ class Scenario(_Strict):
         return self.scenario.name
 
 
+def check_timing(duration_s: float, period_s: float, dt_s: float) -> None:
+    """Shared checks of [scenario] duration_s, [control] period_s and [sim] dt_s."""
+    n_sub = period_s / dt_s
+    if abs(n_sub - round(n_sub)) > 1e-9 or round(n_sub) < 1:
+        raise ValueError(f"sim.dt_s: must divide control.period_s ({period_s} s), got {dt_s}")
+    samples = duration_s / period_s
+    if samples > MAX_SAMPLES:
+        raise ValueError(f"scenario.duration_s: {duration_s} s at a period of {period_s} s is {samples:.3g} samples; at most {MAX_SAMPLES:.0e}")
+    if samples < MIN_SAMPLES:
+        raise ValueError(f"scenario.duration_s: must cover at least {MIN_SAMPLES} control periods ({MIN_SAMPLES * period_s:g} s)")
+
+
+_TYPE_TAGS = {"float", "int", "bool", "str", "list", "dict", "tilting_plane", "moving_sphere", "trapezoid", "circle", "hold"}
+
+
 def _loc(loc: tuple) -> str:
-    parts = []
+    """Dotted field path of a pydantic error location (type tags of unions dropped)."""
+    parts: list[str] = []
     for x in loc:
         if isinstance(x, int):
-            parts[-1] = f"{parts[-1]}[{x}]" if parts else f"[{x}]"
-        elif x in ("tilting_plane", "moving_sphere", "trapezoid", "circle", "hold", "function-after[_one(), RobotsSpec]"):
-            continue  # discriminator tags pydantic inserts into the path
+            parts[-1:] = [f"{parts[-1]}[{x}]"] if parts else [f"[{x}]"]
+        elif x in _TYPE_TAGS or "[" in str(x) or "(" in str(x):
+            continue  # e.g. 'float', 'list[...]', 'function-after[...]' inserted by pydantic
         else:
             parts.append(str(x))
     return ".".join(parts)
 
 
 def _first_error(exc: ValidationError, source: str) -> ScenarioError:
-    err = exc.errors()[0]
+    errors = exc.errors()
+    errors.sort(key=lambda e: e["type"] != "extra_forbidden")  # a misspelt key explains the rest
+    err = errors[0]
     field = _loc(err["loc"]) or None
-    msg = err["msg"]
+    msg = err["msg"].removeprefix("Value error, ")
     if err["type"] == "extra_forbidden":
         msg = "unknown key (check its spelling; see the shipped scenarios for the allowed keys)"
     elif err["type"] == "missing":
         msg = "required field is missing"
-    elif "input" in err and err["type"] not in ("model_type",):
-        msg = f"{msg} (got {err['input']!r})"
-    msg = msg.removeprefix("Value error, ")
-    n = len(exc.errors())
+    elif field is None:
+        # model-level checks start their message with the dotted field they are about
+        head, sep, rest = msg.partition(": ")
+        if sep and head.replace(".", "").replace("_", "").replace("[", "").replace("]", "").isalnum() and "." in head:
+            field, msg = head, rest
+    elif "input" in err and not isinstance(err["input"], dict) and err["type"] not in ("model_type",):
+        shown = repr(err["input"])
+        msg = f"{msg} (got {shown if len(shown) < 80 else shown[:77] + '...'})"
+    n = len(errors)
     if n > 1:
         msg += f" (and {n - 1} more error{'s' if n > 2 else ''})"
     return ScenarioError(msg, source=source, field=field)

@@ -77,7 +77,7 @@ def simulate_grasp(
     F_held = f_des.copy()  # chosen: before t = 0 the robots hold the squeeze setpoint
     status, diagnosis, k_done = "complete", None, K
     wall0 = time.perf_counter()
-    k = 0
+    k, logged = 0, 0
     try:
         for k in range(K):
             t = k * T
@@ -96,6 +96,7 @@ def simulate_grasp(
             if Kp is not None:
                 dx = x - info["x_des"]
                 sig["V"][k] = plant.energy(xc, vc) + 0.5 * float(np.sum(Kp[:, None] * dx * dx))  # (B13)
+            logged = k + 1
             err = float(np.hypot(*(xc[1:3] - plan_des[k][1:3])))
             if err > divergence_m:
                 raise NumericalError(f"diverged: load position error {err:.3g} m > {divergence_m} m", time_s=t)
@@ -105,9 +106,9 @@ def simulate_grasp(
                 xc, vc, _ = plant.step(xc, vc, F, h)
             F_held = F
     except CoforceError as exc:
-        status, diagnosis, k_done = "aborted", str(exc), k
+        status, diagnosis, k_done = "aborted", str(exc), logged
     except KeyboardInterrupt:
-        status, diagnosis, k_done = "interrupted", "interrupted by the user (Ctrl-C)", k
+        status, diagnosis, k_done = "interrupted", "interrupted by the user (Ctrl-C)", logged
     wall = time.perf_counter() - wall0
     tr = Trajectory(np.arange(K) * T, sig, units, {"period_s": T, "dt_s": h, "robots": n})
     if k_done < K:

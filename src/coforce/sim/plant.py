@@ -112,6 +112,8 @@ class ConstrainedPlant:
         rhs = -pt_rate - Jdot.dot(dq) - (2 * al) * (J.dot(dq) + pt) - (be * be) * phi
         HiJT = Minv.dot(J.T)
         D = J.dot(HiJT)  # (M, M) J_φ H⁻¹ J_φᵀ
+        if not (np.all(np.isfinite(D)) and np.all(np.isfinite(rhs)) and np.all(np.isfinite(h))):
+            raise NumericalError("NaN/Inf in the dynamics (the state or the torque blew up)", time_s=t)
         if D.shape == (1, 1):
             if not D[0, 0] > RANK_TOL:
                 raise ConstraintError(f"t = {t:.6g} s: constraint Jacobian is singular (J H⁻¹ Jᵀ = {D[0, 0]:.3g})")

@@ -9,8 +9,10 @@ Timing of one control sample k (t_k = k·period):
    the force that acts at the start of [t_k, t_{k+1}). The logged ``f_meas`` is step 1's.
 4. The plant integrates [t_k, t_{k+1}) with τ_k held, in ``period/dt`` steps.
 
-Before t = 0 the held torque is ``tau_init`` (chosen default: the static torque
-G(q₀) − J_φᵀ f_d(0) that holds the arm still against gravity while pressing with f_d).
+Before t = 0 the held torque is ``tau_init``. The scenarios choose G(q₀) − J_φᵀ f_d(0), the
+torque that would hold the arm at rest pressing with f_d; on the *moving* plane, with the
+initial velocity and joint error, the force it produces at t = 0 differs (7.95 N instead of
+10 N in the paper scenario), which is the first sensor reading.
 
 Numerical trouble (NaN/Inf, singular constraint, divergence) stops the loop with a
 diagnosis; the samples up to that point are kept (status "aborted"). Ctrl-C keeps them too
@@ -72,6 +74,8 @@ def simulate(
         max_residual: stop when |φ| exceeds this (the constraint is lost).
     """
     T = controller.period_s
+    if desired is not None and desired.duration_s < duration_s - 1e-9:
+        raise CoforceError(f"the desired trajectory lasts {desired.duration_s} s, shorter than the run ({duration_s} s)")
     n_sub = int(round(T / plant.options.dt_s))
     if n_sub < 1 or abs(n_sub * plant.options.dt_s - T) > 1e-12 * max(1.0, T):
         raise CoforceError(f"integrator step {plant.options.dt_s} s must divide the control period {T} s")
@@ -101,7 +105,7 @@ def simulate(
     tau_held = np.asarray(tau_init, float)
     status, diagnosis, k_done = "complete", None, K
     t_wall = time.perf_counter()
-    k = 0
+    k, logged = 0, 0
     try:
         for k in range(K):
             t = k * T
@@ -133,6 +137,7 @@ def simulate(
                     f"diverged: max |q - q_d| = {np.max(np.abs(q - sig['q_d'][k])):.3g} rad > {divergence_rad} rad", time_s=t
                 )
             sig["f"][k] = plant.solve(st, tau)[1]  # force after the torque update (module docstring)
+            logged = k + 1  # sample k is complete: it is kept whatever happens next
             if k == K - 1:
                 break
             q, dq, _ = plant.step(t, q, dq, tau, h, start=st)
@@ -140,9 +145,9 @@ def simulate(
                 q, dq, _ = plant.step(t + i * h, q, dq, tau, h)
             tau_held = tau
     except CoforceError as exc:
-        status, diagnosis, k_done = "aborted", str(exc), k
+        status, diagnosis, k_done = "aborted", str(exc), logged
     except KeyboardInterrupt:
-        status, diagnosis, k_done = "interrupted", "interrupted by the user (Ctrl-C)", k
+        status, diagnosis, k_done = "interrupted", "interrupted by the user (Ctrl-C)", logged
     wall = time.perf_counter() - t_wall
     traj = Trajectory(t_axis, sig, units, {"period_s": T, "dt_s": h})
     if k_done < K:
