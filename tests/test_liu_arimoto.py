@@ -232,17 +232,18 @@ def _run(setup, period_s, duration_s):
 
 @pytest.mark.parametrize("which", ["implicit_setup", "explicit_setup"])
 def test_lyapunov_never_increases_in_the_short_period_limit(request, which):
-    """Theorems 1–2: in continuous time V̇ ≤ 0. At a 0.2 ms period V decreases at every sample
-    while V > 1e-3·V(0); at 1 ms it rises once it is down to the sampling floor (~3e-3·V(0)),
-    and halving the period lowers that floor: the increases are a sampling effect."""
+    """Theorems 1–2: in continuous time V̇ ≤ 0. At 0.2 ms and at 0.5 ms, V decreases at every sample
+    while V > 1e-3·V(0) (the 0.5 ms run goes below that); at 1 ms it rises at times (13 % of
+    those samples): the increases are a sampling effect."""
     setup = request.getfixturevalue(which)
     fine, tr = _run(setup, 2e-4, 0.6)
     assert fine["lyapunov_increase_fraction"] == 0.0
     assert tr["V"][-1] < 0.05 * tr["V"][0]  # the window is not vacuous: V fell twenty-fold
     coarse, _ = _run(setup, 1e-3, 1.0)
-    medium, _ = _run(setup, 5e-4, 1.0)
-    assert coarse["lyapunov_first_increase_ratio"] > 0  # at 1 ms there is a floor
-    assert medium["lyapunov_first_increase_ratio"] < coarse["lyapunov_first_increase_ratio"]
+    medium, trm = _run(setup, 5e-4, 1.5)
+    assert coarse["lyapunov_increase_fraction"] > 0.05  # at 1 ms V rises at times above 1e-3·V(0)
+    assert medium["lyapunov_increase_fraction"] == 0.0  # at 0.5 ms never, down to below 1e-3·V(0)
+    assert trm["V"][-1] < 1e-3 * trm["V"][0]
 
 
 # ----------------------------------------------------------------------------- M = 2

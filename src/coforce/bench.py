@@ -74,7 +74,49 @@ def run_bench(*, quick: bool = False) -> dict:
         label = "closed loop real-time factor (explicit, 1 kHz, RK4 1 ms)" if integ == "rk4" else f"closed loop real-time factor, {integ} 1 ms"
         out[label] = {"median": statistics.median(rtf), "min": min(rtf), "max": max(rtf), "simulated_s": dur, "runs": len(rtf),
                       "max_constraint_residual": resid}
-    out["targets"] = {"controller step median_us": 20.0, "simulation realtime_factor": 30.0}
+    out.update(_grasp_bench(quick))
+    out["targets"] = {"controller step median_us": 20.0, "simulation realtime_factor": 30.0,
+                      "rigid grasp realtime_factor N=3/100/1000": [200.0, 20.0, 2.0]}
+    return out
+
+
+def _grasp_setup(n: int, integrator: str):
+    """N robots evenly on the rim of the paper's load, inward squeeze of 21.9 N each, the
+    shipped scenario's gains, decentralized law (B14 + B20), trapezoid of SPEC B.4 (a)."""
+    from coforce.control.rigid_grasp import DecentralizedSqueezeController, GraspGains, RobotBank, RobotPlan
+    from coforce.models.grasp import Grasp, grasp_points_on_circle
+    from coforce.sim.grasp_plant import GraspPlant, LoadParams
+    from coforce.trajectories.load import Trapezoid
+
+    g = Grasp(grasp_points_on_circle(0.1, 0.3 + 2 * np.pi * np.arange(n) / n))
+    plant = GraspPlant(g, 1.5, LoadParams(1.0, 0.004), dt_s=1e-3, integrator=integrator)
+    plan = Trapezoid((0, 0, 0), (0, 0.3, 0.1), 2.0, 0.5, 0.5)
+    f = 21.9 * g.inward_normals(0.0)
+    ctls = [DecentralizedSqueezeController(i, RobotPlan(plan, tuple(g.r[i])), GraspGains(3000.0, 100.0, 2.0), period_s=1e-3, f_des=f[i])
+            for i in range(n)]
+    return plant, RobotBank(ctls, plan, g.r), plan, f
+
+
+def _grasp_bench(quick: bool) -> dict:
+    from coforce.sim.grasp_simulate import simulate_grasp
+
+    out = {}
+    dur = 0.5 if quick else 2.0
+    for integ in ("rk4", "euler"):
+        for n in (3, 100, 1000):
+            plant, bank, plan, f = _grasp_setup(n, integ)
+            rtf = []
+            for _ in range(2 if quick else 3):
+                res = simulate_grasp(plant, bank, plan=plan, duration_s=dur, f_des=f)
+                rtf.append(dur / res.wall_time_s)
+            out[f"rigid grasp N = {n}, decentralized, {integ} 1 ms"] = {
+                "median": statistics.median(rtf), "min": min(rtf), "max": max(rtf), "simulated_s": dur, "runs": len(rtf),
+                "wall_per_step_us": 1e3 / statistics.median(rtf)}
+    plant, bank, plan, f = _grasp_setup(3, "rk4")
+    x, v, fm = plant.grasp.positions(np.zeros(3)), np.zeros((3, 2)), f.copy()
+    mem = bank.initial_memory()
+    out["rigid grasp bank step, N = 3 (all robots)"] = _time_calls(lambda: bank.step(np.full(3, 0.7), x, v, fm, mem),
+                                                                  calls=300 if quick else 1000, repeats=5)
     return out
 
 
@@ -96,6 +138,10 @@ def print_bench(res: dict) -> None:
             t.add_row(k, f"{v['median_us']:.2f} µs", f"{v['min_us']:.2f}", f"{v['max_us']:.2f}", target)
         elif "ratio" in v:
             t.add_row(k, f"{v['ratio']:.1f}×", "", "", "")
+        elif "rigid grasp N" in k:
+            n = int(k.split("N = ")[1].split(",")[0])
+            target = {3: "≥ 200×", 100: "≥ 20×", 1000: "≥ 2×"}[n] if "rk4" in k else ""
+            t.add_row(k + f" ({v['wall_per_step_us']:.0f} µs/step)", f"{v['median']:.1f}×", f"{v['min']:.1f}", f"{v['max']:.1f}", target)
         else:
             t.add_row(k + f" (|φ| ≤ {v['max_constraint_residual']:.0e})", f"{v['median']:.1f}×", f"{v['min']:.1f}", f"{v['max']:.1f}",
                       "≥ 30×" if "RK4" in k else "")

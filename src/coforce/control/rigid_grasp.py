@@ -73,7 +73,12 @@ class GraspGains:
 def desired_robot_states(plan: LoadPlan, r: np.ndarray, clocks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """x_des,i = φ_i(x_c,des(t_i)) (B2) and ẋ_des,i = A_i ẋ_c,des (B3), each robot at its own
     clock t_i and with its own grasp point r_i: rows are independent. Shapes (n, 2)."""
-    p, v, _ = plan.at(np.asarray(clocks, float))  # (n, 3)
+    clocks = np.asarray(clocks, float)
+    if clocks.size > 1 and np.all(clocks == clocks.flat[0]):  # synchronous clocks: one plan lookup
+        p1, v1, _ = plan.at(float(clocks.flat[0]))
+        p, v = np.broadcast_to(p1, clocks.shape + (3,)), np.broadcast_to(v1, clocks.shape + (3,))
+    else:
+        p, v, _ = plan.at(clocks)  # (n, 3)
     c, s = np.cos(p[:, 0]), np.sin(p[:, 0])
     rho = np.column_stack([c * r[:, 0] - s * r[:, 1], s * r[:, 0] + c * r[:, 1]])
     x_des = p[:, 1:3] + rho

@@ -14,6 +14,7 @@ the perpendicular ρ_i^⊥ = (−ρ_iʸ, ρ_iˣ), which is what the vectorised c
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,6 +22,8 @@ import numpy as np
 from coforce.errors import ModelError
 
 __all__ = ["Grasp", "grasp_points_on_circle", "squeeze_projector"]
+
+_ROT90 = np.array([[0.0, 1.0], [-1.0, 0.0]])  # row vector (x, y) ↦ (−y, x)
 
 
 def grasp_points_on_circle(radius_m: float, angles_rad) -> np.ndarray:
@@ -65,9 +68,8 @@ class Grasp:
 
     def rho(self, theta: float) -> np.ndarray:
         """World-frame grasp vectors ρ_i = R(θ) r_i, (N, 2)."""
-        c, s = np.cos(theta), np.sin(theta)
-        r = self.r
-        return np.column_stack([c * r[:, 0] - s * r[:, 1], s * r[:, 0] + c * r[:, 1]])
+        c, s = math.cos(theta), math.sin(theta)
+        return self.r.dot(np.array([[c, s], [-s, c]]))  # rows r_iᵀ R(θ)ᵀ
 
     def positions(self, xc: np.ndarray) -> np.ndarray:
         """x_i = [x, y] + R(θ) r_i (B2), (N, 2)."""
@@ -75,8 +77,7 @@ class Grasp:
 
     def velocities(self, xc: np.ndarray, vc: np.ndarray) -> np.ndarray:
         """ẋ_i = A_i ẋ_c (B3), (N, 2)."""
-        rho = self.rho(xc[0])
-        return vc[1:3] + vc[0] * np.column_stack([-rho[:, 1], rho[:, 0]])
+        return vc[1:3] + vc[0] * self.rho(xc[0]).dot(_ROT90)  # ρ_i^⊥ = (−ρʸ, ρˣ)
 
     def A(self, theta: float) -> np.ndarray:
         """Stacked A (2N, 3) of (B4)/(B8)."""

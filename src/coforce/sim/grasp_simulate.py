@@ -88,7 +88,10 @@ def simulate_grasp(
             F, mem, info = controller.step(t + offsets, x, v, f_meas, mem)
             if not np.all(np.isfinite(F)):
                 raise NumericalError("a controller returned a NaN/Inf force", time_s=t)
-            _, f_after = plant.accel(xc, vc, F)
+            if k == K - 1:
+                _, f_after = plant.accel(xc, vc, F)
+            else:  # the first integration stage is the force after the update: reuse it
+                xn, vn, f_after = plant.step(xc, vc, F, h)
             sig["x_c"][k], sig["v_c"][k], sig["x_c_des"][k] = xc, vc, plan_des[k]
             sig["x"][k], sig["x_des"][k], sig["F"][k] = x.ravel(), info["x_des"].ravel(), F.ravel()
             sig["f"][k], sig["f_meas"][k], sig["f_des"][k] = f_after.ravel(), f_meas.ravel(), f_des.ravel()
@@ -102,7 +105,8 @@ def simulate_grasp(
                 raise NumericalError(f"diverged: load position error {err:.3g} m > {divergence_m} m", time_s=t)
             if k == K - 1:
                 break
-            for i in range(n_sub):
+            xc, vc = xn, vn
+            for i in range(1, n_sub):
                 xc, vc, _ = plant.step(xc, vc, F, h)
             F_held = F
     except CoforceError as exc:

@@ -51,7 +51,24 @@ class Trapezoid(LoadPlan):
         if not self.move_time_s > 0 or not 0 < self.accel_time_s <= self.move_time_s / 2:
             raise ValueError("need move_time_s > 0 and 0 < accel_time_s <= move_time_s / 2")
 
+    def _s_scalar(self, t: float) -> tuple[float, float, float]:
+        T, ta = self.move_time_s, self.accel_time_s
+        vmax = 1.0 / (T - ta)
+        a = vmax / ta
+        tau = t - self.start_s
+        if tau <= 0.0:
+            return 0.0, 0.0, 0.0
+        if tau >= T:
+            return 1.0, 0.0, 0.0
+        if tau < ta:
+            return 0.5 * a * tau * tau, a * tau, a
+        if tau < T - ta:
+            return 0.5 * a * ta * ta + vmax * (tau - ta), vmax, 0.0
+        return 1.0 - 0.5 * a * (T - tau) ** 2, a * (T - tau), -a
+
     def _s(self, t):
+        if np.ndim(t) == 0:
+            return tuple(np.float64(x) for x in self._s_scalar(float(t)))
         T, ta = self.move_time_s, self.accel_time_s
         vmax = 1.0 / (T - ta)  # area of the trapezoid = 1
         a = vmax / ta
