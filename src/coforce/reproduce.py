@@ -24,6 +24,7 @@ PAPER_SCENARIOS = (
     "rigid-grasp-async-1.0",
     "rigid-grasp-circle-async",
     "rigid-grasp-leader-follower",
+    "rigid-grasp-centralized",
 )
 
 _OPS = {"<": operator.lt, "<=": operator.le, ">": operator.gt, ">=": operator.ge, "==": operator.eq}
