@@ -65,7 +65,9 @@ def run_cmd(
     r = run_scenario(scenario, out_dir=out, duration_s=duration, overrides=set_)
     c = Console()
     c.print(f"[bold]{r.name}[/]: {r.status} → {r.folder}")
-    for k in ("final_joint_error_rad", "final_force_error_N", "max_constraint_residual", "force_settling_time_s", "realtime_factor"):
+    for k in ("final_joint_error_rad", "final_force_error_N", "max_constraint_residual", "force_settling_time_s",
+              "final_load_position_error_m", "final_squeeze_error_N", "max_force_deviation_N", "max_contact_angle_deg",
+              "squeeze_dim_estimated", "squeeze_principal_angle_deg", "experiments_to_full_rank", "realtime_factor"):
         if k in r.metrics:
             c.print(f"  {k:28s} {_fmt(r.metrics[k])}")
     if r.status != "complete":

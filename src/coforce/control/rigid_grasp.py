@@ -37,11 +37,12 @@ which is how N = 1000 robots stay fast. Integrators use the rectangle rule at th
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from coforce.models.grasp import Grasp, squeeze_projector
+from coforce.models.grasp import _ROT90, Grasp, squeeze_projector
 from coforce.signals import Command, Measurement
 from coforce.trajectories.load import LoadPlan
 
@@ -75,10 +76,11 @@ def desired_robot_states(plan: LoadPlan, r: np.ndarray, clocks: np.ndarray) -> t
     clock t_i and with its own grasp point r_i: rows are independent. Shapes (n, 2)."""
     clocks = np.asarray(clocks, float)
     if clocks.size > 1 and np.all(clocks == clocks.flat[0]):  # synchronous clocks: one plan lookup
-        p1, v1, _ = plan.at(float(clocks.flat[0]))
-        p, v = np.broadcast_to(p1, clocks.shape + (3,)), np.broadcast_to(v1, clocks.shape + (3,))
-    else:
-        p, v, _ = plan.at(clocks)  # (n, 3)
+        p, v, _ = plan.at(float(clocks.flat[0]))
+        c, s = math.cos(p[0]), math.sin(p[0])
+        rho = r.dot(np.array([[c, s], [-s, c]]))  # R(θ) r_i for every robot (row-wise)
+        return p[1:3] + rho, v[1:3] + v[0] * rho.dot(_ROT90)
+    p, v, _ = plan.at(clocks)  # (n, 3): each robot at its own clock
     c, s = np.cos(p[:, 0]), np.sin(p[:, 0])
     rho = np.column_stack([c * r[:, 0] - s * r[:, 1], s * r[:, 0] + c * r[:, 1]])
     x_des = p[:, 1:3] + rho

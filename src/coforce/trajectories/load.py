@@ -7,6 +7,7 @@ pose; after its end, its last.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -117,7 +118,22 @@ class Circle(LoadPlan):
         ddph = np.where(tau < r, w / r, 0.0)
         return ph, dph, ddph
 
+    def _at_scalar(self, t: float):
+        tau = max(t - self.start_s, 0.0)
+        w, r = 2 * math.pi / self.period_s, self.ramp_s
+        if r > 0 and tau < r:
+            ph, dph, ddph = 0.5 * w * tau * tau / r, w * tau / r, w / r
+        else:
+            ph, dph, ddph = w * (tau - 0.5 * r), w, 0.0
+        R = self.radius_m
+        th, x0, y0 = self.start
+        c, s = math.cos(ph), math.sin(ph)
+        return (np.array([th, x0 + R - R * c, y0 + R * s]), np.array([0.0, R * s * dph, R * c * dph]),
+                np.array([0.0, R * (c * dph * dph + s * ddph), R * (-s * dph * dph + c * ddph)]))
+
     def at(self, t):
+        if np.ndim(t) == 0:
+            return self._at_scalar(float(t))
         tau = np.maximum(np.asarray(t, float) - self.start_s, 0.0)
         ph, dph, ddph = self._phase(tau)
         R = self.radius_m
