@@ -65,6 +65,10 @@ def run_cmd(
     r = run_scenario(scenario, out_dir=out, duration_s=duration, overrides=set_)
     c = Console()
     c.print(f"[bold]{r.name}[/]: {r.status} → {r.folder}")
+    import json
+
+    for note in json.loads((r.folder / "meta.json").read_text()).get("notes") or []:
+        c.print(f"  note: {note}", markup=False)
     for k in ("final_joint_error_rad", "final_force_error_N", "max_constraint_residual", "force_settling_time_s",
               "final_load_position_error_m", "final_squeeze_error_N", "max_force_deviation_N", "max_contact_angle_deg",
               "squeeze_dim_estimated", "squeeze_principal_angle_deg", "experiments_to_full_rank", "realtime_factor"):
@@ -99,6 +103,23 @@ def reproduce_cmd(
     for r in runs.values():
         if r.status != "complete":
             c.print(f"[red]{r.name}: {r.status}: {r.diagnosis}[/]")
+    study = out / "rigid-grasp-speed-study" / "study.json"
+    if study.exists():
+        import json
+
+        from rich.markup import escape
+
+        d = json.loads(study.read_text())
+        st = Table(title="Measured comparison (reported, not pass/fail): max ‖f − f_des‖ [N] on the 0.32 m move, by move time [s]")
+        times = sorted({r["move_time_s"] for r in d["rows"]}, reverse=True)
+        st.add_column("scheme")
+        for t in times:
+            st.add_column(f"{t:g} s")
+        st.add_column("achievable move time")
+        for scheme in dict.fromkeys(r["scheme"] for r in d["rows"]):
+            vals = {r["move_time_s"]: r["max_force_deviation_N"] for r in d["rows"] if r["scheme"] == scheme}
+            st.add_row(escape(scheme), *[_fmt(vals.get(t)) for t in times], _fmt(d["summary"]["achievable_move_time_s"].get(scheme)))
+        c.print(st)
     n_fail = sum(not cl.passed for cl in claims)
     c.print(f"{len(claims) - n_fail}/{len(claims)} claims hold; run folders in {out}/")
     if n_fail or any(r.status != "complete" for r in runs.values()):

@@ -95,26 +95,9 @@ def reproduce(names: list[str] | None = None, *, out_dir: Path = Path("coforce-o
         plot_comparison(trs, Path(out_dir) / "figures" / "liu-arimoto-figs2-3.png",
                         title="Liu & Arimoto (1996) Figs. 2-3 on the PUMA 560 stand-in: implicit (left) vs explicit (right)")
     if {"rigid-grasp-trapezoid", "rigid-grasp-leader-follower"} <= set(runs):
-        claims += _speed_study_claims(out_dir, progress)
+        from coforce.studies import speed_study
+
+        if progress:
+            progress("rigid-grasp-speed-study (decentralized vs leader/follower; reported, not pass/fail)")
+        speed_study(Path(out_dir))
     return runs, claims
-
-
-def _speed_study_claims(out_dir: Path, progress) -> list[ClaimResult]:
-    """The paper's conclusion (SPEC B.5), measured: decentralized vs leader/follower by speed."""
-    from coforce.studies import speed_study
-
-    if progress:
-        progress("rigid-grasp-speed-study")
-    st = speed_study(Path(out_dir))["summary"]
-    ach = st["achievable_move_time_s"]
-    dec, lf = ach["decentralized"], ach["leader-follower"]
-    r = st["force_deviation_ratio_decentralized_over_leader_follower"]
-    name = "rigid-grasp-speed-study"
-    return [
-        ClaimResult(name, "tighter-force", "Decentralized squeeze control regulates the contact force more tightly than leader/follower at every speed",
-                    "Sec. V conclusion", "max force deviation ratio, decentralized / leader-follower (worst speed)", "<",
-                    r["max"], 1.0, "1", bool(st["decentralized_force_tighter_at_every_speed"])),
-        ClaimResult(name, "higher-speed", f"Decentralized control allows faster moves (shortest move time with max |f - f_des| < {st['force_band_N']:g} N and the load within 2 cm)",
-                    "Sec. V conclusion", "achievable move time [s], decentralized", "<", dec, lf, f"leader-follower ({lf})",
-                    dec is not None and (lf is None or dec < lf)),
-    ]

@@ -42,7 +42,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from coforce.models.grasp import _ROT90, Grasp, squeeze_projector
+from coforce.models.grasp import _ROT90, Grasp
 from coforce.signals import Command, Measurement
 from coforce.trajectories.load import LoadPlan
 
@@ -233,6 +233,9 @@ class RobotBank:
         if any(c.period_s != self.period_s for c in self.controllers):
             raise ValueError("all robots of a bank need the same period")
         self.plan, self.r = plan, np.asarray(r, float)
+        for i, c in enumerate(self.controllers):  # the bank must evaluate each robot's own plan
+            if c.robot != i or c.plan.plan is not plan or not np.allclose(c.plan.r, self.r[i]):
+                raise ValueError(f"controller {i} does not match the bank (robot index, load plan or grasp point)")
         self.groups: list[tuple[type, np.ndarray, dict]] = []
         for cls in dict.fromkeys(type(c) for c in self.controllers):
             idx = np.array([i for i, c in enumerate(self.controllers) if type(c) is cls])
@@ -298,11 +301,13 @@ class CentralizedSqueezeController:
         z, kI = memory
         x_des, v_des = desired_robot_states(self.plan, self.grasp.r, clocks)
         th = self._theta(x)
-        P = squeeze_projector(self.grasp.A(th))
-        fs = (P @ f.ravel()).reshape(-1, 2)  # f_s = A⊥ᵀ(A⊥A⊥ᵀ)⁻¹A⊥ f  (B18)
+        fs = self.grasp.project_squeeze(f.ravel(), th).reshape(-1, 2)  # f_s = A⊥ᵀ(A⊥A⊥ᵀ)⁻¹A⊥ f  (B18), O(N)
         c, s_ = np.cos(th), np.sin(th)
         f_des = self.f_des @ np.array([[c, s_], [-s_, c]])  # R(θ̂) f_s,des,i: the squeeze turns with the load
         err = fs - f_des
-        F = _pd(x, v, x_des, v_des, self.Kp, self.Kd) - kI[:, None] * z + f_des  # (B14) + (B18)
+        # F_s = −C(s)(f_s − f_s,des) + f_s,des (B18), kept in N(Aᵀ) (B12): with unequal adapted gains
+        # −diag(k_I) z would otherwise leave it and move the load
+        Fs = self.grasp.project_squeeze((-kI[:, None] * z).ravel(), th).reshape(-1, 2) + f_des
+        F = _pd(x, v, x_des, v_des, self.Kp, self.Kd) + Fs  # (B11): F = F_m + F_s
         kI_n = kI + self.period_s * (-self.alpha * (kI - self.kI0) + self.beta * np.sum(err * err, axis=1))  # adaptation
         return F, (z + self.period_s * err, kI_n), {"x_des": x_des, "v_des": v_des, "f_s": fs}

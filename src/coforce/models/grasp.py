@@ -51,10 +51,20 @@ class Grasp:
             raise ModelError(f"a rigid grasp needs at least two robots, got {r.shape[0]}")
         if not np.all(np.isfinite(r)):
             raise ModelError("grasp points must be finite")
-        d = np.linalg.norm(r[:, None, :] - r[None, :, :], axis=2) + np.eye(len(r))
-        if np.min(d) < 1e-6:
-            i, j = np.unravel_index(np.argmin(d), d.shape)
-            raise ModelError(f"grasp points {i} and {j} coincide: A is degenerate (rank < 3)")
+        size = float(np.max(np.linalg.norm(r, axis=1)))
+        tol = 1e-6 * max(size, 1e-3)  # relative: 1e-6 of the grasp's size (1 nm for a 1 mm grasp)
+        at_centre = np.nonzero(np.linalg.norm(r, axis=1) < tol)[0]
+        if at_centre.size:
+            raise ModelError(f"grasp point {at_centre[0]} is at the load centre: its contact normal is undefined")
+        from scipy.spatial import cKDTree  # O(N log N), also for thousands of robots
+
+        pairs = cKDTree(r).query_pairs(tol)
+        if pairs:
+            i, j = sorted(min(pairs))
+            raise ModelError(f"grasp points {i} and {j} coincide (within {tol:.2g} m): a degenerate grasp, with no squeeze between them")
+        spread = r - r.mean(axis=0)
+        if np.linalg.matrix_rank(spread, tol=tol) < 1:
+            raise ModelError("degenerate grasp: all grasp points coincide")
         object.__setattr__(self, "r", r)
 
     @property
@@ -98,10 +108,18 @@ class Grasp:
 
     def squeeze_basis(self, theta: float) -> np.ndarray:
         """Orthonormal basis of N(Aᵀ), (2N, 2N − 3), from the SVD of A."""
-        U, S, _ = np.linalg.svd(self.A(theta), full_matrices=True)
+        A = self.A(theta)
+        A[:, 0] /= float(np.max(np.linalg.norm(self.r, axis=1)))  # scale-free rank test (rad vs m column)
+        U, S, _ = np.linalg.svd(A, full_matrices=True)
         if S[-1] < 1e-9 * S[0]:
             raise ModelError("degenerate grasp: A has rank < 3")
         return U[:, 3:]
+
+    def project_squeeze(self, f: np.ndarray, theta: float) -> np.ndarray:
+        """Orthogonal projection of stacked forces (2N,) onto N(Aᵀ(θ)), f − A(AᵀA)⁻¹Aᵀf, with a 3×3
+        solve only (O(N), for any number of robots)."""
+        A = self.A(theta)
+        return f - A @ np.linalg.solve(A.T @ A, A.T @ f)
 
     def inward_normals(self, theta: float) -> np.ndarray:
         """Unit contact normals n_i = −ρ_i/‖ρ_i‖ (from the grasp point towards the load centre),
@@ -111,10 +129,11 @@ class Grasp:
 
 
 def squeeze_projector(A: np.ndarray, weight: np.ndarray | None = None) -> np.ndarray:
-    """Projector onto N(Aᵀ) along R(A): P = I − A (Aᵀ W A)⁻¹ Aᵀ W (W = I: orthogonal).
+    """Projector onto N(Aᵀ) along R(A): P = I − W⁻¹A (Aᵀ W⁻¹ A)⁻¹ Aᵀ (W = I: orthogonal).
 
-    With W = I this is A⊥ᵀ(A⊥A⊥ᵀ)⁻¹A⊥ of (B18) for any full-row-rank A⊥ with N(A⊥) = R(A).
-    The split f = f_m + f_s depends on the units through W (SPEC B.3)."""
+    AᵀP = 0 for any SPD weight W; P is W-orthogonal (the split f = f_m + f_s that minimises the
+    W-norm of f_m, SPEC B.3: it depends on the units through W). With W = I this is
+    A⊥ᵀ(A⊥A⊥ᵀ)⁻¹A⊥ of (B18) for any full-row-rank A⊥ with N(A⊥) = R(A)."""
     n = A.shape[0]
-    W = np.eye(n) if weight is None else np.asarray(weight, float)
-    return np.eye(n) - A @ np.linalg.solve(A.T @ W @ A, A.T @ W)
+    WiA = A if weight is None else np.linalg.solve(np.asarray(weight, float), A)
+    return np.eye(n) - WiA @ np.linalg.solve(A.T @ WiA, A.T)

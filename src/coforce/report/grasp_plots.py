@@ -85,7 +85,7 @@ def plot_singular_values(singular_values: np.ndarray, path: Path, *, title: str,
 def plot_speed_study(rows: list[dict], path: Path) -> Path:
     """Force regulation error and final error against move time, both control schemes."""
     fig, ax = plt.subplots(1, 2, figsize=(11, 4.2), constrained_layout=True)
-    for scheme, mark in (("decentralized", "o-"), ("leader-follower", "s--")):
+    for scheme, mark in (("decentralized", "o-"), ("leader-follower", "s--"), ("leader-follower (best-tuned)", "^:")):
         rr = sorted((r for r in rows if r["scheme"] == scheme), key=lambda r: r["move_time_s"])
         t = [r["move_time_s"] for r in rr]
         ax[0].loglog(t, [r["max_force_deviation_N"] or np.nan for r in rr], mark, label=scheme)
@@ -93,7 +93,7 @@ def plot_speed_study(rows: list[dict], path: Path) -> Path:
     ax[0].set_xlabel("move time of the 0.32 m trapezoid [s] (shorter = faster)")
     ax[0].set_ylabel("max ‖f − f_des‖ during the move [N]")
     ax[1].set_xlabel("move time [s]")
-    ax[1].set_ylabel("final load position error [m]")
+    ax[1].set_ylabel("final load position error [m] (floored at 1e-5 for the log scale)")
     for a in ax:
         a.grid(alpha=0.3, which="both")
         a.legend()

@@ -23,7 +23,7 @@ import math
 
 import numpy as np
 
-from coforce.models.grasp import Grasp, squeeze_projector
+from coforce.models.grasp import Grasp
 from coforce.results.trajectory import Trajectory
 
 __all__ = ["grasp_metrics", "identification_metrics"]
@@ -39,8 +39,7 @@ def grasp_metrics(tr: Trajectory, *, grasp: Grasp, Kp: np.ndarray, kI: np.ndarra
     xc, xd = tr["x_c"], tr["x_c_des"]
     pos_err = np.linalg.norm(xc[:, 1:3] - xd[:, 1:3], axis=1)
     f, fdes = tr["f"], tr["f_des"]
-    P = squeeze_projector(grasp.A(float(xc[-1, 0])))
-    fs_err = P @ f[-1] - fdes[-1]
+    fs_err = grasp.project_squeeze(f[-1], float(xc[-1, 0])) - fdes[-1]
     late = slice(int(0.75 * len(tr)), None)
     out = {
         "final_load_error": _f(np.linalg.norm(xc[-1] - xd[-1])),

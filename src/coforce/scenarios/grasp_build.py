@@ -47,9 +47,30 @@ def _per_robot(v, n) -> np.ndarray:
 
 def setpoint_in_squeeze_subspace(grasp: Grasp, f_d: np.ndarray, *, theta: float = 0.0) -> tuple[np.ndarray, float]:
     """(projection of f_d onto N(Aᵀ(θ)), residual ‖Aᵀ f_d‖ [N])."""
-    B = grasp.squeeze_basis(theta)
+    grasp.squeeze_basis(theta)  # raises ModelError for a degenerate A
     f = np.asarray(f_d, float).ravel()
-    return (B @ (B.T @ f)).reshape(-1, 2), float(np.linalg.norm(grasp.A(theta).T @ f))
+    return grasp.project_squeeze(f, theta).reshape(-1, 2), float(np.linalg.norm(grasp.A(theta).T @ f))
+
+
+def gain_notes(grasp: Grasp, Kp: np.ndarray, kI: np.ndarray, f_des: np.ndarray, damping_N_s_m: float, rot_damping: float,
+               *, integral: bool, move_m: float) -> list[str]:
+    """What the chosen gains imply (SPEC B.4 findings 2–4), so a user sees why a run behaves."""
+    rr = np.linalg.norm(grasp.r, axis=1)
+    s = float(np.sum(np.linalg.norm(f_des, axis=1) * rr))  # Σ|f_i| r_i: squeeze's negative rotational stiffness
+    k = float(np.sum(Kp * rr**2))  # Σ K_p r_i²
+    notes = []
+    if k <= s:
+        notes.append(f"WARNING: rotational stiffness Σ K_p r_i² = {k:.3g} N·m/rad does not exceed the squeeze's Σ|f_i| r_i = {s:.3g}: "
+                     f"θ = 0 is statically unstable (finding 2); raise K_p above about {s / float(np.sum(rr**2)):.3g} N/m")
+    if integral and s > 0 and k - s + float(np.mean(kI)) * rot_damping > 0:
+        kI_m = float(np.mean(kI))
+        lam = kI_m * s / (k - s + kI_m * rot_damping)
+        notes.append(f"integral squeeze law with a world-fixed setpoint: slow rotation mode, growth rate ≈ {lam:.3g} 1/s (finding 4)")
+    if integral and move_m > 0 and np.allclose(Kp, Kp[0]) and np.allclose(kI, kI[0]):
+        rho = float(kI[0]) * damping_N_s_m / (grasp.n * float(Kp[0]))
+        notes.append(f"damped-load integral offset: the load stops short by {move_m * rho / (1 + rho) * 1000:.3g} mm "
+                     f"(k_I b/(N K_p) = {rho:.3g}, finding 3)")
+    return notes
 
 
 def _plan(sc: GraspScenario) -> LoadPlan:
@@ -80,7 +101,10 @@ def build_grasp(sc: GraspScenario, *, source: str = "scenario") -> GraspSetup:
     f_des = np.zeros((n, 2))
     if sc.force is not None:
         f_raw = np.asarray(sc.force.f_d_N, float).reshape(n, 2)
-        f_proj, resid = setpoint_in_squeeze_subspace(grasp, f_raw)
+        try:
+            f_proj, resid = setpoint_in_squeeze_subspace(grasp, f_raw)
+        except ModelError as exc:
+            raise ScenarioError(str(exc), source=source, field="robots") from None
         norm = float(np.linalg.norm(f_raw))
         mode = sc.force.setpoint
         if mode == "strict" and resid > 1e-9:
@@ -100,6 +124,9 @@ def build_grasp(sc: GraspScenario, *, source: str = "scenario") -> GraspSetup:
         else:
             f_des = f_proj
     ctl_kind = sc.scenario.controller
+    move = float(np.linalg.norm(np.asarray(sc.task.goal[1:3]))) if sc.task.type == "trapezoid" else 0.0
+    notes += gain_notes(grasp, Kp, kI, f_des, sc.load.damping_N_s_m, sc.load.rot_damping_N_m_s,
+                        integral=ctl_kind == "decentralized", move_m=move)
     plans = [RobotPlan(plan, tuple(grasp.r[i])) for i in range(n)]
     gains = [GraspGains(float(Kp[i]), float(Kd[i]), float(kI[i])) for i in range(n)]
     if ctl_kind == "decentralized":
