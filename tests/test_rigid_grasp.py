@@ -395,3 +395,104 @@ def test_grasp_bad_input(tmp_path, capsys, edit, field, words):
     err = capsys.readouterr().err
     assert rc == 2 and len(err.strip().splitlines()) == 1, err
     assert field in err and words in err, err
+
+
+def test_contact_angle_sign_convention(grasp):
+    """0° for a push along the inward normal (a squeeze), 180° for a pull, 90° tangential."""
+    from coforce.sim.grasp_simulate import contact_angles_deg
+
+    n = grasp.inward_normals(0.0)
+    t = n @ np.array([[0.0, 1.0], [-1.0, 0.0]])  # tangents
+    np.testing.assert_allclose(contact_angles_deg(5 * n, n), 0.0, atol=1e-12)
+    np.testing.assert_allclose(contact_angles_deg(-5 * n, n), 180.0, atol=1e-12)
+    np.testing.assert_allclose(contact_angles_deg(3 * t, n), 90.0, atol=1e-12)
+    np.testing.assert_allclose(contact_angles_deg(n + np.tan(np.radians(10)) * t, n), 10.0, atol=1e-9)
+    # (B21) squeezes: every force points into the load
+    assert np.all(contact_angles_deg(B21.reshape(3, 2), n) < 0.2)
+
+
+def test_decentralization_every_signal_of_another_robot(grasp):
+    """Robot 0's force is unchanged when robot 2's position, velocity, force, clock and memory all
+    change, for every per-robot law (squeeze, PD, admittance follower)."""
+    from coforce.control.rigid_grasp import AdmittanceFollower
+
+    plan = Circle((0.0, 0.0, 0.0), 0.1, 4.0)
+    f = _projected(grasp)
+    x0 = grasp.positions(np.zeros(3))
+    mk = {
+        "squeeze": lambda i: DecentralizedSqueezeController(i, RobotPlan(plan, tuple(grasp.r[i])), GraspGains(3000.0, 100.0, 2.0), period_s=1e-3, f_des=f[i]),
+        "pd": lambda i: PDMotionController(i, RobotPlan(plan, tuple(grasp.r[i])), GraspGains(3000.0, 100.0), period_s=1e-3, f_ff=f[i]),
+        "admittance": lambda i: AdmittanceFollower(i, RobotPlan(plan, tuple(grasp.r[i])), GraspGains(3000.0, 100.0), period_s=1e-3,
+                                                   f_des=f[i], M_a_kg=1.0, D_a_N_s_m=60.0, K_a_N_m=200.0, x0=x0[i]),
+    }
+    rng = np.random.default_rng(9)
+    for name, make in mk.items():
+        bank = RobotBank([make(i) for i in range(3)], plan, grasp.r)
+        x, v, fm = x0 + 0.01 * rng.standard_normal((3, 2)), rng.standard_normal((3, 2)), f + rng.standard_normal((3, 2))
+        mem = bank.initial_memory()
+        F, _, _ = bank.step(np.array([0.3, 0.3, 0.3]), x, v, fm, mem)
+        x2, v2, f2 = x.copy(), v.copy(), fm.copy()
+        x2[2] += 0.5
+        v2[2] -= 3.0
+        f2[2] *= -4.0
+        mem2 = [None if m is None else (tuple(a.copy() for a in m) if isinstance(m, tuple) else m.copy()) for m in mem]
+        for m in mem2:
+            if isinstance(m, tuple):
+                m[0][2] += 1.0
+            elif m is not None:
+                m[2] += 7.0
+        F2, _, _ = bank.step(np.array([0.3, 0.3, 1.7]), x2, v2, f2, mem2)
+        np.testing.assert_array_equal(F2[:2], F[:2], err_msg=name)
+        assert not np.allclose(F2[2], F[2]), name
+
+
+def test_leader_follower_baseline_moves_the_load_and_followers_comply(grasp):
+    """Leader/follower: the leader's PD servoes the load; the followers' admittance yields to the
+    force they feel. The load reaches its goal (no integral, no offset) and the followers' forces
+    return to the squeeze setpoint at rest."""
+    from coforce.control.rigid_grasp import AdmittanceFollower
+
+    plan = Trapezoid((0, 0, 0), (0, 0.3, 0.1), 2.0, 0.5, 0.5)
+    f = _projected(grasp)
+    x0 = grasp.positions(np.zeros(3))
+    ctls = [PDMotionController(0, RobotPlan(plan, tuple(grasp.r[0])), GraspGains(3000.0, 100.0), period_s=1e-3, f_ff=f[0])]
+    ctls += [AdmittanceFollower(i, RobotPlan(plan, tuple(grasp.r[i])), GraspGains(3000.0, 100.0), period_s=1e-3, f_des=f[i],
+                                M_a_kg=1.0, D_a_N_s_m=60.0, K_a_N_m=200.0, x0=x0[i]) for i in (1, 2)]
+    res = simulate_grasp(_plant(grasp), RobotBank(ctls, plan, grasp.r), plan=plan, duration_s=8.0, f_des=f)
+    tr = res.trajectory
+    assert res.status == "complete"
+    assert np.linalg.norm(tr["x_c"][-1, 1:3] - [0.3, 0.1]) < 1e-4 and abs(tr["x_c"][-1, 0]) < 1e-3
+    np.testing.assert_allclose(tr["f"][-1], f.ravel(), atol=0.05)
+    dev = np.linalg.norm(tr["f"] - tr["f_des"], axis=1)
+    assert dev.max() > 1.0  # the move did load the contacts: the test is not vacuous
+
+
+@pytest.mark.parametrize(
+    "edit,field,words",
+    [
+        (lambda d: [d["robots"].pop("grasp_angles_rad"), d["robots"].update(grasp_points_m=[[0.1, 0.0], [0.1, 1e-9], [-0.1, 0.0]])],
+         "robots", "coincide"),
+        (lambda d: [d["robots"].pop("grasp_angles_rad"), d["robots"].update(grasp_points_m=[[0.0, 0.0], [0.1, 0.0], [-0.1, 0.05]])],
+         "robots", "load centre"),
+        (lambda d: d["robots"].update(grasp_points_m=[[0.1, 0.0], [0.0, 0.1], [-0.1, 0.0]]), "robots", "exactly one"),
+    ],
+)
+def test_grasp_bad_geometry(tmp_path, capsys, edit, field, words):
+    from coforce.cli import main
+
+    p = _grasp_toml(tmp_path, edit)
+    rc = main(["run", str(p), "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert rc == 2 and len(err.strip().splitlines()) == 1 and field in err and words in err, err
+
+
+def test_absurd_load_radius_fails_cleanly(tmp_path, capsys):
+    """A 1e9 m load is a valid geometry but not a sane plant: the run must end in one clear line
+    (bad input, exit 2, or numerical trouble, exit 3), never a traceback."""
+    from coforce.cli import main
+
+    p = _grasp_toml(tmp_path, lambda d: d["load"].update(radius_m=1e9))
+    rc = main(["run", str(p), "--out", str(tmp_path / "out"), "--duration", "0.5"])
+    err = capsys.readouterr().err
+    assert rc in (0, 2, 3) and "Traceback" not in err
+    assert len(err.strip().splitlines()) <= 1, err
