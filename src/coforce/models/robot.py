@@ -25,7 +25,7 @@ from coforce.errors import ModelError
 
 __all__ = ["Robot", "RobotTerms", "BUILTIN_ROBOTS"]
 
-BUILTIN_ROBOTS = ("puma560",)
+BUILTIN_ROBOTS = ("puma560", "planar3r")
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
@@ -121,9 +121,10 @@ class Robot:
 
     @classmethod
     def from_builtin(
-        cls, name: str = "puma560", *, armature: bool = True, tool_offset_m: tuple[float, float, float] | None = None
+        cls, name: str = "puma560", *, armature: bool = True, tool_offset_m: tuple[float, float, float] | None = None,
+        gravity: tuple[float, float, float] = (0.0, 0.0, -9.81),
     ) -> "Robot":
-        """Load a shipped model (``puma560``); ``armature=False`` drops the motor inertia."""
+        """Load a shipped model (``puma560``, ``planar3r``); ``armature=False`` drops the motor inertia."""
         if name not in BUILTIN_ROBOTS:
             raise ModelError(f"unknown built-in robot {name!r}; built-in robots are: {', '.join(BUILTIN_ROBOTS)}")
         folder = resources.files("coforce.models") / "assets" / name
@@ -132,7 +133,7 @@ class Robot:
         if armature:
             arm = np.asarray(meta["motor_inertia_kgm2"]) * np.asarray(meta["gear_ratio"]) ** 2
         with resources.as_file(folder / meta["urdf"]) as urdf:
-            return cls.from_urdf(urdf, meta["ee_frame"], armature=arm, tool_offset_m=tool_offset_m, name=name)
+            return cls.from_urdf(urdf, meta["ee_frame"], armature=arm, tool_offset_m=tool_offset_m, gravity=gravity, name=name)
 
     # ----------------------------------------------------------------- evaluation
     def new_data(self) -> pin.Data:

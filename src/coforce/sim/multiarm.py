@@ -1,0 +1,187 @@
+"""Several arms whose end-effectors rigidly hold one massless object (SPEC A.5, eq. A29).
+
+The closed chain φ(q₁, …, q_L) = 0 (A29) fixes the pose of every arm's end-effector relative to
+arm 0's, as it was at the reference configuration. For arm j ≥ 1, with d_j and R_0j the
+relative position and orientation in arm 0's end-effector frame and r_j = R_0 d_j:
+
+    φ_j = [ p_j − p_0 − R_0 d_j ;  log(R_j (R_0 R_0j)ᵀ) ]        (position; orientation, world axes)
+    φ̇_j = [ v_j − v_0 + r_j × ω_0 ;  ω_j − ω_0 ]                  (exact for the position rows)
+
+so the Jacobian blocks are J_φj,j = [J_j,v; J_j,ω] and J_φj,0 = [−J_0,v + [r_j]× J_0,ω; −J_0,ω],
+and the acceleration drift (the terms of φ̈ without q̈) is
+
+    [ J̇_j,v q̇_j − J̇_0,v q̇_0 + r_j × (J̇_0,ω q̇_0) − ω_0 × (ω_0 × r_j) ;  J̇_j,ω q̇_j − J̇_0,ω q̇_0 ].
+
+``rows`` selects which of the six components per pair are constrained: all six for a 3-D rigid
+grasp, (0, 1, 5) — x, y and rotation about z — for planar arms (the other rows vanish
+identically there and would make J_φ rank-deficient). Each block J_φi depends on arm i's own
+q_i only (and on arm 0's for the pair rows it shares), as the decentralized laws need.
+
+Dynamics: one KKT system for all arms, H_i q̈_i − J_φiᵀ f = τ_i − C_i q̇_i − G_i, Σ_i J_φi q̈_i =
+−drift − 2αφ̇ − β²φ (Baumgarte), solved through the M×M Schur complement Σ_i J_φi H_i⁻¹ J_φiᵀ.
+The object is massless: the arms' end-effector wrenches balance (tested).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from coforce.errors import ConstraintError, NumericalError
+from coforce.models.robot import Robot
+from coforce.models.surfaces import RANK_TOL
+
+__all__ = ["Mount", "ClosedChain", "MultiArmPlant", "ChainTerms"]
+
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+@dataclass(frozen=True)
+class Mount:
+    """An arm and the pose of its base in the world (world ← base)."""
+
+    robot: Robot
+    base: pin.SE3 = pin.SE3.Identity()
+
+
+@dataclass
+class _EE:
+    p: np.ndarray  # (3,) world position
+    R: np.ndarray  # (3, 3) world orientation
+    J: np.ndarray  # (6, N) [v; ω] world axes
+    Jdot_dq: np.ndarray  # (6,) J̇ q̇ (classical acceleration at zero q̈)
+    w: np.ndarray  # (3,) angular velocity
+
+
+@dataclass
+class ChainTerms:
+    phi: np.ndarray  # (M,)
+    blocks: list[np.ndarray]  # J_φi, (M, N_i) per arm
+    drift: np.ndarray  # (M,) the q̈-free part of φ̈
+
+
+class ClosedChain:
+    """The rigid-grasp constraint (A29) among the arms' end-effectors (module docstring)."""
+
+    def __init__(self, mounts: list[Mount], q_ref: list[np.ndarray], *, rows=(0, 1, 2, 3, 4, 5)):
+        if len(mounts) < 2:
+            raise ConstraintError("a closed chain needs at least two arms")
+        self.mounts = list(mounts)
+        self.rows = np.asarray(rows, int)
+        if self.rows.size == 0 or np.any((self.rows < 0) | (self.rows > 5)) or len(set(self.rows.tolist())) != self.rows.size:
+            raise ConstraintError("rows must be distinct indices in 0..5 (x, y, z, rx, ry, rz)")
+        self._data = [m.robot.new_data() for m in mounts]
+        ee = [self.ee(i, q, np.zeros_like(q)) for i, q in enumerate(q_ref)]
+        R0 = ee[0].R
+        self.d = [R0.T @ (e.p - ee[0].p) for e in ee]  # d_j in arm 0's end-effector frame
+        self.R0j = [R0.T @ e.R for e in ee]
+        self.m = self.rows.size * (len(mounts) - 1)
+
+    def ee(self, i: int, q: np.ndarray, dq: np.ndarray) -> _EE:
+        """Arm i's end-effector pose, Jacobian and J̇q̇ in the world (base pose applied)."""
+        mount, data = self.mounts[i], self._data[i]
+        model, fid = mount.robot.model, mount.robot.ee_id
+        pin.computeJointJacobiansTimeVariation(model, data, q, dq)
+        M = pin.updateFramePlacement(model, data, fid)
+        J = pin.getFrameJacobian(model, data, fid, _LWA)
+        Jd = pin.getFrameJacobianTimeVariation(model, data, fid, _LWA)
+        Rb, tb = mount.base.rotation, mount.base.translation
+        Jw = np.vstack([Rb @ J[:3], Rb @ J[3:]])
+        Jdq = Jd @ dq
+        return _EE(p=Rb @ M.translation + tb, R=Rb @ M.rotation, J=Jw, Jdot_dq=np.concatenate([Rb @ Jdq[:3], Rb @ Jdq[3:]]),
+                   w=Rb @ (J[3:] @ dq))
+
+    def terms(self, q: list[np.ndarray], dq: list[np.ndarray]) -> ChainTerms:
+        ee = [self.ee(i, qi, dqi) for i, (qi, dqi) in enumerate(zip(q, dq))]
+        e0 = ee[0]
+        L, k = len(ee), self.rows.size
+        blocks = [np.zeros((self.m, m.robot.n)) for m in self.mounts]
+        phi, drift = np.zeros(self.m), np.zeros(self.m)
+        for j in range(1, L):
+            ej = ee[j]
+            rj = e0.R @ self.d[j]
+            sl = slice((j - 1) * k, j * k)
+            full_phi = np.concatenate([ej.p - e0.p - rj, pin.log3(ej.R @ (e0.R @ self.R0j[j]).T)])  # (A29)
+            B0 = np.vstack([-e0.J[:3] + _skew(rj) @ e0.J[3:], -e0.J[3:]])
+            dr = np.concatenate([ej.Jdot_dq[:3] - e0.Jdot_dq[:3] + np.cross(rj, e0.Jdot_dq[3:]) - np.cross(e0.w, np.cross(e0.w, rj)),
+                                 ej.Jdot_dq[3:] - e0.Jdot_dq[3:]])
+            phi[sl], drift[sl] = full_phi[self.rows], dr[self.rows]
+            blocks[j][sl] = ej.J[self.rows]
+            blocks[0][sl] = B0[self.rows]
+        return ChainTerms(phi=phi, blocks=blocks, drift=drift)
+
+    def wrenches(self, blocks_f_unused=None, *, q: list[np.ndarray], f: np.ndarray) -> list[np.ndarray]:
+        """World wrench [force; moment about the end-effector] that the object exerts on each arm's
+        end-effector for the multiplier f: the w_i with J_iᵀ w_i = J_φiᵀ f."""
+        ee = [self.ee(i, qi, np.zeros_like(qi)) for i, qi in enumerate(q)]
+        k = self.rows.size
+        out = [np.zeros(6) for _ in ee]
+        for j in range(1, len(ee)):
+            fj = np.zeros(6)
+            fj[self.rows] = f[(j - 1) * k: j * k]
+            rj = ee[0].R @ self.d[j]
+            out[j] += fj
+            # J_φj,0ᵀ f_j = J_0ᵀ [−F ; −N − r_j × F]: minus the force, moved to arm 0's frame
+            out[0] += np.concatenate([-fj[:3], -fj[3:] - np.cross(rj, fj[:3])])
+        return out
+
+
+class MultiArmPlant:
+    """L arms in one closed chain (module docstring). State: lists q_i, q̇_i."""
+
+    def __init__(self, chain: ClosedChain, *, dt_s: float = 1e-3, baumgarte_alpha_per_s: float = 20.0, baumgarte_beta_per_s: float = 20.0):
+        self.chain = chain
+        self.dt_s = dt_s
+        self.alpha, self.beta = baumgarte_alpha_per_s, baumgarte_beta_per_s
+        self._data = [m.robot.new_data() for m in chain.mounts]  # the plant's own scratch
+        self.sizes = [m.robot.n for m in chain.mounts]
+
+    def dynamics(self, q: list[np.ndarray], dq: list[np.ndarray], tau: list[np.ndarray]) -> tuple[list[np.ndarray], np.ndarray]:
+        """(q̈_i per arm, f (M,)) from the one KKT system (Schur complement)."""
+        ct = self.chain.terms(q, dq)
+        a_free, HiJT = [], []
+        D = np.zeros((self.chain.m, self.chain.m))
+        Jdq = np.zeros(self.chain.m)
+        Ja = np.zeros(self.chain.m)
+        for i, mount in enumerate(self.chain.mounts):
+            model, data = mount.robot.model, self._data[i]
+            Minv = pin.computeMinverse(model, data, q[i])
+            af = pin.aba(model, data, q[i], dq[i], tau[i])  # H⁻¹(τ − Cq̇ − G), armature included
+            B = ct.blocks[i]
+            HB = Minv @ B.T
+            a_free.append(af)
+            HiJT.append(HB)
+            D += B @ HB
+            Jdq += B @ dq[i]
+            Ja += B @ af
+        rhs = -ct.drift - 2 * self.alpha * Jdq - self.beta**2 * ct.phi
+        w = np.linalg.eigvalsh(D)
+        if not w[0] > RANK_TOL * max(1.0, w[-1]):
+            raise ConstraintError("the closed chain's constraint Jacobian is rank-deficient (singular arms or redundant rows)")
+        f = np.linalg.solve(D, rhs - Ja)
+        return [af + HB @ f for af, HB in zip(a_free, HiJT)], f
+
+    def step(self, q, dq, tau, h):
+        """RK4 step of all arms with τ held; returns (q, q̇, f at the start)."""
+        def acc(qq, vv):
+            return self.dynamics(qq, vv, tau)
+
+        add = lambda xs, ys, c: [x + c * y for x, y in zip(xs, ys)]  # noqa: E731
+        a1, f1 = acc(q, dq)
+        v2 = add(dq, a1, h / 2)
+        a2, _ = acc(add(q, dq, h / 2), v2)
+        v3 = add(dq, a2, h / 2)
+        a3, _ = acc(add(q, v2, h / 2), v3)
+        v4 = add(dq, a3, h)
+        a4, _ = acc(add(q, v3, h), v4)
+        qn = [qi + (h / 6) * (d1 + 2 * d2 + 2 * d3 + d4) for qi, d1, d2, d3, d4 in zip(q, dq, v2, v3, v4)]
+        vn = [vi + (h / 6) * (b1 + 2 * b2 + 2 * b3 + b4) for vi, b1, b2, b3, b4 in zip(dq, a1, a2, a3, a4)]
+        if not all(np.all(np.isfinite(x)) for x in qn + vn):
+            raise NumericalError("the arms' state became NaN/Inf")
+        return qn, vn, f1
