@@ -117,3 +117,92 @@ def test_degenerate_chain_is_rejected():
     chain = ClosedChain(mounts, q0, rows=(0, 1, 2, 3, 4, 5))  # planar arms cannot satisfy z, rx, ry rows: rank-deficient
     with pytest.raises(ConstraintError, match="rank"):
         MultiArmPlant(chain).dynamics(q0, [np.zeros(3)] * 2, [np.zeros(3)] * 2)
+
+
+@pytest.mark.parametrize("make", [_planar_pair, _puma_trio])
+def test_own_block_matches_the_chain_and_its_rate(make):
+    """Each arm's own (J_φi, J̇_φi) equals the chain's block, and J̇_φi is its time derivative
+    (finite differences along q_i + t q̇_i): the decentralized controllers need nothing else."""
+    mounts, q0, rows = make()
+    chain = ClosedChain(mounts, q0, rows=rows)
+    rng = np.random.default_rng(4)
+    dq = [rng.standard_normal(x.size) for x in q0]
+    ct = chain.terms(q0, dq)
+    h = 1e-6
+    for i in range(len(q0)):
+        B, Bd = chain.own_block(i, q0[i], dq[i])
+        np.testing.assert_allclose(B, ct.blocks[i], atol=1e-12)
+        Bp, _ = chain.own_block(i, q0[i] + h * dq[i], dq[i])
+        Bm, _ = chain.own_block(i, q0[i] - h * dq[i], dq[i])
+        np.testing.assert_allclose((Bp - Bm) / (2 * h), Bd, atol=1e-6)
+
+
+# ----------------------------------------------------------------------------- cooperation laws
+def _coop_setup(explicit: bool, *, beta=(5.0, 5.0)):
+    from coforce.control.cooperation import CooperationGains, CooperativeArmController, check_equal_gains
+    from coforce.trajectories.cooperative import cooperative_plans, ik_arm
+
+    mounts, q0, rows = _planar_pair()
+    chain = ClosedChain(mounts, q0, rows=rows)
+    w = np.pi
+
+    def path(t):  # the rod's centre on a 5 cm circle, no rotation (chosen)
+        return (0.05 * np.array([np.sin(w * t), 1 - np.cos(w * t), 0.0]), 0.05 * w * np.array([np.cos(w * t), np.sin(w * t), 0.0]),
+                0.05 * w * w * np.array([-np.sin(w * t), np.cos(w * t), 0.0]))
+
+    T = 1e-3
+    f_d = np.array([-5.0, 0.0, 0.0])  # 5 N of squeeze along the rod (internal force)
+    plans = cooperative_plans(chain, q0, path, duration_s=2.0, dt_s=T, f_d=f_d)
+    gains = [CooperationGains(gamma=2.0, K_s=(20.0, 10.0, 5.0), beta=b, lam=0.01 if explicit else None,
+                              K_f=(50.0,) * 3 if explicit else None) for b in beta]
+    check_equal_gains(gains)
+    ctls = [CooperativeArmController(i, chain, plans[i], gains[i], period_s=T) for i in range(2)]
+    return mounts, q0, rows, chain, ctls, plans
+
+
+@pytest.mark.parametrize("explicit", [False, True])
+def test_theorem4_two_planar_arms(explicit):
+    """Theorem 4 in simulation (arms started on the desired trajectory with a velocity error): s_i
+    and Δf converge exponentially, Σ ΔP_i stays at numerical zero (A35), V (A36) never increases
+    above its floor, the chain stays closed."""
+    from coforce.sim.cooperation_simulate import simulate_cooperation
+
+    mounts, q0, rows, chain, ctls, plans = _coop_setup(explicit)
+    plant = MultiArmPlant(ClosedChain(mounts, q0, rows=rows))
+    # initial velocity error along the chain's tangent space (consistent: Σ J_φi q̇_i = 0)
+    J = np.hstack(chain.terms([p.q[0] for p in plans], [np.zeros(3)] * 2).blocks)
+    v = np.concatenate([p.dq[0] for p in plans]) + 0.3 * np.array([1.0, -0.5, 0.2, 0.4, -0.3, 0.1])
+    v -= J.T @ np.linalg.solve(J @ J.T, J @ v)
+    res = simulate_cooperation(plant, ctls, q0=[p.q[0] for p in plans], dq0=[v[:3], v[3:]], duration_s=1.5)
+    tr = res.trajectory
+    assert res.status == "complete", res.diagnosis
+    s, df = tr["s_norm"], np.max(np.abs(tr["f"] - tr["f_d"]), axis=1)
+    assert s[0] > 0.1 and s[-1] < 1e-3 * s[0]
+    assert df[0] > 1.0 and df[-1] < 0.05
+    assert np.max(np.abs(tr["sum_dP"])) < 1e-9  # (A35)
+    V = tr["V"]
+    live = V[:-1] > 1e-4 * V[0]
+    assert np.mean(np.diff(V)[live] > 0) == 0.0  # (A36)–(A37): V decreases while above the sampling floor
+    assert np.max(np.abs(tr["phi"])) < 1e-8
+    assert np.max(np.abs(tr["q"] - tr["q_d"])) < 0.05
+
+
+def test_unequal_beta_is_rejected():
+    from coforce.control.cooperation import InvalidGain
+
+    with pytest.raises(InvalidGain, match="beta must be equal"):
+        _coop_setup(False, beta=(5.0, 4.0))
+
+
+def test_each_controller_sees_only_its_own_arm():
+    """A controller's command depends only on its own Measurement: replacing the other arm's
+    signals by anything leaves it unchanged (it never receives them)."""
+    from coforce.signals import Measurement
+
+    *_, ctls, plans = _coop_setup(True)
+    m = [c.initial_memory() for c in ctls]
+    y0 = Measurement(0.3, plans[0].q[300] + 0.01, plans[0].dq[300], np.array([-4.0, 0.5, 0.1]), robot=0)
+    c1, _ = ctls[0](0.3, y0, m[0])
+    ctls[1](0.3, Measurement(0.3, np.full(3, 9.0), np.full(3, -9.0), np.full(3, 1e3), robot=1), m[1])  # garbage for the other
+    c2, _ = ctls[0](0.3, y0, m[0])
+    np.testing.assert_array_equal(c1.tau, c2.tau)

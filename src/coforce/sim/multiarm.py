@@ -116,6 +116,31 @@ class ClosedChain:
             blocks[0][sl] = B0[self.rows]
         return ChainTerms(phi=phi, blocks=blocks, drift=drift)
 
+    def own_block(self, i: int, q_i: np.ndarray, dq_i: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(J_φi, J̇_φi), each (M, N_i), from arm i's *own* joint state only (module docstring):
+        what a decentralized controller of arm i can compute. For arm 0,
+        d/dt([r_j]× J_0,ω) = [ω_0 × r_j]× J_0,ω + [r_j]× J̇_0,ω."""
+        mount, data = self.mounts[i], self._data[i]
+        model, fid = mount.robot.model, mount.robot.ee_id
+        pin.computeJointJacobiansTimeVariation(model, data, q_i, dq_i)
+        M = pin.updateFramePlacement(model, data, fid)
+        Rb = mount.base.rotation
+        J = pin.getFrameJacobian(model, data, fid, _LWA)
+        Jd = pin.getFrameJacobianTimeVariation(model, data, fid, _LWA)
+        Jv, Jw, Jdv, Jdw = Rb @ J[:3], Rb @ J[3:], Rb @ Jd[:3], Rb @ Jd[3:]
+        k, n = self.rows.size, mount.robot.n
+        B, Bd = np.zeros((self.m, n)), np.zeros((self.m, n))
+        for j in range(1, len(self.mounts)):
+            sl = slice((j - 1) * k, j * k)
+            if i == j:
+                B[sl], Bd[sl] = np.vstack([Jv, Jw])[self.rows], np.vstack([Jdv, Jdw])[self.rows]
+            elif i == 0:
+                rj = (Rb @ M.rotation) @ self.d[j]
+                w = Jw @ dq_i
+                B[sl] = np.vstack([-Jv + _skew(rj) @ Jw, -Jw])[self.rows]
+                Bd[sl] = np.vstack([-Jdv + _skew(np.cross(w, rj)) @ Jw + _skew(rj) @ Jdw, -Jdw])[self.rows]
+        return B, Bd
+
     def wrenches(self, blocks_f_unused=None, *, q: list[np.ndarray], f: np.ndarray) -> list[np.ndarray]:
         """World wrench [force; moment about the end-effector] that the object exerts on each arm's
         end-effector for the multiplier f: the w_i with J_iᵀ w_i = J_φiᵀ f."""

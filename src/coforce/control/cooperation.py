@@ -1,0 +1,157 @@
+"""Decentralized cooperation of L arms holding one object (Liu & Arimoto, Section 6; SPEC A.5).
+
+For arm i the closed chain φ(q₁, …, q_L) = 0 (A29) is *rheonomic*: the other arms' motion plays
+the role of time, J_φi q̇_i = p_i := −Σ_{j≠i} J_φj q̇_j (A30, A31). p_i is never measured (it
+needs the other arms' velocities); arm i replaces it by its desired value corrected by its own
+integral (A32, A33):
+
+    P_i = ∫ J_φi q̇_i dt,   P_di = ∫ p_di dt,   p_di = J_φi(q_d) q̇_di,   ΔP_i = P_i − P_di
+    q̇_ri = Q_i(q̇_di − γ_iΔq_i) + J_φi⁺(p_di − βΔP_i [+ λΔF])                  (implicit [explicit])
+    q̈_ri = Q_i(q̈_di − γ_iΔq̇_i) + Q̇_i(q̇_di − γ_iΔq_i) + J̇_φi⁺(…) + J_φi⁺(ṗ_di − βΔp_i [+ λΔf])
+    τ_i  = H_i q̈_ri + C_i q̇_ri + G_i − K_si s_i − J_φiᵀ(f_d [− K_f ΔF]),   s_i = q̇_i − q̇_ri
+
+with Δp_i = J_φi q̇_i − p_di. Σ_i Δp_i = 0 and Σ_i ΔP_i = 0 (A35) make the cross term of
+V̇ = −Σ s_iᵀK_si s_i + Σ(Δp_i + βΔP_i)ᵀΔf (A36, A37) vanish — which needs **β equal on every
+arm** (and K_f too, in the explicit law): :func:`check_equal_gains` enforces it. It also needs
+J_φi J_φi⁺ = I, i.e. J_φi of full row rank M (M ≤ N_i: two non-redundant arms, or M = N_i);
+with more constraint rows than joints (three 6-DOF arms in a rigid grasp) J_φi⁺ is the
+left inverse (JᵀJ)⁻¹Jᵀ and the cancellation no longer holds exactly — say so when you use it.
+
+Each controller uses only its own q_i, q̇_i, its own force measurement (the shared multiplier f
+as its own wrist sensor sees it), its own integrals and the shared, precomputed desired
+trajectory. J_φi and J̇_φi come from arm i's own joint state (:meth:`ClosedChain.own_block`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from coforce.control.liu_arimoto import InvalidGain, _diag_pd
+from coforce.control.projection import pinv_and_rate
+from coforce.signals import Command, Measurement
+
+__all__ = ["CooperationGains", "CooperationMemory", "CooperativeArmController", "ArmPlan", "check_equal_gains"]
+
+
+@dataclass(frozen=True)
+class CooperationGains:
+    """Arm i's gains: γ_i [1/s], K_si (diagonal), β [1/s] (equal on all arms), and for the explicit
+    law λ_i and K_f (equal on all arms)."""
+
+    gamma: float
+    K_s: tuple[float, ...]
+    beta: float
+    lam: float | None = None
+    K_f: tuple[float, ...] | None = None
+
+    def __post_init__(self):
+        if not (np.isfinite(self.gamma) and self.gamma > 0 and np.isfinite(self.beta) and self.beta > 0):
+            raise InvalidGain(f"gamma and beta must be > 0, got gamma={self.gamma}, beta={self.beta}")
+        _diag_pd("K_s", self.K_s)
+        if (self.lam is None) != (self.K_f is None):
+            raise InvalidGain("the explicit law needs both lam and K_f (the implicit law neither)")
+        if self.lam is not None:
+            if not self.lam > 0:
+                raise InvalidGain(f"lam must be > 0, got {self.lam}")
+            _diag_pd("K_f", self.K_f)
+
+
+def check_equal_gains(gains: list[CooperationGains], *, experimental: bool = False) -> None:
+    """Theorem 4 needs the same β (and K_f) on every arm; raise unless ``experimental``."""
+    if experimental:
+        return
+    betas = {g.beta for g in gains}
+    if len(betas) > 1:
+        raise InvalidGain(f"beta must be equal on every arm for the cancellation of (A37) (got {sorted(betas)}); "
+                          "set experimental = true to run anyway (the proof no longer holds)")
+    kfs = {None if g.K_f is None else tuple(g.K_f) for g in gains}
+    if len(kfs) > 1:
+        raise InvalidGain("K_f must be equal on every arm (Theorem 4, explicit law); set experimental = true to run anyway")
+
+
+@dataclass(frozen=True)
+class ArmPlan:
+    """Arm i's share of the shared desired trajectory, on a uniform grid: q_di, q̇_di, q̈_di (K, N_i),
+    p_di, ṗ_di, P_di (K, M), and the shared internal-force setpoint f_d (M,)."""
+
+    dt_s: float
+    q: np.ndarray
+    dq: np.ndarray
+    ddq: np.ndarray
+    p: np.ndarray
+    pdot: np.ndarray
+    P: np.ndarray
+    f_d: np.ndarray
+
+    def index(self, t: float) -> int:
+        k = int(round(t / self.dt_s))
+        return min(max(k, 0), len(self.q) - 1)
+
+
+@dataclass(frozen=True, slots=True)
+class CooperationMemory:
+    P: np.ndarray  # (M,) P_i = ∫ J_φi q̇_i dt (A32)
+    dF: np.ndarray  # (M,) ΔF = ∫ Δf dt (explicit law; zeros otherwise)
+
+
+def _pinv_rate(J: np.ndarray, Jd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """J⁺ and J̇⁺: right inverse for full row rank (M ≤ N), left inverse for full column rank."""
+    if J.shape[0] <= J.shape[1]:
+        return pinv_and_rate(J, Jd)
+    A = J.T @ J
+    Ai = np.linalg.inv(A)
+    Jp = Ai @ J.T
+    return Jp, Ai @ Jd.T - Ai @ (Jd.T @ J + J.T @ Jd) @ Jp
+
+
+class CooperativeArmController:
+    """Arm i's implicit or explicit cooperation law (module docstring); the controller contract."""
+
+    def __init__(self, arm: int, chain, plan: ArmPlan, gains: CooperationGains, *, period_s: float):
+        self.arm, self.chain, self.plan, self.gains, self.period_s = int(arm), chain, plan, gains, float(period_s)
+        self.robot = chain.mounts[arm].robot
+        self._data = self.robot.new_data()
+        self._Ks = _diag_pd("K_s", gains.K_s, self.robot.n)
+        if self._Ks.shape != (self.robot.n, self.robot.n):
+            raise InvalidGain(f"K_s needs {self.robot.n} entries for arm {arm}")
+        self.explicit = gains.lam is not None
+        self._Kf = _diag_pd("K_f", gains.K_f, chain.m) if self.explicit else None
+
+    def initial_memory(self) -> CooperationMemory:
+        return CooperationMemory(P=np.zeros(self.chain.m), dF=np.zeros(self.chain.m))
+
+    def step(self, t: float, y: Measurement, m: CooperationMemory):
+        g, beta = self.gains.gamma, self.gains.beta
+        lam = self.gains.lam or 0.0
+        k = self.plan.index(t)
+        pl = self.plan
+        q, dq = y.q, y.dq
+        J, Jd = self.chain.own_block(self.arm, q, dq)  # own joint state only
+        Jp, Jpd = _pinv_rate(J, Jd)
+        Qm = np.eye(q.size) - Jp @ J
+        Qd = -(Jpd @ J + Jp @ Jd)
+        a = pl.dq[k] - g * (q - pl.q[k])
+        b = pl.ddq[k] - g * (dq - pl.dq[k])
+        dP = m.P - pl.P[k]  # ΔP_i
+        dp = J @ dq - pl.p[k]  # Δp_i
+        df = y.f - pl.f_d  # Δf, from this arm's own force sensor
+        w = pl.p[k] - beta * dP + (lam * m.dF if self.explicit else 0.0)
+        wdot = pl.pdot[k] - beta * dp + (lam * df if self.explicit else 0.0)
+        dq_r = Qm @ a + Jp @ w
+        ddq_r = Qm @ b + Qd @ a + Jpd @ w + Jp @ wdot
+        s = dq - dq_r
+        f_ff = pl.f_d - (self._Kf @ m.dF if self.explicit else 0.0)
+        model, data = self.robot.model, self._data
+        C = pin.computeCoriolisMatrix(model, data, q, dq)
+        tau = pin.rnea(model, data, q, dq, ddq_r) - (C + self._Ks) @ s - J.T @ f_ff  # (A13)/(A22) per arm
+        H = pin.crba(model, data, q)
+        V = 0.5 * float(s @ H @ s) + (0.5 * lam * float(m.dF @ m.dF) if self.explicit else 0.0)  # arm i's share of (A36)
+        m_next = CooperationMemory(P=m.P + self.period_s * (J @ dq), dF=m.dF + self.period_s * df if self.explicit else m.dF)
+        return Command(tau=tau, robot=self.arm), m_next, {"V": V, "s": s, "dP": dP, "dp": dp}
+
+    def __call__(self, t: float, y: Measurement, m: CooperationMemory):
+        cmd, m2, _ = self.step(t, y, m)
+        return cmd, m2

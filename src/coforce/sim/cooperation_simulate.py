@@ -1,0 +1,64 @@
+"""Closed loop of cooperating arms: each arm's controller sees only its own Measurement.
+
+Per sample (as coforce.sim.simulate): the force reading is the shared multiplier f under the
+torques held so far (for two arms either wrist sensor determines f; chosen: every arm is given
+f itself), the controllers act, and the plant integrates the whole chain with the new torques.
+Arm i's Measurement holds q_i, q̇_i, f and its own clock — nothing of the other arms.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from coforce.errors import CoforceError
+from coforce.results.trajectory import Trajectory
+from coforce.signals import Measurement
+from coforce.sim.multiarm import MultiArmPlant
+from coforce.sim.simulate import SimulationResult
+
+__all__ = ["simulate_cooperation"]
+
+
+def simulate_cooperation(plant: MultiArmPlant, controllers: list, *, q0: list[np.ndarray], dq0: list[np.ndarray], duration_s: float,
+                         memories: list | None = None) -> SimulationResult:
+    T = controllers[0].period_s
+    K = int(round(duration_s / T)) + 1
+    L, M = len(controllers), plant.chain.m
+    n = sum(plant.sizes)
+    sig = {"q": np.full((K, n), np.nan), "dq": np.full((K, n), np.nan), "q_d": np.full((K, n), np.nan), "tau": np.full((K, n), np.nan),
+           "f": np.full((K, M), np.nan), "f_d": np.full((K, M), np.nan), "phi": np.full((K, M), np.nan), "V": np.full(K, np.nan),
+           "s_norm": np.full(K, np.nan), "sum_dP": np.full((K, M), np.nan)}
+    units = {"q": "rad (arms stacked in order)", "dq": "rad/s", "q_d": "rad", "tau": "N*m", "f": "N, N*m (shared multiplier)",
+             "f_d": "N, N*m", "phi": "m, rad", "V": "J (A36)", "s_norm": "rad/s (|s| over all arms)", "sum_dP": "Σ_i ΔP_i (A35)"}
+    q, dq = [np.array(x, float) for x in q0], [np.array(x, float) for x in dq0]
+    mem = list(memories) if memories is not None else [c.initial_memory() for c in controllers]
+    tau_held = [np.zeros_like(x) for x in q]
+    status, diagnosis, logged = "complete", None, 0
+    wall0 = time.perf_counter()
+    try:
+        for k in range(K):
+            t = k * T
+            _, f_before = plant.dynamics(q, dq, tau_held)
+            taus, V, s2, sdp = [], 0.0, 0.0, np.zeros(M)
+            for i, c in enumerate(controllers):
+                cmd, mem[i], info = c.step(t, Measurement(t, q[i].copy(), dq[i].copy(), f_before.copy(), robot=i), mem[i])
+                taus.append(np.asarray(cmd.tau, float))
+                V, s2, sdp = V + info["V"], s2 + float(info["s"] @ info["s"]), sdp + info["dP"]
+            _, f_after = plant.dynamics(q, dq, taus)
+            sig["q"][k], sig["dq"][k], sig["tau"][k] = np.concatenate(q), np.concatenate(dq), np.concatenate(taus)
+            sig["q_d"][k] = np.concatenate([c.plan.q[c.plan.index(t)] for c in controllers])
+            sig["f"][k], sig["f_d"][k], sig["phi"][k] = f_after, controllers[0].plan.f_d, plant.chain.terms(q, dq).phi
+            sig["V"][k], sig["s_norm"][k], sig["sum_dP"][k] = V, np.sqrt(s2), sdp
+            logged = k + 1
+            if k < K - 1:
+                q, dq, _ = plant.step(q, dq, taus, T)
+                tau_held = taus
+    except CoforceError as exc:
+        status, diagnosis = "aborted", str(exc)
+    wall = time.perf_counter() - wall0
+    tr = Trajectory(np.arange(K) * T, sig, units, {"period_s": T, "arms": L})
+    if logged < K:
+        tr = tr.truncated(logged)
+    return SimulationResult(trajectory=tr, status=status, diagnosis=diagnosis, wall_time_s=wall)
