@@ -161,6 +161,7 @@ def test_not_toml_and_debug_traceback(tmp_path):
 def test_library_scenarios_validate_and_mark_chosen_values():
     """Every shipped scenario validates, cites its source and has claims, with the papers' values:
     Liu & Arimoto's gains (SPEC A.6), Table I and (B21) for the rigid grasp (SPEC B.4)."""
+    from coforce.scenarios.coop_schema import CoopScenario
     from coforce.scenarios.grasp_schema import GraspScenario
     from coforce.scenarios.schema import load_scenario
 
@@ -168,6 +169,10 @@ def test_library_scenarios_validate_and_mark_chosen_values():
         sc, raw = load_scenario(library_path(name))
         assert sc.scenario.citation and sc.claims
         assert "chosen" in library_path(name).read_text()
+        if isinstance(sc, CoopScenario):
+            betas = sc.gains.beta if isinstance(sc.gains.beta, list) else [sc.gains.beta]
+            assert len(set(betas)) == 1 and not sc.gains.experimental_unequal_gains  # Theorem 4's condition
+            continue
         if isinstance(sc, GraspScenario):
             assert sc.robots.mass_kg == 1.5 and sc.load.radius_m == 0.1
             assert sc.load.damping_N_s_m == 25.0 and sc.load.rot_damping_N_m_s == 0.5

@@ -206,3 +206,50 @@ def test_each_controller_sees_only_its_own_arm():
     ctls[1](0.3, Measurement(0.3, np.full(3, 9.0), np.full(3, -9.0), np.full(3, 1e3), robot=1), m[1])  # garbage for the other
     c2, _ = ctls[0](0.3, y0, m[0])
     np.testing.assert_array_equal(c1.tau, c2.tau)
+
+
+# ----------------------------------------------------------------------------- scenario input
+def _coop_toml(tmp_path, name, edit):
+    import tomllib
+
+    from coforce.results.store import write_toml
+    from coforce.scenarios.build import library_path
+
+    data = tomllib.loads(library_path(name).read_text())
+    edit(data)
+    p = tmp_path / "c.toml"
+    p.write_text(write_toml(data))
+    return p
+
+
+@pytest.mark.parametrize(
+    "name,edit,field,words",
+    [
+        ("cooperation-planar-implicit", lambda d: d["gains"].update(beta=[5.0, 4.0]), "gains.beta", "equal on every arm"),
+        ("cooperation-planar-explicit", lambda d: d["gains"].update(K_f=[[50.0, 50.0, 50.0], [50.0, 40.0, 50.0]]), "gains.K_f", "equal on every arm"),
+        ("cooperation-planar-implicit", lambda d: d["force"].update(f_d=[1.0, 2.0]), "force.f_d", "needs 3"),
+        ("cooperation-three-arms", lambda d: [d["scenario"].update(controller="explicit"), d["gains"].update(lam=0.01, K_f=[50.0] * 12)],
+         "scenario.controller", "two arms"),
+        ("cooperation-planar-implicit", lambda d: d["arms"].update(q_ref_rad=[[0.6, -0.9, -0.5]]), "arms.q_ref_rad", "one configuration per arm"),
+        ("cooperation-planar-implicit", lambda d: d["path"].update(radius_m=2.0), "path", "cannot be followed"),
+    ],
+)
+def test_cooperation_bad_input(tmp_path, capsys, name, edit, field, words):
+    from coforce.cli import main
+
+    p = _coop_toml(tmp_path, name, edit)
+    rc = main(["run", str(p), "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert rc == 2 and len(err.strip().splitlines()) == 1, err
+    assert field in err and words in err, err
+
+
+def test_unequal_beta_allowed_only_behind_the_experimental_flag(tmp_path):
+    from coforce.runner import run_scenario
+
+    p = _coop_toml(tmp_path, "cooperation-planar-implicit",
+                   lambda d: [d["gains"].update(beta=[5.0, 4.0], experimental_unequal_gains=True), d["scenario"].update(duration_s=0.3)])
+    r = run_scenario(str(p), out_dir=tmp_path / "out", figures=False)
+    assert r.status == "complete"
+    assert r.metrics["sum_dP_max"] < 1e-9  # ΣΔP_i = 0 still holds (A35 does not use β) …
+    # … but the cancellation in (A37) needs β equal: the run is allowed, the proof is not claimed

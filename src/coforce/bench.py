@@ -75,6 +75,16 @@ def run_bench(*, quick: bool = False) -> dict:
         out[label] = {"median": statistics.median(rtf), "min": min(rtf), "max": max(rtf), "simulated_s": dur, "runs": len(rtf),
                       "max_constraint_residual": resid}
     out.update(_grasp_bench(quick))
+    # two PUMA 560 in a closed chain (SPEC A.5), explicit cooperation law
+    from coforce.coop_runner import build_cooperation
+    from coforce.sim.cooperation_simulate import simulate_cooperation
+
+    sc, _ = load_and_build(str(library_path("cooperation-puma-explicit")), [f"scenario.duration_s={0.5 if quick else 1.0}"])
+    plant, ctls, q0, dq0 = build_cooperation(sc)
+    res = simulate_cooperation(plant, ctls, q0=q0, dq0=dq0, duration_s=sc.scenario.duration_s)
+    out["two-PUMA cooperation, explicit, 1 kHz, RK4 1 ms"] = {"median": sc.scenario.duration_s / res.wall_time_s, "min": sc.scenario.duration_s / res.wall_time_s,
+                                                            "max": sc.scenario.duration_s / res.wall_time_s, "simulated_s": sc.scenario.duration_s, "runs": 1,
+                                                            "max_constraint_residual": float(np.max(np.abs(res.trajectory["phi"])))}
     out["targets"] = {"controller step median_us": 20.0, "simulation realtime_factor": 30.0,
                       "rigid grasp realtime_factor N=3/100/1000": [200.0, 20.0, 2.0]}
     return out
@@ -143,6 +153,6 @@ def print_bench(res: dict) -> None:
             target = {3: "≥ 200×", 100: "≥ 20×", 1000: "≥ 2×"}[n] if "rk4" in k else ""
             t.add_row(k + f" ({v['wall_per_step_us']:.0f} µs/step)", f"{v['median']:.1f}×", f"{v['min']:.1f}", f"{v['max']:.1f}", target)
         else:
-            t.add_row(k + f" (|φ| ≤ {v['max_constraint_residual']:.0e})", f"{v['median']:.1f}×", f"{v['min']:.1f}", f"{v['max']:.1f}",
-                      "≥ 30×" if "RK4" in k else "")
+            t.add_row(k + f" (|φ| ≤ {v['max_constraint_residual']:.0e})", f"{v['median']:.2f}×", f"{v['min']:.2f}", f"{v['max']:.2f}",
+                      "≥ 30×" if "RK4" in k and "PUMA cooperation" not in k else "")
     c.print(t)

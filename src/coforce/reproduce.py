@@ -25,6 +25,11 @@ PAPER_SCENARIOS = (
     "rigid-grasp-circle-async",
     "rigid-grasp-leader-follower",
     "rigid-grasp-centralized",
+    "cooperation-planar-implicit",
+    "cooperation-planar-explicit",
+    "cooperation-puma-implicit",
+    "cooperation-puma-explicit",
+    "cooperation-three-arms",
 )
 
 _OPS = {"<": operator.lt, "<=": operator.le, ">": operator.gt, ">=": operator.ge, "==": operator.eq}

@@ -164,6 +164,10 @@ def load_and_build(name_or_file: str, overrides: list[str] | None = None):
     source = str(path) if not overrides else f"{path} (with --set)"
     if isinstance(sc, Scenario):
         return build(sc, base_dir=path.parent, source=source), raw
+    from coforce.scenarios.coop_schema import CoopScenario
+
+    if isinstance(sc, CoopScenario):  # built when run (coforce.coop_runner)
+        return sc, raw
     from coforce.scenarios.grasp_build import build_grasp
 
     return build_grasp(sc, source=source), raw

@@ -60,6 +60,10 @@ METRIC_NAMES = (
     "squeeze_principal_angle_deg",
     "experiments_to_full_rank",
     "identified_setpoint_angle_to_B21_deg",
+    # cooperation (coforce.coop_runner)
+    "sum_dP_max",
+    "s_decay_rate_per_s",
+    "s_reduction",
 )
 
 
@@ -303,12 +307,14 @@ def parse_scenario(data: dict, *, source: str):
     kind = meta.get("kind", "liu-arimoto") if isinstance(meta, dict) else "liu-arimoto"
     if kind == "rigid-grasp":
         from coforce.scenarios.grasp_schema import GraspScenario as model
+    elif kind == "cooperation":
+        from coforce.scenarios.coop_schema import CoopScenario as model
     elif kind == "liu-arimoto":
         model = Scenario
         if isinstance(meta, dict) and "kind" in meta:
             data = {**data, "scenario": {k: v for k, v in meta.items() if k != "kind"}}
     else:
-        raise ScenarioError(f"unknown kind {kind!r}; kinds are: liu-arimoto, rigid-grasp", source=source, field="scenario.kind")
+        raise ScenarioError(f"unknown kind {kind!r}; kinds are: liu-arimoto, rigid-grasp, cooperation", source=source, field="scenario.kind")
     try:
         return model.model_validate(data)
     except ValidationError as exc:

@@ -1,0 +1,152 @@
+"""Build and run a cooperation scenario (SPEC A.5) into the usual run folder.
+
+Datasets of ``trajectory.h5``: the arms' joint signals are stacked along the last axis in arm
+order (``q`` is (K, Σ N_i); arm i occupies columns sum(N_0..N_{i−1}) … + N_i), ``f``/``f_d``/
+``phi``/``sum_dP`` are (K, M) with the constrained rows of each pair (arm j relative to arm 0)
+in order, ``V`` (K,) is (A36) summed over arms and ``s_norm`` (K,) is ‖(s_1, …, s_L)‖.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from coforce.control.cooperation import CooperationGains, CooperativeArmController, check_equal_gains
+from coforce.control.liu_arimoto import InvalidGain
+from coforce.errors import CoforceError, ScenarioError
+from coforce.models.robot import Robot
+from coforce.results.metrics import decay_rate
+from coforce.results.store import RunFolder
+from coforce.runner import RunResult
+from coforce.scenarios.coop_schema import CoopScenario
+from coforce.sim.cooperation_simulate import simulate_cooperation
+from coforce.sim.multiarm import ClosedChain, Mount, MultiArmPlant
+from coforce.trajectories.cooperative import cooperative_plans
+
+__all__ = ["build_cooperation", "run_cooperation", "coop_metrics"]
+
+
+def _path(sc: CoopScenario):
+    R, w = sc.path.radius_m, 2 * np.pi / sc.path.period_s
+    ax = (0, 1) if sc.path.plane == "xy" else (0, 2)
+
+    def path(t):
+        e1, e2 = np.zeros(3), np.zeros(3)
+        e1[ax[0]], e2[ax[1]] = 1.0, 1.0
+        c, s = np.cos(w * t), np.sin(w * t)
+        return R * (s * e1 + (1 - c) * e2), R * w * (c * e1 + s * e2), R * w * w * (-s * e1 + c * e2)
+
+    return path
+
+
+def build_cooperation(sc: CoopScenario, *, source: str = "scenario"):
+    a = sc.arms
+    tool = tuple(a.tool_offset_m) if a.tool_offset_m is not None else None
+    robot = Robot.from_builtin(a.builtin, tool_offset_m=tool)
+    mounts = [Mount(robot, pin.SE3(pin.utils.rpyToMatrix(0.0, 0.0, b[3]), np.array(b[:3], float))) for b in a.bases]
+    q_ref = [np.asarray(q, float) for q in a.q_ref_rad]
+    if any(q.size != robot.n for q in q_ref):
+        raise ScenarioError(f"each configuration needs {robot.n} joint angles for {robot.name}", source=source, field="arms.q_ref_rad")
+    try:
+        chain = ClosedChain(mounts, q_ref, rows=tuple(a.rows))
+        T = sc.control["period_s"]
+        plans = cooperative_plans(chain, q_ref, _path(sc), duration_s=sc.scenario.duration_s, dt_s=T, f_d=np.asarray(sc.force["f_d"], float))
+    except CoforceError as exc:
+        raise ScenarioError(f"the shared motion cannot be followed: {exc}", source=source, field="path") from None
+    L = len(mounts)
+    betas = sc.gains.beta if isinstance(sc.gains.beta, list) else [sc.gains.beta] * L
+    Kf = sc.gains.K_f
+    Kfs = [None] * L if Kf is None else (Kf if isinstance(Kf[0], list) else [Kf] * L)
+    explicit = sc.scenario.controller == "explicit"
+    try:
+        gains = [CooperationGains(gamma=sc.gains.gamma, K_s=tuple(sc.gains.K_s), beta=float(betas[i]),
+                                  lam=sc.gains.lam if explicit else None, K_f=tuple(Kfs[i]) if explicit else None) for i in range(L)]
+        check_equal_gains(gains, experimental=sc.gains.experimental_unequal_gains)
+        ctls = [CooperativeArmController(i, chain, plans[i], gains[i], period_s=T) for i in range(L)]
+    except InvalidGain as exc:
+        raise ScenarioError(str(exc), source=source, field="gains") from None
+    plant = MultiArmPlant(ClosedChain(mounts, q_ref, rows=tuple(a.rows)))  # its own chain and Data
+    J = np.hstack(chain.terms([p.q[0] for p in plans], [np.zeros(robot.n)] * L).blocks)
+    rng = np.random.default_rng(sc.scenario.seed)
+    v = np.concatenate([p.dq[0] for p in plans]) + sc.initial.velocity_error_rad_s * rng.standard_normal(J.shape[1])
+    v -= J.T @ np.linalg.lstsq(J @ J.T, J @ v, rcond=None)[0]  # onto Σ J_φi q̇_i = 0
+    n = robot.n
+    return plant, ctls, [p.q[0] for p in plans], [v[i * n:(i + 1) * n] for i in range(L)]
+
+
+def coop_metrics(tr, *, wall_time_s: float) -> dict:
+    def _f(x):
+        x = float(x)
+        return x if np.isfinite(x) else None
+
+    eq = np.max(np.abs(tr["q"] - tr["q_d"]), axis=1)
+    ef = np.max(np.abs(tr["f"] - tr["f_d"]), axis=1)
+    s, V = tr["s_norm"], tr["V"]
+    live = V[:-1] > 1e-3 * V[0]
+    return {
+        "final_joint_error_rad": _f(eq[-1]),
+        "final_force_error_N": _f(ef[-1]),
+        "initial_force_error_N": _f(ef[0]),
+        "max_constraint_residual": _f(np.max(np.abs(tr["phi"]))),
+        "sum_dP_max": _f(np.max(np.linalg.norm(tr["sum_dP"], axis=1))),
+        "s_decay_rate_per_s": _f(decay_rate(tr.t, s)),
+        "force_error_decay_rate_per_s": _f(decay_rate(tr.t, ef)),
+        "s_reduction": _f(s[0] / max(np.max(s[int(0.9 * len(s)):]), 1e-300)),
+        "force_error_reduction": _f(ef[0] / max(np.max(ef[int(0.9 * len(ef)):]), 1e-300)),
+        "lyapunov_increase_fraction": float(np.mean(np.diff(V)[live] > 0)) if live.any() else 0.0,
+        "wall_time_s": float(wall_time_s),
+        "realtime_factor": _f(tr.t[-1] / wall_time_s) if wall_time_s > 0 else None,
+    }
+
+
+def _plot(tr, folder: Path, name: str):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 3, figsize=(15, 4), constrained_layout=True)
+    e = tr["q"] - tr["q_d"]
+    for c in range(e.shape[1]):
+        ax[0].plot(tr.t, e[:, c], lw=0.8)
+    ax[0].set_title(f"{name}: joint errors, all arms")
+    ax[0].set_xlabel("t [s]")
+    ax[0].set_ylabel("Δq [rad]")
+    df = tr["f"] - tr["f_d"]
+    for c in range(df.shape[1]):
+        ax[1].plot(tr.t, df[:, c], lw=0.8, label=f"Δf{c + 1}")
+    ax[1].set_title("internal-force error (shared multiplier)")
+    ax[1].set_xlabel("t [s]")
+    ax[1].legend(fontsize=6, ncol=3)
+    ax[2].semilogy(tr.t, np.maximum(tr["s_norm"], 1e-300), label="|s| (all arms)")
+    ax[2].semilogy(tr.t, np.maximum(np.max(np.abs(df), axis=1), 1e-300), label="max |Δf|")
+    ax[2].semilogy(tr.t, np.maximum(tr["V"], 1e-300), label="V (A36)")
+    ax[2].semilogy(tr.t, np.maximum(np.linalg.norm(tr["sum_dP"], axis=1), 1e-300), label="|Σ ΔP_i| (A35)")
+    ax[2].set_xlabel("t [s]")
+    ax[2].legend(fontsize=7)
+    for a in ax:
+        a.grid(alpha=0.3, which="both")
+    (folder / "figures").mkdir(exist_ok=True)
+    fig.savefig(folder / "figures" / "overview.png", dpi=100)
+    plt.close(fig)
+
+
+def run_cooperation(sc: CoopScenario, raw: dict, *, out_dir: Path, figures: bool, source: str) -> RunResult:
+    t0 = time.perf_counter()
+    plant, ctls, q0, dq0 = build_cooperation(sc, source=source)
+    build_s = time.perf_counter() - t0
+    folder = RunFolder.create(out_dir, sc.name, scenario_raw=raw, seed=sc.scenario.seed)
+    res = simulate_cooperation(plant, ctls, q0=q0, dq0=dq0, duration_s=sc.scenario.duration_s)
+    tr = res.trajectory
+    tr.attrs.update({"scenario": sc.name, "controller": sc.scenario.controller, "stacking": "arms stacked in order along the last axis"})
+    folder.write_trajectory(tr)
+    metrics = coop_metrics(tr, wall_time_s=res.wall_time_s) if len(tr) >= 2 else {}
+    metrics["status"] = res.status
+    folder.write_json("metrics.json", metrics)
+    if figures and len(tr) >= 2:
+        _plot(tr, folder.path, sc.name)
+    folder.finish(status=res.status, diagnosis=res.diagnosis, wall_time_s=res.wall_time_s, extra={"build_time_s": build_s})
+    return RunResult(sc.name, folder.path, res.status, res.diagnosis, metrics, sc)
