@@ -185,6 +185,11 @@ def test_theorem4_two_planar_arms(explicit):
     assert np.mean(np.diff(V)[live] > 0) == 0.0  # (A36)–(A37): V decreases while above the sampling floor
     assert np.max(np.abs(tr["phi"])) < 1e-8
     assert np.max(np.abs(tr["q"] - tr["q_d"])) < 0.05
+    # Σ_i J_φi q̇_i = 0 along the run (A30), from the logged states and each arm's own block
+    for k in range(0, len(tr), 150):
+        total = sum(chain.own_block(i, tr["q"][k, 3 * i:3 * i + 3], tr["dq"][k, 3 * i:3 * i + 3])[0] @ tr["dq"][k, 3 * i:3 * i + 3]
+                    for i in range(2))
+        assert np.max(np.abs(total)) < 1e-8
 
 
 def test_unequal_beta_is_rejected():
@@ -192,6 +197,26 @@ def test_unequal_beta_is_rejected():
 
     with pytest.raises(InvalidGain, match="beta must be equal"):
         _coop_setup(False, beta=(5.0, 4.0))
+
+
+def test_initial_position_error_is_not_corrected_with_q_equal_zero():
+    """Non-redundant arms in a rigid grasp have Q_i = 0 (J_φi square): the law's only position
+    feedback is ΔP_i = ∫(J_φi q̇_i − p_di), which starts at 0, so an initial *position* offset of
+    the chain is kept (s and Δf still converge, as Theorem 4 says). A documented limitation."""
+    from coforce.sim.cooperation_simulate import simulate_cooperation
+    from coforce.trajectories.cooperative import ik_arm
+
+    mounts, q0, rows, chain, ctls, plans = _coop_setup(False)
+    plant = MultiArmPlant(ClosedChain(mounts, q0, rows=rows))
+    ref = [chain.ee(i, p.q[0], np.zeros(3)) for i, p in enumerate(plans)]
+    shift = np.array([0.01, -0.01, 0.0])  # move the rod 1.4 cm: a consistent but wrong start
+    qs = [ik_arm(chain, i, plans[i].q[0], ref[i].p + shift, ref[i].R) for i in range(2)]
+    res = simulate_cooperation(plant, ctls, q0=qs, dq0=[np.zeros(3)] * 2, duration_s=1.5)
+    tr = res.trajectory
+    e0 = np.max(np.abs(tr["q"][0] - tr["q_d"][0]))
+    assert e0 > 0.02
+    assert np.max(np.abs(tr["q"][-1] - tr["q_d"][-1])) > 0.5 * e0  # not corrected
+    assert tr["s_norm"][-1] < 1e-3 * tr["s_norm"][0]  # while s converges
 
 
 def test_each_controller_sees_only_its_own_arm():
