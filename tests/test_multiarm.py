@@ -278,3 +278,48 @@ def test_unequal_beta_allowed_only_behind_the_experimental_flag(tmp_path):
     assert r.status == "complete"
     assert r.metrics["sum_dP_max"] < 1e-9  # ΣΔP_i = 0 still holds (A35 does not use β) …
     # … but the cancellation in (A37) needs β equal: the run is allowed, the proof is not claimed
+
+
+def test_massive_object_energy_and_closure_and_wrenches():
+    """An object with mass, held by two PUMAs with zero torque, falls with them: total energy
+    (arms + object) is conserved, every weld stays closed, and the arms' wrist wrenches λ_i
+    balance the object's weight and inertia (Newton–Euler of the object, computed independently)."""
+    from coforce.sim.multiarm import MassiveObjectPlant, ObjectParams
+
+    mounts, q0, rows = _puma_trio()
+    mounts, q0 = mounts[:2], q0[:2]
+    obj = ObjectParams(mass_kg=2.0, inertia_kgm2=(0.02, 0.03, 0.04))
+    plant = MassiveObjectPlant(mounts, q0, obj, rows=rows)
+    q, dq = [x.copy() for x in q0], [np.zeros(6), np.zeros(6)]
+    E0 = plant.energy(q, dq)
+    tau = [np.zeros(6), np.zeros(6)]
+    h = 5e-4
+    for _ in range(400):
+        q, dq, _ = plant.step(q, dq, tau, h)
+    assert np.linalg.norm(plant.v) > 0.05  # it fell
+    assert abs(plant.energy(q, dq) - E0) < 1e-4 * max(1.0, abs(E0))
+    for i in range(2):
+        ee = plant.chain.ee(i, q[i], dq[i])
+        assert np.linalg.norm(ee.p - plant.p - plant.R @ plant.c[i]) < 1e-8
+    # Newton–Euler of the object: m a = m g − Σ F_i ; I ω̇ + ω×Iω = −Σ (N_i + r_i × F_i)
+    ddq, lam = plant.dynamics(q, dq, tau)
+    _, nu_dot, _ = plant._solve(q, dq, tau, plant.p, plant.R, plant.v, plant.w)
+    W = plant.wrist_wrenches(lam)
+    F = sum(w[:3] for w in W)
+    np.testing.assert_allclose(obj.mass_kg * nu_dot[:3], obj.mass_kg * np.array(obj.gravity) - F, atol=1e-8)
+    I_w = plant.R @ np.diag(obj.inertia_kgm2) @ plant.R.T
+    Nt = sum(w[3:] + np.cross(plant.R @ plant.c[i], w[:3]) for i, w in enumerate(W))
+    np.testing.assert_allclose(I_w @ nu_dot[3:] + np.cross(plant.w, I_w @ plant.w), -Nt, atol=1e-8)
+
+
+def test_object_mass_option_is_continuous_at_zero_mass(tmp_path):
+    """The scenario option `[object] mass_kg`: a very light object behaves like the paper's
+    massless one (the laws converge alike); the wrist readings then agree with the multiplier."""
+    from coforce.runner import run_scenario
+
+    light = run_scenario("cooperation-planar-explicit", out_dir=tmp_path / "a", duration_s=1.0, figures=False,
+                         overrides=["object.mass_kg=1e-4", "object.inertia_kgm2=[1e-6, 1e-6, 1e-6]"])
+    none = run_scenario("cooperation-planar-explicit", out_dir=tmp_path / "b", duration_s=1.0, figures=False)
+    assert light.status == none.status == "complete"
+    assert light.metrics["final_force_error_N"] < 0.05 and light.metrics["final_joint_error_rad"] < 5 * none.metrics["final_joint_error_rad"] + 1e-3
+    assert light.metrics["max_constraint_residual"] < 1e-5

@@ -68,7 +68,13 @@ def build_cooperation(sc: CoopScenario, *, source: str = "scenario"):
         ctls = [CooperativeArmController(i, chain, plans[i], gains[i], period_s=T) for i in range(L)]
     except InvalidGain as exc:
         raise ScenarioError(str(exc), source=source, field="gains") from None
-    plant = MultiArmPlant(ClosedChain(mounts, q_ref, rows=tuple(a.rows)))  # its own chain and Data
+    if sc.object.mass_kg > 0:  # the option beyond the paper: a rigid object with mass
+        from coforce.sim.multiarm import MassiveObjectPlant, ObjectParams
+
+        gz = tuple(robot.model.gravity.linear.tolist())
+        plant = MassiveObjectPlant(mounts, q_ref, ObjectParams(sc.object.mass_kg, tuple(sc.object.inertia_kgm2), gravity=gz), rows=tuple(a.rows))
+    else:
+        plant = MultiArmPlant(ClosedChain(mounts, q_ref, rows=tuple(a.rows)))  # its own chain and Data
     J = np.hstack(chain.terms([p.q[0] for p in plans], [np.zeros(robot.n)] * L).blocks)
     rng = np.random.default_rng(sc.scenario.seed)
     v = np.concatenate([p.dq[0] for p in plans]) + sc.initial.velocity_error_rad_s * rng.standard_normal(J.shape[1])

@@ -60,6 +60,15 @@ class CoopGainsSpec(_Strict):
     experimental_unequal_gains: bool = False
 
 
+class ObjectSpec(_Strict):
+    """The held object: massless by default (as in the paper); with ``mass_kg`` > 0 a rigid body
+    with principal inertia ``inertia_kgm2`` (its frame at the end-effectors' centroid, arm 0's
+    orientation); the controllers still use the massless model (model error)."""
+
+    mass_kg: NonNeg = 0.0
+    inertia_kgm2: Annotated[list[Pos], Field(min_length=3, max_length=3)] = [0.01, 0.01, 0.01]
+
+
 class CoopInitialSpec(_Strict):
     """Initial velocity error: a random joint-velocity vector of this size (seeded), projected onto
     the chain's tangent space so the constraint holds; the arms start on q_d(0)."""
@@ -74,6 +83,7 @@ class CoopScenario(_Strict):
     force: Annotated[dict[Literal["f_d"], list[Finite]], Field()]
     gains: CoopGainsSpec
     initial: CoopInitialSpec = CoopInitialSpec()
+    object: ObjectSpec = ObjectSpec()
     control: dict[Literal["period_s"], Pos] = {"period_s": 1e-3}
     claims: list[Claim] = []
 

@@ -1,8 +1,11 @@
 """Closed loop of cooperating arms: each arm's controller sees only its own Measurement.
 
 Per sample (as coforce.sim.simulate): the force reading is the shared multiplier f under the
-torques held so far (for two arms either wrist sensor determines f; chosen: every arm is given
-f itself), the controllers act, and the plant integrates the whole chain with the new torques.
+torques held so far (massless object: for two arms either wrist sensor determines f, so every
+arm is given f itself; object with mass: each arm reads its own wrist wrench through the
+massless relation, MassiveObjectPlant.readings), the controllers act, and the plant integrates
+the whole chain with the new torques. The logged ``f`` is the multiplier (massless) or the
+wrenches on arms 1 … L−1 (with mass).
 Arm i's Measurement holds q_i, q̇_i, f and its own clock — nothing of the other arms.
 """
 
@@ -36,17 +39,24 @@ def simulate_cooperation(plant: MultiArmPlant, controllers: list, *, q0: list[np
     mem = list(memories) if memories is not None else [c.initial_memory() for c in controllers]
     tau_held = [np.zeros_like(x) for x in q]
     status, diagnosis, logged = "complete", None, 0
+    massive = hasattr(plant, "readings")
     wall0 = time.perf_counter()
     try:
         for k in range(K):
             t = k * T
             _, f_before = plant.dynamics(q, dq, tau_held)
+            if massive:  # each arm reads its own wrist wrench (MassiveObjectPlant.readings)
+                reads, _ = plant.readings(q, f_before)
+            else:
+                reads = [f_before] * L
             taus, V, s2, sdp = [], 0.0, 0.0, np.zeros(M)
             for i, c in enumerate(controllers):
-                cmd, mem[i], info = c.step(t, Measurement(t, q[i].copy(), dq[i].copy(), f_before.copy(), robot=i), mem[i])
+                cmd, mem[i], info = c.step(t, Measurement(t, q[i].copy(), dq[i].copy(), reads[i].copy(), robot=i), mem[i])
                 taus.append(np.asarray(cmd.tau, float))
                 V, s2, sdp = V + info["V"], s2 + float(info["s"] @ info["s"]), sdp + info["dP"]
             _, f_after = plant.dynamics(q, dq, taus)
+            if massive:
+                f_after = plant.readings(q, f_after)[1]
             sig["q"][k], sig["dq"][k], sig["tau"][k] = np.concatenate(q), np.concatenate(dq), np.concatenate(taus)
             sig["q_d"][k] = np.concatenate([c.plan.q[c.plan.index(t)] for c in controllers])
             sig["f"][k], sig["f_d"][k], sig["phi"][k] = f_after, controllers[0].plan.f_d, plant.chain.terms(q, dq).phi

@@ -210,3 +210,163 @@ class MultiArmPlant:
         if not all(np.all(np.isfinite(x)) for x in qn + vn):
             raise NumericalError("the arms' state became NaN/Inf")
         return qn, vn, f1
+
+
+@dataclass(frozen=True)
+class ObjectParams:
+    """A rigid object with mass (the option beyond the paper's massless object): mass [kg] and
+    principal inertia about its centre of mass in its own frame [kg m²] (diagonal, chosen)."""
+
+    mass_kg: float
+    inertia_kgm2: tuple[float, float, float]
+    gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
+
+    def __post_init__(self):
+        if not (self.mass_kg > 0 and all(i > 0 for i in self.inertia_kgm2)):
+            raise ValueError("object mass and inertia must be > 0")
+
+
+class MassiveObjectPlant:
+    """L arms rigidly holding an object **with mass** (module docstring of this file for the arm
+    part). The object is a free body (pose p_o, R_o; twist v_o, ω_o, world axes) with its frame
+    at the centroid of the end-effectors at the reference configuration and arm 0's orientation.
+    Each arm i's end-effector is welded to it: p_i = p_o + R_o c_i, R_i = R_o R_oi, i.e. in
+    velocities J_i q̇_i = T_i ν_o, T_i = [I  −[r_i]×; 0  I], r_i = R_o c_i (the selected rows).
+
+    One KKT system: H_i q̈_i = τ_i − h_i + J_iᵀ Sᵀ λ_i and M_o ν̇_o = g_o − gyro − Σ T_iᵀ Sᵀ λ_i, so
+    **λ_i is the wrench the object exerts on arm i's end-effector** (world axes, about the
+    end-effector point): exactly what arm i's wrist sensor reads (up to the tool between them).
+
+    The object state lives in the plant (``reset`` puts it back at the reference pose, at rest
+    or with a given twist). Integration: RK4 for the arms and the object's translation and
+    twist; the attitude advances by R ← exp(h ω̄) R with ω̄ the RK4-weighted angular velocity.
+    """
+
+    def __init__(self, mounts: list[Mount], q_ref: list[np.ndarray], obj: ObjectParams, *, rows=(0, 1, 2, 3, 4, 5), dt_s: float = 1e-3,
+                 baumgarte_alpha_per_s: float = 20.0, baumgarte_beta_per_s: float = 20.0):
+        self.chain = ClosedChain(mounts, q_ref, rows=rows)  # for the kinematics and the massless readings
+        self.mounts, self.obj, self.rows, self.dt_s = list(mounts), obj, np.asarray(rows, int), dt_s
+        self.alpha, self.beta = baumgarte_alpha_per_s, baumgarte_beta_per_s
+        self._data = [m.robot.new_data() for m in mounts]
+        self.sizes = [m.robot.n for m in mounts]
+        ee = [self.chain.ee(i, q, np.zeros_like(q)) for i, q in enumerate(q_ref)]
+        self.p_ref = np.mean([e.p for e in ee], axis=0)
+        self.R_ref = ee[0].R
+        self.c = [self.R_ref.T @ (e.p - self.p_ref) for e in ee]
+        self.R_oi = [self.R_ref.T @ e.R for e in ee]
+        self.reset()
+
+    def reset(self, v: np.ndarray | None = None, w: np.ndarray | None = None) -> None:
+        self.p, self.R = self.p_ref.copy(), self.R_ref.copy()
+        self.v = np.zeros(3) if v is None else np.asarray(v, float)
+        self.w = np.zeros(3) if w is None else np.asarray(w, float)
+
+    def _solve(self, q, dq, tau, p, R, v, w):
+        k, L = self.rows.size, len(self.mounts)
+        m = k * L
+        I_w = R @ np.diag(self.obj.inertia_kgm2) @ R.T
+        Mo_inv = np.zeros((6, 6))
+        Mo_inv[:3, :3] = np.eye(3) / self.obj.mass_kg
+        Mo_inv[3:, 3:] = np.linalg.inv(I_w)
+        g_o = np.concatenate([self.obj.mass_kg * np.asarray(self.obj.gravity), -np.cross(w, I_w @ w)])
+        a_o_free = Mo_inv @ g_o
+        D = np.zeros((m, m))
+        rhs = np.zeros(m)
+        Ja_free = np.zeros(m)
+        blocks, a_free, HiA = [], [], []
+        Tstack = np.zeros((m, 6))
+        for i, mount in enumerate(self.mounts):
+            sl = slice(i * k, (i + 1) * k)
+            ee = self.chain.ee(i, q[i], dq[i])
+            r = R @ self.c[i]
+            T = np.block([[np.eye(3), -_skew(r)], [np.zeros((3, 3)), np.eye(3)]])
+            A = ee.J[self.rows]
+            model, data = mount.robot.model, self._data[i]
+            Minv = pin.computeMinverse(model, data, q[i])
+            af = pin.aba(model, data, q[i], dq[i], tau[i])
+            HA = Minv @ A.T
+            blocks.append(A)
+            a_free.append(af)
+            HiA.append(HA)
+            Tstack[sl] = T[self.rows]
+            D[sl, sl] += A @ HA
+            # constraint J_i q̇_i − T_i ν_o = 0; position error e_i for Baumgarte
+            nu = np.concatenate([v, w])
+            e = np.concatenate([ee.p - p - r, pin.log3(ee.R @ (R @ self.R_oi[i]).T)])[self.rows]
+            de = (A @ dq[i] - T[self.rows] @ nu)
+            drift = np.concatenate([ee.Jdot_dq[:3] - np.cross(w, np.cross(w, r)), ee.Jdot_dq[3:]])[self.rows]
+            rhs[sl] = -drift - 2 * self.alpha * de - self.beta**2 * e
+            Ja_free[sl] = A @ af
+        D += Tstack @ Mo_inv @ Tstack.T
+        lam = np.linalg.solve(D, rhs - Ja_free + Tstack @ a_o_free)
+        ddq = [af + HA @ lam[i * k:(i + 1) * k] for i, (af, HA) in enumerate(zip(a_free, HiA))]
+        nu_dot = a_o_free - Mo_inv @ (Tstack.T @ lam)
+        return ddq, nu_dot, lam
+
+    def dynamics(self, q, dq, tau):
+        """(q̈_i, λ) at the plant's current object state; λ (k·L,) stacks the arms' wrist wrenches."""
+        ddq, _, lam = self._solve(q, dq, tau, self.p, self.R, self.v, self.w)
+        return ddq, lam
+
+    def wrist_wrenches(self, lam: np.ndarray) -> list[np.ndarray]:
+        k = self.rows.size
+        return [lam[i * k:(i + 1) * k] for i in range(len(self.mounts))]
+
+    def readings(self, q: list[np.ndarray], lam: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
+        """What each arm's controller reads as "the shared multiplier f" from its *own* wrist
+        wrench, through the massless relation (its own block of J_φᵀ f = J_iᵀ w_i): arm j ≥ 1
+        reads f_j = w_j; arm 0 (two arms) reads F = −w_0,F, N = −w_0,N + r_1 × w_0,F. With a
+        massless object all readings agree; with mass they differ by the object's weight and
+        inertia. Returns (per-arm readings (M,), the logged f: the arms j ≥ 1 stacked)."""
+        k, L = self.rows.size, len(self.mounts)
+        W = self.wrist_wrenches(lam)
+        f_log = np.concatenate(W[1:])
+        out = []
+        for i in range(L):
+            if i == 0 and L == 2:
+                w0 = np.zeros(6)
+                w0[self.rows] = W[0]
+                r1 = self.chain.ee(0, q[0], np.zeros_like(q[0])).R @ self.chain.d[1]
+                Fv = -w0[:3]
+                full = np.concatenate([Fv, -w0[3:] - np.cross(r1, Fv)])
+                out.append(full[self.rows])
+            elif i == 0:
+                out.append(np.zeros(k * (L - 1)))  # three or more arms: arm 0 cannot separate the pairs
+            else:
+                fi = np.zeros(k * (L - 1))
+                fi[(i - 1) * k:i * k] = W[i]
+                out.append(fi if L > 2 else W[i])
+        return out, f_log
+
+    def step(self, q, dq, tau, h):
+        add = lambda xs, ys, c: [x + c * y for x, y in zip(xs, ys)]  # noqa: E731
+        p0, R0, v0, w0 = self.p, self.R, self.v, self.w
+
+        def f(qq, vv, p, R, v, w):
+            ddq, nud, _ = self._solve(qq, vv, tau, p, R, v, w)
+            return ddq, nud
+
+        a1, n1 = f(q, dq, p0, R0, v0, w0)
+        h2 = h / 2
+        v2, V2, W2 = add(dq, a1, h2), v0 + h2 * n1[:3], w0 + h2 * n1[3:]
+        a2, n2 = f(add(q, dq, h2), v2, p0 + h2 * v0, pin.exp3(h2 * w0) @ R0, V2, W2)
+        v3, V3, W3 = add(dq, a2, h2), v0 + h2 * n2[:3], w0 + h2 * n2[3:]
+        a3, n3 = f(add(q, v2, h2), v3, p0 + h2 * V2, pin.exp3(h2 * W2) @ R0, V3, W3)
+        v4, V4, W4 = add(dq, a3, h), v0 + h * n3[:3], w0 + h * n3[3:]
+        a4, n4 = f(add(q, v3, h), v4, p0 + h * V3, pin.exp3(h * W3) @ R0, V4, W4)
+        qn = [qi + (h / 6) * (d1 + 2 * d2 + 2 * d3 + d4) for qi, d1, d2, d3, d4 in zip(q, dq, v2, v3, v4)]
+        vn = [vi + (h / 6) * (b1 + 2 * b2 + 2 * b3 + b4) for vi, b1, b2, b3, b4 in zip(dq, a1, a2, a3, a4)]
+        self.p = p0 + (h / 6) * (v0 + 2 * V2 + 2 * V3 + V4)
+        self.R = pin.exp3((h / 6) * (w0 + 2 * W2 + 2 * W3 + W4)) @ R0
+        nd = (n1 + 2 * n2 + 2 * n3 + n4) / 6
+        self.v, self.w = v0 + h * nd[:3], w0 + h * nd[3:]
+        if not all(np.all(np.isfinite(x)) for x in qn + vn) or not np.all(np.isfinite(self.R)):
+            raise NumericalError("the arms' or the object's state became NaN/Inf")
+        return qn, vn, None
+
+    def energy(self, q, dq) -> float:
+        e = 0.0
+        for m, qi, vi, d in zip(self.mounts, q, dq, self._data):
+            e += 0.5 * vi @ pin.crba(m.robot.model, d, qi) @ vi + pin.computePotentialEnergy(m.robot.model, d, qi)
+        I_w = self.R @ np.diag(self.obj.inertia_kgm2) @ self.R.T
+        return e + 0.5 * self.obj.mass_kg * self.v @ self.v + 0.5 * self.w @ I_w @ self.w - self.obj.mass_kg * np.asarray(self.obj.gravity) @ self.p
