@@ -6,20 +6,14 @@ from typing import Annotated, Literal
 
 from pydantic import Field, model_validator
 
-from coforce.scenarios.schema import Claim, Finite, NonNeg, Pos, _Strict, check_timing
+from coforce.scenarios.schema import Claim, Finite, MetaBase, NonNeg, Pos, _Strict, check_timing
 
 __all__ = ["CoopScenario"]
 
 
-class CoopMeta(_Strict):
+class CoopMeta(MetaBase):
     kind: Literal["cooperation"]
-    name: Annotated[str, Field(pattern=r"^[a-z0-9][a-z0-9._-]*$")]
-    description: str = ""
-    citation: str = ""
     controller: Literal["implicit", "explicit"]
-    duration_s: Pos
-    seed: Annotated[int, Field(ge=0)] = 0
-    notes: list[str] = []
 
 
 class ArmsSpec(_Strict):

@@ -10,7 +10,7 @@ from typing import Annotated, Literal
 
 from pydantic import Field, model_validator
 
-from coforce.scenarios.schema import Claim, Finite, NonNeg, Pos, SensorSpec, _Strict, check_timing
+from coforce.scenarios.schema import Claim, Finite, MetaBase, NonNeg, Pos, SensorSpec, _Strict, check_timing
 
 __all__ = ["GraspScenario"]
 
@@ -18,15 +18,9 @@ Vec3 = Annotated[list[Finite], Field(min_length=3, max_length=3)]
 ScalarOrList = Pos | Annotated[list[Pos], Field(min_length=2)]
 
 
-class GraspMeta(_Strict):
+class GraspMeta(MetaBase):
     kind: Literal["rigid-grasp"]
-    name: Annotated[str, Field(pattern=r"^[a-z0-9][a-z0-9._-]*$")]
-    description: str = ""
-    citation: str = ""
     controller: Literal["decentralized", "centralized", "leader-follower", "pd", "identify"]
-    duration_s: Pos
-    seed: Annotated[int, Field(ge=0)] = 0
-    notes: list[str] = []
 
 
 class LoadSpec(_Strict):

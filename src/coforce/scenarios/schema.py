@@ -79,14 +79,19 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 
 
-class ScenarioMeta(_Strict):
-    name: Annotated[str, Field(pattern=r"^[a-z0-9][a-z0-9_-]*$")]
+class MetaBase(_Strict):
+    """The ``[scenario]`` table every kind shares (each kind adds ``controller`` and ``kind``)."""
+
+    name: Annotated[str, Field(pattern=r"^[a-z0-9][a-z0-9._-]*$")]
     description: str = ""
     citation: str = ""
-    controller: Literal["implicit", "explicit"]
     duration_s: Pos
     seed: Annotated[int, Field(ge=0)] = 0
     notes: list[str] = []
+
+
+class ScenarioMeta(MetaBase):
+    controller: Literal["implicit", "explicit"]
 
 
 class RobotSpec(_Strict):
