@@ -35,3 +35,17 @@ def implicit_setup():
 
     setup, _ = load_and_build(str(library_path("liu-arimoto-implicit")), ["scenario.duration_s=1.0"])
     return setup
+
+
+def edited_scenario(tmp_path, name: str, edit, filename: str = "edited.toml"):
+    """Write library scenario ``name`` after ``edit(data)`` to a TOML file in ``tmp_path``."""
+    import tomllib
+
+    from coforce.results.store import write_toml
+    from coforce.scenarios.build import library_path
+
+    data = tomllib.loads(library_path(name).read_text())
+    edit(data)
+    p = tmp_path / filename
+    p.write_text(write_toml(data))
+    return p

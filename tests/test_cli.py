@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import os
 import subprocess
 import sys
@@ -15,18 +16,13 @@ import pytest
 
 from coforce.cli import main
 from coforce.scenarios.build import library_names, library_path
+from conftest import edited_scenario
 
 EXPLICIT = library_path("liu-arimoto-explicit")
 
 
 def _write(tmp_path: Path, edit) -> Path:
-    data = tomllib.loads(EXPLICIT.read_text())
-    edit(data)
-    from coforce.results.store import write_toml
-
-    p = tmp_path / "bad.toml"
-    p.write_text(write_toml(data))
-    return p
+    return edited_scenario(tmp_path, "liu-arimoto-explicit", edit, "bad.toml")
 
 
 def _run_cli(args, timeout=120):
@@ -79,9 +75,11 @@ def test_numerical_trouble_keeps_the_data(tmp_path):
     run = tmp_path / "out" / "liu-arimoto-explicit"
     meta = json.loads((run / "meta.json").read_text())
     assert meta["status"] == "aborted" and meta["diagnosis"]
+    t_stop = float(re.search(r"t = ([0-9.eE+-]+) s", meta["diagnosis"]).group(1))
     with h5py.File(run / "trajectory.h5") as h5:
-        K = h5["t"].shape[0]
-        assert 1 <= K < 1001
+        t = h5["t"][()]
+        assert 1 <= len(t) < 1001  # stopped early …
+        assert abs(t[-1] - t_stop) <= 1e-3 + 1e-12  # … with every sample up to the stop kept
         assert np.all(np.isfinite(h5["q"][()]))
 
 

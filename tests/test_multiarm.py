@@ -9,6 +9,7 @@ import pytest
 
 from coforce.models.robot import Robot
 from coforce.sim.multiarm import ClosedChain, Mount, MultiArmPlant
+from conftest import edited_scenario
 
 
 def _planar_pair():
@@ -235,16 +236,7 @@ def test_each_controller_sees_only_its_own_arm():
 
 # ----------------------------------------------------------------------------- scenario input
 def _coop_toml(tmp_path, name, edit):
-    import tomllib
-
-    from coforce.results.store import write_toml
-    from coforce.scenarios.build import library_path
-
-    data = tomllib.loads(library_path(name).read_text())
-    edit(data)
-    p = tmp_path / "c.toml"
-    p.write_text(write_toml(data))
-    return p
+    return edited_scenario(tmp_path, name, edit, "c.toml")
 
 
 @pytest.mark.parametrize(

@@ -23,6 +23,7 @@ from coforce.signals import Measurement
 from coforce.sim.grasp_plant import GraspPlant, LoadParams
 from coforce.sim.grasp_simulate import simulate_grasp
 from coforce.trajectories.load import Circle, Hold, Trapezoid
+from conftest import edited_scenario
 
 ANGLES = [0.3, 0.3 + 2 * np.pi / 3, 0.3 - 2 * np.pi / 3]  # SPEC B.4
 B21 = np.array([-20.92, -6.51, 16.12, -14.93, 4.89, 21.35])  # (B21) [N]
@@ -360,16 +361,7 @@ def test_identification_two_robots_is_one_dimensional_along_the_line():
 
 # ----------------------------------------------------------------------------- scenario input
 def _grasp_toml(tmp_path, edit):
-    import tomllib
-
-    from coforce.results.store import write_toml
-    from coforce.scenarios.build import library_path
-
-    data = tomllib.loads(library_path("rigid-grasp-trapezoid").read_text())
-    edit(data)
-    p = tmp_path / "g.toml"
-    p.write_text(write_toml(data))
-    return p
+    return edited_scenario(tmp_path, "rigid-grasp-trapezoid", edit, "g.toml")
 
 
 @pytest.mark.parametrize(
