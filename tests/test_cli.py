@@ -18,7 +18,6 @@ from coforce.cli import main
 from coforce.scenarios.build import library_names, library_path
 from conftest import edited_scenario
 
-EXPLICIT = library_path("liu-arimoto-explicit")
 
 
 def _write(tmp_path: Path, edit) -> Path:

@@ -123,7 +123,7 @@ class CooperativeArmController:
     def initial_memory(self) -> CooperationMemory:
         return CooperationMemory(P=np.zeros(self.chain.m), dF=np.zeros(self.chain.m))
 
-    def step(self, t: float, y: Measurement, m: CooperationMemory):
+    def _law(self, t: float, y: Measurement, m: CooperationMemory):
         g, beta = self.gains.gamma, self.gains.beta
         lam = self.gains.lam or 0.0
         k = self.plan.index(t)
@@ -147,11 +147,17 @@ class CooperativeArmController:
         model, data = self.robot.model, self._data
         C = pin.computeCoriolisMatrix(model, data, q, dq)
         tau = pin.rnea(model, data, q, dq, ddq_r) - (C + self._Ks) @ s - J.T @ f_ff  # (A13)/(A22) per arm
-        H = pin.crba(model, data, q)
-        V = 0.5 * float(s @ H @ s) + (0.5 * lam * float(m.dF @ m.dF) if self.explicit else 0.0)  # arm i's share of (A36)
         m_next = CooperationMemory(P=m.P + self.period_s * (J @ dq), dF=m.dF + self.period_s * df if self.explicit else m.dF)
-        return Command(tau=tau, robot=self.arm), m_next, {"V": V, "s": s, "dP": dP, "dp": dp}
+        return Command(tau=tau, robot=self.arm), m_next, s, dP, dp
+
+    def step(self, t: float, y: Measurement, m: CooperationMemory):
+        """One sample; also returns diagnostics: V (arm i's share of A36), s_i, ΔP_i, Δp_i."""
+        cmd, m_next, s, dP, dp = self._law(t, y, m)
+        H = pin.crba(self.robot.model, self._data, y.q)
+        lam = self.gains.lam or 0.0
+        V = 0.5 * float(s @ H @ s) + (0.5 * lam * float(m.dF @ m.dF) if self.explicit else 0.0)  # (A36)
+        return cmd, m_next, {"V": V, "s": s, "dP": dP, "dp": dp}
 
     def __call__(self, t: float, y: Measurement, m: CooperationMemory):
-        cmd, m2, _ = self.step(t, y, m)
-        return cmd, m2
+        cmd, m_next, *_ = self._law(t, y, m)
+        return cmd, m_next

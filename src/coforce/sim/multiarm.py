@@ -55,6 +55,7 @@ class _EE:
     p: np.ndarray  # (3,) world position
     R: np.ndarray  # (3, 3) world orientation
     J: np.ndarray  # (6, N) [v; ω] world axes
+    Jd: np.ndarray  # (6, N) J̇, world axes
     Jdot_dq: np.ndarray  # (6,) J̇ q̇ (classical acceleration at zero q̈)
     w: np.ndarray  # (3,) angular velocity
 
@@ -93,9 +94,8 @@ class ClosedChain:
         Jd = pin.getFrameJacobianTimeVariation(model, data, fid, _LWA)
         Rb, tb = mount.base.rotation, mount.base.translation
         Jw = np.vstack([Rb @ J[:3], Rb @ J[3:]])
-        Jdq = Jd @ dq
-        return _EE(p=Rb @ M.translation + tb, R=Rb @ M.rotation, J=Jw, Jdot_dq=np.concatenate([Rb @ Jdq[:3], Rb @ Jdq[3:]]),
-                   w=Rb @ (J[3:] @ dq))
+        Jdw = np.vstack([Rb @ Jd[:3], Rb @ Jd[3:]])
+        return _EE(p=Rb @ M.translation + tb, R=Rb @ M.rotation, J=Jw, Jd=Jdw, Jdot_dq=Jdw @ dq, w=Jw[3:] @ dq)
 
     def terms(self, q: list[np.ndarray], dq: list[np.ndarray]) -> ChainTerms:
         ee = [self.ee(i, qi, dqi) for i, (qi, dqi) in enumerate(zip(q, dq))]
@@ -120,25 +120,18 @@ class ClosedChain:
         """(J_φi, J̇_φi), each (M, N_i), from arm i's *own* joint state only (module docstring):
         what a decentralized controller of arm i can compute. For arm 0,
         d/dt([r_j]× J_0,ω) = [ω_0 × r_j]× J_0,ω + [r_j]× J̇_0,ω."""
-        mount, data = self.mounts[i], self._data[i]
-        model, fid = mount.robot.model, mount.robot.ee_id
-        pin.computeJointJacobiansTimeVariation(model, data, q_i, dq_i)
-        M = pin.updateFramePlacement(model, data, fid)
-        Rb = mount.base.rotation
-        J = pin.getFrameJacobian(model, data, fid, _LWA)
-        Jd = pin.getFrameJacobianTimeVariation(model, data, fid, _LWA)
-        Jv, Jw, Jdv, Jdw = Rb @ J[:3], Rb @ J[3:], Rb @ Jd[:3], Rb @ Jd[3:]
-        k, n = self.rows.size, mount.robot.n
+        e = self.ee(i, q_i, dq_i)
+        Jv, Jw, Jdv, Jdw = e.J[:3], e.J[3:], e.Jd[:3], e.Jd[3:]
+        k, n = self.rows.size, self.mounts[i].robot.n
         B, Bd = np.zeros((self.m, n)), np.zeros((self.m, n))
         for j in range(1, len(self.mounts)):
             sl = slice((j - 1) * k, j * k)
             if i == j:
-                B[sl], Bd[sl] = np.vstack([Jv, Jw])[self.rows], np.vstack([Jdv, Jdw])[self.rows]
+                B[sl], Bd[sl] = e.J[self.rows], e.Jd[self.rows]
             elif i == 0:
-                rj = (Rb @ M.rotation) @ self.d[j]
-                w = Jw @ dq_i
+                rj = e.R @ self.d[j]
                 B[sl] = np.vstack([-Jv + _skew(rj) @ Jw, -Jw])[self.rows]
-                Bd[sl] = np.vstack([-Jdv + _skew(np.cross(w, rj)) @ Jw + _skew(rj) @ Jdw, -Jdw])[self.rows]
+                Bd[sl] = np.vstack([-Jdv + _skew(np.cross(e.w, rj)) @ Jw + _skew(rj) @ Jdw, -Jdw])[self.rows]
         return B, Bd
 
     def wrenches(self, blocks_f_unused=None, *, q: list[np.ndarray], f: np.ndarray) -> list[np.ndarray]:

@@ -15,7 +15,7 @@ import numpy as np
 
 from coforce.errors import ModelError
 from coforce.models.robot import Robot
-from coforce.models.surfaces import Surface, TiltingPlane
+from coforce.models.surfaces import TiltingPlane
 from coforce.trajectories.ik import solve_ik
 from coforce.trajectories.joint import DesiredTrajectory
 
@@ -114,8 +114,3 @@ def joint_trajectory(
         Q[k], DQ[k], DDQ[k] = q, dq, np.linalg.solve(J, A - dJ @ dq)
     F = np.broadcast_to(np.asarray(f_d, float), (K, len(np.atleast_1d(f_d)))).copy()
     return DesiredTrajectory(dt_s=dt_s, q=Q, dq=DQ, ddq=DDQ, f=F)
-
-
-def on_surface(surface: Surface, p: np.ndarray, t: float) -> float:
-    """|φ| of a task point (for validation)."""
-    return float(np.max(np.abs(surface.phi(p, t))))
