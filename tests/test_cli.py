@@ -158,6 +158,7 @@ def test_not_toml_and_debug_traceback(tmp_path):
 def test_library_scenarios_validate_and_mark_chosen_values():
     """Every shipped scenario validates, cites its source and has claims, with the papers' values:
     Liu & Arimoto's gains (SPEC A.6), Table I and (B21) for the rigid grasp (SPEC B.4)."""
+    from coforce.scenarios.arm_grasp_schema import ArmGraspScenario
     from coforce.scenarios.coop_schema import CoopScenario
     from coforce.scenarios.grasp_schema import GraspScenario
     from coforce.scenarios.schema import load_scenario
@@ -169,6 +170,10 @@ def test_library_scenarios_validate_and_mark_chosen_values():
         if isinstance(sc, CoopScenario):
             betas = sc.gains.beta if isinstance(sc.gains.beta, list) else [sc.gains.beta]
             assert len(set(betas)) == 1 and not sc.gains.experimental_unequal_gains  # Theorem 4's condition
+            continue
+        if isinstance(sc, ArmGraspScenario):  # SPEC B.5: two PUMA 560, wrists not aligned, a light box
+            assert sc.arms.builtin == "puma560" and len(sc.arms.bases) == 2
+            assert any(sc.box.misalignment_m) and sc.box.mass_kg <= 2.0
             continue
         if isinstance(sc, GraspScenario):
             assert sc.robots.mass_kg == 1.5 and sc.load.radius_m == 0.1

@@ -23,7 +23,7 @@ def test_full_reproduction_all_claims_hold(tmp_path):
     assert set(runs) == set(PAPER_SCENARIOS)
     failed = [f"{c.scenario}:{c.id} measured {c.measured} needed {c.op} {c.reference}" for c in claims if not c.passed]
     assert not failed, failed
-    assert len(claims) >= 35
+    assert len(claims) >= 90
     assert (tmp_path / "rigid-grasp-speed-study" / "study.csv").exists()
     assert (tmp_path / "figures" / "liu-arimoto-figs2-3.png").exists()
     imp = runs["liu-arimoto-implicit"].metrics

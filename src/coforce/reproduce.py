@@ -30,6 +30,10 @@ PAPER_SCENARIOS = (
     "cooperation-puma-implicit",
     "cooperation-puma-explicit",
     "cooperation-three-arms",
+    "dual-puma-squeeze-id",
+    "dual-puma-box-move",
+    "dual-puma-box-move-tared",
+    "dual-puma-async",
 )
 
 _OPS = {"<": operator.lt, "<=": operator.le, ">": operator.gt, ">=": operator.ge, "==": operator.eq}

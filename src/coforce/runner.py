@@ -41,13 +41,18 @@ def run_scenario(
     t_build = time.perf_counter()
     setup, raw = load_and_build(name_or_file, overrides)
     build_s = time.perf_counter() - t_build
+    from coforce.scenarios.arm_grasp_schema import ArmGraspScenario
+    from coforce.scenarios.build import resolve_scenario
     from coforce.scenarios.coop_schema import CoopScenario
 
     if isinstance(setup, CoopScenario):  # cooperating arms
         from coforce.coop_runner import run_cooperation
-        from coforce.scenarios.build import resolve_scenario
 
         return run_cooperation(setup, raw, out_dir=Path(out_dir), figures=figures, source=str(resolve_scenario(name_or_file)))
+    if isinstance(setup, ArmGraspScenario):  # the dual-arm box experiment
+        from coforce.arm_grasp_runner import run_arm_grasp
+
+        return run_arm_grasp(setup, raw, out_dir=Path(out_dir), figures=figures, source=str(resolve_scenario(name_or_file)))
     if not hasattr(setup, "robot"):  # a rigid-grasp scenario
         from coforce.grasp_runner import run_grasp
 

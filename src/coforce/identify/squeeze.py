@@ -29,7 +29,7 @@ from coforce.control.rigid_grasp import _pd
 from coforce.models.grasp import Grasp
 from coforce.sim.grasp_plant import GraspPlant
 
-__all__ = ["SqueezeIdentification", "identify_squeeze", "estimate_dimension", "squeeze_setpoint", "steady_state"]
+__all__ = ["SqueezeIdentification", "identify_squeeze", "estimate_dimension", "singular_value_history", "squeeze_setpoint", "steady_state"]
 
 
 @dataclass
@@ -96,24 +96,34 @@ def identify_squeeze(plant: GraspPlant, Kp, Kd, *, experiments: int = 45, setpoi
         XS.append(x_star.ravel())
         TH.append(xc[0])
     G = np.array(G)
-    noise_N = float(np.max(Kp)) * measurement_noise_m
-    svals = np.zeros((experiments, 2 * n))
-    dims = np.zeros(experiments, dtype=int)
-    for k in range(1, experiments + 1):
+    svals, dims, basis = singular_value_history(G, noise_N=float(np.max(Kp)) * measurement_noise_m, rel_tol=rel_tol)
+    return SqueezeIdentification(g=G, x_des=np.array(XD), x_star=np.array(XS), theta_star=np.array(TH), singular_values=svals,
+                                 dims=dims, dim=basis.shape[1], basis=basis, settled=settled)
+
+
+def singular_value_history(G: np.ndarray, *, noise_N: float = 0.0, rel_tol: float = 0.05) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For stacked steady-state errors G (K, n) (row k = g_k, Prop. 2): the singular values of
+    [g_1 … g_k] for k = 1 … K (row k−1, zero-padded to n: the paper's Figs. 3 and 15), the
+    estimated dimension after each k (:func:`estimate_dimension`) and the final orthonormal
+    basis estimate (n, dim)."""
+    G = np.asarray(G, float)
+    K, n = G.shape
+    svals = np.zeros((K, n))
+    dims = np.zeros(K, dtype=int)
+    for k in range(1, K + 1):
         s = np.linalg.svd(G[:k].T, compute_uv=False)
         svals[k - 1, : s.size] = s
         dims[k - 1] = estimate_dimension(s, k, rel_tol=rel_tol, noise_N=noise_N)
-    U, S, _ = np.linalg.svd(G.T, full_matrices=False)
-    d = int(dims[-1])
-    return SqueezeIdentification(g=G, x_des=np.array(XD), x_star=np.array(XS), theta_star=np.array(TH), singular_values=svals,
-                                 dims=dims, dim=d, basis=U[:, :d], settled=settled)
+    U, _, _ = np.linalg.svd(G.T, full_matrices=False)
+    return svals, dims, U[:, : int(dims[-1])]
 
 
 def squeeze_setpoint(basis: np.ndarray, magnitude_N: float, positions: np.ndarray, *, direction: np.ndarray | None = None) -> np.ndarray:
-    """Turn a squeeze basis (2N, d) into a setpoint f_s,des ∈ span(basis), shape (N, 2).
+    """Turn a squeeze basis (N·D, d) into a setpoint f_s,des ∈ span(basis), shape (N, D) (D = 2 for
+    the planar robots, 3 for arms holding a load at points).
 
-    ``direction`` (2N,) is projected onto the span (default: every robot pushing towards the
-    robots' centroid, a "squeeze" in the plain sense, from the robots' own positions (N, 2)),
+    ``direction`` (N·D,) is projected onto the span (default: every robot pushing towards the
+    robots' centroid, a "squeeze" in the plain sense, from the robots' own positions (N, D)),
     then scaled so the mean per-robot force magnitude is ``magnitude_N``. The sign is chosen
     so that the setpoint squeezes (pushes towards the centroid) rather than pulls.
     """
@@ -124,7 +134,7 @@ def squeeze_setpoint(basis: np.ndarray, magnitude_N: float, positions: np.ndarra
     f = basis @ (basis.T @ v)
     if np.linalg.norm(f) < 1e-12:
         raise ValueError("the direction has no component in the squeeze subspace")
-    f = f.reshape(-1, 2)
+    f = f.reshape(pos.shape)
     if np.sum(f * inward) < 0:
         f = -f
     return f * (magnitude_N / np.mean(np.linalg.norm(f, axis=1)))

@@ -135,6 +135,25 @@ class Robot:
         with resources.as_file(folder / meta["urdf"]) as urdf:
             return cls.from_urdf(urdf, meta["ee_frame"], armature=arm, tool_offset_m=tool_offset_m, gravity=gravity, name=name)
 
+    def with_payload(self, mass_kg: float, com_m=(0.0, 0.0, 0.0), *, frame: str | None = None) -> "Robot":
+        """A new Robot whose model carries a point mass ``mass_kg`` rigidly attached at ``com_m``
+        in the axes of ``frame`` (default: the end-effector's parent frame, e.g. the wrist flange
+        for a robot built with ``tool_offset_m``). Used for the tool between a wrist force/torque
+        sensor and the grasp: the plant's copy carries the true tool, each controller's copy its
+        own estimate. A frame ``payload_com`` marks the point. ``self`` is left unchanged."""
+        if not (np.isfinite(mass_kg) and mass_kg >= 0):
+            raise ModelError(f"payload mass must be a finite number >= 0 kg, got {mass_kg}")
+        model = pin.Model(self.model)  # a copy; the original stays immutable
+        ref = model.frames[self.ee_id].parentFrame if frame is None else model.getFrameId(frame)
+        if frame is not None and not model.existFrame(frame):
+            raise ModelError(f"payload frame {frame!r} not in model {self.name!r}")
+        parent = model.frames[ref]
+        placement = parent.placement * pin.SE3(np.eye(3), np.asarray(com_m, float))  # in the joint's frame
+        if mass_kg > 0:
+            model.appendBodyToJoint(parent.parentJoint, pin.Inertia(float(mass_kg), np.zeros(3), np.zeros((3, 3))), placement)
+        model.addFrame(pin.Frame("payload_com", parent.parentJoint, ref, placement, pin.FrameType.OP_FRAME))
+        return Robot(model, self.ee_frame, name=self.name)
+
     # ----------------------------------------------------------------- evaluation
     def new_data(self) -> pin.Data:
         """A fresh scratch ``Data``; never share one between plant and controllers."""

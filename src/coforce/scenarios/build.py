@@ -166,7 +166,9 @@ def load_and_build(name_or_file: str, overrides: list[str] | None = None):
         return build(sc, base_dir=path.parent, source=source), raw
     from coforce.scenarios.coop_schema import CoopScenario
 
-    if isinstance(sc, CoopScenario):  # built when run (coforce.coop_runner)
+    from coforce.scenarios.arm_grasp_schema import ArmGraspScenario
+
+    if isinstance(sc, (CoopScenario, ArmGraspScenario)):  # built when run (coforce.coop_runner, coforce.arm_grasp_runner)
         return sc, raw
     from coforce.scenarios.grasp_build import build_grasp
 

@@ -64,6 +64,26 @@ METRIC_NAMES = (
     "sum_dP_max",
     "s_decay_rate_per_s",
     "s_reduction",
+    # the dual-arm box experiment (coforce.arm_grasp_runner)
+    "squeeze_line_angle_deg",
+    "force_squeeze_line_angle_deg",
+    "tool_axis_angle_deg",
+    "misalignment_angle_deg",
+    "singular_value_ratio",
+    "identification_gain",
+    "final_box_position_error_m",
+    "squeeze_offset_N",
+    "predicted_squeeze_offset_N",
+    "offset_prediction_error_N",
+    "max_squeeze_deviation_N",
+    "box_drift_velocity_m_s",
+    "drift_along_line_m_s",
+    "abs_drift_along_line_m_s",
+    "drift_prediction_error_m_s",
+    "drift_prediction_rel_error",
+    "max_box_rotation_deg",
+    "rms_box_tracking_error_m",
+    "max_weld_gap_m",
 )
 
 
@@ -314,12 +334,14 @@ def parse_scenario(data: dict, *, source: str):
         from coforce.scenarios.grasp_schema import GraspScenario as model
     elif kind == "cooperation":
         from coforce.scenarios.coop_schema import CoopScenario as model
+    elif kind == "arm-grasp":
+        from coforce.scenarios.arm_grasp_schema import ArmGraspScenario as model
     elif kind == "liu-arimoto":
         model = Scenario
         if isinstance(meta, dict) and "kind" in meta:
             data = {**data, "scenario": {k: v for k, v in meta.items() if k != "kind"}}
     else:
-        raise ScenarioError(f"unknown kind {kind!r}; kinds are: liu-arimoto, rigid-grasp, cooperation", source=source, field="scenario.kind")
+        raise ScenarioError(f"unknown kind {kind!r}; kinds are: liu-arimoto, rigid-grasp, cooperation, arm-grasp", source=source, field="scenario.kind")
     try:
         return model.model_validate(data)
     except ValidationError as exc:

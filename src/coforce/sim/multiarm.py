@@ -42,6 +42,13 @@ def _skew(v: np.ndarray) -> np.ndarray:
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
+def cross3(a, b) -> np.ndarray:
+    """a × b for 3-vectors (np.cross costs ~40 µs per call through its axis handling; this ~1 µs)."""
+    a0, a1, a2 = float(a[0]), float(a[1]), float(a[2])
+    b0, b1, b2 = float(b[0]), float(b[1]), float(b[2])
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
 @dataclass(frozen=True)
 class Mount:
     """An arm and the pose of its base in the world (world ← base)."""
@@ -109,7 +116,7 @@ class ClosedChain:
             sl = slice((j - 1) * k, j * k)
             full_phi = np.concatenate([ej.p - e0.p - rj, pin.log3(ej.R @ (e0.R @ self.R0j[j]).T)])  # (A29)
             B0 = np.vstack([-e0.J[:3] + _skew(rj) @ e0.J[3:], -e0.J[3:]])
-            dr = np.concatenate([ej.Jdot_dq[:3] - e0.Jdot_dq[:3] + np.cross(rj, e0.Jdot_dq[3:]) - np.cross(e0.w, np.cross(e0.w, rj)),
+            dr = np.concatenate([ej.Jdot_dq[:3] - e0.Jdot_dq[:3] + cross3(rj, e0.Jdot_dq[3:]) - cross3(e0.w, cross3(e0.w, rj)),
                                  ej.Jdot_dq[3:] - e0.Jdot_dq[3:]])
             phi[sl], drift[sl] = full_phi[self.rows], dr[self.rows]
             blocks[j][sl] = ej.J[self.rows]
@@ -131,7 +138,7 @@ class ClosedChain:
             elif i == 0:
                 rj = e.R @ self.d[j]
                 B[sl] = np.vstack([-Jv + _skew(rj) @ Jw, -Jw])[self.rows]
-                Bd[sl] = np.vstack([-Jdv + _skew(np.cross(e.w, rj)) @ Jw + _skew(rj) @ Jdw, -Jdw])[self.rows]
+                Bd[sl] = np.vstack([-Jdv + _skew(cross3(e.w, rj)) @ Jw + _skew(rj) @ Jdw, -Jdw])[self.rows]
         return B, Bd
 
     def wrenches(self, blocks_f_unused=None, *, q: list[np.ndarray], f: np.ndarray) -> list[np.ndarray]:
@@ -146,7 +153,7 @@ class ClosedChain:
             rj = ee[0].R @ self.d[j]
             out[j] += fj
             # J_φj,0ᵀ f_j = J_0ᵀ [−F ; −N − r_j × F]: minus the force, moved to arm 0's frame
-            out[0] += np.concatenate([-fj[:3], -fj[3:] - np.cross(rj, fj[:3])])
+            out[0] += np.concatenate([-fj[:3], -fj[3:] - cross3(rj, fj[:3])])
         return out
 
 
@@ -213,10 +220,13 @@ class ObjectParams:
     mass_kg: float
     inertia_kgm2: tuple[float, float, float]
     gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
+    damping: tuple[float, float] = (0.0, 0.0)  # viscous, −b v [N·s/m] and −b_c ω [N·m·s] (as B_c of B1), chosen
 
     def __post_init__(self):
         if not (self.mass_kg > 0 and all(i > 0 for i in self.inertia_kgm2)):
             raise ValueError("object mass and inertia must be > 0")
+        if not all(b >= 0 for b in self.damping):
+            raise ValueError("object damping must be >= 0")
 
 
 class MassiveObjectPlant:
@@ -257,37 +267,40 @@ class MassiveObjectPlant:
     def _solve(self, q, dq, tau, p, R, v, w):
         k, L = self.rows.size, len(self.mounts)
         m = k * L
-        I_w = R @ np.diag(self.obj.inertia_kgm2) @ R.T
+        Ib = np.asarray(self.obj.inertia_kgm2, float)
+        I_w = (R * Ib) @ R.T  # R diag(I) Rᵀ
         Mo_inv = np.zeros((6, 6))
         Mo_inv[:3, :3] = np.eye(3) / self.obj.mass_kg
-        Mo_inv[3:, 3:] = np.linalg.inv(I_w)
-        g_o = np.concatenate([self.obj.mass_kg * np.asarray(self.obj.gravity), -np.cross(w, I_w @ w)])
+        Mo_inv[3:, 3:] = (R / Ib) @ R.T  # I_w⁻¹ = R diag(1/I) Rᵀ
+        b, b_c = self.obj.damping
+        g_o = np.concatenate([self.obj.mass_kg * np.asarray(self.obj.gravity) - b * v, -cross3(w, I_w @ w) - b_c * w])
         a_o_free = Mo_inv @ g_o
         D = np.zeros((m, m))
         rhs = np.zeros(m)
         Ja_free = np.zeros(m)
-        blocks, a_free, HiA = [], [], []
+        a_free, HiA = [], []
         Tstack = np.zeros((m, 6))
+        nu = np.concatenate([v, w])
+        T = np.eye(6)
         for i, mount in enumerate(self.mounts):
             sl = slice(i * k, (i + 1) * k)
             ee = self.chain.ee(i, q[i], dq[i])
             r = R @ self.c[i]
-            T = np.block([[np.eye(3), -_skew(r)], [np.zeros((3, 3)), np.eye(3)]])
+            T[:3, 3:] = -_skew(r)  # T_i = [I −[r_i]×; 0 I]
+            Ti = T[self.rows]
             A = ee.J[self.rows]
             model, data = mount.robot.model, self._data[i]
             Minv = pin.computeMinverse(model, data, q[i])
             af = pin.aba(model, data, q[i], dq[i], tau[i])
             HA = Minv @ A.T
-            blocks.append(A)
             a_free.append(af)
             HiA.append(HA)
-            Tstack[sl] = T[self.rows]
+            Tstack[sl] = Ti
             D[sl, sl] += A @ HA
             # constraint J_i q̇_i − T_i ν_o = 0; position error e_i for Baumgarte
-            nu = np.concatenate([v, w])
             e = np.concatenate([ee.p - p - r, pin.log3(ee.R @ (R @ self.R_oi[i]).T)])[self.rows]
-            de = (A @ dq[i] - T[self.rows] @ nu)
-            drift = np.concatenate([ee.Jdot_dq[:3] - np.cross(w, np.cross(w, r)), ee.Jdot_dq[3:]])[self.rows]
+            de = A @ dq[i] - Ti @ nu
+            drift = np.concatenate([ee.Jdot_dq[:3] - cross3(w, cross3(w, r)), ee.Jdot_dq[3:]])[self.rows]
             rhs[sl] = -drift - 2 * self.alpha * de - self.beta**2 * e
             Ja_free[sl] = A @ af
         D += Tstack @ Mo_inv @ Tstack.T
@@ -321,7 +334,7 @@ class MassiveObjectPlant:
                 w0[self.rows] = W[0]
                 r1 = self.chain.ee(0, q[0], np.zeros_like(q[0])).R @ self.chain.d[1]
                 Fv = -w0[:3]
-                full = np.concatenate([Fv, -w0[3:] - np.cross(r1, Fv)])
+                full = np.concatenate([Fv, -w0[3:] - cross3(r1, Fv)])
                 out.append(full[self.rows])
             elif i == 0:
                 out.append(np.zeros(k * (L - 1)))  # three or more arms: arm 0 cannot separate the pairs
@@ -339,7 +352,7 @@ class MassiveObjectPlant:
             ddq, nud, _ = self._solve(qq, vv, tau, p, R, v, w)
             return ddq, nud
 
-        a1, n1 = f(q, dq, p0, R0, v0, w0)
+        a1, n1, lam1 = self._solve(q, dq, tau, p0, R0, v0, w0)  # λ at the start of the step (returned)
         h2 = h / 2
         v2, V2, W2 = add(dq, a1, h2), v0 + h2 * n1[:3], w0 + h2 * n1[3:]
         a2, n2 = f(add(q, dq, h2), v2, p0 + h2 * v0, pin.exp3(h2 * w0) @ R0, V2, W2)
@@ -355,7 +368,16 @@ class MassiveObjectPlant:
         self.v, self.w = v0 + h * nd[:3], w0 + h * nd[3:]
         if not all(np.all(np.isfinite(x)) for x in qn + vn) or not np.all(np.isfinite(self.R)):
             raise NumericalError("the arms' or the object's state became NaN/Inf")
-        return qn, vn, None
+        return qn, vn, lam1
+
+    def grasp_points(self) -> np.ndarray:
+        """(L, 3) world positions of the grasp points on the object, p_o + R_o c_i, now."""
+        return np.array([self.p + self.R @ c for c in self.c])
+
+    def grasp_residual(self, q: list[np.ndarray]) -> float:
+        """max_i |p_i(q_i) − (p_o + R_o c_i)| [m]: how far the welds are from closed."""
+        pts = self.grasp_points()
+        return float(max(np.linalg.norm(self.chain.ee(i, qi, np.zeros_like(qi)).p - pts[i]) for i, qi in enumerate(q)))
 
     def energy(self, q, dq) -> float:
         e = 0.0

@@ -1,0 +1,160 @@
+"""Decentralized motion and squeeze-force control of an arm holding a shared load (SPEC B.5).
+
+The second paper's per-robot law (B14 + B20) in the task space of one arm's grasp point
+x_i ∈ R³ (the load is held at points: SPEC B.1's rigid point attachment in 3-D):
+
+    F_m,i = −K_p (x_i − x_des,i(t_i)) − K_d (ẋ_i − ẋ_des,i(t_i))              (B14)
+    F_s,i = −k_I P_i z_i + f_des,i,   ż_i = P_i (f̂_i − f_des,i)                  (B20), C(s) = k_I/s
+    F_i   = F_m,i + F_s,i                                                      (B11)
+
+f̂_i is the force the arm exerts on the load, from its own wrist sensor after gravity
+compensation with its own tool estimate (coforce.sim.wrist_sensor). P_i is the projector on
+the arm's own squeeze direction n_i (its block of the identified squeeze basis, a datum of the
+shared plan): P_i = n_i n_iᵀ ("squeeze" integral, default), or P_i = I (B20 literally, the
+"full" integral). Why the projection (chosen, a result shown in the report): (B20) has an
+equilibrium only if f_des is exactly balanced by the load (SPEC B.4 finding 1); a real arm's
+force reading carries a bias and a tool-mass error that no arm can know, and with P_i = I the
+load then drifts without end in the direction of the net reading error (mostly vertical, the
+tool weight); with P_i = n_i n_iᵀ only the component along the contact line is integrated.
+
+f_des,i = σ_d n_i + w_i: the squeeze setpoint plus arm i's share of the load's weight
+(w_i = −m̂ g_W / N, the load's estimated mass from the shared plan; chosen): the load's known
+external force, without which no equilibrium exists under gravity.
+
+The wrist orientation is held by its own PD, M_i = −K_o log(R_i R_i,0ᵀ) − D_o ω_i (the grasp
+is a point: orientation is free, chosen). The torque inner loop is task-space PD with gravity
+compensation (Takegaki & Arimoto 1981), on the arm's own model:
+
+    τ_i = Ĝ_i(q_i) + J_v,iᵀ F_i + J_ω,iᵀ M_i
+
+chosen over computed torque and operational-space control: it needs only Ĝ (no inverse of H,
+no cancellation of C q̇, which would break the passivity the energy argument of Theorem 1
+uses — with it the arm's own inertia H_i plays the point robot's mass m_i of B1 and
+V = ½Σ q̇ᵢᵀH_iq̇_i + ½ΔxᵀK_pΔx + … takes the place of B13).
+
+Each controller reads only its Measurement (its q_i, q̇_i, its sensor, its clock) and its
+own part of the plan.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from coforce.models.robot import Robot
+from coforce.signals import Command, Measurement
+from coforce.sim.wrist_sensor import contact_force_estimate
+from coforce.trajectories.load import LoadPlan
+
+__all__ = ["ArmGraspGains", "DisplacedTarget", "SetpointSchedule", "ArmGraspController"]
+
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+@dataclass(frozen=True)
+class ArmGraspGains:
+    """K_p [N/m], K_d [N·s/m], k_I [1/s] (translation of the grasp point); K_o [N·m/rad],
+    D_o [N·m·s/rad] (wrist orientation hold)."""
+
+    K_p: float
+    K_d: float
+    k_I: float
+    K_o: float
+    D_o: float
+
+    def __post_init__(self):
+        vals = (self.K_p, self.K_d, self.k_I, self.K_o, self.D_o)
+        if not all(np.isfinite(v) for v in vals) or self.K_p <= 0 or self.K_o <= 0 or min(self.K_d, self.k_I, self.D_o) < 0:
+            raise ValueError(f"need K_p, K_o > 0 and K_d, k_I, D_o >= 0; got {self}")
+
+
+@dataclass(frozen=True)
+class DisplacedTarget:
+    """x_des,i(t) = x_i,0 + d(t − offset): the arm's own grasp position at the start plus the
+    shared plan's displacement d (a 3-D :class:`LoadPlan`, translation only), on the arm's own
+    clock. Consistent with any grasp geometry for a translating load (no need to know it)."""
+
+    x0: np.ndarray
+    plan: LoadPlan
+    clock_offset_s: float = 0.0
+
+    def at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        d, v, _ = self.plan.at(t - self.clock_offset_s)
+        return self.x0 + d, v
+
+
+@dataclass(frozen=True)
+class SetpointSchedule:
+    """Infeasible setpoints for squeeze identification (Prop. 2): experiment k occupies
+    [k·T_e, (k+1)·T_e); its setpoint x_i,0 + δ_k is reached from the previous one by a
+    half-cosine blend over ``ramp_s`` and then held. δ_0 = 0 (the baseline)."""
+
+    x0: np.ndarray
+    offsets: np.ndarray  # (K, 3), offsets[0] = 0
+    experiment_s: float
+    ramp_s: float
+
+    def at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        K = len(self.offsets)
+        k = min(int(np.floor(t / self.experiment_s + 1e-12)), K - 1) if t >= 0 else 0
+        tau = t - k * self.experiment_s
+        prev = self.offsets[max(k - 1, 0)]
+        if tau >= self.ramp_s or k == 0:
+            return self.x0 + self.offsets[k], np.zeros(3)
+        s = 0.5 - 0.5 * np.cos(np.pi * tau / self.ramp_s)
+        ds = 0.5 * np.pi / self.ramp_s * np.sin(np.pi * tau / self.ramp_s)
+        return self.x0 + prev + s * (self.offsets[k] - prev), ds * (self.offsets[k] - prev)
+
+
+class ArmGraspController:
+    """One arm's law (module docstring). ``robot`` is the controller's own model (with its own
+    tool estimate attached); ``sensor_frame`` the wrist sensor's frame; ``squeeze_direction``
+    n_i (None: the "full" integral, P_i = I); ``f_des`` f_des,i (3,) [N]; ``bias_estimate`` the
+    sensor's tare b̂ (6,) or None (not tared)."""
+
+    def __init__(self, robot_index: int, robot: Robot, *, sensor_frame: str, tool_mass_estimate_kg: float, target, gains: ArmGraspGains,
+                 f_des: np.ndarray, squeeze_direction: np.ndarray | None, period_s: float, R_hold: np.ndarray,
+                 bias_estimate: np.ndarray | None = None):
+        if not period_s > 0:
+            raise ValueError("period_s must be > 0")
+        self.robot, self.robot_index, self.target, self.gains = robot, int(robot_index), target, gains
+        self.period_s, self.m_tool = float(period_s), float(tool_mass_estimate_kg)
+        self.f_des = np.asarray(f_des, float).copy()
+        if squeeze_direction is None:
+            self.P = np.eye(3)
+        else:
+            n = np.asarray(squeeze_direction, float)
+            n = n / np.linalg.norm(n)
+            self.P = np.outer(n, n)
+        self.R_hold = np.asarray(R_hold, float).copy()
+        self.bias_estimate = None if bias_estimate is None else np.asarray(bias_estimate, float).copy()
+        self._data = robot.new_data()
+        self._S = robot.model.getFrameId(sensor_frame)
+        self._g = np.array(robot.model.gravity.linear, float)
+
+    def initial_memory(self) -> np.ndarray:
+        return np.zeros(3)
+
+    def step(self, t: float, meas: Measurement, z: np.ndarray) -> tuple[Command, np.ndarray, dict]:
+        model, data, g = self.robot.model, self._data, self.gains
+        q, dq = meas.q, meas.dq
+        pin.computeJointJacobians(model, data, q)  # forward kinematics and every joint Jacobian
+        E = pin.updateFramePlacement(model, data, self.robot.ee_id)
+        S = pin.updateFramePlacement(model, data, self._S)
+        J = pin.getFrameJacobian(model, data, self.robot.ee_id, _LWA)
+        x, v, w = E.translation, J[:3] @ dq, J[3:] @ dq
+        x_des, v_des = self.target.at(t)
+        F_m = -g.K_p * (x - x_des) - g.K_d * (v - v_des)  # (B14)
+        f_hat = contact_force_estimate(meas.f, S.rotation, self.m_tool, self._g, self.bias_estimate)  # own sensor, own tool estimate
+        F_s = -g.k_I * (self.P @ z) + self.f_des  # (B20)
+        F = F_m + F_s  # (B11)
+        M = -g.K_o * pin.log3(E.rotation @ self.R_hold.T) - g.D_o * w
+        tau = pin.computeGeneralizedGravity(model, data, q) + J[:3].T @ F + J[3:].T @ M  # task-space PD + gravity compensation
+        z_new = z + self.period_s * (self.P @ (f_hat - self.f_des))  # (B20) integrator, rectangle rule
+        return Command(tau, robot=self.robot_index), z_new, {"x": x, "x_des": x_des, "f_hat": f_hat, "F": F}
+
+    def __call__(self, t: float, meas: Measurement, z: np.ndarray):
+        cmd, z, _ = self.step(t, meas, z)
+        return cmd, z
