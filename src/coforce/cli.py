@@ -71,7 +71,9 @@ def run_cmd(
         c.print(f"  note: {note}", markup=False)
     for k in ("final_joint_error_rad", "final_force_error_N", "max_constraint_residual", "force_settling_time_s",
               "final_load_position_error_m", "final_squeeze_error_N", "max_force_deviation_N", "max_contact_angle_deg",
-              "squeeze_dim_estimated", "squeeze_principal_angle_deg", "experiments_to_full_rank", "realtime_factor"):
+              "squeeze_dim_estimated", "squeeze_principal_angle_deg", "experiments_to_full_rank", "squeeze_line_angle_deg",
+              "final_box_position_error_m", "squeeze_offset_N", "predicted_squeeze_offset_N", "max_squeeze_deviation_N",
+              "drift_along_line_m_s", "realtime_factor"):
         if k in r.metrics:
             c.print(f"  {k:28s} {_fmt(r.metrics[k])}")
     if r.status != "complete":
