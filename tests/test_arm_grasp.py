@@ -251,6 +251,10 @@ def test_asynchronous_start_grows_the_transient_but_stays_stable(tmp_path):
     assert late.metrics["max_squeeze_deviation_N"] > 1.5 * sync.metrics["max_squeeze_deviation_N"]
     assert late.metrics["rms_box_tracking_error_m"] > sync.metrics["rms_box_tracking_error_m"]
     assert late.metrics["final_box_position_error_m"] < 0.005 and late.metrics["final_squeeze_error_N"] < 0.5
+    from coforce.results.store import read_trajectory
+
+    tr = read_trajectory(late.folder / "trajectory.h5")  # the run folder reads back, array attributes included
+    assert tr.attrs["clock_lags_s"] == late.metrics["clock_lags_s"] and tr["squeeze_N"].shape == (len(tr),)
 
 
 # ----------------------------------------------------------------------------- bad input

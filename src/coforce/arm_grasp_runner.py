@@ -350,6 +350,7 @@ def _move_task(setup: ArmGraspSetup):
     res = simulate_arm_grasp(setup.plant(), sensors, ctls, q0=setup.q0, dq0=[np.zeros_like(q) for q in setup.q0],
                              duration_s=sc.scenario.duration_s, encoder_noise_rad=sc.encoders.noise_std_rad, seed=sc.scenario.seed)
     res.trajectory.attrs["clock_lags_s"] = [float(x) for x in lags]
+    metrics["sensor_saturated_samples"] = [int(x.saturated) for x in sensors]  # readings clipped at the sensor's range
     if res.status == "complete":
         metrics.update(move_metrics(setup, res.trajectory, dirs, ctls, lags=lags, wall_time_s=res.wall_time_s))
         metrics["clock_lags_s"] = [float(x) for x in lags]

@@ -148,7 +148,7 @@ def read_trajectory(path: Path) -> Trajectory:
         t = h5["t"][()]
         sig = {k: h5[k][()] for k in h5.keys() if k != "t"}
         units = {k: str(h5[k].attrs.get("units", "")) for k in h5.keys() if k != "t"}
-        attrs = {k: (v.item() if hasattr(v, "item") else v) for k, v in h5.attrs.items()}
+        attrs = {k: (v.tolist() if getattr(v, "size", 1) != 1 else v.item() if hasattr(v, "item") else v) for k, v in h5.attrs.items()}
     return Trajectory(t, sig, units, attrs)
 
 

@@ -345,6 +345,7 @@ class MassiveObjectPlant:
         return out, f_log
 
     def step(self, q, dq, tau, h):
+        """RK4 step of the arms and the object with τ held; returns (q, q̇, λ at the start of the step)."""
         add = lambda xs, ys, c: [x + c * y for x, y in zip(xs, ys)]  # noqa: E731
         p0, R0, v0, w0 = self.p, self.R, self.v, self.w
 
