@@ -1,4 +1,4 @@
-"""Command-line interface: ``coforce list | run | reproduce | bench``.
+"""Command-line interface: ``coforce list | run | reproduce | bench | launch | node``.
 
 Exit codes: 0 success; 1 a claim failed (reproduce); 2 bad input (one line naming the file
 and field, no traceback unless ``--debug``); 3 a run stopped on numerical trouble (its data
@@ -142,6 +142,151 @@ def bench_cmd(
         import json
 
         json_out.write_text(json.dumps(res, indent=2) + "\n")
+
+
+node_app = typer.Typer(no_args_is_help=True, help="Start one node of a distributed run (the plant, or one robot's controller).")
+app.add_typer(node_app, name="node")
+
+
+def _need_zenoh() -> None:
+    try:
+        import zenoh  # noqa: F401
+    except ImportError:
+        raise CoforceError("the distributed runtime needs eclipse-zenoh: pip install 'coforce[runtime]'") from None
+
+
+def _net(delay: list[str], loss: list[str], seed: int):
+    """--delay I=D / --loss I=P (repeatable) → NetworkModel."""
+    from coforce.runtime.link import NetworkModel
+
+    def parse(items, what, conv):
+        out = {}
+        for it in items:
+            i, sep, v = it.partition("=")
+            try:
+                out[int(i)] = conv(v)
+            except ValueError:
+                raise CoforceError(f"--{what}: {it!r} is not ROBOT=VALUE (e.g. 1=2 or 1=0.05)") from None
+            if not sep or int(i) < 0:
+                raise CoforceError(f"--{what}: {it!r} is not ROBOT=VALUE (e.g. 1=2 or 1=0.05)")
+        return out
+
+    d, p = parse(delay, "delay", int), parse(loss, "loss", float)
+    n = max([*d, *p], default=-1) + 1
+    return NetworkModel(tuple(d.get(i, 0) for i in range(n)), tuple(p.get(i, 0.0) for i in range(n)), seed)
+
+
+ModeOpt = typer.Option("lockstep", "--mode", help="lockstep (simulated time, exact) or realtime (wall-clock pacing)")
+DelayOpt = typer.Option([], "--delay", help="inject a measurement delay: ROBOT=SAMPLES, repeatable")
+LossOpt = typer.Option([], "--loss", help="inject measurement loss: ROBOT=PROBABILITY, repeatable")
+NetSeedOpt = typer.Option(0, "--net-seed", help="seed of the injected loss")
+LockTimeoutOpt = typer.Option(1.0, "--lockstep-timeout", help="lock-step watchdog: wall time to wait for a command [s]")
+
+
+@app.command("launch")
+def launch_cmd(
+    scenario: str = typer.Argument(..., help="a scenario name or a .toml file"),
+    out: Path = OutOpt,
+    mode: str = ModeOpt,
+    duration: Optional[float] = typer.Option(None, "--duration", help="override scenario.duration_s [s]"),
+    set_: list[str] = typer.Option([], "--set", help="override a field: dotted.key=value, repeatable"),
+    timeout: float = typer.Option(600.0, "--timeout", help="stop everything after this wall time [s]"),
+    delay: list[str] = DelayOpt,
+    loss: list[str] = LossOpt,
+    net_seed: int = NetSeedOpt,
+    lockstep_timeout: float = LockTimeoutOpt,
+) -> None:
+    """Run the plant and each robot's controller as separate processes over Zenoh (loopback)."""
+    _need_zenoh()
+    from rich.console import Console
+
+    from coforce.runtime.nodes import launch
+
+    if mode not in ("lockstep", "realtime"):
+        raise CoforceError(f"--mode must be lockstep or realtime, got {mode!r}")
+    _net(delay, loss, net_seed)  # bad values: one line before anything starts
+    net_args = [a for x in delay for a in ("--delay", x)] + [a for x in loss for a in ("--loss", x)] + ["--net-seed", str(net_seed)]
+    rc, folder, logs = launch(scenario, out_dir=out, mode=mode, overrides=set_, duration_s=duration, timeout_s=timeout, net_args=net_args,
+                              lockstep_timeout_s=lockstep_timeout)
+    c = Console()
+    if folder is None:
+        tail = (logs / "plant.log").read_text().strip().splitlines()[-1:] if (logs / "plant.log").exists() else []
+        raise CoforceError(f"the plant node failed ({tail[0] if tail else 'no output'}); logs in {logs}")
+    import json
+
+    meta = json.loads((folder / "meta.json").read_text())
+    if meta["status"] == "running":
+        tail = (logs / "plant.log").read_text().strip().splitlines()[-1:]
+        raise CoforceError(f"the plant node stopped without finishing the run ({tail[0] if tail else 'no output'}); "
+                           f"its log and the controllers' are in {logs}")
+    c.print(f"[bold]{meta['scenario']}[/]: {meta['status']} ({mode}) → {folder}")
+    rt = folder / "runtime.json"
+    if rt.exists():
+        for i, r in enumerate(json.loads(rt.read_text())["robots"]):
+            c.print(f"  robot {i}: {r['answered']}/{r['sent']} answered, round trip median {_fmt(r['rtt_median_us'])} µs, "
+                    f"p99 {_fmt(r['rtt_p99_us'])} µs, deadline misses {r['deadline_misses']}" + (f", FAULT: {r['fault']['reason']}" if r["fault"] else ""))
+    if meta["status"] != "complete":
+        print(f"coforce: run {meta['status']}: {meta.get('diagnosis')} (data kept in {folder})", file=sys.stderr)
+        raise typer.Exit(3)
+    if rc not in (0, None):
+        raise typer.Exit(rc)
+
+
+@node_app.command("plant")
+def node_plant_cmd(
+    scenario: str = typer.Argument(..., help="a scenario name or a .toml file"),
+    listen: str = typer.Option("tcp/127.0.0.1:7447", "--listen", help="the endpoint controllers connect to (loopback unless you name another)"),
+    run_id: str = typer.Option(..., "--run-id", help="32 hex digits, the same for every node of the run"),
+    out: Path = OutOpt,
+    mode: str = ModeOpt,
+    duration: Optional[float] = typer.Option(None, "--duration", help="override scenario.duration_s [s]"),
+    set_: list[str] = typer.Option([], "--set", help="override a field, repeatable (the same on every node)"),
+    delay: list[str] = DelayOpt,
+    loss: list[str] = LossOpt,
+    net_seed: int = NetSeedOpt,
+    lockstep_timeout: float = LockTimeoutOpt,
+    watchdog_periods: Optional[int] = typer.Option(None, "--watchdog-periods", help="real-time watchdog (default: 10 ms worth)"),
+    hello_timeout: float = typer.Option(30.0, "--hello-timeout", help="wait this long for every controller to connect [s]"),
+) -> None:
+    """The plant: simulates, sends each robot its own measurement, applies the commands."""
+    _need_zenoh()
+    from coforce.runtime.nodes import run_plant_node
+
+    _check_run_id(run_id)
+    if mode not in ("lockstep", "realtime"):
+        raise CoforceError(f"--mode must be lockstep or realtime, got {mode!r}")
+    r = run_plant_node(scenario, listen=listen, run_id=run_id, out_dir=out, mode=mode, overrides=set_, duration_s=duration,
+                       net=_net(delay, loss, net_seed), lockstep_timeout_s=lockstep_timeout, watchdog_periods=watchdog_periods,
+                       hello_timeout_s=hello_timeout)
+    print(f"{r.name}: {r.status} -> {r.folder}")
+    if r.status != "complete":
+        print(f"coforce: run {r.status}: {r.diagnosis} (data kept in {r.folder})", file=sys.stderr)
+        raise typer.Exit(130 if r.status == "interrupted" else 3)
+
+
+@node_app.command("controller")
+def node_controller_cmd(
+    scenario: str = typer.Argument(..., help="the same scenario (and --set options) as the plant's"),
+    robot: int = typer.Option(..., "--robot", help="which robot's controller this process runs (0-based)"),
+    connect: str = typer.Option("tcp/127.0.0.1:7447", "--connect", help="the plant's endpoint"),
+    run_id: str = typer.Option(..., "--run-id", help="the plant's run id"),
+    set_: list[str] = typer.Option([], "--set", help="override a field, repeatable (the same on every node)"),
+    duration: Optional[float] = typer.Option(None, "--duration", help="override scenario.duration_s [s] (as on the plant)"),
+    idle_timeout: float = typer.Option(30.0, "--idle-timeout", help="leave when the plant is silent this long [s]"),
+) -> None:
+    """One robot's controller: answers its own measurements with its own commands."""
+    _need_zenoh()
+    from coforce.runtime.nodes import serve_controller
+
+    _check_run_id(run_id)
+    ov = list(set_) + ([f"scenario.duration_s={float(duration)!r}"] if duration is not None else [])
+    st = serve_controller(scenario, robot=robot, connect=connect, run_id=run_id, overrides=ov, idle_timeout_s=idle_timeout)
+    print(f"robot {robot}: {st['measurements']} measurements, ended: {st.get('ended')}")
+
+
+def _check_run_id(run_id: str) -> None:
+    if len(run_id) != 32 or any(ch not in "0123456789abcdef" for ch in run_id.lower()):
+        raise CoforceError(f"--run-id must be 32 hex digits, got {run_id!r}")
 
 
 def main(argv: list[str] | None = None) -> int:

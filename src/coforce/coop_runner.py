@@ -140,9 +140,11 @@ def _plot(tr, folder: Path, name: str):
     plt.close(fig)
 
 
-def run_cooperation(sc: CoopScenario, raw: dict, *, out_dir: Path, figures: bool, source: str) -> RunResult:
+def run_cooperation(sc: CoopScenario, raw: dict, *, out_dir: Path, figures: bool, source: str, remote=None) -> RunResult:
     t0 = time.perf_counter()
     plant, ctls, q0, dq0 = build_cooperation(sc, source=source)
+    if remote is not None:  # each arm's controller in its own process (coforce.runtime)
+        ctls = remote.wrap_group(ctls)
     build_s = time.perf_counter() - t0
     folder = RunFolder.create(out_dir, sc.name, scenario_raw=raw, seed=sc.scenario.seed)
     res = simulate_cooperation(plant, ctls, q0=q0, dq0=dq0, duration_s=sc.scenario.duration_s)

@@ -32,9 +32,11 @@ def run_scenario(
     duration_s: float | None = None,
     overrides: list[str] | None = None,
     figures: bool = True,
+    remote=None,
 ) -> RunResult:
     """Run a library scenario or TOML file; write ``out_dir/<name>/``. Bad input raises
-    :class:`ScenarioError` before anything is written."""
+    :class:`ScenarioError` before anything is written. ``remote`` (coforce.runtime.nodes.Remote):
+    run the controllers in other processes, through proxies, with the same loop."""
     overrides = list(overrides or [])
     if duration_s is not None:
         overrides.append(f"scenario.duration_s={float(duration_s)!r}")
@@ -48,7 +50,11 @@ def run_scenario(
     if isinstance(setup, CoopScenario):  # cooperating arms
         from coforce.coop_runner import run_cooperation
 
-        return run_cooperation(setup, raw, out_dir=Path(out_dir), figures=figures, source=str(resolve_scenario(name_or_file)))
+        return run_cooperation(setup, raw, out_dir=Path(out_dir), figures=figures, source=str(resolve_scenario(name_or_file)), remote=remote)
+    if remote is not None:
+        from coforce.runtime.nodes import local_controllers
+
+        local_controllers(setup, source=str(resolve_scenario(name_or_file)))  # refuses what cannot be distributed, in one line
     if isinstance(setup, ArmGraspScenario):  # the dual-arm box experiment
         from coforce.arm_grasp_runner import run_arm_grasp
 
@@ -56,11 +62,14 @@ def run_scenario(
     if not hasattr(setup, "robot"):  # a rigid-grasp scenario
         from coforce.grasp_runner import run_grasp
 
+        if remote is not None:
+            setup.controller = remote.wrap_bank(setup.controller)
         return run_grasp(setup, raw, out_dir=Path(out_dir), figures=figures, build_s=build_s)
     sc = setup.scenario
+    controller = setup.controller if remote is None else remote.wrap_single(setup.controller)
     folder = RunFolder.create(out_dir, sc.name, scenario_raw=raw, seed=sc.scenario.seed)
     res = simulate(
-        setup.plant, setup.controller, q0=setup.q0, dq0=setup.dq0, duration_s=sc.scenario.duration_s,
+        setup.plant, controller, q0=setup.q0, dq0=setup.dq0, duration_s=sc.scenario.duration_s,
         desired=setup.desired, sensor=setup.sensor, tau_init=setup.tau_init, divergence_rad=sc.sim.divergence_rad,
     )
     tr = res.trajectory

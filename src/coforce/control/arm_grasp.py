@@ -153,7 +153,7 @@ class ArmGraspController:
         M = -g.K_o * pin.log3(E.rotation @ self.R_hold.T) - g.D_o * w
         tau = pin.computeGeneralizedGravity(model, data, q) + J[:3].T @ F + J[3:].T @ M  # task-space PD + gravity compensation
         z_new = z + self.period_s * (self.P @ (f_hat - self.f_des))  # (B20) integrator, rectangle rule
-        return Command(tau, robot=self.robot_index), z_new, {"x": x, "x_des": x_des, "f_hat": f_hat, "F": F}
+        return Command(tau, robot=self.robot_index), z_new, {"x": x, "x_des": x_des, "f_hat": f_hat, "F": F, "z": z_new}
 
     def __call__(self, t: float, meas: Measurement, z: np.ndarray):
         cmd, z, _ = self.step(t, meas, z)

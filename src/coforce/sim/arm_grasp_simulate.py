@@ -29,7 +29,7 @@ from coforce.errors import CoforceError, NumericalError
 from coforce.results.trajectory import Trajectory
 from coforce.signals import Measurement
 from coforce.sim.multiarm import MassiveObjectPlant
-from coforce.sim.simulate import SimulationResult
+from coforce.sim.simulate import SimulationResult, step_controllers
 
 __all__ = ["simulate_arm_grasp", "squeeze_along_line"]
 
@@ -72,22 +72,26 @@ def simulate_arm_grasp(plant: MassiveObjectPlant, sensors: list, controllers: li
         for k in range(K):
             t = k * T
             ddq, lam = plant.dynamics(q, dq, tau_held)  # causal: under the torques held so far
-            taus = []
-            for i, c in enumerate(controllers):
+            meas, w_true = [], []
+            for i in range(L):
                 Fc = Rb[i].T @ lam[3 * i:3 * i + 3]  # the load's force on the tool, arm i's base axes
-                w_true = sensors[i].true_wrench(q[i], dq[i], ddq[i], Fc)
-                reading = sensors[i].sample(t, w_true)
+                w_true.append(sensors[i].true_wrench(q[i], dq[i], ddq[i], Fc))
+                reading = sensors[i].sample(t, w_true[i])
                 q_meas = q[i] + (rng.normal(0.0, encoder_noise_rad, q[i].shape) if encoder_noise_rad else 0.0)
-                cmd, mem[i], info = c.step(t, Measurement(t, q_meas, dq[i].copy(), reading, robot=i), mem[i])
+                meas.append(Measurement(t, q_meas, dq[i].copy(), reading, robot=i))
+            cmds, mem, infos = step_controllers(controllers, t, meas, mem)
+            taus = []
+            for i, (cmd, info) in enumerate(zip(cmds, infos)):
                 tau = np.asarray(cmd.tau, float)
                 if not np.all(np.isfinite(tau)):
                     raise NumericalError(f"arm {i}'s controller returned a NaN/Inf torque", time_s=t)
                 taus.append(tau)
+                reading = meas[i].f
                 sl3, sl6 = slice(3 * i, 3 * i + 3), slice(6 * i, 6 * i + 6)
                 tb = plant.mounts[i].base.translation
                 sig["x_des"][k, sl3], sig["f_hat"][k, sl3] = Rb[i] @ info["x_des"] + tb, Rb[i] @ info["f_hat"]
                 sig["x_meas"][k, sl3] = Rb[i] @ info["x"] + tb
-                sig["wrench_true"][k, sl6], sig["wrench_meas"][k, sl6], sig["z"][k, sl3] = w_true, reading, mem[i]
+                sig["wrench_true"][k, sl6], sig["wrench_meas"][k, sl6], sig["z"][k, sl3] = w_true[i], reading, info["z"]
             pts = plant.grasp_points()
             sig["q"][k], sig["dq"][k], sig["tau"][k] = np.concatenate(q), np.concatenate(dq), np.concatenate(taus)
             sig["box_p"][k], sig["box_rotvec"][k], sig["x"][k] = plant.p, pin.log3(plant.R @ R0.T), pts.ravel()

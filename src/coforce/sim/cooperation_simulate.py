@@ -19,7 +19,7 @@ from coforce.errors import CoforceError
 from coforce.results.trajectory import Trajectory
 from coforce.signals import Measurement
 from coforce.sim.multiarm import MultiArmPlant
-from coforce.sim.simulate import SimulationResult
+from coforce.sim.simulate import SimulationResult, step_controllers
 
 __all__ = ["simulate_cooperation"]
 
@@ -50,10 +50,11 @@ def simulate_cooperation(plant: MultiArmPlant, controllers: list, *, q0: list[np
             else:
                 reads = [f_before] * L
             taus, V, s2, sdp = [], 0.0, 0.0, np.zeros(M)
-            for i, c in enumerate(controllers):
-                cmd, mem[i], info = c.step(t, Measurement(t, q[i].copy(), dq[i].copy(), reads[i].copy(), robot=i), mem[i])
+            meas = [Measurement(t, q[i].copy(), dq[i].copy(), reads[i].copy(), robot=i) for i in range(L)]
+            cmds, mem, infos = step_controllers(controllers, t, meas, mem)
+            for cmd, info in zip(cmds, infos):
                 taus.append(np.asarray(cmd.tau, float))
-                V, s2, sdp = V + info["V"], s2 + float(info["s"] @ info["s"]), sdp + info["dP"]
+                V, s2, sdp = V + float(info["V"]), s2 + float(info["s"] @ info["s"]), sdp + info["dP"]
             _, f_after = plant.dynamics(q, dq, taus)
             if massive:
                 f_after = plant.readings(q, f_after)[1]

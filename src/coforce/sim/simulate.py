@@ -33,7 +33,30 @@ from coforce.sim.plant import ConstrainedPlant
 from coforce.sim.sensors import ForceSensor
 from coforce.trajectories.joint import DesiredTrajectory
 
-__all__ = ["simulate", "SimulationResult"]
+__all__ = ["simulate", "SimulationResult", "call_controller", "step_controllers"]
+
+
+def call_controller(c, t: float, y: Measurement, m):
+    """(Command, memory, info) from either controller interface (``step`` or ``__call__``)."""
+    if hasattr(c, "step"):
+        return c.step(t, y, m)
+    cmd, m = c(t, y, m)
+    return cmd, m, {}
+
+
+def step_controllers(controllers, t: float, meas: list, mems: list):
+    """What the multi-robot loops call once per sample: each controller's own step on its own
+    Measurement, in turn; a distributed group (coforce.runtime.link.RemoteGroup) does the same
+    in one exchange over the network. Returns (commands, memories, infos)."""
+    if hasattr(controllers, "step_all"):
+        return controllers.step_all(t, meas, mems)
+    cmds, new, infos = [], [], []
+    for c, y, m in zip(controllers, meas, mems):
+        cmd, m2, info = call_controller(c, t, y, m)
+        cmds.append(cmd)
+        new.append(m2)
+        infos.append(info)
+    return cmds, new, infos
 
 
 @dataclass

@@ -1,0 +1,280 @@
+"""The plant node, the controller node and the launcher (``coforce node …``, ``coforce launch``).
+
+Every node builds the *same* scenario from the same file and ``--set`` options (checked by a
+hash of the scenario as run), so the controller objects in the controller nodes are exactly the
+ones an in-process run would make; the plant node makes them too, but only reads their
+attributes for logging (its loop calls proxies, coforce.runtime.link).
+
+Supported: single-arm (liu-arimoto) scenarios, decentralized and leader/follower rigid-grasp
+scenarios and the cooperation scenarios — one controller process per robot. The centralized
+rigid-grasp law needs every robot's force, and squeeze identification is a supervisor's
+procedure: both are refused with a one-line reason.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import queue
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+
+from coforce.errors import CoforceError, ScenarioError
+from coforce.runtime.link import NetworkModel, RemoteBank, RemoteController, RemoteGroup
+from coforce.runtime.wire import BYE, CMD, HELLO, MEAS, STOP, Message, WireError, check_endpoint, command_key, decode, encode, measurement_key, \
+    zenoh_config
+from coforce.signals import Measurement
+from coforce.sim.simulate import call_controller
+
+__all__ = ["scenario_hash", "local_controllers", "serve_controller", "run_plant_node", "launch", "free_port", "Remote"]
+
+
+def scenario_hash(raw: dict) -> str:
+    return hashlib.sha256(json.dumps(raw, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def local_controllers(setup, *, source: str = "scenario") -> list:
+    """The per-robot controller objects of a built scenario, in robot order (module docstring)."""
+    from coforce.scenarios.arm_grasp_schema import ArmGraspScenario
+    from coforce.scenarios.coop_schema import CoopScenario
+
+    if isinstance(setup, CoopScenario):
+        from coforce.coop_runner import build_cooperation
+
+        return build_cooperation(setup, source=source)[1]
+    if isinstance(setup, ArmGraspScenario):
+        raise ScenarioError("the dual-arm experiment runs a squeeze identification before its move (a supervisor's procedure); "
+                            "run it with `coforce run`", source=source, field="scenario.kind")
+    if hasattr(setup, "grasp"):  # rigid grasp
+        from coforce.control.rigid_grasp import RobotBank
+
+        if not isinstance(setup.controller, RobotBank):
+            why = "squeeze identification is a supervisor's procedure" if setup.controller is None else \
+                "the centralized law needs every robot's force in one place"
+            raise ScenarioError(f"cannot run one process per robot: {why}", source=source, field="scenario.controller")
+        return list(setup.controller.controllers)
+    return [setup.controller]
+
+
+class Remote:
+    """What the runners receive to put proxies in place of their controllers (coforce.runner).
+    ``make_link(locals)`` opens the link (and waits for the controllers)."""
+
+    def __init__(self, make_link):
+        self._make_link = make_link
+        self.link = None
+
+    def _open(self, locals_):
+        self.link = self._make_link(locals_)
+        return self.link
+
+    def wrap_single(self, ctl):
+        return RemoteController(ctl, self._open([ctl]))
+
+    def wrap_bank(self, bank):
+        return RemoteBank(bank, self._open(list(bank.controllers)))
+
+    def wrap_group(self, ctls):
+        return RemoteGroup(list(ctls), self._open(list(ctls)))
+
+
+# ----------------------------------------------------------------------------- controller node
+def serve_controller(name_or_file: str, *, robot: int, connect: str, run_id: str, overrides: list[str] | None = None,
+                     idle_timeout_s: float = 30.0, hello_period_s: float = 0.2) -> dict:
+    """Run robot ``robot``'s controller until the plant says stop (or is silent for
+    ``idle_timeout_s``). Returns the statistics it also sends to the plant (BYE)."""
+    import zenoh
+
+    from coforce.scenarios.build import load_and_build
+
+    check_endpoint(connect, what="--connect")
+    setup, raw = load_and_build(name_or_file, overrides)
+    ctls = local_controllers(setup, source=str(name_or_file))
+    if not 0 <= robot < len(ctls):
+        raise CoforceError(f"--robot must be in 0..{len(ctls) - 1} for this scenario, got {robot}")
+    c = ctls[robot]
+    mem = c.initial_memory()
+    rid = bytes.fromhex(run_id)
+    inbox: queue.SimpleQueue = queue.SimpleQueue()
+    keys_seen: dict[str, int] = {}
+
+    def on_sample(sample):
+        key = str(sample.key_expr)
+        keys_seen[key] = keys_seen.get(key, 0) + 1
+        inbox.put(sample.payload.to_bytes())
+
+    session = zenoh.open(zenoh_config(listen=[], connect=[connect]))
+    sub = session.declare_subscriber(measurement_key(run_id, robot), on_sample)  # its own key only
+    pub = session.declare_publisher(command_key(run_id, robot))
+    hello = encode(Message(HELLO, rid, robot, 0, 0.0, text=json.dumps({"scenario_hash": scenario_hash(raw), "pid": os.getpid()})))
+    stats = {"measurements": 0, "ignored": 0, "skipped_stale": 0, "compute_us": [], "keys_seen": keys_seen}
+    started, last = False, time.monotonic()
+    try:
+        while True:
+            try:
+                b = inbox.get(timeout=hello_period_s if not started else 0.5)
+            except queue.Empty:
+                if not started:
+                    pub.put(hello)  # until the plant's first measurement
+                if time.monotonic() - last > idle_timeout_s:
+                    stats["ended"] = f"no message from the plant for {idle_timeout_s:g} s"
+                    break
+                continue
+            last = time.monotonic()
+            msgs = [b]
+            while True:  # take the newest measurement (real time: a stale one is worth nothing)
+                try:
+                    msgs.append(inbox.get_nowait())
+                except queue.Empty:
+                    break
+            stop, meas = False, None
+            for raw_b in msgs:
+                try:
+                    m = decode(raw_b)
+                except WireError:
+                    stats["ignored"] += 1
+                    continue
+                if m.run_id != rid or m.robot != robot:
+                    stats["ignored"] += 1  # another run or robot: never acted on
+                elif m.kind == STOP:
+                    stop = True
+                elif m.kind == MEAS:
+                    if meas is not None:
+                        stats["skipped_stale"] += 1
+                    meas = m
+                else:
+                    stats["ignored"] += 1
+            if meas is not None:
+                started = True
+                t0 = time.perf_counter()
+                y = Measurement(meas.t, meas.arrays["q"], meas.arrays["dq"], meas.arrays["f"], robot=robot)
+                cmd, mem, info = call_controller(c, meas.t, y, mem)
+                arrays = {"tau": np.asarray(cmd.tau, float)}
+                arrays.update({f"i:{k}": np.asarray(v, float) for k, v in info.items() if np.asarray(v).dtype.kind in "fiub"})
+                pub.put(encode(Message(CMD, rid, robot, meas.k, meas.t, arrays)))
+                stats["measurements"] += 1
+                stats["compute_us"].append((time.perf_counter() - t0) * 1e6)
+            if stop:
+                stats["ended"] = "the plant said stop"
+                break
+        us = np.asarray(stats.pop("compute_us"))
+        stats["compute_median_us"] = float(np.median(us)) if us.size else None
+        pub.put(encode(Message(BYE, rid, robot, 0, 0.0, text=json.dumps(stats))))
+        time.sleep(0.05)
+    finally:
+        sub.undeclare()
+        session.close()
+    return stats
+
+
+# ----------------------------------------------------------------------------- plant node
+def run_plant_node(name_or_file: str, *, listen: str, run_id: str, out_dir: Path, mode: str = "lockstep",
+                   overrides: list[str] | None = None, duration_s: float | None = None, net: NetworkModel | None = None,
+                   lockstep_timeout_s: float = 1.0, watchdog_periods: int | None = None, hello_timeout_s: float = 30.0, figures: bool = True):
+    """Run the scenario's plant with every controller remote; writes the run folder and
+    ``runtime.json`` (per robot: messages, round trips, misses, faults, what the controller saw)."""
+    from coforce.results.store import RunFolder
+    from coforce.runner import run_scenario
+    from coforce.runtime.zenoh_link import ZenohPlantLink
+    from coforce.scenarios.build import load_and_build
+
+    check_endpoint(listen, what="--listen")
+    ov = list(overrides or []) + ([f"scenario.duration_s={float(duration_s)!r}"] if duration_s is not None else [])
+    _, raw = load_and_build(name_or_file, ov)  # validates before anything is opened
+    h = scenario_hash(raw)
+
+    def make_link(locals_):
+        link = ZenohPlantLink(locals_, listen=listen, run_id=run_id, scenario_hash=h, mode=mode, lockstep_timeout_s=lockstep_timeout_s,
+                              hello_timeout_s=hello_timeout_s, net=net, watchdog_periods=watchdog_periods)
+        try:
+            link.wait_for_controllers()
+        except BaseException:
+            link.close()
+            raise
+        return link
+
+    remote = Remote(make_link)
+    try:
+        result = run_scenario(name_or_file, out_dir=out_dir, overrides=ov, figures=figures, remote=remote)
+    finally:
+        if remote.link is not None:
+            remote.link.close()
+    if remote.link is not None:
+        RunFolder(result.folder).write_json("runtime.json", remote.link.report())
+    return result
+
+
+# ----------------------------------------------------------------------------- launcher
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that is free now (the OS picks it, so parallel runs do not collide)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def launch(name_or_file: str, *, out_dir: Path, mode: str = "lockstep", overrides: list[str] | None = None, duration_s: float | None = None,
+           timeout_s: float = 600.0, net_args: list[str] | None = None, lockstep_timeout_s: float = 1.0, on_started=None):
+    """Start the plant and one controller per robot as processes on this machine, wait for the
+    plant, stop everything by process id. Returns (plant exit code, run folder or None, logs).
+
+    ``on_started(procs)`` (tests) is called with {"plant": Popen, 0: Popen, …} once all are up."""
+    from coforce.scenarios.build import load_and_build
+
+    ov = list(overrides or []) + ([f"scenario.duration_s={float(duration_s)!r}"] if duration_s is not None else [])
+    setup, _ = load_and_build(name_or_file, ov)  # bad input: one line, nothing started
+    n = len(local_controllers(setup, source=str(name_or_file)))
+    port, run_id = free_port(), uuid.uuid4().hex
+    ep = f"tcp/127.0.0.1:{port}"
+    sets = [a for o in ov for a in ("--set", o)]
+    exe = [sys.executable, "-m", "coforce.cli", "node"]
+    logs = Path(tempfile.mkdtemp(prefix="coforce-launch-"))
+    procs: dict = {}
+
+    def start(key, args):
+        f = open(logs / f"{key}.log", "w")
+        procs[key] = subprocess.Popen(exe + args, stdout=f, stderr=subprocess.STDOUT, start_new_session=True)
+
+    try:
+        start("plant", ["plant", "--listen", ep, "--run-id", run_id, "--mode", mode, "--out", str(out_dir),
+                        "--lockstep-timeout", str(lockstep_timeout_s), *(net_args or []), *sets, str(name_or_file)])
+        time.sleep(0.3)  # let the plant bind before the controllers connect (they retry anyway)
+        for i in range(n):
+            start(i, ["controller", "--robot", str(i), "--connect", ep, "--run-id", run_id, *sets, str(name_or_file)])
+        if on_started:
+            on_started(procs)
+        try:
+            rc = procs["plant"].wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            rc = None
+        deadline = time.monotonic() + 5.0
+        for key, p in procs.items():
+            if key != "plant" and p.poll() is None:
+                try:
+                    p.wait(timeout=max(0.1, deadline - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    pass
+    finally:
+        for p in procs.values():  # stop whatever is left, by process (group) id
+            if p.poll() is None:
+                try:
+                    os.killpg(p.pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+                p.wait(timeout=5)
+    if rc is None:
+        raise CoforceError(f"the plant did not finish within {timeout_s:g} s; logs in {logs}")
+    from coforce.scenarios.build import resolve_scenario
+    from coforce.scenarios.schema import load_scenario
+
+    name = load_scenario(resolve_scenario(name_or_file), ov)[0].name
+    folder = Path(out_dir) / name
+    return rc, (folder if (folder / "meta.json").exists() else None), logs

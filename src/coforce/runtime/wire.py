@@ -1,0 +1,131 @@
+"""What travels between the plant and the controllers: key layout, message codec, Zenoh set-up.
+
+Key layout (star topology: each controller talks to the plant only, on its own keys)::
+
+    coforce/<run>/robot<i>/measurement    plant → controller i: Measurement (t, q, q̇, f) of step k
+    coforce/<run>/robot<i>/command        controller i → plant: Command (τ) of step k, plus its
+                                          diagnostics (info), and HELLO / BYE
+
+``<run>`` is the run identifier (32 hex digits). The layout follows ROS 2's habit of one topic
+per robot namespace (``/robot<i>/...``) so that a bridge can map it one to one.
+
+Message (little-endian): magic ``CFRC``, version (u8), kind (u8), run id (16 bytes), robot (u16),
+step k (u64), time t (f64), then named float64 arrays: count (u8), and per array its name
+(u8 length + UTF-8), ndim (u8), shape (u32 each) and data. float64 travels bit for bit, so a
+lock-step run reproduces the in-process one exactly. A message whose run id or robot index is
+not the receiver's is ignored and counted (never acted on).
+
+Zenoh: peer mode, multicast and gossip scouting off, explicit endpoints only. A node binds to
+127.0.0.1 unless the user passes another endpoint; controllers listen on nothing.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from coforce.errors import CoforceError
+
+__all__ = ["MEAS", "CMD", "HELLO", "BYE", "STOP", "Message", "encode", "decode", "measurement_key", "command_key", "zenoh_config",
+           "check_endpoint", "WireError"]
+
+MAGIC = b"CFRC"
+VERSION = 1
+MEAS, CMD, HELLO, BYE, STOP = 1, 2, 3, 4, 5
+_HEAD = struct.Struct("<4sBB16sHQd")
+
+
+class WireError(CoforceError, ValueError):
+    """A message that cannot be decoded (not ours, truncated, wrong version)."""
+
+
+@dataclass
+class Message:
+    kind: int
+    run_id: bytes  # 16 bytes
+    robot: int
+    k: int
+    t: float
+    arrays: dict[str, np.ndarray] = field(default_factory=dict)
+    text: str = ""  # JSON side data (HELLO: scenario hash; BYE: the controller's statistics)
+
+
+def encode(m: Message) -> bytes:
+    parts = [_HEAD.pack(MAGIC, VERSION, m.kind, m.run_id, m.robot, m.k, m.t)]
+    arrays = dict(m.arrays)
+    if m.text:
+        arrays["__text__"] = np.frombuffer(m.text.encode(), dtype=np.uint8).astype(np.float64)
+    parts.append(struct.pack("<B", len(arrays)))
+    for name, a in arrays.items():
+        a = np.asarray(a, dtype=np.float64, order="C")  # (ascontiguousarray would make a 0-d array 1-d)
+        nb = name.encode()
+        parts.append(struct.pack(f"<B{len(nb)}sB{a.ndim}I", len(nb), nb, a.ndim, *a.shape))
+        parts.append(a.tobytes())
+    return b"".join(parts)
+
+
+def decode(b: bytes) -> Message:
+    if len(b) < _HEAD.size + 1:
+        raise WireError("message too short")
+    magic, ver, kind, run_id, robot, k, t = _HEAD.unpack_from(b, 0)
+    if magic != MAGIC or ver != VERSION:
+        raise WireError("not a coforce message (magic or version)")
+    off = _HEAD.size
+    (n,) = struct.unpack_from("<B", b, off)
+    off += 1
+    arrays, text = {}, ""
+    try:
+        for _ in range(n):
+            (ln,) = struct.unpack_from("<B", b, off)
+            off += 1
+            name = b[off:off + ln].decode()
+            off += ln
+            (nd,) = struct.unpack_from("<B", b, off)
+            off += 1
+            shape = struct.unpack_from(f"<{nd}I", b, off)
+            off += 4 * nd
+            size = int(np.prod(shape)) if nd else 1
+            a = np.frombuffer(b, dtype=np.float64, count=size, offset=off).reshape(shape).copy()
+            off += 8 * size
+            if name == "__text__":
+                text = a.astype(np.uint8).tobytes().decode()
+            else:
+                arrays[name] = a
+    except (struct.error, ValueError, UnicodeDecodeError) as exc:
+        raise WireError(f"malformed message: {exc}") from None
+    return Message(kind, run_id, robot, k, t, arrays, text)
+
+
+def measurement_key(run: str, robot: int) -> str:
+    return f"coforce/{run}/robot{robot}/measurement"
+
+
+def command_key(run: str, robot: int) -> str:
+    return f"coforce/{run}/robot{robot}/command"
+
+
+def check_endpoint(endpoint: str, *, what: str) -> str:
+    """``tcp/HOST:PORT`` with a numeric port; anything else is a one-line error."""
+    proto, _, rest = endpoint.partition("/")
+    host, _, port = rest.rpartition(":")
+    if proto not in ("tcp", "udp") or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise WireError(f"{what}: {endpoint!r} is not an endpoint; write tcp/HOST:PORT, e.g. tcp/127.0.0.1:7447")
+    return endpoint
+
+
+def zenoh_config(*, listen: list[str], connect: list[str]):
+    """A Zenoh config: peer mode, explicit endpoints, no scouting, low-latency transport."""
+    import zenoh
+
+    c = zenoh.Config()
+    c.insert_json5("mode", '"peer"')
+    c.insert_json5("listen/endpoints", json.dumps(listen))
+    c.insert_json5("connect/endpoints", json.dumps(connect))
+    c.insert_json5("scouting/multicast/enabled", "false")
+    c.insert_json5("scouting/gossip/enabled", "false")
+    c.insert_json5("transport/unicast/lowlatency", "true")  # measured: 360 µs round trip against 425 µs with the default
+    c.insert_json5("transport/unicast/qos/enabled", "false")  # required by lowlatency
+    return c

@@ -1,0 +1,149 @@
+"""The plant's link to controller processes over Zenoh (coforce.runtime.link, .wire)."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+
+import numpy as np
+
+from coforce.errors import CoforceError
+from coforce.runtime.link import Fallback, Link
+from coforce.runtime.wire import BYE, CMD, HELLO, MEAS, STOP, Message, WireError, command_key, decode, encode, measurement_key, zenoh_config
+from coforce.signals import Measurement
+
+__all__ = ["ZenohPlantLink"]
+
+
+class ZenohPlantLink(Link):
+    """Publishes robot i's measurement on its own key and takes its command from its own key.
+
+    ``listen``: the plant's endpoint (tcp/127.0.0.1:PORT unless the user names another);
+    controllers connect to it. ``run_id`` (32 hex digits) is in every key and message;
+    ``scenario_hash`` must match every controller's (they build the same scenario)."""
+
+    def __init__(self, locals_: list, *, listen: str, run_id: str, scenario_hash: str, mode: str = "lockstep",
+                 lockstep_timeout_s: float = 1.0, hello_timeout_s: float = 30.0, **kw):
+        import zenoh
+
+        if mode not in ("lockstep", "realtime"):
+            raise CoforceError(f"mode must be lockstep or realtime, got {mode!r}")
+        super().__init__(len(locals_), period_s=locals_[0].period_s, fallbacks=[Fallback(c) for c in locals_], **kw)
+        self.mode, self.lockstep_timeout_s, self.hello_timeout_s = mode, float(lockstep_timeout_s), float(hello_timeout_s)
+        self.run_id, self._rid, self.scenario_hash, self.listen = run_id, bytes.fromhex(run_id), scenario_hash, listen
+        self._cv = threading.Condition()
+        self._inbox: list[dict[int, tuple]] = [{} for _ in range(self.n)]
+        self._hello: list[str | None] = [None] * self.n
+        self._bye: list[dict | None] = [None] * self.n
+        self._sent_at: list[dict[int, float]] = [{} for _ in range(self.n)]
+        self._session = zenoh.open(zenoh_config(listen=[listen], connect=[]))
+        self._pubs = [self._session.declare_publisher(measurement_key(run_id, i)) for i in range(self.n)]
+        self._subs = [self._session.declare_subscriber(command_key(run_id, i), self._on_command(i)) for i in range(self.n)]
+        self._t0: float | None = None
+        self.plant_overruns = 0
+
+    # ------------------------------------------------------------------ receiving (Zenoh's threads)
+    def _on_command(self, i: int):
+        def cb(sample):
+            now = time.perf_counter()
+            try:
+                m = decode(sample.payload.to_bytes())
+            except WireError:
+                with self._cv:
+                    self.stats[i].ignored += 1
+                return
+            with self._cv:
+                if m.run_id != self._rid or m.robot != i:
+                    self.stats[i].ignored += 1  # another run or another robot: never acted on
+                elif m.kind == HELLO:
+                    self._hello[i] = m.text
+                elif m.kind == BYE:
+                    self._bye[i] = json.loads(m.text) if m.text else {}
+                elif m.kind == CMD:
+                    sent = self._sent_at[i].pop(m.k, None)
+                    if sent is None:
+                        self.stats[i].late += 1  # a command for a sample already given up on
+                    else:
+                        info = {k[2:]: (v if v.ndim else float(v)) for k, v in m.arrays.items() if k.startswith("i:")}
+                        self._inbox[i][m.k] = (m.arrays["tau"], info)
+                        self.stats[i].rtt_s.append(now - sent)
+                else:
+                    self.stats[i].ignored += 1
+                self._cv.notify_all()
+
+        return cb
+
+    # ------------------------------------------------------------------ the run
+    def wait_for_controllers(self) -> None:
+        """Every robot's controller said hello with the same scenario (or a one-line error)."""
+        end = time.monotonic() + self.hello_timeout_s
+        with self._cv:
+            while any(h is None for h in self._hello):
+                left = end - time.monotonic()
+                if left <= 0:
+                    missing = [i for i, h in enumerate(self._hello) if h is None]
+                    raise CoforceError(f"no controller for robot(s) {missing} connected to {self.listen} within {self.hello_timeout_s:g} s")
+                self._cv.wait(timeout=min(left, 0.1))
+        for i, h in enumerate(self._hello):
+            theirs = json.loads(h).get("scenario_hash")
+            if theirs != self.scenario_hash:
+                raise CoforceError(f"robot {i}'s controller runs a different scenario (hash {str(theirs)[:12]}…, the plant's "
+                                   f"{self.scenario_hash[:12]}…): start every node with the same file and --set options")
+
+    def _round(self, k, t, sends):
+        if self.mode == "realtime":
+            if self._t0 is None:
+                self._t0 = time.perf_counter() - k * self.period_s
+            due = self._t0 + k * self.period_s
+            now = time.perf_counter()
+            if now < due:
+                time.sleep(due - now)  # pace the plant on the wall clock
+            elif now > due + self.period_s:
+                self.plant_overruns += 1  # the plant itself is slower than real time here
+        for i, y in sends.items():
+            msg = Message(MEAS, self._rid, i, k, float(y.t), {"q": np.asarray(y.q, float), "dq": np.asarray(y.dq, float),
+                                                              "f": np.asarray(y.f, float)})
+            with self._cv:
+                self._sent_at[i][k] = time.perf_counter()
+            self._pubs[i].put(encode(msg))
+            self.stats[i].sent += 1
+        wait = self.lockstep_timeout_s if self.mode == "lockstep" else self.period_s
+        end = time.perf_counter() + wait
+        out = {}
+        with self._cv:
+            while True:
+                for i in sends:
+                    if i not in out and k in self._inbox[i]:
+                        out[i] = self._inbox[i].pop(k)
+                        self.stats[i].answered += 1
+                if len(out) == len(sends):
+                    break
+                left = end - time.perf_counter()
+                if left <= 0:
+                    break
+                self._cv.wait(timeout=left)
+            for i in sends:  # given up on: a command that still comes is late
+                self._sent_at[i].pop(k, None)
+        return out
+
+    def close(self) -> None:
+        """Tell every controller the run is over and collect what it reports (2 s at most)."""
+        for i in range(self.n):
+            self._pubs[i].put(encode(Message(STOP, self._rid, i, 0, 0.0)))
+        end = time.monotonic() + 2.0
+        with self._cv:
+            while any(b is None for b, s in zip(self._bye, self.stats) if s.fault is None) and time.monotonic() < end:
+                self._cv.wait(timeout=0.05)
+            for i, b in enumerate(self._bye):
+                self.stats[i].controller = b
+        self._session.close()
+
+    def report(self) -> dict:
+        r = super().report()
+        r.update({"run_id": self.run_id, "listen": self.listen, "plant_overruns": self.plant_overruns,
+                  "keys": {"measurement": measurement_key(self.run_id, 0).replace("robot0", "robot<i>"),
+                           "command": command_key(self.run_id, 0).replace("robot0", "robot<i>")}})
+        if self.mode == "lockstep":
+            r["lockstep_timeout_s"] = self.lockstep_timeout_s
+        return r
