@@ -222,11 +222,13 @@ def free_port() -> int:
 
 
 def launch(name_or_file: str, *, out_dir: Path, mode: str = "lockstep", overrides: list[str] | None = None, duration_s: float | None = None,
-           timeout_s: float = 600.0, net_args: list[str] | None = None, lockstep_timeout_s: float = 1.0, on_started=None):
+           timeout_s: float = 600.0, net_args: list[str] | None = None, lockstep_timeout_s: float = 1.0, watchdog_periods: int | None = None,
+           on_started=None):
     """Start the plant and one controller per robot as processes on this machine, wait for the
     plant, stop everything by process id. Returns (plant exit code, run folder or None, logs).
 
-    ``on_started(procs)`` (tests) is called with {"plant": Popen, 0: Popen, …} once all are up."""
+    ``on_started(procs, endpoint, run_id)`` (tests) is called with {"plant": Popen, 0: Popen, …}
+    once every process is started."""
     from coforce.scenarios.build import load_and_build
 
     ov = list(overrides or []) + ([f"scenario.duration_s={float(duration_s)!r}"] if duration_s is not None else [])
@@ -245,12 +247,13 @@ def launch(name_or_file: str, *, out_dir: Path, mode: str = "lockstep", override
 
     try:
         start("plant", ["plant", "--listen", ep, "--run-id", run_id, "--mode", mode, "--out", str(out_dir),
-                        "--lockstep-timeout", str(lockstep_timeout_s), *(net_args or []), *sets, str(name_or_file)])
+                        "--lockstep-timeout", str(lockstep_timeout_s), *(["--watchdog-periods", str(watchdog_periods)] if watchdog_periods else []),
+                        *(net_args or []), *sets, str(name_or_file)])
         time.sleep(0.3)  # let the plant bind before the controllers connect (they retry anyway)
         for i in range(n):
             start(i, ["controller", "--robot", str(i), "--connect", ep, "--run-id", run_id, *sets, str(name_or_file)])
         if on_started:
-            on_started(procs)
+            on_started(procs, ep, run_id)
         try:
             rc = procs["plant"].wait(timeout=timeout_s)
         except subprocess.TimeoutExpired:
