@@ -237,3 +237,43 @@ def test_bad_runtime_input_is_one_line(tmp_path, capsys, argv, words):
     rc = main(argv + ["--out", str(tmp_path / "out")] if argv[0] == "launch" else argv)
     err = capsys.readouterr().err
     assert rc == 2 and len(err.strip().splitlines()) == 1 and words in err, err
+
+
+def test_launch_command_prints_the_per_robot_summary(tmp_path, capsys):
+    from coforce.cli import main
+
+    rc = main(["launch", "cooperation-planar-implicit", "--duration", "0.1", "--out", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert rc == 0, out
+    assert "complete (lockstep)" in out and "robot 0:" in out and "robot 1:" in out and "101/101 answered" in out
+    assert (tmp_path / "cooperation-planar-implicit" / "runtime.json").exists()
+
+
+def test_nodes_started_by_hand_agree_on_the_run(tmp_path):
+    """`coforce node plant` and `coforce node controller` as separate commands, no run id given:
+    they derive the same one from the scenario as run."""
+    import subprocess
+    import sys
+
+    from coforce.runtime.nodes import free_port
+
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    base = [sys.executable, "-m", "coforce.cli", "node"]
+    args = ["--duration", "0.1", "cooperation-planar-implicit"]
+    procs = [subprocess.Popen(base + ["plant", "--listen", ep, "--out", str(tmp_path), *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                              start_new_session=True)]
+    try:
+        time.sleep(0.3)
+        procs += [subprocess.Popen(base + ["controller", "--robot", str(i), "--connect", ep, *args], stdout=subprocess.PIPE,
+                                   stderr=subprocess.STDOUT, start_new_session=True) for i in range(2)]
+        out, _ = procs[0].communicate(timeout=120)
+        assert procs[0].returncode == 0, out.decode()[-2000:]
+        for p in procs[1:]:
+            p.wait(timeout=30)
+            assert p.returncode == 0
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait(timeout=5)
+    assert json.loads((tmp_path / "cooperation-planar-implicit" / "meta.json").read_text())["status"] == "complete"

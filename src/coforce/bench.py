@@ -85,6 +85,7 @@ def run_bench(*, quick: bool = False) -> dict:
     out["two-PUMA cooperation, explicit, 1 kHz, RK4 1 ms"] = {"median": sc.scenario.duration_s / res.wall_time_s, "min": sc.scenario.duration_s / res.wall_time_s,
                                                             "max": sc.scenario.duration_s / res.wall_time_s, "simulated_s": sc.scenario.duration_s, "runs": 1,
                                                             "max_constraint_residual": float(np.max(np.abs(res.trajectory["phi"])))}
+    out.update(_runtime_bench(quick))
     out["targets"] = {"controller step median_us": 20.0, "simulation realtime_factor": 30.0,
                       "rigid grasp realtime_factor N=3/100/1000": [200.0, 20.0, 2.0]}
     return out
@@ -130,6 +131,45 @@ def _grasp_bench(quick: bool) -> dict:
     return out
 
 
+def _runtime_bench(quick: bool) -> dict:
+    """The distributed runtime (coforce.runtime), processes on this machine over loopback:
+    lock-step throughput for 2 and 3 robots; real-time round trips and deadline misses at
+    1 kHz and 250 Hz (3 robots). Skipped without eclipse-zenoh."""
+    try:
+        import zenoh  # noqa: F401
+    except ImportError:
+        return {"distributed runtime": {"skipped": "eclipse-zenoh not installed (pip install '.[runtime]')"}}
+    import json
+    import tempfile
+    from pathlib import Path
+
+    from coforce.runtime.nodes import launch
+
+    out = {}
+    dur = 0.5 if quick else 2.0
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, n in (("cooperation-planar-explicit", 2), ("rigid-grasp-trapezoid", 3)):
+            rc, folder, _ = launch(name, out_dir=Path(tmp) / "ls", duration_s=dur, timeout_s=300)
+            if folder is None:
+                continue
+            meta = json.loads((folder / "meta.json").read_text())
+            steps = int(round(dur / 1e-3)) + 1
+            out[f"distributed lock-step, {n} robots ({name})"] = {"steps_per_s": steps / meta["wall_time_s"], "status": meta["status"]}
+        for period, label in ((1e-3, "1 kHz"), (4e-3, "250 Hz")):
+            rc, folder, _ = launch("rigid-grasp-trapezoid", out_dir=Path(tmp) / "rt", mode="realtime", duration_s=dur,
+                                   overrides=[f"control.period_s={period}"], watchdog_periods=10**6, timeout_s=300)
+            if folder is None:
+                continue
+            rt = json.loads((folder / "runtime.json").read_text())
+            rob = rt["robots"]
+            out[f"distributed real-time {label}, 3 robots"] = {
+                "rtt_median_us": float(np.median([r["rtt_median_us"] for r in rob if r["rtt_median_us"]])),
+                "rtt_p99_us": float(np.max([r["rtt_p99_us"] for r in rob if r["rtt_p99_us"]])),
+                "miss_rate": sum(r["deadline_misses"] for r in rob) / max(1, sum(r["sent"] for r in rob)),
+                "plant_overruns": rt["plant_overruns"]}
+    return out
+
+
 def print_bench(res: dict) -> None:
     from rich.console import Console
     from rich.table import Table
@@ -143,7 +183,14 @@ def print_bench(res: dict) -> None:
     for k, v in res.items():
         if k in ("machine", "targets"):
             continue
-        if "median_us" in v:
+        if "skipped" in v:
+            t.add_row(k, v["skipped"], "", "", "")
+        elif "steps_per_s" in v:
+            t.add_row(k, f"{v['steps_per_s']:.0f} steps/s", "", "", "")
+        elif "miss_rate" in v:
+            t.add_row(k + f" (round trip median / p99; {v['plant_overruns']} plant overruns)",
+                      f"{v['rtt_median_us']:.0f} / {v['rtt_p99_us']:.0f} µs", f"misses {100 * v['miss_rate']:.1f} %", "", "")
+        elif "median_us" in v:
             target = "≤ 20 µs" if "controller step" in k else ""
             t.add_row(k, f"{v['median_us']:.2f} µs", f"{v['min_us']:.2f}", f"{v['max_us']:.2f}", target)
         elif "ratio" in v:

@@ -236,7 +236,7 @@ def launch_cmd(
 def node_plant_cmd(
     scenario: str = typer.Argument(..., help="a scenario name or a .toml file"),
     listen: str = typer.Option("tcp/127.0.0.1:7447", "--listen", help="the endpoint controllers connect to (loopback unless you name another)"),
-    run_id: str = typer.Option(..., "--run-id", help="32 hex digits, the same for every node of the run"),
+    run_id: Optional[str] = typer.Option(None, "--run-id", help="32 hex digits, the same on every node (default: from the scenario's hash)"),
     out: Path = OutOpt,
     mode: str = ModeOpt,
     duration: Optional[float] = typer.Option(None, "--duration", help="override scenario.duration_s [s]"),
@@ -252,7 +252,7 @@ def node_plant_cmd(
     _need_zenoh()
     from coforce.runtime.nodes import run_plant_node
 
-    _check_run_id(run_id)
+    run_id = _run_id(run_id, scenario, list(set_) + ([f"scenario.duration_s={float(duration)!r}"] if duration is not None else []))
     if mode not in ("lockstep", "realtime"):
         raise CoforceError(f"--mode must be lockstep or realtime, got {mode!r}")
     r = run_plant_node(scenario, listen=listen, run_id=run_id, out_dir=out, mode=mode, overrides=set_, duration_s=duration,
@@ -269,7 +269,7 @@ def node_controller_cmd(
     scenario: str = typer.Argument(..., help="the same scenario (and --set options) as the plant's"),
     robot: int = typer.Option(..., "--robot", help="which robot's controller this process runs (0-based)"),
     connect: str = typer.Option("tcp/127.0.0.1:7447", "--connect", help="the plant's endpoint"),
-    run_id: str = typer.Option(..., "--run-id", help="the plant's run id"),
+    run_id: Optional[str] = typer.Option(None, "--run-id", help="the plant's run id (default: from the scenario's hash, as on the plant)"),
     set_: list[str] = typer.Option([], "--set", help="override a field, repeatable (the same on every node)"),
     duration: Optional[float] = typer.Option(None, "--duration", help="override scenario.duration_s [s] (as on the plant)"),
     idle_timeout: float = typer.Option(30.0, "--idle-timeout", help="leave when the plant is silent this long [s]"),
@@ -278,15 +278,24 @@ def node_controller_cmd(
     _need_zenoh()
     from coforce.runtime.nodes import serve_controller
 
-    _check_run_id(run_id)
     ov = list(set_) + ([f"scenario.duration_s={float(duration)!r}"] if duration is not None else [])
+    run_id = _run_id(run_id, scenario, ov)
     st = serve_controller(scenario, robot=robot, connect=connect, run_id=run_id, overrides=ov, idle_timeout_s=idle_timeout)
     print(f"robot {robot}: {st['measurements']} measurements, ended: {st.get('ended')}")
 
 
-def _check_run_id(run_id: str) -> None:
+def _run_id(run_id: str | None, scenario: str, overrides: list[str]) -> str:
+    """The given run id (checked), or one derived from the scenario as run: nodes started by
+    hand with the same scenario and options then agree without being told."""
+    if run_id is None:
+        from coforce.runtime.nodes import scenario_hash
+        from coforce.scenarios.build import resolve_scenario
+        from coforce.scenarios.schema import load_scenario
+
+        return scenario_hash(load_scenario(resolve_scenario(scenario), overrides)[1])[:32]
     if len(run_id) != 32 or any(ch not in "0123456789abcdef" for ch in run_id.lower()):
         raise CoforceError(f"--run-id must be 32 hex digits, got {run_id!r}")
+    return run_id.lower()
 
 
 def main(argv: list[str] | None = None) -> int:
