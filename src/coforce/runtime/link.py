@@ -28,6 +28,7 @@ One exchange per control sample k (:meth:`Link.exchange`):
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -115,7 +116,7 @@ class Link:
         self.n, self.period_s = n, float(period_s)
         self.net = (net or NetworkModel()).for_robots(n)
         self.fallbacks = fallbacks
-        self.watchdog = int(watchdog_periods) if watchdog_periods else max(1, int(round(0.010 / self.period_s)))  # default: 10 ms
+        self.watchdog = int(watchdog_periods) if watchdog_periods else max(1, math.ceil(0.010 / self.period_s - 1e-9))  # default: 10 ms
         self.fallback_s = float(fallback_s)
         self._rng = np.random.default_rng(self.net.seed)
         self._fifo = [deque(maxlen=d + 1) for d in self.net.delay_periods]

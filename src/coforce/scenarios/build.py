@@ -106,9 +106,10 @@ def initial_state(robot: Robot, plant: ConstrainedPlant, desired: DesiredTraject
     return q0, dq0
 
 
-def build(sc: Scenario, *, base_dir: Path | None = None, source: str = "scenario") -> Setup:
-    """Build every object of a run; semantic errors name the scenario field."""
-    robot = _robot(sc, base_dir, source)
+def build(sc: Scenario, *, base_dir: Path | None = None, source: str = "scenario", robot: Robot | None = None) -> Setup:
+    """Build every object of a run; semantic errors name the scenario field. ``robot``: use this
+    model instead of the scenario's (e.g. the MuJoCo-compatible copy, coforce.sim.mujoco_plant)."""
+    robot = robot if robot is not None else _robot(sc, base_dir, source)
     n = robot.n
     surface = _surface(sc)
     m = surface.m
