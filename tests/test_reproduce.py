@@ -17,10 +17,10 @@ from coforce.results.store import read_trajectory
 
 def test_full_reproduction_all_claims_hold(tmp_path):
     """Every paper scenario, full length, every claim (about a minute on 2 cores)."""
-    from coforce.reproduce import PAPER_SCENARIOS
+    from coforce.reproduce import OPTIONAL_SCENARIOS, PAPER_SCENARIOS, missing_extras
 
     runs, claims = reproduce(out_dir=tmp_path)
-    assert set(runs) == set(PAPER_SCENARIOS)
+    assert set(runs) == set(PAPER_SCENARIOS) | (set(OPTIONAL_SCENARIOS) - set(missing_extras(OPTIONAL_SCENARIOS)))
     failed = [f"{c.scenario}:{c.id} measured {c.measured} needed {c.op} {c.reference}" for c in claims if not c.passed]
     assert not failed, failed
     assert len(claims) >= 90

@@ -36,6 +36,23 @@ PAPER_SCENARIOS = (
     "dual-puma-async",
 )
 
+#: scenarios that need an optional extra: run by ``reproduce`` when it is installed, else skipped
+OPTIONAL_SCENARIOS = {"mujoco-liu-arimoto-explicit": "mujoco", "mujoco-rigid-grasp-trapezoid": "mujoco"}
+
+
+def missing_extras(names) -> dict[str, str]:
+    """{scenario: why it is skipped} for the optional scenarios whose extra is not installed."""
+    out = {}
+    for n in names:
+        mod = OPTIONAL_SCENARIOS.get(n)
+        if mod:
+            try:
+                __import__(mod)
+            except ImportError:
+                out[n] = f"skipped: needs {mod} (pip install 'coforce[{mod}]')"
+    return out
+
+
 _OPS = {"<": operator.lt, "<=": operator.le, ">": operator.gt, ">=": operator.ge, "==": operator.eq}
 
 
@@ -71,7 +88,12 @@ def check_claims(run: RunResult, others: dict[str, RunResult]) -> list[ClaimResu
 def reproduce(names: list[str] | None = None, *, out_dir: Path = Path("coforce-out"), duration_s: float | None = None,
               progress=None) -> tuple[dict[str, RunResult], list[ClaimResult]]:
     """Run the named paper scenarios (default: all) and check their claims."""
-    names = list(names or PAPER_SCENARIOS)
+    names = list(names or (*PAPER_SCENARIOS, *OPTIONAL_SCENARIOS))
+    skipped = missing_extras(names)
+    if skipped and progress:
+        for n, why in skipped.items():
+            progress(f"{n} ({why})")
+    names = [n for n in names if n not in skipped]
     unknown = [n for n in names if n not in library_names()]
     if unknown:
         from coforce.errors import ScenarioError

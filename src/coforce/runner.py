@@ -62,10 +62,19 @@ def run_scenario(
     if not hasattr(setup, "robot"):  # a rigid-grasp scenario
         from coforce.grasp_runner import run_grasp
 
+        if setup.scenario.sim.engine == "mujoco":  # the independent plant, side by side with coforce's
+            from coforce.mujoco_runner import run_mujoco_grasp
+
+            return run_mujoco_grasp(setup, raw, out_dir=Path(out_dir), figures=figures)
         if remote is not None:
             setup.controller = remote.wrap_bank(setup.controller)
         return run_grasp(setup, raw, out_dir=Path(out_dir), figures=figures, build_s=build_s)
     sc = setup.scenario
+    if sc.sim.engine == "mujoco":
+        from coforce.mujoco_runner import run_mujoco_arm
+
+        path = resolve_scenario(name_or_file)
+        return run_mujoco_arm(sc, raw, out_dir=Path(out_dir), figures=figures, base_dir=path.parent, source=str(path))
     controller = setup.controller if remote is None else remote.wrap_single(setup.controller)
     folder = RunFolder.create(out_dir, sc.name, scenario_raw=raw, seed=sc.scenario.seed)
     res = simulate(

@@ -121,6 +121,12 @@ class GraspSimSpec(_Strict):
     dt_s: Pos = 1e-3
     integrator: Literal["rk4", "euler"] = "rk4"
     divergence_m: Pos = 1.0
+    # an independent plant (coforce.sim.mujoco_plant): "mujoco" runs MuJoCo *and* coforce's
+    # plant and reports the cross-check; MuJoCo's contact is soft: timeconst [s], dampratio
+    engine: Literal["coforce", "mujoco"] = "coforce"
+    mujoco_timestep_s: Pos = 2.5e-4
+    contact_timeconst_s: Pos = 0.002
+    contact_dampratio: Pos = 1.0
 
 
 class GraspScenario(_Strict):

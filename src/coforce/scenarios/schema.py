@@ -41,6 +41,11 @@ METRIC_NAMES = (
     "force_error_time_to_0p1N_s",
     "wall_time_s",
     "realtime_factor",
+    # MuJoCo cross-check (coforce.mujoco_runner)
+    "crosscheck_max_joint_diff_rad",
+    "crosscheck_force_rms_diff_N",
+    "crosscheck_max_load_diff_m",
+    "contact_open_fraction",
     # rigid grasp (coforce.results.grasp_metrics)
     "final_load_error",
     "final_load_position_error_m",
@@ -194,6 +199,12 @@ class SimSpec(_Strict):
     baumgarte_beta_per_s: NonNeg = 20.0
     project: bool = False
     divergence_rad: Pos = 1.0
+    # an independent plant (coforce.sim.mujoco_plant): "mujoco" runs MuJoCo *and* coforce's
+    # plant and reports the cross-check; MuJoCo's contact is soft: timeconst [s], dampratio
+    engine: Literal["coforce", "mujoco"] = "coforce"
+    mujoco_timestep_s: Pos = 2.5e-4
+    contact_timeconst_s: Pos = 0.002
+    contact_dampratio: Pos = 1.0
 
 
 class SensorSpec(_Strict):

@@ -10,7 +10,8 @@ joint ``armature``, which has the same meaning). A small sphere at the tool poin
 touches a plate (a box: MuJoCo allows planes only on static bodies) on a driven hinge that follows the surface's motion law α(t) (A39); the
 plane is placed r below the surface, so the sphere's centre is on coforce's surface when they
 touch. Frictionless (condim 1). The force is read from a MuJoCo ``force`` sensor at a site on a
-light probe body between the wrist and the sphere, projected on the surface normal.
+probe body of 1 ng between the wrist and the sphere (too light to change the dynamics: the
+exported model's forward dynamics equal Pinocchio's to 1e-7, tested), projected on the normal.
 
 **MuJoCo rejects physically impossible inertias** (principal moments that break the triangle
 inequality A + B ≥ C). The textbook PUMA 560 has two (:func:`mujoco_compatible`):
@@ -105,7 +106,7 @@ def _axis(joint) -> np.ndarray:
     raise ModelError(f"the MuJoCo plant supports revolute joints only, got {name}")
 
 
-def arm_model(robot: Robot, surface, *, timestep_s: float, sphere_radius_m: float = 0.01, solref=(0.002, 1.0), probe_mass_kg: float = 1e-4) -> str:
+def arm_model(robot: Robot, surface, *, timestep_s: float, sphere_radius_m: float = 0.01, solref=(0.002, 1.0), probe_mass_kg: float = 1e-9) -> str:
     """MJCF of the arm (module docstring) and the tilting plane; returns the XML text. The plane
     turns on a hinge that is *driven* (its angle and rate set to α(t), α̇(t) before every step):
     MuJoCo then knows the plane's velocity, which a teleported mocap body would not give it
@@ -128,7 +129,7 @@ def arm_model(robot: Robot, surface, *, timestep_s: float, sphere_radius_m: floa
         if ee.parentJoint == j:  # the probe with the force sensor's site, and the sphere at the tool point
             P = ee.placement
             s += (f'{indent}  <body name="probe" pos="{_vec(P.translation)}" quat="{_quat(P.rotation)}">\n'
-                  f'{indent}    <inertial pos="0 0 0" mass="{probe_mass_kg}" diaginertia="1e-9 1e-9 1e-9"/>\n'
+                  f'{indent}    <inertial pos="0 0 0" mass="{probe_mass_kg}" diaginertia="1e-15 1e-15 1e-15"/>\n'
                   f'{indent}    <site name="ft" pos="0 0 0"/>\n'
                   f'{indent}    <geom name="tip" type="sphere" size="{sphere_radius_m}" contype="1" conaffinity="2" condim="1" '
                   f'solref="{_vec(solref)}" mass="0"/>\n'
@@ -149,7 +150,7 @@ def arm_model(robot: Robot, surface, *, timestep_s: float, sphere_radius_m: floa
   <worldbody>
 {bodies}    <body name="surface" pos="{_vec(surface.center)}">
       <joint name="alpha" type="hinge" axis="{_vec(axis)}"/>
-      <inertial pos="0 0 0" mass="1e9" diaginertia="1e9 1e9 1e9"/>
+      <inertial pos="0 0 0" mass="1000" diaginertia="1000 1000 1000"/>
       <geom name="plane" type="box" size="2 2 0.05" pos="{_vec(-(sphere_radius_m + 0.05) * n0)}" quat="{_quat(R_g)}" contype="2" conaffinity="1"
             condim="1" solref="{_vec(solref)}" mass="0"/>
     </body>
@@ -178,9 +179,13 @@ class ArmMujoco:
         self.t = 0.0
 
     def _drive_surface(self, t: float, *, frozen: bool = False) -> None:
-        a, ad, _ = self.surface.alpha(t)
+        """Hinge angle α(t) and, for the coming step h, the rate (α(t+h) − α(t))/h: the step then
+        lands exactly on α(t+h). (Setting α̇(t) instead jolts the plate by ½α̈h² at every reset —
+        nanometres, but the contact's penetration is nanometres too: it opened on 5 % of samples.)"""
+        h = self.model.opt.timestep
+        a = self.surface.alpha(t)[0]
         self.data.qpos[self._ja] = a  # α(t): the hinge angle from n0
-        self.data.qvel[self._va] = 0.0 if frozen else ad
+        self.data.qvel[self._va] = 0.0 if frozen else (self.surface.alpha(t + h)[0] - a) / h
 
     def reset(self, q0, dq0, t0: float = 0.0) -> None:
         self.mj.mj_resetData(self.model, self.data)
