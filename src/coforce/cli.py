@@ -144,6 +144,47 @@ def bench_cmd(
         json_out.write_text(json.dumps(res, indent=2) + "\n")
 
 
+@app.command("sweep")
+def sweep_cmd(
+    target: str = typer.Argument(..., help="a scenario (name or .toml) with --param, or a sweep file / shipped sweep name"),
+    param: list[str] = typer.Option([], "--param", help="dotted.key=v1,v2,... (TOML values), repeatable: the grid"),
+    seeds: Optional[int] = typer.Option(None, "--seeds", help="also run scenario.seed = 0 … N−1 at every point"),
+    set_: list[str] = typer.Option([], "--set", help="a fixed override of every point, repeatable"),
+    out: Path = OutOpt,
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="address of a running dask scheduler (default: a local cluster on 127.0.0.1)"),
+    workers: int = typer.Option(2, "--workers", help="local cluster: worker processes"),
+    serial: bool = typer.Option(False, "--serial", help="run the points one after the other in this process"),
+) -> None:
+    """Run a grid of runs (resumable), then write sweep.csv, sweep.h5 and figures."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from coforce.sweep import SweepSpec, library_sweeps, load_sweep_file, parse_param
+
+    lib = library_sweeps()
+    if target in lib or (target.endswith(".toml") and Path(target).is_file() and "[sweep]" in Path(target).read_text()):
+        spec = load_sweep_file(lib.get(target, Path(target)))
+        spec.params += [parse_param(p) for p in param]
+        spec.fixed += list(set_)
+        if seeds is not None:
+            spec.seeds = seeds
+    else:
+        spec = SweepSpec(target, [parse_param(p) for p in param], seeds=seeds, fixed=list(set_))
+    if workers < 1:
+        raise CoforceError(f"--workers must be >= 1, got {workers}")
+    from coforce.sweep import run_sweep
+
+    c = Console()
+    with Progress(TextColumn(f"[bold]{spec.name}[/]"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=c,
+                  transient=False) as prog:
+        task = prog.add_task("points", total=None)
+        res = run_sweep(spec, out_dir=out, scheduler=scheduler, workers=workers, serial=serial,
+                        progress=lambda done, total: prog.update(task, completed=done, total=total))
+    bad = [r for r in res["rows"] if r["status"] != "complete"]
+    c.print(f"{len(res['rows'])} points ({res['skipped']} already done, {res['ran']} run in {res['wall_s']:.1f} s); "
+            f"{len(bad)} not complete; table: {res['folder'] / 'sweep.csv'}")
+
+
 node_app = typer.Typer(no_args_is_help=True, help="Start one node of a distributed run (the plant, or one robot's controller).")
 app.add_typer(node_app, name="node")
 

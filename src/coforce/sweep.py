@@ -1,0 +1,339 @@
+"""``coforce sweep``: a grid of runs of one scenario, on dask.distributed (``pip install '.[sweep]'``).
+
+A sweep is a scenario plus parameters, each a dotted key with a list of values (``--param
+gains.lam=0.005,0.01,0.02`` or a sweep file, below), optionally times seeds. Every grid point is
+one ordinary run with those overrides, written to ``<out>/<sweep>/runs/<point id>/``. The point
+id is a hash of the overrides, so the same point always lands in the same folder.
+
+Resuming: when a point's run finishes, ``point.json`` is written next to it (atomically) with
+the overrides, the hash of the scenario as run, the status and the metrics. A restarted sweep
+skips every point whose ``point.json`` matches and reruns the others: an interrupted sweep
+loses at most the runs that were in flight.
+
+Results: ``sweep.csv`` and ``sweep.h5`` (one row per point: id, parameters, seed, status,
+every scalar metric), and ``figures/<metric>.png``: the metric against the parameter (one
+parameter), or a heat map (two; the mean over seeds; aborted points marked ×).
+
+Scheduler: a LocalCluster on 127.0.0.1 (one single-threaded worker process per core, no
+dashboard) unless ``--scheduler ADDRESS`` names a running one; ``--serial`` runs in this process.
+
+Sweep file (TOML)::
+
+    [sweep]
+    name = "robust-sensor-delay"
+    scenario = "liu-arimoto-explicit"
+    seeds = 1                     # optional: scenario.seed = 0, 1, … for every point
+    metrics = ["final_force_error_N"]
+    set = ["scenario.duration_s=2.0"]   # fixed overrides of every point
+    [[param]]
+    key = "sensor.delay_s"
+    values = [0.0, 0.002, 0.005]
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import itertools
+import json
+import time
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from coforce.errors import CoforceError, ScenarioError
+
+__all__ = ["SweepSpec", "parse_param", "load_sweep_file", "grid", "run_sweep", "run_point", "library_sweeps"]
+
+
+@dataclass
+class SweepSpec:
+    scenario: str
+    params: list[tuple[str, list]]
+    name: str = ""
+    seeds: int | None = None
+    metrics: list[str] = field(default_factory=list)
+    fixed: list[str] = field(default_factory=list)
+    text: str = ""  # what the sweep studies (figures, README)
+
+    def __post_init__(self):
+        if not self.params:
+            raise ScenarioError("a sweep needs at least one --param dotted.key=v1,v2,...", field="param")
+        if not self.name:
+            self.name = "sweep-" + Path(self.scenario).stem + "-" + "-".join(k.split(".")[-1] for k, _ in self.params)
+
+
+def _split_top(s: str) -> list[str]:
+    """Split at commas that are not inside brackets or quotes (a value may be a list)."""
+    out, depth, cur, quote = [], 0, "", None
+    for ch in s:
+        if quote:
+            quote = None if ch == quote else quote
+        elif ch in "\"'":
+            quote = ch
+        elif ch in "[{":
+            depth += 1
+        elif ch in "]}":
+            depth -= 1
+        elif ch == "," and depth == 0:
+            out.append(cur)
+            cur = ""
+            continue
+        cur += ch
+    out.append(cur)
+    return [x.strip() for x in out if x.strip()]
+
+
+def parse_param(s: str) -> tuple[str, list]:
+    """``dotted.key=v1,v2,...`` (each value in TOML syntax) → (key, values)."""
+    key, sep, rest = s.partition("=")
+    key = key.strip()
+    if not sep or not key or not rest.strip():
+        raise ScenarioError(f"--param {s!r}: write dotted.key=v1,v2,... (values in TOML syntax)", field="param")
+    vals = []
+    for v in _split_top(rest):
+        try:
+            vals.append(tomllib.loads(f"x = {v}")["x"])
+        except tomllib.TOMLDecodeError:
+            raise ScenarioError(f"--param {key}: {v!r} is not a TOML value (strings need quotes)", field="param") from None
+    return key, vals
+
+
+def load_sweep_file(path: Path) -> SweepSpec:
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise ScenarioError(f"cannot read the sweep file: {exc}", source=str(path)) from None
+    sw = data.get("sweep")
+    if not isinstance(sw, dict) or "scenario" not in sw:
+        raise ScenarioError("needs a [sweep] table with scenario = NAME_OR_FILE", source=str(path), field="sweep.scenario")
+    params = data.get("param", [])
+    if not isinstance(params, list) or not all(isinstance(p, dict) and isinstance(p.get("key"), str) and isinstance(p.get("values"), list)
+                                               and p["values"] for p in params):
+        raise ScenarioError("each [[param]] needs key = \"dotted.key\" and a non-empty values = [...]", source=str(path), field="param")
+    unknown = set(sw) - {"name", "scenario", "seeds", "metrics", "set", "text"}
+    if unknown:
+        raise ScenarioError(f"unknown key {sorted(unknown)[0]!r}", source=str(path), field=f"sweep.{sorted(unknown)[0]}")
+    scen = sw["scenario"]
+    if not (Path(scen).suffix == ".toml") and "/" not in scen:
+        pass  # a library name
+    elif not Path(scen).is_absolute():
+        scen = str(path.parent / scen)
+    return SweepSpec(scen, [(p["key"], list(p["values"])) for p in params], name=sw.get("name", path.stem), seeds=sw.get("seeds"),
+                     metrics=list(sw.get("metrics", [])), fixed=list(sw.get("set", [])), text=sw.get("text", ""))
+
+
+def library_sweeps() -> dict[str, Path]:
+    from importlib import resources
+
+    folder = resources.files("coforce") / "sweeps"
+    return {Path(str(p)).stem: Path(str(p)) for p in folder.iterdir() if str(p).endswith(".toml")}
+
+
+def _val(v) -> str:
+    from coforce.results.store import _toml_value
+
+    return _toml_value(v)
+
+
+def grid(spec: SweepSpec) -> list[dict]:
+    """Every point: {"id", "params" {key: value}, "seed", "overrides"}."""
+    pts = []
+    seeds = [None] if spec.seeds is None else list(range(int(spec.seeds)))
+    for combo in itertools.product(*[vals for _, vals in spec.params]):
+        for seed in seeds:
+            ov = list(spec.fixed) + [f"{k}={_val(v)}" for (k, _), v in zip(spec.params, combo)]
+            if seed is not None:
+                ov.append(f"scenario.seed={seed}")
+            pid = hashlib.sha256(json.dumps(ov).encode()).hexdigest()[:12]
+            pts.append({"id": pid, "params": {k: v for (k, _), v in zip(spec.params, combo)}, "seed": seed, "overrides": ov})
+    return pts
+
+
+def _scalar_metrics(m: dict) -> dict:
+    return {k: (float(v) if v is not None else None) for k, v in m.items() if isinstance(v, (int, float, type(None))) and not isinstance(v, bool)}
+
+
+def run_point(scenario: str, overrides: list[str], folder: str) -> dict:
+    """One grid point (runs in a dask worker): the run, then ``point.json``. Never raises for a
+    run that fails: the row says so."""
+    from coforce.results.store import RunFolder
+    from coforce.runner import run_scenario
+    from coforce.runtime.nodes import scenario_hash
+    from coforce.scenarios.build import resolve_scenario
+    from coforce.scenarios.schema import load_scenario
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    h = scenario_hash(load_scenario(resolve_scenario(scenario), overrides)[1])
+    try:
+        r = run_scenario(scenario, out_dir=folder, overrides=overrides, figures=False)
+        row = {"status": r.status, "diagnosis": r.diagnosis, "metrics": _scalar_metrics(r.metrics), "run": str(r.folder)}
+    except CoforceError as exc:
+        row = {"status": "error", "diagnosis": str(exc), "metrics": {}, "run": None}
+    row.update({"overrides": overrides, "scenario_hash": h, "wall_s": time.perf_counter() - t0})
+    RunFolder(folder).write_json("point.json", row)
+    return row
+
+
+def _done(folder: Path, overrides: list[str], h: str) -> dict | None:
+    p = folder / "point.json"
+    if not p.exists():
+        return None
+    try:
+        row = json.loads(p.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    return row if row.get("overrides") == overrides and row.get("scenario_hash") == h and row.get("status") in ("complete", "aborted") else None
+
+
+def run_sweep(spec: SweepSpec, *, out_dir: Path, scheduler: str | None = None, workers: int = 2, serial: bool = False, progress=None,
+              figures: bool = True) -> dict:
+    """Run (or resume) the sweep; returns {"rows", "skipped", "ran", "wall_s", "folder"}."""
+    from coforce.runtime.nodes import scenario_hash
+    from coforce.scenarios.build import resolve_scenario
+    from coforce.scenarios.schema import load_scenario
+
+    root = Path(out_dir) / spec.name
+    pts = grid(spec)
+    hashes = {}
+    for p in pts:  # every point validates before anything runs (one line for a bad value)
+        hashes[p["id"]] = scenario_hash(load_scenario(resolve_scenario(spec.scenario), p["overrides"])[1])
+    rows: dict[str, dict] = {}
+    todo = []
+    for p in pts:
+        row = _done(root / "runs" / p["id"], p["overrides"], hashes[p["id"]])
+        if row is not None:
+            rows[p["id"]] = row
+        else:
+            todo.append(p)
+    skipped = len(rows)
+    if progress:
+        progress(len(rows), len(pts))
+    t0 = time.perf_counter()
+    if todo and serial:
+        for p in todo:
+            rows[p["id"]] = run_point(spec.scenario, p["overrides"], str(root / "runs" / p["id"]))
+            if progress:
+                progress(len(rows), len(pts))
+    elif todo:
+        try:
+            from dask.distributed import Client, LocalCluster, as_completed
+        except ImportError:
+            raise CoforceError("sweeps on dask need the sweep extra: pip install 'coforce[sweep]' (or run with --serial)") from None
+        cluster = None
+        if scheduler:
+            client = Client(scheduler, timeout="20s")
+        else:
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None)
+            client = Client(cluster)
+        try:
+            futs = {client.submit(run_point, spec.scenario, p["overrides"], str(root / "runs" / p["id"]), pure=False): p for p in todo}
+            for fut in as_completed(futs):
+                rows[futs[fut]["id"]] = fut.result()
+                if progress:
+                    progress(len(rows), len(pts))
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    wall = time.perf_counter() - t0
+    table = _table(spec, pts, rows)
+    _write_table(root, table)
+    if figures:
+        _figures(spec, root, table)
+    (root / "sweep.json").write_text(json.dumps({"scenario": spec.scenario, "params": spec.params, "seeds": spec.seeds, "text": spec.text,
+                                                 "points": len(pts), "skipped": skipped, "ran": len(todo), "wall_s": wall}, indent=2, default=str))
+    return {"rows": table, "skipped": skipped, "ran": len(todo), "wall_s": wall, "folder": root}
+
+
+def _table(spec: SweepSpec, pts: list[dict], rows: dict) -> list[dict]:
+    out = []
+    for p in pts:
+        r = rows[p["id"]]
+        row = {"id": p["id"], **{k: p["params"][k] for k, _ in spec.params}, "seed": p["seed"], "status": r["status"]}
+        row.update(r.get("metrics", {}))
+        out.append(row)
+    return out
+
+
+def _write_table(root: Path, table: list[dict]) -> None:
+    import h5py
+
+    from coforce.results.store import _atomic_write
+
+    cols = list(dict.fromkeys(k for r in table for k in r))
+
+    def wcsv(p: Path):
+        with open(p, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=cols)
+            w.writeheader()
+            for r in table:
+                w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in cols})
+
+    def wh5(p: Path):
+        with h5py.File(p, "w") as h5:
+            for c in cols:
+                vals = [r.get(c) for r in table]
+                if all(isinstance(v, (int, float, type(None))) and not isinstance(v, bool) for v in vals):
+                    h5.create_dataset(c, data=np.array([np.nan if v is None else float(v) for v in vals]))
+                else:
+                    h5.create_dataset(c, data=np.array([json.dumps(v) if not isinstance(v, str) else v for v in vals], dtype=h5py.string_dtype()))
+
+    root.mkdir(parents=True, exist_ok=True)
+    _atomic_write(root / "sweep.csv", wcsv)
+    _atomic_write(root / "sweep.h5", wh5)
+
+
+def _figures(spec: SweepSpec, root: Path, table: list[dict]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    metrics = spec.metrics or [k for k in ("final_force_error_N", "final_joint_error_rad", "final_load_error", "max_force_deviation_N")
+                               if any(k in r for r in table)][:2]
+    keys = [k for k, _ in spec.params]
+    (root / "figures").mkdir(parents=True, exist_ok=True)
+    for m in metrics:
+        fig, ax = plt.subplots(figsize=(6, 4.2), constrained_layout=True)
+        if len(keys) == 1:
+            xs = spec.params[0][1]
+            ys = [np.nanmean([r.get(m) if r.get(m) is not None else np.nan for r in table if r[keys[0]] == x]) for x in xs]
+            bad = [x for x in xs if any(r["status"] != "complete" for r in table if r[keys[0]] == x)]
+            ax.plot(range(len(xs)), ys, "o-")
+            for x in bad:
+                ax.plot(xs.index(x), ys[xs.index(x)] if np.isfinite(ys[xs.index(x)]) else 0, "rx", ms=12)
+            ax.set_xticks(range(len(xs)), [str(x) for x in xs])
+            ax.set_xlabel(keys[0])
+            ax.set_ylabel(m)
+            if all(np.isfinite(y) and y > 0 for y in ys):
+                ax.set_yscale("log")
+        else:
+            (k1, v1), (k2, v2) = spec.params[0], spec.params[1]
+            Z = np.full((len(v2), len(v1)), np.nan)
+            for i, a in enumerate(v1):
+                for j, b in enumerate(v2):
+                    vals = [r.get(m) for r in table if r[k1] == a and r[k2] == b and r.get(m) is not None]
+                    Z[j, i] = np.mean(vals) if vals else np.nan
+                    if any(r["status"] != "complete" for r in table if r[k1] == a and r[k2] == b):
+                        ax.text(i, j, "×", ha="center", va="center", color="red", fontsize=16)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                shown = np.log10(np.abs(Z)) if np.nanmin(np.abs(Z)) > 0 else Z
+            im = ax.imshow(shown, origin="lower", aspect="auto", cmap="viridis")
+            for i in range(len(v1)):
+                for j in range(len(v2)):
+                    if np.isfinite(Z[j, i]):
+                        ax.text(i, j, f"{Z[j, i]:.3g}", ha="center", va="center", color="w", fontsize=7)
+            ax.set_xticks(range(len(v1)), [str(x) for x in v1])
+            ax.set_yticks(range(len(v2)), [str(x) for x in v2])
+            ax.set_xlabel(k1)
+            ax.set_ylabel(k2)
+            fig.colorbar(im, ax=ax, label=("log10 " if shown is not Z else "") + m)
+        ax.set_title(f"{spec.name}: {m}" + (" (× = aborted)" if any(r["status"] != "complete" for r in table) else ""), fontsize=9)
+        fig.savefig(root / "figures" / f"{m}.png", dpi=100)
+        plt.close(fig)
