@@ -289,6 +289,14 @@ def _write_table(root: Path, table: list[dict]) -> None:
     _atomic_write(root / "sweep.h5", wh5)
 
 
+def _label(x) -> str:
+    if isinstance(x, float):
+        return f"{x:.4g}"
+    if isinstance(x, list):
+        return "[" + ", ".join(_label(v) for v in x) + "]"
+    return str(x)
+
+
 def _figures(spec: SweepSpec, root: Path, table: list[dict]) -> None:
     import matplotlib
 
@@ -308,7 +316,7 @@ def _figures(spec: SweepSpec, root: Path, table: list[dict]) -> None:
             ax.plot(range(len(xs)), ys, "o-")
             for x in bad:
                 ax.plot(xs.index(x), ys[xs.index(x)] if np.isfinite(ys[xs.index(x)]) else 0, "rx", ms=12)
-            ax.set_xticks(range(len(xs)), [str(x) for x in xs])
+            ax.set_xticks(range(len(xs)), [_label(x) for x in xs])
             ax.set_xlabel(keys[0])
             ax.set_ylabel(m)
             if all(np.isfinite(y) and y > 0 for y in ys):
@@ -322,18 +330,24 @@ def _figures(spec: SweepSpec, root: Path, table: list[dict]) -> None:
                     Z[j, i] = np.mean(vals) if vals else np.nan
                     if any(r["status"] != "complete" for r in table if r[k1] == a and r[k2] == b):
                         ax.text(i, j, "×", ha="center", va="center", color="red", fontsize=16)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                shown = np.log10(np.abs(Z)) if np.nanmin(np.abs(Z)) > 0 else Z
-            im = ax.imshow(shown, origin="lower", aspect="auto", cmap="viridis")
+            fin = Z[np.isfinite(Z)]
+            signed = fin.size and fin.min() < 0 < fin.max()
+            logs = fin.size and fin.min() > 0 and fin.max() > 100 * fin.min()
+            shown = np.log10(Z) if logs else Z
+            if signed:  # a sign change matters (e.g. a contact force below zero): diverging colours about 0
+                lim = float(np.max(np.abs(fin)))
+                im = ax.imshow(shown, origin="lower", aspect="auto", cmap="RdBu", vmin=-lim, vmax=lim)
+            else:
+                im = ax.imshow(shown, origin="lower", aspect="auto", cmap="viridis")
             for i in range(len(v1)):
                 for j in range(len(v2)):
                     if np.isfinite(Z[j, i]):
-                        ax.text(i, j, f"{Z[j, i]:.3g}", ha="center", va="center", color="w", fontsize=7)
-            ax.set_xticks(range(len(v1)), [str(x) for x in v1])
-            ax.set_yticks(range(len(v2)), [str(x) for x in v2])
+                        ax.text(i, j, f"{Z[j, i]:.3g}", ha="center", va="center", color="k" if signed else "w", fontsize=7)
+            ax.set_xticks(range(len(v1)), [_label(x) for x in v1])
+            ax.set_yticks(range(len(v2)), [_label(x) for x in v2])
             ax.set_xlabel(k1)
             ax.set_ylabel(k2)
-            fig.colorbar(im, ax=ax, label=("log10 " if shown is not Z else "") + m)
+            fig.colorbar(im, ax=ax, label=("log10 " if logs else "") + m)
         ax.set_title(f"{spec.name}: {m}" + (" (× = aborted)" if any(r["status"] != "complete" for r in table) else ""), fontsize=9)
         fig.savefig(root / "figures" / f"{m}.png", dpi=100)
         plt.close(fig)

@@ -8,6 +8,8 @@ constants (grasp points, gains, damping) where a prediction needs them.
 - ``max_force_deviation_N``: max over the run of ‖f − f_des‖ (all robots stacked);
   ``late_force_deviation_N`` the same over the last 25 % of the run.
 - ``max_contact_angle_deg``: the largest angle between any f_i and its inward normal.
+- ``friction_coefficient_required``: tan of that angle, the μ a frictional point grasp would need
+  (above 90° a robot pulls: no friction cone holds it; capped at tan 89.999°).
 - ``rms_tracking_error_m``: RMS of the load position error over the run;
   ``rms_tracking_error_late_m`` over the last 25 % of the run (a persistent error shows there).
 - ``max_load_angle_rad``: max |θ| (the rotational instability under squeeze, finding 2).
@@ -49,6 +51,8 @@ def grasp_metrics(tr: Trajectory, *, grasp: Grasp, Kp: np.ndarray, kI: np.ndarra
         "max_force_deviation_N": _f(np.max(np.linalg.norm(f - fdes, axis=1))),
         "late_force_deviation_N": _f(np.max(np.linalg.norm(f[late] - fdes[late], axis=1))),
         "max_contact_angle_deg": _f(np.max(tr["contact_angle_deg"])),
+        # a point contact with friction coefficient μ holds f_i iff its angle to the normal is ≤ atan μ
+        "friction_coefficient_required": _f(np.tan(np.radians(min(float(np.max(tr["contact_angle_deg"])), 89.999)))),
         "rms_tracking_error_m": _f(np.sqrt(np.mean(pos_err**2))),
         "rms_tracking_error_late_m": _f(np.sqrt(np.mean(pos_err[late] ** 2))),
         "max_load_angle_rad": _f(np.max(np.abs(xc[:, 0]))),

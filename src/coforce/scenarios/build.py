@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -121,7 +123,8 @@ def build(sc: Scenario, *, base_dir: Path | None = None, source: str = "scenario
     task = circle_on_tilting_plane(surface, radius_m=sc.task.radius_m, omega_rad_s=sc.task.omega_rad_s,
                                    phase_rad=sc.task.phase_rad, orient=sc.task.orient)
     try:
-        desired = joint_trajectory(robot, task, duration_s=sc.scenario.duration_s, dt_s=T, q_guess=guess, f_d=f_d)
+        cover = math.ceil(sc.scenario.duration_s / T - 1e-9) * T  # the last control sample too, when T does not divide the duration
+        desired = joint_trajectory(robot, task, duration_s=max(cover, sc.scenario.duration_s), dt_s=T, q_guess=guess, f_d=f_d)
     except ModelError as exc:
         raise ScenarioError(f"the desired circle cannot be followed: {exc}", source=source, field="task") from None
     if not all(np.all(np.isfinite(a)) for a in (desired.q, desired.dq, desired.ddq)):
@@ -134,8 +137,17 @@ def build(sc: Scenario, *, base_dir: Path | None = None, source: str = "scenario
         raise ScenarioError(f"the desired trajectory leaves joint {j + 1}'s limits [{lo[j]:.4g}, {hi[j]:.4g}] rad "
                             f"(q_d = {desired.q[k, j]:.4g} rad at t = {k * T:.4g} s); choose another ik_guess_rad branch",
                             source=source, field="task.ik_guess_rad")
+    plant_robot, plant_surface = robot, surface
+    if sc.sim.plant_payload_kg > 0:  # model error: the plant carries a mass the controller does not know
+        plant_robot = robot.with_payload(sc.sim.plant_payload_kg, frame=robot.ee_frame)
+    if sc.sim.plant_amplitude_scale != 1.0:  # model error: the surface moves otherwise than the controller believes
+        import dataclasses
+
+        if not hasattr(surface, "amplitude_rad"):
+            raise ScenarioError("sim.plant_amplitude_scale applies to a tilting plane only", source=source, field="sim.plant_amplitude_scale")
+        plant_surface = dataclasses.replace(surface, amplitude_rad=surface.amplitude_rad * sc.sim.plant_amplitude_scale)
     try:
-        plant = ConstrainedPlant(robot, surface, PlantOptions(
+        plant = ConstrainedPlant(plant_robot, plant_surface, PlantOptions(
             dt_s=sc.sim.dt_s, integrator=sc.sim.integrator, baumgarte_alpha_per_s=sc.sim.baumgarte_alpha_per_s,
             baumgarte_beta_per_s=sc.sim.baumgarte_beta_per_s, project=sc.sim.project))
         q0, dq0 = initial_state(robot, plant, desired, offset)

@@ -54,6 +54,7 @@ METRIC_NAMES = (
     "max_force_deviation_N",
     "late_force_deviation_N",
     "max_contact_angle_deg",
+    "friction_coefficient_required",
     "rms_tracking_error_m",
     "rms_tracking_error_late_m",
     "max_load_angle_rad",
@@ -199,6 +200,11 @@ class SimSpec(_Strict):
     baumgarte_beta_per_s: NonNeg = 20.0
     project: bool = False
     divergence_rad: Pos = 1.0
+    # model error between plant and controller (robustness studies): an unmodelled point mass at
+    # the tool [kg], and the plant's surface swinging with amplitude × this factor while the
+    # controller believes the scenario's motion law
+    plant_payload_kg: NonNeg = 0.0
+    plant_amplitude_scale: NonNeg = 1.0
     # an independent plant (coforce.sim.mujoco_plant): "mujoco" runs MuJoCo *and* coforce's
     # plant and reports the cross-check; MuJoCo's contact is soft: timeconst [s], dampratio
     engine: Literal["coforce", "mujoco"] = "coforce"
