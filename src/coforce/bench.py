@@ -86,6 +86,7 @@ def run_bench(*, quick: bool = False) -> dict:
                                                             "max": sc.scenario.duration_s / res.wall_time_s, "simulated_s": sc.scenario.duration_s, "runs": 1,
                                                             "max_constraint_residual": float(np.max(np.abs(res.trajectory["phi"])))}
     out.update(_runtime_bench(quick))
+    out.update(_sweep_bench(quick))
     out["targets"] = {"controller step median_us": 20.0, "simulation realtime_factor": 30.0,
                       "rigid grasp realtime_factor N=3/100/1000": [200.0, 20.0, 2.0]}
     return out
@@ -170,6 +171,44 @@ def _runtime_bench(quick: bool) -> dict:
     return out
 
 
+def _sweep_bench(quick: bool) -> dict:
+    """The same sweep serially and on a 2-worker LocalCluster (127.0.0.1). The cluster's start-up
+    (spawning workers that import coforce, about 2-3 s) is timed apart: it is paid once per
+    sweep, so long sweeps see the steady-state ratio."""
+    try:
+        from dask.distributed import Client, LocalCluster
+    except ImportError:
+        return {"dask sweep": {"skipped": "dask not installed (pip install '.[sweep]')"}}
+    import tempfile
+    from pathlib import Path
+
+    from coforce.sweep import ONE_THREAD, SweepSpec, parse_param, run_sweep
+
+    n = 4 if quick else 8
+    spec = SweepSpec("liu-arimoto-explicit", [parse_param("gains.lam=" + ",".join(f"{0.005 * (k + 1):g}" for k in range(n)))],
+                     fixed=[f"scenario.duration_s={1.0 if quick else 3.0}"])
+    reps = 1 if quick else 3
+    with tempfile.TemporaryDirectory() as tmp:
+        # serial first, with no cluster alive (idle workers and the scheduler would slow it: measured)
+        serials = [run_sweep(spec, out_dir=Path(tmp) / f"s{rep}", serial=True, figures=False)["wall_s"] for rep in range(reps)]
+        t0 = time.perf_counter()
+        cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None,
+                               env=ONE_THREAD)
+        client = Client(cluster)
+        client.run(lambda: __import__("coforce.runner"))  # workers ready, coforce imported
+        startup = time.perf_counter() - t0
+        try:
+            pars = [run_sweep(spec, out_dir=Path(tmp) / f"p{rep}", scheduler=cluster.scheduler_address, figures=False)["wall_s"]
+                    for rep in range(reps)]
+        finally:
+            client.close()
+            cluster.close()
+    serial, par = statistics.median(serials), statistics.median(pars)
+    return {f"dask sweep, {n} runs, 2 workers vs serial": {"ratio": serial / par, "min": min(serials) / max(pars), "max": max(serials) / min(pars),
+                                                          "serial_s": serial, "dask_s": par, "startup_s": startup,
+                                                          "ratio_with_startup": serial / (par + startup)}}
+
+
 def print_bench(res: dict) -> None:
     from rich.console import Console
     from rich.table import Table
@@ -193,6 +232,9 @@ def print_bench(res: dict) -> None:
         elif "median_us" in v:
             target = "≤ 20 µs" if "controller step" in k else ""
             t.add_row(k, f"{v['median_us']:.2f} µs", f"{v['min_us']:.2f}", f"{v['max_us']:.2f}", target)
+        elif "ratio_with_startup" in v:
+            t.add_row(k + f" (serial {v['serial_s']:.1f} s, dask {v['dask_s']:.1f} s + start-up {v['startup_s']:.1f} s; "
+                      f"{v['ratio_with_startup']:.2f}× with start-up)", f"{v['ratio']:.2f}×", f"{v['min']:.2f}", f"{v['max']:.2f}", "≥ 1.8×")
         elif "ratio" in v:
             t.add_row(k, f"{v['ratio']:.1f}×", "", "", "")
         elif "rigid grasp N" in k:

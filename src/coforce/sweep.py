@@ -45,6 +45,11 @@ import numpy as np
 
 from coforce.errors import CoforceError, ScenarioError
 
+#: worker environment: one BLAS/OpenMP thread per single-threaded worker (no oversubscription), and
+#: no statistical profiler (it samples every worker's stack every 10 ms: measured, it cost 10-20 %)
+ONE_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
+              "DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED": "False"}
+
 __all__ = ["SweepSpec", "parse_param", "load_sweep_file", "grid", "run_sweep", "run_point", "library_sweeps"]
 
 
@@ -229,7 +234,8 @@ def run_sweep(spec: SweepSpec, *, out_dir: Path, scheduler: str | None = None, w
         if scheduler:
             client = Client(scheduler, timeout="20s")
         else:
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None)
+            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None,
+                                   env=ONE_THREAD)
             client = Client(cluster)
         try:
             futs = {client.submit(run_point, spec.scenario, p["overrides"], str(root / "runs" / p["id"]), pure=False): p for p in todo}
