@@ -85,6 +85,12 @@ def run_bench(*, quick: bool = False) -> dict:
     out["two-PUMA cooperation, explicit, 1 kHz, RK4 1 ms"] = {"median": sc.scenario.duration_s / res.wall_time_s, "min": sc.scenario.duration_s / res.wall_time_s,
                                                             "max": sc.scenario.duration_s / res.wall_time_s, "simulated_s": sc.scenario.duration_s, "runs": 1,
                                                             "max_constraint_residual": float(np.max(np.abs(res.trajectory["phi"])))}
+    out.update(_law_bench(quick))
+    out.update(_batch_bench(quick))
+    out.update(_rtb_bench(quick))
+    out["scaling"] = _scaling(quick)
+    if not quick:
+        out["profile"] = _profile_puma_loop()
     out.update(_runtime_bench(quick))
     out.update(_sweep_bench(quick))
     out["targets"] = {"controller step median_us": 20.0, "simulation realtime_factor": 30.0,
@@ -92,7 +98,7 @@ def run_bench(*, quick: bool = False) -> dict:
     return out
 
 
-def _grasp_setup(n: int, integrator: str):
+def _grasp_setup(n: int, integrator: str, *, k_I: float = 2.0, plan=None):
     """N robots evenly on the rim of the paper's load, inward squeeze of 21.9 N each, the
     shipped scenario's gains, decentralized law (B14 + B20), trapezoid of SPEC B.4 (a)."""
     from coforce.control.rigid_grasp import DecentralizedSqueezeController, GraspGains, RobotBank, RobotPlan
@@ -102,9 +108,9 @@ def _grasp_setup(n: int, integrator: str):
 
     g = Grasp(grasp_points_on_circle(0.1, 0.3 + 2 * np.pi * np.arange(n) / n))
     plant = GraspPlant(g, 1.5, LoadParams(1.0, 0.004), dt_s=1e-3, integrator=integrator)
-    plan = Trapezoid((0, 0, 0), (0, 0.3, 0.1), 2.0, 0.5, 0.5)
+    plan = plan or Trapezoid((0, 0, 0), (0, 0.3, 0.1), 2.0, 0.5, 0.5)
     f = 21.9 * g.inward_normals(0.0)
-    ctls = [DecentralizedSqueezeController(i, RobotPlan(plan, tuple(g.r[i])), GraspGains(3000.0, 100.0, 2.0), period_s=1e-3, f_des=f[i])
+    ctls = [DecentralizedSqueezeController(i, RobotPlan(plan, tuple(g.r[i])), GraspGains(3000.0, 100.0, k_I), period_s=1e-3, f_des=f[i])
             for i in range(n)]
     return plant, RobotBank(ctls, plan, g.r), plan, f
 
@@ -171,6 +177,152 @@ def _runtime_bench(quick: bool) -> dict:
     return out
 
 
+def _law_bench(quick: bool) -> dict:
+    """One step of each rigid-grasp law: per robot (as a controller process runs it) and the
+    centralized one (all robots)."""
+    from coforce.control.rigid_grasp import AdmittanceFollower, CentralizedSqueezeController, GraspGains, PDMotionController
+    from coforce.signals import Measurement
+
+    plant, bank, plan, f = _grasp_setup(3, "rk4")
+    g = plant.grasp
+    rp = bank.controllers[1].plan
+    y = Measurement(0.7, g.positions(np.zeros(3))[1], np.zeros(2), f[1].copy(), robot=1)
+    gains = GraspGains(3000.0, 100.0, 2.0)
+    laws = {"PD (B14)": PDMotionController(1, rp, gains, period_s=1e-3, f_ff=f[1]),
+            "decentralized squeeze (B14 + B20)": bank.controllers[1],
+            "admittance follower": AdmittanceFollower(1, rp, gains, period_s=1e-3, f_des=f[1], M_a_kg=1.0, D_a_N_s_m=50.0, K_a_N_m=200.0, x0=y.q)}
+    out = {}
+    calls, reps = (300, 5) if quick else (2000, 9)
+    for name, c in laws.items():
+        m = c.initial_memory()
+        out[f"rigid-grasp controller step, {name}, one robot"] = _time_calls(lambda c=c, m=m: c(0.7, y, m), calls=calls, repeats=reps)
+    cen = CentralizedSqueezeController(g, plan, [gains] * 3, period_s=1e-3, f_des=f)
+    x, v, mem = g.positions(np.zeros(3)), np.zeros((3, 2)), cen.initial_memory()
+    out["rigid-grasp controller step, centralized (B18), all 3 robots"] = _time_calls(lambda: cen.step(np.full(3, 0.7), x, v, f, mem),
+                                                                                     calls=calls, repeats=reps)
+    return out
+
+
+def _batch_bench(quick: bool) -> dict:
+    """B planar-load scenarios (different k_I) one by one against the batched path."""
+    from coforce.sim.grasp_batch import simulate_grasp_batch
+    from coforce.sim.grasp_simulate import simulate_grasp
+
+    B, dur = (20, 0.5) if quick else (100, 1.0)
+    plant, _, plan, f = _grasp_setup(3, "rk4")
+    kIs = np.linspace(0.5, 8.0, B)
+    banks = [_grasp_setup(3, "rk4", k_I=k, plan=plan)[1] for k in kIs]
+    t0 = time.perf_counter()
+    for bk in banks[: max(5, B // 10)]:  # one by one: a tenth of them, scaled (the cost is the same for each)
+        simulate_grasp(plant, bk, plan=plan, duration_s=dur, f_des=f)
+    one = (time.perf_counter() - t0) * B / max(5, B // 10)
+    res = simulate_grasp_batch(plant, banks, duration_s=dur)
+    return {f"batch of {B} planar-load scenarios vs one by one": {"ratio": one / res["wall_time_s"], "one_by_one_s": one,
+                                                                  "batch_s": res["wall_time_s"], "target": 10.0}}
+
+
+def _rtb_bench(quick: bool) -> dict:
+    """The same closed loop on two libraries: the free PUMA 560 under computed torque (RK4, 1 ms,
+    1 kHz), coforce's Pinocchio model against roboticstoolbox-python's DH Puma560 with its own
+    dynamics (``pip install '.[bench]'``)."""
+    try:
+        import roboticstoolbox as rtb
+    except ImportError:
+        return {"vs roboticstoolbox-python": {"skipped": "roboticstoolbox-python not installed (pip install '.[bench]')"}}
+    import pinocchio as pin
+
+    from coforce.models.robot import Robot
+
+    dur = 0.2 if quick else 1.0
+    K, h = int(round(dur / 1e-3)), 1e-3
+    qd = lambda t: 0.3 * np.sin(2 * np.pi * 0.5 * t) * np.ones(6)  # noqa: E731
+    qdd_d = lambda t: -0.3 * (np.pi) ** 2 * np.sin(np.pi * t) * np.ones(6)  # noqa: E731
+    Kp, Kd = 100.0, 20.0
+
+    def loop(inv, fwd, q0):
+        q, v = q0.copy(), np.zeros(6)
+        t0 = time.perf_counter()
+        for k in range(K):
+            t = k * h
+            tau = inv(q, v, qdd_d(t) + Kp * (qd(t) + q0 - q) - Kd * v)  # computed torque
+            a1 = fwd(q, v, tau)
+            a2 = fwd(q + 0.5 * h * v, v + 0.5 * h * a1, tau)
+            a3 = fwd(q + 0.5 * h * (v + 0.5 * h * a1), v + 0.5 * h * a2, tau)
+            a4 = fwd(q + h * (v + 0.5 * h * a2), v + h * a3, tau)
+            q, v = q + h * v + h * h / 6 * (a1 + a2 + a3), v + h / 6 * (a1 + 2 * (a2 + a3) + a4)
+        return dur / (time.perf_counter() - t0)
+
+    robot = Robot.from_builtin("puma560")
+    model, data = robot.model, robot.new_data()
+    cf = loop(lambda q, v, a: pin.rnea(model, data, q, v, a), lambda q, v, tau: pin.aba(model, data, q, v, tau), np.array([0.0, 0.8, -2.6, 0, -0.6, 0]))
+    p = rtb.models.DH.Puma560()
+    rt = loop(lambda q, v, a: p.rne(q, v, a), lambda q, v, tau: p.accel(q, v, tau), np.asarray(p.qn, float))
+    return {"free PUMA, computed torque, RK4 1 ms: coforce (Pinocchio) vs roboticstoolbox-python": {
+        "ratio": cf / rt, "coforce_realtime_factor": cf, "rtb_realtime_factor": rt, "target": 50.0}}
+
+
+def _scaling(quick: bool) -> dict:
+    """Wall time per simulated second against N, decentralized (RobotBank) and centralized (B18)."""
+    from coforce.control.rigid_grasp import CentralizedSqueezeController, GraspGains
+    from coforce.sim.grasp_simulate import simulate_grasp
+
+    Ns = (3, 10, 30, 100) if quick else (3, 10, 30, 100, 300, 1000)
+    dur = 0.2 if quick else 0.5
+    out = {"N": list(Ns), "decentralized_s_per_s": [], "centralized_s_per_s": []}
+    for n in Ns:
+        plant, bank, plan, f = _grasp_setup(n, "rk4")
+        res = simulate_grasp(plant, bank, plan=plan, duration_s=dur, f_des=f)
+        out["decentralized_s_per_s"].append(res.wall_time_s / dur)
+        cen = CentralizedSqueezeController(plant.grasp, plan, [GraspGains(3000.0, 100.0, 2.0)] * n, period_s=1e-3, f_des=f)
+        res = simulate_grasp(plant, cen, plan=plan, duration_s=dur, f_des=f)
+        out["centralized_s_per_s"].append(res.wall_time_s / dur)
+    N = np.log(np.asarray(Ns, float))
+    for k in ("decentralized", "centralized"):
+        y = np.log(np.asarray(out[f"{k}_s_per_s"]))
+        out[f"{k}_slope_large_N"] = float(np.polyfit(N[-3:], y[-3:], 1)[0])  # ≈ 1: linear in N
+    return out
+
+
+def plot_scaling(sc: dict, path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4.2), constrained_layout=True)
+    for k, lab in (("decentralized", "decentralized (B14 + B20), one bank"), ("centralized", "centralized (B18)")):
+        ax.loglog(sc["N"], sc[f"{k}_s_per_s"], "o-", label=f"{lab}: slope {sc[f'{k}_slope_large_N']:.2f}")
+    ax.loglog(sc["N"], [sc["decentralized_s_per_s"][-1] * n / sc["N"][-1] for n in sc["N"]], "k:", lw=0.8, label="linear in N")
+    ax.axhline(1.0, color="r", lw=0.8, ls="--", label="real time")
+    ax.set_xlabel("robots N")
+    ax.set_ylabel("wall time per simulated second [s]")
+    ax.set_title("planar rigid-grasp load, RK4 1 ms, 1 kHz control", fontsize=9)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def _profile_puma_loop() -> list[str]:
+    """Where the PUMA closed loop spends its time: the top cProfile entries (own time)."""
+    import cProfile
+    import io
+    import pstats
+
+    from coforce.scenarios.build import library_path, load_and_build
+    from coforce.sim.simulate import simulate
+
+    setup, _ = load_and_build(str(library_path("liu-arimoto-explicit")), ["scenario.duration_s=0.5"])
+    pr = cProfile.Profile()
+    pr.enable()
+    simulate(setup.plant, setup.controller, q0=setup.q0, dq0=setup.dq0, duration_s=0.5, desired=setup.desired, sensor=setup.sensor,
+             tau_init=setup.tau_init)
+    pr.disable()
+    buf = io.StringIO()
+    pstats.Stats(pr, stream=buf).sort_stats("tottime").print_stats(8)
+    return [ln for ln in buf.getvalue().splitlines() if ln.strip() and ("(" in ln or "ncalls" in ln)][:10]
+
+
 def _sweep_bench(quick: bool) -> dict:
     """The same sweep serially and on a 2-worker LocalCluster (127.0.0.1). The cluster's start-up
     (spawning workers that import coforce, about 2-3 s) is timed apart: it is paid once per
@@ -209,6 +361,25 @@ def _sweep_bench(quick: bool) -> dict:
                                                           "ratio_with_startup": serial / (par + startup)}}
 
 
+def _target(k: str, v: dict) -> tuple[str, bool | None]:
+    """The issue's target for a figure, and whether this run met it (None: no target)."""
+    if "median_us" in v and "controller step" in k:
+        return "≤ 20 µs", v["median_us"] <= 20.0
+    if k == "explicit step / rnea":
+        return "≤ 22×", v["ratio"] <= 22.0
+    if "ratio_with_startup" in v:
+        return "≥ 1.8×", v["ratio"] >= 1.8
+    if "target" in v:
+        return f"≥ {v['target']:g}×", v["ratio"] >= v["target"]
+    if "rigid grasp N" in k and "rk4" in k:
+        n = int(k.split("N = ")[1].split(",")[0])
+        goal = {3: 200.0, 100: 20.0, 1000: 2.0}[n]
+        return f"≥ {goal:g}×", v["median"] >= goal
+    if "closed loop real-time factor (explicit" in k:
+        return "≥ 30×", v["median"] >= 30.0
+    return "", None
+
+
 def print_bench(res: dict) -> None:
     from rich.console import Console
     from rich.table import Table
@@ -217,31 +388,43 @@ def print_bench(res: dict) -> None:
     c = Console()
     c.print(f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, numpy {m['numpy']}, pinocchio {m['pinocchio']}, coforce {m['coforce']}")
     t = Table(title="coforce bench")
-    for col in ("figure", "median", "min", "max", "target"):
+    for col in ("figure", "median", "min", "max", "target", "met"):
         t.add_column(col)
     for k, v in res.items():
-        if k in ("machine", "targets"):
+        if k in ("machine", "targets", "scaling", "profile"):
             continue
+        target, ok = _target(k, v)
+        met = "" if ok is None else ("[green]pass[/]" if ok else "[red]miss[/]")
         if "skipped" in v:
-            t.add_row(k, v["skipped"], "", "", "")
+            row = (k, v["skipped"], "", "")
         elif "steps_per_s" in v:
-            t.add_row(k, f"{v['steps_per_s']:.0f} steps/s", "", "", "")
+            row = (k, f"{v['steps_per_s']:.0f} steps/s", "", "")
         elif "miss_rate" in v:
-            t.add_row(k + f" (round trip median / p99; {v['plant_overruns']} plant overruns)",
-                      f"{v['rtt_median_us']:.0f} / {v['rtt_p99_us']:.0f} µs", f"misses {100 * v['miss_rate']:.1f} %", "", "")
+            row = (k + f" (round trip median / p99; {v['plant_overruns']} plant overruns)",
+                   f"{v['rtt_median_us']:.0f} / {v['rtt_p99_us']:.0f} µs", f"misses {100 * v['miss_rate']:.1f} %", "")
         elif "median_us" in v:
-            target = "≤ 20 µs" if "controller step" in k else ""
-            t.add_row(k, f"{v['median_us']:.2f} µs", f"{v['min_us']:.2f}", f"{v['max_us']:.2f}", target)
+            row = (k, f"{v['median_us']:.2f} µs", f"{v['min_us']:.2f}", f"{v['max_us']:.2f}")
         elif "ratio_with_startup" in v:
-            t.add_row(k + f" (serial {v['serial_s']:.1f} s, dask {v['dask_s']:.1f} s + start-up {v['startup_s']:.1f} s; "
-                      f"{v['ratio_with_startup']:.2f}× with start-up)", f"{v['ratio']:.2f}×", f"{v['min']:.2f}", f"{v['max']:.2f}", "≥ 1.8×")
+            row = (k + f" (serial {v['serial_s']:.1f} s, dask {v['dask_s']:.1f} s + start-up {v['startup_s']:.1f} s; "
+                   f"{v['ratio_with_startup']:.2f}× with start-up)", f"{v['ratio']:.2f}×", f"{v['min']:.2f}", f"{v['max']:.2f}")
+        elif "coforce_realtime_factor" in v:
+            row = (k + f" (coforce {v['coforce_realtime_factor']:.1f}× real time, rtb {v['rtb_realtime_factor']:.2f}×)", f"{v['ratio']:.1f}×", "", "")
+        elif "batch_s" in v:
+            row = (k + f" (one by one {v['one_by_one_s']:.2f} s, batch {v['batch_s']:.2f} s)", f"{v['ratio']:.1f}×", "", "")
         elif "ratio" in v:
-            t.add_row(k, f"{v['ratio']:.1f}×", "", "", "")
+            row = (k, f"{v['ratio']:.1f}×", "", "")
         elif "rigid grasp N" in k:
-            n = int(k.split("N = ")[1].split(",")[0])
-            target = {3: "≥ 200×", 100: "≥ 20×", 1000: "≥ 2×"}[n] if "rk4" in k else ""
-            t.add_row(k + f" ({v['wall_per_step_us']:.0f} µs/step)", f"{v['median']:.1f}×", f"{v['min']:.1f}", f"{v['max']:.1f}", target)
+            row = (k + f" ({v['wall_per_step_us']:.0f} µs/step)", f"{v['median']:.1f}×", f"{v['min']:.1f}", f"{v['max']:.1f}")
         else:
-            t.add_row(k + f" (|φ| ≤ {v['max_constraint_residual']:.0e})", f"{v['median']:.2f}×", f"{v['min']:.2f}", f"{v['max']:.2f}",
-                      "≥ 30×" if "RK4" in k and "PUMA cooperation" not in k else "")
+            row = (k + f" (|φ| ≤ {v['max_constraint_residual']:.0e})", f"{v['median']:.2f}×", f"{v['min']:.2f}", f"{v['max']:.2f}")
+        t.add_row(*row, target, met)
     c.print(t)
+    sc = res.get("scaling")
+    if sc:
+        c.print("scaling, wall time per simulated second [s] (N: decentralized / centralized): " +
+                ", ".join(f"{n}: {d:.3g} / {z:.3g}" for n, d, z in zip(sc["N"], sc["decentralized_s_per_s"], sc["centralized_s_per_s"])) +
+                f"; log-log slope at large N {sc['decentralized_slope_large_N']:.2f} / {sc['centralized_slope_large_N']:.2f}")
+    if res.get("profile"):
+        c.print("where the PUMA closed loop spends its time (cProfile, own time):")
+        for ln in res["profile"]:
+            c.print("  " + ln, markup=False, highlight=False)

@@ -132,12 +132,15 @@ def reproduce_cmd(
 def bench_cmd(
     quick: bool = typer.Option(False, "--quick", help="fewer repeats (under a minute)"),
     json_out: Optional[Path] = typer.Option(None, "--json", help="also write the figures to this JSON file"),
+    figure: Optional[Path] = typer.Option(None, "--figure", help="also draw the scaling figure (cost against N) to this PNG"),
 ) -> None:
-    """Measure controller step time, pin.rnea time and the simulation real-time factor."""
-    from coforce.bench import print_bench, run_bench
+    """Every speed figure with its target, measured in one run (medians, min and max, the machine)."""
+    from coforce.bench import plot_scaling, print_bench, run_bench
 
     res = run_bench(quick=quick)
     print_bench(res)
+    if figure is not None:
+        plot_scaling(res["scaling"], figure)
     if json_out is not None:
         import json
 

@@ -75,7 +75,7 @@ def desired_robot_states(plan: LoadPlan, r: np.ndarray, clocks: np.ndarray) -> t
     """x_des,i = φ_i(x_c,des(t_i)) (B2) and ẋ_des,i = A_i ẋ_c,des (B3), each robot at its own
     clock t_i and with its own grasp point r_i: rows are independent. Shapes (n, 2)."""
     clocks = np.asarray(clocks, float)
-    if clocks.size > 1 and np.all(clocks == clocks.flat[0]):  # synchronous clocks: one plan lookup
+    if clocks.size == 1 or np.all(clocks == clocks.flat[0]):  # one robot, or synchronous clocks: one scalar plan lookup
         p, v, _ = plan.at(float(clocks.flat[0]))
         c, s = math.cos(p[0]), math.sin(p[0])
         rho = r.dot(np.array([[c, s], [-s, c]]))  # R(θ) r_i for every robot (row-wise)
@@ -146,8 +146,11 @@ class _PerRobot:
         return m
 
     def __call__(self, t: float, y: Measurement, m):
+        P = self.__dict__.get("_P")
+        if P is None:  # the parameters are fixed after construction: build the one-row arrays once
+            P = self._P = self.params()
         x_des, v_des = self.plan.at(t)  # t is this robot's own clock
-        F, m2 = type(self).law(self.params(), y.q[None, :], y.dq[None, :], y.f[None, :], x_des[None, :], v_des[None, :],
+        F, m2 = type(self).law(P, y.q[None, :], y.dq[None, :], y.f[None, :], x_des[None, :], v_des[None, :],
                                self._row_memory(m), self.period_s)
         return Command(tau=F[0], robot=self.robot), self._unrow(m2)
 
