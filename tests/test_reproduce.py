@@ -54,3 +54,30 @@ def test_reproduce_fails_when_a_claim_fails(tmp_path, capsys):
     rc = main(["reproduce", "liu-arimoto-implicit", "--out", str(tmp_path), "--duration", "0.05"])
     out = capsys.readouterr().out
     assert rc == 1 and "FAIL" in out
+
+
+def test_report_html_is_self_contained_and_shows_every_claim(tmp_path):
+    """`coforce report` reads the run folders (never re-simulates): every claim of the runs with
+    its result, the figures embedded, no address to fetch anything from."""
+    import re
+    from html import escape
+
+    from coforce.cli import main
+
+    assert main(["reproduce", "liu-arimoto-explicit", "--out", str(tmp_path)]) == 0
+    html = (tmp_path / "report.html").read_text()
+    from coforce.scenarios.build import library_path
+    from coforce.scenarios.schema import load_scenario
+
+    for name in ("liu-arimoto-explicit", "liu-arimoto-implicit"):  # the implicit run came along (a claim compares with it)
+        sc, _ = load_scenario(library_path(name))
+        for c in sc.claims:
+            assert escape(c.text) in html, c.text
+        assert f'id="{name}"' in html
+    n_claims = html.count('class="pass"') + html.count('class="fail"')
+    assert n_claims == sum(len(load_scenario(library_path(n))[0].claims) for n in ("liu-arimoto-explicit", "liu-arimoto-implicit"))
+    assert html.count("data:image/png;base64,") >= 3
+    assert not re.search(r"(src|href)=\"(https?:)?//", html)  # nothing loaded from elsewhere
+    assert 'class="chosen"' in html  # the chosen values are marked
+    rc = main(["report", str(tmp_path / "nope")])
+    assert rc == 2

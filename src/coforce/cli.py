@@ -1,4 +1,4 @@
-"""Command-line interface: ``coforce list | run | reproduce | bench | launch | node``.
+"""Command-line interface: ``coforce list | run | reproduce | report | bench | sweep | launch | node``.
 
 Exit codes: 0 success; 1 a claim failed (reproduce); 2 bad input (one line naming the file
 and field, no traceback unless ``--debug``); 3 a run stopped on numerical trouble (its data
@@ -123,9 +123,22 @@ def reproduce_cmd(
             st.add_row(escape(scheme), *[_fmt(vals.get(t)) for t in times], _fmt(d["summary"]["achievable_move_time_s"].get(scheme)))
         c.print(st)
     n_fail = sum(not cl.passed for cl in claims)
-    c.print(f"{len(claims) - n_fail}/{len(claims)} claims hold; run folders in {out}/")
+    from coforce.report.html import write_report
+
+    report = write_report(out)
+    c.print(f"{len(claims) - n_fail}/{len(claims)} claims hold; run folders in {out}/; report: {report}")
     if n_fail or any(r.status != "complete" for r in runs.values()):
         raise typer.Exit(1)
+
+
+@app.command("report")
+def report_cmd(out: Path = typer.Argument(Path("coforce-out"), help="the output folder of `coforce run` / `reproduce` / `sweep`")) -> None:
+    """Write OUT/report.html (self-contained, figures embedded) from the run folders in OUT."""
+    from coforce.report.html import write_report
+
+    if not out.is_dir():
+        raise CoforceError(f"{out}: no such folder (run `coforce reproduce` first, or name its --out folder)")
+    print(f"report: {write_report(out)}")
 
 
 @app.command("bench")

@@ -1,0 +1,158 @@
+"""``coforce report OUT_DIR``: one self-contained ``report.html`` from the run folders in OUT_DIR.
+
+It reads only what the runs wrote (``meta.json``, ``metrics.json``, ``figures/*.png``, the
+claims of each scenario) and never re-simulates. The figures are embedded (base64), so the file
+opens anywhere without a network. For each run: the scenario's description and citation, every
+published claim with the measured value and pass/fail, the figures, the scenario's parameters as
+shipped (the lines marked "chosen" are values the paper does not give, highlighted), and a link
+to the run folder. Sweep folders (``sweep.json``) get their table's size and their figures.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+from datetime import datetime, timezone
+from pathlib import Path
+
+__all__ = ["write_report"]
+
+_CSS = """
+body{font-family:system-ui,sans-serif;margin:2em auto;max-width:1100px;color:#222;line-height:1.45}
+h1{font-size:1.6em}h2{border-bottom:1px solid #ccc;padding-bottom:.2em;margin-top:2em}h3{margin-bottom:.3em}
+table{border-collapse:collapse;margin:.5em 0;font-size:.9em}td,th{border:1px solid #ddd;padding:.25em .5em;vertical-align:top}
+th{background:#f4f4f4}.pass{color:#0a0;font-weight:bold}.fail{color:#c00;font-weight:bold}
+img{max-width:100%;border:1px solid #eee;margin:.3em 0}pre{background:#f8f8f8;padding:.6em;overflow:auto;font-size:.8em}
+.chosen{background:#fff3c4}.meta{color:#666;font-size:.85em}details{margin:.4em 0}
+"""
+
+_SECTIONS = (
+    ("Liu & Arimoto (1996): force control on a moving surface", ("liu-arimoto-",)),
+    ("Decentralized control of robots rigidly grasping a load: simulation", ("rigid-grasp-",)),
+    ("Decentralized control of robots rigidly grasping a load: the dual-PUMA experiment, simulated", ("dual-puma-",)),
+    ("Liu & Arimoto, Section 6: cooperation of several arms", ("cooperation-",)),
+    ("Cross-check against MuJoCo", ("mujoco-",)),
+)
+
+
+def _img(path: Path) -> str:
+    data = base64.b64encode(path.read_bytes()).decode()
+    return f'<img alt="{html.escape(path.name)}" src="data:image/png;base64,{data}">'
+
+
+def _claims_rows(name: str, metrics: dict, status: str, others: dict) -> tuple[str, int, int]:
+    from coforce.reproduce import _OPS
+    from coforce.scenarios.build import library_names, library_path
+    from coforce.scenarios.schema import load_scenario
+
+    if name not in library_names():
+        return "", 0, 0
+    sc, _ = load_scenario(library_path(name))
+    rows, n_ok = [], 0
+    for c in sc.claims:
+        measured = metrics.get(c.metric)
+        ref = others.get(c.other, {}).get(c.metric) if c.other else c.value
+        ok = status == "complete" and measured is not None and ref is not None and _OPS[c.op](measured, ref)
+        n_ok += ok
+        need = f"{c.op} {ref:.4g}" if isinstance(ref, (int, float)) else f"{c.op} ?"
+        if c.other:
+            need += f" ({html.escape(c.other)})"
+        meas = f"{measured:.4g}" if isinstance(measured, (int, float)) else "—"
+        rows.append(f"<tr><td>{html.escape(c.text)}</td><td>{html.escape(c.source)}</td><td><code>{html.escape(c.metric)}</code></td>"
+                    f"<td>{meas}</td><td>{need}</td><td class=\"{'pass' if ok else 'fail'}\">{'pass' if ok else 'FAIL'}</td></tr>")
+    if not rows:
+        return "", 0, 0
+    head = "<tr><th>claim</th><th>source</th><th>metric</th><th>measured</th><th>needed</th><th>result</th></tr>"
+    return f"<table>{head}{''.join(rows)}</table>", n_ok, len(rows)
+
+
+def _params(name: str, folder: Path) -> str:
+    from coforce.scenarios.build import library_names, library_path
+
+    text = library_path(name).read_text() if name in library_names() else (folder / "scenario.toml").read_text()
+    lines = []
+    for ln in text.splitlines():
+        if ln.startswith("[[claims]]"):
+            break
+        cls = ' class="chosen"' if "chosen" in ln else ""
+        lines.append(f"<span{cls}>{html.escape(ln)}</span>")
+    return "<details><summary>parameters (highlighted: chosen, not given by the paper)</summary><pre>" + "\n".join(lines) + "</pre></details>"
+
+
+def write_report(out_dir: Path) -> Path:
+    """Write ``out_dir/report.html`` from the run folders there; returns its path."""
+    out_dir = Path(out_dir)
+    runs = {}
+    for meta in sorted(out_dir.glob("*/meta.json")):
+        folder = meta.parent
+        try:
+            m = json.loads(meta.read_text())
+            metrics = json.loads((folder / "metrics.json").read_text()) if (folder / "metrics.json").exists() else {}
+        except (OSError, json.JSONDecodeError):
+            continue
+        runs[folder.name] = (folder, m, metrics)
+    others = {n: r[2] for n, r in runs.items()}
+    parts, total_ok, total = [], 0, 0
+    placed = set()
+    for title, prefixes in _SECTIONS:
+        names = [n for n in runs if n.startswith(prefixes)]
+        if not names:
+            continue
+        parts.append(f"<h2>{html.escape(title)}</h2>")
+        for n in names:
+            placed.add(n)
+            folder, meta, metrics = runs[n]
+            table, ok, k = _claims_rows(n, metrics, meta.get("status", "?"), others)
+            total_ok, total = total_ok + ok, total + k
+            desc = cite = ""
+            from coforce.scenarios.build import library_names, library_path
+            from coforce.scenarios.schema import load_scenario
+
+            if n in library_names():
+                sc, _ = load_scenario(library_path(n))
+                desc, cite = sc.scenario.description, sc.scenario.citation
+            status = meta.get("status", "?")
+            parts.append(f'<h3 id="{html.escape(n)}">{html.escape(n)}</h3><p>{html.escape(desc)}<br><span class="meta">{html.escape(cite)}</span><br>'
+                         f'<span class="meta">status <b>{html.escape(status)}</b>'
+                         + (f" — {html.escape(str(meta.get('diagnosis')))}" if meta.get("diagnosis") else "")
+                         + f' · <a href="{html.escape(folder.name)}/">run folder</a> · wall time {meta.get("wall_time_s", 0):.1f} s</span></p>')
+            if table:
+                parts.append(f"<p>{ok}/{k} claims hold.</p>{table}")
+            for fig in sorted((folder / "figures").glob("*.png")):
+                parts.append(_img(fig))
+            parts.append(_params(n, folder))
+    rest = [n for n in runs if n not in placed]
+    if rest:
+        parts.append("<h2>Other runs and studies</h2>")
+        for n in rest:
+            folder, meta, _ = runs[n]
+            parts.append(f'<h3>{html.escape(n)}</h3><p class="meta">status {html.escape(meta.get("status", "?"))} · '
+                         f'<a href="{html.escape(folder.name)}/">run folder</a></p>')
+            for fig in sorted((folder / "figures").glob("*.png")) + sorted(folder.glob("*.png")):
+                parts.append(_img(fig))
+    sweeps = sorted(out_dir.glob("*/sweep.json"))
+    if sweeps:
+        parts.append("<h2>Sweeps</h2>")
+        for sj in sweeps:
+            d = json.loads(sj.read_text())
+            parts.append(f"<h3>{html.escape(sj.parent.name)}</h3><p>{html.escape(str(d.get('text', '')))} "
+                         f"<span class=\"meta\">{d.get('points')} points of {html.escape(str(d.get('scenario')))} · "
+                         f'<a href="{html.escape(sj.parent.name)}/sweep.csv">sweep.csv</a></span></p>')
+            for fig in sorted((sj.parent / "figures").glob("*.png")):
+                parts.append(_img(fig))
+    for fig in sorted((out_dir / "figures").glob("*.png")):
+        parts.append("<h2>Comparison figures</h2>" if fig == sorted((out_dir / "figures").glob("*.png"))[0] else "")
+        parts.append(_img(fig))
+    from coforce import __version__
+
+    head = (f"<!doctype html><html lang=\"en\"><head><meta charset=\"utf-8\"><title>coforce reproduction report</title>"
+            f"<style>{_CSS}</style></head><body><h1>coforce reproduction report</h1>"
+            f"<p class=\"meta\">coforce {__version__} · written {datetime.now(timezone.utc).isoformat(timespec='seconds')} · "
+            f"{len(runs)} runs in {html.escape(str(out_dir))}</p>"
+            f"<p><b>{total_ok}/{total} published claims hold.</b></p>")
+    path = out_dir / "report.html"
+    from coforce.results.store import _atomic_write
+
+    _atomic_write(path, lambda p: p.write_text(head + "".join(parts) + "</body></html>\n", encoding="utf-8"))
+    return path
