@@ -79,5 +79,7 @@ def test_report_html_is_self_contained_and_shows_every_claim(tmp_path):
     assert html.count("data:image/png;base64,") >= 3
     assert not re.search(r"(src|href)=\"(https?:)?//", html)  # nothing loaded from elsewhere
     assert 'class="chosen"' in html  # the chosen values are marked
+    gif = tmp_path / "liu-arimoto-explicit" / "figures" / "animation.gif"
+    assert gif.read_bytes()[:6] in (b"GIF87a", b"GIF89a") and 'liu-arimoto-explicit/figures/animation.gif' in html
     rc = main(["report", str(tmp_path / "nope")])
     assert rc == 2

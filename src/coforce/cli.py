@@ -132,13 +132,18 @@ def reproduce_cmd(
 
 
 @app.command("report")
-def report_cmd(out: Path = typer.Argument(Path("coforce-out"), help="the output folder of `coforce run` / `reproduce` / `sweep`")) -> None:
+def report_cmd(
+    out: Path = typer.Argument(Path("coforce-out"), help="the output folder of `coforce run` / `reproduce` / `sweep`"),
+    animate: str = typer.Option("default", "--animate", help="draw animations: default (one per paper), all, or none"),
+) -> None:
     """Write OUT/report.html (self-contained, figures embedded) from the run folders in OUT."""
     from coforce.report.html import write_report
 
+    if animate not in ("default", "all", "none"):
+        raise CoforceError(f"--animate must be default, all or none, got {animate!r}")
     if not out.is_dir():
         raise CoforceError(f"{out}: no such folder (run `coforce reproduce` first, or name its --out folder)")
-    print(f"report: {write_report(out)}")
+    print(f"report: {write_report(out, animate=animate)}")
 
 
 @app.command("bench")

@@ -80,9 +80,21 @@ def _params(name: str, folder: Path) -> str:
     return "<details><summary>parameters (highlighted: chosen, not given by the paper)</summary><pre>" + "\n".join(lines) + "</pre></details>"
 
 
-def write_report(out_dir: Path) -> Path:
-    """Write ``out_dir/report.html`` from the run folders there; returns its path."""
+#: runs animated by default (one per paper; each GIF takes a few seconds to draw)
+DEFAULT_ANIMATIONS = ("liu-arimoto-explicit", "rigid-grasp-circle", "dual-puma-box-move")
+
+
+def write_report(out_dir: Path, *, animate: str = "default") -> Path:
+    """Write ``out_dir/report.html`` from the run folders there; returns its path. ``animate``:
+    "default" (draw the GIFs of DEFAULT_ANIMATIONS that are missing), "all" or "none"; every run
+    with a ``figures/animation.gif`` gets a link to it."""
     out_dir = Path(out_dir)
+    if animate != "none":
+        from coforce.report.animate import animate_run
+
+        for folder in sorted(p.parent for p in out_dir.glob("*/trajectory.h5")):
+            if (animate == "all" or folder.name in DEFAULT_ANIMATIONS) and not (folder / "figures" / "animation.gif").exists():
+                animate_run(folder)
     runs = {}
     for meta in sorted(out_dir.glob("*/meta.json")):
         folder = meta.parent
@@ -116,7 +128,9 @@ def write_report(out_dir: Path) -> Path:
             parts.append(f'<h3 id="{html.escape(n)}">{html.escape(n)}</h3><p>{html.escape(desc)}<br><span class="meta">{html.escape(cite)}</span><br>'
                          f'<span class="meta">status <b>{html.escape(status)}</b>'
                          + (f" — {html.escape(str(meta.get('diagnosis')))}" if meta.get("diagnosis") else "")
-                         + f' · <a href="{html.escape(folder.name)}/">run folder</a> · wall time {meta.get("wall_time_s", 0):.1f} s</span></p>')
+                         + f' · <a href="{html.escape(folder.name)}/">run folder</a>'
+                         + (f' · <a href="{html.escape(folder.name)}/figures/animation.gif">animation</a>' if (folder / "figures" / "animation.gif").exists() else "")
+                         + f' · wall time {meta.get("wall_time_s", 0):.1f} s</span></p>')
             if table:
                 parts.append(f"<p>{ok}/{k} claims hold.</p>{table}")
             for fig in sorted((folder / "figures").glob("*.png")):
