@@ -36,6 +36,18 @@ _SECTIONS = (
 )
 
 
+#: the page checks itself on load (for a headless browser, tests/test_report_browser.py): page errors
+#: and console.error calls are counted in <html data-errors>, figures drawn with a non-zero size
+#: in <html data-figures="drawn/total">
+_SELF_CHECK = """
+(function(){var d=document.documentElement;d.dataset.errors='0';
+function bad(){d.dataset.errors=String(+d.dataset.errors+1);}
+window.addEventListener('error',bad,true);var ce=console.error;console.error=function(){bad();ce.apply(console,arguments);};
+window.addEventListener('load',function(){var im=document.images,ok=0;for(var i=0;i<im.length;i++){var r=im[i].getBoundingClientRect();
+if(im[i].complete&&im[i].naturalWidth>0&&r.width>0&&r.height>0)ok++;}d.dataset.figures=ok+'/'+im.length;});})();
+"""
+
+
 def _img(path: Path) -> str:
     data = base64.b64encode(path.read_bytes()).decode()
     return f'<img alt="{html.escape(path.name)}" src="data:image/png;base64,{data}">'
@@ -161,7 +173,7 @@ def write_report(out_dir: Path, *, animate: str = "default") -> Path:
     from coforce import __version__
 
     head = (f"<!doctype html><html lang=\"en\"><head><meta charset=\"utf-8\"><title>coforce reproduction report</title>"
-            f"<style>{_CSS}</style></head><body><h1>coforce reproduction report</h1>"
+            f"<style>{_CSS}</style><script>{_SELF_CHECK}</script></head><body><h1>coforce reproduction report</h1>"
             f"<p class=\"meta\">coforce {__version__} · written {datetime.now(timezone.utc).isoformat(timespec='seconds')} · "
             f"{len(runs)} runs in {html.escape(str(out_dir))}</p>"
             f"<p><b>{total_ok}/{total} published claims hold.</b></p>")
