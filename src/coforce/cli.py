@@ -93,8 +93,26 @@ def reproduce_cmd(
 
     from coforce.reproduce import reproduce
 
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from coforce.reproduce import OPTIONAL_SCENARIOS, PAPER_SCENARIOS
+
     c = Console() if sys.stdout.isatty() else Console(width=150)
-    runs, claims = reproduce(names or None, out_dir=out, duration_s=duration, progress=lambda n: c.print(f"running [bold]{n}[/] …"))
+    expected = len(names) if names else len(PAPER_SCENARIOS) + len(OPTIONAL_SCENARIOS)
+    with Progress(TextColumn("[bold]reproduce[/] {task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=c) as prog:
+        task = prog.add_task("", total=expected)
+        seen: list[str] = []
+
+        def step(n: str) -> None:
+            if seen:
+                prog.advance(task)
+            seen.append(n)
+            if "(" in n:  # a skipped scenario and why
+                prog.console.print(f"  {n}")
+            prog.update(task, description=n.split(" (")[0], total=max(expected, len(seen)))
+
+        runs, claims = reproduce(names or None, out_dir=out, duration_s=duration, progress=step)
+        prog.update(task, completed=max(expected, len(seen)), description="done")
     table = Table(title="Published claims: measured values", show_lines=False)
     for col in ("scenario", "claim", "metric", "measured", "needed", "result"):
         table.add_column(col, overflow="fold")
