@@ -10,7 +10,7 @@ from typing import Annotated, Literal
 
 from pydantic import Field, model_validator
 
-from coforce.scenarios.schema import Claim, Finite, MetaBase, NonNeg, Pos, SensorSpec, _Strict, check_timing
+from coforce.scenarios.schema import Claim, EngineSpec, Finite, MetaBase, NonNeg, Pos, SensorSpec, _Strict, check_timing
 
 __all__ = ["GraspScenario"]
 
@@ -117,16 +117,10 @@ class GraspControlSpec(_Strict):
     period_s: Pos = 1e-3
 
 
-class GraspSimSpec(_Strict):
+class GraspSimSpec(EngineSpec):
     dt_s: Pos = 1e-3
     integrator: Literal["rk4", "euler"] = "rk4"
     divergence_m: Pos = 1.0
-    # an independent plant (coforce.sim.mujoco_plant): "mujoco" runs MuJoCo *and* coforce's
-    # plant and reports the cross-check; MuJoCo's contact is soft: timeconst [s], dampratio
-    engine: Literal["coforce", "mujoco"] = "coforce"
-    mujoco_timestep_s: Pos = 2.5e-4
-    contact_timeconst_s: Pos = 0.002
-    contact_dampratio: Pos = 1.0
 
 
 class GraspScenario(_Strict):

@@ -193,7 +193,18 @@ class ControlSpec(_Strict):
     period_s: Pos = 1e-3
 
 
-class SimSpec(_Strict):
+class EngineSpec(_Strict):
+    """The ``[sim]`` fields every kind with an independent plant shares (coforce.sim.mujoco_plant):
+    ``engine = "mujoco"`` runs MuJoCo *and* coforce's plant and reports the cross-check;
+    MuJoCo's contact is soft: its time constant [s] and damping ratio (solref)."""
+
+    engine: Literal["coforce", "mujoco"] = "coforce"
+    mujoco_timestep_s: Pos = 2.5e-4
+    contact_timeconst_s: Pos = 0.002
+    contact_dampratio: Pos = 1.0
+
+
+class SimSpec(EngineSpec):
     dt_s: Pos = 1e-3
     integrator: Literal["rk4", "rk2", "euler"] = "rk4"
     baumgarte_alpha_per_s: NonNeg = 20.0
@@ -205,12 +216,6 @@ class SimSpec(_Strict):
     # controller believes the scenario's motion law
     plant_payload_kg: NonNeg = 0.0
     plant_amplitude_scale: NonNeg = 1.0
-    # an independent plant (coforce.sim.mujoco_plant): "mujoco" runs MuJoCo *and* coforce's
-    # plant and reports the cross-check; MuJoCo's contact is soft: timeconst [s], dampratio
-    engine: Literal["coforce", "mujoco"] = "coforce"
-    mujoco_timestep_s: Pos = 2.5e-4
-    contact_timeconst_s: Pos = 0.002
-    contact_dampratio: Pos = 1.0
 
 
 class SensorSpec(_Strict):

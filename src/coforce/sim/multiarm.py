@@ -378,7 +378,11 @@ class MassiveObjectPlant:
     def grasp_residual(self, q: list[np.ndarray]) -> float:
         """max_i |p_i(q_i) − (p_o + R_o c_i)| [m]: how far the welds are from closed."""
         pts = self.grasp_points()
-        return float(max(np.linalg.norm(self.chain.ee(i, qi, np.zeros_like(qi)).p - pts[i]) for i, qi in enumerate(q)))
+        gaps = []
+        for i, (m, d, qi) in enumerate(zip(self.mounts, self._data, q)):  # positions only: no Jacobians on this per-sample path
+            p = m.base.act(m.robot.ee_position(d, qi))
+            gaps.append(np.linalg.norm(p - pts[i]))
+        return float(max(gaps))
 
     def energy(self, q, dq) -> float:
         e = 0.0
