@@ -123,9 +123,7 @@ def load_sweep_file(path: Path) -> SweepSpec:
     if unknown:
         raise ScenarioError(f"unknown key {sorted(unknown)[0]!r}", source=str(path), field=f"sweep.{sorted(unknown)[0]}")
     scen = sw["scenario"]
-    if not (Path(scen).suffix == ".toml") and "/" not in scen:
-        pass  # a library name
-    elif not Path(scen).is_absolute():
+    if (scen.endswith(".toml") or "/" in scen) and not Path(scen).is_absolute():  # a file, relative to the sweep file
         scen = str(path.parent / scen)
     return SweepSpec(scen, [(p["key"], list(p["values"])) for p in params], name=sw.get("name", path.stem), seeds=sw.get("seeds"),
                      metrics=list(sw.get("metrics", [])), fixed=list(sw.get("set", [])), text=sw.get("text", ""))
