@@ -49,3 +49,24 @@ def edited_scenario(tmp_path, name: str, edit, filename: str = "edited.toml"):
     p = tmp_path / filename
     p.write_text(write_toml(data))
     return p
+
+
+@pytest.fixture(scope="session")
+def new_user(tmp_path_factory):
+    """A new user's first command, exactly as the README gives it: ``coforce reproduce`` with no
+    options, in a fresh folder. Shared by the full-reproduction test, the README test (which checks
+    that this is the README's command) and the browser test (which opens the report it wrote)."""
+    import os
+    from types import SimpleNamespace
+
+    from coforce.cli import main
+
+    cwd = tmp_path_factory.mktemp("new-user")
+    args = ["reproduce"]
+    old = os.getcwd()
+    os.chdir(cwd)
+    try:
+        rc = main(list(args))
+    finally:
+        os.chdir(old)
+    return SimpleNamespace(cwd=cwd, out=cwd / "coforce-out", args=args, rc=rc)

@@ -22,21 +22,16 @@ def _chromium(*args: str, timeout: float = 90.0) -> subprocess.CompletedProcess:
     return subprocess.run(base + list(args), capture_output=True, text=True, timeout=timeout)
 
 
-def test_report_opens_in_a_browser(tmp_path):
-    from coforce.report.html import write_report
-    from coforce.runner import run_scenario
-
-    out = tmp_path / "out"
-    run_scenario("liu-arimoto-explicit", out_dir=out, duration_s=0.3)
-    run_scenario("rigid-grasp-trapezoid", out_dir=out, duration_s=0.3)
-    report = write_report(out, animate="none")
+def test_report_opens_in_a_browser(new_user):
+    """The new user's ``coforce-out/report.html`` (the README's first command, every paper scenario)."""
+    report = new_user.out / "report.html"
     url = report.resolve().as_uri()
     dom = _chromium("--dump-dom", url).stdout
     m_fig = re.search(r'data-figures="(\d+)/(\d+)"', dom)
     m_err = re.search(r'data-errors="(\d+)"', dom)
     assert m_fig and m_err, dom[:500]
     drawn, total = int(m_fig.group(1)), int(m_fig.group(2))
-    assert total >= 2 and drawn == total  # every figure has a non-zero size
+    assert total >= 20 and drawn == total  # every figure has a non-zero size
     assert int(m_err.group(1)) == 0  # no page errors, no console errors
     art = Path(os.environ.get("COFORCE_TEST_ARTIFACTS", Path(__file__).resolve().parents[1] / "test-artifacts"))
     art.mkdir(parents=True, exist_ok=True)

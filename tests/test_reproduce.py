@@ -15,19 +15,43 @@ from coforce.reproduce import reproduce
 from coforce.results.store import read_trajectory
 
 
-def test_full_reproduction_all_claims_hold(tmp_path):
-    """Every paper scenario, full length, every claim (about a minute on 2 cores)."""
+def _claims_from_folders(out) -> tuple[dict, list[tuple[str, str, bool, float | None]]]:
+    """Every claim of every run folder in ``out``, judged from its metrics.json (what the report reads)."""
+    from coforce.reproduce import _OPS
+    from coforce.scenarios.build import library_path
+    from coforce.scenarios.schema import load_scenario
+
+    metrics = {p.parent.name: json.loads(p.read_text()) for p in out.glob("*/metrics.json")}
+    status = {p.parent.name: json.loads(p.read_text())["status"] for p in out.glob("*/meta.json")}
+    claims = []
+    for name in metrics:
+        if name == "rigid-grasp-speed-study":
+            continue
+        for c in load_scenario(library_path(name))[0].claims:
+            ref = metrics.get(c.other, {}).get(c.metric) if c.other else c.value
+            got = metrics[name].get(c.metric)
+            ok = status[name] == "complete" and got is not None and ref is not None and _OPS[c.op](got, ref)
+            claims.append((name, c.id, bool(ok), got))
+    return metrics, claims
+
+
+def test_full_reproduction_all_claims_hold(new_user):
+    """Every paper scenario, full length, every claim: the README's ``coforce reproduce`` in a fresh
+    folder (the ``new_user`` fixture, about four minutes on 2 cores), judged again here from the
+    files it left."""
     from coforce.reproduce import OPTIONAL_SCENARIOS, PAPER_SCENARIOS, missing_extras
 
-    runs, claims = reproduce(out_dir=tmp_path)
-    assert set(runs) == set(PAPER_SCENARIOS) | (set(OPTIONAL_SCENARIOS) - set(missing_extras(OPTIONAL_SCENARIOS)))
-    failed = [f"{c.scenario}:{c.id} measured {c.measured} needed {c.op} {c.reference}" for c in claims if not c.passed]
+    out = new_user.out
+    assert new_user.rc == 0  # exit 0 only if every claim holds and every run completed
+    metrics, claims = _claims_from_folders(out)
+    assert set(metrics) - {"rigid-grasp-speed-study"} == set(PAPER_SCENARIOS) | (set(OPTIONAL_SCENARIOS) - set(missing_extras(OPTIONAL_SCENARIOS)))
+    failed = [f"{n}:{cid} measured {got}" for n, cid, ok, got in claims if not ok]
     assert not failed, failed
     assert len(claims) >= 90
-    assert (tmp_path / "rigid-grasp-speed-study" / "study.csv").exists()
-    assert (tmp_path / "figures" / "liu-arimoto-figs2-3.png").exists()
-    imp = runs["liu-arimoto-implicit"].metrics
-    exp = runs["liu-arimoto-explicit"].metrics
+    assert (out / "rigid-grasp-speed-study" / "study.csv").exists()
+    assert (out / "figures" / "liu-arimoto-figs2-3.png").exists()
+    imp = metrics["liu-arimoto-implicit"]
+    exp = metrics["liu-arimoto-explicit"]
     # SPEC A.6 prototype (same arm, 1 ms ZOH): explicit reaches 1 N in ≈ 0.011 s, implicit ≈ 0.06 s.
     assert exp["force_error_time_to_1N_s"] < 0.5 * imp["force_error_time_to_1N_s"]
     # both share the asymptotic rate set by K_s/H: the joint errors decay alike (to 5 %)
@@ -36,8 +60,40 @@ def test_full_reproduction_all_claims_hold(tmp_path):
     for m in (imp, exp):
         assert m["final_force_error_N"] < 0.1 and m["final_joint_error_rad"] < 1e-3
     # the stored trajectory is what the metrics were computed from (report never re-simulates)
-    tr = read_trajectory(runs["liu-arimoto-explicit"].folder / "trajectory.h5")
+    tr = read_trajectory(out / "liu-arimoto-explicit" / "trajectory.h5")
     assert abs(np.max(np.abs(tr["q"][-1] - tr["q_d"][-1])) - exp["final_joint_error_rad"]) < 1e-15
+
+
+def test_new_users_report_shows_every_claim_with_its_figure(new_user):
+    """``coforce-out/report.html`` after the README's first command: every claim of every paper
+    scenario with a pass, each scenario's figures embedded under the paper figure they reproduce,
+    the comparisons, the default animations, nothing fetched from elsewhere."""
+    import re
+    from html import escape
+
+    from coforce.reproduce import PAPER_FIGURES
+    from coforce.report.html import DEFAULT_ANIMATIONS
+    from coforce.scenarios.build import library_path
+    from coforce.scenarios.schema import load_scenario
+
+    html = (new_user.out / "report.html").read_text()
+    _, claims = _claims_from_folders(new_user.out)
+    assert html.count('class="pass"') == len(claims) and 'class="fail"' not in html
+    sections = re.split(r'<h3 id="', html)
+    by_name = {s.split('"', 1)[0]: s for s in sections[1:]}
+    for name in {c[0] for c in claims}:
+        sec = by_name[name]
+        for c in load_scenario(library_path(name))[0].claims:
+            assert escape(c.text) in sec, (name, c.text)
+        paper, fig, _ = PAPER_FIGURES[name]
+        assert f"Reproduces <b>{escape(paper)}, {escape(fig)}</b>" in sec, name
+        assert sec.count("data:image/png;base64,") >= 1, name  # its figure is there
+        assert f"beside the paper&#x27;s {escape(fig)}" in sec or f"beside the paper's {escape(fig)}" in sec, name
+    assert "<h2>Comparisons</h2>" in html and "Speed study" in html
+    for name in DEFAULT_ANIMATIONS:
+        assert (new_user.out / name / "figures" / "animation.gif").exists()
+        assert f'href="{name}/figures/animation.gif"' in html
+    assert not re.search(r"(src|href)=\"(https?:)?//", html)
 
 
 def test_reproduce_cli_exit_code_and_table(tmp_path, capsys):

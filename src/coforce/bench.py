@@ -37,8 +37,19 @@ def _cpu_name() -> str:
     return platform.processor() or platform.machine()
 
 
-def run_bench(*, quick: bool = False) -> dict:
+#: the stages of :func:`run_bench`, in order (its ``progress`` callback receives each name)
+BENCH_STAGES = ("controller steps", "closed loop, three integrators", "planar load", "two-PUMA cooperation", "rigid-grasp laws",
+                "batched scenarios", "roboticstoolbox comparison", "scaling with N", "profile", "distributed runtime", "dask sweep")
+
+
+def run_bench(*, quick: bool = False, progress=None) -> dict:
+    """Every figure of ``coforce bench``; ``progress(stage)`` is called as each of
+    :data:`BENCH_STAGES` starts (the profile is skipped with ``quick``)."""
     import pinocchio as pin
+
+    def stage(name: str) -> None:
+        if progress is not None:
+            progress(name)
 
     from coforce import __version__
     from coforce.scenarios.build import library_path, load_and_build
@@ -49,7 +60,8 @@ def run_bench(*, quick: bool = False) -> dict:
     calls = 300 if quick else 1000
     out: dict = {"machine": {
         "cpu": _cpu_name(), "cores": os.cpu_count(), "python": platform.python_version(),
-        "numpy": np.__version__, "pinocchio": pin.__version__, "coforce": __version__}}
+        "numpy": np.__version__, "pinocchio": pin.__version__, "coforce": __version__, "quick": quick}}
+    stage("controller steps")
     for name in ("liu-arimoto-explicit", "liu-arimoto-implicit"):
         setup, _ = load_and_build(str(library_path(name)), ["scenario.duration_s=0.5"])
         ctl = setup.controller
@@ -62,6 +74,7 @@ def run_bench(*, quick: bool = False) -> dict:
     step = out["liu-arimoto-explicit controller step"]["median_us"]
     out["explicit step / rnea"] = {"ratio": step / out["pin.rnea (PUMA 560)"]["median_us"]}
     # closed loop, with the scenario's integrator (RK4 at 1 ms) and the cheaper alternatives
+    stage("closed loop, three integrators")
     dur = 0.5 if quick else 2.0
     for integ in ("rk4", "rk2", "euler"):
         rtf, resid = [], 0.0
@@ -74,7 +87,9 @@ def run_bench(*, quick: bool = False) -> dict:
         label = "closed loop real-time factor (explicit, 1 kHz, RK4 1 ms)" if integ == "rk4" else f"closed loop real-time factor, {integ} 1 ms"
         out[label] = {"median": statistics.median(rtf), "min": min(rtf), "max": max(rtf), "simulated_s": dur, "runs": len(rtf),
                       "max_constraint_residual": resid}
+    stage("planar load")
     out.update(_grasp_bench(quick))
+    stage("two-PUMA cooperation")
     # two PUMA 560 in a closed chain (SPEC A.5), explicit cooperation law
     from coforce.coop_runner import build_cooperation
     from coforce.sim.cooperation_simulate import simulate_cooperation
@@ -85,13 +100,20 @@ def run_bench(*, quick: bool = False) -> dict:
     out["two-PUMA cooperation, explicit, 1 kHz, RK4 1 ms"] = {"median": sc.scenario.duration_s / res.wall_time_s, "min": sc.scenario.duration_s / res.wall_time_s,
                                                             "max": sc.scenario.duration_s / res.wall_time_s, "simulated_s": sc.scenario.duration_s, "runs": 1,
                                                             "max_constraint_residual": float(np.max(np.abs(res.trajectory["phi"])))}
+    stage("rigid-grasp laws")
     out.update(_law_bench(quick))
+    stage("batched scenarios")
     out.update(_batch_bench(quick))
+    stage("roboticstoolbox comparison")
     out.update(_rtb_bench(quick))
+    stage("scaling with N")
     out["scaling"] = _scaling(quick)
     if not quick:
+        stage("profile")
         out["profile"] = _profile_puma_loop()
+    stage("distributed runtime")
     out.update(_runtime_bench(quick))
+    stage("dask sweep")
     out.update(_sweep_bench(quick))
     out["targets"] = {"controller step median_us": 20.0, "simulation realtime_factor": 30.0,
                       "rigid grasp realtime_factor N=3/100/1000": [200.0, 20.0, 2.0]}
@@ -380,21 +402,14 @@ def _target(k: str, v: dict) -> tuple[str, bool | None]:
     return "", None
 
 
-def print_bench(res: dict) -> None:
-    from rich.console import Console
-    from rich.table import Table
-
-    m = res["machine"]
-    c = Console()
-    c.print(f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, numpy {m['numpy']}, pinocchio {m['pinocchio']}, coforce {m['coforce']}")
-    t = Table(title="coforce bench")
-    for col in ("figure", "median", "min", "max", "target", "met"):
-        t.add_column(col)
+def bench_rows(res: dict) -> list[tuple]:
+    """The table of ``coforce bench`` (also the report's): rows of (figure, median, min, max,
+    target, met) as strings, met True/False/None (no target)."""
+    rows = []
     for k, v in res.items():
         if k in ("machine", "targets", "scaling", "profile"):
             continue
         target, ok = _target(k, v)
-        met = "" if ok is None else ("[green]pass[/]" if ok else "[red]miss[/]")
         if "skipped" in v:
             row = (k, v["skipped"], "", "")
         elif "steps_per_s" in v:
@@ -417,6 +432,22 @@ def print_bench(res: dict) -> None:
             row = (k + f" ({v['wall_per_step_us']:.0f} µs/step)", f"{v['median']:.1f}×", f"{v['min']:.1f}", f"{v['max']:.1f}")
         else:
             row = (k + f" (|φ| ≤ {v['max_constraint_residual']:.0e})", f"{v['median']:.2f}×", f"{v['min']:.2f}", f"{v['max']:.2f}")
+        rows.append((*row, target, ok))
+    return rows
+
+
+def print_bench(res: dict) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    m = res["machine"]
+    c = Console()
+    c.print(f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, numpy {m['numpy']}, pinocchio {m['pinocchio']}, coforce {m['coforce']}")
+    t = Table(title="coforce bench")
+    for col in ("figure", "median", "min", "max", "target", "met"):
+        t.add_column(col)
+    for *row, target, ok in bench_rows(res):
+        met = "" if ok is None else ("[green]pass[/]" if ok else "[red]miss[/]")
         t.add_row(*row, target, met)
     c.print(t)
     sc = res.get("scaling")

@@ -48,6 +48,46 @@ def _fmt(x) -> str:
     return str(x)
 
 
+class _LoopProgress:
+    """A progress bar for a long run: it appears once a run has taken ``after_s`` of wall time
+    (short runs stay quiet) and follows whichever simulation loop is running (a run may have
+    several: identification experiments, or two plants side by side)."""
+
+    def __init__(self, console, label: str, after_s: float = 2.0):
+        self.console, self.label, self.after_s = console, label, after_s
+        self.prog = self.task = None
+
+    def __call__(self, k: int, K: int) -> None:
+        import time
+
+        if self.prog is None:
+            if time.perf_counter() - self.t0 < self.after_s:
+                return
+            from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+            self.prog = Progress(TextColumn(f"[bold]{self.label}[/] samples"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                                 TimeElapsedColumn(), TimeRemainingColumn(), console=self.console, transient=True)
+            self.prog.start()
+            self.task = self.prog.add_task("", total=K)
+        self.prog.update(self.task, completed=k, total=K)
+
+    def __enter__(self):
+        import time
+
+        from coforce.sim.progress import reporting
+
+        self.t0 = time.perf_counter()
+        self._ctx = reporting(self)
+        self._ctx.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        self._ctx.__exit__(*exc)
+        if self.prog is not None:
+            self.prog.stop()
+        return False
+
+
 @app.command("run")
 def run_cmd(
     scenario: str = typer.Argument(..., help="a scenario name (see `coforce list`) or a .toml file"),
@@ -62,20 +102,26 @@ def run_cmd(
 
     if duration is not None and not duration > 0:
         raise CoforceError(f"--duration must be > 0, got {duration}")
-    r = run_scenario(scenario, out_dir=out, duration_s=duration, overrides=set_)
     c = Console()
+    with _LoopProgress(c, scenario):
+        r = run_scenario(scenario, out_dir=out, duration_s=duration, overrides=set_)
     c.print(f"[bold]{r.name}[/]: {r.status} → {r.folder}")
     import json
 
     for note in json.loads((r.folder / "meta.json").read_text()).get("notes") or []:
         c.print(f"  note: {note}", markup=False)
+    from rich.table import Table
+
+    table = Table("metric", "value", title="metrics (every one in metrics.json)", title_justify="left")
     for k in ("final_joint_error_rad", "final_force_error_N", "max_constraint_residual", "force_settling_time_s",
               "final_load_position_error_m", "final_squeeze_error_N", "max_force_deviation_N", "max_contact_angle_deg",
               "squeeze_dim_estimated", "squeeze_principal_angle_deg", "experiments_to_full_rank", "squeeze_line_angle_deg",
               "final_box_position_error_m", "squeeze_offset_N", "predicted_squeeze_offset_N", "max_squeeze_deviation_N",
               "drift_along_line_m_s", "realtime_factor"):
         if k in r.metrics:
-            c.print(f"  {k:28s} {_fmt(r.metrics[k])}")
+            table.add_row(k, _fmt(r.metrics[k]))
+    if table.row_count:
+        c.print(table)
     if r.status != "complete":
         print(f"coforce: run {r.status}: {r.diagnosis} (data up to that point kept in {r.folder})", file=sys.stderr)
         raise typer.Exit(130 if r.status == "interrupted" else 3)
@@ -171,9 +217,16 @@ def bench_cmd(
     figure: Optional[Path] = typer.Option(None, "--figure", help="also draw the scaling figure (cost against N) to this PNG"),
 ) -> None:
     """Every speed figure with its target, measured in one run (medians, min and max, the machine)."""
-    from coforce.bench import plot_scaling, print_bench, run_bench
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    res = run_bench(quick=quick)
+    from coforce.bench import BENCH_STAGES, plot_scaling, print_bench, run_bench
+
+    stages = [s for s in BENCH_STAGES if not (quick and s == "profile")]
+    with Progress(TextColumn("[bold]bench[/] {task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                  console=Console(stderr=True), transient=True) as prog:
+        task = prog.add_task("", total=len(stages))
+        res = run_bench(quick=quick, progress=lambda name: prog.update(task, completed=stages.index(name), description=name))
     print_bench(res)
     if figure is not None:
         plot_scaling(res["scaling"], figure)

@@ -29,6 +29,7 @@ from coforce.results.store import RunFolder
 from coforce.results.trajectory import Trajectory
 from coforce.runner import RunResult
 from coforce.signals import Measurement
+from coforce.sim import progress as _progress
 
 __all__ = ["run_mujoco_arm", "run_mujoco_grasp"]
 
@@ -95,6 +96,8 @@ def run_mujoco_arm(sc, raw: dict, *, out_dir: Path, figures: bool, base_dir: Pat
     wall0 = time.perf_counter()
     try:
         for k in range(K):
+            if not k & (_progress.EVERY - 1):
+                _progress.tick(k, K)
             t = k * T
             f_true = arm.normal_force()
             y = Measurement(t, arm.q, arm.dq, sensor.measure(np.array([f_true])))
@@ -165,6 +168,8 @@ def run_mujoco_grasp(setup, raw: dict, *, out_dir: Path, figures: bool) -> RunRe
     mj.step_to(0.0, setup.f_des)
     wall0 = time.perf_counter()
     for k in range(K):
+        if not k & (_progress.EVERY - 1):
+            _progress.tick(k, K)
         t = k * T
         f = mj.contact_forces()
         x, v = mj.robots()

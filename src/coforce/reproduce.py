@@ -11,7 +11,7 @@ from coforce.results.store import read_trajectory
 from coforce.runner import RunResult, run_scenario
 from coforce.scenarios.build import library_names
 
-__all__ = ["ClaimResult", "check_claims", "reproduce", "PAPER_SCENARIOS"]
+__all__ = ["ClaimResult", "check_claims", "reproduce", "PAPER_SCENARIOS", "PAPER_FIGURES"]
 
 #: the paper scenarios, in the order they are run (claims with ``other`` need that run)
 PAPER_SCENARIOS = (
@@ -35,6 +35,34 @@ PAPER_SCENARIOS = (
     "dual-puma-box-move-tared",
     "dual-puma-async",
 )
+
+#: what each paper scenario reproduces: (paper, figure(s) or section, what the paper shows there).
+#: The report puts it beside coforce's figure; the README's scenario table is checked against it.
+LIU = "Liu & Arimoto (1996)"
+GRASP = "Rigid-grasp paper"
+PAPER_FIGURES = {
+    "liu-arimoto-implicit": (LIU, "Fig. 2", "implicit controller on the PUMA: joint errors and force error vs time"),
+    "liu-arimoto-explicit": (LIU, "Fig. 3", "explicit controller on the PUMA: joint errors and force error vs time"),
+    "cooperation-planar-implicit": (LIU, "Sec. 6, Theorem 4", "two planar arms holding one object, implicit law (no figure in the paper)"),
+    "cooperation-planar-explicit": (LIU, "Sec. 6, Theorem 4", "two planar arms holding one object, explicit law (no figure in the paper)"),
+    "cooperation-puma-implicit": (LIU, "Sec. 6, Theorem 4", "two PUMA 560 holding one object, implicit law (no figure in the paper)"),
+    "cooperation-puma-explicit": (LIU, "Sec. 6, Theorem 4", "two PUMA 560 holding one object, explicit law (no figure in the paper)"),
+    "cooperation-three-arms": (LIU, "Sec. 6, Theorem 4", "three planar arms holding one object (no figure in the paper)"),
+    "rigid-grasp-squeeze-id": (GRASP, "Fig. 3", "singular values of the identification matrix over random moves (σ = 0.001)"),
+    "rigid-grasp-trapezoid": (GRASP, "Figs. 4–6", "three robots move the load on a trapezoidal velocity profile: motion and contact forces"),
+    "rigid-grasp-circle": (GRASP, "Figs. 7–9", "the load tracks a circle: motion and the induced force transient"),
+    "rigid-grasp-async-0.4": (GRASP, "Fig. 10", "robot 1's desired trajectory 400 ms ahead of the others (trapezoid)"),
+    "rigid-grasp-async-1.0": (GRASP, "Fig. 10", "robot 1's desired trajectory 1 s ahead of the others (trapezoid)"),
+    "rigid-grasp-circle-async": (GRASP, "Figs. 11–12", "circle with robot 1's trajectory 1 s ahead: motion and contact forces"),
+    "rigid-grasp-leader-follower": (GRASP, "Sec. III, conclusion", "the leader/follower baseline the paper compares with (no figure)"),
+    "rigid-grasp-centralized": (GRASP, "Sec. III.B, (B18)", "the centralized squeeze law (no figure)"),
+    "dual-puma-squeeze-id": (GRASP, "Fig. 15", "singular values over the identification experiments on the two PUMA 560: one squeeze direction"),
+    "dual-puma-box-move": (GRASP, "Sec. IV, Fig. 13", "the two PUMA 560 move a box horizontally (the paper shows the set-up, not results)"),
+    "dual-puma-box-move-tared": (GRASP, "Sec. IV", "the box move with wrist sensors tared before grasping (coforce's addition)"),
+    "dual-puma-async": (GRASP, "Sec. IV", "the box move with the arms' clocks started apart (asynchronous operation)"),
+    "mujoco-liu-arimoto-explicit": (LIU, "Fig. 3, cross-checked", "the explicit run in coforce's plant and in MuJoCo side by side"),
+    "mujoco-rigid-grasp-trapezoid": (GRASP, "Figs. 4–6, cross-checked", "the trapezoid run in coforce's plant and in MuJoCo side by side"),
+}
 
 #: scenarios that need an optional extra: run by ``reproduce`` when it is installed, else skipped
 OPTIONAL_SCENARIOS = {"mujoco-liu-arimoto-explicit": "mujoco", "mujoco-rigid-grasp-trapezoid": "mujoco"}

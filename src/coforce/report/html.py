@@ -16,6 +16,8 @@ import json
 from datetime import datetime, timezone
 from pathlib import Path
 
+from coforce.reproduce import PAPER_FIGURES
+
 __all__ = ["write_report"]
 
 _CSS = """
@@ -25,6 +27,7 @@ table{border-collapse:collapse;margin:.5em 0;font-size:.9em}td,th{border:1px sol
 th{background:#f4f4f4}.pass{color:#0a0;font-weight:bold}.fail{color:#c00;font-weight:bold}
 img{max-width:100%;border:1px solid #eee;margin:.3em 0}pre{background:#f8f8f8;padding:.6em;overflow:auto;font-size:.8em}
 .chosen{background:#fff3c4}.meta{color:#666;font-size:.85em}details{margin:.4em 0}
+figure{margin:.6em 0}figcaption{color:#555;font-size:.85em}.paper{background:#eef4ff;padding:.3em .6em;border-left:3px solid #47c}
 """
 
 _SECTIONS = (
@@ -48,9 +51,100 @@ if(im[i].complete&&im[i].naturalWidth>0&&r.width>0&&r.height>0)ok++;}d.dataset.f
 """
 
 
-def _img(path: Path) -> str:
+def _img(path: Path, caption: str = "") -> str:
     data = base64.b64encode(path.read_bytes()).decode()
-    return f'<img alt="{html.escape(path.name)}" src="data:image/png;base64,{data}">'
+    img = f'<img alt="{html.escape(path.name)}" src="data:image/png;base64,{data}">'
+    return f"<figure>{img}<figcaption>{caption}</figcaption></figure>" if caption else img
+
+
+def _fmt(x) -> str:
+    if isinstance(x, bool) or x is None:
+        return "—" if x is None else str(x)
+    return f"{x:.4g}" if isinstance(x, (int, float)) else html.escape(str(x))
+
+
+def _metric_table(runs: dict, names: list[str], metrics: tuple[str, ...]) -> str:
+    """Metrics of several runs side by side (a comparison): one row per metric."""
+    names = [n for n in names if n in runs]
+    head = "<tr><th>metric</th>" + "".join(f'<th><a href="#{html.escape(n)}">{html.escape(n)}</a></th>' for n in names) + "</tr>"
+    rows = [f"<tr><td><code>{m}</code></td>" + "".join(f"<td>{_fmt(runs[n][2].get(m))}</td>" for n in names) + "</tr>"
+            for m in metrics if any(m in runs[n][2] for n in names)]
+    return f"<table>{head}{''.join(rows)}</table>" if rows else ""
+
+
+#: the comparisons the papers make (or that their conclusions invite): runs side by side
+_COMPARISONS = (
+    ("Implicit vs explicit force control (Liu & Arimoto, Figs. 2 and 3)",
+     "The implicit law has no force sensor: its force error decays with the motion error. The explicit law's integral force "
+     "feedback makes the force error decay at its own, faster rate.",
+     ("liu-arimoto-implicit", "liu-arimoto-explicit"),
+     ("final_joint_error_rad", "final_force_error_N", "joint_error_decay_rate_per_s", "force_error_decay_rate_per_s",
+      "force_settling_time_s", "force_error_time_to_0p1N_s", "max_constraint_residual", "lyapunov_increase_fraction")),
+    ("Implicit vs explicit in cooperation (Liu & Arimoto, Sec. 6)",
+     "The same two laws, each arm running its own, holding one object: planar arms and two PUMA 560.",
+     ("cooperation-planar-implicit", "cooperation-planar-explicit", "cooperation-puma-implicit", "cooperation-puma-explicit"),
+     ("final_joint_error_rad", "final_force_error_N", "force_error_decay_rate_per_s", "s_decay_rate_per_s", "sum_dP_max",
+      "max_constraint_residual")),
+    ("Decentralized vs leader/follower vs centralized (rigid-grasp paper, Sec. III and conclusion)",
+     "The same trapezoidal move of the load: every robot in both motion and force control (B14 + B20), a leader with "
+     "compliant followers, and the centralized squeeze law (B18).",
+     ("rigid-grasp-trapezoid", "rigid-grasp-leader-follower", "rigid-grasp-centralized"),
+     ("final_load_position_error_m", "rms_tracking_error_m", "max_force_deviation_N", "final_squeeze_error_N", "max_contact_angle_deg")),
+)
+
+
+def _comparisons(out_dir: Path, runs: dict) -> list[str]:
+    parts = []
+    for title, text, names, metrics in _COMPARISONS:
+        table = _metric_table(runs, list(names), metrics)
+        if table:
+            parts.append(f"<h3>{html.escape(title)}</h3><p>{html.escape(text)}</p>{table}")
+        if names[0] == "liu-arimoto-implicit" and (out_dir / "figures" / "liu-arimoto-figs2-3.png").exists():
+            parts.append(_img(out_dir / "figures" / "liu-arimoto-figs2-3.png", "coforce: implicit (left) and explicit (right) side by side, "
+                                                                              "beside Liu &amp; Arimoto's Figs. 2 and 3"))
+    study = out_dir / "rigid-grasp-speed-study" / "study.json"
+    if study.exists():
+        d = json.loads(study.read_text())
+        times = sorted({r["move_time_s"] for r in d["rows"]}, reverse=True)
+        head = "<tr><th>scheme</th>" + "".join(f"<th>{t:g} s</th>" for t in times) + "<th>achievable move time</th></tr>"
+        rows = []
+        for scheme in dict.fromkeys(r["scheme"] for r in d["rows"]):
+            vals = {r["move_time_s"]: r["max_force_deviation_N"] for r in d["rows"] if r["scheme"] == scheme}
+            ach = d["summary"]["achievable_move_time_s"].get(scheme)
+            rows.append(f"<tr><td>{html.escape(scheme)}</td>" + "".join(f"<td>{_fmt(vals.get(t))}</td>" for t in times)
+                        + f"<td>{_fmt(ach)}{' s' if ach is not None else ''}</td></tr>")
+        parts.append("<h3>Speed study: decentralized vs leader/follower (reported, not pass/fail)</h3>"
+                     "<p>The paper concludes that decentralized control allows tighter force regulation and higher speed. Measured: "
+                     f"max ‖f − f_des‖ [N] on the 0.32 m move, by move time; achievable = the shortest move time whose force deviation "
+                     f"stays below {_fmt(d['summary'].get('force_band_N'))} N with the load within 2 cm of its goal. "
+                     '<a href="rigid-grasp-speed-study/study.csv">study.csv</a></p>'
+                     f"<table>{head}{''.join(rows)}</table>")
+        for fig in sorted((study.parent / "figures").glob("*.png")):
+            parts.append(_img(fig, "coforce: force deviation and tracking error against move time, per scheme"))
+    return (["<h2>Comparisons</h2>"] + parts) if parts else []
+
+
+def _benchmarks(out_dir: Path) -> list[str]:
+    """The ``coforce bench --json OUT/bench.json`` figures, if that file is there."""
+    path = out_dir / "bench.json"
+    if not path.exists():
+        return []
+    from coforce.bench import bench_rows
+
+    try:
+        res = json.loads(path.read_text())
+        rows = bench_rows(res)
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        return [f"<h2>Benchmarks</h2><p>bench.json could not be read: {html.escape(str(e))}</p>"]
+    m = res.get("machine", {})
+    head = "<tr><th>figure</th><th>median</th><th>min</th><th>max</th><th>target</th><th>met</th></tr>"
+    body = "".join("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in r[:5])
+                   + ("<td></td>" if r[5] is None else f'<td class="{"pass" if r[5] else "fail"}">{"pass" if r[5] else "miss"}</td>') + "</tr>"
+                   for r in rows)
+    return [f"<h2>Benchmarks</h2><p class=\"meta\">coforce bench{' --quick' if m.get('quick') else ''} on {html.escape(str(m.get('cpu', '?')))}, "
+            f"{m.get('cores', '?')} cores, Python {html.escape(str(m.get('python', '?')))}, pinocchio {html.escape(str(m.get('pinocchio', '?')))}. "
+            "Shared machines are noisy: compare ratios measured in one run.</p>"
+            f"<table>{head}{body}</table>"]
 
 
 def _claims_rows(name: str, metrics: dict, status: str, others: dict) -> tuple[str, int, int]:
@@ -143,11 +237,17 @@ def write_report(out_dir: Path, *, animate: str = "default") -> Path:
                          + f' · <a href="{html.escape(folder.name)}/">run folder</a>'
                          + (f' · <a href="{html.escape(folder.name)}/figures/animation.gif">animation</a>' if (folder / "figures" / "animation.gif").exists() else "")
                          + f' · wall time {meta.get("wall_time_s", 0):.1f} s</span></p>')
+            paper = PAPER_FIGURES.get(n)
+            if paper:
+                parts.append(f'<p class="paper">Reproduces <b>{html.escape(paper[0])}, {html.escape(paper[1])}</b>: {html.escape(paper[2])}.</p>')
             if table:
                 parts.append(f"<p>{ok}/{k} claims hold.</p>{table}")
             for fig in sorted((folder / "figures").glob("*.png")):
-                parts.append(_img(fig))
+                cap = f"coforce: {html.escape(n)}, {html.escape(fig.stem)}" + (f" (beside the paper's {html.escape(paper[1])})" if paper else "")
+                parts.append(_img(fig, cap))
             parts.append(_params(n, folder))
+    parts += _comparisons(out_dir, runs)
+    placed.add("rigid-grasp-speed-study")
     rest = [n for n in runs if n not in placed]
     if rest:
         parts.append("<h2>Other runs and studies</h2>")
@@ -167,9 +267,11 @@ def write_report(out_dir: Path, *, animate: str = "default") -> Path:
                          f'<a href="{html.escape(sj.parent.name)}/sweep.csv">sweep.csv</a></span></p>')
             for fig in sorted((sj.parent / "figures").glob("*.png")):
                 parts.append(_img(fig))
-    for fig in sorted((out_dir / "figures").glob("*.png")):
-        parts.append("<h2>Comparison figures</h2>" if fig == sorted((out_dir / "figures").glob("*.png"))[0] else "")
-        parts.append(_img(fig))
+    more = [f for f in sorted((out_dir / "figures").glob("*.png")) if f.name != "liu-arimoto-figs2-3.png"]
+    if more:
+        parts.append("<h2>More comparison figures</h2>")
+        parts += [_img(f, html.escape(f.stem)) for f in more]
+    parts += _benchmarks(out_dir)
     from coforce import __version__
 
     head = (f"<!doctype html><html lang=\"en\"><head><meta charset=\"utf-8\"><title>coforce reproduction report</title>"

@@ -30,6 +30,7 @@ from coforce.results.trajectory import Trajectory
 from coforce.signals import Measurement
 from coforce.sim.multiarm import MassiveObjectPlant
 from coforce.sim.simulate import SimulationResult, step_controllers
+from coforce.sim import progress as _progress
 
 __all__ = ["simulate_arm_grasp", "squeeze_along_line"]
 
@@ -70,6 +71,8 @@ def simulate_arm_grasp(plant: MassiveObjectPlant, sensors: list, controllers: li
     wall0 = time.perf_counter()
     try:
         for k in range(K):
+            if not k & (_progress.EVERY - 1):
+                _progress.tick(k, K)
             t = k * T
             ddq, lam = plant.dynamics(q, dq, tau_held)  # causal: under the torques held so far
             meas, w_true = [], []

@@ -20,6 +20,7 @@ from coforce.results.trajectory import Trajectory
 from coforce.signals import Measurement
 from coforce.sim.multiarm import MultiArmPlant
 from coforce.sim.simulate import SimulationResult, step_controllers
+from coforce.sim import progress as _progress
 
 __all__ = ["simulate_cooperation"]
 
@@ -43,6 +44,8 @@ def simulate_cooperation(plant: MultiArmPlant, controllers: list, *, q0: list[np
     wall0 = time.perf_counter()
     try:
         for k in range(K):
+            if not k & (_progress.EVERY - 1):
+                _progress.tick(k, K)
             t = k * T
             _, f_before = plant.dynamics(q, dq, tau_held)
             if massive:  # each arm reads its own wrist wrench (MassiveObjectPlant.readings)

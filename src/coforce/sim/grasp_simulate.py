@@ -19,6 +19,7 @@ from coforce.sim.grasp_plant import GraspPlant
 from coforce.sim.sensors import ForceSensor
 from coforce.sim.simulate import SimulationResult
 from coforce.trajectories.load import LoadPlan
+from coforce.sim import progress as _progress
 
 __all__ = ["simulate_grasp", "contact_angles_deg"]
 
@@ -80,6 +81,8 @@ def simulate_grasp(
     k, logged = 0, 0
     try:
         for k in range(K):
+            if not k & (_progress.EVERY - 1):
+                _progress.tick(k, K)
             t = k * T
             _, f_before = plant.accel(xc, vc, F_held)
             f_meas = sensor.measure(f_before)

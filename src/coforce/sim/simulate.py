@@ -32,6 +32,7 @@ from coforce.signals import Measurement
 from coforce.sim.plant import ConstrainedPlant
 from coforce.sim.sensors import ForceSensor
 from coforce.trajectories.joint import DesiredTrajectory
+from coforce.sim import progress as _progress
 
 __all__ = ["simulate", "SimulationResult", "call_controller", "step_controllers"]
 
@@ -131,6 +132,8 @@ def simulate(
     k, logged = 0, 0
     try:
         for k in range(K):
+            if not k & (_progress.EVERY - 1):
+                _progress.tick(k, K)
             t = k * T
             st = plant.prepare(t, q, dq)  # τ-independent KKT terms at t_k, shared below
             f_before = plant.solve(st, tau_held)[1]
