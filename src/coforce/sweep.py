@@ -40,17 +40,57 @@ import time
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Annotated, Any
 
 import numpy as np
+from pydantic import Field
 
 from coforce.errors import CoforceError, ScenarioError
+from coforce.scenarios.schema import _Strict
 
 #: worker environment: one BLAS/OpenMP thread per single-threaded worker (no oversubscription), and
 #: no statistical profiler (it samples every worker's stack every 10 ms: measured, it cost 10-20 %)
 ONE_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
               "DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED": "False"}
 
-__all__ = ["SweepSpec", "parse_param", "load_sweep_file", "grid", "run_sweep", "run_point", "library_sweeps"]
+__all__ = ["SweepSpec", "SweepFile", "parse_param", "load_sweep_file", "grid", "run_sweep", "run_point", "library_sweeps"]
+
+
+class SweepTable(_Strict):
+    """The ``[sweep]`` table. ``load_sweep_file`` reads sweep files itself and accepts exactly these
+    keys; these models document the format (docs/scenario-format.md)."""
+
+    name: str | None = None
+    """The sweep's name and folder ``<out>/<name>/`` (not set: the sweep file's name without .toml)."""
+    scenario: str
+    """The scenario every point runs: a shipped scenario's name, or a .toml path (relative to the sweep file)."""
+    seeds: int | None = None
+    """Also run scenario.seed = 0 … seeds − 1 at every point (not set: the scenario's own seed; ``--seeds`` replaces it) [1]."""
+    metrics: list[str] = []
+    """Metrics drawn in ``figures/`` (default: up to two of final_force_error_N, final_joint_error_rad, final_load_error, max_force_deviation_N that the runs have)."""
+    set: list[str] = []
+    """Fixed overrides of every point, ``"dotted.key=value"`` (value in TOML syntax), as ``--set``."""
+    text: str = ""
+    """What the sweep studies, in ``sweep.json`` and in the report."""
+
+
+class ParamTable(_Strict):
+    """One ``[[param]]``: an axis of the grid."""
+
+    key: str
+    """A scenario field, dotted, e.g. ``"sensor.delay_s"``."""
+    values: Annotated[list[Any], Field(min_length=1)]
+    """Its values on the grid, each a TOML value of the field's type (a list for a list field) [the field's unit]."""
+
+
+class SweepFile(_Strict):
+    """A sweep file: a scenario plus the grid; every combination of the [[param]] values (times the
+    seeds) is one point, an ordinary run with those overrides."""
+
+    sweep: SweepTable
+    """The scenario, the name, the seeds, fixed overrides and the figures' metrics."""
+    param: Annotated[list[ParamTable], Field(min_length=1)]
+    """The grid's axes, one [[param]] per key (``--param`` on the command line adds more)."""
 
 
 @dataclass
@@ -119,7 +159,7 @@ def load_sweep_file(path: Path) -> SweepSpec:
     if not isinstance(params, list) or not all(isinstance(p, dict) and isinstance(p.get("key"), str) and isinstance(p.get("values"), list)
                                                and p["values"] for p in params):
         raise ScenarioError("each [[param]] needs key = \"dotted.key\" and a non-empty values = [...]", source=str(path), field="param")
-    unknown = set(sw) - {"name", "scenario", "seeds", "metrics", "set", "text"}
+    unknown = set(sw) - set(SweepTable.model_fields)
     if unknown:
         raise ScenarioError(f"unknown key {sorted(unknown)[0]!r}", source=str(path), field=f"sweep.{sorted(unknown)[0]}")
     scen = sw["scenario"]

@@ -24,8 +24,11 @@ Vec6 = Annotated[list[Finite], Field(min_length=6, max_length=6)]
 
 class ArmGraspMeta(MetaBase):
     kind: Literal["arm-grasp"]
+    """Selects this schema: two arms with wrist sensors holding a box at two points (SPEC B.5)."""
     controller: Literal["decentralized"]  # B14 + B20 on every arm
+    """The only law: "decentralized", B14 + B20 on every arm."""
     task: Literal["squeeze-id", "move"]
+    """"squeeze-id": the run is the identification, duration_s / identification.experiment_s experiments (at least 3); "move": the box moves by [motion], after an identification run when force.direction = "identify"."""
 
 
 class ArmsSpec(_Strict):
@@ -35,9 +38,13 @@ class ArmsSpec(_Strict):
     tool axis towards the other arm)."""
 
     builtin: Literal["puma560"]
+    """The arm model, both arms; its flange carries the wrist sensor."""
     bases: Annotated[list[Annotated[list[Finite], Field(min_length=4, max_length=4)]], Field(min_length=2, max_length=2)]
+    """Each arm's base pose in the world, [x, y, z, yaw], two arms [m, rad]."""
     flange_to_grasp_m: Vec3 = [0.0, 0.0, 0.1]
+    """The grasp point in the flange (sensor) frame."""
     q_seed_rad: Annotated[list[list[Finite]], Field(min_length=2, max_length=2)]
+    """Starting guess of each arm's inverse kinematics, one list of joint angles per arm."""
 
 
 class BoxSpec(_Strict):
@@ -48,12 +55,19 @@ class BoxSpec(_Strict):
     its spin about the contact line free)."""
 
     mass_kg: Pos
+    """Box mass in the plant (the controllers assume force.box_mass_estimate_kg)."""
     inertia_kgm2: Annotated[list[Pos], Field(min_length=3, max_length=3)]
+    """Principal moments of inertia of the box."""
     centre_m: Vec3
+    """Box centre at the start, world frame."""
     half_length_m: Pos
+    """Half the distance between the nominal grasp points (centre ∓ half_length_m·x̂)."""
     misalignment_m: Vec3 = [0.0, 0.0, 0.0]
+    """Offset of arm 2's grasp point off the nominal line, world frame."""
     wrist_tilt_deg: Vec3 = [0.0, 0.0, 0.0]
+    """Tilt of arm 2's tool axis, a rotation vector in degrees."""
     damping: Annotated[list[NonNeg], Field(min_length=2, max_length=2)] = [0.0, 0.01]
+    """Viscous damping on the box, [translation, rotation] [N·s/m, N·m·s]."""
 
 
 class ToolSpec(_Strict):
@@ -61,8 +75,11 @@ class ToolSpec(_Strict):
     axes) in the plant; ``mass_estimate_kg``: what each controller compensates (its own guess)."""
 
     mass_kg: Annotated[list[NonNeg], Field(min_length=2, max_length=2)]
+    """True tool mass of each arm, in the plant."""
     com_m: Vec3 = [0.0, 0.0, 0.05]
+    """Tool centre of mass in the sensor (flange) axes, both arms."""
     mass_estimate_kg: Annotated[list[NonNeg], Field(min_length=2, max_length=2)]
+    """Each arm's own estimate of its tool mass: what its controller compensates."""
 
 
 class WristSensorSpecTOML(_Strict):
@@ -70,26 +87,43 @@ class WristSensorSpecTOML(_Strict):
     omitted), noise σ [N, N·m], bias per arm (6 values, sensor axes), range, and taring."""
 
     sample_rate_hz: Pos = 1000.0
+    """Sample rate of each sensor."""
     cutoff_hz: Pos | None = None
+    """Cutoff of the first-order low-pass filter, below sample_rate_hz / 2 (not set: no filter)."""
     noise_std_N: NonNeg = 0.0
+    """Standard deviation of the white noise on each force component."""
     noise_std_Nm: NonNeg = 0.0
+    """Standard deviation of the white noise on each torque component."""
     bias: Annotated[list[Vec6], Field(min_length=2, max_length=2)] = [[0.0] * 6, [0.0] * 6]
+    """Constant bias of each arm's sensor, [Fx, Fy, Fz, Mx, My, Mz] in sensor axes, one list per arm [N, N·m]."""
     range_N: Pos = 660.0  # chosen: the range of a common 6-axis wrist sensor class
+    """Force range: readings are clipped there (and the clipped samples counted)."""
     range_Nm: Pos = 60.0
+    """Torque range: readings are clipped there."""
     tare: bool = False  # zero each sensor before grasping (coforce.sim.wrist_sensor)
+    """Tare each sensor before grasping: its bias estimate is the mean of tare_samples readings at the start pose, without contact, minus its own tool estimate's weight."""
     tare_samples: Annotated[int, Field(ge=1, le=100_000)] = 200
+    """Readings averaged by the tare [1]."""
 
 
 class EncoderSpec(_Strict):
     noise_std_rad: NonNeg = 0.0
+    """Standard deviation of the white noise on each joint-angle reading."""
 
 
 class ArmGainsSpec(_Strict):
+    """Every arm's gains (coforce.control.arm_grasp), the same on both arms."""
+
     K_p: Pos
+    """Stiffness of the grasp point's position (B14) [N/m]."""
     K_d: NonNeg
+    """Damping on the grasp point's velocity error (B14) [N·s/m]."""
     k_I: NonNeg
+    """Integral squeeze-force gain (B20), C(s) = k_I/s; 0 during the identification [1/s]."""
     K_o: Pos
+    """Stiffness of the wrist-orientation hold [N·m/rad]."""
     D_o: NonNeg
+    """Damping of the wrist-orientation hold [N·m·s/rad]."""
 
 
 class ForceSpec(_Strict):
@@ -100,9 +134,13 @@ class ForceSpec(_Strict):
     ``box_mass_estimate_kg``: the load's mass in the plan (weight feedforward; 0: none)."""
 
     squeeze_N: Finite
+    """Squeeze setpoint σ_d along each arm's squeeze direction."""
     direction: Literal["identify", "tool-axis", "true"] = "identify"
+    """Each arm's squeeze direction: the identification's estimate, its own tool axis at the start, or the true contact line (an oracle)."""
     integral: Literal["squeeze", "full"] = "squeeze"
+    """"squeeze": integrate only the force error along the squeeze direction (P_i = n_i n_iᵀ); "full": all of it (P_i = I, B20 literally)."""
     box_mass_estimate_kg: NonNeg = 0.0
+    """The box mass in the plan: each arm feeds its share of the weight forward (0: none)."""
 
 
 class MotionSpec(_Strict):
@@ -111,36 +149,66 @@ class MotionSpec(_Strict):
     ``clock_jitter_s``: plus a random lag U(0, jitter) per arm from ``scenario.seed``."""
 
     type: Literal["trapezoid"] = "trapezoid"
+    """The only motion: a trapezoidal velocity profile."""
     displacement_m: Vec3 = [0.0, 0.0, 0.0]
+    """Translation of the box, world frame."""
     move_time_s: Pos = 1.0
+    """Duration of the move."""
     accel_time_s: Pos = 0.25
+    """Acceleration (and deceleration) time; at most move_time_s / 2."""
     start_s: NonNeg = 0.0
+    """Time the move starts."""
     clock_offsets_s: Annotated[list[NonNeg], Field(min_length=2, max_length=2)] = [0.0, 0.0]
+    """Each arm's clock lag: its trajectory starts that much later."""
     clock_jitter_s: NonNeg = 0.0
+    """Plus a random lag U(0, clock_jitter_s) per arm (seeded by scenario.seed)."""
 
 
 class IdentificationSpec(_Strict):
+    """Squeeze identification on the arms (Prop. 2; module docstring of coforce.arm_grasp_runner):
+    PD only, experiment 0 holds the start, then random infeasible setpoints, one per experiment."""
+
     experiments: Annotated[int, Field(ge=3, le=1000)] = 6
+    """task = "move" with force.direction = "identify": the experiments of the identification run (with task = "squeeze-id" their number is duration_s / experiment_s) [1]."""
     experiment_s: Pos = 0.8
+    """Duration of each experiment."""
     ramp_s: Pos = 0.2
+    """Each new setpoint is reached by a half-cosine blend over this time."""
     average_s: Pos = 0.2
+    """The measured grasp position (and force) is averaged over the last average_s of each experiment; ramp_s + average_s ≤ experiment_s."""
     setpoint_std_m: Pos = 0.004
+    """Standard deviation of each arm's random setpoint offset, per axis."""
     rel_tol: Annotated[float, Field(gt=0, lt=1)] = 0.1
+    """Singular values below rel_tol × the largest count as zero in the estimated dimension [1]."""
 
 
 class ArmGraspScenario(_Strict):
+    """Two arms with wrist force/torque sensors holding a box at two points (SPEC B.5)."""
+
     scenario: ArmGraspMeta
+    """Name, duration, seed, kind, the law and the task."""
     arms: ArmsSpec
+    """The two arms."""
     box: BoxSpec
+    """The box and the grasp geometry."""
     tool: ToolSpec
+    """The tools between the sensors and the grasp points."""
     sensor: WristSensorSpecTOML = WristSensorSpecTOML()
+    """The wrist force/torque sensors."""
     encoders: EncoderSpec = EncoderSpec()
+    """The joint encoders."""
     gains: ArmGainsSpec
+    """The controllers' gains."""
     force: ForceSpec
+    """The squeeze setpoint and how its direction is found."""
     motion: MotionSpec = MotionSpec()
+    """The box's desired motion (task = "move")."""
     identification: IdentificationSpec = IdentificationSpec()
+    """The squeeze identification."""
     control: dict[Literal["period_s"], Pos] = {"period_s": 1e-3}
+    """period_s: the controllers' sample period, also the plant's step; a [control] table must give it [s]."""
     claims: list[Claim] = []
+    """Published claims, checked by ``coforce reproduce``."""
 
     @model_validator(mode="after")
     def _consistent(self):

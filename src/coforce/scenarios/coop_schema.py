@@ -13,7 +13,9 @@ __all__ = ["CoopScenario"]
 
 class CoopMeta(MetaBase):
     kind: Literal["cooperation"]
+    """Selects this schema: several arms holding one object (SPEC A.5)."""
     controller: Literal["implicit", "explicit"]
+    """The cooperation law (A32, A33): "implicit" (no force sensor) or "explicit" (integral force feedback; needs gains.lam and gains.K_f, two arms only)."""
 
 
 class ArmsSpec(_Strict):
@@ -22,10 +24,15 @@ class ArmsSpec(_Strict):
     components of each pair (0..5 = x, y, z, rx, ry, rz; planar arms: [0, 1, 5])."""
 
     builtin: Literal["puma560", "planar3r"]
+    """The arm model, the same for every arm."""
     tool_offset_m: Annotated[list[Finite], Field(min_length=3, max_length=3)] | None = None
+    """A tool point at this offset in each end-effector frame's axes becomes the end-effector; not set: the frame itself."""
     bases: Annotated[list[Annotated[list[Finite], Field(min_length=4, max_length=4)]], Field(min_length=2)]
+    """Each arm's base pose in the world, [x, y, z, yaw], one per arm (at least 2) [m, rad]."""
     q_ref_rad: list[list[Finite]]
+    """One joint configuration per arm (each with the arm's joint count): it defines the grasp (A29) and the start of the desired motion."""
     rows: Annotated[list[Annotated[int, Field(ge=0, le=5)]], Field(min_length=1, max_length=6)] = [0, 1, 2, 3, 4, 5]
+    """Constrained components of each pair (arm j relative to arm 0), distinct: 0..5 = x, y, z, rx, ry, rz; planar arms: [0, 1, 5] [1]."""
 
     @model_validator(mode="after")
     def _lengths(self):
@@ -40,18 +47,30 @@ class PathSpec(_Strict):
     """The object's centre on a circle at constant orientation (chosen)."""
 
     type: Literal["circle"]
+    """Selects this path: a circle through the object's start position."""
     radius_m: Pos
+    """Circle radius."""
     period_s: Pos
+    """Time per revolution."""
     plane: Literal["xy", "xz"] = "xy"
+    """Plane of the circle, world axes: "xy" (horizontal) or "xz" (vertical)."""
 
 
 class CoopGainsSpec(_Strict):
+    """Every arm's gains (coforce.control.cooperation); Theorem 4 needs beta and K_f equal on every arm."""
+
     gamma: Pos
+    """γ, the same on every arm [1/s]."""
     K_s: Annotated[list[Pos], Field(min_length=1)]
+    """Diagonal of K_s, one per joint, the same on every arm [N·m·s/rad]."""
     beta: Pos | Annotated[list[Pos], Field(min_length=2)]
+    """β of the integral correction of p_i (A32): one value, or one per arm (equal unless experimental_unequal_gains) [1/s]."""
     lam: Pos | None = None
+    """Explicit law only, required there (the implicit law ignores it): λ, weight of the integrated force error [m/(N·s²), rad/(N·m·s²)]."""
     K_f: Annotated[list[Pos], Field(min_length=1)] | Annotated[list[list[Pos]], Field(min_length=2)] | None = None
+    """Explicit law only, required there (the implicit law ignores it): diagonal of K_f, one per constrained row and pair, or one such list per arm (equal unless experimental_unequal_gains) [1/s]."""
     experimental_unequal_gains: bool = False
+    """Accept unequal beta or K_f on the arms (Theorem 4's proof then no longer holds)."""
 
 
 class ObjectSpec(_Strict):
@@ -60,7 +79,9 @@ class ObjectSpec(_Strict):
     orientation); the controllers still use the massless model (model error)."""
 
     mass_kg: NonNeg = 0.0
+    """Object mass in the plant; 0: massless, as in the paper."""
     inertia_kgm2: Annotated[list[Pos], Field(min_length=3, max_length=3)] = [0.01, 0.01, 0.01]
+    """Principal moments of inertia of the object (used when mass_kg > 0)."""
 
 
 class CoopInitialSpec(_Strict):
@@ -68,18 +89,30 @@ class CoopInitialSpec(_Strict):
     the chain's tangent space so the constraint holds; the arms start on q_d(0)."""
 
     velocity_error_rad_s: NonNeg = 0.2
+    """Standard deviation per joint of the random initial joint-velocity error (seeded by scenario.seed), before its projection."""
 
 
 class CoopScenario(_Strict):
+    """Several arms holding one object, each with its own decentralized controller (SPEC A.5)."""
+
     scenario: CoopMeta
+    """Name, duration, seed, kind and the law."""
     arms: ArmsSpec
+    """The arms: model, bases, the grasp."""
     path: PathSpec
+    """The object's desired motion."""
     force: Annotated[dict[Literal["f_d"], list[Finite]], Field()]
+    """f_d: the internal-force setpoint (the shared multiplier), one value per constrained row and pair, len(arms.rows) × (arms − 1) values [N, N·m]."""
     gains: CoopGainsSpec
+    """The controllers' gains."""
     initial: CoopInitialSpec = CoopInitialSpec()
+    """The initial velocity error."""
     object: ObjectSpec = ObjectSpec()
+    """The held object's mass (massless by default)."""
     control: dict[Literal["period_s"], Pos] = {"period_s": 1e-3}
+    """period_s: the controllers' sample period, also the plant's step; a [control] table must give it [s]."""
     claims: list[Claim] = []
+    """Published claims, checked by ``coforce reproduce``."""
 
     @model_validator(mode="after")
     def _consistent(self):

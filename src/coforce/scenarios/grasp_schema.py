@@ -20,15 +20,24 @@ ScalarOrList = Pos | Annotated[list[Pos], Field(min_length=2)]
 
 class GraspMeta(MetaBase):
     kind: Literal["rigid-grasp"]
+    """Selects this schema: point robots rigidly grasping a planar load (SPEC Part B)."""
     controller: Literal["decentralized", "centralized", "leader-follower", "pd", "identify"]
+    """"decentralized": B14 + B20 on every robot, each with its own force only; "centralized": B18 on the projected squeeze error (optional gain adaptation); "leader-follower": robot 0 runs B14, the others an admittance (baseline); "pd": B14 with the setpoint as open-loop feedforward; "identify": the squeeze identification of Prop. 2 (needs [identify]; duration_s is then not simulated)."""
 
 
 class LoadSpec(_Strict):
+    """The planar load; its pose is x_c = [θ, x, y], starting at [0, 0, 0] (SPEC B.4, Table I)."""
+
     mass_kg: Pos
+    """Load mass."""
     inertia_kgm2: Pos
+    """Load's moment of inertia about its centre (planar: one number)."""
     damping_N_s_m: NonNeg = 25.0  # Table I: b
+    """Viscous damping b of the load's translation (Table I)."""
     rot_damping_N_m_s: NonNeg = 0.5  # Table I: b_c
+    """Viscous damping b_c of the load's rotation (Table I)."""
     radius_m: Pos = 0.1  # Table I: r_c
+    """Load radius r_c: the rim on which grasp_angles_rad places the robots; also drawn in the figures."""
 
 
 class RobotsSpec(_Strict):
@@ -36,8 +45,11 @@ class RobotsSpec(_Strict):
     ``grasp_points_m`` ([[x, y], ...] in the load frame)."""
 
     mass_kg: ScalarOrList = 1.5  # Table I: m_i
+    """Mass m_i of each point robot: one value for all, or one per robot (Table I)."""
     grasp_angles_rad: list[Finite] | None = None
+    """Grasp points on the rim, one angle a_i per robot (at least 2); exactly one of grasp_angles_rad and grasp_points_m."""
     grasp_points_m: list[Annotated[list[Finite], Field(min_length=2, max_length=2)]] | None = None
+    """Grasp points [x, y] in the load frame, one per robot (at least 2); exactly one of grasp_angles_rad and grasp_points_m."""
 
     @model_validator(mode="after")
     def _one(self):
@@ -51,22 +63,37 @@ class RobotsSpec(_Strict):
 
 
 class GraspGainsSpec(_Strict):
+    """Gains of the rigid-grasp laws (coforce.control.rigid_grasp); a list gives one value per robot."""
+
     K_p_N_m: ScalarOrList
+    """Position gain K_p of B14: one value for all robots, or one per robot [N/m]."""
     K_d_N_s_m: ScalarOrList
+    """Damping gain K_d of B14 (on the velocity error): one value, or one per robot."""
     k_I_per_s: NonNeg | Annotated[list[NonNeg], Field(min_length=2)] = 0.0
+    """Integral squeeze-force gain k_I of B20 / B18, C(s) = k_I/s: one value, or one per robot; > 0 for decentralized and centralized, unused by the other controllers."""
     adapt_alpha_per_s: NonNeg = 0.0
+    """Centralized only: α of the gain adaptation k̇_I,i = −α (k_I,i − k_I,0) + β‖f_s,i − f_s,des,i‖²."""
     adapt_beta: NonNeg = 0.0
+    """Centralized only: β of the gain adaptation (0 with adapt_alpha_per_s = 0: no adaptation) [1/(N²·s²)]."""
     follower_M_a_kg: Pos = 1.0
+    """Leader-follower only: the followers' admittance mass M_a."""
     follower_D_a_N_s_m: NonNeg = 50.0
+    """Leader-follower only: the followers' admittance damping D_a."""
     follower_K_a_N_m: NonNeg = 200.0
+    """Leader-follower only: the admittance spring K_a to the follower's planned position (with 0 the load turns about the leader) [N/m]."""
 
 
 class TrapezoidTask(_Strict):
     type: Literal["trapezoid"]
+    """Selects this task: a rest-to-rest straight-line move of the load from [0, 0, 0], trapezoidal velocity profile."""
     goal: Vec3
+    """Final load pose [θ, x, y] [rad, m, m]."""
     move_time_s: Pos
+    """Duration of the move."""
     accel_time_s: Pos
+    """Acceleration (and deceleration) time; at most move_time_s / 2."""
     start_s: NonNeg = 0.0
+    """Time the move starts (the start pose is held before)."""
 
     @model_validator(mode="after")
     def _shape(self):
@@ -77,14 +104,20 @@ class TrapezoidTask(_Strict):
 
 class CircleTask(_Strict):
     type: Literal["circle"]
+    """Selects this task: the load's centre on a circle at constant orientation, from its leftmost point (the origin), clockwise."""
     radius_m: Pos
+    """Circle radius."""
     period_s: Pos
+    """Time per revolution once the ramp is over."""
     ramp_s: NonNeg = 0.5
+    """The phase rate ramps linearly from 0 over this time, so the desired velocity starts at 0."""
     start_s: NonNeg = 0.0
+    """Time the circle starts."""
 
 
 class HoldTask(_Strict):
     type: Literal["hold"]
+    """Selects this task: hold the start pose [0, 0, 0]."""
 
 
 class ForceSpec(_Strict):
@@ -97,45 +130,75 @@ class ForceSpec(_Strict):
     """
 
     f_d_N: list[Finite]
+    """Squeeze setpoint, 2 values (x, y) per robot."""
     setpoint: Literal["project", "strict", "as-is"] = "project"
+    """What is done with the part of f_d_N outside N(Aᵀ) (see above)."""
     max_residual_fraction: Annotated[float, Field(gt=0, le=1)] = 0.05
+    """setpoint = "project" only: the largest residual ‖Aᵀ f‖ / ‖f‖ accepted [1]."""
 
 
 class ClockSpec(_Strict):
     offset_s: list[Finite]  # robot i's clock reads t + offset_i: its plan runs ahead by offset_i
+    """Clock offset of each robot, one per robot: robot i's clock reads t + offset_i, so its plan runs ahead by offset_i."""
 
 
 class IdentifySpec(_Strict):
+    """Squeeze identification (Prop. 2, controller = "identify"): PD only, K experiments with random
+    infeasible setpoints, each settling from the last; the SVD of the steady errors estimates N(Aᵀ)."""
+
     experiments: Annotated[int, Field(ge=1, le=10000)] = 45
+    """Number of experiments K [1]."""
     setpoint_noise_m: Pos = 0.001
+    """Standard deviation of each robot's random setpoint offset, per axis."""
     measurement_noise_m: NonNeg = 0.0
+    """Standard deviation of the noise on the measured rest positions, per axis."""
     settle_s: Pos = 1.0
+    """Simulated time each experiment settles before its rest position is taken."""
     rel_tol: Annotated[float, Field(gt=0, lt=1)] = 0.05
+    """Singular values below rel_tol × the largest count as zero in the estimated dimension [1]."""
 
 
 class GraspControlSpec(_Strict):
     period_s: Pos = 1e-3
+    """Controller sample period (zero-order hold); sim.dt_s must divide it."""
 
 
 class GraspSimSpec(EngineSpec):
     dt_s: Pos = 1e-3
+    """Integrator step of coforce's plant; must divide control.period_s."""
     integrator: Literal["rk4", "euler"] = "rk4"
+    """"rk4" or "euler" (semi-implicit Euler)."""
     divergence_m: Pos = 1.0
+    """Abort the run when the load's position error exceeds this (coforce's plant)."""
 
 
 class GraspScenario(_Strict):
+    """Point robots rigidly grasping a planar load (SPEC B.4)."""
+
     scenario: GraspMeta
+    """Name, duration, seed, kind and the controller."""
     load: LoadSpec
+    """The load."""
     robots: RobotsSpec
+    """The robots and their grasp points (their number is the number of grasp points)."""
     gains: GraspGainsSpec
+    """The controllers' gains."""
     task: Annotated[TrapezoidTask | CircleTask | HoldTask, Field(discriminator="type")]
+    """The load's desired motion; ``type`` selects which."""
     force: ForceSpec | None = None
+    """The squeeze setpoint: required by decentralized, centralized and leader-follower; pd feeds it forward (none: zero); identify ignores it."""
     clocks: ClockSpec | None = None
+    """The robots' clock offsets (none: synchronous clocks)."""
     identify: IdentifySpec | None = None
+    """The identification's settings; required by controller = "identify", ignored otherwise."""
     control: GraspControlSpec = GraspControlSpec()
+    """The controllers' sample period."""
     sim: GraspSimSpec = GraspSimSpec()
+    """The plant: engine, integrator, divergence limit."""
     sensor: SensorSpec = SensorSpec()
+    """Each robot's force sensor (the same noise, bias and delay on every component of every robot)."""
     claims: list[Claim] = []
+    """Published claims, checked by ``coforce reproduce``."""
 
     @model_validator(mode="after")
     def _consistent(self):

@@ -101,34 +101,50 @@ MIN_SAMPLES = 10
 
 class _Strict(BaseModel):
     # strict: a string or a boolean is never silently turned into a number (ints are accepted
-    # for floats); extra="forbid": a misspelt key is an error, not a silent default
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
+    # for floats); extra="forbid": a misspelt key is an error, not a silent default.
+    # use_attribute_docstrings: the string under each field is its description, with its unit in
+    # [brackets] at the end when the name's suffix does not give it; docs/scenario-format.md is
+    # generated from them (python tools/make_scenario_doc.py; tests/test_scenario_doc.py checks it)
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, use_attribute_docstrings=True)
 
 
 class MetaBase(_Strict):
     """The ``[scenario]`` table every kind shares (each kind adds ``controller`` and ``kind``)."""
 
     name: Annotated[str, Field(pattern=r"^[a-z0-9][a-z0-9._-]*$")]
+    """Run name, and the run folder ``<out>/<name>/``: lowercase letters, digits, ``.``, ``_`` and ``-``, starting with a letter or digit."""
     description: str = ""
+    """One-line summary, shown by ``coforce list`` and in the report."""
     citation: str = ""
+    """The paper (section, figure) this scenario reproduces, shown in the report."""
     duration_s: Pos
+    """Simulated time; at least 10 and at most 10⁷ control periods."""
     seed: Annotated[int, Field(ge=0)] = 0
+    """Seed of the run's random numbers (sensor noise, identification setpoints, initial velocity error, clock jitter: whichever the kind has) [1]."""
     notes: list[str] = []
+    """Free-text remarks (what was chosen and why); kept in the run folder's scenario.toml, not interpreted."""
 
 
 class ScenarioMeta(MetaBase):
     controller: Literal["implicit", "explicit"]
+    """The force law: "implicit" (A10–A13, reads no force sensor) or "explicit" (A19–A22, integral feedback of the sensed force; needs gains.lam and gains.K_f)."""
 
 
 class RobotSpec(_Strict):
     """Either ``builtin`` (a shipped model) or ``urdf`` (a path, relative to the scenario file)."""
 
     builtin: Literal["puma560"] | None = "puma560"
+    """A shipped arm model (its joint limits, motor inertia and end-effector frame included); leave it out when giving urdf."""
     urdf: str | None = None
+    """A URDF file of a fixed-base arm, relative to the scenario file (or absolute); needs ee_frame."""
     ee_frame: str | None = None
+    """With urdf (required there): the end-effector frame, a link or joint name of the URDF. A built-in arm has its own (use tool_offset_m instead)."""
     armature: bool = True
+    """Built-in arm only: add the reflected motor inertia J_m·G² to H (needed at a 1 ms period, SPEC A.6); false drops it."""
     armature_kgm2: list[NonNeg] | None = None
+    """URDF arm only: reflected motor inertia, one per joint, added to H's diagonal (not set: none)."""
     tool_offset_m: Vec3 | None = None
+    """A tool point at this offset in the end-effector frame's axes becomes the end-effector (e.g. a probe); not set: the frame itself."""
 
     @model_validator(mode="after")
     def _one_source(self):
@@ -138,14 +154,25 @@ class RobotSpec(_Strict):
 
 
 class TiltingPlaneSpec(_Strict):
+    """A plane through ``center_m`` whose unit normal tilts (A38–A39): n(α) = cos α·n0 + sin α·b0,
+    α(t) = alpha0_rad + amplitude_rad·sin(omega_rad_s·t + phase_rad); the defaults are the paper's plane."""
+
     type: Literal["tilting_plane"]
+    """Selects this surface."""
     center_m: Vec3 = [0.55, 0.0, 0.2]
+    """A point of the plane, world frame: the centre of the circle task."""
     alpha0_rad: Finite = math.pi / 4
+    """Mean tilt angle α0."""
     amplitude_rad: Finite = math.pi / 12
+    """Amplitude A of the sinusoidal tilt."""
     omega_rad_s: Finite = math.pi
+    """Angular frequency ω of the tilt."""
     phase_rad: Finite = 0.0
+    """Phase ψ of the tilt."""
     n0: Vec3 = [0.0, 0.0, 1.0]
+    """Unit normal at α = 0, world frame; orthonormal to b0 [1]."""
     b0: Vec3 = [-1.0, 0.0, 0.0]
+    """Unit vector the normal tilts towards (the sin α part), orthonormal to n0; the plane turns about n0 × b0 [1]."""
 
     @model_validator(mode="after")
     def _orthonormal(self):
@@ -156,23 +183,38 @@ class TiltingPlaneSpec(_Strict):
 
 
 class MovingSphereSpec(_Strict):
+    """A sphere whose centre oscillates, c(t) = center_m + amplitude_m·sin(omega_rad_s·t); φ = ‖x − c(t)‖ − R.
+    Accepted here, but no task uses it yet: the only task (circle) needs a tilting_plane."""
+
     type: Literal["moving_sphere"]
+    """Selects this surface."""
     center_m: Vec3
+    """Mean position of the sphere's centre, world frame."""
     radius_m: Pos
+    """Sphere radius R."""
     amplitude_m: Vec3 = [0.0, 0.0, 0.0]
+    """Amplitude of the centre's oscillation along each world axis."""
     omega_rad_s: Finite = 0.0
+    """Angular frequency of the centre's oscillation."""
 
 
 class CircleTask(_Strict):
     """The paper's circle in the moving plane (needs a tilting_plane surface)."""
 
     type: Literal["circle"]
+    """Selects this task: x_d(t) = c + r (cos θ·u(α) + sin θ·b), θ = omega_rad_s·t + phase_rad, about the plane's centre (SPEC A.6)."""
     radius_m: Pos
+    """Circle radius r."""
     omega_rad_s: Finite
+    """Angular velocity of the desired point on the circle."""
     phase_rad: Finite = 0.0
+    """Starting angle θ0 on the circle."""
     f_d_N: Annotated[list[Annotated[float, Field(gt=0, allow_inf_nan=False)]], Field(min_length=1)]  # pressing (unilateral contact)
+    """Desired contact force, one per constraint (1 for a plane); > 0 presses on the surface."""
     ik_guess_rad: list[Finite]
+    """Starting guess of the inverse kinematics, one per joint: picks the arm's branch (the desired motion must stay inside the joint limits)."""
     orient: bool = True
+    """Also prescribe the tool orientation (tool z into the surface, turning with it); false: the tool position only."""
 
 
 class InitialSpec(_Strict):
@@ -180,17 +222,25 @@ class InitialSpec(_Strict):
     corrected onto φ = 0); q̇(0) = Q q̇_d(0) + J⁺p (consistent with J_φ q̇ = p)."""
 
     joint_offset_rad: list[Finite]
+    """Initial joint error before its projection on the tangent space, one per joint; each below sim.divergence_rad."""
 
 
 class GainsSpec(_Strict):
+    """Gains of the Liu–Arimoto laws (coforce.control.liu_arimoto)."""
+
     gamma: Pos
+    """γ: position-error feedback in the reference velocity (A10, A19) [1/s]."""
     K_s: Annotated[list[Pos], Field(min_length=1)]
+    """Diagonal of K_s, one per joint (A13, A22) [N·m·s/rad]."""
     lam: Pos | None = None
+    """Explicit law only, required there: λ, weight of the integrated force error ΔF in the reference velocity (A19); small (Remark 4) [m/(N·s²)]."""
     K_f: list[Pos] | None = None
+    """Explicit law only, required there: diagonal of K_f, the integral force feedback (A22), one per constraint [1/s]."""
 
 
 class ControlSpec(_Strict):
     period_s: Pos = 1e-3
+    """Controller sample period (zero-order hold); sim.dt_s must divide it."""
 
 
 class EngineSpec(_Strict):
@@ -199,29 +249,46 @@ class EngineSpec(_Strict):
     MuJoCo's contact is soft: its time constant [s] and damping ratio (solref)."""
 
     engine: Literal["coforce", "mujoco"] = "coforce"
+    """"coforce": coforce's rigid-contact plant; "mujoco": the same controller also against MuJoCo, side by side, with the cross-check metrics (needs the mujoco extra)."""
     mujoco_timestep_s: Pos = 2.5e-4
+    """MuJoCo's integration step (engine = "mujoco" only)."""
     contact_timeconst_s: Pos = 0.002
+    """Time constant of MuJoCo's soft contact, solref[0] (engine = "mujoco" only)."""
     contact_dampratio: Pos = 1.0
+    """Damping ratio of MuJoCo's soft contact, solref[1] (engine = "mujoco" only) [1]."""
 
 
 class SimSpec(EngineSpec):
     dt_s: Pos = 1e-3
+    """Integrator step of coforce's plant; must divide control.period_s."""
     integrator: Literal["rk4", "rk2", "euler"] = "rk4"
+    """"rk4", "rk2" (Heun) or "euler" (semi-implicit Euler)."""
     baumgarte_alpha_per_s: NonNeg = 20.0
+    """Constraint drift stabilisation: α of φ̈ + 2αφ̇ + β²φ = 0."""
     baumgarte_beta_per_s: NonNeg = 20.0
+    """Constraint drift stabilisation: β of φ̈ + 2αφ̇ + β²φ = 0."""
     project: bool = False
+    """Project (q, q̇) onto φ = 0, J_φ q̇ = p after every step (off: RK4 at 1 ms with Baumgarte keeps |φ| ≈ 1e-12)."""
     divergence_rad: Pos = 1.0
+    """Abort the run when max |q − q_d| exceeds this; also the bound on initial.joint_offset_rad."""
     # model error between plant and controller (robustness studies): an unmodelled point mass at
     # the tool [kg], and the plant's surface swinging with amplitude × this factor while the
     # controller believes the scenario's motion law
     plant_payload_kg: NonNeg = 0.0
+    """Model error: a point mass at the tool in the plant that the controller does not know."""
     plant_amplitude_scale: NonNeg = 1.0
+    """Model error: the plant's plane swings with amplitude_rad × this factor, the controller assumes the scenario's (tilting_plane only) [1]."""
 
 
 class SensorSpec(_Strict):
+    """The contact-force sensor the controllers read: f_meas(t_k) = f(t_k − delay) + bias + noise (coforce.sim.sensors)."""
+
     noise_std_N: NonNeg = 0.0
+    """Standard deviation of the white Gaussian noise on each force reading (seeded by scenario.seed)."""
     bias_N: Finite = 0.0
+    """Constant bias added to each force reading."""
     delay_s: NonNeg = 0.0
+    """Delay of the readings, a whole number of control periods (single-arm files reject others; rigid-grasp runs round it)."""
 
 
 class Claim(_Strict):
@@ -229,12 +296,19 @@ class Claim(_Strict):
     ``other``, ``metric op (the same metric of scenario other)``."""
 
     id: Annotated[str, Field(pattern=r"^[a-z0-9][a-z0-9_-]*$")]
+    """The claim's id: lowercase letters, digits, ``_`` and ``-``."""
     text: str
+    """The claim in words, shown by ``coforce reproduce`` and in the report."""
     source: str = ""
+    """Where the claim comes from (section, figure, equation)."""
     metric: str
+    """The metric tested: one of METRIC_NAMES (coforce.scenarios.schema; an unknown name is rejected with the list)."""
     op: Literal["<", "<=", ">", ">=", "=="]
+    """The comparison: metric op value, or metric op (the other scenario's metric)."""
     value: Finite | None = None
+    """The threshold; exactly one of value and other [the metric's unit]."""
     other: str | None = None
+    """Another shipped scenario (run first by ``coforce reproduce``) whose same metric is the threshold; exactly one of value and other."""
 
     @field_validator("metric")
     @classmethod
@@ -251,16 +325,28 @@ class Claim(_Strict):
 
 
 class Scenario(_Strict):
+    """One arm on a moving surface under the Liu–Arimoto implicit or explicit force law (SPEC Part A)."""
+
     scenario: ScenarioMeta
+    """Name, duration, seed and the force law."""
     robot: RobotSpec = RobotSpec()
+    """The arm: a built-in model or a URDF file."""
     surface: Annotated[TiltingPlaneSpec | MovingSphereSpec, Field(discriminator="type")]
+    """The moving surface the end-effector is held on; ``type`` selects which."""
     task: CircleTask
+    """The desired motion and contact force."""
     initial: InitialSpec
+    """The initial joint error."""
     gains: GainsSpec
+    """The controller's gains."""
     control: ControlSpec = ControlSpec()
+    """The controller's sample period."""
     sim: SimSpec = SimSpec()
+    """The plant: engine, integrator, divergence limit and model error."""
     sensor: SensorSpec = SensorSpec()
+    """The force sensor: noise, bias, delay."""
     claims: list[Claim] = []
+    """Published claims, checked by ``coforce reproduce`` (none: the run is only simulated)."""
 
     @model_validator(mode="after")
     def _consistent(self):
