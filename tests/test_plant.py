@@ -190,8 +190,11 @@ def test_singular_constraint_jacobian_raises():
     b = np.cross(n, [0.0, 0.0, 1.0] if abs(n[2]) < 0.9 else [1.0, 0.0, 0.0])
     b /= np.linalg.norm(b)
     surf = TiltingPlane(center=tuple(rt.p_WE), amplitude_rad=0.0, alpha0_rad=0.0, n0=tuple(n), b0=tuple(b))
-    with pytest.raises(ConstraintError, match="singular"):
-        ConstrainedPlant(arm, surf).prepare(0.0, q, np.zeros(6))
+    with pytest.raises(ConstraintError, match="rank-deficient") as err:
+        ConstrainedPlant(arm, surf).prepare(0.25, q, np.zeros(6))
+    msg = str(err.value)  # the diagnosis: when, how singular, why, and the state
+    assert msg.startswith("t = 0.25 s:") and "cond(J_v)" in msg and "kinematic singularity" in msg
+    assert f"{q[2]:.4f}"[:6] in msg.split("q = ")[1]
 
 
 def test_initial_state_consistent_for_sphere(puma):

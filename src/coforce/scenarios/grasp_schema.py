@@ -170,6 +170,8 @@ class GraspSimSpec(EngineSpec):
     """"rk4" or "euler" (semi-implicit Euler)."""
     divergence_m: Pos = 1.0
     """Abort the run when the load's position error exceeds this (coforce's plant)."""
+    max_force_N: Pos = 1e5
+    """Abort the run when a contact force exceeds this (diverged)."""
 
 
 class GraspScenario(_Strict):

@@ -271,6 +271,8 @@ class SimSpec(EngineSpec):
     """Project (q, q̇) onto φ = 0, J_φ q̇ = p after every step (off: RK4 at 1 ms with Baumgarte keeps |φ| ≈ 1e-12)."""
     divergence_rad: Pos = 1.0
     """Abort the run when max |q − q_d| exceeds this; also the bound on initial.joint_offset_rad."""
+    max_force_N: Pos = 1e4
+    """Abort the run when the contact force |f| exceeds this (diverged)."""
     # model error between plant and controller (robustness studies): an unmodelled point mass at
     # the tool [kg], and the plant's surface swinging with amplitude × this factor while the
     # controller believes the scenario's motion law
@@ -289,6 +291,19 @@ class SensorSpec(_Strict):
     """Constant bias added to each force reading."""
     delay_s: NonNeg = 0.0
     """Delay of the readings, a whole number of control periods (single-arm files reject others; rigid-grasp runs round it)."""
+    range_N: Pos | None = None
+    """The sensor's range: readings are clipped to ±range_N, and a reading on the rail counts as saturated (coforce.sim.guards); none: no limit."""
+    dropout_s: list[Annotated[list[NonNeg], Field(min_length=2, max_length=2)]] = []
+    """Fault injection: windows [t0, t1] of the run in which every reading is NaN (dropped frames) [s]."""
+    max_bad_s: NonNeg = 0.05
+    """How long a robot's readings may stay NaN/Inf or saturated (each replaced by its force setpoint, the force integral held) before the run stops as a failed sensor."""
+
+    @model_validator(mode="after")
+    def _windows(self):
+        for i, (t0, t1) in enumerate(self.dropout_s):
+            if not t1 > t0:
+                raise ValueError(f"dropout_s[{i}]: a window [t0, t1] needs t1 > t0, got [{t0}, {t1}]")
+        return self
 
 
 class Claim(_Strict):

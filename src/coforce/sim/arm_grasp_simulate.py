@@ -28,6 +28,7 @@ import pinocchio as pin
 from coforce.errors import CoforceError, NumericalError
 from coforce.results.trajectory import Trajectory
 from coforce.signals import Measurement
+from coforce.sim.guards import ReadingGuard
 from coforce.sim.multiarm import MassiveObjectPlant
 from coforce.sim.simulate import SimulationResult, step_controllers
 from coforce.sim import progress as _progress
@@ -44,9 +45,11 @@ def squeeze_along_line(points: np.ndarray, f: np.ndarray) -> float:
 
 def simulate_arm_grasp(plant: MassiveObjectPlant, sensors: list, controllers: list, *, q0: list[np.ndarray], dq0: list[np.ndarray],
                        duration_s: float, encoder_noise_rad: float = 0.0, seed: int = 0, max_residual_m: float = 1e-3,
-                       max_force_N: float = 1e4) -> SimulationResult:
+                       max_force_N: float = 1e4, guard: ReadingGuard | None = None) -> SimulationResult:
     """Run the loop (module docstring). Stops with status "aborted" and a diagnosis when the
-    welds open beyond ``max_residual_m`` or a force exceeds ``max_force_N`` (kept data up to it)."""
+    welds open beyond ``max_residual_m`` or a force exceeds ``max_force_N`` (kept data up to it).
+    ``guard`` (default :class:`ReadingGuard`) replaces a NaN/Inf wrist reading by that arm's last
+    good reading, for at most its ``max_bad_s``."""
     T = controllers[0].period_s
     K = int(round(duration_s / T)) + 1
     L = len(controllers)
@@ -67,6 +70,7 @@ def simulate_arm_grasp(plant: MassiveObjectPlant, sensors: list, controllers: li
         s.reset()
     tau_held = [np.asarray(c_tau, float) for c_tau in _hold_torques(plant, controllers, q)]
     R0 = plant.R.copy()
+    guard = guard or ReadingGuard(L)
     status, diagnosis, logged = "complete", None, 0
     wall0 = time.perf_counter()
     try:
@@ -79,7 +83,7 @@ def simulate_arm_grasp(plant: MassiveObjectPlant, sensors: list, controllers: li
             for i in range(L):
                 Fc = Rb[i].T @ lam[3 * i:3 * i + 3]  # the load's force on the tool, arm i's base axes
                 w_true.append(sensors[i].true_wrench(q[i], dq[i], ddq[i], Fc))
-                reading = sensors[i].sample(t, w_true[i])
+                reading = guard.check(t, sensors[i].sample(t, w_true[i]), None, i)  # NaN/Inf: the last good reading
                 q_meas = q[i] + (rng.normal(0.0, encoder_noise_rad, q[i].shape) if encoder_noise_rad else 0.0)
                 meas.append(Measurement(t, q_meas, dq[i].copy(), reading, robot=i))
             cmds, mem, infos = step_controllers(controllers, t, meas, mem)
@@ -123,7 +127,7 @@ def simulate_arm_grasp(plant: MassiveObjectPlant, sensors: list, controllers: li
     tr = Trajectory(np.arange(K) * T, sig, units, {"period_s": T, "arms": L})
     if logged < K:
         tr = tr.truncated(logged)
-    return SimulationResult(trajectory=tr, status=status, diagnosis=diagnosis, wall_time_s=wall)
+    return SimulationResult(trajectory=tr, status=status, diagnosis=diagnosis, wall_time_s=wall, guards=guard.summary())
 
 
 def _hold_torques(plant: MassiveObjectPlant, controllers: list, q: list[np.ndarray]) -> list[np.ndarray]:

@@ -15,9 +15,10 @@ import time
 
 import numpy as np
 
-from coforce.errors import CoforceError
+from coforce.errors import CoforceError, NumericalError
 from coforce.results.trajectory import Trajectory
 from coforce.signals import Measurement
+from coforce.sim.guards import ReadingGuard
 from coforce.sim.multiarm import MultiArmPlant
 from coforce.sim.simulate import SimulationResult, step_controllers
 from coforce.sim import progress as _progress
@@ -26,7 +27,11 @@ __all__ = ["simulate_cooperation"]
 
 
 def simulate_cooperation(plant: MultiArmPlant, controllers: list, *, q0: list[np.ndarray], dq0: list[np.ndarray], duration_s: float,
-                         memories: list | None = None) -> SimulationResult:
+                         memories: list | None = None, guard: ReadingGuard | None = None, max_force_N: float = 1e5) -> SimulationResult:
+    """Run the arms' loop. ``guard`` (default :class:`ReadingGuard`) replaces an arm's NaN/Inf or
+    saturated reading by its force setpoint f_d (its integral of (A35) holds); a force beyond
+    ``max_force_N`` (chosen: 1e5 N) or a NaN/Inf torque stops the run (status "aborted", data kept);
+    Ctrl-C stops it with status "interrupted"."""
     T = controllers[0].period_s
     K = int(round(duration_s / T)) + 1
     L, M = len(controllers), plant.chain.m
@@ -41,6 +46,7 @@ def simulate_cooperation(plant: MultiArmPlant, controllers: list, *, q0: list[np
     tau_held = [np.zeros_like(x) for x in q]
     status, diagnosis, logged = "complete", None, 0
     massive = hasattr(plant, "readings")
+    guard = guard or ReadingGuard(L)
     wall0 = time.perf_counter()
     try:
         for k in range(K):
@@ -53,10 +59,16 @@ def simulate_cooperation(plant: MultiArmPlant, controllers: list, *, q0: list[np
             else:
                 reads = [f_before] * L
             taus, V, s2, sdp = [], 0.0, 0.0, np.zeros(M)
-            meas = [Measurement(t, q[i].copy(), dq[i].copy(), reads[i].copy(), robot=i) for i in range(L)]
+            meas = []
+            for i in range(L):
+                fd = controllers[i].plan.f_d
+                safe = fd if np.shape(fd) == np.shape(reads[i]) else None  # the setpoint, else the last good reading
+                meas.append(Measurement(t, q[i].copy(), dq[i].copy(), guard.check(t, reads[i].copy(), safe, i), robot=i))
             cmds, mem, infos = step_controllers(controllers, t, meas, mem)
-            for cmd, info in zip(cmds, infos):
+            for i, (cmd, info) in enumerate(zip(cmds, infos)):
                 taus.append(np.asarray(cmd.tau, float))
+                if not np.all(np.isfinite(taus[-1])):
+                    raise NumericalError(f"arm {i}'s controller returned a NaN/Inf torque", time_s=t)
                 V, s2, sdp = V + float(info["V"]), s2 + float(info["s"] @ info["s"]), sdp + info["dP"]
             _, f_after = plant.dynamics(q, dq, taus)
             if massive:
@@ -66,13 +78,17 @@ def simulate_cooperation(plant: MultiArmPlant, controllers: list, *, q0: list[np
             sig["f"][k], sig["f_d"][k], sig["phi"][k] = f_after, controllers[0].plan.f_d, plant.chain.terms(q, dq).phi
             sig["V"][k], sig["s_norm"][k], sig["sum_dP"][k] = V, np.sqrt(s2), sdp
             logged = k + 1
+            if not float(np.max(np.abs(f_after))) <= max_force_N:
+                raise NumericalError(f"diverged: force {np.max(np.abs(f_after)):.3g} > {max_force_N:g} N", time_s=t)
             if k < K - 1:
                 q, dq, _ = plant.step(q, dq, taus, T)
                 tau_held = taus
     except CoforceError as exc:
         status, diagnosis = "aborted", str(exc)
+    except KeyboardInterrupt:
+        status, diagnosis = "interrupted", "interrupted by the user (Ctrl-C)"
     wall = time.perf_counter() - wall0
     tr = Trajectory(np.arange(K) * T, sig, units, {"period_s": T, "arms": L})
     if logged < K:
         tr = tr.truncated(logged)
-    return SimulationResult(trajectory=tr, status=status, diagnosis=diagnosis, wall_time_s=wall)
+    return SimulationResult(trajectory=tr, status=status, diagnosis=diagnosis, wall_time_s=wall, guards=guard.summary())

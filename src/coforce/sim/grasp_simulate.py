@@ -16,6 +16,7 @@ import numpy as np
 from coforce.errors import CoforceError, NumericalError
 from coforce.results.trajectory import Trajectory
 from coforce.sim.grasp_plant import GraspPlant
+from coforce.sim.guards import ReadingGuard
 from coforce.sim.sensors import ForceSensor
 from coforce.sim.simulate import SimulationResult
 from coforce.trajectories.load import LoadPlan
@@ -45,11 +46,16 @@ def simulate_grasp(
     vc0: np.ndarray | None = None,
     Kp: np.ndarray | None = None,
     divergence_m: float = 1.0,
+    max_force_N: float = 1e5,
+    guard: ReadingGuard | None = None,
 ) -> SimulationResult:
     """Run the loop; ``controller.step(clocks, x, v, f_meas, memory) -> (F, memory, info)``.
 
     ``f_des`` (N, 2) is logged as the force setpoint (the controllers hold their own copies);
     ``Kp`` (N,), if given, logs the PD energy V of (B13) (meaningful for constant setpoints).
+    ``guard`` (a default :class:`ReadingGuard` if None) replaces a robot's NaN/Inf or saturated
+    force reading by its setpoint f_des, so its squeeze integral (B20) holds; ``max_force_N``
+    (chosen: 1e5 N) and ``divergence_m`` stop a diverging run.
     """
     grasp = plant.grasp
     n = grasp.n
@@ -62,6 +68,7 @@ def simulate_grasp(
     offsets = np.zeros(n) if clock_offsets_s is None else np.asarray(clock_offsets_s, float)
     sensor = sensor or ForceSensor(period_s=T)
     sensor.reset()
+    guard = guard or ReadingGuard(n, range_N=sensor.range_N, max_bad_s=sensor.max_bad_s)
     p0, _, _ = plan.at(0.0)
     xc = np.array(p0 if xc0 is None else xc0, float)
     vc = np.zeros(3) if vc0 is None else np.array(vc0, float)
@@ -88,7 +95,7 @@ def simulate_grasp(
             f_meas = sensor.measure(f_before)
             x = grasp.positions(xc)
             v = grasp.velocities(xc, vc)
-            F, mem, info = controller.step(t + offsets, x, v, f_meas, mem)
+            F, mem, info = controller.step(t + offsets, x, v, guard.check_rows(t, f_meas, f_des), mem)
             if not np.all(np.isfinite(F)):
                 raise NumericalError("a controller returned a NaN/Inf force", time_s=t)
             if k == K - 1:
@@ -104,8 +111,10 @@ def simulate_grasp(
                 sig["V"][k] = plant.energy(xc, vc) + 0.5 * float(np.sum(Kp[:, None] * dx * dx))  # (B13)
             logged = k + 1
             err = float(np.hypot(*(xc[1:3] - plan_des[k][1:3])))
-            if err > divergence_m:
+            if not err <= divergence_m:
                 raise NumericalError(f"diverged: load position error {err:.3g} m > {divergence_m} m", time_s=t)
+            if not float(np.max(np.abs(f_after))) <= max_force_N:
+                raise NumericalError(f"diverged: contact force {np.max(np.abs(f_after)):.3g} N > {max_force_N:g} N", time_s=t)
             if k == K - 1:
                 break
             xc, vc = xn, vn
@@ -120,4 +129,4 @@ def simulate_grasp(
     tr = Trajectory(np.arange(K) * T, sig, units, {"period_s": T, "dt_s": h, "robots": n})
     if k_done < K:
         tr = tr.truncated(k_done)
-    return SimulationResult(trajectory=tr, status=status, diagnosis=diagnosis, wall_time_s=wall)
+    return SimulationResult(trajectory=tr, status=status, diagnosis=diagnosis, wall_time_s=wall, guards=guard.summary())

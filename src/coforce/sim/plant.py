@@ -82,6 +82,21 @@ class StateTerms:
     rhs: np.ndarray  # (M,) ṗ − J̇_φ q̇ − 2α(J_φ q̇ − p) − β²φ
 
 
+def _singular_diagnosis(t: float, q: np.ndarray, J: np.ndarray, J_v: np.ndarray, D: np.ndarray) -> str:
+    """One line for a rank-deficient constraint: when, where, and how singular (the smallest
+    eigenvalue of J_φ H⁻¹ J_φᵀ against RANK_TOL, the condition numbers of J_φ J_φᵀ and of the arm's
+    translational Jacobian J_v, the latter telling a kinematic singularity of the arm apart from a
+    surface whose gradient vanishes)."""
+    lam = float(np.linalg.eigvalsh(D)[0]) if np.all(np.isfinite(D)) else float("nan")
+    with np.errstate(all="ignore"):
+        cond_j = float(np.linalg.cond(J @ J.T)) if np.all(np.isfinite(J)) else float("nan")
+        sv = np.linalg.svd(J_v, compute_uv=False) if np.all(np.isfinite(J_v)) else np.full(1, np.nan)
+    cond_v = float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
+    return (f"t = {t:.6g} s: the constraint Jacobian is rank-deficient: smallest eigenvalue of J_phi H^-1 J_phi^T = {lam:.3g} "
+            f"(limit {RANK_TOL:g}), cond(J_phi J_phi^T) = {cond_j:.3g}, cond(J_v) = {cond_v:.3g}"
+            f"{' (the arm is at a kinematic singularity)' if cond_v > 1e6 else ''}; q = {np.array2string(np.asarray(q), precision=4)} rad")
+
+
 class ConstrainedPlant:
     """Arm + moving surface; :meth:`dynamics` solves the KKT system, :meth:`step` integrates."""
 
@@ -116,11 +131,11 @@ class ConstrainedPlant:
             raise NumericalError("NaN/Inf in the dynamics (the state or the torque blew up)", time_s=t)
         if D.shape == (1, 1):
             if not D[0, 0] > RANK_TOL:
-                raise ConstraintError(f"t = {t:.6g} s: constraint Jacobian is singular (J H⁻¹ Jᵀ = {D[0, 0]:.3g})")
+                raise ConstraintError(_singular_diagnosis(t, q, J, J_v, D))
             Dinv = 1.0 / D
         else:
             if not np.linalg.eigvalsh(D)[0] > RANK_TOL:
-                raise ConstraintError(f"t = {t:.6g} s: constraint Jacobian has rank < {D.shape[0]}")
+                raise ConstraintError(_singular_diagnosis(t, q, J, J_v, D))
             Dinv = np.linalg.inv(D)
         return StateTerms(t=t, phi=phi, J=J, p=-pt, p_WE=p_WE, Minv=Minv, a0=-Minv.dot(h), HiJT=HiJT, Dinv=Dinv, rhs=rhs)
 

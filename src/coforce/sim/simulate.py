@@ -30,6 +30,7 @@ from coforce.errors import CoforceError, NumericalError
 from coforce.results.trajectory import Trajectory
 from coforce.signals import Measurement
 from coforce.sim.plant import ConstrainedPlant
+from coforce.sim.guards import ReadingGuard
 from coforce.sim.sensors import ForceSensor
 from coforce.trajectories.joint import DesiredTrajectory
 from coforce.sim import progress as _progress
@@ -66,6 +67,8 @@ class SimulationResult:
     status: str  # "complete" | "aborted" | "interrupted"
     diagnosis: str | None
     wall_time_s: float
+    #: what the guards saw (coforce.sim.guards.ReadingGuard.summary): bad readings per robot, events
+    guards: dict | None = None
 
     @property
     def ok(self) -> bool:
@@ -84,6 +87,8 @@ def simulate(
     tau_init: np.ndarray | None = None,
     divergence_rad: float = 1.0,
     max_residual: float = 1e-3,
+    max_force_N: float = 1e4,
+    guard: ReadingGuard | None = None,
 ) -> SimulationResult:
     """Run the closed loop for ``duration_s`` and return the logged trajectory.
 
@@ -96,6 +101,10 @@ def simulate(
         sensor: force sensor model (ideal if None).
         divergence_rad: stop when max |q − q_d| exceeds this (chosen: 1 rad).
         max_residual: stop when |φ| exceeds this (the constraint is lost).
+        max_force_N: stop when the contact force |f| exceeds this (diverged; chosen: 1e4 N,
+            far beyond any force an arm of this size can hold).
+        guard: checks each force reading before the controller sees it (a default
+            :class:`ReadingGuard` if None): a NaN/Inf or saturated reading is replaced by f_d.
     """
     T = controller.period_s
     if desired is not None and desired.duration_s < duration_s - 1e-9:
@@ -108,6 +117,7 @@ def simulate(
     N, Mc = plant.robot.n, plant.surface.m
     sensor = sensor or ForceSensor(period_s=T)
     sensor.reset()
+    guard = guard or ReadingGuard(1, range_N=sensor.range_N, max_bad_s=sensor.max_bad_s)
     desired_at = desired.at if desired is not None else None
 
     sig = {
@@ -137,7 +147,11 @@ def simulate(
             t = k * T
             st = plant.prepare(t, q, dq)  # τ-independent KKT terms at t_k, shared below
             f_before = plant.solve(st, tau_held)[1]
-            y = Measurement(t=t, q=q.copy(), dq=dq.copy(), f=sensor.measure(f_before))
+            f_read = sensor.measure(f_before)
+            if desired_at is not None:
+                d = desired_at(t)
+            f_use = guard.check(t, f_read, d.f if desired_at is not None else np.zeros(Mc))  # NaN/saturated → f_d
+            y = Measurement(t=t, q=q.copy(), dq=dq.copy(), f=f_use)
             if has_step:
                 cmd, mem, info = controller.step(t, y, mem)
             else:
@@ -146,9 +160,8 @@ def simulate(
             if not np.all(np.isfinite(tau)):
                 raise NumericalError("the controller returned a NaN/Inf torque", time_s=t)
             # log the state at t_k
-            sig["q"][k], sig["dq"][k], sig["tau"][k], sig["f_meas"][k] = q, dq, tau, y.f
+            sig["q"][k], sig["dq"][k], sig["tau"][k], sig["f_meas"][k] = q, dq, tau, f_read  # the raw reading
             if desired_at is not None:
-                d = desired_at(t)
                 sig["q_d"][k], sig["dq_d"][k], sig["f_d"][k] = d.q, d.dq, d.f
             if "V" in info:
                 sig["V"][k] = info["V"]
@@ -162,8 +175,11 @@ def simulate(
                 raise NumericalError(
                     f"diverged: max |q - q_d| = {np.max(np.abs(q - sig['q_d'][k])):.3g} rad > {divergence_rad} rad", time_s=t
                 )
-            sig["f"][k] = plant.solve(st, tau)[1]  # force after the torque update (module docstring)
+            sig["f"][k] = f_after = plant.solve(st, tau)[1]  # force after the torque update (module docstring)
             logged = k + 1  # sample k is complete: it is kept whatever happens next
+            if not float(np.max(np.abs(f_after))) <= max_force_N:
+                raise NumericalError(f"diverged: contact force |f| = {np.max(np.abs(f_after)):.3g} N > {max_force_N:g} N "
+                                     f"(q = {np.array2string(q, precision=4)})", time_s=t)
             if k == K - 1:
                 break
             q, dq, _ = plant.step(t, q, dq, tau, h, start=st)
@@ -178,4 +194,4 @@ def simulate(
     traj = Trajectory(t_axis, sig, units, {"period_s": T, "dt_s": h})
     if k_done < K:
         traj = traj.truncated(k_done)
-    return SimulationResult(trajectory=traj, status=status, diagnosis=diagnosis, wall_time_s=wall)
+    return SimulationResult(trajectory=traj, status=status, diagnosis=diagnosis, wall_time_s=wall, guards=guard.summary())
