@@ -358,12 +358,18 @@ def _move_task(setup: ArmGraspSetup):
 
 
 def run_arm_grasp(sc: ArmGraspScenario, raw: dict, *, out_dir: Path, figures: bool, source: str) -> RunResult:
-    from coforce.report.arm_grasp_plots import plot_identification, plot_move
-
     t0 = time.perf_counter()
     setup = build_arm_grasp(sc, source=source)
     build_s = time.perf_counter() - t0
     folder = RunFolder.create(out_dir, sc.name, scenario_raw=raw, seed=sc.scenario.seed)
+    with folder.guard():
+        return _run(setup, folder, figures=figures, build_s=build_s)
+
+
+def _run(setup: ArmGraspSetup, folder: RunFolder, *, figures: bool, build_s: float) -> RunResult:
+    from coforce.report.arm_grasp_plots import plot_identification, plot_move
+
+    sc = setup.sc
     res, ident, metrics = (_identify_task if sc.scenario.task == "squeeze-id" else _move_task)(setup)
     tr = res.trajectory
     tr.attrs.update({"scenario": sc.name, "task": sc.scenario.task, "stacking": "arms stacked in order along the last axis"})
@@ -376,9 +382,10 @@ def run_arm_grasp(sc: ArmGraspScenario, raw: dict, *, out_dir: Path, figures: bo
     metrics["status"] = res.status
     folder.write_json("metrics.json", metrics)
     if figures and len(tr) >= 2:
-        if ident is not None:
-            plot_identification(ident, folder.path / "figures" / "fig15-singular-values.png", title=sc.name)
-        if sc.scenario.task == "move":
-            plot_move(tr, sc.force.squeeze_N, folder.path / "figures" / "overview.png", title=sc.name)
+        with folder.figures() as figdir:
+            if ident is not None:
+                plot_identification(ident, figdir / "fig15-singular-values.png", title=sc.name)
+            if sc.scenario.task == "move":
+                plot_move(tr, sc.force.squeeze_N, figdir / "overview.png", title=sc.name)
     folder.finish(status=res.status, diagnosis=res.diagnosis, wall_time_s=res.wall_time_s, extra={"build_time_s": build_s})
-    return RunResult(sc.name, folder.path, res.status, res.diagnosis, metrics, sc)
+    return RunResult(sc.name, folder.path, folder.meta["status"], folder.meta["diagnosis"], metrics, sc)

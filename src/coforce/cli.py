@@ -1,8 +1,10 @@
 """Command-line interface: ``coforce list | run | reproduce | report | bench | sweep | launch | node``.
 
-Exit codes: 0 success; 1 a claim failed (reproduce); 2 bad input (one line naming the file
-and field, no traceback unless ``--debug``); 3 a run stopped on numerical trouble (its data
-up to that point is kept, ``meta.json`` says ``"status": "aborted"`` and why); 130 Ctrl-C.
+Exit codes: 0 success; 1 a claim failed (reproduce); 2 bad input or a file that cannot be
+written (one line naming the file and field, no traceback unless ``--debug``); 3 a run stopped
+on numerical trouble (its data up to that point is kept, ``meta.json`` says ``"status":
+"aborted"`` and why); 130 Ctrl-C (SIGINT), 143 SIGTERM: the run in progress keeps its data and
+says ``"interrupted"``, finished runs are untouched (coforce.interrupts).
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from typing import Optional
 
 import typer
 
+from coforce import interrupts
 from coforce.errors import CoforceError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
@@ -60,6 +63,7 @@ class _LoopProgress:
     def __call__(self, k: int, K: int) -> None:
         import time
 
+        interrupts.check()  # after a stop, the next loop stops at once (coforce.interrupts)
         if self.prog is None:
             if time.perf_counter() - self.t0 < self.after_s:
                 return
@@ -124,7 +128,8 @@ def run_cmd(
         c.print(table)
     if r.status != "complete":
         print(f"coforce: run {r.status}: {r.diagnosis} (data up to that point kept in {r.folder})", file=sys.stderr)
-        raise typer.Exit(130 if r.status == "interrupted" else 3)
+        _SAID.append(r.status)
+        raise typer.Exit(interrupts.exit_code() if r.status == "interrupted" else 3)
 
 
 @app.command("reproduce")
@@ -132,8 +137,12 @@ def reproduce_cmd(
     names: list[str] = typer.Argument(None, help="paper scenarios to run (default: all)"),
     out: Path = OutOpt,
     duration: Optional[float] = typer.Option(None, "--duration", help="override every scenario's duration [s] (claims are for the full run)"),
+    fresh: bool = typer.Option(False, "--fresh", help="run every scenario again, even those whose run folder is complete and current"),
+    animate: str = typer.Option("default", "--animate", help="the report's animations: default (one per paper), all, or none"),
 ) -> None:
-    """Run the paper scenarios, check every published claim, print the table (exit 0 only if all hold)."""
+    """Run the paper scenarios, check every published claim, print the table (exit 0 only if all hold).
+    Resumes: a scenario whose run folder is complete, of the same scenario and coforce version, is
+    read back instead of run again (each one skipped is printed with the reason; --fresh runs all)."""
     from rich.console import Console
     from rich.table import Table
 
@@ -143,6 +152,10 @@ def reproduce_cmd(
 
     from coforce.reproduce import OPTIONAL_SCENARIOS, PAPER_SCENARIOS
 
+    if animate not in ("default", "all", "none"):
+        raise CoforceError(f"--animate must be default, all or none, got {animate!r}")
+    if duration is not None and not duration > 0:
+        raise CoforceError(f"--duration must be > 0, got {duration}")
     c = Console() if sys.stdout.isatty() else Console(width=150)
     expected = len(names) if names else len(PAPER_SCENARIOS) + len(OPTIONAL_SCENARIOS)
     with Progress(TextColumn("[bold]reproduce[/] {task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=c) as prog:
@@ -157,7 +170,7 @@ def reproduce_cmd(
                 prog.console.print(f"  {n}")
             prog.update(task, description=n.split(" (")[0], total=max(expected, len(seen)))
 
-        runs, claims = reproduce(names or None, out_dir=out, duration_s=duration, progress=step)
+        runs, claims = reproduce(names or None, out_dir=out, duration_s=duration, progress=step, fresh=fresh)
         prog.update(task, completed=max(expected, len(seen)), description="done")
     table = Table(title="Published claims: measured values", show_lines=False)
     for col in ("scenario", "claim", "metric", "measured", "needed", "result"):
@@ -189,7 +202,7 @@ def reproduce_cmd(
     n_fail = sum(not cl.passed for cl in claims)
     from coforce.report.html import write_report
 
-    report = write_report(out)
+    report = write_report(out, animate=animate)
     c.print(f"{len(claims) - n_fail}/{len(claims)} claims hold; run folders in {out}/; report: {report}")
     if n_fail or any(r.status != "complete" for r in runs.values()):
         raise typer.Exit(1)
@@ -264,7 +277,10 @@ def sweep_cmd(
         spec = SweepSpec(target, [parse_param(p) for p in param], seeds=seeds, fixed=list(set_))
     if workers < 1:
         raise CoforceError(f"--workers must be >= 1, got {workers}")
+    from coforce.results.store import check_writable
     from coforce.sweep import run_sweep
+
+    check_writable(out)
 
     c = Console()
     with Progress(TextColumn(f"[bold]{spec.name}[/]"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=c,
@@ -394,7 +410,8 @@ def node_plant_cmd(
     print(f"{r.name}: {r.status} -> {r.folder}")
     if r.status != "complete":
         print(f"coforce: run {r.status}: {r.diagnosis} (data kept in {r.folder})", file=sys.stderr)
-        raise typer.Exit(130 if r.status == "interrupted" else 3)
+        _SAID.append(r.status)
+        raise typer.Exit(interrupts.exit_code() if r.status == "interrupted" else 3)
 
 
 @node_app.command("controller")
@@ -421,7 +438,7 @@ def _run_id(run_id: str | None, scenario: str, overrides: list[str]) -> str:
     """The given run id (checked), or one derived from the scenario as run: nodes started by
     hand with the same scenario and options then agree without being told."""
     if run_id is None:
-        from coforce.runtime.nodes import scenario_hash
+        from coforce.results.store import scenario_hash
         from coforce.scenarios.build import resolve_scenario
         from coforce.scenarios.schema import load_scenario
 
@@ -431,41 +448,58 @@ def _run_id(run_id: str | None, scenario: str, overrides: list[str]) -> str:
     return run_id.lower()
 
 
+_SAID: list[str] = []  # a command that explained its own interruption (no second line from main)
+
+
+def _stopped_line() -> str:
+    return (f"{interrupts.describe()}: the run in progress, if any, keeps its data, marked \"interrupted\"; finished runs are untouched "
+            f"(`coforce reproduce` and `coforce sweep` resume when run again)")
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point: turns CoforceError and usage errors into one line and exit code 2."""
+    """Entry point: turns CoforceError and usage errors into one line and exit code 2. While it
+    runs, Ctrl-C (SIGINT) and SIGTERM stop the command the same way (coforce.interrupts): the
+    run in progress is kept and marked "interrupted", exit code 130 or 143; the previous signal
+    handlers are restored on return."""
     usage_errors, aborts = _click_exceptions()
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
     argv = [a for a in argv if a != "--debug"]
     import numpy as np
 
-    try:
-        with np.errstate(all="ignore"):  # NaN/overflow is detected and diagnosed by the simulators
-            rc = app(args=argv, prog_name="coforce", standalone_mode=False)
-        code = rc if isinstance(rc, int) else 0
-    except CoforceError as exc:
-        if debug:
-            raise
-        print(f"coforce: error: {exc}", file=sys.stderr)
-        code = 2
-    except usage_errors as exc:
-        if debug:
-            raise
-        msg = exc.format_message()
-        if msg:  # empty for `coforce` without a command: the help was printed
-            print(f"coforce: error: {msg}", file=sys.stderr)
-        code = 2
-    except aborts:
-        print("coforce: aborted", file=sys.stderr)
-        code = 130
-    except OSError as exc:  # e.g. --out names a file, or a folder that cannot be written
-        if debug:
-            raise
-        print(f"coforce: error: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "), file=sys.stderr)
-        code = 2
-    except KeyboardInterrupt:
-        print("coforce: interrupted", file=sys.stderr)
-        code = 130
+    from coforce.sim.progress import reporting
+
+    with interrupts.handling():
+        try:
+            _SAID.clear()
+            with np.errstate(all="ignore"), reporting(interrupts.check):  # NaN/overflow is detected and diagnosed by the simulators
+                rc = app(args=argv, prog_name="coforce", standalone_mode=False)
+            code = rc if isinstance(rc, int) else 0
+            if interrupts.requested() or (code == 130 and not _SAID):  # typer turns KeyboardInterrupt into exit code 130
+                code = interrupts.exit_code()
+                if not _SAID:
+                    print(f"coforce: {_stopped_line()}", file=sys.stderr)
+        except CoforceError as exc:
+            if debug:
+                raise
+            print(f"coforce: error: {exc}", file=sys.stderr)
+            code = 2
+        except usage_errors as exc:
+            if debug:
+                raise
+            msg = exc.format_message()
+            if msg:  # empty for `coforce` without a command: the help was printed
+                print(f"coforce: error: {msg}", file=sys.stderr)
+            code = 2
+        except (*aborts, KeyboardInterrupt):
+            code = interrupts.exit_code()
+            print(f"coforce: {_stopped_line()}", file=sys.stderr)
+        except OSError as exc:  # e.g. --out names a file, or a folder that cannot be written
+            if debug:
+                raise
+            where = f"{exc.filename}: " if exc.filename else ""
+            print(f"coforce: error: {where}{exc.strerror or exc}", file=sys.stderr)
+            code = 2
     return code
 
 

@@ -78,7 +78,11 @@ def build_cooperation(sc: CoopScenario, *, source: str = "scenario"):
     J = np.hstack(chain.terms([p.q[0] for p in plans], [np.zeros(robot.n)] * L).blocks)
     rng = np.random.default_rng(sc.scenario.seed)
     v = np.concatenate([p.dq[0] for p in plans]) + sc.initial.velocity_error_rad_s * rng.standard_normal(J.shape[1])
-    v -= J.T @ np.linalg.lstsq(J @ J.T, J @ v, rcond=None)[0]  # onto Σ J_φi q̇_i = 0
+    if np.all(np.isfinite(v)):
+        v -= J.T @ np.linalg.lstsq(J @ J.T, J @ v, rcond=None)[0]  # onto Σ J_φi q̇_i = 0
+    if not np.all(np.isfinite(v)):
+        raise ScenarioError(f"the initial joint velocity is not finite (velocity_error_rad_s = {sc.initial.velocity_error_rad_s:g} is too large); "
+                            "give a joint-velocity error of a physical size", source=source, field="initial.velocity_error_rad_s")
     n = robot.n
     return plant, ctls, [p.q[0] for p in plans], [v[i * n:(i + 1) * n] for i in range(L)]
 
@@ -108,7 +112,7 @@ def coop_metrics(tr, *, wall_time_s: float) -> dict:
     }
 
 
-def _plot(tr, folder: Path, name: str):
+def _plot(tr, figdir: Path, name: str):
     import matplotlib
 
     matplotlib.use("Agg")
@@ -135,8 +139,8 @@ def _plot(tr, folder: Path, name: str):
     ax[2].legend(fontsize=7)
     for a in ax:
         a.grid(alpha=0.3, which="both")
-    (folder / "figures").mkdir(exist_ok=True)
-    fig.savefig(folder / "figures" / "overview.png", dpi=100)
+    figdir.mkdir(parents=True, exist_ok=True)
+    fig.savefig(figdir / "overview.png", dpi=100)
     plt.close(fig)
 
 
@@ -147,6 +151,11 @@ def run_cooperation(sc: CoopScenario, raw: dict, *, out_dir: Path, figures: bool
         ctls = remote.wrap_group(ctls)
     build_s = time.perf_counter() - t0
     folder = RunFolder.create(out_dir, sc.name, scenario_raw=raw, seed=sc.scenario.seed)
+    with folder.guard():
+        return _run(sc, folder, plant, ctls, q0, dq0, figures=figures, build_s=build_s)
+
+
+def _run(sc: CoopScenario, folder: RunFolder, plant, ctls, q0, dq0, *, figures: bool, build_s: float) -> RunResult:
     res = simulate_cooperation(plant, ctls, q0=q0, dq0=dq0, duration_s=sc.scenario.duration_s)
     tr = res.trajectory
     tr.attrs.update({"scenario": sc.name, "controller": sc.scenario.controller, "stacking": "arms stacked in order along the last axis"})
@@ -155,6 +164,7 @@ def run_cooperation(sc: CoopScenario, raw: dict, *, out_dir: Path, figures: bool
     metrics["status"] = res.status
     folder.write_json("metrics.json", metrics)
     if figures and len(tr) >= 2:
-        _plot(tr, folder.path, sc.name)
+        with folder.figures() as figdir:
+            _plot(tr, figdir, sc.name)
     folder.finish(status=res.status, diagnosis=res.diagnosis, wall_time_s=res.wall_time_s, extra={"build_time_s": build_s})
-    return RunResult(sc.name, folder.path, res.status, res.diagnosis, metrics, sc)
+    return RunResult(sc.name, folder.path, folder.meta["status"], folder.meta["diagnosis"], metrics, sc)

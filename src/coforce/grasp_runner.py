@@ -26,6 +26,12 @@ B21_N = np.array([-20.92, -6.51, 16.12, -14.93, 4.89, 21.35])
 def run_grasp(setup: GraspSetup, raw: dict, *, out_dir: Path, figures: bool, build_s: float) -> RunResult:
     sc = setup.scenario
     folder = RunFolder.create(out_dir, sc.name, scenario_raw=raw, seed=sc.scenario.seed)
+    with folder.guard():
+        return _run(setup, folder, figures=figures, build_s=build_s)
+
+
+def _run(setup: GraspSetup, folder: RunFolder, *, figures: bool, build_s: float) -> RunResult:
+    sc = setup.scenario
     if sc.scenario.controller == "identify":
         return _run_identification(setup, folder, figures=figures, build_s=build_s)
     res = simulate_grasp(setup.plant, setup.controller, plan=setup.plan, duration_s=sc.scenario.duration_s, f_des=setup.f_des,
@@ -45,10 +51,11 @@ def run_grasp(setup: GraspSetup, raw: dict, *, out_dir: Path, figures: bool, bui
     metrics["status"] = res.status
     folder.write_json("metrics.json", metrics)
     if figures and len(tr) >= 2:
-        plot_grasp_run(tr, folder.path / "figures", name=sc.name, load_radius_m=sc.load.radius_m)
+        with folder.figures() as figdir:
+            plot_grasp_run(tr, figdir, name=sc.name, load_radius_m=sc.load.radius_m)
     folder.finish(status=res.status, diagnosis=res.diagnosis, wall_time_s=res.wall_time_s,
                   extra={"build_time_s": build_s, "simulated_s": float(tr.t[-1]) if len(tr) else 0.0, "notes": setup.notes})
-    return RunResult(sc.name, folder.path, res.status, res.diagnosis, metrics, sc)
+    return RunResult(sc.name, folder.path, folder.meta["status"], folder.meta["diagnosis"], metrics, sc)
 
 
 def _run_identification(setup: GraspSetup, folder: RunFolder, *, figures: bool, build_s: float) -> RunResult:
@@ -75,7 +82,8 @@ def _run_identification(setup: GraspSetup, folder: RunFolder, *, figures: bool, 
     metrics["status"] = "complete"
     folder.write_json("metrics.json", metrics)
     if figures:
-        plot_singular_values(ident.singular_values, folder.path / "figures" / "singular_values.png",
-                             title=f"{sc.name}: setpoint noise σ = {idn.setpoint_noise_m:g} m, N = {n}", true_dim=setup.grasp.squeeze_dim)
+        with folder.figures() as figdir:
+            plot_singular_values(ident.singular_values, figdir / "singular_values.png",
+                                 title=f"{sc.name}: setpoint noise σ = {idn.setpoint_noise_m:g} m, N = {n}", true_dim=setup.grasp.squeeze_dim)
     folder.finish(status="complete", diagnosis=None, wall_time_s=wall, extra={"build_time_s": build_s, "experiments": K})
     return RunResult(sc.name, folder.path, "complete", None, metrics, sc)

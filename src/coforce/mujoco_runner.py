@@ -78,67 +78,69 @@ def run_mujoco_arm(sc, raw: dict, *, out_dir: Path, figures: bool, base_dir: Pat
     setup = build(sc, base_dir=base_dir, source=source, robot=robot)  # both plants and the controller: the corrected model
     arm = ArmMujoco(robot, setup.surface, timestep_s=sc.sim.mujoco_timestep_s, solref=(sc.sim.contact_timeconst_s, sc.sim.contact_dampratio))
     folder = RunFolder.create(out_dir, sc.name, scenario_raw=raw, seed=sc.scenario.seed)
-    ref = simulate(setup.plant, setup.controller, q0=setup.q0, dq0=setup.dq0, duration_s=sc.scenario.duration_s, desired=setup.desired,
-                   sensor=setup.sensor, tau_init=setup.tau_init).trajectory
-    ctl, sensor = setup.controller, setup.sensor
-    sensor.reset()
-    mem = ctl.initial_memory()
-    T = ctl.period_s
-    K = len(ref)
-    n = robot.n
-    sig = {k: np.full((K, n), np.nan) for k in ("q", "dq", "tau", "q_d", "dq_d")}
-    sig.update({k: np.full((K, 1), np.nan) for k in ("f", "f_d", "f_meas", "phi", "dF")})
-    sig.update({"p_WE": np.full((K, 3), np.nan), "V": np.full(K, np.nan)})
-    arm.reset(setup.q0, setup.dq0)
-    arm.preload(setup.tau_init)
-    data = robot.new_data()
-    status, diagnosis, logged = "complete", None, 0
-    wall0 = time.perf_counter()
-    try:
-        for k in range(K):
-            if not k & (_progress.EVERY - 1):
-                _progress.tick(k, K)
-            t = k * T
-            f_true = arm.normal_force()
-            y = Measurement(t, arm.q, arm.dq, sensor.measure(np.array([f_true])))
-            cmd, mem, info = ctl.step(t, y, mem)
-            p = robot.ee_position(data, y.q)
-            d = setup.desired.at(t)
-            phi = setup.surface.evaluate(p, np.zeros(3), t)[0]
-            sig["q"][k], sig["dq"][k], sig["tau"][k], sig["q_d"][k], sig["dq_d"][k] = y.q, y.dq, cmd.tau, d.q, d.dq
-            sig["f"][k], sig["f_meas"][k], sig["f_d"][k], sig["phi"][k], sig["p_WE"][k] = f_true, y.f, d.f, phi, p
-            sig["V"][k] = info.get("V", np.nan)
-            logged = k + 1
-            if not np.all(np.isfinite(y.q)) or np.max(np.abs(y.q - d.q)) > sc.sim.divergence_rad:
-                raise RuntimeError(f"MuJoCo run diverged at t = {t:.4g} s")
-            arm.step_to(t + T, cmd.tau)
-    except RuntimeError as exc:
-        status, diagnosis = "aborted", str(exc)
-    wall = time.perf_counter() - wall0
-    units = {"q": "rad", "dq": "rad/s", "tau": "N*m", "q_d": "rad", "dq_d": "rad/s", "f": "N (MuJoCo force sensor, on the normal)",
-             "f_d": "N", "f_meas": "N (after coforce's sensor model)", "phi": "m (tool point to surface)", "dF": "", "p_WE": "m", "V": "J"}
-    tr = _merge(sig, ref, ref.t, units, {"scenario": sc.name, "engine": "mujoco", "inertia_notes": "; ".join(notes)})
-    if logged < K:
-        tr = tr.truncated(logged)
-    folder.write_trajectory(tr)
-    metrics = compute_metrics(Trajectory(tr.t, {k: tr[k] for k in sig}, {}, {}), wall_time_s=wall) if len(tr) >= 2 else {}
-    late = tr.t > 0.3
-    if late.sum() > 20:
-        w = max(1, int(round(0.010 / T)))
-        metrics.update({
-            "crosscheck_max_joint_diff_rad": float(np.max(np.abs(tr["q"] - tr["ref_q"]))),
-            "crosscheck_force_rms_diff_N": float(np.sqrt(np.mean((_avg(tr["f"], w) - _avg(tr["ref_f_meas"], w))[late][w:-w] ** 2))),
-            "contact_open_fraction": float(np.mean(tr["f"][late, 0] < 0.05)),
-        })
-    metrics["status"] = status
-    folder.write_json("metrics.json", metrics)
-    if figures and len(tr) >= 2:
-        w = max(1, int(round(0.010 / T)))
-        _plot([("joint 2 [rad]", tr.t, tr["q"][:, 1], tr["ref_q"][:, 1]), ("joint 3 [rad]", tr.t, tr["q"][:, 2], tr["ref_q"][:, 2]),
-               ("contact force, 10 ms average [N]", tr.t, _avg(tr["f"], w)[:, 0], _avg(tr["ref_f_meas"], w)[:, 0])],
-              folder.path / "figures" / "crosscheck.png", f"{sc.name}: coforce's rigid plant and MuJoCo's soft contact, same controller")
-    folder.finish(status=status, diagnosis=diagnosis, wall_time_s=wall, extra={"notes": notes})
-    return RunResult(sc.name, folder.path, status, diagnosis, metrics, sc)
+    with folder.guard():
+        ref = simulate(setup.plant, setup.controller, q0=setup.q0, dq0=setup.dq0, duration_s=sc.scenario.duration_s, desired=setup.desired,
+                       sensor=setup.sensor, tau_init=setup.tau_init).trajectory
+        ctl, sensor = setup.controller, setup.sensor
+        sensor.reset()
+        mem = ctl.initial_memory()
+        T = ctl.period_s
+        K = len(ref)
+        n = robot.n
+        sig = {k: np.full((K, n), np.nan) for k in ("q", "dq", "tau", "q_d", "dq_d")}
+        sig.update({k: np.full((K, 1), np.nan) for k in ("f", "f_d", "f_meas", "phi", "dF")})
+        sig.update({"p_WE": np.full((K, 3), np.nan), "V": np.full(K, np.nan)})
+        arm.reset(setup.q0, setup.dq0)
+        arm.preload(setup.tau_init)
+        data = robot.new_data()
+        status, diagnosis, logged = "complete", None, 0
+        wall0 = time.perf_counter()
+        try:
+            for k in range(K):
+                if not k & (_progress.EVERY - 1):
+                    _progress.tick(k, K)
+                t = k * T
+                f_true = arm.normal_force()
+                y = Measurement(t, arm.q, arm.dq, sensor.measure(np.array([f_true])))
+                cmd, mem, info = ctl.step(t, y, mem)
+                p = robot.ee_position(data, y.q)
+                d = setup.desired.at(t)
+                phi = setup.surface.evaluate(p, np.zeros(3), t)[0]
+                sig["q"][k], sig["dq"][k], sig["tau"][k], sig["q_d"][k], sig["dq_d"][k] = y.q, y.dq, cmd.tau, d.q, d.dq
+                sig["f"][k], sig["f_meas"][k], sig["f_d"][k], sig["phi"][k], sig["p_WE"][k] = f_true, y.f, d.f, phi, p
+                sig["V"][k] = info.get("V", np.nan)
+                logged = k + 1
+                if not np.all(np.isfinite(y.q)) or np.max(np.abs(y.q - d.q)) > sc.sim.divergence_rad:
+                    raise RuntimeError(f"MuJoCo run diverged at t = {t:.4g} s")
+                arm.step_to(t + T, cmd.tau)
+        except RuntimeError as exc:
+            status, diagnosis = "aborted", str(exc)
+        wall = time.perf_counter() - wall0
+        units = {"q": "rad", "dq": "rad/s", "tau": "N*m", "q_d": "rad", "dq_d": "rad/s", "f": "N (MuJoCo force sensor, on the normal)",
+                 "f_d": "N", "f_meas": "N (after coforce's sensor model)", "phi": "m (tool point to surface)", "dF": "", "p_WE": "m", "V": "J"}
+        tr = _merge(sig, ref, ref.t, units, {"scenario": sc.name, "engine": "mujoco", "inertia_notes": "; ".join(notes)})
+        if logged < K:
+            tr = tr.truncated(logged)
+        folder.write_trajectory(tr)
+        metrics = compute_metrics(Trajectory(tr.t, {k: tr[k] for k in sig}, {}, {}), wall_time_s=wall) if len(tr) >= 2 else {}
+        late = tr.t > 0.3
+        if late.sum() > 20:
+            w = max(1, int(round(0.010 / T)))
+            metrics.update({
+                "crosscheck_max_joint_diff_rad": float(np.max(np.abs(tr["q"] - tr["ref_q"]))),
+                "crosscheck_force_rms_diff_N": float(np.sqrt(np.mean((_avg(tr["f"], w) - _avg(tr["ref_f_meas"], w))[late][w:-w] ** 2))),
+                "contact_open_fraction": float(np.mean(tr["f"][late, 0] < 0.05)),
+            })
+        metrics["status"] = status
+        folder.write_json("metrics.json", metrics)
+        if figures and len(tr) >= 2:
+            w = max(1, int(round(0.010 / T)))
+            with folder.figures() as figdir:
+                _plot([("joint 2 [rad]", tr.t, tr["q"][:, 1], tr["ref_q"][:, 1]), ("joint 3 [rad]", tr.t, tr["q"][:, 2], tr["ref_q"][:, 2]),
+                       ("contact force, 10 ms average [N]", tr.t, _avg(tr["f"], w)[:, 0], _avg(tr["ref_f_meas"], w)[:, 0])],
+                      figdir / "crosscheck.png", f"{sc.name}: coforce's rigid plant and MuJoCo's soft contact, same controller")
+        folder.finish(status=status, diagnosis=diagnosis, wall_time_s=wall, extra={"notes": notes})
+    return RunResult(sc.name, folder.path, folder.meta["status"], folder.meta["diagnosis"], metrics, sc)
 
 
 def run_mujoco_grasp(setup, raw: dict, *, out_dir: Path, figures: bool) -> RunResult:
@@ -152,47 +154,49 @@ def run_mujoco_grasp(setup, raw: dict, *, out_dir: Path, figures: bool) -> RunRe
 
         raise ScenarioError("the MuJoCo plant runs motion scenarios, not the identification", field="sim.engine")
     folder = RunFolder.create(out_dir, sc.name, scenario_raw=raw, seed=sc.scenario.seed)
-    ref = simulate_grasp(setup.plant, setup.controller, plan=setup.plan, duration_s=sc.scenario.duration_s, f_des=setup.f_des,
-                         clock_offsets_s=setup.offsets, sensor=setup.sensor, Kp=setup.Kp).trajectory
-    g = setup.grasp
-    mj = GraspMujoco(g, robot_mass_kg=sc.robots.mass_kg, load_mass_kg=sc.load.mass_kg, load_inertia_kgm2=sc.load.inertia_kgm2,
-                     damping=(sc.load.damping_N_s_m, sc.load.rot_damping_N_m_s), timestep_s=sc.sim.mujoco_timestep_s,
-                     solref=(sc.sim.contact_timeconst_s, sc.sim.contact_dampratio))
-    bank, sensor = setup.controller, setup.sensor
-    sensor.reset()
-    mem = bank.initial_memory()
-    T = bank.period_s
-    K, n = len(ref), g.n
-    sig = {k: np.full(ref[k].shape, np.nan) for k in ("x_c", "x_c_des", "x", "x_des", "F", "f", "f_meas", "f_des", "contact_angle_deg", "v_c", "V")}
-    mj.reset(ref["x_c"][0])
-    mj.step_to(0.0, setup.f_des)
-    wall0 = time.perf_counter()
-    for k in range(K):
-        if not k & (_progress.EVERY - 1):
-            _progress.tick(k, K)
-        t = k * T
-        f = mj.contact_forces()
-        x, v = mj.robots()
-        fm = sensor.measure(f)
-        F, mem, info = bank.step(t + setup.offsets, x, v, fm, mem)
-        xc, vc = mj.load()
-        sig["x_c"][k], sig["v_c"][k], sig["x_c_des"][k] = xc, vc, ref["x_c_des"][k]
-        sig["x"][k], sig["x_des"][k], sig["F"][k], sig["f"][k], sig["f_meas"][k] = x.ravel(), info["x_des"].ravel(), F.ravel(), f.ravel(), fm.ravel()
-        sig["f_des"][k], sig["contact_angle_deg"][k] = setup.f_des.ravel(), contact_angles_deg(f, g.inward_normals(xc[0]))
-        mj.step_to(t + T, F)
-    wall = time.perf_counter() - wall0
-    tr = _merge(sig, ref, ref.t, {k: ref.units.get(k, "") for k in sig}, {"scenario": sc.name, "engine": "mujoco"})
-    folder.write_trajectory(tr)
-    metrics = grasp_metrics(Trajectory(tr.t, {k: tr[k] for k in sig}, {}, {}), grasp=g, Kp=setup.Kp, kI=setup.kI,
-                            damping_N_s_m=sc.load.damping_N_s_m, wall_time_s=wall,
-                            integral_law=sc.scenario.controller == "decentralized" and sc.task.type == "trapezoid")
-    late = tr.t > 0.1
-    metrics.update({"crosscheck_max_load_diff_m": float(np.max(np.abs(tr["x_c"][:, 1:3] - tr["ref_x_c"][:, 1:3]))),
-                    "crosscheck_force_rms_diff_N": float(np.sqrt(np.mean((tr["f"] - tr["ref_f"])[late] ** 2))), "status": "complete"})
-    folder.write_json("metrics.json", metrics)
-    if figures:
-        _plot([("load x [m]", tr.t, tr["x_c"][:, 1], tr["ref_x_c"][:, 1]), ("load y [m]", tr.t, tr["x_c"][:, 2], tr["ref_x_c"][:, 2]),
-               ("robot 1's force, x [N]", tr.t, tr["f"][:, 0], tr["ref_f"][:, 0])],
-              folder.path / "figures" / "crosscheck.png", f"{sc.name}: coforce's rigid grasp and MuJoCo's soft welds, same controllers")
-    folder.finish(status="complete", diagnosis=None, wall_time_s=wall)
-    return RunResult(sc.name, folder.path, "complete", None, metrics, sc)
+    with folder.guard():
+        ref = simulate_grasp(setup.plant, setup.controller, plan=setup.plan, duration_s=sc.scenario.duration_s, f_des=setup.f_des,
+                             clock_offsets_s=setup.offsets, sensor=setup.sensor, Kp=setup.Kp).trajectory
+        g = setup.grasp
+        mj = GraspMujoco(g, robot_mass_kg=sc.robots.mass_kg, load_mass_kg=sc.load.mass_kg, load_inertia_kgm2=sc.load.inertia_kgm2,
+                         damping=(sc.load.damping_N_s_m, sc.load.rot_damping_N_m_s), timestep_s=sc.sim.mujoco_timestep_s,
+                         solref=(sc.sim.contact_timeconst_s, sc.sim.contact_dampratio))
+        bank, sensor = setup.controller, setup.sensor
+        sensor.reset()
+        mem = bank.initial_memory()
+        T = bank.period_s
+        K, n = len(ref), g.n
+        sig = {k: np.full(ref[k].shape, np.nan) for k in ("x_c", "x_c_des", "x", "x_des", "F", "f", "f_meas", "f_des", "contact_angle_deg", "v_c", "V")}
+        mj.reset(ref["x_c"][0])
+        mj.step_to(0.0, setup.f_des)
+        wall0 = time.perf_counter()
+        for k in range(K):
+            if not k & (_progress.EVERY - 1):
+                _progress.tick(k, K)
+            t = k * T
+            f = mj.contact_forces()
+            x, v = mj.robots()
+            fm = sensor.measure(f)
+            F, mem, info = bank.step(t + setup.offsets, x, v, fm, mem)
+            xc, vc = mj.load()
+            sig["x_c"][k], sig["v_c"][k], sig["x_c_des"][k] = xc, vc, ref["x_c_des"][k]
+            sig["x"][k], sig["x_des"][k], sig["F"][k], sig["f"][k], sig["f_meas"][k] = x.ravel(), info["x_des"].ravel(), F.ravel(), f.ravel(), fm.ravel()
+            sig["f_des"][k], sig["contact_angle_deg"][k] = setup.f_des.ravel(), contact_angles_deg(f, g.inward_normals(xc[0]))
+            mj.step_to(t + T, F)
+        wall = time.perf_counter() - wall0
+        tr = _merge(sig, ref, ref.t, {k: ref.units.get(k, "") for k in sig}, {"scenario": sc.name, "engine": "mujoco"})
+        folder.write_trajectory(tr)
+        metrics = grasp_metrics(Trajectory(tr.t, {k: tr[k] for k in sig}, {}, {}), grasp=g, Kp=setup.Kp, kI=setup.kI,
+                                damping_N_s_m=sc.load.damping_N_s_m, wall_time_s=wall,
+                                integral_law=sc.scenario.controller == "decentralized" and sc.task.type == "trapezoid")
+        late = tr.t > 0.1
+        metrics.update({"crosscheck_max_load_diff_m": float(np.max(np.abs(tr["x_c"][:, 1:3] - tr["ref_x_c"][:, 1:3]))),
+                        "crosscheck_force_rms_diff_N": float(np.sqrt(np.mean((tr["f"] - tr["ref_f"])[late] ** 2))), "status": "complete"})
+        folder.write_json("metrics.json", metrics)
+        if figures:
+            with folder.figures() as figdir:
+                _plot([("load x [m]", tr.t, tr["x_c"][:, 1], tr["ref_x_c"][:, 1]), ("load y [m]", tr.t, tr["x_c"][:, 2], tr["ref_x_c"][:, 2]),
+                       ("robot 1's force, x [N]", tr.t, tr["f"][:, 0], tr["ref_f"][:, 0])],
+                      figdir / "crosscheck.png", f"{sc.name}: coforce's rigid grasp and MuJoCo's soft welds, same controllers")
+        folder.finish(status="complete", diagnosis=None, wall_time_s=wall)
+    return RunResult(sc.name, folder.path, folder.meta["status"], folder.meta["diagnosis"], metrics, sc)

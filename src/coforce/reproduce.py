@@ -7,11 +7,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from coforce.report.plots import plot_comparison
-from coforce.results.store import read_trajectory
-from coforce.runner import RunResult, run_scenario
+from coforce.results.store import check_writable, read_meta, read_trajectory, scenario_hash, staged_file
+from coforce.runner import RunResult, load_run, run_scenario
 from coforce.scenarios.build import library_names
 
-__all__ = ["ClaimResult", "check_claims", "reproduce", "PAPER_SCENARIOS", "PAPER_FIGURES"]
+__all__ = ["ClaimResult", "check_claims", "reproduce", "reusable", "PAPER_SCENARIOS", "PAPER_FIGURES"]
 
 #: the paper scenarios, in the order they are run (claims with ``other`` need that run)
 PAPER_SCENARIOS = (
@@ -113,9 +113,47 @@ def check_claims(run: RunResult, others: dict[str, RunResult]) -> list[ClaimResu
     return out
 
 
+def reusable(folder: Path, scenario_hash_: str, files: tuple[str, ...] = ("metrics.json", "trajectory.h5")) -> tuple[bool, str | None]:
+    """Whether the run folder holds a finished run of exactly this scenario, made by this coforce
+    version, with ``files`` readable: (True, why it is skipped) or (False, why it is run again,
+    None if there is no folder)."""
+    import json
+
+    import h5py
+
+    from coforce import __version__
+
+    if not (folder / "meta.json").exists():
+        return False, None
+    try:
+        meta = read_meta(folder)
+    except (OSError, ValueError):
+        return False, "re-running: its meta.json cannot be read"
+    status = meta.get("status")
+    if status != "complete":
+        return False, f"re-running: the run in {folder} is {status}"
+    if meta.get("scenario_hash") != scenario_hash_:
+        return False, f"re-running: {folder} holds another version of the scenario (edited, or another --duration)"
+    if meta.get("coforce_version") != __version__:
+        return False, f"re-running: {folder} was made by coforce {meta.get('coforce_version')}, this is {__version__}"
+    for name in files:
+        try:
+            if name.endswith(".h5"):
+                with h5py.File(folder / name, "r"):
+                    pass
+            else:
+                json.loads((folder / name).read_text())
+        except (OSError, ValueError):
+            return False, f"re-running: {folder / name} is missing or unreadable"
+    return True, f"skipped: complete in {folder}, same scenario and coforce version; --fresh runs it again"
+
+
 def reproduce(names: list[str] | None = None, *, out_dir: Path = Path("coforce-out"), duration_s: float | None = None,
-              progress=None) -> tuple[dict[str, RunResult], list[ClaimResult]]:
-    """Run the named paper scenarios (default: all) and check their claims."""
+              progress=None, fresh: bool = False) -> tuple[dict[str, RunResult], list[ClaimResult]]:
+    """Run the named paper scenarios (default: all) and check their claims. Resumes: a scenario
+    whose run folder is complete, of the same scenario as run (its hash) and coforce version, is
+    not run again but read back (``fresh=True`` runs everything). ``progress(text)`` is told each
+    scenario as it starts, with the reason in parentheses when it is skipped or run again."""
     names = list(names or (*PAPER_SCENARIOS, *OPTIONAL_SCENARIOS))
     skipped = missing_extras(names)
     if skipped and progress:
@@ -127,6 +165,7 @@ def reproduce(names: list[str] | None = None, *, out_dir: Path = Path("coforce-o
         from coforce.errors import ScenarioError
 
         raise ScenarioError(f"unknown scenario {unknown[0]!r}; scenarios are: {', '.join(library_names())}")
+    check_writable(out_dir)
     from coforce.scenarios.build import library_path
     from coforce.scenarios.schema import load_scenario
 
@@ -138,12 +177,23 @@ def reproduce(names: list[str] | None = None, *, out_dir: Path = Path("coforce-o
         if n not in ordered:
             ordered.append(n)
     names = ordered
+    overrides = [f"scenario.duration_s={float(duration_s)!r}"] if duration_s is not None else []
     runs: dict[str, RunResult] = {}
+    resumed: set[str] = set()
     for n in names:
+        sc, raw = load_scenario(library_path(n), overrides)  # what run_scenario runs: the same hash
+        ok, why = (False, None) if fresh else reusable(Path(out_dir) / n, scenario_hash(raw))
         if progress:
-            progress(n)
+            progress(f"{n} ({why})" if why else n)
+        if ok:
+            runs[n] = load_run(Path(out_dir) / n, sc)
+            resumed.add(n)
+            continue
         runs[n] = run_scenario(n, out_dir=out_dir, duration_s=duration_s)
-        if runs[n].status == "interrupted":  # Ctrl-C inside a run: keep its data, stop the rest
+        if runs[n].status == "interrupted":  # Ctrl-C or SIGTERM inside a run: keep its data, stop the rest
+            from coforce import interrupts
+
+            interrupts.check()
             raise KeyboardInterrupt
     claims: list[ClaimResult] = []
     for n in names:
@@ -151,12 +201,26 @@ def reproduce(names: list[str] | None = None, *, out_dir: Path = Path("coforce-o
     pair = [n for n in ("liu-arimoto-implicit", "liu-arimoto-explicit") if n in runs and runs[n].status == "complete"]
     if len(pair) == 2:
         trs = {n: read_trajectory(runs[n].folder / "trajectory.h5") for n in pair}
-        plot_comparison(trs, Path(out_dir) / "figures" / "liu-arimoto-figs2-3.png",
-                        title="Liu & Arimoto (1996) Figs. 2-3 on the PUMA 560 stand-in: implicit (left) vs explicit (right)")
-    if {"rigid-grasp-trapezoid", "rigid-grasp-leader-follower"} <= set(runs):
+        with staged_file(Path(out_dir) / "figures" / "liu-arimoto-figs2-3.png") as tmp:
+            plot_comparison(trs, tmp, title="Liu & Arimoto (1996) Figs. 2-3 on the PUMA 560 stand-in: implicit (left) vs explicit (right)")
+    study_runs = {"rigid-grasp-trapezoid", "rigid-grasp-leader-follower"}
+    if study_runs <= set(runs):
         from coforce.studies import speed_study
 
+        study = Path(out_dir) / "rigid-grasp-speed-study"
+        ok, why = (False, None) if fresh or not study_runs <= resumed else reusable(study, _speed_study_hash(), ("study.json",))
         if progress:
-            progress("rigid-grasp-speed-study (decentralized vs leader/follower; reported, not pass/fail)")
-        speed_study(Path(out_dir))
+            progress(f"rigid-grasp-speed-study ({why if ok else 'decentralized vs leader/follower; reported, not pass/fail'})")
+        if not ok:
+            speed_study(Path(out_dir))
     return runs, claims
+
+
+def _speed_study_hash() -> str:
+    """The hash of what coforce.studies.speed_study stores as its scenario (its defaults)."""
+    import inspect
+
+    from coforce.studies import MOVE_TIMES_S, SCHEMES, speed_study
+
+    band = inspect.signature(speed_study).parameters["force_band_N"].default
+    return scenario_hash({"study": {"move_times_s": list(MOVE_TIMES_S), "schemes": dict(SCHEMES), "force_band_N": band}})

@@ -203,9 +203,8 @@ def _scalar_metrics(m: dict) -> dict:
 def run_point(scenario: str, overrides: list[str], folder: str) -> dict:
     """One grid point (runs in a dask worker): the run, then ``point.json``. Never raises for a
     run that fails: the row says so."""
-    from coforce.results.store import RunFolder
+    from coforce.results.store import RunFolder, scenario_hash
     from coforce.runner import run_scenario
-    from coforce.runtime.nodes import scenario_hash
     from coforce.scenarios.build import resolve_scenario
     from coforce.scenarios.schema import load_scenario
 
@@ -237,7 +236,7 @@ def _done(folder: Path, overrides: list[str], h: str) -> dict | None:
 def run_sweep(spec: SweepSpec, *, out_dir: Path, scheduler: str | None = None, workers: int = 2, serial: bool = False, progress=None,
               figures: bool = True) -> dict:
     """Run (or resume) the sweep; returns {"rows", "skipped", "ran", "wall_s", "folder"}."""
-    from coforce.runtime.nodes import scenario_hash
+    from coforce.results.store import scenario_hash
     from coforce.scenarios.build import resolve_scenario
     from coforce.scenarios.schema import load_scenario
 

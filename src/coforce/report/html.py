@@ -201,11 +201,13 @@ def write_report(out_dir: Path, *, animate: str = "default") -> Path:
         for folder in sorted(p.parent for p in out_dir.glob("*/trajectory.h5")):
             if (animate == "all" or folder.name in DEFAULT_ANIMATIONS) and not (folder / "figures" / "animation.gif").exists():
                 animate_run(folder)
+    from coforce.results.store import read_meta
+
     runs = {}
     for meta in sorted(out_dir.glob("*/meta.json")):
         folder = meta.parent
         try:
-            m = json.loads(meta.read_text())
+            m = read_meta(folder)  # a "running" folder whose process is gone shows as "incomplete"
             metrics = json.loads((folder / "metrics.json").read_text()) if (folder / "metrics.json").exists() else {}
         except (OSError, json.JSONDecodeError):
             continue
@@ -253,7 +255,8 @@ def write_report(out_dir: Path, *, animate: str = "default") -> Path:
         parts.append("<h2>Other runs and studies</h2>")
         for n in rest:
             folder, meta, _ = runs[n]
-            parts.append(f'<h3>{html.escape(n)}</h3><p class="meta">status {html.escape(meta.get("status", "?"))} · '
+            parts.append(f'<h3>{html.escape(n)}</h3><p class="meta">status {html.escape(meta.get("status", "?"))}'
+                         + (f" — {html.escape(str(meta.get('diagnosis')))}" if meta.get("diagnosis") else "") + ' · '
                          f'<a href="{html.escape(folder.name)}/">run folder</a></p>')
             for fig in sorted((folder / "figures").glob("*.png")) + sorted(folder.glob("*.png")):
                 parts.append(_img(fig))

@@ -1,30 +1,55 @@
 """The run folder ``<out>/<scenario>/``, written so that nothing is ever lost or corrupt.
 
 Files: ``scenario.toml`` (as run, overrides applied), ``trajectory.h5`` (time series, a
-``units`` attribute on each dataset), ``metrics.json``, ``meta.json`` (version, seed, wall
-time, ``status``: running | complete | aborted | interrupted, diagnosis), ``figures/``.
+``units`` attribute on each dataset), ``metrics.json``, ``meta.json``, ``figures/``.
 
-Every file is written to a temporary name in the same folder and renamed into place
-(atomic on POSIX). ``meta.json`` is written first with ``status = "running"`` and last with
-the final status, so an interrupted run leaves a folder marked incomplete, never a
-half-written file.
+``meta.json`` holds the coforce version, the seed, the hash of the scenario as run
+(:func:`scenario_hash`, what ``coforce reproduce`` compares to skip a finished run), the
+process id and host of the process writing the run, wall times, ``status`` and ``diagnosis``.
+Status: ``running`` → ``complete`` | ``aborted`` (numerical trouble, an error, or a file that
+could not be written) | ``interrupted`` (Ctrl-C or SIGTERM: the samples up to the stop are
+kept). A folder whose file says ``running`` but whose process is gone (SIGKILL, a crash of the
+machine) is presented by :func:`read_meta` as ``incomplete``.
+
+Every file is written to a temporary name in the same folder, flushed to disk (fsync) and
+renamed into place (atomic on POSIX); figures are drawn in a hidden staging folder and renamed
+into ``figures/``. ``meta.json`` is written first with ``status = "running"`` (before any old
+file is removed) and last with the final status, so a stopped run leaves a folder marked
+incomplete, never a half-written file. A folder that has files but no coforce ``meta.json`` is
+never written into.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import platform
+import shutil
+import socket
 import tempfile
+from contextlib import contextmanager
 from datetime import datetime, timezone
 from pathlib import Path
 
 import h5py
 import numpy as np
 
+from coforce import interrupts
+from coforce.errors import CoforceError
 from coforce.results.trajectory import Trajectory
 
-__all__ = ["RunFolder", "read_trajectory", "write_toml", "read_meta"]
+__all__ = ["RunFolder", "StoreError", "read_trajectory", "write_toml", "read_meta", "scenario_hash", "check_writable", "run_is_live",
+           "staged_file"]
+
+
+class StoreError(CoforceError):
+    """A run folder or one of its files cannot be written (one line: the file and why)."""
+
+
+def scenario_hash(raw: dict) -> str:
+    """SHA-256 of the scenario as run (the raw dict after overrides): equal hashes, equal runs."""
+    return hashlib.sha256(json.dumps(raw, sort_keys=True, default=str).encode()).hexdigest()
 
 
 def _umask() -> int:
@@ -36,16 +61,121 @@ def _umask() -> int:
 _FILE_MODE = 0o666 & ~_umask()
 
 
+def _fsync_file(path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _fsync_dir(path) -> None:
+    """Make a rename in ``path`` durable (best effort: not every file system allows it)."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
 def _atomic_write(path: Path, write) -> None:
+    """``write(tmp)`` to a temporary file next to ``path``, fsync it, rename it onto ``path``.
+    On any failure (or Ctrl-C) the temporary file is removed and ``path`` is as it was."""
+    path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
-    os.chmod(tmp, _FILE_MODE)  # mkstemp makes 0600; give the usual permissions
     try:
+        os.chmod(tmp, _FILE_MODE)  # mkstemp makes 0600; give the usual permissions
         write(Path(tmp))
+        _fsync_file(tmp)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+    _fsync_dir(path.parent)
+
+
+@contextmanager
+def staged_file(path: Path):
+    """Yield a temporary path with the same suffix as ``path`` (for writers that choose the
+    format from the file name, e.g. matplotlib); on success it is fsynced and renamed onto
+    ``path``, on failure removed."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
+    os.close(fd)
+    try:
+        os.chmod(tmp, _FILE_MODE)
+        yield Path(tmp)
+        _fsync_file(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    _fsync_dir(path.parent)
+
+
+def _why(exc: OSError) -> str:
+    return exc.strerror or str(exc) or type(exc).__name__
+
+
+def check_writable(out_dir: Path) -> None:
+    """Raise :class:`StoreError` (one line) if run folders cannot be made under ``out_dir``,
+    before anything is run or written: the nearest existing folder on its path must be a
+    folder this process may write into."""
+    out_dir = Path(out_dir)
+    probe = out_dir.absolute()
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if not probe.is_dir():
+        raise StoreError(f"{out_dir}: cannot be the output folder: {probe} is a file, not a folder")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        what = "the output folder" if probe == out_dir.absolute() else f"{probe}, where it would be made,"
+        raise StoreError(f"{out_dir}: cannot write here: {what} is not writable (permission denied)")
+
+
+def _proc_start(pid: int) -> int | None:
+    """The start time of process ``pid`` (clock ticks since boot, Linux), to tell it from a
+    later process that reuses the id; None where /proc does not say."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+        return int(stat.rsplit(")", 1)[1].split()[19])
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def run_is_live(meta: dict) -> bool | None:
+    """Whether the process that wrote a ``running`` meta.json still runs: True or False on the
+    host that ran it, None when it cannot be told (no pid recorded, or another host)."""
+    pid, host = meta.get("pid"), meta.get("host")
+    if not isinstance(pid, int) or host is None:
+        return None
+    if host != socket.gethostname():
+        return None
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        pass  # another user's process: it exists
+    except OSError:
+        return None
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        if state in ("Z", "X"):  # exited, not yet reaped
+            return False
+    except (OSError, IndexError):
+        pass
+    start = meta.get("pid_start")
+    now = _proc_start(pid)
+    if start is not None and now is not None and now != start:
+        return False  # the id now belongs to another process
+    return True
 
 
 def _toml_value(v) -> str:
@@ -80,48 +210,125 @@ def write_toml(data: dict) -> str:
     return "\n".join(lines).lstrip("\n") + "\n"
 
 
+#: files of an earlier run that a new run in the same folder removes (after meta.json says "running")
+_STALE = ("metrics.json", "trajectory.h5", "study.json", "study.csv", "identification.json", "runtime.json")
+
+
+def _foreign_or_busy(path: Path) -> None:
+    """Refuse a folder coforce did not make, or one another live coforce process is writing."""
+    if not path.exists():
+        return
+    if not path.is_dir():
+        raise StoreError(f"{path}: exists and is not a folder; give another --out or move it away")
+    try:
+        entries = list(path.iterdir())
+    except OSError as exc:
+        raise StoreError(f"{path}: cannot read the run folder: {_why(exc)}") from None
+    if not entries:
+        return
+    try:
+        meta = json.loads((path / "meta.json").read_text())
+    except (OSError, ValueError):
+        meta = None
+    if not (isinstance(meta, dict) and "coforce_version" in meta and "status" in meta):
+        raise StoreError(f"{path}: exists with {len(entries)} entries but no coforce meta.json: not a coforce run folder, "
+                         f"so it is not overwritten; give another --out or move it away")
+    if meta.get("status") == "running" and meta.get("pid") != os.getpid() and run_is_live(meta):
+        raise StoreError(f"{path}: coforce process {meta['pid']} on this host is writing this run now; "
+                         f"wait for it, stop it, or give another --out")
+
+
 class RunFolder:
-    """One run's folder. Create with :meth:`create` (marks it running)."""
+    """One run's folder. Create with :meth:`create` (marks it running); wrap everything up to
+    :meth:`finish` in ``with folder.guard():`` so that whatever stops the run, meta.json says so."""
 
     def __init__(self, path: Path):
         self.path = Path(path)
         self.meta: dict = {}
+        self.written: list[str] = []  # files written by this run, in order
+        self.errors: list[tuple[str, OSError]] = []  # (file, error) of writes that failed inside guard()
+        self._deferring = False
 
     @classmethod
     def create(cls, out_dir: Path, name: str, *, scenario_raw: dict, seed: int) -> "RunFolder":
+        """Start the run folder ``out_dir/name``: meta.json first (status "running", this
+        process's id and host, the scenario's hash), then the old run's files are removed and
+        scenario.toml written. Refuses (StoreError, one line) a folder that is not coforce's, one
+        another process is writing, or one that cannot be written; starts nothing once a stop
+        (Ctrl-C, SIGTERM) was asked for."""
         from coforce import __version__
 
+        interrupts.check()  # a stop was asked for: no new run
         path = Path(out_dir) / name
-        path.mkdir(parents=True, exist_ok=True)
-        (path / "figures").mkdir(exist_ok=True)
-        for stale in ("metrics.json", "trajectory.h5", "study.json", "study.csv"):
-            (path / stale).unlink(missing_ok=True)  # never mix an old run's files with a new one
-        for old in (path / "figures").glob("*.png"):
-            old.unlink()
+        _foreign_or_busy(path)
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise StoreError(f"{exc.filename or path}: cannot make the run folder: {_why(exc)}") from None
         rf = cls(path)
+        pid = os.getpid()
         rf.meta = {
             "coforce_version": __version__,
             "scenario": name,
             "seed": seed,
             "status": "running",
+            "scenario_hash": scenario_hash(scenario_raw),
             "started_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "pid": pid,
+            "host": socket.gethostname(),
+            "pid_start": _proc_start(pid),
             "python": platform.python_version(),
             "machine": platform.machine(),
         }
-        rf._write_meta()
-        rf.write_text("scenario.toml", write_toml(scenario_raw))
+        try:
+            rf._write_meta()  # first: from here on the folder says it is not finished
+            for stale in _STALE:
+                (path / stale).unlink(missing_ok=True)  # never mix an old run's files with a new one
+            for old in path.glob(".*.tmp"):  # temporary files of a process that was killed
+                old.unlink(missing_ok=True)
+            for old in path.glob(".figures-*"):
+                shutil.rmtree(old, ignore_errors=True)
+            (path / "figures").mkdir(exist_ok=True)
+            for pattern in ("*.png", "*.gif"):
+                for old in (path / "figures").glob(pattern):
+                    old.unlink()
+            rf.write_text("scenario.toml", write_toml(scenario_raw))
+        except (OSError, StoreError) as exc:
+            msg = str(exc) if isinstance(exc, StoreError) else f"{exc.filename or path}: cannot write the run folder: {_why(exc)}"
+            rf._end_early("aborted", f"could not start: {msg}")
+            raise StoreError(msg) from None
+        except KeyboardInterrupt:
+            rf._end_early("interrupted", f"{interrupts.describe()} while the run folder was being made")
+            raise
         return rf
 
-    def write_text(self, name: str, text: str) -> None:
-        _atomic_write(self.path / name, lambda p: p.write_text(text))
+    # -- writing -------------------------------------------------------------------------
+    def _write(self, name: str, write) -> bool:
+        """Write one file atomically. An OSError (disk full, permission) raises StoreError
+        naming the file, or inside guard() is recorded for finish() so the other files are
+        still written. Returns whether it was written."""
+        try:
+            _atomic_write(self.path / name, write)
+        except OSError as exc:
+            if not self._deferring:
+                raise StoreError(f"{self.path / name}: cannot write: {_why(exc)}") from None
+            self.errors.append((name, exc))
+            return False
+        if name not in self.written:
+            self.written.append(name)
+        return True
 
-    def write_json(self, name: str, obj) -> None:
-        self.write_text(name, json.dumps(obj, indent=2, sort_keys=False, allow_nan=False) + "\n")
+    def write_text(self, name: str, text: str) -> bool:
+        return self._write(name, lambda p: p.write_text(text, encoding="utf-8"))
+
+    def write_json(self, name: str, obj) -> bool:
+        return self.write_text(name, json.dumps(obj, indent=2, sort_keys=False, allow_nan=False) + "\n")
 
     def _write_meta(self) -> None:
-        self.write_json("meta.json", self.meta)
+        text = json.dumps(self.meta, indent=2, allow_nan=False) + "\n"
+        _atomic_write(self.path / "meta.json", lambda p: p.write_text(text, encoding="utf-8"))
 
-    def write_trajectory(self, tr: Trajectory) -> None:
+    def write_trajectory(self, tr: Trajectory) -> bool:
         def write(p: Path):
             with h5py.File(p, "w") as h5:
                 ds = h5.create_dataset("t", data=tr.t)
@@ -132,14 +339,97 @@ class RunFolder:
                 for k, v in tr.attrs.items():
                     h5.attrs[k] = v
 
-        _atomic_write(self.path / "trajectory.h5", write)
+        return self._write("trajectory.h5", write)
+
+    @contextmanager
+    def figures(self):
+        """``with folder.figures() as d:`` draw the run's figures into ``d`` (a hidden staging
+        folder in the run folder); on leaving, each is fsynced and renamed into ``figures/``, so
+        a stopped run never leaves half a PNG there."""
+        try:
+            stage = Path(tempfile.mkdtemp(prefix=".figures-", dir=self.path))
+        except OSError as exc:
+            if not self._deferring:
+                raise StoreError(f"{self.path / 'figures'}: cannot write: {_why(exc)}") from None
+            self.errors.append(("figures/", exc))
+            with tempfile.TemporaryDirectory(prefix="coforce-figures-") as tmp:
+                yield Path(tmp)  # drawn, then dropped
+            return
+        try:
+            yield stage
+            dest = self.path / "figures"
+            dest.mkdir(exist_ok=True)
+            for f in sorted(stage.iterdir()):
+                _fsync_file(f)
+                os.replace(f, dest / f.name)
+                self.written.append(f"figures/{f.name}")
+            _fsync_dir(dest)
+        except OSError as exc:
+            if not self._deferring:
+                raise StoreError(f"{exc.filename or self.path / 'figures'}: cannot write: {_why(exc)}") from None
+            self.errors.append(("figures/", exc))
+        finally:
+            shutil.rmtree(stage, ignore_errors=True)
+
+    # -- ending --------------------------------------------------------------------------
+    @contextmanager
+    def guard(self):
+        """Around the run, between :meth:`create` and :meth:`finish`. Write errors (OSError) are
+        collected and reported by finish() after every other file was written. If the block is
+        left early, meta.json is finished truthfully before the exception goes on: Ctrl-C or
+        SIGTERM → "interrupted", any other exception → "aborted", with what was kept."""
+        self._deferring = True
+        try:
+            yield self
+        except KeyboardInterrupt:
+            self._end_early("interrupted", interrupts.describe())
+            raise
+        except StoreError:
+            raise  # finish() already wrote what it could
+        except BaseException as exc:
+            self._end_early("aborted", f"stopped by an error: {type(exc).__name__}: {exc}")
+            raise
+        finally:
+            self._deferring = False
+
+    def _kept(self) -> str:
+        files = ["meta.json", *self.written]
+        return "kept: " + ", ".join(files)
+
+    def _end_early(self, status: str, why: str) -> None:
+        if self.meta.get("status") != "running":
+            return
+        self.meta.update({"status": status, "diagnosis": f"{why} before the run's files were all written ({self._kept()})",
+                          "finished_utc": datetime.now(timezone.utc).isoformat(timespec="seconds")})
+        try:
+            self._write_meta()
+        except (OSError, ValueError):
+            pass  # left "running": read_meta reports it incomplete once this process is gone
 
     def finish(self, *, status: str, diagnosis: str | None, wall_time_s: float, extra: dict | None = None) -> None:
+        """Write the final meta.json. If some file could not be written (inside guard()), the
+        status is "aborted" with the file and the reason, and StoreError is raised after
+        meta.json was written (one line: the file, why, what was kept)."""
+        if status == "interrupted" and interrupts.requested():
+            diagnosis = interrupts.describe()
+        if self.errors:
+            failed = ", ".join(dict.fromkeys(n for n, _ in self.errors))
+            diagnosis = (f"could not write {failed}: {_why(self.errors[0][1])}; the run itself ended {status}"
+                         + (f" ({diagnosis})" if diagnosis else "") + f"; {self._kept()}")
+            status = "aborted"
         self.meta.update({"status": status, "diagnosis": diagnosis, "wall_time_s": wall_time_s,
                           "finished_utc": datetime.now(timezone.utc).isoformat(timespec="seconds")})
         if extra:
             self.meta.update(extra)
-        self._write_meta()
+        try:
+            self._write_meta()
+        except OSError as exc:
+            first = self.errors[0] if self.errors else ("meta.json", exc)
+            raise StoreError(f"{self.path / first[0]}: cannot write: {_why(first[1])}; meta.json could not be updated either, "
+                             f"so the folder will show as incomplete; {self._kept()}") from None
+        if self.errors:
+            name, exc = self.errors[0]
+            raise StoreError(f"{self.path / name}: cannot write: {_why(exc)}; meta.json says \"aborted\"; {self._kept()}")
 
 
 def read_trajectory(path: Path) -> Trajectory:
@@ -153,4 +443,20 @@ def read_trajectory(path: Path) -> Trajectory:
 
 
 def read_meta(folder: Path) -> dict:
-    return json.loads((Path(folder) / "meta.json").read_text())
+    """meta.json of a run folder, with its status as it is now: a folder whose file says
+    ``running`` but whose process is gone is ``incomplete`` (the file's word is kept as
+    ``status_in_file``), with a diagnosis saying so."""
+    meta = json.loads((Path(folder) / "meta.json").read_text())
+    if not isinstance(meta, dict) or meta.get("status") != "running":
+        return meta
+    live = run_is_live(meta)
+    if live:
+        return meta
+    pid, host = meta.get("pid"), meta.get("host")
+    if live is None and isinstance(pid, int) and host is not None:  # another host: it cannot be checked from here
+        return {**meta, "diagnosis": f"running on {host} (pid {pid}), as far as can be told from this host"}
+    why = (f"the process that ran it (pid {pid} on {host}) is gone" if isinstance(pid, int)
+           else "no process id recorded (an older coforce), presumed stopped")
+    return {**meta, "status": "incomplete", "status_in_file": "running",
+            "diagnosis": f"{why}: it stopped before finishing (killed, or the machine went down); the files present are whole, "
+                         f"the run is not"}

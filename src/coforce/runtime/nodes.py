@@ -13,7 +13,6 @@ procedure: both are refused with a one-line reason.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import queue
@@ -29,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from coforce.errors import CoforceError, ScenarioError
+from coforce.results.store import scenario_hash  # moved to the run folder's module; re-exported here
 from coforce.runtime.link import NetworkModel, RemoteBank, RemoteController, RemoteGroup
 from coforce.runtime.wire import BYE, CMD, HELLO, MEAS, STOP, Message, WireError, check_endpoint, command_key, decode, encode, measurement_key, \
     zenoh_config
@@ -36,10 +36,6 @@ from coforce.signals import Measurement
 from coforce.sim.simulate import call_controller
 
 __all__ = ["scenario_hash", "local_controllers", "serve_controller", "run_plant_node", "launch", "free_port", "Remote"]
-
-
-def scenario_hash(raw: dict) -> str:
-    return hashlib.sha256(json.dumps(raw, sort_keys=True, default=str).encode()).hexdigest()
 
 
 def local_controllers(setup, *, source: str = "scenario") -> list:
