@@ -171,3 +171,26 @@ def test_event_log_is_bounded():
         g.check(k * 1e-3, np.array([np.nan]), np.zeros(1))
     s = g.summary()
     assert len(s["events"]) == MAX_EVENTS and s["events_dropped"] == 50 and s["bad_force_readings"] == [MAX_EVENTS + 50]
+
+
+def test_run_folder_records_the_sensor_events(tmp_path):
+    """`coforce run` with dropped frames: meta.json lists each event (time, robot, kind) and the
+    run is complete; with a dead sensor it is aborted, the diagnosis says why, the data is kept."""
+    import json
+
+    from coforce.cli import main
+
+    assert main(["run", "liu-arimoto-explicit", "--out", str(tmp_path), "--duration", "0.8",
+                 "--set", "sensor.dropout_s=[[0.4, 0.41]]"]) == 0
+    meta = json.loads((tmp_path / "liu-arimoto-explicit" / "meta.json").read_text())
+    assert meta["status"] == "complete" and meta["bad_force_readings"] == [10]
+    ev = meta["sensor_events"]
+    assert len(ev) == 10 and ev[0]["t_s"] == pytest.approx(0.4) and ev[0]["robot"] == 0 and ev[0]["kind"] == "force reading nan"
+    assert main(["run", "rigid-grasp-trapezoid", "--out", str(tmp_path), "--duration", "1.0",
+                 "--set", "sensor.dropout_s=[[0.5, 0.7]]"]) == 3  # 200 ms of NaN: a failed sensor
+    meta = json.loads((tmp_path / "rigid-grasp-trapezoid" / "meta.json").read_text())
+    assert meta["status"] == "aborted" and "force sensor failed" in meta["diagnosis"]
+    from coforce.results.store import read_trajectory
+
+    tr = read_trajectory(tmp_path / "rigid-grasp-trapezoid" / "trajectory.h5")
+    assert tr.t[-1] == pytest.approx(0.549, abs=2e-3) and set(e["robot"] for e in meta["sensor_events"]) == {0, 1, 2}

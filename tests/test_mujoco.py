@@ -104,3 +104,28 @@ def test_without_mujoco_it_is_skipped_with_a_reason(tmp_path, monkeypatch, capsy
     rc = main(["run", "mujoco-rigid-grasp-trapezoid", "--out", str(tmp_path), "--duration", "0.1"])
     err = capsys.readouterr().err
     assert rc == 2 and "pip install 'coforce[mujoco]'" in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("name,cls", [("mujoco-rigid-grasp-trapezoid", "GraspMujoco"), ("mujoco-liu-arimoto-explicit", "ArmMujoco")])
+def test_mujoco_run_interrupted_keeps_its_data(tmp_path, monkeypatch, name, cls):
+    """Ctrl-C in the MuJoCo half of a cross-check: the folder says "interrupted" and holds both
+    plants' samples up to the stop (it used to end with no trajectory)."""
+    import json
+
+    from coforce.results.store import read_trajectory
+    from coforce.runner import run_scenario
+    from coforce.sim import mujoco_plant
+
+    orig = getattr(mujoco_plant, cls).step_to
+
+    def step_to(self, t, *a, **k):
+        if t > 0.2:
+            raise KeyboardInterrupt
+        return orig(self, t, *a, **k)
+
+    monkeypatch.setattr(getattr(mujoco_plant, cls), "step_to", step_to)
+    r = run_scenario(name, out_dir=tmp_path, duration_s=0.5)
+    meta = json.loads((r.folder / "meta.json").read_text())
+    assert r.status == meta["status"] == "interrupted"
+    tr = read_trajectory(r.folder / "trajectory.h5")
+    assert 0.18 <= tr.t[-1] <= 0.2 + 1e-9 and np.all(np.isfinite(tr["ref_" + ("x_c" if "grasp" in name else "q")]))

@@ -16,6 +16,7 @@ from coforce.results.trajectory import Trajectory
 from coforce.runner import RunResult
 from coforce.scenarios.grasp_build import GraspSetup
 from coforce.sim.grasp_simulate import simulate_grasp
+from coforce.sim.guards import guard_meta
 
 __all__ = ["run_grasp", "B21_N"]
 
@@ -35,7 +36,8 @@ def _run(setup: GraspSetup, folder: RunFolder, *, figures: bool, build_s: float)
     if sc.scenario.controller == "identify":
         return _run_identification(setup, folder, figures=figures, build_s=build_s)
     res = simulate_grasp(setup.plant, setup.controller, plan=setup.plan, duration_s=sc.scenario.duration_s, f_des=setup.f_des,
-                         clock_offsets_s=setup.offsets, sensor=setup.sensor, Kp=setup.Kp, divergence_m=sc.sim.divergence_m)
+                         clock_offsets_s=setup.offsets, sensor=setup.sensor, Kp=setup.Kp, divergence_m=sc.sim.divergence_m,
+                         max_force_N=sc.sim.max_force_N)
     tr = res.trajectory
     tr.attrs.update({"scenario": sc.name, "controller": sc.scenario.controller,
                      "force_logging": "f: true contact force after the update of the sample; f_meas: sensor, before it",
@@ -54,7 +56,8 @@ def _run(setup: GraspSetup, folder: RunFolder, *, figures: bool, build_s: float)
         with folder.figures() as figdir:
             plot_grasp_run(tr, figdir, name=sc.name, load_radius_m=sc.load.radius_m)
     folder.finish(status=res.status, diagnosis=res.diagnosis, wall_time_s=res.wall_time_s,
-                  extra={"build_time_s": build_s, "simulated_s": float(tr.t[-1]) if len(tr) else 0.0, "notes": setup.notes})
+                  extra={"build_time_s": build_s, "simulated_s": float(tr.t[-1]) if len(tr) else 0.0, "notes": setup.notes,
+                         **guard_meta(res.guards)})
     return RunResult(sc.name, folder.path, folder.meta["status"], folder.meta["diagnosis"], metrics, sc)
 
 

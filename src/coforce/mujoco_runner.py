@@ -79,8 +79,9 @@ def run_mujoco_arm(sc, raw: dict, *, out_dir: Path, figures: bool, base_dir: Pat
     arm = ArmMujoco(robot, setup.surface, timestep_s=sc.sim.mujoco_timestep_s, solref=(sc.sim.contact_timeconst_s, sc.sim.contact_dampratio))
     folder = RunFolder.create(out_dir, sc.name, scenario_raw=raw, seed=sc.scenario.seed)
     with folder.guard():
-        ref = simulate(setup.plant, setup.controller, q0=setup.q0, dq0=setup.dq0, duration_s=sc.scenario.duration_s, desired=setup.desired,
-                       sensor=setup.sensor, tau_init=setup.tau_init).trajectory
+        ref_res = simulate(setup.plant, setup.controller, q0=setup.q0, dq0=setup.dq0, duration_s=sc.scenario.duration_s,
+                           desired=setup.desired, sensor=setup.sensor, tau_init=setup.tau_init)
+        ref = ref_res.trajectory  # a reference run that stopped early makes the side-by-side shorter, and says why
         ctl, sensor = setup.controller, setup.sensor
         sensor.reset()
         mem = ctl.initial_memory()
@@ -94,6 +95,8 @@ def run_mujoco_arm(sc, raw: dict, *, out_dir: Path, figures: bool, base_dir: Pat
         arm.preload(setup.tau_init)
         data = robot.new_data()
         status, diagnosis, logged = "complete", None, 0
+        if ref_res.status != "complete":
+            status, diagnosis = ref_res.status, f"coforce's reference run: {ref_res.diagnosis}"
         wall0 = time.perf_counter()
         try:
             for k in range(K):
@@ -115,6 +118,8 @@ def run_mujoco_arm(sc, raw: dict, *, out_dir: Path, figures: bool, base_dir: Pat
                 arm.step_to(t + T, cmd.tau)
         except RuntimeError as exc:
             status, diagnosis = "aborted", str(exc)
+        except KeyboardInterrupt:
+            status, diagnosis = "interrupted", "interrupted by the user (Ctrl-C)"
         wall = time.perf_counter() - wall0
         units = {"q": "rad", "dq": "rad/s", "tau": "N*m", "q_d": "rad", "dq_d": "rad/s", "f": "N (MuJoCo force sensor, on the normal)",
                  "f_d": "N", "f_meas": "N (after coforce's sensor model)", "phi": "m (tool point to surface)", "dF": "", "p_WE": "m", "V": "J"}
@@ -155,8 +160,12 @@ def run_mujoco_grasp(setup, raw: dict, *, out_dir: Path, figures: bool) -> RunRe
         raise ScenarioError("the MuJoCo plant runs motion scenarios, not the identification", field="sim.engine")
     folder = RunFolder.create(out_dir, sc.name, scenario_raw=raw, seed=sc.scenario.seed)
     with folder.guard():
-        ref = simulate_grasp(setup.plant, setup.controller, plan=setup.plan, duration_s=sc.scenario.duration_s, f_des=setup.f_des,
-                             clock_offsets_s=setup.offsets, sensor=setup.sensor, Kp=setup.Kp).trajectory
+        ref_res = simulate_grasp(setup.plant, setup.controller, plan=setup.plan, duration_s=sc.scenario.duration_s, f_des=setup.f_des,
+                                 clock_offsets_s=setup.offsets, sensor=setup.sensor, Kp=setup.Kp)
+        ref = ref_res.trajectory
+        status, diagnosis, logged = "complete", None, 0
+        if ref_res.status != "complete":
+            status, diagnosis = ref_res.status, f"coforce's reference run: {ref_res.diagnosis}"
         g = setup.grasp
         mj = GraspMujoco(g, robot_mass_kg=sc.robots.mass_kg, load_mass_kg=sc.load.mass_kg, load_inertia_kgm2=sc.load.inertia_kgm2,
                          damping=(sc.load.damping_N_s_m, sc.load.rot_damping_N_m_s), timestep_s=sc.sim.mujoco_timestep_s,
@@ -170,33 +179,48 @@ def run_mujoco_grasp(setup, raw: dict, *, out_dir: Path, figures: bool) -> RunRe
         mj.reset(ref["x_c"][0])
         mj.step_to(0.0, setup.f_des)
         wall0 = time.perf_counter()
-        for k in range(K):
-            if not k & (_progress.EVERY - 1):
-                _progress.tick(k, K)
-            t = k * T
-            f = mj.contact_forces()
-            x, v = mj.robots()
-            fm = sensor.measure(f)
-            F, mem, info = bank.step(t + setup.offsets, x, v, fm, mem)
-            xc, vc = mj.load()
-            sig["x_c"][k], sig["v_c"][k], sig["x_c_des"][k] = xc, vc, ref["x_c_des"][k]
-            sig["x"][k], sig["x_des"][k], sig["F"][k], sig["f"][k], sig["f_meas"][k] = x.ravel(), info["x_des"].ravel(), F.ravel(), f.ravel(), fm.ravel()
-            sig["f_des"][k], sig["contact_angle_deg"][k] = setup.f_des.ravel(), contact_angles_deg(f, g.inward_normals(xc[0]))
-            mj.step_to(t + T, F)
+        try:
+            for k in range(K):
+                if not k & (_progress.EVERY - 1):
+                    _progress.tick(k, K)
+                t = k * T
+                f = mj.contact_forces()
+                x, v = mj.robots()
+                fm = sensor.measure(f)
+                F, mem, info = bank.step(t + setup.offsets, x, v, fm, mem)
+                xc, vc = mj.load()
+                sig["x_c"][k], sig["v_c"][k], sig["x_c_des"][k] = xc, vc, ref["x_c_des"][k]
+                sig["x"][k], sig["x_des"][k], sig["F"][k], sig["f"][k], sig["f_meas"][k] = x.ravel(), info["x_des"].ravel(), F.ravel(), f.ravel(), fm.ravel()
+                sig["f_des"][k], sig["contact_angle_deg"][k] = setup.f_des.ravel(), contact_angles_deg(f, g.inward_normals(xc[0]))
+                logged = k + 1
+                if not (np.all(np.isfinite(xc)) and np.all(np.isfinite(F))):
+                    raise RuntimeError(f"MuJoCo run diverged at t = {t:.4g} s (NaN/Inf in the load state or the forces)")
+                mj.step_to(t + T, F)
+        except RuntimeError as exc:
+            status, diagnosis = "aborted", str(exc)
+        except KeyboardInterrupt:
+            status, diagnosis = "interrupted", "interrupted by the user (Ctrl-C)"
         wall = time.perf_counter() - wall0
         tr = _merge(sig, ref, ref.t, {k: ref.units.get(k, "") for k in sig}, {"scenario": sc.name, "engine": "mujoco"})
+        if logged < K:
+            tr = tr.truncated(logged)
         folder.write_trajectory(tr)
+        if len(tr) < 2:
+            folder.write_json("metrics.json", {"status": status})
+            folder.finish(status=status, diagnosis=diagnosis, wall_time_s=wall)
+            return RunResult(sc.name, folder.path, folder.meta["status"], folder.meta["diagnosis"], {"status": status}, sc)
         metrics = grasp_metrics(Trajectory(tr.t, {k: tr[k] for k in sig}, {}, {}), grasp=g, Kp=setup.Kp, kI=setup.kI,
                                 damping_N_s_m=sc.load.damping_N_s_m, wall_time_s=wall,
                                 integral_law=sc.scenario.controller == "decentralized" and sc.task.type == "trapezoid")
         late = tr.t > 0.1
         metrics.update({"crosscheck_max_load_diff_m": float(np.max(np.abs(tr["x_c"][:, 1:3] - tr["ref_x_c"][:, 1:3]))),
-                        "crosscheck_force_rms_diff_N": float(np.sqrt(np.mean((tr["f"] - tr["ref_f"])[late] ** 2))), "status": "complete"})
+                        "crosscheck_force_rms_diff_N": float(np.sqrt(np.mean((tr["f"] - tr["ref_f"])[late] ** 2))) if late.any() else None,
+                        "status": status})
         folder.write_json("metrics.json", metrics)
         if figures:
             with folder.figures() as figdir:
                 _plot([("load x [m]", tr.t, tr["x_c"][:, 1], tr["ref_x_c"][:, 1]), ("load y [m]", tr.t, tr["x_c"][:, 2], tr["ref_x_c"][:, 2]),
                        ("robot 1's force, x [N]", tr.t, tr["f"][:, 0], tr["ref_f"][:, 0])],
                       figdir / "crosscheck.png", f"{sc.name}: coforce's rigid grasp and MuJoCo's soft welds, same controllers")
-        folder.finish(status="complete", diagnosis=None, wall_time_s=wall)
+        folder.finish(status=status, diagnosis=diagnosis, wall_time_s=wall)
     return RunResult(sc.name, folder.path, folder.meta["status"], folder.meta["diagnosis"], metrics, sc)

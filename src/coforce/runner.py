@@ -12,6 +12,7 @@ from coforce.report.plots import plot_run
 from coforce.results.metrics import compute_metrics
 from coforce.results.store import RunFolder, check_writable, read_meta
 from coforce.scenarios.build import load_and_build
+from coforce.sim.guards import guard_meta
 from coforce.sim.simulate import simulate
 
 __all__ = ["RunResult", "run_scenario", "load_run"]
@@ -86,6 +87,7 @@ def run_scenario(
         res = simulate(
             setup.plant, controller, q0=setup.q0, dq0=setup.dq0, duration_s=sc.scenario.duration_s,
             desired=setup.desired, sensor=setup.sensor, tau_init=setup.tau_init, divergence_rad=sc.sim.divergence_rad,
+            max_force_N=sc.sim.max_force_N,
         )
         tr = res.trajectory
         tr.attrs.update({"scenario": sc.name, "controller": sc.scenario.controller,
@@ -98,7 +100,7 @@ def run_scenario(
             with folder.figures() as figdir:
                 plot_run(tr, figdir, name=sc.name)
         folder.finish(status=res.status, diagnosis=res.diagnosis, wall_time_s=res.wall_time_s,
-                      extra={"build_time_s": build_s, "simulated_s": float(tr.t[-1]) if len(tr) else 0.0})
+                      extra={"build_time_s": build_s, "simulated_s": float(tr.t[-1]) if len(tr) else 0.0, **guard_meta(res.guards)})
     return RunResult(sc.name, folder.path, folder.meta["status"], folder.meta["diagnosis"], metrics, sc)
 
 

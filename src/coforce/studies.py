@@ -81,6 +81,7 @@ def speed_study(out_dir: Path, *, move_times_s=MOVE_TIMES_S, force_band_N: float
     w.writeheader()
     w.writerows(rows)
     folder.write_text("study.csv", buf.getvalue())
-    plot_speed_study(rows, folder.path / "figures" / "speed_study.png")
+    with folder.figures() as figdir:
+        plot_speed_study(rows, figdir / "speed_study.png")
     folder.finish(status="complete", diagnosis=None, wall_time_s=0.0)
     return {"rows": rows, "summary": summary, "folder": folder.path}

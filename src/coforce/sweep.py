@@ -289,8 +289,11 @@ def run_sweep(spec: SweepSpec, *, out_dir: Path, scheduler: str | None = None, w
     _write_table(root, table)
     if figures:
         _figures(spec, root, table)
-    (root / "sweep.json").write_text(json.dumps({"scenario": spec.scenario, "params": spec.params, "seeds": spec.seeds, "text": spec.text,
-                                                 "points": len(pts), "skipped": skipped, "ran": len(todo), "wall_s": wall}, indent=2, default=str))
+    from coforce.results.store import _atomic_write
+
+    summary = json.dumps({"scenario": spec.scenario, "params": spec.params, "seeds": spec.seeds, "text": spec.text,
+                          "points": len(pts), "skipped": skipped, "ran": len(todo), "wall_s": wall}, indent=2, default=str)
+    _atomic_write(root / "sweep.json", lambda p: p.write_text(summary))  # a killed sweep never leaves half a file
     return {"rows": table, "skipped": skipped, "ran": len(todo), "wall_s": wall, "folder": root}
 
 
@@ -341,6 +344,8 @@ def _label(x) -> str:
 
 
 def _figures(spec: SweepSpec, root: Path, table: list[dict]) -> None:
+    from coforce.results.store import _atomic_write
+
     import matplotlib
 
     matplotlib.use("Agg")
@@ -392,5 +397,5 @@ def _figures(spec: SweepSpec, root: Path, table: list[dict]) -> None:
             ax.set_ylabel(k2)
             fig.colorbar(im, ax=ax, label=("log10 " if logs else "") + m)
         ax.set_title(f"{spec.name}: {m}" + (" (× = aborted)" if any(r["status"] != "complete" for r in table) else ""), fontsize=9)
-        fig.savefig(root / "figures" / f"{m}.png", dpi=100)
+        _atomic_write(root / "figures" / f"{m}.png", lambda p: fig.savefig(p, dpi=100, format="png"))
         plt.close(fig)

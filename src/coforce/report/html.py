@@ -24,7 +24,7 @@ _CSS = """
 body{font-family:system-ui,sans-serif;margin:2em auto;max-width:1100px;color:#222;line-height:1.45}
 h1{font-size:1.6em}h2{border-bottom:1px solid #ccc;padding-bottom:.2em;margin-top:2em}h3{margin-bottom:.3em}
 table{border-collapse:collapse;margin:.5em 0;font-size:.9em}td,th{border:1px solid #ddd;padding:.25em .5em;vertical-align:top}
-th{background:#f4f4f4}.pass{color:#0a0;font-weight:bold}.fail{color:#c00;font-weight:bold}
+th{background:#f4f4f4}.pass,.allheld{color:#0a0;font-weight:bold}.fail,.notheld{color:#c00;font-weight:bold}
 img{max-width:100%;border:1px solid #eee;margin:.3em 0}pre{background:#f8f8f8;padding:.6em;overflow:auto;font-size:.8em}
 .chosen{background:#fff3c4}.meta{color:#666;font-size:.85em}details{margin:.4em 0}
 figure{margin:.6em 0}figcaption{color:#555;font-size:.85em}.paper{background:#eef4ff;padding:.3em .6em;border-left:3px solid #47c}
@@ -124,6 +124,16 @@ def _comparisons(out_dir: Path, runs: dict) -> list[str]:
     return (["<h2>Comparisons</h2>"] + parts) if parts else []
 
 
+def _summary_table(rows: list[tuple]) -> str:
+    """The table at the top: every run with the paper figure it reproduces and its claims."""
+    if not rows:
+        return ""
+    body = "".join(f'<tr><td><a href="#{html.escape(n)}">{html.escape(n)}</a></td><td>{html.escape(fig)}</td>'
+                   f'<td class="{"allheld" if ok == k and st == "complete" else "notheld"}">{ok}/{k}</td><td>{html.escape(st)}</td></tr>'
+                   for n, fig, ok, k, st in rows)
+    return f"<table><tr><th>scenario</th><th>reproduces</th><th>claims held</th><th>status</th></tr>{body}</table>"
+
+
 def _benchmarks(out_dir: Path) -> list[str]:
     """The ``coforce bench --json OUT/bench.json`` figures, if that file is there."""
     path = out_dir / "bench.json"
@@ -215,8 +225,12 @@ def write_report(out_dir: Path, *, animate: str = "default") -> Path:
     others = {n: r[2] for n, r in runs.items()}
     parts, total_ok, total = [], 0, 0
     placed = set()
+    from coforce.reproduce import OPTIONAL_SCENARIOS, PAPER_SCENARIOS
+
+    order = {n: i for i, n in enumerate((*PAPER_SCENARIOS, *OPTIONAL_SCENARIOS))}
+    summary = []  # (name, paper figure, claims held, claims, status) for the table at the top
     for title, prefixes in _SECTIONS:
-        names = [n for n in runs if n.startswith(prefixes)]
+        names = sorted((n for n in runs if n.startswith(prefixes) and n != "rigid-grasp-speed-study"), key=lambda n: (order.get(n, len(order)), n))  # the papers' order
         if not names:
             continue
         parts.append(f"<h2>{html.escape(title)}</h2>")
@@ -240,6 +254,11 @@ def write_report(out_dir: Path, *, animate: str = "default") -> Path:
                          + (f' · <a href="{html.escape(folder.name)}/figures/animation.gif">animation</a>' if (folder / "figures" / "animation.gif").exists() else "")
                          + f' · wall time {meta.get("wall_time_s", 0):.1f} s</span></p>')
             paper = PAPER_FIGURES.get(n)
+            summary.append((n, f"{paper[0]}, {paper[1]}" if paper else "", ok, k, status))
+            if meta.get("sensor_events"):
+                parts.append(f'<p class="meta">force-sensor guard: {sum(meta.get("bad_force_readings", []))} bad readings replaced '
+                             f'(first at t = {meta["sensor_events"][0]["t_s"]:.4g} s, robot {meta["sensor_events"][0]["robot"]}: '
+                             f'{html.escape(meta["sensor_events"][0]["kind"])}); every event is in meta.json</p>')
             if paper:
                 parts.append(f'<p class="paper">Reproduces <b>{html.escape(paper[0])}, {html.escape(paper[1])}</b>: {html.escape(paper[2])}.</p>')
             if table:
@@ -281,7 +300,7 @@ def write_report(out_dir: Path, *, animate: str = "default") -> Path:
             f"<style>{_CSS}</style><script>{_SELF_CHECK}</script></head><body><h1>coforce reproduction report</h1>"
             f"<p class=\"meta\">coforce {__version__} · written {datetime.now(timezone.utc).isoformat(timespec='seconds')} · "
             f"{len(runs)} runs in {html.escape(str(out_dir))}</p>"
-            f"<p><b>{total_ok}/{total} published claims hold.</b></p>")
+            f"<p><b>{total_ok}/{total} published claims hold.</b></p>" + _summary_table(summary))
     path = out_dir / "report.html"
     from coforce.results.store import _atomic_write
 

@@ -29,7 +29,7 @@ import numpy as np
 
 from coforce.errors import NumericalError
 
-__all__ = ["ReadingGuard", "MAX_EVENTS"]
+__all__ = ["ReadingGuard", "MAX_EVENTS", "guard_meta"]
 
 #: at most this many events are kept per run (the count goes on; a failing sensor at 1 kHz
 #: would otherwise log thousands of identical lines)
@@ -107,3 +107,13 @@ class ReadingGuard:
         """For metrics/meta: bad samples per robot and the kept events."""
         return {"bad_force_readings": list(self.bad_samples), "events": list(self.events),
                 "events_dropped": max(0, sum(self.bad_samples) - len(self.events))}
+
+
+def guard_meta(summary: dict | None) -> dict:
+    """What a run folder's meta.json records of the guards: nothing when every reading was good,
+    else ``sensor_events`` (time, robot, kind, reading, action; at most MAX_EVENTS),
+    ``bad_force_readings`` (per robot) and ``sensor_events_dropped``."""
+    if not summary or not any(summary.get("bad_force_readings", ())):
+        return {}
+    return {"sensor_events": summary["events"], "bad_force_readings": summary["bad_force_readings"],
+            "sensor_events_dropped": summary["events_dropped"]}
