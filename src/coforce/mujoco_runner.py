@@ -99,9 +99,7 @@ def run_mujoco_arm(sc, raw: dict, *, out_dir: Path, figures: bool, base_dir: Pat
             status, diagnosis = ref_res.status, f"coforce's reference run: {ref_res.diagnosis}"
         wall0 = time.perf_counter()
         try:
-            for k in range(K):
-                if not k & (_progress.EVERY - 1):
-                    _progress.tick(k, K)
+            for k in _progress.samples(K):
                 t = k * T
                 f_true = arm.normal_force()
                 y = Measurement(t, arm.q, arm.dq, sensor.measure(np.array([f_true])))
@@ -180,9 +178,7 @@ def run_mujoco_grasp(setup, raw: dict, *, out_dir: Path, figures: bool) -> RunRe
         mj.step_to(0.0, setup.f_des)
         wall0 = time.perf_counter()
         try:
-            for k in range(K):
-                if not k & (_progress.EVERY - 1):
-                    _progress.tick(k, K)
+            for k in _progress.samples(K):
                 t = k * T
                 f = mj.contact_forces()
                 x, v = mj.robots()

@@ -86,31 +86,22 @@ def _fsync_dir(path) -> None:
 def _atomic_write(path: Path, write) -> None:
     """``write(tmp)`` to a temporary file next to ``path``, fsync it, rename it onto ``path``.
     On any failure (or Ctrl-C) the temporary file is removed and ``path`` is as it was."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        os.chmod(tmp, _FILE_MODE)  # mkstemp makes 0600; give the usual permissions
-        write(Path(tmp))
-        _fsync_file(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    _fsync_dir(path.parent)
+    with staged_file(path, suffix=".tmp", make_parents=False) as tmp:
+        write(tmp)
 
 
 @contextmanager
-def staged_file(path: Path):
-    """Yield a temporary path with the same suffix as ``path`` (for writers that choose the
-    format from the file name, e.g. matplotlib); on success it is fsynced and renamed onto
-    ``path``, on failure removed."""
+def staged_file(path: Path, *, suffix: str | None = None, make_parents: bool = True):
+    """Yield a temporary path next to ``path`` (by default with the same suffix, for writers
+    that choose the format from the file name, e.g. matplotlib); on success it is fsynced and
+    renamed onto ``path``, on any failure (or Ctrl-C) removed, ``path`` left as it was."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
+    if make_parents:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix if suffix is None else suffix, dir=path.parent)
     os.close(fd)
     try:
-        os.chmod(tmp, _FILE_MODE)
+        os.chmod(tmp, _FILE_MODE)  # mkstemp makes 0600; give the usual permissions
         yield Path(tmp)
         _fsync_file(tmp)
         os.replace(tmp, path)

@@ -74,9 +74,7 @@ def simulate_arm_grasp(plant: MassiveObjectPlant, sensors: list, controllers: li
     status, diagnosis, logged = "complete", None, 0
     wall0 = time.perf_counter()
     try:
-        for k in range(K):
-            if not k & (_progress.EVERY - 1):
-                _progress.tick(k, K)
+        for k in _progress.samples(K):
             t = k * T
             ddq, lam = plant.dynamics(q, dq, tau_held)  # causal: under the torques held so far
             meas, w_true = [], []

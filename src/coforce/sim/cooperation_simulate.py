@@ -49,9 +49,7 @@ def simulate_cooperation(plant: MultiArmPlant, controllers: list, *, q0: list[np
     guard = guard or ReadingGuard(L)
     wall0 = time.perf_counter()
     try:
-        for k in range(K):
-            if not k & (_progress.EVERY - 1):
-                _progress.tick(k, K)
+        for k in _progress.samples(K):
             t = k * T
             _, f_before = plant.dynamics(q, dq, tau_held)
             if massive:  # each arm reads its own wrist wrench (MassiveObjectPlant.readings)

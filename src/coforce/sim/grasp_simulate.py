@@ -87,9 +87,7 @@ def simulate_grasp(
     wall0 = time.perf_counter()
     k, logged = 0, 0
     try:
-        for k in range(K):
-            if not k & (_progress.EVERY - 1):
-                _progress.tick(k, K)
+        for k in _progress.samples(K):
             t = k * T
             _, f_before = plant.accel(xc, vc, F_held)
             f_meas = sensor.measure(f_before)

@@ -12,7 +12,7 @@ import threading
 from collections.abc import Callable
 from contextlib import contextmanager
 
-__all__ = ["EVERY", "tick", "reporting"]
+__all__ = ["EVERY", "tick", "samples", "reporting"]
 
 #: the loops report every this many samples (a power of two: ``k & (EVERY - 1) == 0``)
 EVERY = 256
@@ -25,6 +25,16 @@ def tick(k: int, K: int) -> None:
     cb = getattr(_local, "callback", None)
     if cb is not None:
         cb(k, K)
+
+
+def samples(K: int):
+    """``for k in samples(K):`` is ``for k in range(K):`` that reports (:func:`tick`) every
+    :data:`EVERY` samples: the loops' one way to report progress and to be stopped
+    (``coforce.interrupts.check`` listens through it)."""
+    for k in range(K):
+        if not k & (EVERY - 1):
+            tick(k, K)
+        yield k
 
 
 @contextmanager

@@ -141,9 +141,7 @@ def simulate(
     t_wall = time.perf_counter()
     k, logged = 0, 0
     try:
-        for k in range(K):
-            if not k & (_progress.EVERY - 1):
-                _progress.tick(k, K)
+        for k in _progress.samples(K):
             t = k * T
             st = plant.prepare(t, q, dq)  # τ-independent KKT terms at t_k, shared below
             f_before = plant.solve(st, tau_held)[1]
