@@ -277,3 +277,19 @@ def test_nodes_started_by_hand_agree_on_the_run(tmp_path):
                 os.killpg(p.pid, signal.SIGKILL)
                 p.wait(timeout=5)
     assert json.loads((tmp_path / "cooperation-planar-implicit" / "meta.json").read_text())["status"] == "complete"
+
+
+def test_launch_stopped_early_leaves_the_plant_folder_interrupted_with_its_data(tmp_path):
+    """When launch stops the nodes before the plant is done (here: its timeout), the plant gets
+    SIGTERM first and writes what it has, marked "interrupted" (it used to be SIGKILLed and left a
+    folder with no data, read as incomplete)."""
+    from coforce.errors import CoforceError
+    from coforce.runtime.nodes import launch
+
+    with pytest.raises(CoforceError, match="did not finish"):
+        launch("rigid-grasp-trapezoid", out_dir=tmp_path / "dist", timeout_s=6.0, duration_s=60.0)
+    folder = tmp_path / "dist" / "rigid-grasp-trapezoid"
+    meta = json.loads((folder / "meta.json").read_text())
+    assert meta["status"] == "interrupted" and "SIGTERM" in meta["diagnosis"]
+    tr = read_trajectory(folder / "trajectory.h5")
+    assert len(tr) >= 50 and np.all(np.isfinite(tr["x_c"]))

@@ -262,8 +262,19 @@ def launch(name_or_file: str, *, out_dir: Path, mode: str = "lockstep", override
                 except subprocess.TimeoutExpired:
                     pass
     finally:
-        for p in procs.values():  # stop whatever is left, by process (group) id
+        # stop whatever is left, by process (group) id: SIGTERM first, so that a plant stopped early
+        # (Ctrl-C on launch, a timeout) writes its samples marked "interrupted"; SIGKILL after 5 s
+        for p in procs.values():
             if p.poll() is None:
+                try:
+                    os.killpg(p.pid, signal.SIGTERM)
+                except ProcessLookupError:
+                    pass
+        deadline = time.monotonic() + 5.0
+        for p in procs.values():
+            try:
+                p.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
                 try:
                     os.killpg(p.pid, signal.SIGKILL)
                 except ProcessLookupError:
