@@ -33,6 +33,7 @@ from coforce.models.robot import Robot
 from coforce.results.store import RunFolder
 from coforce.runner import RunResult
 from coforce.scenarios.arm_grasp_schema import ArmGraspScenario
+from coforce.scenarios.build import reach_m
 from coforce.sim.arm_grasp_simulate import simulate_arm_grasp
 from coforce.sim.multiarm import MassiveObjectPlant, Mount, ObjectParams
 from coforce.sim.wrist_sensor import Tool, WristFTSensor, WristSensorSpec
@@ -134,10 +135,18 @@ def build_arm_grasp(sc: ArmGraspScenario, *, source: str = "scenario") -> ArmGra
         if seed.size != base_robot.n:
             raise ScenarioError(f"needs {base_robot.n} joint angles per arm, got {seed.size}", source=source, field=f"arms.q_seed_rad[{i}]")
         Rb, tb = bases[i].rotation, bases[i].translation
+        d, R = float(np.linalg.norm(points[i] - tb)), reach_m(base_robot)
+        if not (np.all(np.isfinite(R_tools[i])) and np.all(np.isfinite(seed))):
+            raise ScenarioError(f"arm {i + 1}'s tool orientation or inverse-kinematics seed is not finite; give angles of a physical size",
+                                source=source, field="box.wrist_tilt_deg" if i else f"arms.q_seed_rad[{i}]")
+        if not d <= R:  # before the inverse kinematics: a far target makes it diverge
+            raise ScenarioError(f"arm {i + 1} cannot reach its grasp point: it is {d:.4g} m from its base, beyond its reach ({R:.4g} m); "
+                                "the grasp points must be within the arms' reach", source=source, field="box.centre_m")
         try:
             q0.append(solve_ik(base_robot, base_robot.new_data(), seed, Rb.T @ (points[i] - tb), Rb.T @ R_tools[i], max_iter=200))
-        except CoforceError as exc:
-            raise ScenarioError(f"arm {i + 1} cannot reach its grasp point: {exc}", source=source, field="box.centre_m") from None
+        except (CoforceError, np.linalg.LinAlgError) as exc:  # LinAlgError: the iteration blew up on a target far out of reach
+            raise ScenarioError(f"arm {i + 1} cannot reach its grasp point: {exc}; the grasp point must be within the arm's reach",
+                                source=source, field="box.centre_m") from None
     u = (points[1] - points[0]) / np.linalg.norm(points[1] - points[0])
     mounts = [Mount(true_robots[i], bases[i]) for i in range(2)]
     return ArmGraspSetup(sc, mounts, q0, ctl_robots, u, [R_tools[0][:, 2], R_tools[1][:, 2]], points)

@@ -21,6 +21,7 @@ from coforce.models.robot import Robot
 from coforce.results.metrics import decay_rate
 from coforce.results.store import RunFolder
 from coforce.runner import RunResult
+from coforce.scenarios.build import reach_m
 from coforce.scenarios.coop_schema import CoopScenario
 from coforce.sim.cooperation_simulate import simulate_cooperation
 from coforce.sim.multiarm import ClosedChain, Mount, MultiArmPlant
@@ -45,7 +46,20 @@ def _path(sc: CoopScenario):
 def build_cooperation(sc: CoopScenario, *, source: str = "scenario"):
     a = sc.arms
     tool = tuple(a.tool_offset_m) if a.tool_offset_m is not None else None
-    robot = Robot.from_builtin(a.builtin, tool_offset_m=tool)
+    try:
+        robot = Robot.from_builtin(a.builtin, tool_offset_m=tool)
+    except CoforceError as exc:
+        raise ScenarioError(str(exc), source=source, field="arms") from None
+    R = reach_m(robot)
+    for i in range(1, len(a.bases)):  # every arm holds the same object: within reach of arm 1's
+        d = float(np.linalg.norm(np.subtract(a.bases[i][:3], a.bases[0][:3])))
+        if not d <= 2 * R:
+            raise ScenarioError(f"arms 1 and {i + 1} stand {d:.4g} m apart, beyond what two {robot.name} arms reach together ({2 * R:.4g} m): "
+                                "they cannot hold one object; bases must be within reach of each other", source=source, field="arms.bases")
+    if not 2 * sc.path.radius_m <= 2 * R:  # the circle's diameter: how far each end-effector travels
+        raise ScenarioError(f"the shared motion cannot be followed: a circle of radius {sc.path.radius_m:.4g} m moves each end-effector up to {2 * sc.path.radius_m:.4g} m, "
+                            f"more than a {robot.name} arm can ({2 * R:.4g} m across its reach); the path must lie within the arms' reach",
+                            source=source, field="path.radius_m")
     mounts = [Mount(robot, pin.SE3(pin.utils.rpyToMatrix(0.0, 0.0, b[3]), np.array(b[:3], float))) for b in a.bases]
     q_ref = [np.asarray(q, float) for q in a.q_ref_rad]
     if any(q.size != robot.n for q in q_ref):
@@ -57,6 +71,13 @@ def build_cooperation(sc: CoopScenario, *, source: str = "scenario"):
     except CoforceError as exc:
         raise ScenarioError(f"the shared motion cannot be followed: {exc}", source=source, field="path") from None
     L = len(mounts)
+    if len(sc.gains.K_s) != robot.n:
+        raise ScenarioError(f"needs {robot.n} values (one per joint of {robot.name}), got {len(sc.gains.K_s)}", source=source, field="gains.K_s")
+    Kf = sc.gains.K_f
+    for i, k in enumerate([] if Kf is None else (Kf if isinstance(Kf[0], list) else [Kf])):
+        if len(k) != chain.m:
+            raise ScenarioError(f"needs {chain.m} values (one per constrained row and pair: {len(a.rows)} × {L - 1}), got {len(k)}",
+                                source=source, field="gains.K_f" if not isinstance(Kf[0], list) else f"gains.K_f[{i}]")
     betas = sc.gains.beta if isinstance(sc.gains.beta, list) else [sc.gains.beta] * L
     Kf = sc.gains.K_f
     Kfs = [None] * L if Kf is None else (Kf if isinstance(Kf[0], list) else [Kf] * L)

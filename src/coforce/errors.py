@@ -13,6 +13,7 @@ __all__ = [
     "ModelError",
     "ConstraintError",
     "NumericalError",
+    "one_line",
 ]
 
 
@@ -30,11 +31,20 @@ class ScenarioError(CoforceError):
     """
 
     def __init__(self, message: str, *, source: str | None = None, field: str | None = None):
-        self.source = source
-        self.field = field
-        self.message = message
-        where = ": ".join(x for x in (source, field) if x)
-        super().__init__(f"{where}: {message}" if where else message)
+        self.source = one_line(source) if source else source
+        self.field = one_line(field) if field else field
+        self.message = one_line(message)
+        where = ": ".join(x for x in (self.source, self.field) if x)
+        super().__init__(f"{where}: {self.message}" if where else self.message)
+
+
+def one_line(text: str) -> str:
+    """``text`` on one line: line breaks, tabs and other control characters (e.g. from a key or a
+    library's message) are shown escaped (``\\n``), so an error stays one line."""
+    text = str(text)
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
 
 
 class ModelError(CoforceError):

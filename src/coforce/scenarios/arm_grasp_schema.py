@@ -11,15 +11,21 @@ the same start) comes first and its estimate gives each arm's squeeze direction.
 
 from __future__ import annotations
 
+import math
 from typing import Annotated, Literal
 
 from pydantic import Field, model_validator
 
-from coforce.scenarios.schema import Claim, Finite, MetaBase, NonNeg, Pos, Vec3, _Strict, check_timing
+from coforce.scenarios.coop_schema import check_bases
+from coforce.scenarios.schema import MAX_SAMPLES, MAX_SUBSTEPS, Claim, Finite, MetaBase, NonNeg, Pos, Vec3, _Strict, check_timing
 
 __all__ = ["ArmGraspScenario"]
 
 Vec6 = Annotated[list[Finite], Field(min_length=6, max_length=6)]
+
+
+#: the two grasp points on the box at least this far apart
+MIN_GRASP_GAP_M = 1e-3
 
 
 class ArmGraspMeta(MetaBase):
@@ -65,7 +71,7 @@ class BoxSpec(_Strict):
     misalignment_m: Vec3 = [0.0, 0.0, 0.0]
     """Offset of arm 2's grasp point off the nominal line, world frame."""
     wrist_tilt_deg: Vec3 = [0.0, 0.0, 0.0]
-    """Tilt of arm 2's tool axis, a rotation vector in degrees."""
+    """Tilt of arm 2's tool axis, a rotation vector in degrees (at most 180)."""
     damping: Annotated[list[NonNeg], Field(min_length=2, max_length=2)] = [0.0, 0.01]
     """Viscous damping on the box, [translation, rotation] [N·s/m, N·m·s]."""
 
@@ -87,7 +93,7 @@ class WristSensorSpecTOML(_Strict):
     omitted), noise σ [N, N·m], bias per arm (6 values, sensor axes), range, and taring."""
 
     sample_rate_hz: Pos = 1000.0
-    """Sample rate of each sensor."""
+    """Sample rate of each sensor; at most 1000 samples per control period."""
     cutoff_hz: Pos | None = None
     """Cutoff of the first-order low-pass filter, below sample_rate_hz / 2 (not set: no filter)."""
     noise_std_N: NonNeg = 0.0
@@ -212,7 +218,25 @@ class ArmGraspScenario(_Strict):
 
     @model_validator(mode="after")
     def _consistent(self):
+        if "period_s" not in self.control:
+            raise ValueError("control.period_s: required field is missing (a [control] table must give it; without the table it is 0.001 s)")
         check_timing(self.scenario.duration_s, self.control["period_s"], self.control["period_s"])
+        check_bases(self.arms.bases, "arms.bases")
+        T = self.control["period_s"]
+        if self.sensor.sample_rate_hz * T > MAX_SUBSTEPS:
+            raise ValueError(f"sensor.sample_rate_hz: at most {MAX_SUBSTEPS} samples per control period ({MAX_SUBSTEPS / T:g} Hz), "
+                             f"got {self.sensor.sample_rate_hz}")
+        idn = self.identification
+        if self.scenario.task == "move" and self.force.direction == "identify" and idn.experiments * idn.experiment_s / T > MAX_SAMPLES:
+            raise ValueError(f"identification.experiment_s: {idn.experiments} experiments of {idn.experiment_s} s are "
+                             f"{idn.experiments * idn.experiment_s / T:.3g} control periods; at most {MAX_SAMPLES:.0e}")
+        b = self.box
+        if math.hypot(*b.wrist_tilt_deg) > 180:
+            raise ValueError(f"box.wrist_tilt_deg: a rotation vector of at most 180 degrees, got {math.hypot(*b.wrist_tilt_deg):.4g}")
+        gap = math.dist([-b.half_length_m, 0.0, 0.0], [b.half_length_m + b.misalignment_m[0], b.misalignment_m[1], b.misalignment_m[2]])
+        if not gap >= MIN_GRASP_GAP_M:
+            raise ValueError(f"box.half_length_m: the two grasp points (centre ∓ half_length_m·x̂, arm 2's moved by misalignment_m) are "
+                             f"{gap:.3g} m apart; they must be at least {MIN_GRASP_GAP_M * 1e3:g} mm apart")
         idn = self.identification
         if idn.ramp_s + idn.average_s > idn.experiment_s:
             raise ValueError("identification.average_s: ramp_s + average_s must fit in experiment_s")

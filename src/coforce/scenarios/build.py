@@ -12,7 +12,7 @@ import numpy as np
 
 from coforce.control.liu_arimoto import ExplicitForceController, ExplicitGains, ImplicitForceController, ImplicitGains, InvalidGain
 from coforce.control.projection import pinv_and_rate
-from coforce.errors import ConstraintError, ModelError, ScenarioError
+from coforce.errors import ConstraintError, ModelError, NumericalError, ScenarioError
 from coforce.models.robot import Robot
 from coforce.models.surfaces import MovingSphere, Surface, TiltingPlane, constraint_terms
 from coforce.scenarios.schema import Scenario, load_scenario
@@ -21,7 +21,7 @@ from coforce.sim.sensors import ForceSensor
 from coforce.trajectories.joint import DesiredTrajectory
 from coforce.trajectories.tasks import circle_on_tilting_plane, joint_trajectory
 
-__all__ = ["Setup", "build", "library_names", "resolve_scenario", "library_path", "initial_state"]
+__all__ = ["Setup", "build", "library_names", "resolve_scenario", "library_path", "initial_state", "reach_m"]
 
 
 @dataclass
@@ -93,6 +93,32 @@ def _need_len(values, n: int, field: str, source: str, what: str) -> np.ndarray:
     return a
 
 
+def reach_m(robot: Robot) -> float:
+    """An upper bound on the distance from the arm's base to its end-effector (the sum of its link
+    lengths, tool included); inf for an arm with a joint that is not revolute."""
+    m = robot.model
+    names = [m.joints[j].shortname() for j in range(1, m.njoints)]
+    if not all(n.startswith(("JointModelR", "JointModelRevolute")) for n in names):
+        return math.inf
+    links = sum(float(np.linalg.norm(m.jointPlacements[j].translation)) for j in range(1, m.njoints))
+    return links + float(np.linalg.norm(m.frames[robot.ee_id].placement.translation))
+
+
+def _check_reach(robot: Robot, task, duration_s: float, source: str) -> None:
+    """Refuse a desired motion that leaves the arm's reach (before any inverse kinematics: far
+    targets make it diverge): the task's position at up to 2000 instants of the run."""
+    R = reach_m(robot)
+    for t in np.linspace(0.0, duration_s, int(min(2000, max(2, duration_s / 1e-3)))):
+        with np.errstate(all="ignore"):
+            p = np.asarray(task(float(t)).p, float)
+            d = float(np.linalg.norm(p))
+        if not np.all(np.isfinite(p)) or not d <= R:
+            shown = f"{d:.4g} m" if np.isfinite(d) else "not finite"
+            raise ScenarioError(f"the desired circle cannot be followed, it leaves the arm's reach: at t = {t:.4g} s its point is {shown} from the base, "
+                                f"and {robot.name} reaches at most {R:.4g} m; it must lie within the arm's reach (surface.center_m, task.radius_m)",
+                                source=source, field="task")
+
+
 def initial_state(robot: Robot, plant: ConstrainedPlant, desired: DesiredTrajectory, offset: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """q(0) = q_d(0) + Q·offset corrected onto φ = 0; q̇(0) = Q q̇_d(0) + J⁺p (so J_φ q̇ = p)."""
     d0 = desired.at(0.0)
@@ -122,11 +148,12 @@ def build(sc: Scenario, *, base_dir: Path | None = None, source: str = "scenario
     T = sc.control.period_s
     task = circle_on_tilting_plane(surface, radius_m=sc.task.radius_m, omega_rad_s=sc.task.omega_rad_s,
                                    phase_rad=sc.task.phase_rad, orient=sc.task.orient)
+    _check_reach(robot, task, sc.scenario.duration_s, source)
     try:
         cover = math.ceil(sc.scenario.duration_s / T - 1e-9) * T  # the last control sample too, when T does not divide the duration
         desired = joint_trajectory(robot, task, duration_s=max(cover, sc.scenario.duration_s), dt_s=T, q_guess=guess, f_d=f_d)
-    except ModelError as exc:
-        raise ScenarioError(f"the desired circle cannot be followed: {exc}", source=source, field="task") from None
+    except (ModelError, np.linalg.LinAlgError) as exc:  # LinAlgError: the IK iteration blew up on a circle far out of reach
+        raise ScenarioError(f"the desired circle cannot be followed: {exc}; it must lie within the arm's reach", source=source, field="task") from None
     if not all(np.all(np.isfinite(a)) for a in (desired.q, desired.dq, desired.ddq)):
         raise ScenarioError("the desired trajectory is not finite (IK or its derivatives blew up)", source=source, field="task")
     lo, hi = robot.model.lowerPositionLimit, robot.model.upperPositionLimit
@@ -152,8 +179,8 @@ def build(sc: Scenario, *, base_dir: Path | None = None, source: str = "scenario
             baumgarte_beta_per_s=sc.sim.baumgarte_beta_per_s, project=sc.sim.project))
         q0, dq0 = initial_state(robot, plant, desired, offset)
         st = plant.prepare(0.0, q0, dq0)
-    except ConstraintError as exc:
-        raise ScenarioError(f"singular or infeasible start: {exc}", source=source, field="initial") from None
+    except (ConstraintError, NumericalError) as exc:
+        raise ScenarioError(f"singular or infeasible start: {exc}; the start must be a finite state on the surface", source=source, field="initial") from None
     try:
         if sc.scenario.controller == "explicit":
             Kf = _need_len(sc.gains.K_f, m, "gains.K_f", source, "one per constraint")

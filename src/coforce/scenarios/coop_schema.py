@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Annotated, Literal
 
 from pydantic import Field, model_validator
@@ -9,6 +10,20 @@ from pydantic import Field, model_validator
 from coforce.scenarios.schema import Claim, Finite, MetaBase, NonNeg, Pos, _Strict, check_timing
 
 __all__ = ["CoopScenario"]
+
+
+#: two arm bases closer than this are on the same spot
+MIN_BASE_SEPARATION_M = 1e-3
+
+
+def check_bases(bases: list[list[float]], field: str) -> None:
+    """Two arms cannot stand on the same spot: each pair of bases [x, y, z, yaw] at least 1 mm apart."""
+    for i in range(len(bases)):
+        for j in range(i):
+            d = math.dist(bases[i][:3], bases[j][:3])
+            if d < MIN_BASE_SEPARATION_M:
+                raise ValueError(f"{field}: arms {j + 1} and {i + 1} stand on the same spot ({d:.3g} m apart); "
+                                 f"bases must be at least {MIN_BASE_SEPARATION_M * 1e3:g} mm apart")
 
 
 class CoopMeta(MetaBase):
@@ -36,6 +51,7 @@ class ArmsSpec(_Strict):
 
     @model_validator(mode="after")
     def _lengths(self):
+        check_bases(self.bases, "arms.bases")
         if len(self.q_ref_rad) != len(self.bases):
             raise ValueError(f"arms.q_ref_rad: needs one configuration per arm ({len(self.bases)}), got {len(self.q_ref_rad)}")
         if len(set(self.rows)) != len(self.rows):
@@ -116,6 +132,10 @@ class CoopScenario(_Strict):
 
     @model_validator(mode="after")
     def _consistent(self):
+        if "f_d" not in self.force:
+            raise ValueError("force.f_d: required field is missing (the [force] table gives the internal-force setpoint f_d)")
+        if "period_s" not in self.control:
+            raise ValueError("control.period_s: required field is missing (a [control] table must give it; without the table it is 0.001 s)")
         L = len(self.arms.bases)
         M = len(self.arms.rows) * (L - 1)
         if len(self.force["f_d"]) != M:

@@ -88,9 +88,14 @@ def build_grasp(sc: GraspScenario, *, source: str = "scenario") -> GraspSetup:
     n = rb.count
     try:
         r = grasp_points_on_circle(sc.load.radius_m, rb.grasp_angles_rad) if rb.grasp_angles_rad is not None else np.asarray(rb.grasp_points_m, float)
+        with np.errstate(over="ignore", invalid="ignore"):
+            sizes = np.sum(r * r, axis=1)
+        if not np.all(np.isfinite(sizes)):
+            where = "load.radius_m" if rb.grasp_angles_rad is not None else "robots.grasp_points_m"
+            raise ScenarioError("grasp points must be of a physical size (their distance from the load centre overflows)", source=source, field=where)
         grasp = Grasp(r)
     except ModelError as exc:
-        raise ScenarioError(str(exc), source=source, field="robots") from None
+        raise ScenarioError(f"{exc}; grasp points must be distinct and away from the load centre", source=source, field="robots") from None
     load = LoadParams(sc.load.mass_kg, sc.load.inertia_kgm2, sc.load.damping_N_s_m, sc.load.rot_damping_N_m_s)
     plant = GraspPlant(grasp, _per_robot(rb.mass_kg, n), load, dt_s=sc.sim.dt_s, integrator=sc.sim.integrator)
     plan = _plan(sc)

@@ -10,7 +10,7 @@ from typing import Annotated, Literal
 
 from pydantic import Field, model_validator
 
-from coforce.scenarios.schema import Claim, EngineSpec, Finite, MetaBase, NonNeg, Pos, SensorSpec, _Strict, check_timing
+from coforce.scenarios.schema import MAX_SAMPLES, Claim, EngineSpec, Finite, MetaBase, NonNeg, Pos, SensorSpec, _Strict, check_engine, check_timing
 
 __all__ = ["GraspScenario"]
 
@@ -226,6 +226,17 @@ class GraspScenario(_Strict):
         if ctl in ("decentralized", "centralized") and (min(kI) if isinstance(kI, list) else kI) <= 0:
             raise ValueError("gains.k_I_per_s: squeeze control needs k_I > 0 on every robot")
         check_timing(self.scenario.duration_s, self.control.period_s, self.sim.dt_s)
+        check_engine(self.sim, self.control.period_s)
+        if self.sensor.delay_s > self.scenario.duration_s:
+            raise ValueError(f"sensor.delay_s: must be at most scenario.duration_s ({self.scenario.duration_s} s), got {self.sensor.delay_s}")
+        if ctl == "identify" and self.identify is not None:
+            samples = self.identify.experiments * self.identify.settle_s / self.control.period_s
+            if samples > MAX_SAMPLES:
+                raise ValueError(f"identify.settle_s: {self.identify.experiments} experiments of {self.identify.settle_s} s are {samples:.3g} "
+                                 f"control periods; at most {MAX_SAMPLES:.0e}")
+        if self.sim.engine == "mujoco" and ctl == "identify":
+            raise ValueError("sim.engine: the MuJoCo plant runs motion scenarios, not the identification (controller = 'identify'); "
+                             "use engine = 'coforce'")
         return self
 
     @property

@@ -8,19 +8,31 @@ Values the paper does not give are marked ``# chosen`` in the shipped files.
 from __future__ import annotations
 
 import math
+import re
+import sys
 import tomllib
 from pathlib import Path
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from coforce.errors import ScenarioError
 
 __all__ = ["Scenario", "load_scenario", "parse_scenario", "apply_overrides", "METRIC_NAMES"]
 
-Pos = Annotated[float, Field(gt=0, allow_inf_nan=False)]
-NonNeg = Annotated[float, Field(ge=0, allow_inf_nan=False)]
-Finite = Annotated[float, Field(allow_inf_nan=False)]
+
+
+def _not_subnormal(x: float) -> float:
+    """Refuse subnormal numbers (0 < |x| < 2.2e-308): no physical value, and some consumers (e.g.
+    MuJoCo's model parser) fail on them."""
+    if x != 0 and abs(x) < sys.float_info.min:
+        raise ValueError(f"must be 0 or at least {sys.float_info.min:.3g} in size (a subnormal number is no physical value)")
+    return x
+
+
+Pos = Annotated[float, Field(gt=0, allow_inf_nan=False), AfterValidator(_not_subnormal)]
+NonNeg = Annotated[float, Field(ge=0, allow_inf_nan=False), AfterValidator(_not_subnormal)]
+Finite = Annotated[float, Field(allow_inf_nan=False), AfterValidator(_not_subnormal)]
 Vec3 = Annotated[list[Finite], Field(min_length=3, max_length=3)]
 
 #: metrics a claim may name (see coforce.results.metrics)
@@ -251,11 +263,11 @@ class EngineSpec(_Strict):
     engine: Literal["coforce", "mujoco"] = "coforce"
     """"coforce": coforce's rigid-contact plant; "mujoco": the same controller also against MuJoCo, side by side, with the cross-check metrics (needs the mujoco extra)."""
     mujoco_timestep_s: Pos = 2.5e-4
-    """MuJoCo's integration step (engine = "mujoco" only)."""
+    """MuJoCo's integration step (engine = "mujoco" only): at most control.period_s and at least 1/1000 of it."""
     contact_timeconst_s: Pos = 0.002
-    """Time constant of MuJoCo's soft contact, solref[0] (engine = "mujoco" only)."""
+    """Time constant of MuJoCo's soft contact, solref[0] (engine = "mujoco" only): at least 2 × mujoco_timestep_s."""
     contact_dampratio: Pos = 1.0
-    """Damping ratio of MuJoCo's soft contact, solref[1] (engine = "mujoco" only) [1]."""
+    """Damping ratio of MuJoCo's soft contact, solref[1] (engine = "mujoco" only), between 0.001 and 1000 [1]."""
 
 
 class SimSpec(EngineSpec):
@@ -264,9 +276,9 @@ class SimSpec(EngineSpec):
     integrator: Literal["rk4", "rk2", "euler"] = "rk4"
     """"rk4", "rk2" (Heun) or "euler" (semi-implicit Euler)."""
     baumgarte_alpha_per_s: NonNeg = 20.0
-    """Constraint drift stabilisation: α of φ̈ + 2αφ̇ + β²φ = 0."""
+    """Constraint drift stabilisation: α of φ̈ + 2αφ̇ + β²φ = 0; at most 1 / dt_s."""
     baumgarte_beta_per_s: NonNeg = 20.0
-    """Constraint drift stabilisation: β of φ̈ + 2αφ̇ + β²φ = 0."""
+    """Constraint drift stabilisation: β of φ̈ + 2αφ̇ + β²φ = 0; at most 1 / dt_s."""
     project: bool = False
     """Project (q, q̇) onto φ = 0, J_φ q̇ = p after every step (off: RK4 at 1 ms with Baumgarte keeps |φ| ≈ 1e-12)."""
     divergence_rad: Pos = 1.0
@@ -375,11 +387,16 @@ class Scenario(_Strict):
         if self.task.type == "circle" and self.surface.type != "tilting_plane":
             raise ValueError("surface.type: task.type = 'circle' needs surface.type = 'tilting_plane'")
         check_timing(self.scenario.duration_s, self.control.period_s, self.sim.dt_s)
+        check_engine(self.sim, self.control.period_s)
+        for name in ("baumgarte_alpha_per_s", "baumgarte_beta_per_s"):
+            if getattr(self.sim, name) * self.sim.dt_s > 1:
+                raise ValueError(f"sim.{name}: must be at most 1 / sim.dt_s = {1 / self.sim.dt_s:g} 1/s (faster drift correction than "
+                                 f"the step makes the integration unstable), got {getattr(self.sim, name)}")
         if self.sensor.delay_s > 0 and abs(self.sensor.delay_s / self.control.period_s - round(self.sensor.delay_s / self.control.period_s)) > 1e-9:
             raise ValueError(f"sensor.delay_s: must be a whole number of control periods ({self.control.period_s} s), got {self.sensor.delay_s}")
         if self.sensor.delay_s > self.scenario.duration_s:
             raise ValueError("sensor.delay_s: longer than the run")
-        if max(abs(x) for x in self.initial.joint_offset_rad) > self.sim.divergence_rad:
+        if max((abs(x) for x in self.initial.joint_offset_rad), default=0.0) > self.sim.divergence_rad:
             raise ValueError(f"initial.joint_offset_rad: offsets must stay below sim.divergence_rad = {self.sim.divergence_rad} rad")
         if self.robot.urdf is not None and "builtin" in self.robot.model_fields_set:
             raise ValueError("robot.builtin: give either builtin or urdf, not both")
@@ -394,16 +411,35 @@ class Scenario(_Strict):
         return self.scenario.name
 
 
+#: at most this many integrator steps per control period
+MAX_SUBSTEPS = 1000
+
+
 def check_timing(duration_s: float, period_s: float, dt_s: float) -> None:
     """Shared checks of [scenario] duration_s, [control] period_s and [sim] dt_s."""
     n_sub = period_s / dt_s
-    if abs(n_sub - round(n_sub)) > 1e-9 or round(n_sub) < 1:
+    if not math.isfinite(n_sub) or abs(n_sub - round(n_sub)) > 1e-9 or round(n_sub) < 1:
         raise ValueError(f"sim.dt_s: must divide control.period_s ({period_s} s), got {dt_s}")
+    if round(n_sub) > MAX_SUBSTEPS:
+        raise ValueError(f"sim.dt_s: at most {MAX_SUBSTEPS} integrator steps per control period ({period_s} s), got {dt_s} s, {n_sub:.3g} steps")
     samples = duration_s / period_s
     if samples > MAX_SAMPLES:
         raise ValueError(f"scenario.duration_s: {duration_s} s at a period of {period_s} s is {samples:.3g} samples; at most {MAX_SAMPLES:.0e}")
     if samples < MIN_SAMPLES:
         raise ValueError(f"scenario.duration_s: must cover at least {MIN_SAMPLES} control periods ({MIN_SAMPLES * period_s:g} s)")
+
+
+def check_engine(sim: EngineSpec, period_s: float) -> None:
+    """Shared checks of the MuJoCo [sim] fields, when ``engine = "mujoco"`` (else they are unused)."""
+    if sim.engine != "mujoco":
+        return
+    h = sim.mujoco_timestep_s
+    if h > period_s * (1 + 1e-9) or period_s / h > MAX_SUBSTEPS:
+        raise ValueError(f"sim.mujoco_timestep_s: must be at most control.period_s ({period_s} s) and at least 1/{MAX_SUBSTEPS} of it, got {h} s")
+    if sim.contact_timeconst_s < 2 * h:
+        raise ValueError(f"sim.contact_timeconst_s: must be at least 2 × sim.mujoco_timestep_s ({2 * h:g} s), got {sim.contact_timeconst_s} s")
+    if not 1e-3 <= sim.contact_dampratio <= 1e3:
+        raise ValueError(f"sim.contact_dampratio: must be between 0.001 and 1000, got {sim.contact_dampratio}")
 
 
 _TYPE_TAGS = {"float", "int", "bool", "str", "list", "dict", "tilting_plane", "moving_sphere", "trapezoid", "circle", "hold"}
@@ -415,28 +451,81 @@ def _loc(loc: tuple) -> str:
     for x in loc:
         if isinstance(x, int):
             parts[-1:] = [f"{parts[-1]}[{x}]"] if parts else [f"[{x}]"]
-        elif x in _TYPE_TAGS or "[" in str(x) or "(" in str(x):
+        elif x in _TYPE_TAGS or "[" in str(x) or "(" in str(x) or str(x).startswith("constrained-"):
             continue  # e.g. 'float', 'list[...]', 'function-after[...]' inserted by pydantic
         else:
             parts.append(str(x))
     return ".".join(parts)
 
 
-def _first_error(exc: ValidationError, source: str) -> ScenarioError:
+def _dotted_head(msg: str, field: str | None) -> bool:
+    """Whether ``msg`` starts with ``dotted.field: `` inside ``field`` (the model that checked it)."""
+    head, sep, _ = msg.partition(": ")
+    if not (sep and "." in head and head.replace(".", "").replace("_", "").replace("[", "").replace("]", "").isalnum()):
+        return False
+    return field is None or head.startswith(field + ".")
+
+
+def _tags_at(model, loc: tuple) -> str:
+    """The ``type`` values of the tagged tables that the field at ``loc`` of ``model`` accepts."""
+    from typing import get_args
+
+    def models_in(tp):
+        out, todo = [], [tp]
+        while todo:
+            t = todo.pop()
+            if isinstance(t, type) and issubclass(t, BaseModel):
+                out.append(t)
+            else:
+                todo += [a for a in get_args(t) if a is not type(None)]
+        return out
+
+    tps = [model]
+    for part in loc:
+        if isinstance(part, int):
+            continue  # an item of an array of tables: the same models
+        nxt = []
+        for m in (m for t in tps for m in models_in(t)):
+            f = m.model_fields.get(part)
+            if f is not None:
+                nxt.append(f.annotation)
+        if not nxt:
+            break
+        tps = nxt
+    tags = [v for m in (m for t in tps for m in models_in(t)) if "type" in m.model_fields
+            for v in get_args(m.model_fields["type"].annotation)]
+    return ", ".join(repr(t) for t in dict.fromkeys(tags))
+
+
+def _first_error(exc: ValidationError, source: str, model=None) -> ScenarioError:
     errors = exc.errors()
     errors.sort(key=lambda e: e["type"] != "extra_forbidden")  # a misspelt key explains the rest
     err = errors[0]
+    f0 = _loc(err["loc"])
+    if err["type"] != "extra_forbidden":  # a union (e.g. a number or a list): the member that looked inside says more
+        err = max((e for e in errors if (g := _loc(e["loc"])) == f0 or (f0 and g.startswith((f0 + ".", f0 + "[")))),
+                  key=lambda e: len(_loc(e["loc"])), default=err)
     field = _loc(err["loc"]) or None
+    if err["type"] == "extra_forbidden" and err["loc"]:  # the last part is the file's own key, whatever it is called
+        head = _loc(err["loc"][:-1])
+        field = f"{head}.{err['loc'][-1]}" if head else str(err["loc"][-1])
     msg = err["msg"].removeprefix("Value error, ")
     if err["type"] == "extra_forbidden":
         msg = "unknown key (check its spelling; see the shipped scenarios for the allowed keys)"
     elif err["type"] == "missing":
         msg = "required field is missing"
-    elif field is None:
+    elif err["type"] in ("union_tag_not_found", "union_tag_invalid"):  # a table whose `type` selects its schema
+        ctx = err.get("ctx") or {}
+        disc = ctx.get("discriminator", "type").strip("'")
+        field = f"{field}.{disc}" if field else disc
+        tags = ctx.get("expected_tags") or (_tags_at(model, err["loc"]) if model is not None else "")
+        if err["type"] == "union_tag_not_found":
+            msg = f"required field is missing: it selects the table's kind, one of {tags}"
+        else:
+            msg = f"must be one of {tags}, got {ctx.get('tag')!r}"
+    elif err["type"] == "value_error" and _dotted_head(msg, field):
         # model-level checks start their message with the dotted field they are about
-        head, sep, rest = msg.partition(": ")
-        if sep and head.replace(".", "").replace("_", "").replace("[", "").replace("]", "").isalnum() and "." in head:
-            field, msg = head, rest
+        field, _, msg = msg.partition(": ")
     elif "input" in err and not isinstance(err["input"], dict) and err["type"] not in ("model_type",):
         shown = repr(err["input"])
         msg = f"{msg} (got {shown if len(shown) < 80 else shown[:77] + '...'})"
@@ -453,6 +542,8 @@ def parse_scenario(data: dict, *, source: str):
     "rigid-grasp" (:class:`coforce.scenarios.grasp_schema.GraspScenario`)."""
     meta = data.get("scenario") if isinstance(data, dict) else None
     kind = meta.get("kind", "liu-arimoto") if isinstance(meta, dict) else "liu-arimoto"
+    if not isinstance(kind, str):
+        raise ScenarioError(f"must be a string, one of {', '.join(map(repr, KINDS))}, got {kind!r:.60}", source=source, field="scenario.kind")
     if kind == "rigid-grasp":
         from coforce.scenarios.grasp_schema import GraspScenario as model
     elif kind == "cooperation":
@@ -464,44 +555,133 @@ def parse_scenario(data: dict, *, source: str):
         if isinstance(meta, dict) and "kind" in meta:
             data = {**data, "scenario": {k: v for k, v in meta.items() if k != "kind"}}
     else:
-        raise ScenarioError(f"unknown kind {kind!r}; kinds are: liu-arimoto, rigid-grasp, cooperation, arm-grasp", source=source, field="scenario.kind")
+        raise ScenarioError(f"unknown kind {kind!r:.60}; kinds are: liu-arimoto, rigid-grasp, cooperation, arm-grasp", source=source, field="scenario.kind")
     try:
         return model.model_validate(data)
     except ValidationError as exc:
-        raise _first_error(exc, source) from None
+        if model is Scenario and not (isinstance(meta, dict) and "kind" in meta):
+            _kind_hint(data, source)
+        raise _first_error(exc, source, model) from None
+
+
+#: the values of [scenario] kind
+KINDS = ("liu-arimoto", "rigid-grasp", "cooperation", "arm-grasp")
+
+
+def _kind_hint(data: dict, source: str) -> None:
+    """A file without ``scenario.kind`` is read as a single-arm scenario; when its tables are
+    another kind's, say that kind is missing instead of listing its tables as unknown keys."""
+    if not isinstance(data, dict):
+        return
+    from coforce.scenarios.arm_grasp_schema import ArmGraspScenario
+    from coforce.scenarios.coop_schema import CoopScenario
+    from coforce.scenarios.grasp_schema import GraspScenario
+
+    foreign = [k for k in data if k not in Scenario.model_fields]
+    if not foreign:
+        return
+    for kind, model in (("rigid-grasp", GraspScenario), ("cooperation", CoopScenario), ("arm-grasp", ArmGraspScenario)):
+        if all(k in model.model_fields for k in data):
+            tables = ", ".join(f"[{k}]" for k in foreign)
+            raise ScenarioError(f"required field is missing: without it the file is read as kind 'liu-arimoto', which has no {tables}; "
+                                f"give kind = {kind!r} (kinds are: {', '.join(KINDS)})", source=source, field="scenario.kind")
+
+
+#: tables and arrays may nest at most this deep (a scenario needs 4)
+MAX_DEPTH = 32
 
 
 def read_toml(path: Path) -> dict:
+    """The TOML file as data: one ScenarioError (file, and line where TOML says it) for a file
+    that is missing, not UTF-8 text, not TOML, or nested absurdly deep."""
     try:
-        return tomllib.loads(path.read_text())
+        text = path.read_bytes().decode("utf-8")
     except FileNotFoundError:
         raise ScenarioError("file not found", source=str(path)) from None
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"not a text file: a scenario must be UTF-8 encoded TOML (invalid byte at offset {exc.start})", source=str(path)) from None
+    _check_text(text, source=str(path))
+    try:
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"not valid TOML: {exc}", source=str(path)) from None
-    except UnicodeDecodeError:
-        raise ScenarioError("not a text (UTF-8) file", source=str(path)) from None
+        raise ScenarioError(f"not valid TOML: {exc} (expected TOML key = value lines and [tables])", source=str(path)) from None
+    except RecursionError:
+        raise ScenarioError(f"not a scenario: arrays or tables nested too deeply (at most {MAX_DEPTH} levels)", source=str(path)) from None
+    except ValueError as exc:  # e.g. an integer of thousands of digits
+        raise ScenarioError(f"not valid TOML: {exc} (TOML integers are 64-bit)", source=str(path)) from None
+    check_depth(data, source=str(path))
+    return data
 
 
-def apply_overrides(data: dict, overrides: list[str]) -> dict:
-    """Apply ``dotted.key=value`` overrides (value in TOML syntax; bare words are strings)."""
+#: a scenario file is a few kB; larger text is refused before it is parsed
+MAX_TEXT_BYTES = 1 << 20
+# a dotted key of more than MAX_DEPTH parts, where a key starts (line start, a [table] header, or
+# inside an inline table): TOML parsers take quadratic time on thousands of parts
+_DEEP_KEY = re.compile(r"(?:^|[{,])[ \t]*\[*[ \t]*(?:(?:[A-Za-z0-9_-]+|\"[^\"\n]*\"|'[^'\n]*')[ \t]*\.[ \t]*){%d,}" % MAX_DEPTH,
+                       re.MULTILINE)
+
+
+def _check_text(text: str, *, source: str, field: str | None = None) -> None:
+    """Refuse, before parsing, text that is too large or has absurdly deep dotted keys."""
+    if len(text) > MAX_TEXT_BYTES:
+        raise ScenarioError(f"too large for a scenario: {len(text)} characters, at most {MAX_TEXT_BYTES}", source=source, field=field)
+    m = _DEEP_KEY.search(text)
+    if m:
+        line = text.count("\n", 0, m.start() + 1) + 1
+        raise ScenarioError(f"nested too deeply: a dotted key of more than {MAX_DEPTH} parts (line {line}); at most {MAX_DEPTH} levels "
+                            "of tables and arrays are read", source=source, field=field)
+
+
+def check_depth(data, *, source: str, where: str = "", depth: int = 0) -> None:
+    """Refuse data nested deeper than MAX_DEPTH (no scenario field is), naming the deep field;
+    ``where`` and ``depth``: the dotted path and depth of ``data`` itself."""
+    stack = [(data, where, depth)]
+    while stack:
+        node, where, depth = stack.pop()
+        if depth > MAX_DEPTH:  # named by its first keys (the field that holds it)
+            shown = ".".join(where.split(".")[:4])[:120]
+            raise ScenarioError(f"nested too deeply: at most {MAX_DEPTH} levels of tables and arrays are read (no scenario field nests more than 4)",
+                                source=source, field=shown or None)
+        if isinstance(node, dict):
+            stack += [(v, f"{where}.{k}" if where else str(k), depth + 1) for k, v in node.items()]
+        elif isinstance(node, list):
+            stack += [(v, where, depth + 1) for v in node]
+
+
+def apply_overrides(data: dict, overrides: list[str], *, source: str = "--set") -> dict:
+    """Apply ``dotted.key=value`` overrides (value in TOML syntax; bare words are strings).
+    ``source``: named in the errors (the file the overrides apply to)."""
     import copy
 
+    check_depth(data, source=source)
     data = copy.deepcopy(data)
     for item in overrides:
         if "=" not in item:
-            raise ScenarioError(f"expected dotted.key=value, got {item!r}", source="--set")
+            raise ScenarioError(f"--set expected dotted.key=value, got {item!r:.80}", source=source)
         key, raw = item.split("=", 1)
         key = key.strip()
+        parts = key.split(".")
+        if not all(p.strip() for p in parts):
+            raise ScenarioError(f"--set expected dotted.key=value with no empty key part, got {item!r:.80}", source=source, field=key or None)
+        if len(parts) > MAX_DEPTH:
+            raise ScenarioError(f"--set key nested too deeply: at most {MAX_DEPTH} parts, got {len(parts)}", source=source,
+                                field=".".join(parts[:4]))
+        _check_text(raw, source=source, field=key)
         try:
             value = tomllib.loads(f"v = {raw}")["v"]
         except tomllib.TOMLDecodeError:
             value = raw
-        parts = key.split(".")
+        except RecursionError:
+            raise ScenarioError(f"--set value nested too deeply (at most {MAX_DEPTH} levels)", source=source, field=key) from None
+        except ValueError as exc:  # e.g. an integer of thousands of digits
+            raise ScenarioError(f"--set value is not a valid TOML value: {exc} (TOML integers are 64-bit)", source=source, field=key) from None
+        check_depth(value, source=source, where=key, depth=len(parts))
         node = data
-        for p in parts[:-1]:
+        for i, p in enumerate(parts[:-1]):
             if p not in node or not isinstance(node[p], dict):
                 if p in node:
-                    raise ScenarioError(f"{p!r} is not a table", source="--set", field=key)
+                    raise ScenarioError(f"--set {key}: {'.'.join(parts[:i + 1])} is not a table, so it has no key {parts[i + 1]!r}",
+                                        source=source, field=key)
                 node[p] = {}
             node = node[p]
         node[parts[-1]] = value
@@ -511,6 +691,6 @@ def apply_overrides(data: dict, overrides: list[str]) -> dict:
 def load_scenario(path: str | Path, overrides: list[str] | None = None) -> tuple[Scenario, dict]:
     """Read, override and validate a scenario file. Returns (scenario, raw dict as run)."""
     path = Path(path)
-    data = apply_overrides(read_toml(path), overrides or [])
     source = str(path) if not overrides else f"{path} (with --set)"
+    data = apply_overrides(read_toml(path), overrides or [], source=source)
     return parse_scenario(data, source=source), data
