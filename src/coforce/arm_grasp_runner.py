@@ -35,6 +35,7 @@ from coforce.runner import RunResult
 from coforce.scenarios.arm_grasp_schema import ArmGraspScenario
 from coforce.scenarios.build import reach_m
 from coforce.sim.arm_grasp_simulate import simulate_arm_grasp
+from coforce.sim.guards import guard_meta
 from coforce.sim.multiarm import MassiveObjectPlant, Mount, ObjectParams
 from coforce.sim.wrist_sensor import Tool, WristFTSensor, WristSensorSpec
 from coforce.trajectories.ik import solve_ik
@@ -369,6 +370,7 @@ def _move_task(setup: ArmGraspSetup):
 def run_arm_grasp(sc: ArmGraspScenario, raw: dict, *, out_dir: Path, figures: bool, source: str) -> RunResult:
     t0 = time.perf_counter()
     setup = build_arm_grasp(sc, source=source)
+    setup.plant(), setup.sensors()  # built once before the run folder: what cannot be built writes nothing
     build_s = time.perf_counter() - t0
     folder = RunFolder.create(out_dir, sc.name, scenario_raw=raw, seed=sc.scenario.seed)
     with folder.guard():
@@ -396,5 +398,5 @@ def _run(setup: ArmGraspSetup, folder: RunFolder, *, figures: bool, build_s: flo
                 plot_identification(ident, figdir / "fig15-singular-values.png", title=sc.name)
             if sc.scenario.task == "move":
                 plot_move(tr, sc.force.squeeze_N, figdir / "overview.png", title=sc.name)
-    folder.finish(status=res.status, diagnosis=res.diagnosis, wall_time_s=res.wall_time_s, extra={"build_time_s": build_s})
+    folder.finish(status=res.status, diagnosis=res.diagnosis, wall_time_s=res.wall_time_s, extra={"build_time_s": build_s, **guard_meta(res.guards)})
     return RunResult(sc.name, folder.path, folder.meta["status"], folder.meta["diagnosis"], metrics, sc)

@@ -24,6 +24,7 @@ from coforce.runner import RunResult
 from coforce.scenarios.build import reach_m
 from coforce.scenarios.coop_schema import CoopScenario
 from coforce.sim.cooperation_simulate import simulate_cooperation
+from coforce.sim.guards import guard_meta
 from coforce.sim.multiarm import ClosedChain, Mount, MultiArmPlant
 from coforce.trajectories.cooperative import cooperative_plans
 
@@ -187,5 +188,5 @@ def _run(sc: CoopScenario, folder: RunFolder, plant, ctls, q0, dq0, *, figures: 
     if figures and len(tr) >= 2:
         with folder.figures() as figdir:
             _plot(tr, figdir, sc.name)
-    folder.finish(status=res.status, diagnosis=res.diagnosis, wall_time_s=res.wall_time_s, extra={"build_time_s": build_s})
+    folder.finish(status=res.status, diagnosis=res.diagnosis, wall_time_s=res.wall_time_s, extra={"build_time_s": build_s, **guard_meta(res.guards)})
     return RunResult(sc.name, folder.path, folder.meta["status"], folder.meta["diagnosis"], metrics, sc)

@@ -156,6 +156,10 @@ def run_mujoco_grasp(setup, raw: dict, *, out_dir: Path, figures: bool) -> RunRe
         from coforce.errors import ScenarioError
 
         raise ScenarioError("the MuJoCo plant runs motion scenarios, not the identification", field="sim.engine")
+    g = setup.grasp  # the MuJoCo model is built before the run folder: a model MuJoCo refuses writes nothing
+    mj = GraspMujoco(g, robot_mass_kg=sc.robots.mass_kg, load_mass_kg=sc.load.mass_kg, load_inertia_kgm2=sc.load.inertia_kgm2,
+                     damping=(sc.load.damping_N_s_m, sc.load.rot_damping_N_m_s), timestep_s=sc.sim.mujoco_timestep_s,
+                     solref=(sc.sim.contact_timeconst_s, sc.sim.contact_dampratio))
     folder = RunFolder.create(out_dir, sc.name, scenario_raw=raw, seed=sc.scenario.seed)
     with folder.guard():
         ref_res = simulate_grasp(setup.plant, setup.controller, plan=setup.plan, duration_s=sc.scenario.duration_s, f_des=setup.f_des,
@@ -164,10 +168,6 @@ def run_mujoco_grasp(setup, raw: dict, *, out_dir: Path, figures: bool) -> RunRe
         status, diagnosis, logged = "complete", None, 0
         if ref_res.status != "complete":
             status, diagnosis = ref_res.status, f"coforce's reference run: {ref_res.diagnosis}"
-        g = setup.grasp
-        mj = GraspMujoco(g, robot_mass_kg=sc.robots.mass_kg, load_mass_kg=sc.load.mass_kg, load_inertia_kgm2=sc.load.inertia_kgm2,
-                         damping=(sc.load.damping_N_s_m, sc.load.rot_damping_N_m_s), timestep_s=sc.sim.mujoco_timestep_s,
-                         solref=(sc.sim.contact_timeconst_s, sc.sim.contact_dampratio))
         bank, sensor = setup.controller, setup.sensor
         sensor.reset()
         mem = bank.initial_memory()

@@ -7,7 +7,7 @@ from typing import Annotated, Literal
 
 from pydantic import Field, model_validator
 
-from coforce.scenarios.schema import Claim, Finite, MetaBase, NonNeg, Pos, _Strict, check_timing
+from coforce.scenarios.schema import Claim, Finite, MetaBase, NonNeg, Pos, ToolOffset, check_timing, _Strict
 
 __all__ = ["CoopScenario"]
 
@@ -40,7 +40,7 @@ class ArmsSpec(_Strict):
 
     builtin: Literal["puma560", "planar3r"]
     """The arm model, the same for every arm."""
-    tool_offset_m: Annotated[list[Finite], Field(min_length=3, max_length=3)] | None = None
+    tool_offset_m: ToolOffset | None = None
     """A tool point at this offset in each end-effector frame's axes becomes the end-effector; not set: the frame itself."""
     bases: Annotated[list[Annotated[list[Finite], Field(min_length=4, max_length=4)]], Field(min_length=2)]
     """Each arm's base pose in the world, [x, y, z, yaw], one per arm (at least 2) [m, rad]."""

@@ -34,6 +34,8 @@ Pos = Annotated[float, Field(gt=0, allow_inf_nan=False), AfterValidator(_not_sub
 NonNeg = Annotated[float, Field(ge=0, allow_inf_nan=False), AfterValidator(_not_subnormal)]
 Finite = Annotated[float, Field(allow_inf_nan=False), AfterValidator(_not_subnormal)]
 Vec3 = Annotated[list[Finite], Field(min_length=3, max_length=3)]
+#: a tool offset: each component within ±10 m (chosen: no tool is longer; beyond it the kinematics lose all precision)
+ToolOffset = Annotated[list[Annotated[Finite, Field(ge=-10.0, le=10.0)]], Field(min_length=3, max_length=3)]
 
 #: metrics a claim may name (see coforce.results.metrics)
 METRIC_NAMES = (
@@ -155,7 +157,7 @@ class RobotSpec(_Strict):
     """Built-in arm only: add the reflected motor inertia J_m·G² to H (needed at a 1 ms period, SPEC A.6); false drops it."""
     armature_kgm2: list[NonNeg] | None = None
     """URDF arm only: reflected motor inertia, one per joint, added to H's diagonal (not set: none)."""
-    tool_offset_m: Vec3 | None = None
+    tool_offset_m: ToolOffset | None = None
     """A tool point at this offset in the end-effector frame's axes becomes the end-effector (e.g. a probe); not set: the frame itself."""
 
     @model_validator(mode="after")
