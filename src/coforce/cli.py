@@ -152,8 +152,7 @@ def reproduce_cmd(
 
     from coforce.reproduce import OPTIONAL_SCENARIOS, PAPER_SCENARIOS
 
-    if animate not in ("default", "all", "none"):
-        raise CoforceError(f"--animate must be default, all or none, got {animate!r}")
+    _check_animate(animate)
     if duration is not None and not duration > 0:
         raise CoforceError(f"--duration must be > 0, got {duration}")
     c = Console() if sys.stdout.isatty() else Console(width=150)
@@ -208,6 +207,11 @@ def reproduce_cmd(
         raise typer.Exit(1)
 
 
+def _check_animate(animate: str) -> None:
+    if animate not in ("default", "all", "none"):
+        raise CoforceError(f"--animate must be default, all or none, got {animate!r}")
+
+
 @app.command("report")
 def report_cmd(
     out: Path = typer.Argument(Path("coforce-out"), help="the output folder of `coforce run` / `reproduce` / `sweep`"),
@@ -216,8 +220,7 @@ def report_cmd(
     """Write OUT/report.html (self-contained, figures embedded) from the run folders in OUT."""
     from coforce.report.html import write_report
 
-    if animate not in ("default", "all", "none"):
-        raise CoforceError(f"--animate must be default, all or none, got {animate!r}")
+    _check_animate(animate)
     if not out.is_dir():
         raise CoforceError(f"{out}: no such folder (run `coforce reproduce` first, or name its --out folder)")
     print(f"report: {write_report(out, animate=animate)}")

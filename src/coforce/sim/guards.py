@@ -52,8 +52,14 @@ class ReadingGuard:
         self.n, self.range_N, self.max_bad_s = n_robots, float(range_N), float(max_bad_s)
         self.events: list[dict] = []
         self.bad_samples = [0] * n_robots
-        self._bad_since: list[float | None] = [None] * n_robots
+        self._bad_since: dict[int, float] = {}  # robot → when its current run of bad readings began
         self._last: list[np.ndarray | None] = [None] * n_robots
+
+    def _all_good(self, f: np.ndarray) -> bool:
+        """One vectorised test: every value finite (NaN/Inf anywhere makes the sum non-finite,
+        tot - tot != 0) and inside the range."""
+        tot = float(np.sum(f))
+        return tot - tot == 0.0 and (self.range_N == math.inf or float(np.max(np.abs(f))) < self.range_N)
 
     def _kind(self, f: np.ndarray) -> str | None:
         if not np.all(np.isfinite(f)):
@@ -66,13 +72,11 @@ class ReadingGuard:
         """The reading to hand to robot ``robot``'s controller at time ``t``: ``f`` if it is good,
         else ``safe`` (its force setpoint; None: its last good reading, zeros before the first).
         Raises NumericalError when the readings stayed bad for ``max_bad_s``."""
-        tot = float(np.sum(f))  # fast path: NaN/Inf anywhere makes the sum non-finite (tot - tot != 0)
-        if tot - tot == 0.0 and (self.range_N == math.inf or float(np.max(np.abs(f))) < self.range_N):
-            self._bad_since[robot], self._last[robot] = None, f
-            return f
-        kind = self._kind(f)
-        if kind is None:  # finite values whose sum overflowed
-            self._bad_since[robot], self._last[robot] = None, f
+        kind = None if self._all_good(f) else self._kind(f)  # _kind: finite values whose sum overflowed are good
+        if kind is None:
+            self._last[robot] = f
+            if self._bad_since:
+                self._bad_since.pop(robot, None)
             return f
         safe_is_setpoint = safe is not None
         if safe is None:
@@ -83,23 +87,20 @@ class ReadingGuard:
                                 "reading": [float(x) if math.isfinite(x) else str(x) for x in np.ravel(f)],
                                 "action": "replaced by the force setpoint (force integral held)" if safe_is_setpoint
                                 else "replaced by the last good reading"})
-        since = self._bad_since[robot]
-        if since is None:
-            self._bad_since[robot] = since = t
+        since = self._bad_since.setdefault(robot, t)
         if t - since >= self.max_bad_s - 1e-12:
             raise NumericalError(
                 f"robot {robot}'s force sensor failed: readings {kind} since t = {since:.6g} s "
-                f"({self.bad_samples[robot]} bad samples, limit {self.max_bad_s:g} s); the safe command held the force "
-                "integral until then", time_s=t)
+                f"({self.bad_samples[robot]} bad samples, limit {self.max_bad_s:g} s); each was replaced by the safe value "
+                "until then", time_s=t)
         return np.asarray(safe, float).copy()
 
     def check_rows(self, t: float, f: np.ndarray, safe: np.ndarray) -> np.ndarray:
         """:meth:`check` for every robot at once: row i of ``f`` (N, m) is robot i's reading, row i
         of ``safe`` its setpoint. One vectorised test when every reading is good (the usual case)."""
-        tot = float(np.sum(f))
-        if tot - tot == 0.0 and (self.range_N == math.inf or float(np.max(np.abs(f))) < self.range_N):
-            for i in range(self.n):
-                self._bad_since[i], self._last[i] = None, f[i]
+        if self._all_good(f):  # no per-robot work on the hot path (the last good reading is only needed when safe is None)
+            if self._bad_since:
+                self._bad_since.clear()
             return f
         return np.stack([self.check(t, f[i], safe[i], i) for i in range(self.n)])
 
