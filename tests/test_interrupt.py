@@ -266,6 +266,24 @@ def test_a_folder_coforce_did_not_make_is_not_overwritten(tmp_path, capsys):
     assert sorted(p.name for p in mine.iterdir()) == ["meta.json", "notes.txt"] and (mine / "notes.txt").read_text() == "my own notes"
 
 
+def test_a_folder_killed_before_its_meta_landed_is_reused(tmp_path, capsys):
+    """SIGKILL between mkdir and the rename of meta.json leaves only a staged temporary file: that
+    folder is coforce's debris, so a rerun (or a resumed sweep) takes it, and removes the debris."""
+    killed = tmp_path / SCENARIO
+    killed.mkdir()
+    (killed / ".meta.json.k3x9q2.tmp").write_text('{"coforce_ver')  # half a staged meta.json
+    (killed / ".figures-ab12").mkdir()
+    assert main(["run", SCENARIO, "--out", str(tmp_path), "--duration", "0.2"]) == 0, capsys.readouterr().err
+    assert read_meta(killed)["status"] == "complete"
+    assert not list(killed.glob(".*"))
+    other = tmp_path / "other" / SCENARIO
+    other.mkdir(parents=True)
+    (other / ".meta.json.k3x9q2.tmp").write_text("x")
+    (other / "notes.txt").write_text("mine")  # and something that is not coforce's: refused as before
+    assert main(["run", SCENARIO, "--out", str(other.parent), "--duration", "0.2"]) == 2
+    assert "not a coforce run folder" in _one_line(capsys)
+
+
 def test_a_run_another_process_is_writing_is_refused(tmp_path, capsys):
     import socket
 

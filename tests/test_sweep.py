@@ -86,7 +86,8 @@ def test_a_killed_sweep_resumes_without_redoing_finished_points(tmp_path):
     for pid, (mtime, row) in done.items():
         assert after[pid] == mtime and row["status"] == "complete"  # finished points were not redone
     rows = list(csv.DictReader(open(runs.parent / "sweep.csv")))
-    assert len(rows) == 6 and all(r["status"] == "complete" for r in rows)
+    why = {f.parent.name: json.loads(f.read_text())["diagnosis"] for f in runs.glob("*/point.json")}
+    assert len(rows) == 6 and all(r["status"] == "complete" for r in rows), why
 
 
 def test_bad_sweep_input_is_one_line(tmp_path, capsys):

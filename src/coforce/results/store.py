@@ -205,6 +205,12 @@ def write_toml(data: dict) -> str:
 _STALE = ("metrics.json", "trajectory.h5", "study.json", "study.csv", "identification.json", "runtime.json")
 
 
+def _is_debris(entry: Path) -> bool:
+    """A temporary file or figures folder of a coforce write that was killed before its rename
+    (``staged_file`` names them ``.NAME.XXXX.SUFFIX``; figures stage in ``.figures-*``)."""
+    return entry.name.startswith(".") and (entry.name.endswith(".tmp") or entry.name.startswith(".figures-"))
+
+
 def _foreign_or_busy(path: Path) -> None:
     """Refuse a folder coforce did not make, or one another live coforce process is writing."""
     if not path.exists():
@@ -215,8 +221,8 @@ def _foreign_or_busy(path: Path) -> None:
         entries = list(path.iterdir())
     except OSError as exc:
         raise StoreError(f"{path}: cannot read the run folder: {_why(exc)}") from None
-    if not entries:
-        return
+    if all(_is_debris(e) for e in entries):
+        return  # empty, or only what a coforce process killed before meta.json landed left behind
     try:
         meta = json.loads((path / "meta.json").read_text())
     except (OSError, ValueError):
