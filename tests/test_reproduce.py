@@ -17,7 +17,7 @@ from coforce.results.store import read_trajectory
 
 def _claims_from_folders(out) -> tuple[dict, list[tuple[str, str, bool, float | None]]]:
     """Every claim of every run folder in ``out``, judged from its metrics.json (what the report reads)."""
-    from coforce.reproduce import _OPS
+    from coforce.reproduce import judge
     from coforce.scenarios.build import library_path
     from coforce.scenarios.schema import load_scenario
 
@@ -28,10 +28,8 @@ def _claims_from_folders(out) -> tuple[dict, list[tuple[str, str, bool, float | 
         if name == "rigid-grasp-speed-study":
             continue
         for c in load_scenario(library_path(name))[0].claims:
-            ref = metrics.get(c.other, {}).get(c.metric) if c.other else c.value
-            got = metrics[name].get(c.metric)
-            ok = status[name] == "complete" and got is not None and ref is not None and _OPS[c.op](got, ref)
-            claims.append((name, c.id, bool(ok), got))
+            ok, got, _ = judge(c, metrics[name], status[name], metrics)
+            claims.append((name, c.id, ok, got))
     return metrics, claims
 
 
@@ -110,6 +108,21 @@ def test_reproduce_fails_when_a_claim_fails(tmp_path, capsys):
     rc = main(["reproduce", "liu-arimoto-implicit", "--out", str(tmp_path), "--duration", "0.05"])
     out = capsys.readouterr().out
     assert rc == 1 and "FAIL" in out
+
+
+def test_a_claim_holds_only_for_a_complete_run_with_both_numbers():
+    from coforce.reproduce import judge
+    from coforce.scenarios.schema import Claim
+
+    bound = Claim(id="b", text="t", metric="final_force_error_N", op="<", value=0.1)
+    assert judge(bound, {"final_force_error_N": 0.05}, "complete", {}) == (True, 0.05, 0.1)
+    assert not judge(bound, {"final_force_error_N": 0.2}, "complete", {})[0]
+    assert not judge(bound, {"final_force_error_N": 0.05}, "aborted", {})[0]  # an aborted run shows nothing
+    assert not judge(bound, {}, "complete", {})[0]
+    vs = Claim(id="v", text="t", metric="final_force_error_N", op="<=", other="liu-arimoto-implicit")
+    assert judge(vs, {"final_force_error_N": 0.05}, "complete", {"liu-arimoto-implicit": {"final_force_error_N": 0.5}})[0]
+    assert not judge(vs, {"final_force_error_N": 0.05}, "complete", {"liu-arimoto-implicit": {"final_force_error_N": 0.01}})[0]
+    assert not judge(vs, {"final_force_error_N": 0.05}, "complete", {})[0]  # the other run is missing
 
 
 def test_report_html_is_self_contained_and_shows_every_claim(tmp_path):

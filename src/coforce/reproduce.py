@@ -98,18 +98,24 @@ class ClaimResult:
     passed: bool
 
 
+def judge(claim, metrics: dict, status: str, others: dict[str, dict]) -> tuple[bool, float | None, float | None]:
+    """One claim of a run: (held, measured, reference). ``metrics`` is the run's, ``others`` the
+    metrics of the runs a comparison claim names. A claim holds only for a complete run whose
+    metric and reference both exist. The one place claims are judged (reproduce, the report and
+    the tests that re-read the folders all call it)."""
+    measured = metrics.get(claim.metric)
+    ref = others.get(claim.other, {}).get(claim.metric) if claim.other is not None else claim.value
+    ok = status == "complete" and measured is not None and ref is not None and _OPS[claim.op](measured, ref)
+    return bool(ok), measured, ref
+
+
 def check_claims(run: RunResult, others: dict[str, RunResult]) -> list[ClaimResult]:
+    other_metrics = {k: r.metrics for k, r in others.items()}
     out = []
     for c in run.scenario.claims:
-        measured = run.metrics.get(c.metric)
-        if c.other is not None:
-            ref_run = others.get(c.other)
-            ref = ref_run.metrics.get(c.metric) if ref_run else None
-            label = f"{c.other}"
-        else:
-            ref, label = c.value, f"{c.value:g}"
-        ok = run.status == "complete" and measured is not None and ref is not None and _OPS[c.op](measured, ref)
-        out.append(ClaimResult(run.name, c.id, c.text, c.source, c.metric, c.op, measured, ref, label, bool(ok)))
+        ok, measured, ref = judge(c, run.metrics, run.status, other_metrics)
+        label = c.other if c.other is not None else f"{c.value:g}"
+        out.append(ClaimResult(run.name, c.id, c.text, c.source, c.metric, c.op, measured, ref, label, ok))
     return out
 
 

@@ -158,7 +158,7 @@ def _benchmarks(out_dir: Path) -> list[str]:
 
 
 def _claims_rows(name: str, metrics: dict, status: str, others: dict) -> tuple[str, int, int]:
-    from coforce.reproduce import _OPS
+    from coforce.reproduce import judge
     from coforce.scenarios.build import library_names, library_path
     from coforce.scenarios.schema import load_scenario
 
@@ -167,9 +167,7 @@ def _claims_rows(name: str, metrics: dict, status: str, others: dict) -> tuple[s
     sc, _ = load_scenario(library_path(name))
     rows, n_ok = [], 0
     for c in sc.claims:
-        measured = metrics.get(c.metric)
-        ref = others.get(c.other, {}).get(c.metric) if c.other else c.value
-        ok = status == "complete" and measured is not None and ref is not None and _OPS[c.op](measured, ref)
+        ok, measured, ref = judge(c, metrics, status, others)
         n_ok += ok
         need = f"{c.op} {ref:.4g}" if isinstance(ref, (int, float)) else f"{c.op} ?"
         if c.other:
