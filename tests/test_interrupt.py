@@ -248,6 +248,47 @@ def test_serial_sweep_interrupted_then_resumed(tmp_path, capsys):
             assert _snapshot(f) == done[f.parent.name]
 
 
+def test_identification_stopped_keeps_the_experiments_done(tmp_path, capsys, monkeypatch):
+    """Ctrl-C during the 4th squeeze-identification experiment: the three finished ones are in
+    trajectory.h5 and metrics.json (their singular values), meta.json says interrupted, exit 130."""
+    import coforce.identify.squeeze as sq
+
+    real, calls = sq.steady_state, []
+
+    def stop_at_fourth(*a, **k):
+        calls.append(1)
+        if len(calls) == 4:
+            raise KeyboardInterrupt()
+        return real(*a, **k)
+
+    monkeypatch.setattr(sq, "steady_state", stop_at_fourth)
+    assert main(["run", "rigid-grasp-squeeze-id", "--out", str(tmp_path), "--set", "identify.settle_s=0.3"]) == 130
+    assert "interrupted" in capsys.readouterr().err
+    folder = tmp_path / "rigid-grasp-squeeze-id"
+    meta = read_meta(folder)
+    assert meta["status"] == "interrupted" and "experiment 4 of 45" in meta["diagnosis"] and meta["experiments"] == 3
+    with h5py.File(folder / "trajectory.h5") as f:
+        g = f["g"][()]
+        assert g.shape == (3, 6) and np.all(np.isfinite(g)) and np.all(np.abs(g) > 0)
+        np.testing.assert_allclose(f["t"][()], [1, 2, 3])
+    m = json.loads((folder / "metrics.json").read_text())
+    assert m["status"] == "interrupted" and m["squeeze_dim_estimated"] == 3  # three infeasible setpoints already span N(Aᵀ)
+
+
+def test_identification_stopped_in_the_first_experiment_keeps_an_empty_record(tmp_path, capsys, monkeypatch):
+    import coforce.identify.squeeze as sq
+
+    def stop(*a, **k):
+        raise KeyboardInterrupt()
+
+    monkeypatch.setattr(sq, "steady_state", stop)
+    assert main(["run", "rigid-grasp-squeeze-id", "--out", str(tmp_path)]) == 130
+    folder = tmp_path / "rigid-grasp-squeeze-id"
+    assert read_meta(folder)["status"] == "interrupted"
+    with h5py.File(folder / "trajectory.h5") as f:
+        assert f["g"].shape == (0, 6)
+
+
 # ------------------------------------------------------------------------- output folder safety
 def _one_line(capsys) -> str:
     err = capsys.readouterr().err.strip()

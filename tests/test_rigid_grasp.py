@@ -350,6 +350,25 @@ def test_identification_three_robots(grasp):
     assert cos > np.cos(np.radians(1.0))  # the identified squeeze is (B21)'s direction
 
 
+def test_identification_stopped_by_numerical_trouble_keeps_the_finished_experiments(grasp, monkeypatch):
+    plant = _plant(grasp)
+    steps_per_experiment = int(round(0.4 / 1e-3)) * max(1, int(round(1e-3 / plant.dt_s)))
+    real, n = plant.step, [0]
+
+    def fails_in_the_third(*a):
+        n[0] += 1
+        if n[0] == 2 * steps_per_experiment + 7:
+            from coforce.errors import NumericalError
+            raise NumericalError("the load state became NaN/Inf (test)")
+        return real(*a)
+
+    monkeypatch.setattr(plant, "step", fails_in_the_third)
+    ident = identify_squeeze(plant, 1000.0, 60.0, experiments=5, settle_s=0.4, seed=3)
+    assert ident.status == "aborted" and ident.diagnosis.startswith("experiment 3 of 5: the load state became NaN/Inf")
+    assert ident.g.shape == ident.x_des.shape == ident.x_star.shape == (2, 6) and ident.theta_star.shape == (2,)
+    assert ident.singular_values.shape == (2, 6) and list(ident.dims) == [1, 2] and ident.basis.shape == (6, 2)
+
+
 def test_identification_two_robots_is_one_dimensional_along_the_line():
     g = Grasp(np.array([[0.12, 0.0], [-0.12, 0.01]]))
     ident = identify_squeeze(GraspPlant(g, 1.5, LOAD), 1000.0, 60.0, experiments=6, settle_s=0.8, seed=1)

@@ -75,18 +75,23 @@ def _run_identification(setup: GraspSetup, folder: RunFolder, *, figures: bool, 
     units = {"g": "N (K_p (x* − x_des))", "x_des": "m", "x_star": "m", "theta_star": "rad", "singular_values": "N",
              "dims": "estimated dim N(Aᵀ) after k experiments"}
     tr = Trajectory(np.arange(1, K + 1, dtype=float), sig, units, {"scenario": sc.name, "t_is": "experiment number (1..K)"})
-    folder.write_trajectory(tr)
-    n = setup.grasp.n
-    helper = None
-    if ident.dim >= 1:
-        helper = squeeze_setpoint(ident.basis, float(np.mean(np.linalg.norm(B21_N.reshape(-1, 2), axis=1))) if n == 3 else 20.0,
-                                  setup.grasp.positions(np.zeros(3)))
-    metrics = identification_metrics(ident, grasp=setup.grasp, f_b21=B21_N if n == 3 else None, identified_setpoint=helper, wall_time_s=wall)
-    metrics["status"] = "complete"
+    folder.write_trajectory(tr)  # the experiments done, also when stopped early
+    metrics = {}
+    if K:
+        n = setup.grasp.n
+        helper = None
+        if ident.dim >= 1:
+            helper = squeeze_setpoint(ident.basis, float(np.mean(np.linalg.norm(B21_N.reshape(-1, 2), axis=1))) if n == 3 else 20.0,
+                                      setup.grasp.positions(np.zeros(3)))
+        metrics = identification_metrics(ident, grasp=setup.grasp, f_b21=B21_N if n == 3 else None, identified_setpoint=helper,
+                                         wall_time_s=wall)
+    metrics["status"] = ident.status
     folder.write_json("metrics.json", metrics)
-    if figures:
+    if figures and K:
         with folder.figures() as figdir:
             plot_singular_values(ident.singular_values, figdir / "singular_values.png",
-                                 title=f"{sc.name}: setpoint noise σ = {idn.setpoint_noise_m:g} m, N = {n}", true_dim=setup.grasp.squeeze_dim)
-    folder.finish(status="complete", diagnosis=None, wall_time_s=wall, extra={"build_time_s": build_s, "experiments": K})
-    return RunResult(sc.name, folder.path, "complete", None, metrics, sc)
+                                 title=f"{sc.name}: setpoint noise σ = {idn.setpoint_noise_m:g} m, N = {setup.grasp.n}",
+                                 true_dim=setup.grasp.squeeze_dim)
+    folder.finish(status=ident.status, diagnosis=ident.diagnosis, wall_time_s=wall,
+                  extra={"build_time_s": build_s, "experiments": K, "experiments_planned": idn.experiments})
+    return RunResult(sc.name, folder.path, folder.meta["status"], folder.meta["diagnosis"], metrics, sc)

@@ -25,9 +25,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from coforce import interrupts
 from coforce.control.rigid_grasp import _pd
+from coforce.errors import CoforceError
 from coforce.models.grasp import Grasp
 from coforce.sim.grasp_plant import GraspPlant
+from coforce.sim.progress import tick
 
 __all__ = ["SqueezeIdentification", "identify_squeeze", "estimate_dimension", "singular_value_history", "squeeze_setpoint", "steady_state"]
 
@@ -43,6 +46,8 @@ class SqueezeIdentification:
     dim: int  # estimated dimension after all experiments
     basis: np.ndarray  # (2N, dim) orthonormal basis estimate
     settled: bool  # every experiment reached rest (max |ẋ_c| < 1e-6)
+    status: str = "complete"  # or "interrupted" (Ctrl-C, SIGTERM) / "aborted" (numerical trouble): the experiments done are kept
+    diagnosis: str | None = None  # why it stopped early
 
     @property
     def experiments_to_full_rank(self) -> int | None:
@@ -76,7 +81,9 @@ def steady_state(plant: GraspPlant, Kp: np.ndarray, Kd: np.ndarray, x_des: np.nd
 def identify_squeeze(plant: GraspPlant, Kp, Kd, *, experiments: int = 45, setpoint_noise_m: float = 1e-3,
                      measurement_noise_m: float = 0.0, settle_s: float = 1.0, period_s: float = 1e-3, seed: int = 0,
                      xc0=(0.0, 0.0, 0.0), rel_tol: float = 0.05) -> SqueezeIdentification:
-    """Run the identification experiments one after the other, each from the last rest state."""
+    """Run the identification experiments one after the other, each from the last rest state.
+    Ctrl-C/SIGTERM or numerical trouble ends it early with the experiments done so far
+    (``status``, ``diagnosis``), never losing them."""
     grasp: Grasp = plant.grasp
     n = grasp.n
     Kp = np.broadcast_to(np.asarray(Kp, float), (n,)).copy()
@@ -86,19 +93,28 @@ def identify_squeeze(plant: GraspPlant, Kp, Kd, *, experiments: int = 45, setpoi
     nominal = grasp.positions(xc)
     G, XD, XS, TH = [], [], [], []
     settled = True
-    for _ in range(experiments):
-        x_des = nominal + rng.normal(0.0, setpoint_noise_m, size=(n, 2))  # infeasible setpoint
-        xc, vc = steady_state(plant, Kp, Kd, x_des, xc, vc, settle_s=settle_s, period_s=period_s)
-        settled &= bool(np.max(np.abs(vc)) < 1e-6)
-        x_star = grasp.positions(xc) + (rng.normal(0.0, measurement_noise_m, size=(n, 2)) if measurement_noise_m else 0.0)
-        G.append((Kp[:, None] * (x_star - x_des)).ravel())  # g = K_p (x* − x_des)  (Prop. 2)
-        XD.append(x_des.ravel())
-        XS.append(x_star.ravel())
-        TH.append(xc[0])
-    G = np.array(G)
+    status, diagnosis = "complete", None
+    try:
+        for k in range(experiments):
+            tick(k, experiments)
+            x_des = nominal + rng.normal(0.0, setpoint_noise_m, size=(n, 2))  # infeasible setpoint
+            xc, vc = steady_state(plant, Kp, Kd, x_des, xc, vc, settle_s=settle_s, period_s=period_s)
+            x_star = grasp.positions(xc) + (rng.normal(0.0, measurement_noise_m, size=(n, 2)) if measurement_noise_m else 0.0)
+            g = (Kp[:, None] * (x_star - x_des)).ravel()  # g = K_p (x* − x_des)  (Prop. 2)
+            settled &= bool(np.max(np.abs(vc)) < 1e-6)
+            G.append(g)  # the four lists grow together, after the experiment is whole
+            XD.append(x_des.ravel())
+            XS.append(x_star.ravel())
+            TH.append(xc[0])
+    except CoforceError as exc:
+        status, diagnosis = "aborted", f"experiment {len(G) + 1} of {experiments}: {exc}"
+    except KeyboardInterrupt:
+        status, diagnosis = "interrupted", f"{interrupts.describe()} during experiment {len(G) + 1} of {experiments}"
+    G = np.array(G).reshape(len(G), 2 * n)
     svals, dims, basis = singular_value_history(G, noise_N=float(np.max(Kp)) * measurement_noise_m, rel_tol=rel_tol)
-    return SqueezeIdentification(g=G, x_des=np.array(XD), x_star=np.array(XS), theta_star=np.array(TH), singular_values=svals,
-                                 dims=dims, dim=basis.shape[1], basis=basis, settled=settled)
+    return SqueezeIdentification(g=G, x_des=np.array(XD).reshape(G.shape), x_star=np.array(XS).reshape(G.shape), theta_star=np.array(TH),
+                                 singular_values=svals, dims=dims, dim=basis.shape[1], basis=basis, settled=settled,
+                                 status=status, diagnosis=diagnosis)
 
 
 def singular_value_history(G: np.ndarray, *, noise_N: float = 0.0, rel_tol: float = 0.05) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -110,6 +126,8 @@ def singular_value_history(G: np.ndarray, *, noise_N: float = 0.0, rel_tol: floa
     K, n = G.shape
     svals = np.zeros((K, n))
     dims = np.zeros(K, dtype=int)
+    if K == 0:  # no experiment finished (stopped during the first)
+        return svals, dims, np.zeros((n, 0))
     for k in range(1, K + 1):
         s = np.linalg.svd(G[:k].T, compute_uv=False)
         svals[k - 1, : s.size] = s
