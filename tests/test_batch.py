@@ -34,6 +34,22 @@ def test_batch_equals_one_by_one():
     assert np.ptp(res["x_c"][-1, :, 1]) > 1e-4  # the scenarios do differ
 
 
+def test_a_diverging_scenario_stops_the_batch_with_its_index_and_keeps_the_samples():
+    g = Grasp(grasp_points_on_circle(0.1, 0.3 + 2 * np.pi * np.arange(3) / 3))
+    plant = GraspPlant(g, 1.5, LoadParams(1.0, 0.004), dt_s=1e-3)
+    plan = Trapezoid((0, 0, 0), (0, 0.3, 0.1), 1.0, 0.25, 0.1)
+    banks = [_bank(g, plan, *c)[0] for c in [(1.0, 3000.0, 1.0), (1.0, 3000.0, 1.0), (1e9, 3000.0, 1.0)]]  # k_I = 1e9 /s: unstable
+    res = simulate_grasp_batch(plant, banks, duration_s=0.6, max_force_N=1e4)
+    assert res["status"] == "aborted" and "scenario 2 of the batch" in res["diagnosis"], res["diagnosis"]
+    K = len(res["t"])
+    assert 1 <= K < 601 and res["x_c"].shape == (K, 3, 3) and res["f"].shape == (K, 3, 3, 2)
+    assert np.all(np.isfinite(res["x_c"]))
+    assert np.max(np.abs(res["f"][:, :2])) < 1e3  # the stable scenarios were fine up to the stop
+    ok = simulate_grasp_batch(plant, banks[:2], duration_s=0.6)
+    assert ok["status"] == "complete" and len(ok["t"]) == 601
+    np.testing.assert_array_equal(ok["x_c"][:K], res["x_c"][:, :2])  # the batch's other rows are untouched by the failing one
+
+
 def test_bench_quick_runs_and_reports_every_figure(tmp_path):
     """``coforce bench --quick`` as a smoke test: it runs, prints the table and writes the JSON and
     the scaling figure. No timing is asserted (benchmarks measure; tests do not time)."""

@@ -12,6 +12,8 @@ import time
 
 import numpy as np
 
+from coforce.errors import CoforceError
+
 __all__ = ["run_bench", "print_bench"]
 
 
@@ -239,6 +241,8 @@ def _batch_bench(quick: bool) -> dict:
         simulate_grasp(plant, bk, plan=plan, duration_s=dur, f_des=f)
     one = (time.perf_counter() - t0) * B / max(5, B // 10)
     res = simulate_grasp_batch(plant, banks, duration_s=dur)
+    if res["status"] != "complete":
+        raise CoforceError(f"the batch benchmark run ended {res['status']}: {res['diagnosis']}")
     return {f"batch of {B} planar-load scenarios vs one by one": {"ratio": one / res["wall_time_s"], "one_by_one_s": one,
                                                                   "batch_s": res["wall_time_s"], "target": 10.0}}
 

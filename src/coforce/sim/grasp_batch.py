@@ -14,10 +14,12 @@ import time
 
 import numpy as np
 
+from coforce import interrupts
 from coforce.control.rigid_grasp import DecentralizedSqueezeController, RobotBank, _law_squeeze, desired_robot_states
 from coforce.errors import CoforceError, NumericalError
 from coforce.models.grasp import _ROT90
 from coforce.sim.grasp_plant import GraspPlant
+from coforce.sim.progress import samples
 
 __all__ = ["BatchGraspPlant", "simulate_grasp_batch"]
 
@@ -60,16 +62,19 @@ class BatchGraspPlant:
         a4, _ = self.accel(xc + h * (vc + h2 * a2), vc + h * a3, F)
         xn = xc + h * vc + (h * h / 6.0) * (a1 + a2 + a3)
         vn = vc + (h / 6.0) * (a1 + 2.0 * (a2 + a3) + a4)
-        if not (np.all(np.isfinite(xn)) and np.all(np.isfinite(vn))):
-            raise NumericalError("a load state of the batch became NaN/Inf")
+        ok = np.isfinite(xn).all(axis=1) & np.isfinite(vn).all(axis=1)
+        if not ok.all():
+            raise NumericalError(f"the load state of scenario {int(np.argmin(ok))} of the batch became NaN/Inf")
         return xn, vn, f1
 
 
 def simulate_grasp_batch(plant: GraspPlant, banks: list[RobotBank], *, duration_s: float, clock_offsets_s: np.ndarray | None = None,
-                         xc0: np.ndarray | None = None) -> dict:
+                         xc0: np.ndarray | None = None, max_force_N: float = 1e5) -> dict:
     """Run B decentralized scenarios together (module docstring): ``banks[b]`` is scenario b's
     RobotBank (all DecentralizedSqueezeController, one plan shared by all). Ideal sensors.
-    Returns {"t", "x_c" (K, B, 3), "f" (K, B, N, 2), "wall_time_s"}."""
+    Returns {"t", "x_c" (K, B, 3), "f" (K, B, N, 2), "wall_time_s", "status", "diagnosis"}.
+    As simulate_grasp: a NaN/Inf load state or a contact force beyond ``max_force_N`` ends the
+    batch "aborted" (naming the scenario), Ctrl-C "interrupted"; the samples up to it are kept."""
     if plant.integrator != "rk4":
         raise CoforceError("the batch path integrates with RK4")
     B, n = len(banks), plant.grasp.n
@@ -91,24 +96,36 @@ def simulate_grasp_batch(plant: GraspPlant, banks: list[RobotBank], *, duration_
     out_x, out_f = np.full((K, B, 3), np.nan), np.full((K, B, n, 2), np.nan)
     grasp = plant.grasp
     wall0 = time.perf_counter()
-    for k in range(K):
-        t = k * T
-        _, f_before = bp.accel(xc, vc, F_held)  # the sensors' reading, before the update
-        th = xc[:, 0]
-        cs, sn = np.cos(th), np.sin(th)
-        rho = np.stack([cs[:, None] * grasp.r[None, :, 0] - sn[:, None] * grasp.r[None, :, 1],
-                        sn[:, None] * grasp.r[None, :, 0] + cs[:, None] * grasp.r[None, :, 1]], axis=2)  # (B, N, 2)
-        x = (xc[:, None, 1:3] + rho).reshape(B * n, 2)  # φ_i(x_c) (B2)
-        v = (vc[:, None, 1:3] + vc[:, 0, None, None] * np.stack([-rho[..., 1], rho[..., 0]], axis=2)).reshape(B * n, 2)  # A_i ẋ_c (B3)
-        x_des, v_des = desired_robot_states(plan, r_rows, (t + offs).ravel())
-        F, z = _law_squeeze(P, x, v, f_before.reshape(B * n, 2), x_des, v_des, z, T)  # (B14) + (B20), all rows at once
-        F = F.reshape(B, n, 2)
-        xn, vn, f_after = bp.step(xc, vc, F, h)
-        out_x[k], out_f[k] = xc, f_after
-        if k == K - 1:
-            break
-        xc, vc = xn, vn
-        for _ in range(1, n_sub):
-            xc, vc, _ = bp.step(xc, vc, F, h)
-        F_held = F
-    return {"t": np.arange(K) * T, "x_c": out_x, "f": out_f, "wall_time_s": time.perf_counter() - wall0}
+    status, diagnosis, done = "complete", None, 0
+    try:
+        for k in samples(K):
+            t = k * T
+            _, f_before = bp.accel(xc, vc, F_held)  # the sensors' reading, before the update
+            th = xc[:, 0]
+            cs, sn = np.cos(th), np.sin(th)
+            rho = np.stack([cs[:, None] * grasp.r[None, :, 0] - sn[:, None] * grasp.r[None, :, 1],
+                            sn[:, None] * grasp.r[None, :, 0] + cs[:, None] * grasp.r[None, :, 1]], axis=2)  # (B, N, 2)
+            x = (xc[:, None, 1:3] + rho).reshape(B * n, 2)  # φ_i(x_c) (B2)
+            v = (vc[:, None, 1:3] + vc[:, 0, None, None] * np.stack([-rho[..., 1], rho[..., 0]], axis=2)).reshape(B * n, 2)  # A_i ẋ_c (B3)
+            x_des, v_des = desired_robot_states(plan, r_rows, (t + offs).ravel())
+            F, z = _law_squeeze(P, x, v, f_before.reshape(B * n, 2), x_des, v_des, z, T)  # (B14) + (B20), all rows at once
+            F = F.reshape(B, n, 2)
+            xn, vn, f_after = bp.step(xc, vc, F, h)
+            out_x[k], out_f[k] = xc, f_after
+            done = k + 1
+            big = np.max(np.abs(f_after), axis=(1, 2))
+            if not np.all(big <= max_force_N):
+                b = int(np.argmax(~(big <= max_force_N)))
+                raise NumericalError(f"diverged: scenario {b} of the batch has a contact force {big[b]:.3g} N > {max_force_N:g} N", time_s=t)
+            if k == K - 1:
+                break
+            xc, vc = xn, vn
+            for _ in range(1, n_sub):
+                xc, vc, _ = bp.step(xc, vc, F, h)
+            F_held = F
+    except CoforceError as exc:
+        status, diagnosis = "aborted", str(exc)
+    except KeyboardInterrupt:
+        status, diagnosis = "interrupted", interrupts.describe()
+    return {"t": np.arange(done) * T, "x_c": out_x[:done], "f": out_f[:done], "wall_time_s": time.perf_counter() - wall0,
+            "status": status, "diagnosis": diagnosis}
