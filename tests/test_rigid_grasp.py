@@ -396,6 +396,7 @@ def _grasp_toml(tmp_path, edit):
         (lambda d: d.update(clocks={"offset_s": [0.4]}), "clocks.offset_s", "needs 3"),
         (lambda d: d["task"].update(accel_time_s=5.0), "task", "accel_time_s"),
         (lambda d: d.pop("force"), "force.f_d_N", "squeeze setpoint"),
+        (lambda d: d.update(sensor={"delay_s": 0.0015}), "sensor.delay_s", "whole number of control periods"),  # as single-arm files
     ],
 )
 def test_grasp_bad_input(tmp_path, capsys, edit, field, words):

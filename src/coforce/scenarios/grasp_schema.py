@@ -10,7 +10,7 @@ from typing import Annotated, Literal
 
 from pydantic import Field, model_validator
 
-from coforce.scenarios.schema import MAX_SAMPLES, Claim, EngineSpec, Finite, MetaBase, NonNeg, Pos, SensorSpec, _Strict, check_engine, check_timing
+from coforce.scenarios.schema import MAX_SAMPLES, Claim, EngineSpec, Finite, MetaBase, NonNeg, Pos, SensorSpec, _Strict, check_engine, check_sensor_delay, check_timing
 
 __all__ = ["GraspScenario"]
 
@@ -227,8 +227,7 @@ class GraspScenario(_Strict):
             raise ValueError("gains.k_I_per_s: squeeze control needs k_I > 0 on every robot")
         check_timing(self.scenario.duration_s, self.control.period_s, self.sim.dt_s)
         check_engine(self.sim, self.control.period_s)
-        if self.sensor.delay_s > self.scenario.duration_s:
-            raise ValueError(f"sensor.delay_s: must be at most scenario.duration_s ({self.scenario.duration_s} s), got {self.sensor.delay_s}")
+        check_sensor_delay(self.sensor.delay_s, self.control.period_s, self.scenario.duration_s)
         if ctl == "identify" and self.identify is not None:
             samples = self.identify.experiments * self.identify.settle_s / self.control.period_s
             if samples > MAX_SAMPLES:

@@ -304,7 +304,7 @@ class SensorSpec(_Strict):
     bias_N: Finite = 0.0
     """Constant bias added to each force reading."""
     delay_s: NonNeg = 0.0
-    """Delay of the readings, a whole number of control periods (single-arm files reject others; rigid-grasp runs round it)."""
+    """Delay of the readings, a whole number of control periods, at most the run."""
     range_N: Pos | None = None
     """The sensor's range: readings are clipped to ±range_N, and a reading on the rail counts as saturated (coforce.sim.guards); none: no limit."""
     dropout_s: list[Annotated[list[NonNeg], Field(min_length=2, max_length=2)]] = []
@@ -394,10 +394,7 @@ class Scenario(_Strict):
             if getattr(self.sim, name) * self.sim.dt_s > 1:
                 raise ValueError(f"sim.{name}: must be at most 1 / sim.dt_s = {1 / self.sim.dt_s:g} 1/s (faster drift correction than "
                                  f"the step makes the integration unstable), got {getattr(self.sim, name)}")
-        if self.sensor.delay_s > 0 and abs(self.sensor.delay_s / self.control.period_s - round(self.sensor.delay_s / self.control.period_s)) > 1e-9:
-            raise ValueError(f"sensor.delay_s: must be a whole number of control periods ({self.control.period_s} s), got {self.sensor.delay_s}")
-        if self.sensor.delay_s > self.scenario.duration_s:
-            raise ValueError("sensor.delay_s: longer than the run")
+        check_sensor_delay(self.sensor.delay_s, self.control.period_s, self.scenario.duration_s)
         if max((abs(x) for x in self.initial.joint_offset_rad), default=0.0) > self.sim.divergence_rad:
             raise ValueError(f"initial.joint_offset_rad: offsets must stay below sim.divergence_rad = {self.sim.divergence_rad} rad")
         if self.robot.urdf is not None and "builtin" in self.robot.model_fields_set:
@@ -415,6 +412,14 @@ class Scenario(_Strict):
 
 #: at most this many integrator steps per control period
 MAX_SUBSTEPS = 1000
+
+
+def check_sensor_delay(delay_s: float, period_s: float, duration_s: float) -> None:
+    """[sensor] delay_s: a whole number of control periods (the sensor delays by samples), at most the run."""
+    if delay_s > 0 and abs(delay_s / period_s - round(delay_s / period_s)) > 1e-9:
+        raise ValueError(f"sensor.delay_s: must be a whole number of control periods ({period_s} s), got {delay_s}")
+    if delay_s > duration_s:
+        raise ValueError(f"sensor.delay_s: must be at most scenario.duration_s ({duration_s} s), got {delay_s}")
 
 
 def check_timing(duration_s: float, period_s: float, dt_s: float) -> None:
