@@ -249,6 +249,7 @@ def _coop_toml(tmp_path, name, edit):
          "scenario.controller", "two arms"),
         ("cooperation-planar-implicit", lambda d: d["arms"].update(q_ref_rad=[[0.6, -0.9, -0.5]]), "arms.q_ref_rad", "one configuration per arm"),
         ("cooperation-planar-implicit", lambda d: d["path"].update(radius_m=2.0), "path", "cannot be followed"),
+        ("cooperation-planar-implicit", lambda d: d["gains"].update(lam=0.01), "gains.lam", "belong to the explicit law"),  # it would be ignored
     ],
 )
 def test_cooperation_bad_input(tmp_path, capsys, name, edit, field, words):

@@ -82,9 +82,9 @@ class CoopGainsSpec(_Strict):
     beta: Pos | Annotated[list[Pos], Field(min_length=2)]
     """β of the integral correction of p_i (A32): one value, or one per arm (equal unless experimental_unequal_gains) [1/s]."""
     lam: Pos | None = None
-    """Explicit law only, required there (the implicit law ignores it): λ, weight of the integrated force error [m/(N·s²), rad/(N·m·s²)]."""
+    """Explicit law only, required there (an implicit file must not give it): λ, weight of the integrated force error [m/(N·s²), rad/(N·m·s²)]."""
     K_f: Annotated[list[Pos], Field(min_length=1)] | Annotated[list[list[Pos]], Field(min_length=2)] | None = None
-    """Explicit law only, required there (the implicit law ignores it): diagonal of K_f, one per constrained row and pair, or one such list per arm (equal unless experimental_unequal_gains) [1/s]."""
+    """Explicit law only, required there (an implicit file must not give it): diagonal of K_f, one per constrained row and pair, or one such list per arm (equal unless experimental_unequal_gains) [1/s]."""
     experimental_unequal_gains: bool = False
     """Accept unequal beta or K_f on the arms (Theorem 4's proof then no longer holds)."""
 
@@ -142,6 +142,8 @@ class CoopScenario(_Strict):
             raise ValueError(f"force.f_d: needs {M} values ({len(self.arms.rows)} constrained rows × {L - 1} pairs), got {len(self.force['f_d'])}")
         if self.scenario.controller == "explicit" and (self.gains.lam is None or self.gains.K_f is None):
             raise ValueError("gains.K_f: the explicit law needs lam and K_f")
+        if self.scenario.controller == "implicit" and (self.gains.lam is not None or self.gains.K_f is not None):
+            raise ValueError("gains.lam: lam and K_f belong to the explicit law; remove them for controller = 'implicit' (as in single-arm files)")
         if self.scenario.controller == "explicit" and L > 2:
             raise ValueError("scenario.controller: the explicit law needs the whole shared multiplier from each arm's own sensor, "
                              "which only two arms have; use 'implicit' for three or more arms")
