@@ -63,6 +63,25 @@ def test_exported_mjcf_has_pinocchios_dynamics(puma_fixed):
         assert np.allclose(arm.data.qacc[:6], pin.aba(robot.model, d, q, v, tau), rtol=1e-7, atol=1e-7)
 
 
+def test_an_unstable_mujoco_state_stops_the_run_and_writes_no_log_file(puma_fixed, tmp_path, monkeypatch):
+    """MuJoCo answers an unstable state with a warning and a reset; coforce turns that warning
+    into a stop with MuJoCo's message, and MuJoCo's default MUJOCO_LOG.TXT is never written."""
+    from coforce.models.surfaces import TiltingPlane
+    from coforce.sim.mujoco_plant import ArmMujoco
+
+    monkeypatch.chdir(tmp_path)
+    robot, _ = puma_fixed
+    arm = ArmMujoco(robot, TiltingPlane(center=(0.0, 0.0, -5.0)))
+    arm.reset(np.zeros(6), np.zeros(6))
+    arm.step_to(arm.t + 1e-3, np.zeros(6))  # a sane step warns nothing
+    arm.reset(np.zeros(6), np.full(6, 1e200))
+    with pytest.raises(RuntimeError, match=r"MuJoCo warned at t = .*(QACC|QVEL|QPOS).*the run stops here"):
+        arm.step_to(arm.t + 1e-3, np.zeros(6))
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
+    arm.reset(np.zeros(6), np.zeros(6))
+    arm.step_to(arm.t + 1e-3, np.zeros(6))  # the warning was reported once, not carried on
+
+
 def test_force_sensor_reads_the_contact_force_on_the_normal(puma_fixed):
     from coforce.scenarios.build import build, library_path
     from coforce.scenarios.schema import load_scenario

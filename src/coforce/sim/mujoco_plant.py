@@ -44,6 +44,16 @@ __all__ = ["mujoco_compatible", "arm_model", "ArmMujoco", "grasp_model", "GraspM
 MUJOCO_PIN = "mujoco>=3.3,<4"  # 4.x changed qM / mj_fullM
 
 
+#: MuJoCo's warnings since the last check (MuJoCo's own handler would write MUJOCO_LOG.TXT into the
+#: working directory, and on an unstable state it resets the simulation and goes on)
+_WARNINGS: list[str] = []
+
+
+def _on_warning(msg: str) -> None:
+    _WARNINGS.append(str(msg))
+    del _WARNINGS[:-10]
+
+
 def _need_mujoco():
     try:
         import mujoco
@@ -51,7 +61,18 @@ def _need_mujoco():
         from coforce.errors import CoforceError
 
         raise CoforceError("the MuJoCo plant needs the mujoco package: pip install 'coforce[mujoco]'") from None
+    if mujoco.get_mju_user_warning() is None:  # a handler the user installed is left alone
+        mujoco.set_mju_user_warning(_on_warning)
     return mujoco
+
+
+def _raise_on_warning(t: float) -> None:
+    """Stop the run on a MuJoCo warning (unstable state, full buffers): after one MuJoCo resets
+    the simulation, so the samples that would follow are not the scenario any more."""
+    if _WARNINGS:
+        msg = _WARNINGS[-1]
+        _WARNINGS.clear()
+        raise RuntimeError(f"MuJoCo warned at t = {t:.4g} s: {msg} (MuJoCo resets an unstable simulation, so the run stops here)")
 
 
 def mujoco_compatible(robot: Robot) -> tuple[Robot, list[str]]:
@@ -169,6 +190,7 @@ class ArmMujoco:
 
     def __init__(self, robot: Robot, surface, *, timestep_s: float = 2.5e-4, sphere_radius_m: float = 0.01, solref=(0.002, 1.0)):
         mujoco = _need_mujoco()
+        _WARNINGS.clear()  # what an earlier model in this process warned is not this run's
         self.mj = mujoco
         self.model = mujoco.MjModel.from_xml_string(arm_model(robot, surface, timestep_s=timestep_s, sphere_radius_m=sphere_radius_m, solref=solref))
         self.data = mujoco.MjData(self.model)
@@ -234,6 +256,7 @@ class ArmMujoco:
             self._drive_surface(self.t)
             self.mj.mj_step(self.model, self.data)
             self.t += h
+        _raise_on_warning(self.t)
 
     @property
     def q(self):
@@ -278,6 +301,7 @@ class GraspMujoco:
 
     def __init__(self, grasp, *, robot_mass_kg, load_mass_kg, load_inertia_kgm2, damping, timestep_s: float = 2.5e-4, solref=(0.002, 1.0)):
         mujoco = _need_mujoco()
+        _WARNINGS.clear()  # what an earlier model in this process warned is not this run's
         self.mj, self.grasp = mujoco, grasp
         self.model = mujoco.MjModel.from_xml_string(grasp_model(grasp, robot_mass_kg=robot_mass_kg, load_mass_kg=load_mass_kg,
                                                                 load_inertia_kgm2=load_inertia_kgm2, damping=damping, timestep_s=timestep_s,
@@ -323,3 +347,4 @@ class GraspMujoco:
         while self.t < t_end - 0.5 * h:
             self.mj.mj_step(self.model, self.data)
             self.t += h
+        _raise_on_warning(self.t)
