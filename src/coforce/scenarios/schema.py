@@ -416,10 +416,10 @@ MAX_SUBSTEPS = 1000
 
 def check_sensor_delay(delay_s: float, period_s: float, duration_s: float) -> None:
     """[sensor] delay_s: a whole number of control periods (the sensor delays by samples), at most the run."""
+    if delay_s > duration_s:  # first: a huge delay overflows the test below
+        raise ValueError(f"sensor.delay_s: must be at most scenario.duration_s ({duration_s} s), got {delay_s}")
     if delay_s > 0 and abs(delay_s / period_s - round(delay_s / period_s)) > 1e-9:
         raise ValueError(f"sensor.delay_s: must be a whole number of control periods ({period_s} s), got {delay_s}")
-    if delay_s > duration_s:
-        raise ValueError(f"sensor.delay_s: must be at most scenario.duration_s ({duration_s} s), got {delay_s}")
 
 
 def check_timing(duration_s: float, period_s: float, dt_s: float) -> None:
