@@ -75,15 +75,15 @@ def fuzz_settings(name: str):
 
 #: malformed scenarios checked (run through `coforce run`), per test: printed at the end
 CHECKED: dict[str, int] = {}
-T0 = time.perf_counter()
 
 
 @pytest.fixture(scope="module", autouse=True)
 def _report_counts(request):
+    t0 = time.perf_counter()  # here, not at import: the module is imported at collection, before every other test runs
     yield
     tr = request.config.pluginmanager.get_plugin("terminalreporter")
     total = sum(CHECKED.values())
-    line = (f"fuzz: {total} malformed scenarios checked in {time.perf_counter() - T0:.1f} s "
+    line = (f"fuzz: {total} malformed scenarios checked in {time.perf_counter() - t0:.1f} s "
             f"(COFORCE_FUZZ_EXAMPLES={TOTAL}): " + ", ".join(f"{k} {v}" for k, v in CHECKED.items()))
     capman = request.config.pluginmanager.getplugin("capturemanager")
     if tr is not None and capman is not None:
@@ -92,7 +92,7 @@ def _report_counts(request):
     out = os.environ.get("COFORCE_FUZZ_REPORT")
     if out:
         Path(out).write_text(json.dumps({"total": total, "per_test": CHECKED, "examples_setting": TOTAL,
-                                         "seconds": time.perf_counter() - T0}, indent=1))
+                                         "seconds": time.perf_counter() - t0}, indent=1))
 
 
 # ----------------------------------------------------------------------------- the shipped files
