@@ -33,7 +33,7 @@ import tomllib
 import types
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any, Literal, Union, get_args, get_origin
+from typing import Annotated, Literal, Union, get_args, get_origin
 from unittest import mock
 
 import annotated_types as at
@@ -52,7 +52,7 @@ from coforce.scenarios.arm_grasp_schema import ArmGraspScenario
 from coforce.scenarios.build import library_names, library_path
 from coforce.scenarios.coop_schema import CoopScenario
 from coforce.scenarios.grasp_schema import GraspScenario
-from coforce.scenarios.schema import Scenario
+from coforce.scenarios.schema import Scenario, unwrap_annotated
 
 ROOT = Path(__file__).resolve().parents[1]
 MODELS: dict[str, type[BaseModel]] = {"liu-arimoto": Scenario, "rigid-grasp": GraspScenario, "cooperation": CoopScenario,
@@ -144,18 +144,8 @@ def would_run(path: Path, sets: list[str]):
 
 
 # ----------------------------------------------------------------------------- the models' view of a path
-def _unwrap(tp) -> tuple[Any, list]:
-    meta: list = []
-    while get_origin(tp) is Annotated:
-        b, *extra = get_args(tp)
-        for m in extra:
-            meta.extend(m.metadata if isinstance(m, FieldInfo) else [m])
-        tp = b
-    return tp, meta
-
-
 def _members(tp) -> list:
-    tp, meta = _unwrap(tp)
+    tp, meta = unwrap_annotated(tp)
     if get_origin(tp) in (Union, types.UnionType):
         out = []
         for a in get_args(tp):
@@ -175,12 +165,12 @@ def _is_model(tp) -> bool:
 
 def _model_for(tp, node) -> type[BaseModel] | None:
     """The model (union member, by its ``type`` tag) that validates the dict ``node``."""
-    ms = [_unwrap(m)[0] for m in _members(tp)]
+    ms = [unwrap_annotated(m)[0] for m in _members(tp)]
     ms = [m for m in ms if _is_model(m)]
     if len(ms) > 1 and isinstance(node, dict):
         for m in ms:
             tag = m.model_fields.get("type")
-            if tag is not None and node.get("type") in get_args(_unwrap(tag.annotation)[0]):
+            if tag is not None and node.get("type") in get_args(unwrap_annotated(tag.annotation)[0]):
                 return m
         return None
     return ms[0] if ms else None
@@ -188,7 +178,7 @@ def _model_for(tp, node) -> type[BaseModel] | None:
 
 def _child(tp, node, key):
     for m in _members(tp):
-        b, _ = _unwrap(m)
+        b, _ = unwrap_annotated(m)
         if _is_model(b) and isinstance(node, dict) and isinstance(key, str):
             mdl = _model_for(tp, node)
             if mdl is not None and key in mdl.model_fields:
@@ -219,9 +209,9 @@ def table_fields(data: dict, path: tuple) -> dict[str, bool] | None:
     if mdl is not None:
         return {k: f.is_required() for k, f in mdl.model_fields.items()}
     for m in _members(tp):
-        b, _ = _unwrap(m)
+        b, _ = unwrap_annotated(m)
         if get_origin(b) is dict:
-            k = _unwrap(get_args(b)[0])[0]
+            k = unwrap_annotated(get_args(b)[0])[0]
             if get_origin(k) is Literal:
                 return {x: True for x in get_args(k)}  # a dict table given must hold its keys (see coop_schema)
     return None
@@ -231,7 +221,7 @@ def _lower_bounds(tp) -> list:
     """(bound, strict) of every numeric member of ``tp`` (None: unbounded below)."""
     out = []
     for m in _members(tp):
-        b, meta = _unwrap(m)
+        b, meta = unwrap_annotated(m)
         if b in (int, float):
             lo = None
             for x in meta:
@@ -251,7 +241,7 @@ def rejects(tp, value: float) -> bool:
 
 def fixed_length(tp) -> int | None:
     for m in _members(tp):
-        b, meta = _unwrap(m)
+        b, meta = unwrap_annotated(m)
         if get_origin(b) is list:
             lo = next((x.min_length for x in meta if isinstance(x, at.MinLen)), None)
             hi = next((x.max_length for x in meta if isinstance(x, at.MaxLen)), None)

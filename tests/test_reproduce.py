@@ -11,7 +11,6 @@ import json
 import numpy as np
 
 from coforce.cli import main
-from coforce.reproduce import reproduce
 from coforce.results.store import read_trajectory
 
 

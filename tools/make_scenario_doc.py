@@ -22,11 +22,13 @@ import tomllib
 import types
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Any, Literal, Union, get_args, get_origin
+from typing import Any, Literal, Union, get_args, get_origin
 
 import annotated_types as at
 from pydantic import BaseModel
 from pydantic.fields import FieldInfo
+
+from coforce.scenarios.schema import unwrap_annotated
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "docs" / "scenario-format.md"
@@ -90,17 +92,6 @@ def file_kind(data: dict, folder: Path) -> str:
 
 
 # ----------------------------------------------------------------------------- types
-def _unwrap(tp) -> tuple[Any, list]:
-    """(tp without Annotated, its metadata, FieldInfo's flattened)."""
-    meta: list = []
-    while get_origin(tp) is Annotated:
-        base, *extra = get_args(tp)
-        for m in extra:
-            meta.extend(m.metadata if isinstance(m, FieldInfo) else [m])
-        tp = base
-    return tp, meta
-
-
 def _members(tp) -> list:
     """The members of a union, None dropped (TOML has no null: None only means "left out")."""
     if get_origin(tp) in (Union, types.UnionType):
@@ -114,17 +105,17 @@ def _is_model(tp) -> bool:
 
 def table_kind(tp) -> tuple[str, Any]:
     """("table", [models]) | ("array", [models]) | ("dict", (keys, value type)) | ("value", None)."""
-    base, _ = _unwrap(tp)
-    ms = [_unwrap(m)[0] for m in _members(base)]
+    base, _ = unwrap_annotated(tp)
+    ms = [unwrap_annotated(m)[0] for m in _members(base)]
     if ms and all(_is_model(m) for m in ms):
         return "table", ms
     if len(ms) == 1 and get_origin(ms[0]) is list:
-        items = [_unwrap(m)[0] for m in _members(_unwrap(get_args(ms[0])[0])[0])]
+        items = [unwrap_annotated(m)[0] for m in _members(unwrap_annotated(get_args(ms[0])[0])[0])]
         if items and all(_is_model(i) for i in items):
             return "array", items
     if len(ms) == 1 and get_origin(ms[0]) is dict:
         key, value = get_args(ms[0])
-        key = _unwrap(key)[0]
+        key = unwrap_annotated(key)[0]
         if get_origin(key) is Literal:
             return "dict", (get_args(key), value)
     return "value", None
@@ -179,12 +170,12 @@ def _literal(v) -> str:
 
 def describe(tp, meta=()) -> str:
     """The "type / allowed" text of a type with its constraints."""
-    tp, more = _unwrap(tp)
+    tp, more = unwrap_annotated(tp)
     meta = [*meta, *more]
     ms = _members(tp)
     if len(ms) > 1:
         return " or ".join(describe(m) for m in ms)
-    tp, more = _unwrap(ms[0])
+    tp, more = unwrap_annotated(ms[0])
     meta = [*meta, *more]
     origin = get_origin(tp)
     if origin is Literal:
@@ -210,7 +201,7 @@ def describe(tp, meta=()) -> str:
 
 def is_numeric(tp) -> bool:
     """Whether a value of this type holds a number (so it needs a unit)."""
-    tp, _ = _unwrap(tp)
+    tp, _ = unwrap_annotated(tp)
     if tp is bool:
         return False
     if tp in (int, float, Any):  # Any: a TOML value, maybe a number
@@ -309,9 +300,9 @@ def _row(name: str, f: FieldInfo) -> Row:
 
 def _variant_label(model: type[BaseModel], discriminator: str) -> str | None:
     f = model.model_fields.get(discriminator)
-    if f is None or get_origin(_unwrap(f.annotation)[0]) is not Literal:
+    if f is None or get_origin(unwrap_annotated(f.annotation)[0]) is not Literal:
         return None
-    vals = get_args(_unwrap(f.annotation)[0])
+    vals = get_args(unwrap_annotated(f.annotation)[0])
     return f"{discriminator} = {json.dumps(vals[0])}" if len(vals) == 1 else None
 
 

@@ -12,9 +12,10 @@ import re
 import sys
 import tomllib
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal, get_args, get_origin
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic.fields import FieldInfo
 
 from coforce.errors import ScenarioError
 
@@ -412,6 +413,18 @@ class Scenario(_Strict):
 
 #: at most this many integrator steps per control period
 MAX_SUBSTEPS = 1000
+
+
+def unwrap_annotated(tp) -> tuple[Any, list]:
+    """A field type without its ``Annotated`` layers, and their metadata (a FieldInfo's flattened):
+    the constraints of a field, for the scenario-format document and the fuzz test."""
+    meta: list = []
+    while get_origin(tp) is Annotated:
+        base, *extra = get_args(tp)
+        for m in extra:
+            meta.extend(m.metadata if isinstance(m, FieldInfo) else [m])
+        tp = base
+    return tp, meta
 
 
 def check_sensor_delay(delay_s: float, period_s: float, duration_s: float) -> None:
