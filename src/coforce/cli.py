@@ -69,7 +69,7 @@ class _LoopProgress:
                 return
             from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-            self.prog = Progress(TextColumn(f"[bold]{self.label}[/] samples"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+            self.prog = Progress(TextColumn(f"[bold]{self.label}[/]"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                                  TimeElapsedColumn(), TimeRemainingColumn(), console=self.console, transient=True)
             self.prog.start()
             self.task = self.prog.add_task("", total=K)
