@@ -41,7 +41,9 @@ def cap_circle(sphere: MovingSphere, *, colatitude_rad: float, omega_rad_s: floa
         u = np.array([st * cp, st * sp, ct])
         du = W * st * np.array([-sp, cp, 0.0])
         ddu = -W * W * st * np.array([cp, sp, 0.0])
-        return TaskSample(p=c + R * u, v=dc + R * du, a=ddc + R * ddu)  # no R/w/dw: position-only task
+        return TaskSample(
+            p=c + R * u, v=dc + R * du, a=ddc + R * ddu
+        )  # no R/w/dw: position-only task
 
     return task
 
@@ -54,7 +56,9 @@ def main(duration_s: float = 2.0, out: Path | None = None) -> dict:
     #    The cap's circle stays 0.36–0.49 m from the shoulder (at (0, 0, 0.3)): well inside the
     #    0.6 m reach and away from the stretched-arm and folded-elbow singularities
     #    (smallest singular value of J_v along the path: 0.15 m).
-    sphere = MovingSphere(center=(0.40, 0.0, 0.05), radius_m=0.12, amplitude_m=(0.0, 0.0, 0.03), omega_rad_s=np.pi)
+    sphere = MovingSphere(
+        center=(0.40, 0.0, 0.05), radius_m=0.12, amplitude_m=(0.0, 0.0, 0.03), omega_rad_s=np.pi
+    )
 
     # 3. The task: colatitude 0.6 rad (circle radius 0.068 m), one turn every 2 s.
     task = cap_circle(sphere, colatitude_rad=0.6, omega_rad_s=np.pi)
@@ -63,7 +67,14 @@ def main(duration_s: float = 2.0, out: Path | None = None) -> dict:
 
     # 4. Joint-space desired trajectory (3 joints, 3-D task: square, solved by IK on the grid).
     #    q_guess picks the elbow-up branch (shoulder slightly raised, elbow bent downwards).
-    desired = joint_trajectory(robot, task, duration_s=duration_s, dt_s=PERIOD_S, q_guess=np.array([0.0, -0.3, 1.2]), f_d=F_D)
+    desired = joint_trajectory(
+        robot,
+        task,
+        duration_s=duration_s,
+        dt_s=PERIOD_S,
+        q_guess=np.array([0.0, -0.3, 1.2]),
+        f_d=F_D,
+    )
 
     # 5. Plant (same model as the controller: no model error) and an initial state off the
     #    desired one by a small joint error, projected onto the surface's tangent space.
@@ -82,14 +93,23 @@ def main(duration_s: float = 2.0, out: Path | None = None) -> dict:
     controller = ExplicitForceController(robot, sphere, desired, gains, period_s=PERIOD_S)
 
     # 8. Close the loop.
-    res = simulate(plant, controller, q0=q0, dq0=dq0, duration_s=duration_s, desired=desired, tau_init=tau_init)
+    res = simulate(
+        plant, controller, q0=q0, dq0=dq0, duration_s=duration_s, desired=desired, tau_init=tau_init
+    )
     if not res.ok:
         raise RuntimeError(f"simulation {res.status}: {res.diagnosis}")
     metrics = compute_metrics(res.trajectory, wall_time_s=res.wall_time_s)
     metrics["status"] = res.status
 
-    for key in ("initial_joint_error_rad", "final_joint_error_rad", "initial_force_error_N", "final_force_error_N",
-                "max_constraint_residual", "min_contact_force_N", "realtime_factor"):
+    for key in (
+        "initial_joint_error_rad",
+        "final_joint_error_rad",
+        "initial_force_error_N",
+        "final_force_error_N",
+        "max_constraint_residual",
+        "min_contact_force_N",
+        "realtime_factor",
+    ):
         print(f"{key:26s} {metrics[key]:.3g}")
     if out is not None:
         from coforce.report.plots import plot_run  # matplotlib only when a figure is wanted

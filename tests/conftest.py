@@ -25,7 +25,9 @@ def plane() -> TiltingPlane:
 def explicit_setup():
     from coforce.scenarios.build import library_path, load_and_build
 
-    setup, _ = load_and_build(str(library_path("liu-arimoto-explicit")), ["scenario.duration_s=1.0"])
+    setup, _ = load_and_build(
+        str(library_path("liu-arimoto-explicit")), ["scenario.duration_s=1.0"]
+    )
     return setup
 
 
@@ -33,7 +35,9 @@ def explicit_setup():
 def implicit_setup():
     from coforce.scenarios.build import library_path, load_and_build
 
-    setup, _ = load_and_build(str(library_path("liu-arimoto-implicit")), ["scenario.duration_s=1.0"])
+    setup, _ = load_and_build(
+        str(library_path("liu-arimoto-implicit")), ["scenario.duration_s=1.0"]
+    )
     return setup
 
 

@@ -9,7 +9,14 @@ import pinocchio as pin
 import pytest
 
 from coforce.models.robot import Robot
-from coforce.sim.wrist_sensor import Tool, WristFTSensor, WristSensorSpec, contact_force_estimate, expected_tool_wrench, sensor_wrench
+from coforce.sim.wrist_sensor import (
+    Tool,
+    WristFTSensor,
+    WristSensorSpec,
+    contact_force_estimate,
+    expected_tool_wrench,
+    sensor_wrench,
+)
 from conftest import edited_scenario
 
 G = np.array([0.0, 0.0, -9.81])
@@ -29,15 +36,33 @@ def _Rz(a):
 # ----------------------------------------------------------------------------- sensor model
 def test_sensor_wrench_by_hand():
     # sensor at the origin, world axes; grasp 0.1 m and tool COM 0.05 m along z
-    w = sensor_wrench(np.eye(3), np.zeros(3), np.array([0, 0, 0.1]), np.array([0, 0, 0.05]), np.array([1.0, 2.0, 3.0]), 0.5, G)
+    w = sensor_wrench(
+        np.eye(3),
+        np.zeros(3),
+        np.array([0, 0, 0.1]),
+        np.array([0, 0, 0.05]),
+        np.array([1.0, 2.0, 3.0]),
+        0.5,
+        G,
+    )
     # F = F_c + m g = (1, 2, 3 − 4.905); N = (0,0,0.1) × (1,2,3) + (0,0,0.05) × (0,0,−4.905) = (−0.2, 0.1, 0)
     assert np.allclose(w, [1.0, 2.0, 3.0 - 4.905, -0.2, 0.1, 0.0], atol=1e-12)
     # the same physics seen by a sensor turned 90° about z: axes rotate, numbers follow Rᵀ
     R = _Rz(np.pi / 2)
-    w2 = sensor_wrench(R, np.zeros(3), np.array([0, 0, 0.1]), np.array([0, 0, 0.05]), np.array([1.0, 2.0, 3.0]), 0.5, G)
+    w2 = sensor_wrench(
+        R,
+        np.zeros(3),
+        np.array([0, 0, 0.1]),
+        np.array([0, 0, 0.05]),
+        np.array([1.0, 2.0, 3.0]),
+        0.5,
+        G,
+    )
     assert np.allclose(w2, [2.0, -1.0, 3.0 - 4.905, 0.1, 0.2, 0.0], atol=1e-12)
     # an accelerating tool: the reading loses m a (a = g: weightless, as in free fall)
-    w3 = sensor_wrench(np.eye(3), np.zeros(3), np.zeros(3), np.array([0, 0, 0.05]), np.zeros(3), 0.5, G, a_c=G)
+    w3 = sensor_wrench(
+        np.eye(3), np.zeros(3), np.zeros(3), np.array([0, 0, 0.05]), np.zeros(3), 0.5, G, a_c=G
+    )
     assert np.allclose(w3, 0.0, atol=1e-12)
 
 
@@ -45,12 +70,18 @@ def test_payload_adds_its_weight_to_the_gravity_torque(arm_with_tool):
     base, tooled = arm_with_tool
     q = np.array([0.3, 1.2, -3.4, 0.4, 0.8, -0.3])
     d0, d1 = base.new_data(), tooled.new_data()
-    dG = pin.computeGeneralizedGravity(tooled.model, d1, q) - pin.computeGeneralizedGravity(base.model, d0, q)
+    dG = pin.computeGeneralizedGravity(tooled.model, d1, q) - pin.computeGeneralizedGravity(
+        base.model, d0, q
+    )
     fid = tooled.model.getFrameId("payload_com")
-    Jc = pin.computeFrameJacobian(tooled.model, d1, q, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:3]
+    Jc = pin.computeFrameJacobian(tooled.model, d1, q, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[
+        :3
+    ]
     assert np.allclose(dG, -Jc.T @ (0.5 * G), atol=1e-10)  # G(q) = −J_cᵀ m g for a point mass
     assert abs(tooled.model.inertias[6].mass - base.model.inertias[6].mass - 0.5) < 1e-12
-    assert base.model.inertias[6].mass == Robot.from_builtin("puma560").model.inertias[6].mass  # the original is untouched
+    assert (
+        base.model.inertias[6].mass == Robot.from_builtin("puma560").model.inertias[6].mass
+    )  # the original is untouched
     assert not base.model.existFrame("payload_com")
 
 
@@ -65,37 +96,54 @@ def test_gravity_compensation_exact_and_wrong_tool_mass(arm_with_tool):
         q = np.array([0.3, 1.2, -3.4, 0.4, 0.8, -0.3]) + 0.5 * rng.standard_normal(6)
         w = sen.true_wrench(q, z, z, np.zeros(3))
         R_WS = tooled.ee_pose(tooled.new_data(), q).rotation  # the tool frame has the flange's axes
-        assert np.allclose(w, expected_tool_wrench(R_WS, Tool(0.5, (0.0, 0.0, 0.05)), G), atol=1e-12)
+        assert np.allclose(
+            w, expected_tool_wrench(R_WS, Tool(0.5, (0.0, 0.0, 0.05)), G), atol=1e-12
+        )
         assert np.allclose(contact_force_estimate(w, R_WS, 0.5, G), 0.0, atol=1e-12)
         assert np.allclose(contact_force_estimate(w, R_WS, 0.45, G), -0.05 * G, atol=1e-12)
         # a contact force F_c on the tool: the arm's estimate of its own force on the load is −F_c
         Fc = rng.standard_normal(3)
-        assert np.allclose(contact_force_estimate(sen.true_wrench(q, z, z, Fc), R_WS, 0.5, G), -Fc, atol=1e-12)
+        assert np.allclose(
+            contact_force_estimate(sen.true_wrench(q, z, z, Fc), R_WS, 0.5, G), -Fc, atol=1e-12
+        )
 
 
 def test_bias_rotates_with_the_wrist(arm_with_tool):
     _, tooled = arm_with_tool
     b = np.array([0.8, -0.4, 0.5, 0.02, 0.0, -0.01])
-    sen = WristFTSensor(tooled, "flange", Tool(0.5, (0.0, 0.0, 0.05)), WristSensorSpec(bias=tuple(b)))
+    sen = WristFTSensor(
+        tooled, "flange", Tool(0.5, (0.0, 0.0, 0.05)), WristSensorSpec(bias=tuple(b))
+    )
     z = np.zeros(6)
     for q5 in (0.3, 1.2):
         q = np.array([0.3, 1.2, -3.4, 0.4, q5, -0.3])
         sen.reset()
         y = sen.sample(0.0, sen.true_wrench(q, z, z, np.zeros(3)))
         R_WS = tooled.ee_pose(tooled.new_data(), q).rotation
-        assert np.allclose(contact_force_estimate(y, R_WS, 0.5, G), -R_WS @ b[:3], atol=1e-12)  # f̂ − f = −R_WS b_F
+        assert np.allclose(
+            contact_force_estimate(y, R_WS, 0.5, G), -R_WS @ b[:3], atol=1e-12
+        )  # f̂ − f = −R_WS b_F
 
 
 def test_tool_acceleration_matches_finite_differences(arm_with_tool):
     _, tooled = arm_with_tool
     sen = WristFTSensor(tooled, "flange", Tool(0.5, (0.0, 0.0, 0.05)))
-    q, dq, ddq = np.array([0.3, 1.2, -3.4, 0.4, 0.8, -0.3]), np.array([0.2, -0.1, 0.3, 0.5, -0.4, 0.2]), np.array([1.0, -2.0, 0.5, 3.0, 1.0, -1.0])
+    q, dq, ddq = (
+        np.array([0.3, 1.2, -3.4, 0.4, 0.8, -0.3]),
+        np.array([0.2, -0.1, 0.3, 0.5, -0.4, 0.2]),
+        np.array([1.0, -2.0, 0.5, 3.0, 1.0, -1.0]),
+    )
     d = tooled.new_data()
     fid = tooled.model.getFrameId("payload_com")
 
     def vel(t):
         qt, vt = q + dq * t + 0.5 * ddq * t * t, dq + ddq * t
-        return pin.computeFrameJacobian(tooled.model, d, qt, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:3] @ vt
+        return (
+            pin.computeFrameJacobian(
+                tooled.model, d, qt, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+            )[:3]
+            @ vt
+        )
 
     h = 1e-6
     a_fd = (vel(h) - vel(-h)) / (2 * h)
@@ -107,7 +155,9 @@ def test_tool_acceleration_matches_finite_differences(arm_with_tool):
 def test_filter_rate_noise_and_saturation(arm_with_tool):
     _, tooled = arm_with_tool
     # first-order filter: after a unit step the k-th sample is 1 − (1 − α)^k, α = 1 − exp(−2π f_c T_s)
-    sen = WristFTSensor(tooled, "flange", Tool(0.0), WristSensorSpec(sample_rate_hz=1000.0, cutoff_hz=50.0))
+    sen = WristFTSensor(
+        tooled, "flange", Tool(0.0), WristSensorSpec(sample_rate_hz=1000.0, cutoff_hz=50.0)
+    )
     a = 1 - np.exp(-2 * np.pi * 50.0 * 1e-3)
     assert np.allclose(sen.sample(0.0, np.zeros(6)), 0.0)
     ys = [sen.sample(k * 1e-3, np.ones(6))[0] for k in range(1, 6)]
@@ -118,9 +168,17 @@ def test_filter_rate_noise_and_saturation(arm_with_tool):
     assert out == [0.0, 0.0, 0.0, 0.0, 4.0, 4.0, 4.0, 4.0, 8.0]
     # noise: its standard deviation without a filter, and reduced by √(α / (2 − α)) with one
     for fc, factor in ((None, 1.0), (50.0, np.sqrt(a / (2 - a)))):
-        noisy = WristFTSensor(tooled, "flange", Tool(0.0), WristSensorSpec(cutoff_hz=fc, noise_std_N=0.3, noise_std_Nm=0.02, seed=3))
+        noisy = WristFTSensor(
+            tooled,
+            "flange",
+            Tool(0.0),
+            WristSensorSpec(cutoff_hz=fc, noise_std_N=0.3, noise_std_Nm=0.02, seed=3),
+        )
         y = np.array([noisy.sample(k * 1e-3, np.zeros(6)) for k in range(20000)])[2000:]
-        assert abs(np.std(y[:, 0]) / (0.3 * factor) - 1) < 0.1 and abs(np.std(y[:, 4]) / (0.02 * factor) - 1) < 0.1
+        assert (
+            abs(np.std(y[:, 0]) / (0.3 * factor) - 1) < 0.1
+            and abs(np.std(y[:, 4]) / (0.02 * factor) - 1) < 0.1
+        )
     # range: readings are clipped and counted
     sat = WristFTSensor(tooled, "flange", Tool(0.0), WristSensorSpec(range_N=100.0))
     assert sat.sample(0.0, np.array([150.0, 0, 0, 0, 0, 0]))[0] == 100.0 and sat.saturated == 1
@@ -129,7 +187,9 @@ def test_filter_rate_noise_and_saturation(arm_with_tool):
 def test_tare_removes_bias_and_tool_mass_error_at_the_tare_pose(arm_with_tool):
     _, tooled = arm_with_tool
     b = (0.8, -0.4, 0.5, 0.02, 0.0, -0.01)
-    sen = WristFTSensor(tooled, "flange", Tool(0.5, (0.0, 0.0, 0.05)), WristSensorSpec(bias=b))  # noise-free: exact
+    sen = WristFTSensor(
+        tooled, "flange", Tool(0.5, (0.0, 0.0, 0.05)), WristSensorSpec(bias=b)
+    )  # noise-free: exact
     q0 = np.array([0.3, 1.2, -3.4, 0.4, 0.8, -0.3])
     b_hat = sen.tare(q0, Tool(0.45, (0.0, 0.0, 0.05)), 10)  # the controller believes 0.45 kg
     z = np.zeros(6)
@@ -139,7 +199,9 @@ def test_tare_removes_bias_and_tool_mass_error_at_the_tare_pose(arm_with_tool):
         y = sen.sample(0.0, sen.true_wrench(q, z, z, np.zeros(3)))
         R_WS, R0 = (tooled.ee_pose(tooled.new_data(), x).rotation for x in (q, q0))
         f_hat = contact_force_estimate(y, R_WS, 0.45, G, b_hat)
-        assert np.allclose(f_hat, (R_WS @ R0.T - np.eye(3)) @ (0.05 * G), atol=1e-12)  # (R R0ᵀ − I) Δm g
+        assert np.allclose(
+            f_hat, (R_WS @ R0.T - np.eye(3)) @ (0.05 * G), atol=1e-12
+        )  # (R R0ᵀ − I) Δm g
         assert (np.linalg.norm(f_hat) < 1e-12) == exact_zero
 
 
@@ -166,9 +228,13 @@ def test_point_grasp_geometry_and_free_motion_energy(box_setup):
         assert np.allclose(p, s.x0_world[i], atol=1e-9)
     assert np.degrees(np.arccos(s.true_line[0])) > 3.0  # the misalignment is real
     b = s.sc.box
-    plant = MassiveObjectPlant(s.mounts, s.q0, ObjectParams(b.mass_kg, tuple(b.inertia_kgm2)), rows=(0, 1, 2))
+    plant = MassiveObjectPlant(
+        s.mounts, s.q0, ObjectParams(b.mass_kg, tuple(b.inertia_kgm2)), rows=(0, 1, 2)
+    )
     q, dq = [x.copy() for x in s.q0], [np.zeros(6), np.zeros(6)]
-    plant.reset(w=2.0 * s.true_line)  # a spin about the contact line: the one rotation the point grasp leaves free
+    plant.reset(
+        w=2.0 * s.true_line
+    )  # a spin about the contact line: the one rotation the point grasp leaves free
     e0 = plant.energy(q, dq)
     for _ in range(150):
         q, dq, _ = plant.step(q, dq, [np.zeros(6), np.zeros(6)], 1e-3)
@@ -193,13 +259,21 @@ def test_each_controller_sees_only_its_own_arm(box_setup):
             return orig(t, meas, z)
 
         c.step = spy
-    res = simulate_arm_grasp(s.plant(), sensors, ctls, q0=s.q0, dq0=[np.zeros(6)] * 2, duration_s=0.02)
+    res = simulate_arm_grasp(
+        s.plant(), sensors, ctls, q0=s.q0, dq0=[np.zeros(6)] * 2, duration_s=0.02
+    )
     tr = res.trajectory
     for i in range(2):
         robots, qs, fs = zip(*seen[i])
-        assert set(robots) == {i} and all(q.shape == (6,) for q in qs) and all(f.shape == (6,) for f in fs)
-        assert np.allclose(np.array(qs), tr["q"][:, 6 * i:6 * i + 6], atol=0.0)  # its own arm's joints, nothing else
-        assert np.allclose(np.array(fs), tr["wrench_meas"][:, 6 * i:6 * i + 6])  # its own sensor
+        assert (
+            set(robots) == {i}
+            and all(q.shape == (6,) for q in qs)
+            and all(f.shape == (6,) for f in fs)
+        )
+        assert np.allclose(
+            np.array(qs), tr["q"][:, 6 * i : 6 * i + 6], atol=0.0
+        )  # its own arm's joints, nothing else
+        assert np.allclose(np.array(fs), tr["wrench_meas"][:, 6 * i : 6 * i + 6])  # its own sensor
 
 
 def test_identification_on_the_arms_short(tmp_path):
@@ -219,7 +293,10 @@ def test_identification_on_the_arms_short(tmp_path):
 def _move(tmp_path, name, **edits):
     from coforce.runner import run_scenario
 
-    ov = [f"{k}={v}" for k, v in {"force.direction": '"true"', "scenario.duration_s": 4.0, **edits}.items()]
+    ov = [
+        f"{k}={v}"
+        for k, v in {"force.direction": '"true"', "scenario.duration_s": 4.0, **edits}.items()
+    ]
     return run_scenario(name, out_dir=tmp_path / name, overrides=ov, figures=False)
 
 
@@ -229,7 +306,9 @@ def test_move_offset_and_drift_are_the_predicted_ones(tmp_path):
     assert r.status == "complete"
     assert m["final_box_position_error_m"] < 0.005 and m["max_weld_gap_m"] < 1e-6
     assert abs(m["squeeze_offset_N"]) > 0.05  # the untared readings do show up …
-    assert m["offset_prediction_error_N"] < 0.02  # … exactly as predicted from the biases and the tool-mass error
+    assert (
+        m["offset_prediction_error_N"] < 0.02
+    )  # … exactly as predicted from the biases and the tool-mass error
     assert m["drift_prediction_rel_error"] < 0.25
 
 
@@ -240,21 +319,33 @@ def test_tare_and_the_full_integral(tmp_path):
     tared = _move(tmp_path / "t", "dual-puma-box-move", **{"sensor.tare": "true"})
     full = _move(tmp_path / "f", "dual-puma-box-move", **{"force.integral": '"full"'})
     assert tared.metrics["final_squeeze_error_N"] < 0.1 < base.metrics["final_squeeze_error_N"]
-    assert tared.metrics["abs_drift_along_line_m_s"] < 0.2 * base.metrics["abs_drift_along_line_m_s"]
+    assert (
+        tared.metrics["abs_drift_along_line_m_s"] < 0.2 * base.metrics["abs_drift_along_line_m_s"]
+    )
     assert full.metrics["box_drift_velocity_m_s"] > 1.5 * base.metrics["box_drift_velocity_m_s"]
 
 
 def test_asynchronous_start_grows_the_transient_but_stays_stable(tmp_path):
     sync = _move(tmp_path, "dual-puma-box-move")
     late = _move(tmp_path / "a", "dual-puma-async")
-    assert late.status == "complete" and late.metrics["clock_lags_s"][1] - late.metrics["clock_lags_s"][0] > 0.2
+    assert (
+        late.status == "complete"
+        and late.metrics["clock_lags_s"][1] - late.metrics["clock_lags_s"][0] > 0.2
+    )
     assert late.metrics["max_squeeze_deviation_N"] > 1.5 * sync.metrics["max_squeeze_deviation_N"]
     assert late.metrics["rms_box_tracking_error_m"] > sync.metrics["rms_box_tracking_error_m"]
-    assert late.metrics["final_box_position_error_m"] < 0.005 and late.metrics["final_squeeze_error_N"] < 0.5
+    assert (
+        late.metrics["final_box_position_error_m"] < 0.005
+        and late.metrics["final_squeeze_error_N"] < 0.5
+    )
     from coforce.results.store import read_trajectory
 
-    tr = read_trajectory(late.folder / "trajectory.h5")  # the run folder reads back, array attributes included
-    assert tr.attrs["clock_lags_s"] == late.metrics["clock_lags_s"] and tr["squeeze_N"].shape == (len(tr),)
+    tr = read_trajectory(
+        late.folder / "trajectory.h5"
+    )  # the run folder reads back, array attributes included
+    assert tr.attrs["clock_lags_s"] == late.metrics["clock_lags_s"] and tr["squeeze_N"].shape == (
+        len(tr),
+    )
 
 
 # ----------------------------------------------------------------------------- bad input
@@ -264,9 +355,17 @@ def test_asynchronous_start_grows_the_transient_but_stays_stable(tmp_path):
         (lambda d: d["box"].update(mass_kg=-1.0), "box.mass_kg", "greater than 0"),
         (lambda d: d["sensor"].update(cutoff_hz=600.0), "sensor.cutoff_hz", "Nyquist"),
         (lambda d: d["box"].update(centre_m=[0.0, 0.0, 3.0]), "box.centre_m", "cannot reach"),
-        (lambda d: d["arms"].update(q_seed_rad=[[0.3, 1.2], [0.3, 1.2, -3.4, 0.4, 0.8, -0.3]]), "arms.q_seed_rad[0]", "6 joint angles"),
+        (
+            lambda d: d["arms"].update(q_seed_rad=[[0.3, 1.2], [0.3, 1.2, -3.4, 0.4, 0.8, -0.3]]),
+            "arms.q_seed_rad[0]",
+            "6 joint angles",
+        ),
         (lambda d: d["sensor"].update(bias=[[0.0] * 6]), "sensor.bias", "at least 2"),
-        (lambda d: d["identification"].update(average_s=0.9), "identification.average_s", "must fit"),
+        (
+            lambda d: d["identification"].update(average_s=0.9),
+            "identification.average_s",
+            "must fit",
+        ),
     ],
 )
 def test_bad_input_is_one_line_with_the_field(tmp_path, capsys, edit, field, words):

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import json
-import re
 import os
+import re
 import subprocess
 import sys
 import tomllib
@@ -19,14 +19,19 @@ from coforce.scenarios.build import library_names, library_path
 from conftest import edited_scenario
 
 
-
 def _write(tmp_path: Path, edit) -> Path:
     return edited_scenario(tmp_path, "liu-arimoto-explicit", edit, "bad.toml")
 
 
 def _run_cli(args, timeout=120):
     env = dict(os.environ, PYTHONWARNINGS="ignore")
-    return subprocess.run([sys.executable, "-m", "coforce.cli", *args], capture_output=True, text=True, timeout=timeout, env=env)
+    return subprocess.run(
+        [sys.executable, "-m", "coforce.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=env,
+    )
 
 
 def test_list_shows_every_library_scenario(capsys):
@@ -37,22 +42,58 @@ def test_list_shows_every_library_scenario(capsys):
 
 
 def test_run_writes_the_run_folder(tmp_path):
-    rc = main(["run", "liu-arimoto-explicit", "--out", str(tmp_path), "--duration", "0.2", "--set", "gains.gamma=2.5"])
+    rc = main(
+        [
+            "run",
+            "liu-arimoto-explicit",
+            "--out",
+            str(tmp_path),
+            "--duration",
+            "0.2",
+            "--set",
+            "gains.gamma=2.5",
+        ]
+    )
     assert rc == 0
     run = tmp_path / "liu-arimoto-explicit"
     meta = json.loads((run / "meta.json").read_text())
-    assert meta["status"] == "complete" and meta["seed"] == 0 and "coforce_version" in meta and meta["wall_time_s"] > 0
+    assert (
+        meta["status"] == "complete"
+        and meta["seed"] == 0
+        and "coforce_version" in meta
+        and meta["wall_time_s"] > 0
+    )
     as_run = tomllib.loads((run / "scenario.toml").read_text())
-    assert as_run["gains"]["gamma"] == 2.5 and as_run["scenario"]["duration_s"] == 0.2  # overrides applied
+    assert (
+        as_run["gains"]["gamma"] == 2.5 and as_run["scenario"]["duration_s"] == 0.2
+    )  # overrides applied
     metrics = json.loads((run / "metrics.json").read_text())
-    for key in ("final_joint_error_rad", "final_force_error_N", "max_constraint_residual", "joint_error_decay_rate_per_s",
-                "force_error_decay_rate_per_s", "force_settling_time_s", "lyapunov_increase_fraction", "wall_time_s", "realtime_factor"):
+    for key in (
+        "final_joint_error_rad",
+        "final_force_error_N",
+        "max_constraint_residual",
+        "joint_error_decay_rate_per_s",
+        "force_error_decay_rate_per_s",
+        "force_settling_time_s",
+        "lyapunov_increase_fraction",
+        "wall_time_s",
+        "realtime_factor",
+    ):
         assert key in metrics
     with h5py.File(run / "trajectory.h5") as h5:
         K = h5["t"].shape[0]
         assert K == 201 and h5["t"].attrs["units"] == "s"
-        shapes = {"q": (K, 6), "dq": (K, 6), "q_d": (K, 6), "tau": (K, 6), "f": (K, 1), "f_d": (K, 1), "f_meas": (K, 1),
-                  "p_WE": (K, 3), "phi": (K, 1)}
+        shapes = {
+            "q": (K, 6),
+            "dq": (K, 6),
+            "q_d": (K, 6),
+            "tau": (K, 6),
+            "f": (K, 1),
+            "f_d": (K, 1),
+            "f_meas": (K, 1),
+            "p_WE": (K, 3),
+            "phi": (K, 1),
+        }
         for name, shape in shapes.items():
             assert h5[name].shape == shape, name
             assert h5[name].attrs["units"], name
@@ -97,20 +138,74 @@ BAD_INPUTS = [
     ("K_s length", lambda d: d["gains"].update(K_s=[1.0, 2.0]), "gains.K_s", "needs 6"),
     ("missing K_f", lambda d: d["gains"].pop("K_f"), "gains.K_f", "needs K_f"),
     ("lam with implicit", _implicit_with_lam, "gains.lam", "explicit controller"),
-    ("bad controller", lambda d: d["scenario"].update(controller="pid"), "scenario.controller", "implicit"),
-    ("unreachable circle", lambda d: d["surface"].update(center_m=[2.5, 0.0, 0.2]), "task", "cannot be followed"),
-    ("non-orthonormal plane", lambda d: d["surface"].update(n0=[0.0, 0.0, 2.0]), "surface", "orthonormal"),
+    (
+        "bad controller",
+        lambda d: d["scenario"].update(controller="pid"),
+        "scenario.controller",
+        "implicit",
+    ),
+    (
+        "unreachable circle",
+        lambda d: d["surface"].update(center_m=[2.5, 0.0, 0.2]),
+        "task",
+        "cannot be followed",
+    ),
+    (
+        "non-orthonormal plane",
+        lambda d: d["surface"].update(n0=[0.0, 0.0, 2.0]),
+        "surface",
+        "orthonormal",
+    ),
     ("dt does not divide period", lambda d: d["sim"].update(dt_s=0.0007), "sim.dt_s", "divide"),
-    ("run too short", lambda d: d["scenario"].update(duration_s=0.002), "scenario.duration_s", "at least 10"),
-    ("run too long", lambda d: d["scenario"].update(duration_s=1e9), "scenario.duration_s", "at most"),
-    ("delay not whole periods", lambda d: d.update(sensor={"delay_s": 0.0004}), "sensor.delay_s", "whole number"),
-    ("huge initial offset", lambda d: d["initial"].update(joint_offset_rad=[3.0, 0, 0, 0, 0, 0]), "initial.joint_offset_rad", "divergence"),
-    ("joint limits", lambda d: d["task"].update(ik_guess_rad=[0.357 + 6.283185307179586, 1.513, -3.544, -0.629, -0.433, 0.841]),
-     "task.ik_guess_rad", "limits"),
-    ("unknown metric", lambda d: d["claims"][0].update(metric="speed"), "claims[0].metric", "unknown metric"),
+    (
+        "run too short",
+        lambda d: d["scenario"].update(duration_s=0.002),
+        "scenario.duration_s",
+        "at least 10",
+    ),
+    (
+        "run too long",
+        lambda d: d["scenario"].update(duration_s=1e9),
+        "scenario.duration_s",
+        "at most",
+    ),
+    (
+        "delay not whole periods",
+        lambda d: d.update(sensor={"delay_s": 0.0004}),
+        "sensor.delay_s",
+        "whole number",
+    ),
+    (
+        "huge initial offset",
+        lambda d: d["initial"].update(joint_offset_rad=[3.0, 0, 0, 0, 0, 0]),
+        "initial.joint_offset_rad",
+        "divergence",
+    ),
+    (
+        "joint limits",
+        lambda d: d["task"].update(
+            ik_guess_rad=[0.357 + 6.283185307179586, 1.513, -3.544, -0.629, -0.433, 0.841]
+        ),
+        "task.ik_guess_rad",
+        "limits",
+    ),
+    (
+        "unknown metric",
+        lambda d: d["claims"][0].update(metric="speed"),
+        "claims[0].metric",
+        "unknown metric",
+    ),
     ("unknown robot", lambda d: d["robot"].update(builtin="kuka"), "robot.builtin", "puma560"),
-    ("missing urdf", lambda d: [d["robot"].pop("builtin"), d["robot"].pop("armature"), d["robot"].update(urdf="nope.urdf", ee_frame="tool")],
-     "robot.urdf", "does not exist"),
+    (
+        "missing urdf",
+        lambda d: [
+            d["robot"].pop("builtin"),
+            d["robot"].pop("armature"),
+            d["robot"].update(urdf="nope.urdf", ee_frame="tool"),
+        ],
+        "robot.urdf",
+        "does not exist",
+    ),
     ("NaN", lambda d: d["task"].update(radius_m=float("nan")), "task.radius_m", "finite"),
 ]
 
@@ -140,7 +235,14 @@ def test_bad_input_gives_one_clear_line(tmp_path, capsys, label, edit, field, wo
     ],
 )
 def test_bad_command_lines(tmp_path, capsys, args, words):
-    rc = main(args + (["--out", str(tmp_path)] if args[0] in ("run", "reproduce") and "--bogus" not in args else []))
+    rc = main(
+        args
+        + (
+            ["--out", str(tmp_path)]
+            if args[0] in ("run", "reproduce") and "--bogus" not in args
+            else []
+        )
+    )
     err = capsys.readouterr().err
     assert rc == 2, err
     assert len([x for x in err.splitlines() if x.strip()]) == 1 and words in err, err
@@ -169,16 +271,22 @@ def test_library_scenarios_validate_and_mark_chosen_values():
         assert "chosen" in library_path(name).read_text()
         if isinstance(sc, CoopScenario):
             betas = sc.gains.beta if isinstance(sc.gains.beta, list) else [sc.gains.beta]
-            assert len(set(betas)) == 1 and not sc.gains.experimental_unequal_gains  # Theorem 4's condition
+            assert (
+                len(set(betas)) == 1 and not sc.gains.experimental_unequal_gains
+            )  # Theorem 4's condition
             continue
-        if isinstance(sc, ArmGraspScenario):  # SPEC B.5: two PUMA 560, wrists not aligned, a light box
+        if isinstance(
+            sc, ArmGraspScenario
+        ):  # SPEC B.5: two PUMA 560, wrists not aligned, a light box
             assert sc.arms.builtin == "puma560" and len(sc.arms.bases) == 2
             assert any(sc.box.misalignment_m) and sc.box.mass_kg <= 2.0
             continue
         if isinstance(sc, GraspScenario):
             assert sc.robots.mass_kg == 1.5 and sc.load.radius_m == 0.1
             assert sc.load.damping_N_s_m == 25.0 and sc.load.rot_damping_N_m_s == 0.5
-            np.testing.assert_allclose(sc.robots.grasp_angles_rad, [0.3, 0.3 + 2 * np.pi / 3, 0.3 - 2 * np.pi / 3])
+            np.testing.assert_allclose(
+                sc.robots.grasp_angles_rad, [0.3, 0.3 + 2 * np.pi / 3, 0.3 - 2 * np.pi / 3]
+            )
             if sc.force is not None:
                 assert sc.force.f_d_N == [-20.92, -6.51, 16.12, -14.93, 4.89, 21.35]
             continue
@@ -191,13 +299,26 @@ def test_library_scenarios_validate_and_mark_chosen_values():
 def test_non_urdf_file_and_out_is_a_file(tmp_path):
     junk = tmp_path / "junk.urdf"
     junk.write_text("hello, I am not XML")
-    p = _write(tmp_path, lambda d: [d["robot"].pop("builtin"), d["robot"].pop("armature"), d["robot"].update(urdf=str(junk), ee_frame="tool")])
+    p = _write(
+        tmp_path,
+        lambda d: [
+            d["robot"].pop("builtin"),
+            d["robot"].pop("armature"),
+            d["robot"].update(urdf=str(junk), ee_frame="tool"),
+        ],
+    )
     r = _run_cli(["run", str(p)])
-    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "not a URDF" in r.stderr, r.stderr
+    assert (
+        r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "not a URDF" in r.stderr
+    ), r.stderr
     f = tmp_path / "a_file"
     f.write_text("x")
     r = _run_cli(["run", "liu-arimoto-explicit", "--out", str(f), "--duration", "0.05"])
-    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr, r.stderr
+    assert (
+        r.returncode == 2
+        and len(r.stderr.strip().splitlines()) == 1
+        and "Traceback" not in r.stderr
+    ), r.stderr
 
 
 def test_singular_start_is_rejected(tmp_path, capsys):
@@ -209,12 +330,21 @@ def test_singular_start_is_rejected(tmp_path, capsys):
     pose = arm.ee_pose(arm.new_data(), np.zeros(6))
     R = pose.rotation
     r = 0.07
-    n0, b0 = -R[:, 2], R[:, 0]  # tool z = −n0 and tool x = b0 at α = 0 (see circle_on_tilting_plane)
+    n0, b0 = (
+        -R[:, 2],
+        R[:, 0],
+    )  # tool z = −n0 and tool x = b0 at α = 0 (see circle_on_tilting_plane)
     center = pose.translation - r * b0  # the circle starts at c + r·b0
 
     def edit(d):
         d["robot"].pop("tool_offset_m")
-        d["surface"].update(center_m=center.tolist(), alpha0_rad=0.0, amplitude_rad=0.0, n0=n0.tolist(), b0=b0.tolist())
+        d["surface"].update(
+            center_m=center.tolist(),
+            alpha0_rad=0.0,
+            amplitude_rad=0.0,
+            n0=n0.tolist(),
+            b0=b0.tolist(),
+        )
         d["task"]["ik_guess_rad"] = [0.0, 0.01, -0.01, 0.0, 0.0, 0.0]
 
     p = _write(tmp_path, edit)

@@ -62,11 +62,16 @@ def test_example_keeps_contact(metrics):
     assert metrics["min_contact_force_N"] > 0
 
 
-@pytest.mark.parametrize("path", [p for p in EXAMPLES if p.name == "explicit_on_sphere.py"], ids=lambda p: p.stem)
+@pytest.mark.parametrize(
+    "path", [p for p in EXAMPLES if p.name == "explicit_on_sphere.py"], ids=lambda p: p.stem
+)
 def test_example_runs_as_a_script(path, tmp_path):
     proc = subprocess.run(
         [sys.executable, str(path.relative_to(ROOT)), "--duration", "0.3", "--out", str(tmp_path)],
-        cwd=ROOT, capture_output=True, text=True, timeout=120,
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert proc.returncode == 0, proc.stderr
     assert "max_constraint_residual" in proc.stdout

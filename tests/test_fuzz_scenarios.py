@@ -55,22 +55,46 @@ from coforce.scenarios.grasp_schema import GraspScenario
 from coforce.scenarios.schema import Scenario, unwrap_annotated
 
 ROOT = Path(__file__).resolve().parents[1]
-MODELS: dict[str, type[BaseModel]] = {"liu-arimoto": Scenario, "rigid-grasp": GraspScenario, "cooperation": CoopScenario,
-                                      "arm-grasp": ArmGraspScenario}
+MODELS: dict[str, type[BaseModel]] = {
+    "liu-arimoto": Scenario,
+    "rigid-grasp": GraspScenario,
+    "cooperation": CoopScenario,
+    "arm-grasp": ArmGraspScenario,
+}
 NAMES = library_names()
 
 # ----------------------------------------------------------------------------- settings
 #: total examples of the property tests (split by WEIGHTS); raise it for a long local run
 TOTAL = int(os.environ.get("COFORCE_FUZZ_EXAMPLES") or 400)
-WEIGHTS = {"types": 3, "unknown_keys": 2, "missing": 2, "numbers": 3, "dimensions": 2, "geometry": 2, "text": 3, "overrides": 2}
+WEIGHTS = {
+    "types": 3,
+    "unknown_keys": 2,
+    "missing": 2,
+    "numbers": 3,
+    "dimensions": 2,
+    "geometry": 2,
+    "text": 3,
+    "overrides": 2,
+}
 
 
 def fuzz_settings(name: str):
     n = max(5, round(TOTAL * WEIGHTS[name] / sum(WEIGHTS.values())))
-    return settings(max_examples=n, deadline=None, derandomize=True, database=None, print_blob=True,
-                    phases=[Phase.explicit, Phase.generate, Phase.shrink],
-                    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.filter_too_much, HealthCheck.too_slow,
-                                           HealthCheck.data_too_large, HealthCheck.large_base_example])
+    return settings(
+        max_examples=n,
+        deadline=None,
+        derandomize=True,
+        database=None,
+        print_blob=True,
+        phases=[Phase.explicit, Phase.generate, Phase.shrink],
+        suppress_health_check=[
+            HealthCheck.function_scoped_fixture,
+            HealthCheck.filter_too_much,
+            HealthCheck.too_slow,
+            HealthCheck.data_too_large,
+            HealthCheck.large_base_example,
+        ],
+    )
 
 
 #: malformed scenarios checked (run through `coforce run`), per test: printed at the end
@@ -79,20 +103,35 @@ CHECKED: dict[str, int] = {}
 
 @pytest.fixture(scope="module", autouse=True)
 def _report_counts(request):
-    t0 = time.perf_counter()  # here, not at import: the module is imported at collection, before every other test runs
+    t0 = (
+        time.perf_counter()
+    )  # here, not at import: the module is imported at collection, before every other test runs
     yield
     tr = request.config.pluginmanager.get_plugin("terminalreporter")
     total = sum(CHECKED.values())
-    line = (f"fuzz: {total} malformed scenarios checked in {time.perf_counter() - t0:.1f} s "
-            f"(COFORCE_FUZZ_EXAMPLES={TOTAL}): " + ", ".join(f"{k} {v}" for k, v in CHECKED.items()))
+    line = (
+        f"fuzz: {total} malformed scenarios checked in {time.perf_counter() - t0:.1f} s "
+        f"(COFORCE_FUZZ_EXAMPLES={TOTAL}): " + ", ".join(f"{k} {v}" for k, v in CHECKED.items())
+    )
     capman = request.config.pluginmanager.getplugin("capturemanager")
     if tr is not None and capman is not None:
-        with capman.global_and_fixture_disabled():  # shown even though the test's output is captured
+        with (
+            capman.global_and_fixture_disabled()
+        ):  # shown even though the test's output is captured
             tr.write_line("\n" + line)
     out = os.environ.get("COFORCE_FUZZ_REPORT")
     if out:
-        Path(out).write_text(json.dumps({"total": total, "per_test": CHECKED, "examples_setting": TOTAL,
-                                         "seconds": time.perf_counter() - t0}, indent=1))
+        Path(out).write_text(
+            json.dumps(
+                {
+                    "total": total,
+                    "per_test": CHECKED,
+                    "examples_setting": TOTAL,
+                    "seconds": time.perf_counter() - t0,
+                },
+                indent=1,
+            )
+        )
 
 
 # ----------------------------------------------------------------------------- the shipped files
@@ -133,9 +172,15 @@ def would_run(path: Path, sets: list[str]):
     exception propagates: that is a bug (a raw error leaking from the build)."""
     from coforce.runner import run_scenario
 
-    with tempfile.TemporaryDirectory() as tmp, mock.patch.object(RunFolder, "create", side_effect=_WouldRun), np.errstate(all="ignore"):
+    with (
+        tempfile.TemporaryDirectory() as tmp,
+        mock.patch.object(RunFolder, "create", side_effect=_WouldRun),
+        np.errstate(all="ignore"),
+    ):
         try:
-            run_scenario(str(path), out_dir=Path(tmp) / "probe", overrides=list(sets), figures=False)
+            run_scenario(
+                str(path), out_dir=Path(tmp) / "probe", overrides=list(sets), figures=False
+            )
         except _WouldRun:
             return True
         except CoforceError as exc:
@@ -170,7 +215,9 @@ def _model_for(tp, node) -> type[BaseModel] | None:
     if len(ms) > 1 and isinstance(node, dict):
         for m in ms:
             tag = m.model_fields.get("type")
-            if tag is not None and node.get("type") in get_args(unwrap_annotated(tag.annotation)[0]):
+            if tag is not None and node.get("type") in get_args(
+                unwrap_annotated(tag.annotation)[0]
+            ):
                 return m
         return None
     return ms[0] if ms else None
@@ -213,7 +260,9 @@ def table_fields(data: dict, path: tuple) -> dict[str, bool] | None:
         if get_origin(b) is dict:
             k = unwrap_annotated(get_args(b)[0])[0]
             if get_origin(k) is Literal:
-                return {x: True for x in get_args(k)}  # a dict table given must hold its keys (see coop_schema)
+                return {
+                    x: True for x in get_args(k)
+                }  # a dict table given must hold its keys (see coop_schema)
     return None
 
 
@@ -236,7 +285,9 @@ def _lower_bounds(tp) -> list:
 def rejects(tp, value: float) -> bool:
     """Whether every numeric member of ``tp`` has a lower bound that rejects ``value``."""
     lbs = _lower_bounds(tp)
-    return bool(lbs) and all(lo is not None and (value <= lo[0] if lo[1] else value < lo[0]) for lo in lbs)
+    return bool(lbs) and all(
+        lo is not None and (value <= lo[0] if lo[1] else value < lo[0]) for lo in lbs
+    )
 
 
 def fixed_length(tp) -> int | None:
@@ -279,7 +330,17 @@ def is_number(v) -> bool:
 
 
 def toml_type(v) -> str:
-    return "bool" if isinstance(v, bool) else "number" if is_number(v) else "str" if isinstance(v, str) else "list" if isinstance(v, list) else "table"
+    return (
+        "bool"
+        if isinstance(v, bool)
+        else "number"
+        if is_number(v)
+        else "str"
+        if isinstance(v, str)
+        else "list"
+        if isinstance(v, list)
+        else "table"
+    )
 
 
 def put(data, path: tuple, value) -> None:
@@ -304,15 +365,20 @@ class Case:
         return self.raw if self.raw is not None else write_toml(self.data).encode()
 
     def __repr__(self) -> str:
-        sets = [s if len(s) < 120 else f"{s[:60]}...({len(s)} chars)...{s[-20:]}" for s in self.sets]
-        return (f"Case(base={self.base!r}, what={self.what!r}, field={self.field!r}, must_fail={self.must_fail}, "
-                f"sets={sets!r})")
+        sets = [
+            s if len(s) < 120 else f"{s[:60]}...({len(s)} chars)...{s[-20:]}" for s in self.sets
+        ]
+        return (
+            f"Case(base={self.base!r}, what={self.what!r}, field={self.field!r}, must_fail={self.must_fail}, "
+            f"sets={sets!r})"
+        )
 
 
 #: words by which a message says what is allowed (or what is wrong with the value)
 ALLOWED = re.compile(
     r"should|must|needs?\b|expected|allowed|required|unknown key|at least|at most|not valid|not a |not an |cannot|can only|only"
-    r"|give |one of|are:|finite|greater|less|between|divide|reach|exceed|outside|too |coincide|distinct|missing|unknown|choose")
+    r"|give |one of|are:|finite|greater|less|between|divide|reach|exceed|outside|too |coincide|distinct|missing|unknown|choose"
+)
 
 _FIELD = re.compile(r"^[A-Za-z0-9_\-]+(\[[0-9]+\])*(\.[A-Za-z0-9_\-]+(\[[0-9]+\])*)*$")
 
@@ -351,15 +417,17 @@ def check_rejected(case: Case, capfd, name: str) -> str:
         CHECKED[name] = CHECKED.get(name, 0) + 1
         _note(f"exit code {rc}; stdout {o!r}; stderr {e!r}")
         assert "Traceback" not in o + e, f"a traceback: {e}"
-        assert not o.strip(), f"a refused run printed on stdout (e.g. a numerical library's complaint): {o!r}"
+        assert not o.strip(), (
+            f"a refused run printed on stdout (e.g. a numerical library's complaint): {o!r}"
+        )
         assert rc == 2, f"exit code {rc}, expected 2: {e!r}"
         lines = e.splitlines()
         assert len(lines) == 1 and e.endswith("\n"), f"not exactly one line on stderr: {e!r}"
         line = lines[0]
         assert line.startswith("coforce: error: "), line
         assert str(path) in line or path.name in line, f"the file is not named: {line}"
-        rest = line[len("coforce: error: "):]
-        rest = rest[rest.index(str(path)) + len(str(path)):] if str(path) in rest else rest
+        rest = line[len("coforce: error: ") :]
+        rest = rest[rest.index(str(path)) + len(str(path)) :] if str(path) in rest else rest
         rest = rest.removeprefix(" (with --set)").removeprefix(": ")
         head, sep, msg = rest.partition(": ")
         got_field = head if sep and _FIELD.match(head) else None
@@ -367,10 +435,14 @@ def check_rejected(case: Case, capfd, name: str) -> str:
             assert got_field is not None, f"no field named (expected {case.field}): {line}"
             if case.must_fail:
                 leaf = case.field.split(".")[-1].split("[")[0]
-                assert related(got_field, case.field) or leaf in msg, f"names {got_field}, expected {case.field}: {line}"
+                assert related(got_field, case.field) or leaf in msg, (
+                    f"names {got_field}, expected {case.field}: {line}"
+                )
         message = msg if got_field else rest
         assert ALLOWED.search(message), f"does not say what is allowed: {line}"
-        assert not out.exists() or not any(out.iterdir()), f"wrote {sorted(p.name for p in out.rglob('*'))} before refusing"
+        assert not out.exists() or not any(out.iterdir()), (
+            f"wrote {sorted(p.name for p in out.rglob('*'))} before refusing"
+        )
         return line
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -399,26 +471,58 @@ def wrong_types(draw) -> Case:
     path = _pick(draw, paths, "path")
     orig = get(data, path)
     t = toml_type(orig)
-    candidates = {"str": "abc", "bool": True, "table": {"zz_q": 1}, "strlist": ["x", "y"], "number": 1.5}
+    candidates = {
+        "str": "abc",
+        "bool": True,
+        "table": {"zz_q": 1},
+        "strlist": ["x", "y"],
+        "number": 1.5,
+    }
     if t == "number" or t == "list":
         candidates.pop("number")
     if t == "list" and orig and all(isinstance(x, str) for x in orig):
         candidates.pop("strlist")
-    kind = _pick(draw, [k for k in candidates if k != t and not (k == "strlist" and t == "list" and not orig)], "new type")
+    kind = _pick(
+        draw,
+        [k for k in candidates if k != t and not (k == "strlist" and t == "list" and not orig)],
+        "new type",
+    )
     if path == ("scenario", "kind") and kind == "str":
         kind = "bool"
     if t == "str" and kind == "str":
         kind = "number"
     put(data, path, candidates[kind])
-    if isinstance(path[-1], int) and t == "table":  # an array of tables with a non-table in it: written as one inline array,
-        arr = get(data, path[:-1])                   # which write_toml does when its first item is not a table
+    if (
+        isinstance(path[-1], int) and t == "table"
+    ):  # an array of tables with a non-table in it: written as one inline array,
+        arr = get(data, path[:-1])  # which write_toml does when its first item is not a table
         arr.insert(0, arr.pop(path[-1]))
         path = path[:-1] + (0,)
-    return Case(name, f"{dotted(path)}: {t} {orig!r:.40} -> {kind} {candidates[kind]!r}", dotted(path), True, data)
+    return Case(
+        name,
+        f"{dotted(path)}: {t} {orig!r:.40} -> {kind} {candidates[kind]!r}",
+        dotted(path),
+        True,
+        data,
+    )
 
 
 KEY = st.from_regex(r"[a-z][a-z0-9_]{0,14}", fullmatch=True) | st.sampled_from(
-    ["Gain", "K_S", "duration", "seedd", "typo_s", "period", "__import__", "kind_", "radius_m_", "Name", "x-y", "0"])
+    [
+        "Gain",
+        "K_S",
+        "duration",
+        "seedd",
+        "typo_s",
+        "period",
+        "__import__",
+        "kind_",
+        "radius_m_",
+        "Name",
+        "x-y",
+        "0",
+    ]
+)
 
 
 @st.composite
@@ -449,10 +553,18 @@ def missing_keys(draw) -> Case:
         table = get(data, path)
         required = [k for k in table if known.get(k)] or [k for k, r in known.items() if r]
         table.clear()
-        return Case(name, f"[{dotted(path)}] emptied", dotted(path + ((required[0],) if required else ())), bool(required), data)
+        return Case(
+            name,
+            f"[{dotted(path)}] emptied",
+            dotted(path + ((required[0],) if required else ())),
+            bool(required),
+            data,
+        )
     key = _pick(draw, sorted(get(data, path)), "key")
     del get(data, path)[key]
-    return Case(name, f"{dotted(path + (key,))} removed", dotted(path + (key,)), bool(known.get(key)), data)
+    return Case(
+        name, f"{dotted(path + (key,))} removed", dotted(path + (key,)), bool(known.get(key)), data
+    )
 
 
 NUMBERS_MUST = [math.nan, math.inf, -math.inf]
@@ -468,9 +580,15 @@ def bad_numbers(draw) -> Case:
     paths = [p for p, v in walk(data) if p and is_number(v)]
     path = _pick(draw, paths, "number")
     tp = type_at(data, path)
-    value = draw(st.sampled_from(NUMBERS_MUST + NUMBERS_MAYBE) | st.floats(allow_nan=False, allow_infinity=False, width=64)
-                 | st.integers(min_value=-(2**70), max_value=2**70), label="value")
-    must = (isinstance(value, float) and not math.isfinite(value)) or (tp is not None and rejects(tp, value))
+    value = draw(
+        st.sampled_from(NUMBERS_MUST + NUMBERS_MAYBE)
+        | st.floats(allow_nan=False, allow_infinity=False, width=64)
+        | st.integers(min_value=-(2**70), max_value=2**70),
+        label="value",
+    )
+    must = (isinstance(value, float) and not math.isfinite(value)) or (
+        tp is not None and rejects(tp, value)
+    )
     put(data, path, value)
     return Case(name, f"{dotted(path)} = {value!r}", dotted(path), must, data)
 
@@ -481,15 +599,21 @@ def bad_dimensions(draw) -> Case:
     one row of a matrix: invalid when the length is fixed by the model or by the arm/robots."""
     name = draw(names)
     data = base(name)
-    lists = [p for p, v in walk(data) if p and isinstance(v, list) and (not v or not isinstance(v[0], dict))
-             and not (p[0] == "scenario" and p[-1] == "notes")]
+    lists = [
+        p
+        for p, v in walk(data)
+        if p
+        and isinstance(v, list)
+        and (not v or not isinstance(v[0], dict))
+        and not (p[0] == "scenario" and p[-1] == "notes")
+    ]
     path = _pick(draw, lists, "list")
     v = get(data, path)
     how = draw(st.sampled_from(["longer", "shorter", "empty", "double", "one"]), label="how")
     if how == "longer" and v:
         new = v + [copy.deepcopy(v[-1])] * draw(st.integers(1, 3))
     elif how == "shorter" and v:
-        new = v[:-draw(st.integers(1, len(v)))]
+        new = v[: -draw(st.integers(1, len(v)))]
     elif how == "double":
         new = v + copy.deepcopy(v)
     elif how == "one" and v:
@@ -506,8 +630,21 @@ def bad_dimensions(draw) -> Case:
 
 #: lists whose length is the arm's joint count (or fixed by another field): any other length is invalid
 PER_JOINT = {
-    "liu-arimoto": ("gains.K_s", "task.ik_guess_rad", "initial.joint_offset_rad", "task.f_d_N", "gains.K_f"),
-    "cooperation": ("gains.K_s", "arms.q_ref_rad[0]", "arms.q_ref_rad[1]", "arms.q_ref_rad[2]", "force.f_d", "arms.q_ref_rad"),
+    "liu-arimoto": (
+        "gains.K_s",
+        "task.ik_guess_rad",
+        "initial.joint_offset_rad",
+        "task.f_d_N",
+        "gains.K_f",
+    ),
+    "cooperation": (
+        "gains.K_s",
+        "arms.q_ref_rad[0]",
+        "arms.q_ref_rad[1]",
+        "arms.q_ref_rad[2]",
+        "force.f_d",
+        "arms.q_ref_rad",
+    ),
     "arm-grasp": ("arms.q_seed_rad[0]", "arms.q_seed_rad[1]"),
     "rigid-grasp": ("force.f_d_N", "clocks.offset_s"),
 }
@@ -527,7 +664,10 @@ def bad_geometry(draw) -> Case:
             data["task"]["radius_m"] = far
             return Case(name, f"task.radius_m = {far} (out of reach)", "task", True, data)
         if how == "centre":
-            c = draw(st.sampled_from([[far, 0.0, 0.2], [0.0, 0.0, far], [-far, far, 0.0]]), label="centre")
+            c = draw(
+                st.sampled_from([[far, 0.0, 0.2], [0.0, 0.0, far], [-far, far, 0.0]]),
+                label="centre",
+            )
             data["surface"]["center_m"] = c
             return Case(name, f"surface.center_m = {c} (out of reach)", "task", True, data)
         if how == "normal":
@@ -544,8 +684,14 @@ def bad_geometry(draw) -> Case:
         if how == "all":
             rb[key] = [copy.deepcopy(pts[0]) for _ in pts]
         else:
-            pts[j] = copy.deepcopy(pts[0]) if key == "grasp_points_m" else pts[0] + 2 * math.pi * draw(st.sampled_from([0, 1, -1]))
-        return Case(name, f"robots.{key}: coincident grasp points ({how})", f"robots.{key}", True, data)
+            pts[j] = (
+                copy.deepcopy(pts[0])
+                if key == "grasp_points_m"
+                else pts[0] + 2 * math.pi * draw(st.sampled_from([0, 1, -1]))
+            )
+        return Case(
+            name, f"robots.{key}: coincident grasp points ({how})", f"robots.{key}", True, data
+        )
     if kind == "cooperation":
         how = draw(st.sampled_from(["radius", "bases"]), label="how")
         if how == "radius":
@@ -562,16 +708,44 @@ def bad_geometry(draw) -> Case:
         data["box"]["half_length_m"] = far
         return Case(name, f"box.half_length_m = {far} (out of reach)", "box", True, data)
     if how == "coincident":
-        data["box"]["half_length_m"] = draw(st.sampled_from([1e-300, 1e-12, 1e-9]), label="half length")
+        data["box"]["half_length_m"] = draw(
+            st.sampled_from([1e-300, 1e-12, 1e-9]), label="half length"
+        )
         data["box"]["misalignment_m"] = [0.0, 0.0, 0.0]
         return Case(name, "box: the two grasp points coincide", "box", True, data)
     data["arms"]["bases"][1] = copy.deepcopy(data["arms"]["bases"][0])
     return Case(name, "arms.bases: both arms on the same base", "arms.bases", True, data)
 
 
-SYNTAX_ERRORS = ["x = ", "a = " + "9" * 5000, "= 1", "[unclosed", "[[claims]", 'a = "unterminated', "a = [1, 2", "a = {b = 1", "a = 1 2", "a.b = ",
-                 "key = tru", "k = 0x", '"\\q" = 1', 'a = """', "a = '''", "a = 1979-05-27T07:32:00Z junk", "[a]]", "a = [1,,2]",
-                 "a = {b = 1,}", "a = +nan.0", "a = 01", "a = 1__0", "a = .5", "a = 1e", "a = 'x' 'y'", "]", "a = \x01"]
+SYNTAX_ERRORS = [
+    "x = ",
+    "a = " + "9" * 5000,
+    "= 1",
+    "[unclosed",
+    "[[claims]",
+    'a = "unterminated',
+    "a = [1, 2",
+    "a = {b = 1",
+    "a = 1 2",
+    "a.b = ",
+    "key = tru",
+    "k = 0x",
+    '"\\q" = 1',
+    'a = """',
+    "a = '''",
+    "a = 1979-05-27T07:32:00Z junk",
+    "[a]]",
+    "a = [1,,2]",
+    "a = {b = 1,}",
+    "a = +nan.0",
+    "a = 01",
+    "a = 1__0",
+    "a = .5",
+    "a = 1e",
+    "a = 'x' 'y'",
+    "]",
+    "a = \x01",
+]
 
 
 @st.composite
@@ -581,31 +755,80 @@ def bad_text(draw) -> Case:
     name = draw(names)
     text = write_toml(base(name))
     lines = text.splitlines()
-    how = draw(st.sampled_from(["syntax", "duplicate-key", "duplicate-table", "empty", "garbage", "utf8", "corrupt", "deep", "quoted-key"]),
-               label="how")
+    how = draw(
+        st.sampled_from(
+            [
+                "syntax",
+                "duplicate-key",
+                "duplicate-table",
+                "empty",
+                "garbage",
+                "utf8",
+                "corrupt",
+                "deep",
+                "quoted-key",
+            ]
+        ),
+        label="how",
+    )
     if how == "syntax":
         err = _pick(draw, SYNTAX_ERRORS, "error")
         i = draw(st.integers(0, len(lines)), label="line")
-        return Case(name, f"syntax error {err!r} at line {i + 1}", None, True, raw="\n".join(lines[:i] + [err] + lines[i:]).encode())
+        return Case(
+            name,
+            f"syntax error {err!r} at line {i + 1}",
+            None,
+            True,
+            raw="\n".join(lines[:i] + [err] + lines[i:]).encode(),
+        )
     if how == "duplicate-key":
-        i = _pick(draw, [i for i, ln in enumerate(lines) if re.match(r"^[A-Za-z_]+ = ", ln)], "line")
-        return Case(name, f"key of line {i + 1} given twice", None, True, raw="\n".join(lines[:i + 1] + lines[i:]).encode())
+        i = _pick(
+            draw, [i for i, ln in enumerate(lines) if re.match(r"^[A-Za-z_]+ = ", ln)], "line"
+        )
+        return Case(
+            name,
+            f"key of line {i + 1} given twice",
+            None,
+            True,
+            raw="\n".join(lines[: i + 1] + lines[i:]).encode(),
+        )
     if how == "duplicate-table":
         hdr = _pick(draw, [ln for ln in lines if re.match(r"^\[[^\[]", ln)], "table")
-        return Case(name, f"table {hdr} given twice", None, True, raw=(text + "\n" + hdr + "\n").encode())
+        return Case(
+            name, f"table {hdr} given twice", None, True, raw=(text + "\n" + hdr + "\n").encode()
+        )
     if how == "empty":
-        raw = draw(st.sampled_from([b"", b"\n", b"   \n\t\n", b"# only a comment\n", b"\xef\xbb\xbf", b"\r\n\r\n"]), label="empty")
+        raw = draw(
+            st.sampled_from(
+                [b"", b"\n", b"   \n\t\n", b"# only a comment\n", b"\xef\xbb\xbf", b"\r\n\r\n"]
+            ),
+            label="empty",
+        )
         return Case(name, f"empty file {raw!r}", None, True, raw=raw)
     if how == "garbage":
         raw = draw(st.binary(min_size=1, max_size=2000), label="bytes")
         return Case(name, "random bytes", None, False, raw=raw)
     if how == "utf8":
-        bad = draw(st.sampled_from([b"\xff", b"\xc3\x28", b"\xe2\x82", b"\xed\xa0\x80", b"\xf8\x88\x80\x80\x80", b"\x80"]), label="bytes")
+        bad = draw(
+            st.sampled_from(
+                [
+                    b"\xff",
+                    b"\xc3\x28",
+                    b"\xe2\x82",
+                    b"\xed\xa0\x80",
+                    b"\xf8\x88\x80\x80\x80",
+                    b"\x80",
+                ]
+            ),
+            label="bytes",
+        )
         enc = text.encode()
         i = draw(st.integers(0, len(enc)), label="at")
         while i < len(enc) and (enc[i] & 0xC0) == 0x80:  # not inside a character
             i += 1
-        return Case(name, f"invalid UTF-8 {bad!r} at byte {i}", None, True, raw=enc[:i] + bad + enc[i:])
+        return Case(
+            name, f"invalid UTF-8 {bad!r} at byte {i}", None, True, raw=enc[:i] + bad + enc[i:]
+        )
     if how == "corrupt":
         enc = bytearray(text.encode())
         for _ in range(draw(st.integers(1, 8), label="bytes changed")):
@@ -621,26 +844,58 @@ def bad_text(draw) -> Case:
         return Case(name, "random bytes changed", None, False, raw=bytes(enc))
     if how == "deep":
         d = draw(st.integers(20, 200) | st.integers(200, 100_000), label="depth")
-        form = draw(st.sampled_from(["array", "inline", "header", "dotted-key", "in-field"]), label="form")
+        form = draw(
+            st.sampled_from(["array", "inline", "header", "dotted-key", "in-field"]), label="form"
+        )
         if form == "array":
             nest = "zz_deep = " + "[" * d + "1" + "]" * d
         elif form == "inline":
             nest = "zz_deep = " + "{a = " * d + "1" + "}" * d
         elif form == "header":
-            return Case(name, f"a table header {d} levels deep", None, True, raw=(text + "\n[" + ".".join(["zz"] * d) + "]\nx = 1\n").encode())
+            return Case(
+                name,
+                f"a table header {d} levels deep",
+                None,
+                True,
+                raw=(text + "\n[" + ".".join(["zz"] * d) + "]\nx = 1\n").encode(),
+            )
         elif form == "dotted-key":
             nest = ".".join(["zz"] * d) + " = 1"
         else:
-            i = _pick(draw, [i for i, ln in enumerate(lines) if re.match(r"^[A-Za-z_]+ = \[[-0-9.e, ]+\]$", ln)], "line")
+            i = _pick(
+                draw,
+                [
+                    i
+                    for i, ln in enumerate(lines)
+                    if re.match(r"^[A-Za-z_]+ = \[[-0-9.e, ]+\]$", ln)
+                ],
+                "line",
+            )
             key = lines[i].split(" = ")[0]
             lines[i] = f"{key} = " + "[" * d + "1.0" + "]" * d
-            return Case(name, f"{key} nested {d} levels deep", None, True, raw="\n".join(lines).encode())
-        return Case(name, f"a value nested {d} levels deep ({form})", None, True, raw=(nest + "\n" + text).encode())
-    key = draw(st.sampled_from(["a b", "a\nb", "", "ключ", "a.b", "\u0000x", "k\"q", "\\"]), label="key")
+            return Case(
+                name, f"{key} nested {d} levels deep", None, True, raw="\n".join(lines).encode()
+            )
+        return Case(
+            name,
+            f"a value nested {d} levels deep ({form})",
+            None,
+            True,
+            raw=(nest + "\n" + text).encode(),
+        )
+    key = draw(
+        st.sampled_from(["a b", "a\nb", "", "ключ", "a.b", "\u0000x", 'k"q', "\\"]), label="key"
+    )
     tables = [i for i, ln in enumerate(lines) if re.match(r"^\[[^\[]", ln)]
     i = _pick(draw, [-1] + tables, "table")
     q = json.dumps(key)
-    return Case(name, f"quoted unknown key {key!r}", None, True, raw="\n".join(lines[:i + 1] + [f"{q} = 1"] + lines[i + 1:]).encode())
+    return Case(
+        name,
+        f"quoted unknown key {key!r}",
+        None,
+        True,
+        raw="\n".join(lines[: i + 1] + [f"{q} = 1"] + lines[i + 1 :]).encode(),
+    )
 
 
 @st.composite
@@ -649,11 +904,33 @@ def bad_overrides(draw) -> Case:
     "=", an empty key, a sub-key of a number, a table replaced by a number, NaN."""
     name = draw(names)
     data = base(name)
-    leaves = [p for p, v in walk(data) if p and not isinstance(v, (dict, list)) and all(isinstance(k, str) for k in p)]
+    leaves = [
+        p
+        for p, v in walk(data)
+        if p and not isinstance(v, (dict, list)) and all(isinstance(k, str) for k in p)
+    ]
     numeric = [p for p in leaves if is_number(get(data, p))]
-    tables = [p for p, v in walk(data) if p and isinstance(v, dict) and all(isinstance(k, str) for k in p)]
-    how = draw(st.sampled_from(["unknown", "unknown-root", "not-toml", "wrong-type", "no-equals", "empty-key", "sub-key", "table", "nan",
-                                "deep", "after-good"]), label="how")
+    tables = [
+        p for p, v in walk(data) if p and isinstance(v, dict) and all(isinstance(k, str) for k in p)
+    ]
+    how = draw(
+        st.sampled_from(
+            [
+                "unknown",
+                "unknown-root",
+                "not-toml",
+                "wrong-type",
+                "no-equals",
+                "empty-key",
+                "sub-key",
+                "table",
+                "nan",
+                "deep",
+                "after-good",
+            ]
+        ),
+        label="how",
+    )
     ok = []  # a valid --set before the bad one
     if how == "after-good":
         p = _pick(draw, numeric, "leaf")
@@ -663,36 +940,99 @@ def bad_overrides(draw) -> Case:
         t = _pick(draw, tables, "table")
         known = table_fields(data, t) or {}
         key = draw(KEY.filter(lambda k: k not in known and k not in get(data, t)), label="key")
-        return Case(name, "--set an unknown key", ".".join(t + (key,)), True, data, sets=ok + [f"{'.'.join(t + (key,))}=1"])
+        return Case(
+            name,
+            "--set an unknown key",
+            ".".join(t + (key,)),
+            True,
+            data,
+            sets=ok + [f"{'.'.join(t + (key,))}=1"],
+        )
     if how == "unknown-root":
-        key = draw(KEY.filter(lambda k: k not in MODELS[kind_of(data)].model_fields and k not in data), label="key")
+        key = draw(
+            KEY.filter(lambda k: k not in MODELS[kind_of(data)].model_fields and k not in data),
+            label="key",
+        )
         return Case(name, "--set an unknown table", key, True, data, sets=ok + [f"{key}.x=1"])
     if how == "not-toml":
         p = _pick(draw, numeric, "leaf")
-        v = draw(st.sampled_from(["[1,", "1.0.0", "{", '"unterminated', "", "1 2", "0x", "1e", "=1", "[1, 'a'", "nan nan", "tru"]), label="value")
-        return Case(name, f"--set a value that is not TOML: {v!r}", ".".join(p), True, data, sets=ok + [f"{'.'.join(p)}={v}"])
+        v = draw(
+            st.sampled_from(
+                [
+                    "[1,",
+                    "1.0.0",
+                    "{",
+                    '"unterminated',
+                    "",
+                    "1 2",
+                    "0x",
+                    "1e",
+                    "=1",
+                    "[1, 'a'",
+                    "nan nan",
+                    "tru",
+                ]
+            ),
+            label="value",
+        )
+        return Case(
+            name,
+            f"--set a value that is not TOML: {v!r}",
+            ".".join(p),
+            True,
+            data,
+            sets=ok + [f"{'.'.join(p)}={v}"],
+        )
     if how == "wrong-type":
         p = _pick(draw, [q for q in leaves if not isinstance(get(data, q), str)], "leaf")
-        v = draw(st.sampled_from(['"abc"', "true", '[1, "a"]', "{a = 1}", '"1.0"', "[]"]), label="value")
+        v = draw(
+            st.sampled_from(['"abc"', "true", '[1, "a"]', "{a = 1}", '"1.0"', "[]"]), label="value"
+        )
         if isinstance(get(data, p), bool):
             v = draw(st.sampled_from(['"abc"', "1", "1.5", "[true]", "{a = 1}"]), label="value")
-        return Case(name, f"--set a value of the wrong type: {v}", ".".join(p), True, data, sets=ok + [f"{'.'.join(p)}={v}"])
+        return Case(
+            name,
+            f"--set a value of the wrong type: {v}",
+            ".".join(p),
+            True,
+            data,
+            sets=ok + [f"{'.'.join(p)}={v}"],
+        )
     if how == "no-equals":
         p = _pick(draw, leaves, "leaf")
         return Case(name, "--set without =", None, True, data, sets=[".".join(p)])
     if how == "empty-key":
-        s = draw(st.sampled_from(["=1", " =1", ".=1", "gains.=1", ".gains.gamma=1", "scenario..name=x", "=", "..=2"]), label="set")
+        s = draw(
+            st.sampled_from(
+                ["=1", " =1", ".=1", "gains.=1", ".gains.gamma=1", "scenario..name=x", "=", "..=2"]
+            ),
+            label="set",
+        )
         return Case(name, f"--set with an empty key: {s!r}", None, True, data, sets=[s])
     if how == "sub-key":
         p = _pick(draw, numeric, "leaf")
-        return Case(name, "--set a sub-key of a number", ".".join(p), True, data, sets=[f"{'.'.join(p)}.x=1"])
+        return Case(
+            name,
+            "--set a sub-key of a number",
+            ".".join(p),
+            True,
+            data,
+            sets=[f"{'.'.join(p)}.x=1"],
+        )
     if how == "table":
         t = _pick(draw, [t for t in tables if len(t) == 1], "table")
         return Case(name, "--set a table to a number", t[0], True, data, sets=[f"{t[0]}=1"])
     if how == "deep":
         p = _pick(draw, numeric, "leaf")
         d = draw(st.integers(50, 50_000), label="depth")
-        return Case(name, f"--set a value nested {d} deep", ".".join(p), True, data, sets=[f"{'.'.join(p)}=" + "[" * d + "1" + "]" * d])
+        return Case(
+            name,
+            f"--set a value nested {d} deep",
+            ".".join(p),
+            True,
+            data,
+            sets=[f"{'.'.join(p)}=" + "[" * d + "1" + "]" * d],
+        )
     p = _pick(draw, numeric, "leaf")
     v = draw(st.sampled_from(["nan", "inf", "-inf", "+nan"]), label="value")
     return Case(name, f"--set {v}", ".".join(p), True, data, sets=[f"{'.'.join(p)}={v}"])
@@ -756,9 +1096,15 @@ def _edited(tmp_path: Path, name: str, edit, filename: str = "edited.toml") -> P
     return p
 
 
-@pytest.mark.parametrize("name, table, key", [
-    ("cooperation-planar-explicit", "force", "f_d"), ("cooperation-puma-implicit", "control", "period_s"),
-    ("dual-puma-box-move", "control", "period_s"), ("dual-puma-squeeze-id", "control", "period_s")])
+@pytest.mark.parametrize(
+    "name, table, key",
+    [
+        ("cooperation-planar-explicit", "force", "f_d"),
+        ("cooperation-puma-implicit", "control", "period_s"),
+        ("dual-puma-box-move", "control", "period_s"),
+        ("dual-puma-squeeze-id", "control", "period_s"),
+    ],
+)
 def test_an_empty_table_names_its_missing_key(tmp_path, capfd, name, table, key):
     """[force] or [control] present but empty (it used to be a raw KeyError from the validator)."""
     case = Case(name, f"[{table}] empty", f"{table}.{key}", True, base(name))
@@ -769,20 +1115,42 @@ def test_an_empty_table_names_its_missing_key(tmp_path, capfd, name, table, key)
 
 def test_a_moving_sphere_with_the_circle_task_is_refused(tmp_path, capfd):
     """The circle task lives in a tilting plane: a moving sphere (complete and valid itself) is refused."""
-    case = Case("liu-arimoto-explicit", "moving_sphere with the circle task", "surface.type", True, base("liu-arimoto-explicit"))
+    case = Case(
+        "liu-arimoto-explicit",
+        "moving_sphere with the circle task",
+        "surface.type",
+        True,
+        base("liu-arimoto-explicit"),
+    )
     case.data["surface"] = {"type": "moving_sphere", "center_m": [0.55, 0.0, 0.2], "radius_m": 0.1}
     line = check_rejected(case, capfd, "regressions")
     assert "surface.type: task.type = 'circle' needs surface.type = 'tilting_plane'" in line
 
 
-@pytest.mark.parametrize("edit, field", [
-    (lambda d: d["robots"].update(grasp_angles_rad=[0.3, 0.3 + 2 * math.pi, 1.0]), "robots"),
-    (lambda d: d["load"].update(radius_m=1e308), "load.radius_m"),
-    (lambda d: d["sim"].update(engine="mujoco", mujoco_timestep_s=1e-310), "sim.mujoco_timestep_s"),
-    (lambda d: d["sim"].update(engine="mujoco", contact_dampratio=5e-324), "sim.contact_dampratio"),
-    (lambda d: d["sim"].update(dt_s=1e-3 / 2**40), "sim.dt_s"),
-    (lambda d: d["sensor"].update(delay_s=1e308) if "sensor" in d else d.update(sensor={"delay_s": 1e308}), "sensor.delay_s"),
-])
+@pytest.mark.parametrize(
+    "edit, field",
+    [
+        (lambda d: d["robots"].update(grasp_angles_rad=[0.3, 0.3 + 2 * math.pi, 1.0]), "robots"),
+        (lambda d: d["load"].update(radius_m=1e308), "load.radius_m"),
+        (
+            lambda d: d["sim"].update(engine="mujoco", mujoco_timestep_s=1e-310),
+            "sim.mujoco_timestep_s",
+        ),
+        (
+            lambda d: d["sim"].update(engine="mujoco", contact_dampratio=5e-324),
+            "sim.contact_dampratio",
+        ),
+        (lambda d: d["sim"].update(dt_s=1e-3 / 2**40), "sim.dt_s"),
+        (
+            lambda d: (
+                d["sensor"].update(delay_s=1e308)
+                if "sensor" in d
+                else d.update(sensor={"delay_s": 1e308})
+            ),
+            "sensor.delay_s",
+        ),
+    ],
+)
 def test_grasp_values_that_would_hang_or_crash_are_refused(capfd, edit, field):
     case = Case("rigid-grasp-trapezoid", field, field, True, base("rigid-grasp-trapezoid"))
     edit(case.data)
@@ -790,27 +1158,57 @@ def test_grasp_values_that_would_hang_or_crash_are_refused(capfd, edit, field):
 
 
 def test_a_tag_that_selects_a_table_kind_says_the_kinds(capfd):
-    case = Case("rigid-grasp-trapezoid", "task.type removed", "task.type", True, base("rigid-grasp-trapezoid"))
+    case = Case(
+        "rigid-grasp-trapezoid",
+        "task.type removed",
+        "task.type",
+        True,
+        base("rigid-grasp-trapezoid"),
+    )
     del case.data["task"]["type"]
     line = check_rejected(case, capfd, "regressions")
     assert "task.type: required field is missing" in line and "'trapezoid'" in line
 
 
 def test_a_missing_kind_is_named(capfd):
-    case = Case("cooperation-planar-explicit", "scenario.kind removed", "scenario.kind", True, base("cooperation-planar-explicit"))
+    case = Case(
+        "cooperation-planar-explicit",
+        "scenario.kind removed",
+        "scenario.kind",
+        True,
+        base("cooperation-planar-explicit"),
+    )
     del case.data["scenario"]["kind"]
     assert "scenario.kind: required field is missing" in check_rejected(case, capfd, "regressions")
 
 
 # ----------------------------------------------------------------------------- no code from data
 #: names that would run code or unpickle objects if given user data
-_CODE_NAMES = {"eval", "exec", "pickle", "cPickle", "dill", "marshal", "shelve", "__import__", "compile", "import_module", "execfile"}
+_CODE_NAMES = {
+    "eval",
+    "exec",
+    "pickle",
+    "cPickle",
+    "dill",
+    "marshal",
+    "shelve",
+    "__import__",
+    "compile",
+    "import_module",
+    "execfile",
+}
 
 
 def _loader_sources() -> list[Path]:
     src = ROOT / "src" / "coforce"
-    return sorted((src / "scenarios").glob("*.py")) + [src / "results" / "store.py", src / "sweep.py", src / "runner.py",
-                                                       src / "coop_runner.py", src / "arm_grasp_runner.py", src / "grasp_runner.py"]
+    return sorted((src / "scenarios").glob("*.py")) + [
+        src / "results" / "store.py",
+        src / "sweep.py",
+        src / "runner.py",
+        src / "coop_runner.py",
+        src / "arm_grasp_runner.py",
+        src / "grasp_runner.py",
+    ]
 
 
 def test_no_code_is_executed_from_scenario_data():
@@ -828,18 +1226,34 @@ def test_no_code_is_executed_from_scenario_data():
             nxt = toks[i + 1].string if i + 1 < len(toks) else ""
             after = toks[i + 2].string if i + 2 < len(toks) else ""
             prev = toks[i - 1].string if i else ""
-            builtin_only = tok.string in ("eval", "exec", "compile", "execfile")  # re.compile is no builtin compile()
+            builtin_only = tok.string in (
+                "eval",
+                "exec",
+                "compile",
+                "execfile",
+            )  # re.compile is no builtin compile()
             if (tok.string in _CODE_NAMES and not (builtin_only and prev == ".")) or (
-                    tok.string == "yaml" and nxt == "." and after in ("load", "unsafe_load", "full_load")):
+                tok.string == "yaml"
+                and nxt == "."
+                and after in ("load", "unsafe_load", "full_load")
+            ):
                 found.append(f"{path.relative_to(ROOT)}:{tok.start[0]}: {tok.line.strip()}")
     assert not found, "code execution in a loader:\n" + "\n".join(found)
     text = "\n".join(p.read_text() for p in _loader_sources())
-    assert "tomllib" in text and not re.search(r"\b(eval|exec|__import__)\(|pickle|yaml\.load\(", re.sub(r"#.*", "", text).replace(
-        "No code is executed from files", ""))
+    assert "tomllib" in text and not re.search(
+        r"\b(eval|exec|__import__)\(|pickle|yaml\.load\(",
+        re.sub(r"#.*", "", text).replace("No code is executed from files", ""),
+    )
 
 
-PAYLOADS = ["__import__('os').system('touch PWNED')", "$(touch PWNED)", "`touch PWNED`", "; touch PWNED #", "{{ __import__('os').system('touch PWNED') }}",
-            "!!python/object/apply:os.system ['touch PWNED']"]
+PAYLOADS = [
+    "__import__('os').system('touch PWNED')",
+    "$(touch PWNED)",
+    "`touch PWNED`",
+    "; touch PWNED #",
+    "{{ __import__('os').system('touch PWNED') }}",
+    "!!python/object/apply:os.system ['touch PWNED']",
+]
 
 
 def _no_pwned(*folders: Path) -> None:
@@ -847,7 +1261,15 @@ def _no_pwned(*folders: Path) -> None:
         assert not list(Path(f).rglob("PWNED")), f"a payload ran: {f}"
 
 
-@pytest.mark.parametrize("name", ["liu-arimoto-explicit", "rigid-grasp-trapezoid", "cooperation-planar-explicit", "dual-puma-box-move"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "liu-arimoto-explicit",
+        "rigid-grasp-trapezoid",
+        "cooperation-planar-explicit",
+        "dual-puma-box-move",
+    ],
+)
 def test_code_in_string_fields_does_nothing(tmp_path, capfd, monkeypatch, name):
     """A payload in every string field of a file of each kind (and as a --set value) is a string:
     it is validated as data (refused where the field has allowed values) and never run."""
@@ -856,17 +1278,40 @@ def test_code_in_string_fields_does_nothing(tmp_path, capfd, monkeypatch, name):
     strings = [p for p, v in walk(data) if isinstance(v, str)]
     assert strings
     for i, path in enumerate(strings):
-        case = Case(name, f"{dotted(path)} = payload", dotted(path), False, copy.deepcopy(data), filename=f"payload-{i}.toml")
+        case = Case(
+            name,
+            f"{dotted(path)} = payload",
+            dotted(path),
+            False,
+            copy.deepcopy(data),
+            filename=f"payload-{i}.toml",
+        )
         put(case.data, path, PAYLOADS[i % len(PAYLOADS)])
         p = tmp_path / case.filename
         p.write_bytes(case.text())
-        if would_run(p, []) is not True:  # a field with allowed values (a name, a kind, a metric ...): one clean line
+        if (
+            would_run(p, []) is not True
+        ):  # a field with allowed values (a name, a kind, a metric ...): one clean line
             check_rejected(case, capfd, "payloads")
         _no_pwned(tmp_path, ROOT)
     for s in PAYLOADS:
-        case = Case(name, "payload via --set", "scenario.name", True, copy.deepcopy(data), sets=[f"scenario.name={s}"])
+        case = Case(
+            name,
+            "payload via --set",
+            "scenario.name",
+            True,
+            copy.deepcopy(data),
+            sets=[f"scenario.name={s}"],
+        )
         check_rejected(case, capfd, "payloads")
-        case = Case(name, "payload as an unknown key", None, True, copy.deepcopy(data), sets=[f"{json.dumps(s)}=1"])
+        case = Case(
+            name,
+            "payload as an unknown key",
+            None,
+            True,
+            copy.deepcopy(data),
+            sets=[f"{json.dumps(s)}=1"],
+        )
         check_rejected(case, capfd, "payloads")
     _no_pwned(tmp_path, ROOT)
 
@@ -880,8 +1325,22 @@ def test_a_run_with_code_in_its_strings_runs_them_as_text(tmp_path, monkeypatch)
     data["claims"][0].update(text=PAYLOADS[4], source=PAYLOADS[5])
     p = tmp_path / "payload.toml"
     p.write_text(write_toml(data))
-    rc = main(["run", str(p), "--out", str(tmp_path / "out"), "--set", f"scenario.description={PAYLOADS[0]}"])
+    rc = main(
+        [
+            "run",
+            str(p),
+            "--out",
+            str(tmp_path / "out"),
+            "--set",
+            f"scenario.description={PAYLOADS[0]}",
+        ]
+    )
     assert rc == 0
-    as_run = tomllib.loads((tmp_path / "out" / "rigid-grasp-trapezoid" / "scenario.toml").read_text())
-    assert as_run["scenario"]["description"] == PAYLOADS[0] and as_run["scenario"]["notes"] == PAYLOADS[2:]
+    as_run = tomllib.loads(
+        (tmp_path / "out" / "rigid-grasp-trapezoid" / "scenario.toml").read_text()
+    )
+    assert (
+        as_run["scenario"]["description"] == PAYLOADS[0]
+        and as_run["scenario"]["notes"] == PAYLOADS[2:]
+    )
     _no_pwned(tmp_path, ROOT)

@@ -14,9 +14,18 @@ from coforce.sim.simulate import simulate
 
 def _run_arm(name: str, over: list[str], duration: float = 1.0):
     setup, _ = load_and_build(str(library_path(name)), [f"scenario.duration_s={duration}", *over])
-    res = simulate(setup.plant, setup.controller, q0=setup.q0, dq0=setup.dq0, duration_s=duration, desired=setup.desired,
-                   sensor=setup.sensor, tau_init=setup.tau_init, divergence_rad=setup.scenario.sim.divergence_rad,
-                   max_force_N=setup.scenario.sim.max_force_N)
+    res = simulate(
+        setup.plant,
+        setup.controller,
+        q0=setup.q0,
+        dq0=setup.dq0,
+        duration_s=duration,
+        desired=setup.desired,
+        sensor=setup.sensor,
+        tau_init=setup.tau_init,
+        divergence_rad=setup.scenario.sim.divergence_rad,
+        max_force_N=setup.scenario.sim.max_force_N,
+    )
     return setup, res
 
 
@@ -26,13 +35,25 @@ def test_guard_unit_nan_inf_saturation_and_safe_values():
     assert g.check(0.0, good, np.zeros(2), 0) is good  # a good reading passes untouched
     out = g.check(0.001, np.array([np.nan, 1.0]), np.array([7.0, 8.0]), 1)
     np.testing.assert_array_equal(out, [7.0, 8.0])  # replaced by the setpoint
-    np.testing.assert_array_equal(g.check(0.002, np.array([np.inf, 0.0]), None, 0), good)  # None: robot 0's last good reading
-    np.testing.assert_array_equal(g.check(0.003, np.array([50.0, 0.0]), np.array([3.0, 3.0]), 0), [3.0, 3.0])  # on the rail
+    np.testing.assert_array_equal(
+        g.check(0.002, np.array([np.inf, 0.0]), None, 0), good
+    )  # None: robot 0's last good reading
+    np.testing.assert_array_equal(
+        g.check(0.003, np.array([50.0, 0.0]), np.array([3.0, 3.0]), 0), [3.0, 3.0]
+    )  # on the rail
     kinds = [(e["robot"], e["kind"]) for e in g.events]
-    assert kinds == [(1, "force reading nan"), (0, "force reading inf"), (0, "force reading saturated")]
+    assert kinds == [
+        (1, "force reading nan"),
+        (0, "force reading inf"),
+        (0, "force reading saturated"),
+    ]
     assert g.events[0]["t_s"] == 0.001 and g.events[0]["reading"] == ["nan", 1.0]
-    with pytest.raises(Exception, match="robot 0's force sensor failed: readings saturated since t = 0.002"):
-        for k in range(4, 20):  # robot 0 has been bad since t = 0.002: 10 ms later it is a failed sensor
+    with pytest.raises(
+        Exception, match="robot 0's force sensor failed: readings saturated since t = 0.002"
+    ):
+        for k in range(
+            4, 20
+        ):  # robot 0 has been bad since t = 0.002: 10 ms later it is a failed sensor
             g.check(k * 1e-3, np.array([99.0, 0.0]), np.zeros(2), 0)
     assert g.summary()["bad_force_readings"][0] >= 10
     # finite readings whose sum overflows are good, not "inf"
@@ -65,10 +86,12 @@ def test_dropped_frames_hold_the_force_integral_and_the_run_completes():
     assert res.status == "complete", res.diagnosis
     t = tr.t
     gap = (t >= 0.50 - 1e-9) & (t < 0.52 - 1e-9)
-    assert gap.sum() == 20 and np.all(np.isnan(tr["f_meas"][gap]))  # the raw readings are logged as they were
+    assert gap.sum() == 20 and np.all(
+        np.isnan(tr["f_meas"][gap])
+    )  # the raw readings are logged as they were
     dF = tr["dF"][:, 0]  # ΔF at the start of each sample
     i0, i1 = np.flatnonzero(gap)[[0, -1]]
-    assert np.all(dF[i0:i1 + 2] == dF[i0])  # held through the gap (no update from a non-force)
+    assert np.all(dF[i0 : i1 + 2] == dF[i0])  # held through the gap (no update from a non-force)
     assert dF[i0 - 1] != dF[i0] and dF[i1 + 2] != dF[i1 + 1]  # and integrating before and after
     assert np.all(np.isfinite(tr["tau"]))
     g = res.guards
@@ -83,7 +106,9 @@ def test_a_failed_sensor_stops_the_run_with_a_diagnosis_and_the_data_kept():
     assert res.status == "aborted"
     assert "force sensor failed: readings nan since t = 0.3 s" in res.diagnosis
     tr = res.trajectory
-    assert tr.t[-1] == pytest.approx(0.30 + 0.05 - 1e-3, abs=1.5e-3)  # max_bad_s = 50 ms of bad samples, then stop
+    assert tr.t[-1] == pytest.approx(
+        0.30 + 0.05 - 1e-3, abs=1.5e-3
+    )  # max_bad_s = 50 ms of bad samples, then stop
     assert np.all(np.isfinite(tr["q"])) and len(tr) == len(tr["q"])
 
 
@@ -96,8 +121,14 @@ def test_saturated_sensor_is_detected():
 
 
 def test_divergence_of_the_contact_force_stops_the_run():
-    _, res = _run_arm("liu-arimoto-explicit", ["sim.max_force_N=9.0"], duration=0.5)  # f ≈ 10 N from the start
-    assert res.status == "aborted" and "diverged: contact force" in res.diagnosis and "q = [" in res.diagnosis
+    _, res = _run_arm(
+        "liu-arimoto-explicit", ["sim.max_force_N=9.0"], duration=0.5
+    )  # f ≈ 10 N from the start
+    assert (
+        res.status == "aborted"
+        and "diverged: contact force" in res.diagnosis
+        and "q = [" in res.diagnosis
+    )
     assert len(res.trajectory) >= 1
 
 
@@ -114,7 +145,10 @@ def test_singular_constraint_in_the_loop_stops_with_time_state_and_condition():
     from scipy.optimize import minimize_scalar
 
     def smin(q3):
-        return np.linalg.svd(arm.terms(d, np.array([0.0, 0.3, q3, 0, 0, 0]), np.zeros(6), dynamics=False).J_v, compute_uv=False)[-1]
+        return np.linalg.svd(
+            arm.terms(d, np.array([0.0, 0.3, q3, 0, 0, 0]), np.zeros(6), dynamics=False).J_v,
+            compute_uv=False,
+        )[-1]
 
     q[2] = minimize_scalar(smin, bounds=(-2.5, -0.5), method="bounded", options={"xatol": 1e-12}).x
     rt = arm.terms(d, q, np.zeros(6), dynamics=False)
@@ -147,17 +181,32 @@ def test_singular_constraint_in_the_loop_stops_with_time_state_and_condition():
     plant = ConstrainedPlant(arm, Turning())
     res = simulate(plant, Hold(), q0=q, dq0=np.zeros(6), duration_s=0.5)
     assert res.status == "aborted", res.diagnosis
-    assert "rank-deficient" in res.diagnosis and "cond(J_v)" in res.diagnosis and "q = [" in res.diagnosis
+    assert (
+        "rank-deficient" in res.diagnosis
+        and "cond(J_v)" in res.diagnosis
+        and "q = [" in res.diagnosis
+    )
     t_stop = float(res.diagnosis.split("t = ")[1].split(" s")[0])
     assert 0.1 < t_stop <= 0.2 + 1e-9 and len(res.trajectory) >= 100
 
 
 def test_rigid_grasp_dropout_holds_each_robots_squeeze_integral():
-    setup, _ = load_and_build(str(library_path("rigid-grasp-trapezoid")), ["scenario.duration_s=2.0", "sensor.dropout_s=[[1.0, 1.03]]"])
+    setup, _ = load_and_build(
+        str(library_path("rigid-grasp-trapezoid")),
+        ["scenario.duration_s=2.0", "sensor.dropout_s=[[1.0, 1.03]]"],
+    )
     sc = setup.scenario
-    res = simulate_grasp(setup.plant, setup.controller, plan=setup.plan, duration_s=2.0, f_des=setup.f_des,
-                         clock_offsets_s=setup.offsets, sensor=setup.sensor, divergence_m=sc.sim.divergence_m,
-                         max_force_N=sc.sim.max_force_N)
+    res = simulate_grasp(
+        setup.plant,
+        setup.controller,
+        plan=setup.plan,
+        duration_s=2.0,
+        f_des=setup.f_des,
+        clock_offsets_s=setup.offsets,
+        sensor=setup.sensor,
+        divergence_m=sc.sim.divergence_m,
+        max_force_N=sc.sim.max_force_N,
+    )
     assert res.status == "complete", res.diagnosis
     n = setup.grasp.n
     assert res.guards["bad_force_readings"] == [30] * n
@@ -170,7 +219,11 @@ def test_event_log_is_bounded():
     for k in range(MAX_EVENTS + 50):
         g.check(k * 1e-3, np.array([np.nan]), np.zeros(1))
     s = g.summary()
-    assert len(s["events"]) == MAX_EVENTS and s["events_dropped"] == 50 and s["bad_force_readings"] == [MAX_EVENTS + 50]
+    assert (
+        len(s["events"]) == MAX_EVENTS
+        and s["events_dropped"] == 50
+        and s["bad_force_readings"] == [MAX_EVENTS + 50]
+    )
 
 
 def test_run_folder_records_the_sensor_events(tmp_path):
@@ -180,17 +233,50 @@ def test_run_folder_records_the_sensor_events(tmp_path):
 
     from coforce.cli import main
 
-    assert main(["run", "liu-arimoto-explicit", "--out", str(tmp_path), "--duration", "0.8",
-                 "--set", "sensor.dropout_s=[[0.4, 0.41]]"]) == 0
+    assert (
+        main(
+            [
+                "run",
+                "liu-arimoto-explicit",
+                "--out",
+                str(tmp_path),
+                "--duration",
+                "0.8",
+                "--set",
+                "sensor.dropout_s=[[0.4, 0.41]]",
+            ]
+        )
+        == 0
+    )
     meta = json.loads((tmp_path / "liu-arimoto-explicit" / "meta.json").read_text())
     assert meta["status"] == "complete" and meta["bad_force_readings"] == [10]
     ev = meta["sensor_events"]
-    assert len(ev) == 10 and ev[0]["t_s"] == pytest.approx(0.4) and ev[0]["robot"] == 0 and ev[0]["kind"] == "force reading nan"
-    assert main(["run", "rigid-grasp-trapezoid", "--out", str(tmp_path), "--duration", "1.0",
-                 "--set", "sensor.dropout_s=[[0.5, 0.7]]"]) == 3  # 200 ms of NaN: a failed sensor
+    assert (
+        len(ev) == 10
+        and ev[0]["t_s"] == pytest.approx(0.4)
+        and ev[0]["robot"] == 0
+        and ev[0]["kind"] == "force reading nan"
+    )
+    assert (
+        main(
+            [
+                "run",
+                "rigid-grasp-trapezoid",
+                "--out",
+                str(tmp_path),
+                "--duration",
+                "1.0",
+                "--set",
+                "sensor.dropout_s=[[0.5, 0.7]]",
+            ]
+        )
+        == 3
+    )  # 200 ms of NaN: a failed sensor
     meta = json.loads((tmp_path / "rigid-grasp-trapezoid" / "meta.json").read_text())
     assert meta["status"] == "aborted" and "force sensor failed" in meta["diagnosis"]
     from coforce.results.store import read_trajectory
 
     tr = read_trajectory(tmp_path / "rigid-grasp-trapezoid" / "trajectory.h5")
-    assert tr.t[-1] == pytest.approx(0.549, abs=2e-3) and set(e["robot"] for e in meta["sensor_events"]) == {0, 1, 2}
+    assert tr.t[-1] == pytest.approx(0.549, abs=2e-3) and set(
+        e["robot"] for e in meta["sensor_events"]
+    ) == {0, 1, 2}

@@ -32,13 +32,24 @@ from coforce.cli import main
 from coforce.results.store import read_meta
 
 RNG = random.Random(20261213)  # the waits before each signal: random, but the same on every run
-ENV = dict(os.environ, PYTHONWARNINGS="ignore", MPLBACKEND="Agg", OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+ENV = dict(
+    os.environ,
+    PYTHONWARNINGS="ignore",
+    MPLBACKEND="Agg",
+    OMP_NUM_THREADS="1",
+    OPENBLAS_NUM_THREADS="1",
+)
 EXIT = {signal.SIGINT: 130, signal.SIGTERM: 143}
-SCENARIO, DURATION_S = "liu-arimoto-explicit", 6.0  # about 1 s of simulation: long enough to be caught in it
+SCENARIO, DURATION_S = (
+    "liu-arimoto-explicit",
+    6.0,
+)  # about 1 s of simulation: long enough to be caught in it
 
 
 def _default_sigint():
-    signal.signal(signal.SIGINT, signal.SIG_DFL)  # a child of a backgrounded pytest would inherit SIGINT ignored
+    signal.signal(
+        signal.SIGINT, signal.SIG_DFL
+    )  # a child of a backgrounded pytest would inherit SIGINT ignored
 
 
 class Cli:
@@ -49,8 +60,13 @@ class Cli:
 
     def __enter__(self):
         self.err = open(self.log, "w")
-        self.proc = subprocess.Popen([sys.executable, "-m", "coforce.cli", *self.args], stdout=subprocess.DEVNULL, stderr=self.err,
-                                     env=ENV, preexec_fn=_default_sigint)
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "coforce.cli", *self.args],
+            stdout=subprocess.DEVNULL,
+            stderr=self.err,
+            env=ENV,
+            preexec_fn=_default_sigint,
+        )
         return self
 
     def signal(self, sig) -> None:
@@ -91,14 +107,23 @@ def _running(folder: Path) -> bool:
 
 def _snapshot(folder: Path) -> dict:
     """Every file under ``folder``: (bytes, mtime in ns)."""
-    return {str(p.relative_to(folder)): (p.read_bytes(), p.stat().st_mtime_ns) for p in sorted(folder.rglob("*")) if p.is_file()}
+    return {
+        str(p.relative_to(folder)): (p.read_bytes(), p.stat().st_mtime_ns)
+        for p in sorted(folder.rglob("*"))
+        if p.is_file()
+    }
 
 
 def _check_files(folder: Path, duration_s: float | None = None) -> dict:
     """Every file left in a run folder opens; the status is truthful. Returns read_meta's view."""
     meta_file = json.loads((folder / "meta.json").read_text())
     meta = read_meta(folder)
-    assert meta_file["pid"] > 0 and meta_file["host"] and meta_file["scenario_hash"] and meta_file["coforce_version"]
+    assert (
+        meta_file["pid"] > 0
+        and meta_file["host"]
+        and meta_file["scenario_hash"]
+        and meta_file["coforce_version"]
+    )
     tomllib.loads((folder / "scenario.toml").read_text())
     if (folder / "metrics.json").exists():
         json.loads((folder / "metrics.json").read_text())
@@ -114,7 +139,11 @@ def _check_files(folder: Path, duration_s: float | None = None) -> dict:
                 assert np.all(np.isfinite(h5["q"][()]))
     status = meta["status"]
     if status == "complete":
-        assert meta_file["status"] == "complete" and t is not None and (duration_s is None or abs(t[-1] - duration_s) < 1e-9)
+        assert (
+            meta_file["status"] == "complete"
+            and t is not None
+            and (duration_s is None or abs(t[-1] - duration_s) < 1e-9)
+        )
     elif status == "interrupted":
         assert "interrupted" in meta["diagnosis"]
         if t is not None:  # the samples up to the stop, every one of them
@@ -135,7 +164,9 @@ def _check_files(folder: Path, duration_s: float | None = None) -> dict:
 def test_run_stopped_during_the_simulation(tmp_path, sig):
     out = tmp_path / "out"
     folder = out / SCENARIO
-    with Cli(["run", SCENARIO, "--out", out, "--duration", DURATION_S], tmp_path / "err.log") as cli:
+    with Cli(
+        ["run", SCENARIO, "--out", out, "--duration", DURATION_S], tmp_path / "err.log"
+    ) as cli:
         assert _wait_for(lambda: _running(folder)), cli.stderr()
         time.sleep(RNG.uniform(0.0, 0.8))
         cli.signal(sig)
@@ -154,11 +185,15 @@ def test_run_stopped_at_any_moment(tmp_path):
     left is valid; nothing is left half-written."""
     out = tmp_path / "out"
     sig = RNG.choice([signal.SIGINT, signal.SIGTERM])
-    with Cli(["run", SCENARIO, "--out", out, "--duration", DURATION_S], tmp_path / "err.log") as cli:
+    with Cli(
+        ["run", SCENARIO, "--out", out, "--duration", DURATION_S], tmp_path / "err.log"
+    ) as cli:
         time.sleep(RNG.uniform(0.5, 4.0))
         cli.signal(sig)
         rc = cli.wait()
-    assert rc in (0, EXIT[sig], -sig), cli.stderr()  # -sig: stopped before coforce's handler was installed
+    assert rc in (0, EXIT[sig], -sig), (
+        cli.stderr()
+    )  # -sig: stopped before coforce's handler was installed
     if (out / SCENARIO / "meta.json").exists():
         _check_files(out / SCENARIO, DURATION_S)
         assert not list((out / SCENARIO).glob("*.tmp"))
@@ -167,7 +202,9 @@ def test_run_stopped_at_any_moment(tmp_path):
 def test_sigkill_leaves_a_folder_read_as_incomplete(tmp_path, capsys):
     out = tmp_path / "out"
     folder = out / SCENARIO
-    with Cli(["run", SCENARIO, "--out", out, "--duration", DURATION_S], tmp_path / "err.log") as cli:
+    with Cli(
+        ["run", SCENARIO, "--out", out, "--duration", DURATION_S], tmp_path / "err.log"
+    ) as cli:
         assert _wait_for(lambda: _running(folder)), cli.stderr()
         time.sleep(RNG.uniform(0.0, 0.5))
         cli.signal(signal.SIGKILL)
@@ -189,14 +226,26 @@ def test_reproduce_interrupted_keeps_finished_runs_and_resumes(tmp_path, capsys)
     out = tmp_path / "out"
     first, second = out / "liu-arimoto-implicit", out / "liu-arimoto-explicit"
     sig = RNG.choice([signal.SIGINT, signal.SIGTERM])
-    args = ["reproduce", "liu-arimoto-implicit", "liu-arimoto-explicit", "--out", out, "--duration", DURATION_S, "--animate", "none"]
+    args = [
+        "reproduce",
+        "liu-arimoto-implicit",
+        "liu-arimoto-explicit",
+        "--out",
+        out,
+        "--duration",
+        DURATION_S,
+        "--animate",
+        "none",
+    ]
     with Cli(args, tmp_path / "err.log") as cli:
         assert _wait_for(lambda: _running(second)), cli.stderr()  # the first run is finished
         before = _snapshot(first)
         time.sleep(RNG.uniform(0.0, 0.8))
         cli.signal(sig)
         rc = cli.wait()
-    assert read_meta(first)["status"] == "complete" and _snapshot(first) == before  # untouched, byte for byte
+    assert (
+        read_meta(first)["status"] == "complete" and _snapshot(first) == before
+    )  # untouched, byte for byte
     interrupted = _check_files(second, DURATION_S)["status"] == "interrupted"
     assert rc == EXIT[sig] if interrupted else rc in (0, 1, EXIT[sig]), cli.stderr()
     # run again: the finished run is skipped and read back, the interrupted one is run
@@ -208,17 +257,44 @@ def test_reproduce_interrupted_keeps_finished_runs_and_resumes(tmp_path, capsys)
         assert "liu-arimoto-explicit (re-running: " in said and "is interrupted" in said
     assert _snapshot(first) == before
     assert _check_files(second, DURATION_S)["status"] == "complete"
-    assert "liu-arimoto-implicit" in said and "claims hold" in said  # the claims table, from the skipped run's metrics too
+    assert (
+        "liu-arimoto-implicit" in said and "claims hold" in said
+    )  # the claims table, from the skipped run's metrics too
     # --fresh runs it again
-    assert main(["reproduce", "liu-arimoto-implicit", "--out", str(out), "--duration", str(DURATION_S), "--animate", "none", "--fresh"]) in (0, 1)
+    assert main(
+        [
+            "reproduce",
+            "liu-arimoto-implicit",
+            "--out",
+            str(out),
+            "--duration",
+            str(DURATION_S),
+            "--animate",
+            "none",
+            "--fresh",
+        ]
+    ) in (0, 1)
     assert "skipped" not in capsys.readouterr().out
-    assert json.loads((first / "meta.json").read_text())["started_utc"] >= json.loads(before["meta.json"][0])["started_utc"]
+    assert (
+        json.loads((first / "meta.json").read_text())["started_utc"]
+        >= json.loads(before["meta.json"][0])["started_utc"]
+    )
     assert _snapshot(first)["meta.json"][1] != before["meta.json"][1]
 
 
 def test_serial_sweep_interrupted_then_resumed(tmp_path, capsys):
     out = tmp_path / "out"
-    args = ["sweep", SCENARIO, "--param", "gains.lam=0.005,0.01", "--set", "scenario.duration_s=4.0", "--serial", "--out", str(out)]
+    args = [
+        "sweep",
+        SCENARIO,
+        "--param",
+        "gains.lam=0.005,0.01",
+        "--set",
+        "scenario.duration_s=4.0",
+        "--serial",
+        "--out",
+        str(out),
+    ]
     runs = out / "sweep-liu-arimoto-explicit-lam" / "runs"
     folders = lambda: sorted(runs.glob(f"*/{SCENARIO}"))  # noqa: E731
     with Cli(args, tmp_path / "err.log") as cli:
@@ -230,14 +306,30 @@ def test_serial_sweep_interrupted_then_resumed(tmp_path, capsys):
     assert rc in (0, 130), cli.stderr()
     from coforce.sweep import SweepSpec, grid, parse_param
 
-    order = [p["id"] for p in grid(SweepSpec(SCENARIO, [parse_param("gains.lam=0.005,0.01")], fixed=["scenario.duration_s=4.0"]))]
+    order = [
+        p["id"]
+        for p in grid(
+            SweepSpec(
+                SCENARIO, [parse_param("gains.lam=0.005,0.01")], fixed=["scenario.duration_s=4.0"]
+            )
+        )
+    ]
     ran = [i for i in order if i in states]
-    assert ran == order[:len(ran)], (order, states)  # the points in grid order, none started after the stop
-    assert all(states[i] == "complete" for i in ran[:-1]), states  # only the last one started may be interrupted
+    assert ran == order[: len(ran)], (
+        order,
+        states,
+    )  # the points in grid order, none started after the stop
+    assert all(states[i] == "complete" for i in ran[:-1]), (
+        states
+    )  # only the last one started may be interrupted
     if rc == 0:
         assert [states[i] for i in ran] == ["complete"] * len(order), states
-    done = {f.parent.name: _snapshot(f) for f in folders()  # finished and recorded in point.json: the sweep skips them
-            if (f.parent / "point.json").exists() and json.loads((f.parent / "point.json").read_text())["status"] == "complete"}
+    done = {
+        f.parent.name: _snapshot(f)
+        for f in folders()  # finished and recorded in point.json: the sweep skips them
+        if (f.parent / "point.json").exists()
+        and json.loads((f.parent / "point.json").read_text())["status"] == "complete"
+    }
     capsys.readouterr()
     assert main(args) == 0
     said = capsys.readouterr().out
@@ -262,20 +354,40 @@ def test_identification_stopped_keeps_the_experiments_done(tmp_path, capsys, mon
         return real(*a, **k)
 
     monkeypatch.setattr(sq, "steady_state", stop_at_fourth)
-    assert main(["run", "rigid-grasp-squeeze-id", "--out", str(tmp_path), "--set", "identify.settle_s=0.3"]) == 130
+    assert (
+        main(
+            [
+                "run",
+                "rigid-grasp-squeeze-id",
+                "--out",
+                str(tmp_path),
+                "--set",
+                "identify.settle_s=0.3",
+            ]
+        )
+        == 130
+    )
     assert "interrupted" in capsys.readouterr().err
     folder = tmp_path / "rigid-grasp-squeeze-id"
     meta = read_meta(folder)
-    assert meta["status"] == "interrupted" and "experiment 4 of 45" in meta["diagnosis"] and meta["experiments"] == 3
+    assert (
+        meta["status"] == "interrupted"
+        and "experiment 4 of 45" in meta["diagnosis"]
+        and meta["experiments"] == 3
+    )
     with h5py.File(folder / "trajectory.h5") as f:
         g = f["g"][()]
         assert g.shape == (3, 6) and np.all(np.isfinite(g)) and np.all(np.abs(g) > 0)
         np.testing.assert_allclose(f["t"][()], [1, 2, 3])
     m = json.loads((folder / "metrics.json").read_text())
-    assert m["status"] == "interrupted" and m["squeeze_dim_estimated"] == 3  # three infeasible setpoints already span N(Aᵀ)
+    assert (
+        m["status"] == "interrupted" and m["squeeze_dim_estimated"] == 3
+    )  # three infeasible setpoints already span N(Aᵀ)
 
 
-def test_identification_stopped_in_the_first_experiment_keeps_an_empty_record(tmp_path, capsys, monkeypatch):
+def test_identification_stopped_in_the_first_experiment_keeps_an_empty_record(
+    tmp_path, capsys, monkeypatch
+):
     import coforce.identify.squeeze as sq
 
     def stop(*a, **k):
@@ -304,7 +416,10 @@ def test_a_folder_coforce_did_not_make_is_not_overwritten(tmp_path, capsys):
     assert main(["run", SCENARIO, "--out", str(tmp_path), "--duration", "0.2"]) == 2
     err = _one_line(capsys)
     assert str(mine) in err and "not a coforce run folder" in err
-    assert sorted(p.name for p in mine.iterdir()) == ["meta.json", "notes.txt"] and (mine / "notes.txt").read_text() == "my own notes"
+    assert (
+        sorted(p.name for p in mine.iterdir()) == ["meta.json", "notes.txt"]
+        and (mine / "notes.txt").read_text() == "my own notes"
+    )
 
 
 def test_a_folder_killed_before_its_meta_landed_is_reused(tmp_path, capsys):
@@ -314,13 +429,17 @@ def test_a_folder_killed_before_its_meta_landed_is_reused(tmp_path, capsys):
     killed.mkdir()
     (killed / ".meta.json.k3x9q2.tmp").write_text('{"coforce_ver')  # half a staged meta.json
     (killed / ".figures-ab12").mkdir()
-    assert main(["run", SCENARIO, "--out", str(tmp_path), "--duration", "0.2"]) == 0, capsys.readouterr().err
+    assert main(["run", SCENARIO, "--out", str(tmp_path), "--duration", "0.2"]) == 0, (
+        capsys.readouterr().err
+    )
     assert read_meta(killed)["status"] == "complete"
     assert not list(killed.glob(".*"))
     other = tmp_path / "other" / SCENARIO
     other.mkdir(parents=True)
     (other / ".meta.json.k3x9q2.tmp").write_text("x")
-    (other / "notes.txt").write_text("mine")  # and something that is not coforce's: refused as before
+    (other / "notes.txt").write_text(
+        "mine"
+    )  # and something that is not coforce's: refused as before
     assert main(["run", SCENARIO, "--out", str(other.parent), "--duration", "0.2"]) == 2
     assert "not a coforce run folder" in _one_line(capsys)
 
@@ -333,8 +452,17 @@ def test_a_run_another_process_is_writing_is_refused(tmp_path, capsys):
     busy = tmp_path / SCENARIO
     busy.mkdir()
     other = os.getppid()  # alive for as long as this test runs
-    (busy / "meta.json").write_text(json.dumps({"coforce_version": "0", "status": "running", "pid": other, "host": socket.gethostname(),
-                                                "pid_start": _proc_start(other)}))
+    (busy / "meta.json").write_text(
+        json.dumps(
+            {
+                "coforce_version": "0",
+                "status": "running",
+                "pid": other,
+                "host": socket.gethostname(),
+                "pid_start": _proc_start(other),
+            }
+        )
+    )
     assert main(["run", SCENARIO, "--out", str(tmp_path), "--duration", "0.2"]) == 2
     assert f"process {other}" in _one_line(capsys)
     assert read_meta(busy)["status"] == "running"
@@ -353,13 +481,20 @@ def test_output_under_a_regular_file_fails_before_anything_runs(tmp_path, capsys
     _no_build(monkeypatch)
     blocker = tmp_path / "a_file"
     blocker.write_text("x")
-    for cmd in (["run", SCENARIO], ["reproduce", "liu-arimoto-implicit"], ["sweep", SCENARIO, "--param", "gains.lam=0.01", "--serial"]):
+    for cmd in (
+        ["run", SCENARIO],
+        ["reproduce", "liu-arimoto-implicit"],
+        ["sweep", SCENARIO, "--param", "gains.lam=0.01", "--serial"],
+    ):
         assert main([*cmd, "--out", str(blocker / "out")]) == 2, cmd
         err = _one_line(capsys)
         assert "a_file" in err and "is a file" in err, err
 
 
-@pytest.mark.skipif(hasattr(os, "geteuid") and os.geteuid() == 0, reason="root ignores permissions (the regular-file case covers root)")
+@pytest.mark.skipif(
+    hasattr(os, "geteuid") and os.geteuid() == 0,
+    reason="root ignores permissions (the regular-file case covers root)",
+)
 def test_unwritable_output_folder_fails_before_anything_runs(tmp_path, capsys, monkeypatch):
     _no_build(monkeypatch)
     ro = tmp_path / "ro"
@@ -392,8 +527,14 @@ def test_full_disk_during_the_final_writes(tmp_path, capsys, monkeypatch):
     folder = tmp_path / SCENARIO
     assert f"{folder / 'trajectory.h5'}: cannot write: No space left on device" in err
     meta = read_meta(folder)
-    assert meta["status"] == "aborted" and "trajectory.h5" in meta["diagnosis"] and "No space left" in meta["diagnosis"]
-    assert json.loads((folder / "metrics.json").read_text())["final_force_error_N"] is not None  # what could be written is kept
+    assert (
+        meta["status"] == "aborted"
+        and "trajectory.h5" in meta["diagnosis"]
+        and "No space left" in meta["diagnosis"]
+    )
+    assert (
+        json.loads((folder / "metrics.json").read_text())["final_force_error_N"] is not None
+    )  # what could be written is kept
     assert (folder / "figures" / "overview.png").exists()
     assert not (folder / "trajectory.h5").exists() and not list(folder.glob(".*"))
 
@@ -410,7 +551,9 @@ def test_atomic_write_interrupted_leaves_the_old_file(tmp_path):
 
     with pytest.raises(KeyboardInterrupt):
         _atomic_write(target, stopped)
-    assert target.read_text() == '{"old": 1}' and [p.name for p in tmp_path.iterdir()] == ["metrics.json"]
+    assert target.read_text() == '{"old": 1}' and [p.name for p in tmp_path.iterdir()] == [
+        "metrics.json"
+    ]
 
 
 def test_reproduce_recognises_a_current_speed_study(tmp_path, monkeypatch):
@@ -419,9 +562,17 @@ def test_reproduce_recognises_a_current_speed_study(tmp_path, monkeypatch):
     import coforce.studies as studies
     from coforce.reproduce import _speed_study_hash, reusable
 
-    row = {"status": "complete", "max_force_deviation_N": 1.0, "final_load_position_error_m": 0.0, "rms_tracking_error_m": 0.0,
-           "max_contact_angle_deg": 0.0, "final_squeeze_error_N": 0.0}
-    monkeypatch.setattr(studies, "_one", lambda scenario, mt, extra=None: {"move_time_s": mt, **row})
+    row = {
+        "status": "complete",
+        "max_force_deviation_N": 1.0,
+        "final_load_position_error_m": 0.0,
+        "rms_tracking_error_m": 0.0,
+        "max_contact_angle_deg": 0.0,
+        "final_squeeze_error_N": 0.0,
+    }
+    monkeypatch.setattr(
+        studies, "_one", lambda scenario, mt, extra=None: {"move_time_s": mt, **row}
+    )
     studies.speed_study(tmp_path)
     ok, why = reusable(tmp_path / "rigid-grasp-speed-study", _speed_study_hash(), ("study.json",))
     assert ok, why

@@ -5,13 +5,19 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from coforce.control import ExplicitForceController, ExplicitGains, ExplicitMemory, ImplicitForceController, ImplicitGains, projectors
+from coforce.control import (
+    ExplicitForceController,
+    ExplicitGains,
+    ExplicitMemory,
+    ImplicitForceController,
+    ImplicitGains,
+    projectors,
+)
 from coforce.control.liu_arimoto import InvalidGain
 from coforce.models import TiltingPlane, constraint_terms
 from coforce.signals import Measurement
 from coforce.sim import ConstrainedPlant, PlantOptions
 from coforce.trajectories.joint import DesiredSample
-
 from conftest import Q_NOMINAL
 
 KS = (50.0, 30.0, 50.0, 10.0, 10.0, 0.5)  # the paper's K_s
@@ -27,12 +33,22 @@ class AnalyticDesired:
 
     def at(self, t):
         s, c = np.sin(self.w * t), np.cos(self.w * t)
-        return DesiredSample(self.q0 + self.A * s, self.A * self.w * c, -self.A * self.w**2 * s, np.array([10.0]))
+        return DesiredSample(
+            self.q0 + self.A * s, self.A * self.w * c, -self.A * self.w**2 * s, np.array([10.0])
+        )
 
 
 def _controllers(puma, plane, desired):
-    imp = ImplicitForceController(puma, plane, desired, ImplicitGains(gamma=2.0, K_s=KS), period_s=1e-3)
-    exp = ExplicitForceController(puma, plane, desired, ExplicitGains(gamma=2.0, K_s=KS, lam=0.01, K_f=(100.0,)), period_s=1e-3)
+    imp = ImplicitForceController(
+        puma, plane, desired, ImplicitGains(gamma=2.0, K_s=KS), period_s=1e-3
+    )
+    exp = ExplicitForceController(
+        puma,
+        plane,
+        desired,
+        ExplicitGains(gamma=2.0, K_s=KS, lam=0.01, K_f=(100.0,)),
+        period_s=1e-3,
+    )
     return imp, exp
 
 
@@ -40,7 +56,9 @@ def _controllers(puma, plane, desired):
 def state(puma, plane):
     plant = ConstrainedPlant(puma, plane)
     rng = np.random.default_rng(7)
-    q, dq = plant.project(0.3, Q_NOMINAL + 0.02 * rng.standard_normal(6), 0.4 * rng.standard_normal(6), iterations=10)
+    q, dq = plant.project(
+        0.3, Q_NOMINAL + 0.02 * rng.standard_normal(6), 0.4 * rng.standard_normal(6), iterations=10
+    )
     return 0.3, q, dq
 
 
@@ -66,8 +84,12 @@ def test_reference_equals_paper_form(puma, plane, state, kind):
     d = des.at(t)
     g = 2.0
     dq_r = P.Q @ (d.dq - g * (q - d.q)) + P.Jp @ (st.p + lam * dF)  # (A10)/(A19)
-    ddq_r = (P.Q @ (d.ddq - g * (dq - d.dq)) + P.Q_dot @ (d.dq - g * (q - d.q))
-             + P.Jp_dot @ (st.p + lam * dF) + P.Jp @ (st.pdot + lam * (f_meas - d.f)))  # (A11)/(A20)
+    ddq_r = (
+        P.Q @ (d.ddq - g * (dq - d.dq))
+        + P.Q_dot @ (d.dq - g * (q - d.q))
+        + P.Jp_dot @ (st.p + lam * dF)
+        + P.Jp @ (st.pdot + lam * (f_meas - d.f))
+    )  # (A11)/(A20)
     np.testing.assert_allclose(ref.dq_r, dq_r, atol=1e-12)
     np.testing.assert_allclose(ref.ddq_r, ddq_r, atol=1e-10)
     # torque (A13)/(A22)
@@ -89,7 +111,9 @@ def test_sliding_variable_identities(puma, plane, state):
     dF = np.array([-0.8])
     s = exp.reference(t, y, ExplicitMemory(dF=dF)).s
     np.testing.assert_allclose(s, tangent - 0.01 * P.Jp @ dF, atol=1e-12)  # (A21)
-    np.testing.assert_allclose(P.Jp.T @ s * 0 + (_proj(puma, plane, t, q, dq)[1].J_phi @ s), -0.01 * dF, atol=1e-12)  # (A26)
+    np.testing.assert_allclose(
+        P.Jp.T @ s * 0 + (_proj(puma, plane, t, q, dq)[1].J_phi @ s), -0.01 * dF, atol=1e-12
+    )  # (A26)
 
 
 @pytest.mark.parametrize("kind", ["implicit", "explicit"])
@@ -133,7 +157,9 @@ def test_lyapunov_derivative_matches_theorem(puma, plane, state, kind):
     des = AnalyticDesired(Q_NOMINAL)
     imp, exp = _controllers(puma, plane, des)
     ctl = imp if kind == "implicit" else exp
-    plant = ConstrainedPlant(puma, plane, PlantOptions(baumgarte_alpha_per_s=0.0, baumgarte_beta_per_s=0.0))
+    plant = ConstrainedPlant(
+        puma, plane, PlantOptions(baumgarte_alpha_per_s=0.0, baumgarte_beta_per_s=0.0)
+    )
     dF = np.array([0.0]) if kind == "implicit" else np.array([0.3])
     mem = (lambda x: None) if kind == "implicit" else (lambda x: ExplicitMemory(dF=x))
     f, tau = _consistent_force(plant, ctl, t, q, dq, mem(dF))
@@ -163,7 +189,9 @@ def test_closed_loop_error_dynamics(puma, plane, state, kind):
     des = AnalyticDesired(Q_NOMINAL)
     imp, exp = _controllers(puma, plane, des)
     ctl = imp if kind == "implicit" else exp
-    plant = ConstrainedPlant(puma, plane, PlantOptions(baumgarte_alpha_per_s=0.0, baumgarte_beta_per_s=0.0))
+    plant = ConstrainedPlant(
+        puma, plane, PlantOptions(baumgarte_alpha_per_s=0.0, baumgarte_beta_per_s=0.0)
+    )
     dF = np.array([0.0]) if kind == "implicit" else np.array([-0.2])
     mem = None if kind == "implicit" else ExplicitMemory(dF=dF)
     ref = ctl.reference(t, Measurement(t, q, dq, np.array([9.0])), mem)
@@ -182,7 +210,9 @@ def test_controller_is_pure_given_memory(puma, plane, state):
     y = Measurement(t, q, dq, np.array([9.0]))
     m = ExplicitMemory(dF=np.array([0.1]))
     c1, m1 = exp(t, y, m)
-    exp(t + 0.5, Measurement(t + 0.5, q + 0.01, dq, np.array([3.0])), m1)  # something else in between
+    exp(
+        t + 0.5, Measurement(t + 0.5, q + 0.01, dq, np.array([3.0])), m1
+    )  # something else in between
     c2, m2 = exp(t, y, m)
     np.testing.assert_array_equal(c1.tau, c2.tau)
     np.testing.assert_array_equal(m1.dF, m2.dF)
@@ -209,23 +239,35 @@ def test_invalid_gains_are_rejected(kwargs, match):
 def test_wrong_gain_sizes_are_rejected(puma, plane):
     des = AnalyticDesired(Q_NOMINAL)
     with pytest.raises(InvalidGain, match="K_s needs 6"):
-        ImplicitForceController(puma, plane, des, ImplicitGains(gamma=2.0, K_s=(1.0, 2.0)), period_s=1e-3)
+        ImplicitForceController(
+            puma, plane, des, ImplicitGains(gamma=2.0, K_s=(1.0, 2.0)), period_s=1e-3
+        )
     with pytest.raises(InvalidGain, match="ExplicitGains"):
         ExplicitForceController(puma, plane, des, ImplicitGains(gamma=2.0, K_s=KS), period_s=1e-3)
 
 
 def _run(setup, period_s, duration_s):
-    from coforce.scenarios.build import build
     from coforce.results.metrics import compute_metrics
+    from coforce.scenarios.build import build
     from coforce.sim import simulate
 
-    sc = setup.scenario.model_copy(update={
-        "control": setup.scenario.control.model_copy(update={"period_s": period_s}),
-        "sim": setup.scenario.sim.model_copy(update={"dt_s": period_s}),
-        "scenario": setup.scenario.scenario.model_copy(update={"duration_s": duration_s}),
-    })
+    sc = setup.scenario.model_copy(
+        update={
+            "control": setup.scenario.control.model_copy(update={"period_s": period_s}),
+            "sim": setup.scenario.sim.model_copy(update={"dt_s": period_s}),
+            "scenario": setup.scenario.scenario.model_copy(update={"duration_s": duration_s}),
+        }
+    )
     s = build(sc)
-    res = simulate(s.plant, s.controller, q0=s.q0, dq0=s.dq0, duration_s=duration_s, desired=s.desired, tau_init=s.tau_init)
+    res = simulate(
+        s.plant,
+        s.controller,
+        q0=s.q0,
+        dq0=s.dq0,
+        duration_s=duration_s,
+        desired=s.desired,
+        tau_init=s.tau_init,
+    )
     assert res.ok
     return compute_metrics(res.trajectory, wall_time_s=res.wall_time_s), res.trajectory
 
@@ -252,8 +294,16 @@ def _two_planes():
     follow their (moving) intersection line. M = 2 exercises the general (matrix) path."""
     from coforce.models import StackedSurface
 
-    return StackedSurface(TiltingPlane(), TiltingPlane(center=(0.55, 0.01, 0.2), alpha0_rad=0.0, amplitude_rad=0.0,
-                                                       n0=(0.0, 1.0, 0.0), b0=(1.0, 0.0, 0.0)))
+    return StackedSurface(
+        TiltingPlane(),
+        TiltingPlane(
+            center=(0.55, 0.01, 0.2),
+            alpha0_rad=0.0,
+            amplitude_rad=0.0,
+            n0=(0.0, 1.0, 0.0),
+            b0=(1.0, 0.0, 0.0),
+        ),
+    )
 
 
 def test_general_path_for_two_constraints(puma):
@@ -261,7 +311,9 @@ def test_general_path_for_two_constraints(puma):
     plant = ConstrainedPlant(puma, surf)
     rng = np.random.default_rng(11)
     t = 0.2
-    q, dq = plant.project(t, Q_NOMINAL + 0.01 * rng.standard_normal(6), 0.3 * rng.standard_normal(6), iterations=20)
+    q, dq = plant.project(
+        t, Q_NOMINAL + 0.01 * rng.standard_normal(6), 0.3 * rng.standard_normal(6), iterations=20
+    )
     phi, dphi = plant.residual(t, q, dq)
     assert np.max(np.abs(phi)) < 1e-12 and np.max(np.abs(dphi)) < 1e-12
     des = AnalyticDesired(Q_NOMINAL)
@@ -273,7 +325,13 @@ def test_general_path_for_two_constraints(puma):
     class Des2:
         at = staticmethod(des_f)
 
-    exp = ExplicitForceController(puma, surf, Des2(), ExplicitGains(gamma=2.0, K_s=KS, lam=0.01, K_f=(100.0, 50.0)), period_s=1e-3)
+    exp = ExplicitForceController(
+        puma,
+        surf,
+        Des2(),
+        ExplicitGains(gamma=2.0, K_s=KS, lam=0.01, K_f=(100.0, 50.0)),
+        period_s=1e-3,
+    )
     dF = np.array([0.2, -0.1])
     f_meas = np.array([9.0, 2.0])
     ref = exp.reference(t, Measurement(t, q, dq, f_meas), ExplicitMemory(dF=dF))
@@ -281,21 +339,31 @@ def test_general_path_for_two_constraints(puma):
     assert st.J_phi.shape == (2, 6)
     d = Des2.at(t)
     dq_r = P.Q @ (d.dq - 2.0 * (q - d.q)) + P.Jp @ (st.p + 0.01 * dF)  # (A19)
-    ddq_r = (P.Q @ (d.ddq - 2.0 * (dq - d.dq)) + P.Q_dot @ (d.dq - 2.0 * (q - d.q))
-             + P.Jp_dot @ (st.p + 0.01 * dF) + P.Jp @ (st.pdot + 0.01 * (f_meas - d.f)))  # (A20)
+    ddq_r = (
+        P.Q @ (d.ddq - 2.0 * (dq - d.dq))
+        + P.Q_dot @ (d.dq - 2.0 * (q - d.q))
+        + P.Jp_dot @ (st.p + 0.01 * dF)
+        + P.Jp @ (st.pdot + 0.01 * (f_meas - d.f))
+    )  # (A20)
     np.testing.assert_allclose(ref.dq_r, dq_r, atol=1e-12)
     np.testing.assert_allclose(ref.ddq_r, ddq_r, atol=1e-9)
     np.testing.assert_allclose(st.J_phi @ ref.s, -0.01 * dF, atol=1e-12)  # (A26) with M = 2
     # q̈_r is the derivative of q̇_r (general path)
     h = 1e-6
     df = f_meas - d.f
-    plus = exp.reference(t + h, Measurement(t + h, q + h * dq, dq, f_meas), ExplicitMemory(dF + h * df)).dq_r
-    minus = exp.reference(t - h, Measurement(t - h, q - h * dq, dq, f_meas), ExplicitMemory(dF - h * df)).dq_r
+    plus = exp.reference(
+        t + h, Measurement(t + h, q + h * dq, dq, f_meas), ExplicitMemory(dF + h * df)
+    ).dq_r
+    minus = exp.reference(
+        t - h, Measurement(t - h, q - h * dq, dq, f_meas), ExplicitMemory(dF - h * df)
+    ).dq_r
     np.testing.assert_allclose((plus - minus) / (2 * h), ref.ddq_r, rtol=1e-6, atol=1e-6)
     # the plant's two multipliers against the full KKT solve
     import pinocchio as pin
 
-    plant0 = ConstrainedPlant(puma, surf, PlantOptions(baumgarte_alpha_per_s=0.0, baumgarte_beta_per_s=0.0))
+    plant0 = ConstrainedPlant(
+        puma, surf, PlantOptions(baumgarte_alpha_per_s=0.0, baumgarte_beta_per_s=0.0)
+    )
     ddq, f = plant0.dynamics(t, q, dq, ref.tau)
     dd = puma.new_data()
     H = pin.crba(puma.model, dd, q)

@@ -11,7 +11,9 @@ import pytest
 
 from coforce.models.robot import Robot
 
-mujoco = pytest.importorskip("mujoco", reason="the MuJoCo plant needs mujoco (pip install '.[mujoco]')")
+mujoco = pytest.importorskip(
+    "mujoco", reason="the MuJoCo plant needs mujoco (pip install '.[mujoco]')"
+)
 
 
 @pytest.fixture(scope="module")
@@ -41,7 +43,9 @@ def test_inertia_fixes_are_valid_and_link1s_changes_nothing(puma_fixed):
         q, v = rng.uniform(-2, 2, 6), rng.standard_normal(6)
         d0, d1 = ref.new_data(), fixed.new_data()
         assert np.allclose(pin.crba(ref.model, d0, q), pin.crba(fixed.model, d1, q), atol=1e-8)
-        assert np.allclose(pin.rnea(ref.model, d0, q, v, 0 * v), pin.rnea(fixed.model, d1, q, v, 0 * v), atol=1e-8)
+        assert np.allclose(
+            pin.rnea(ref.model, d0, q, v, 0 * v), pin.rnea(fixed.model, d1, q, v, 0 * v), atol=1e-8
+        )
 
 
 def test_exported_mjcf_has_pinocchios_dynamics(puma_fixed):
@@ -60,10 +64,14 @@ def test_exported_mjcf_has_pinocchios_dynamics(puma_fixed):
         arm.data.ctrl[:] = tau
         mujoco.mj_forward(arm.model, arm.data)
         assert arm.data.ncon == 0
-        assert np.allclose(arm.data.qacc[:6], pin.aba(robot.model, d, q, v, tau), rtol=1e-7, atol=1e-7)
+        assert np.allclose(
+            arm.data.qacc[:6], pin.aba(robot.model, d, q, v, tau), rtol=1e-7, atol=1e-7
+        )
 
 
-def test_an_unstable_mujoco_state_stops_the_run_and_writes_no_log_file(puma_fixed, tmp_path, monkeypatch):
+def test_an_unstable_mujoco_state_stops_the_run_and_writes_no_log_file(
+    puma_fixed, tmp_path, monkeypatch
+):
     """MuJoCo answers an unstable state with a warning and a reset; coforce turns that warning
     into a stop with MuJoCo's message, and MuJoCo's default MUJOCO_LOG.TXT is never written."""
     from coforce.models.surfaces import TiltingPlane
@@ -75,7 +83,9 @@ def test_an_unstable_mujoco_state_stops_the_run_and_writes_no_log_file(puma_fixe
     arm.reset(np.zeros(6), np.zeros(6))
     arm.step_to(arm.t + 1e-3, np.zeros(6))  # a sane step warns nothing
     arm.reset(np.zeros(6), np.full(6, 1e200))
-    with pytest.raises(RuntimeError, match=r"MuJoCo warned at t = .*(QACC|QVEL|QPOS).*the run stops here"):
+    with pytest.raises(
+        RuntimeError, match=r"MuJoCo warned at t = .*(QACC|QVEL|QPOS).*the run stops here"
+    ):
         arm.step_to(arm.t + 1e-3, np.zeros(6))
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
     arm.reset(np.zeros(6), np.zeros(6))
@@ -98,10 +108,19 @@ def test_force_sensor_reads_the_contact_force_on_the_normal(puma_fixed):
     assert abs(arm.normal_force() - 10.0) < 0.5
 
 
-@pytest.mark.parametrize("name,bounds", [
-    ("mujoco-liu-arimoto-explicit", {"crosscheck_max_joint_diff_rad": 1e-3, "crosscheck_force_rms_diff_N": 1.5}),
-    ("mujoco-rigid-grasp-trapezoid", {"crosscheck_max_load_diff_m": 1e-4, "crosscheck_force_rms_diff_N": 0.5}),
-])
+@pytest.mark.parametrize(
+    "name,bounds",
+    [
+        (
+            "mujoco-liu-arimoto-explicit",
+            {"crosscheck_max_joint_diff_rad": 1e-3, "crosscheck_force_rms_diff_N": 1.5},
+        ),
+        (
+            "mujoco-rigid-grasp-trapezoid",
+            {"crosscheck_max_load_diff_m": 1e-4, "crosscheck_force_rms_diff_N": 0.5},
+        ),
+    ],
+)
 def test_cross_check_short(tmp_path, name, bounds):
     from coforce.results.store import read_trajectory
     from coforce.runner import run_scenario
@@ -111,7 +130,10 @@ def test_cross_check_short(tmp_path, name, bounds):
     for k, bound in bounds.items():
         assert r.metrics[k] < bound, (k, r.metrics[k])
     tr = read_trajectory(r.folder / "trajectory.h5")
-    assert any(k.startswith("ref_") for k in tr.signals) and (r.folder / "figures" / "crosscheck.png").exists()
+    assert (
+        any(k.startswith("ref_") for k in tr.signals)
+        and (r.folder / "figures" / "crosscheck.png").exists()
+    )
 
 
 def test_without_mujoco_it_is_skipped_with_a_reason(tmp_path, monkeypatch, capsys):
@@ -119,13 +141,19 @@ def test_without_mujoco_it_is_skipped_with_a_reason(tmp_path, monkeypatch, capsy
     from coforce.reproduce import missing_extras
 
     monkeypatch.setitem(sys.modules, "mujoco", None)  # import mujoco now raises ImportError
-    assert "pip install 'coforce[mujoco]'" in missing_extras(["mujoco-rigid-grasp-trapezoid"])["mujoco-rigid-grasp-trapezoid"]
+    assert (
+        "pip install 'coforce[mujoco]'"
+        in missing_extras(["mujoco-rigid-grasp-trapezoid"])["mujoco-rigid-grasp-trapezoid"]
+    )
     rc = main(["run", "mujoco-rigid-grasp-trapezoid", "--out", str(tmp_path), "--duration", "0.1"])
     err = capsys.readouterr().err
     assert rc == 2 and "pip install 'coforce[mujoco]'" in err and len(err.strip().splitlines()) == 1
 
 
-@pytest.mark.parametrize("name,cls", [("mujoco-rigid-grasp-trapezoid", "GraspMujoco"), ("mujoco-liu-arimoto-explicit", "ArmMujoco")])
+@pytest.mark.parametrize(
+    "name,cls",
+    [("mujoco-rigid-grasp-trapezoid", "GraspMujoco"), ("mujoco-liu-arimoto-explicit", "ArmMujoco")],
+)
 def test_mujoco_run_interrupted_keeps_its_data(tmp_path, monkeypatch, name, cls):
     """Ctrl-C in the MuJoCo half of a cross-check: the folder says "interrupted" and holds both
     plants' samples up to the stop (it used to end with no trajectory)."""
@@ -147,4 +175,6 @@ def test_mujoco_run_interrupted_keeps_its_data(tmp_path, monkeypatch, name, cls)
     meta = json.loads((r.folder / "meta.json").read_text())
     assert r.status == meta["status"] == "interrupted"
     tr = read_trajectory(r.folder / "trajectory.h5")
-    assert 0.18 <= tr.t[-1] <= 0.2 + 1e-9 and np.all(np.isfinite(tr["ref_" + ("x_c" if "grasp" in name else "q")]))
+    assert 0.18 <= tr.t[-1] <= 0.2 + 1e-9 and np.all(
+        np.isfinite(tr["ref_" + ("x_c" if "grasp" in name else "q")])
+    )

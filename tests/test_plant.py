@@ -8,9 +8,8 @@ import pytest
 
 from coforce.errors import ConstraintError
 from coforce.models import MovingSphere, TiltingPlane, constraint_terms
-from coforce.sim import ConstrainedPlant, PlantOptions
 from coforce.scenarios.build import initial_state
-
+from coforce.sim import ConstrainedPlant, PlantOptions
 from conftest import Q_NOMINAL
 
 
@@ -24,7 +23,9 @@ def _on_plane(puma, plane, q, t=0.0):
 def test_kkt_solve_matches_full_kkt_system(puma, plane):
     """(q̈, f) from the Schur complement equal a direct solve of the full KKT matrix built
     from crba and rnea (an independent path: no Minv, no nonLinearEffects)."""
-    plant = ConstrainedPlant(puma, plane, PlantOptions(baumgarte_alpha_per_s=0.0, baumgarte_beta_per_s=0.0))
+    plant = ConstrainedPlant(
+        puma, plane, PlantOptions(baumgarte_alpha_per_s=0.0, baumgarte_beta_per_s=0.0)
+    )
     q, dq = _on_plane(puma, plane, Q_NOMINAL)
     tau = np.random.default_rng(0).standard_normal(puma.n) * 5
     ddq, f = plant.dynamics(0.1, q, dq, tau)
@@ -46,7 +47,9 @@ def test_contact_force_matches_inverse_dynamics_of_simulated_motion(puma, plane)
     plant = ConstrainedPlant(puma, plane, PlantOptions(dt_s=1e-4))
     q, dq = _on_plane(puma, plane, Q_NOMINAL)
     d = puma.new_data()
-    tau = pin.computeGeneralizedGravity(puma.model, d, q) + np.array([2.0, -1.0, 1.5, 0.2, -0.1, 0.05])
+    tau = pin.computeGeneralizedGravity(puma.model, d, q) + np.array(
+        [2.0, -1.0, 1.5, 0.2, -0.1, 0.05]
+    )
     h, K = 1e-4, 60
     qs, dqs, fs = [q], [dq], []
     t = 0.0
@@ -123,7 +126,13 @@ def test_integrator_convergence_order(puma, plane, integrator, order):
     """Halving the step divides the error by ≈ 2^order (measured against h/16)."""
 
     def run(h, T=0.04):
-        plant = ConstrainedPlant(puma, plane, PlantOptions(dt_s=h, integrator=integrator, baumgarte_alpha_per_s=0, baumgarte_beta_per_s=0))
+        plant = ConstrainedPlant(
+            puma,
+            plane,
+            PlantOptions(
+                dt_s=h, integrator=integrator, baumgarte_alpha_per_s=0, baumgarte_beta_per_s=0
+            ),
+        )
         q, dq = _on_plane(puma, plane, Q_NOMINAL)
         tau = np.array([30.0, -40.0, 10.0, 1.0, 0.5, 0.1])
         t = 0.0
@@ -136,7 +145,7 @@ def test_integrator_convergence_order(puma, plane, integrator, order):
     e1 = np.linalg.norm(run(2e-3) - ref)
     e2 = np.linalg.norm(run(1e-3) - ref)
     ratio = e1 / e2
-    assert 2 ** order * 0.6 < ratio < 2 ** order * 1.6, ratio
+    assert 2**order * 0.6 < ratio < 2**order * 1.6, ratio
 
 
 def test_baumgarte_pulls_drift_back(puma, plane):
@@ -181,7 +190,9 @@ def test_singular_constraint_jacobian_raises():
         q = np.array([0.0, 0.3, q3, 0.0, 0.0, 0.0])
         return np.linalg.svd(arm.terms(d, q, np.zeros(6), dynamics=False).J_v, compute_uv=False)[-1]
 
-    q3 = minimize_scalar(sigma_min, bounds=(-2.5, -0.5), method="bounded", options={"xatol": 1e-12}).x
+    q3 = minimize_scalar(
+        sigma_min, bounds=(-2.5, -0.5), method="bounded", options={"xatol": 1e-12}
+    ).x
     q = np.array([0.0, 0.3, q3, 0.0, 0.0, 0.0])
     rt = arm.terms(d, q, np.zeros(6), dynamics=False)
     U, S, _ = np.linalg.svd(rt.J_v)
@@ -189,7 +200,9 @@ def test_singular_constraint_jacobian_raises():
     n = U[:, -1]
     b = np.cross(n, [0.0, 0.0, 1.0] if abs(n[2]) < 0.9 else [1.0, 0.0, 0.0])
     b /= np.linalg.norm(b)
-    surf = TiltingPlane(center=tuple(rt.p_WE), amplitude_rad=0.0, alpha0_rad=0.0, n0=tuple(n), b0=tuple(b))
+    surf = TiltingPlane(
+        center=tuple(rt.p_WE), amplitude_rad=0.0, alpha0_rad=0.0, n0=tuple(n), b0=tuple(b)
+    )
     with pytest.raises(ConstraintError, match="rank-deficient") as err:
         ConstrainedPlant(arm, surf).prepare(0.25, q, np.zeros(6))
     msg = str(err.value)  # the diagnosis: when, how singular, why, and the state
@@ -203,9 +216,20 @@ def test_initial_state_consistent_for_sphere(puma):
 
     d = puma.new_data()
     p = puma.ee_position(d, Q_NOMINAL)
-    sphere = MovingSphere(center=tuple(p - np.array([0.0, 0.0, 0.15])), radius_m=0.15, amplitude_m=(0.0, 0.02, 0.0), omega_rad_s=3.0)
+    sphere = MovingSphere(
+        center=tuple(p - np.array([0.0, 0.0, 0.15])),
+        radius_m=0.15,
+        amplitude_m=(0.0, 0.02, 0.0),
+        omega_rad_s=3.0,
+    )
     plant = ConstrainedPlant(puma, sphere)
-    des = DesiredTrajectory(dt_s=1e-3, q=np.tile(Q_NOMINAL, (3, 1)), dq=np.zeros((3, 6)), ddq=np.zeros((3, 6)), f=np.ones((3, 1)))
+    des = DesiredTrajectory(
+        dt_s=1e-3,
+        q=np.tile(Q_NOMINAL, (3, 1)),
+        dq=np.zeros((3, 6)),
+        ddq=np.zeros((3, 6)),
+        f=np.ones((3, 1)),
+    )
     q0, dq0 = initial_state(puma, plant, des, np.full(6, 0.01))
     phi, dphi = plant.residual(0.0, q0, dq0)
     assert abs(phi[0]) < 1e-10 and abs(dphi[0]) < 1e-10

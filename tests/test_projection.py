@@ -28,7 +28,9 @@ N = 6
 
 
 def close(actual, expected, tol):
-    np.testing.assert_allclose(actual, expected, rtol=0, atol=tol * max(1.0, float(np.abs(expected).max())))
+    np.testing.assert_allclose(
+        actual, expected, rtol=0, atol=tol * max(1.0, float(np.abs(expected).max()))
+    )
 
 
 def random_case(seed: int, m: int):
@@ -46,7 +48,9 @@ def puma_case(seed: int):
     return ct.J_phi, ct.Jdot_phi
 
 
-CASES = [("M1", s) for s in range(5)] + [("M2", s) for s in range(5)] + [("puma", s) for s in range(3)]
+CASES = (
+    [("M1", s) for s in range(5)] + [("M2", s) for s in range(5)] + [("puma", s) for s in range(3)]
+)
 
 
 def make(kind: str, seed: int):

@@ -31,13 +31,20 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
-BLOCKS = [(m.group(1), m.group(2)) for m in re.finditer(r"^```(\w+)\n(.*?)^```", README, flags=re.S | re.M)]
+BLOCKS = [
+    (m.group(1), m.group(2))
+    for m in re.finditer(r"^```(\w+)\n(.*?)^```", README, flags=re.S | re.M)
+]
 
 
 def _commands(block: str) -> list[str]:
     out = []
     for line in block.splitlines():
-        line = line.split("#", 1)[0].strip() if not line.lstrip().startswith("pip install '") else re.sub(r"\s+#.*$", "", line).strip()
+        line = (
+            line.split("#", 1)[0].strip()
+            if not line.lstrip().startswith("pip install '")
+            else re.sub(r"\s+#.*$", "", line).strip()
+        )
         out += [c.strip() for c in line.split("&&") if c.strip()]
     return out
 
@@ -46,11 +53,15 @@ def _check_pip(args: list[str]) -> None:
     assert args[:2] == ["pip", "install"] and len(args) == 3, args
     m = re.fullmatch(r"\.(?:\[([\w,-]+)\])?", args[2])
     assert m, f"README installs something other than this project: {args[2]}"
-    extras = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"].get("optional-dependencies", {})
+    extras = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"].get(
+        "optional-dependencies", {}
+    )
     for extra in (m.group(1) or "").split(","):
         if not extra:
             continue
-        assert extra in extras, f"README names the extra [{extra}], pyproject.toml does not define it"
+        assert extra in extras, (
+            f"README names the extra [{extra}], pyproject.toml does not define it"
+        )
         for req in extras[extra]:
             name = re.split(r"[\s\[<>=!~;]", req, maxsplit=1)[0]
             metadata.distribution(name)  # raises if the extra's requirement is not installed
@@ -58,7 +69,12 @@ def _check_pip(args: list[str]) -> None:
 
 def test_readme_has_the_promised_blocks():
     langs = [b[0] for b in BLOCKS]
-    assert langs[0] == "bash" and _commands(BLOCKS[0][1]) == ["pip install .", "coforce reproduce", "pip install '.[test]'", "pytest"]
+    assert langs[0] == "bash" and _commands(BLOCKS[0][1]) == [
+        "pip install .",
+        "coforce reproduce",
+        "pip install '.[test]'",
+        "pytest",
+    ]
     assert langs.count("python") >= 3 and "matlab" in langs
     assert set(langs) <= {"bash", "python", "matlab"}, langs
 
@@ -88,12 +104,23 @@ def test_every_readme_code_block_runs(new_user, capsys):
                         rc = main(args[1:])
                     finally:
                         os.chdir(old)
-                    assert rc == 0, f"README command failed ({rc}): {cmd}\n{capsys.readouterr().err[-2000:]}"
+                    assert rc == 0, (
+                        f"README command failed ({rc}): {cmd}\n{capsys.readouterr().err[-2000:]}"
+                    )
                 else:
                     pytest.fail(f"README command this test does not know how to run: {cmd}")
         elif lang == "python":
-            r = subprocess.run([sys.executable, "-c", body], cwd=cwd, env=env, capture_output=True, text=True, timeout=300)
-            assert r.returncode == 0, f"README python block failed:\n{body[:300]}\n{r.stderr[-3000:]}"
+            r = subprocess.run(
+                [sys.executable, "-c", body],
+                cwd=cwd,
+                env=env,
+                capture_output=True,
+                text=True,
+                timeout=300,
+            )
+            assert r.returncode == 0, (
+                f"README python block failed:\n{body[:300]}\n{r.stderr[-3000:]}"
+            )
         elif lang == "matlab":
             _check_matlab(body, cwd)
     assert not first, "the README's first coforce command is not the new_user fixture's"
@@ -103,8 +130,14 @@ def test_tutorial_prints_what_the_readme_says(new_user):
     """The output the README quotes after the tutorial is the tutorial's output."""
     tut = next(b for lang, b in BLOCKS if lang == "python" and "my_arm.urdf" in b)
     shutil.copy(ROOT / "examples" / "assets" / "rrr_arm.urdf", new_user.cwd / "my_arm.urdf")
-    r = subprocess.run([sys.executable, "-c", tut], cwd=new_user.cwd, capture_output=True, text=True, timeout=300,
-                       env={**os.environ, "MPLBACKEND": "Agg"})
+    r = subprocess.run(
+        [sys.executable, "-c", tut],
+        cwd=new_user.cwd,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, "MPLBACKEND": "Agg"},
+    )
     assert r.returncode == 0, r.stderr[-2000:]
     quoted = re.search(r"It prints `([^`]+)`", README).group(1)
     assert r.stdout.strip() == quoted
@@ -121,8 +154,14 @@ def _check_matlab(body: str, cwd: Path) -> None:
         for ds, attr in re.findall(r"h5readatt\(file, '/(\w+)', '(\w+)'\)", body):
             assert attr in h5[ds].attrs, f"MATLAB block reads attribute {attr} of /{ds}"
         K = h5["t"].shape[0]
-        for var, ds, rows, cols in re.findall(r"(\w+) = h5read\(file, '/(\w+)'\)'?;\s*% (\w+) x (\d+)", body):
-            assert rows == "K" and h5[ds].shape[0] == K and (h5[ds].shape + (1,))[1] == int(cols), (var, ds, h5[ds].shape)
+        for var, ds, rows, cols in re.findall(
+            r"(\w+) = h5read\(file, '/(\w+)'\)'?;\s*% (\w+) x (\d+)", body
+        ):
+            assert rows == "K" and h5[ds].shape[0] == K and (h5[ds].shape + (1,))[1] == int(cols), (
+                var,
+                ds,
+                h5[ds].shape,
+            )
 
 
 def test_scenario_table_matches_the_library():
@@ -130,7 +169,9 @@ def test_scenario_table_matches_the_library():
     from coforce.scenarios.build import library_names, library_path
     from coforce.scenarios.schema import load_scenario
 
-    assert set(PAPER_FIGURES) == set(library_names()) == set(PAPER_SCENARIOS) | set(OPTIONAL_SCENARIOS)
+    assert (
+        set(PAPER_FIGURES) == set(library_names()) == set(PAPER_SCENARIOS) | set(OPTIONAL_SCENARIOS)
+    )
     for name, (paper, fig, what) in PAPER_FIGURES.items():
         row = re.search(rf"^\| `{re.escape(name)}`.*$", README, flags=re.M)
         assert row, f"README's scenario table lacks {name}"

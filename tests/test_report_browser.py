@@ -12,13 +12,26 @@ from pathlib import Path
 
 import pytest
 
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser") or shutil.which("google-chrome")
-pytestmark = pytest.mark.skipif(CHROMIUM is None, reason="no chromium on this machine (Debian: apt-get install chromium); CI installs it")
+CHROMIUM = (
+    shutil.which("chromium") or shutil.which("chromium-browser") or shutil.which("google-chrome")
+)
+pytestmark = pytest.mark.skipif(
+    CHROMIUM is None,
+    reason="no chromium on this machine (Debian: apt-get install chromium); CI installs it",
+)
 
 
 def _chromium(*args: str, timeout: float = 90.0) -> subprocess.CompletedProcess:
-    base = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", "--no-first-run",
-            "--virtual-time-budget=5000", "--window-size=1200,2400"]
+    base = [
+        CHROMIUM,
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-dev-shm-usage",
+        "--no-first-run",
+        "--virtual-time-budget=5000",
+        "--window-size=1200,2400",
+    ]
     return subprocess.run(base + list(args), capture_output=True, text=True, timeout=timeout)
 
 
@@ -33,7 +46,11 @@ def test_report_opens_in_a_browser(new_user):
     drawn, total = int(m_fig.group(1)), int(m_fig.group(2))
     assert total >= 20 and drawn == total  # every figure has a non-zero size
     assert int(m_err.group(1)) == 0  # no page errors, no console errors
-    art = Path(os.environ.get("COFORCE_TEST_ARTIFACTS", Path(__file__).resolve().parents[1] / "test-artifacts"))
+    art = Path(
+        os.environ.get(
+            "COFORCE_TEST_ARTIFACTS", Path(__file__).resolve().parents[1] / "test-artifacts"
+        )
+    )
     art.mkdir(parents=True, exist_ok=True)
     shot = art / "report.png"
     r = _chromium(f"--screenshot={shot}", url)

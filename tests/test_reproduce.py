@@ -41,7 +41,9 @@ def test_full_reproduction_all_claims_hold(new_user):
     out = new_user.out
     assert new_user.rc == 0  # exit 0 only if every claim holds and every run completed
     metrics, claims = _claims_from_folders(out)
-    assert set(metrics) - {"rigid-grasp-speed-study"} == set(PAPER_SCENARIOS) | (set(OPTIONAL_SCENARIOS) - set(missing_extras(OPTIONAL_SCENARIOS)))
+    assert set(metrics) - {"rigid-grasp-speed-study"} == set(PAPER_SCENARIOS) | (
+        set(OPTIONAL_SCENARIOS) - set(missing_extras(OPTIONAL_SCENARIOS))
+    )
     failed = [f"{n}:{cid} measured {got}" for n, cid, ok, got in claims if not ok]
     assert not failed, failed
     assert len(claims) >= 90
@@ -68,8 +70,8 @@ def test_new_users_report_shows_every_claim_with_its_figure(new_user):
     import re
     from html import escape
 
-    from coforce.reproduce import PAPER_FIGURES
     from coforce.report.html import DEFAULT_ANIMATIONS
+    from coforce.reproduce import PAPER_FIGURES
     from coforce.scenarios.build import library_path
     from coforce.scenarios.schema import load_scenario
 
@@ -85,7 +87,10 @@ def test_new_users_report_shows_every_claim_with_its_figure(new_user):
         paper, fig, _ = PAPER_FIGURES[name]
         assert f"Reproduces <b>{escape(paper)}, {escape(fig)}</b>" in sec, name
         assert sec.count("data:image/png;base64,") >= 1, name  # its figure is there
-        assert f"beside the paper&#x27;s {escape(fig)}" in sec or f"beside the paper's {escape(fig)}" in sec, name
+        assert (
+            f"beside the paper&#x27;s {escape(fig)}" in sec
+            or f"beside the paper's {escape(fig)}" in sec
+        ), name
     assert "<h2>Comparisons</h2>" in html and "Speed study" in html
     for name in DEFAULT_ANIMATIONS:
         assert (new_user.out / name / "figures" / "animation.gif").exists()
@@ -99,7 +104,10 @@ def test_reproduce_cli_exit_code_and_table(tmp_path, capsys):
     assert rc == 0, out
     assert "claims hold" in out and "pass" in out and "FAIL" not in out
     # the implicit run was added because an explicit claim compares with it
-    assert json.loads((tmp_path / "liu-arimoto-implicit" / "meta.json").read_text())["status"] == "complete"
+    assert (
+        json.loads((tmp_path / "liu-arimoto-implicit" / "meta.json").read_text())["status"]
+        == "complete"
+    )
 
 
 def test_reproduce_fails_when_a_claim_fails(tmp_path, capsys):
@@ -116,12 +124,28 @@ def test_a_claim_holds_only_for_a_complete_run_with_both_numbers():
     bound = Claim(id="b", text="t", metric="final_force_error_N", op="<", value=0.1)
     assert judge(bound, {"final_force_error_N": 0.05}, "complete", {}) == (True, 0.05, 0.1)
     assert not judge(bound, {"final_force_error_N": 0.2}, "complete", {})[0]
-    assert not judge(bound, {"final_force_error_N": 0.05}, "aborted", {})[0]  # an aborted run shows nothing
+    assert not judge(bound, {"final_force_error_N": 0.05}, "aborted", {})[
+        0
+    ]  # an aborted run shows nothing
     assert not judge(bound, {}, "complete", {})[0]
-    vs = Claim(id="v", text="t", metric="final_force_error_N", op="<=", other="liu-arimoto-implicit")
-    assert judge(vs, {"final_force_error_N": 0.05}, "complete", {"liu-arimoto-implicit": {"final_force_error_N": 0.5}})[0]
-    assert not judge(vs, {"final_force_error_N": 0.05}, "complete", {"liu-arimoto-implicit": {"final_force_error_N": 0.01}})[0]
-    assert not judge(vs, {"final_force_error_N": 0.05}, "complete", {})[0]  # the other run is missing
+    vs = Claim(
+        id="v", text="t", metric="final_force_error_N", op="<=", other="liu-arimoto-implicit"
+    )
+    assert judge(
+        vs,
+        {"final_force_error_N": 0.05},
+        "complete",
+        {"liu-arimoto-implicit": {"final_force_error_N": 0.5}},
+    )[0]
+    assert not judge(
+        vs,
+        {"final_force_error_N": 0.05},
+        "complete",
+        {"liu-arimoto-implicit": {"final_force_error_N": 0.01}},
+    )[0]
+    assert not judge(vs, {"final_force_error_N": 0.05}, "complete", {})[
+        0
+    ]  # the other run is missing
 
 
 def test_report_html_is_self_contained_and_shows_every_claim(tmp_path):
@@ -137,17 +161,26 @@ def test_report_html_is_self_contained_and_shows_every_claim(tmp_path):
     from coforce.scenarios.build import library_path
     from coforce.scenarios.schema import load_scenario
 
-    for name in ("liu-arimoto-explicit", "liu-arimoto-implicit"):  # the implicit run came along (a claim compares with it)
+    for name in (
+        "liu-arimoto-explicit",
+        "liu-arimoto-implicit",
+    ):  # the implicit run came along (a claim compares with it)
         sc, _ = load_scenario(library_path(name))
         for c in sc.claims:
             assert escape(c.text) in html, c.text
         assert f'id="{name}"' in html
     n_claims = html.count('class="pass"') + html.count('class="fail"')
-    assert n_claims == sum(len(load_scenario(library_path(n))[0].claims) for n in ("liu-arimoto-explicit", "liu-arimoto-implicit"))
+    assert n_claims == sum(
+        len(load_scenario(library_path(n))[0].claims)
+        for n in ("liu-arimoto-explicit", "liu-arimoto-implicit")
+    )
     assert html.count("data:image/png;base64,") >= 3
     assert not re.search(r"(src|href)=\"(https?:)?//", html)  # nothing loaded from elsewhere
     assert 'class="chosen"' in html  # the chosen values are marked
     gif = tmp_path / "liu-arimoto-explicit" / "figures" / "animation.gif"
-    assert gif.read_bytes()[:6] in (b"GIF87a", b"GIF89a") and 'liu-arimoto-explicit/figures/animation.gif' in html
+    assert (
+        gif.read_bytes()[:6] in (b"GIF87a", b"GIF89a")
+        and "liu-arimoto-explicit/figures/animation.gif" in html
+    )
     rc = main(["report", str(tmp_path / "nope")])
     assert rc == 2

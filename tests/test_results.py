@@ -32,8 +32,14 @@ def test_settling_time_definition():
 def _traj(K=50):
     t = np.arange(K) * 0.01
     rng = np.random.default_rng(0)
-    sig = {"q": rng.standard_normal((K, 2)), "q_d": np.zeros((K, 2)), "f": 10 + np.exp(-t)[:, None], "f_d": np.full((K, 1), 10.0),
-           "phi": 1e-12 * rng.standard_normal((K, 1)), "V": np.exp(-t)}
+    sig = {
+        "q": rng.standard_normal((K, 2)),
+        "q_d": np.zeros((K, 2)),
+        "f": 10 + np.exp(-t)[:, None],
+        "f_d": np.full((K, 1), 10.0),
+        "phi": 1e-12 * rng.standard_normal((K, 1)),
+        "V": np.exp(-t),
+    }
     return Trajectory(t, sig, {k: "u" for k in sig}, {"period_s": 0.01})
 
 
@@ -46,8 +52,11 @@ def test_metrics_on_a_synthetic_trajectory():
 
 
 def test_run_folder_roundtrip_and_status(tmp_path):
-    raw = {"scenario": {"name": "x", "duration_s": 1.0, "notes": ["a \"quoted\" note"]}, "gains": {"K_s": [1.0, 2.0]},
-           "claims": [{"id": "c", "op": "<", "value": 1e-6}]}
+    raw = {
+        "scenario": {"name": "x", "duration_s": 1.0, "notes": ['a "quoted" note']},
+        "gains": {"K_s": [1.0, 2.0]},
+        "claims": [{"id": "c", "op": "<", "value": 1e-6}],
+    }
     rf = RunFolder.create(tmp_path, "x", scenario_raw=raw, seed=3)
     meta = json.loads((tmp_path / "x" / "meta.json").read_text())
     assert meta["status"] == "running"  # an interrupted run is visibly incomplete

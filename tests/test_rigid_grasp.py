@@ -52,7 +52,9 @@ def test_kinematics_and_A_by_finite_differences(grasp):
         a_fd = (pos(h) - 2 * pos(0) + pos(-h)) / h**2
         np.testing.assert_allclose(grasp.A(xc[0]) @ vc, v_fd, atol=1e-8)
         np.testing.assert_allclose(grasp.velocities(xc, vc).ravel(), v_fd, atol=1e-8)
-        np.testing.assert_allclose(grasp.A(xc[0]) @ ac + grasp.A_dot(xc[0], vc[0]) @ vc, a_fd, atol=1e-3)
+        np.testing.assert_allclose(
+            grasp.A(xc[0]) @ ac + grasp.A_dot(xc[0], vc[0]) @ vc, a_fd, atol=1e-3
+        )
         Adot_fd = (grasp.A(xc[0] + h * vc[0]) - grasp.A(xc[0] - h * vc[0])) / (2 * h)  # (B6)
         np.testing.assert_allclose(grasp.A_dot(xc[0], vc[0]), Adot_fd, atol=1e-8)
 
@@ -119,7 +121,9 @@ def test_contact_force_b16_against_the_simulator(n):
     M = np.diag(np.repeat(pl.m, 2))
     Mc_inv = np.diag(1 / np.array([LOAD.inertia_kgm2, LOAD.mass_kg, LOAD.mass_kg]))
     Bc = np.diag([LOAD.rot_damping_N_m_s, LOAD.damping_N_s_m, LOAD.damping_N_s_m])
-    f_b16 = np.linalg.solve(M @ A @ Mc_inv @ A.T + np.eye(2 * n), F.ravel() - M @ Ad @ vc + M @ A @ Mc_inv @ Bc @ vc)  # (B16)
+    f_b16 = np.linalg.solve(
+        M @ A @ Mc_inv @ A.T + np.eye(2 * n), F.ravel() - M @ Ad @ vc + M @ A @ Mc_inv @ Bc @ vc
+    )  # (B16)
     np.testing.assert_allclose(f.ravel(), f_b16, atol=1e-10)
     # against the motion: integrate a little, difference the robots' velocities
     h = 1e-5
@@ -132,7 +136,16 @@ def test_contact_force_b16_against_the_simulator(n):
 # ----------------------------------------------------------------------------- Propositions
 def _pd_bank(grasp, plan, Kp, Kd, T=1e-3, f_ff=None):
     f_ff = np.zeros((grasp.n, 2)) if f_ff is None else f_ff
-    ctls = [PDMotionController(i, RobotPlan(plan, tuple(grasp.r[i])), GraspGains(Kp[i], Kd[i]), period_s=T, f_ff=f_ff[i]) for i in range(grasp.n)]
+    ctls = [
+        PDMotionController(
+            i,
+            RobotPlan(plan, tuple(grasp.r[i])),
+            GraspGains(Kp[i], Kd[i]),
+            period_s=T,
+            f_ff=f_ff[i],
+        )
+        for i in range(grasp.n)
+    ]
     return RobotBank(ctls, plan, grasp.r)
 
 
@@ -145,7 +158,9 @@ def test_prop1_steady_state_solves_b15_and_prop2_error_is_squeeze(grasp):
     Kp, Kd = np.array([800.0, 1200.0, 1000.0]), np.array([60.0, 60.0, 60.0])
     plant = _plant(grasp)
     x_des = grasp.positions(np.array([0.1, 0.02, -0.01])) + rng.normal(0, 0.01, (3, 2))
-    xc, vc = steady_state(plant, Kp, Kd, x_des, np.zeros(3), np.zeros(3), settle_s=3.0, period_s=1e-3)
+    xc, vc = steady_state(
+        plant, Kp, Kd, x_des, np.zeros(3), np.zeros(3), settle_s=3.0, period_s=1e-3
+    )
     assert np.max(np.abs(vc)) < 1e-9
     x_star = grasp.positions(xc)
     g = (Kp[:, None] * (x_star - x_des)).ravel()
@@ -153,7 +168,13 @@ def test_prop1_steady_state_solves_b15_and_prop2_error_is_squeeze(grasp):
     np.testing.assert_allclose(A.T @ g, 0, atol=1e-8)  # (B15) and Prop. 2
     assert np.linalg.norm(g) > 1.0  # the setpoint really was infeasible
     w = np.sqrt(np.repeat(Kp, 2))
-    fit = least_squares(lambda p: w * (grasp.positions(p) - x_des).ravel(), np.zeros(3), xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    fit = least_squares(
+        lambda p: w * (grasp.positions(p) - x_des).ravel(),
+        np.zeros(3),
+        xtol=1e-15,
+        ftol=1e-15,
+        gtol=1e-15,
+    )
     np.testing.assert_allclose(xc, fit.x, atol=1e-8)  # the unique x* of Prop. 1
 
 
@@ -163,8 +184,15 @@ def test_pd_energy_b13_never_increases(grasp):
     plan = Hold((0.15, 0.05, -0.03))
     Kp, Kd = np.full(3, 1000.0), np.full(3, 40.0)
     plant = _plant(grasp, dt_s=2e-4)
-    res = simulate_grasp(plant, _pd_bank(grasp, plan, Kp, Kd, T=2e-4), plan=plan, duration_s=1.0, f_des=np.zeros((3, 2)),
-                         xc0=np.zeros(3), Kp=Kp)
+    res = simulate_grasp(
+        plant,
+        _pd_bank(grasp, plan, Kp, Kd, T=2e-4),
+        plan=plan,
+        duration_s=1.0,
+        f_des=np.zeros((3, 2)),
+        xc0=np.zeros(3),
+        Kp=Kp,
+    )
     V = res.trajectory["V"]
     assert V[0] > 1.0 and V[-1] < 1e-3 * V[0]  # not vacuous: the load moved and came to rest
     assert np.max(np.diff(V)) <= 1e-12 * V[0]
@@ -176,11 +204,23 @@ def test_bank_equals_per_robot_controllers_and_rows_are_independent(grasp):
     signals, and changing robot j's signals never changes robot i's force (decentralization)."""
     plan = Trapezoid((0, 0, 0), (0.1, 0.3, 0.1), 2.0, 0.5)
     f_des = B21.reshape(3, 2)
-    ctls = [DecentralizedSqueezeController(i, RobotPlan(plan, tuple(grasp.r[i])), GraspGains(900.0 + 50 * i, 60.0, 4.0 + i),
-                                           period_s=1e-3, f_des=f_des[i]) for i in range(3)]
+    ctls = [
+        DecentralizedSqueezeController(
+            i,
+            RobotPlan(plan, tuple(grasp.r[i])),
+            GraspGains(900.0 + 50 * i, 60.0, 4.0 + i),
+            period_s=1e-3,
+            f_des=f_des[i],
+        )
+        for i in range(3)
+    ]
     bank = RobotBank(ctls, plan, grasp.r)
     rng = np.random.default_rng(2)
-    x, v, f = rng.standard_normal((3, 2)) * 0.1, rng.standard_normal((3, 2)), rng.standard_normal((3, 2)) * 10
+    x, v, f = (
+        rng.standard_normal((3, 2)) * 0.1,
+        rng.standard_normal((3, 2)),
+        rng.standard_normal((3, 2)) * 10,
+    )
     clocks = np.array([0.9, 0.5, 0.5])  # robot 1's clock runs 0.4 s ahead
     mem = [rng.standard_normal((3, 2))]
     F, mem2, _ = bank.step(clocks, x, v, f, mem)
@@ -197,7 +237,20 @@ def test_bank_equals_per_robot_controllers_and_rows_are_independent(grasp):
 
 
 # ----------------------------------------------------------------------------- findings
-def _run(grasp, plan, *, Kp, Kd=60.0, kI=4.0, f_des=None, duration=6.0, centralized=False, load=LOAD, xc0=None, T=1e-3):
+def _run(
+    grasp,
+    plan,
+    *,
+    Kp,
+    Kd=60.0,
+    kI=4.0,
+    f_des=None,
+    duration=6.0,
+    centralized=False,
+    load=LOAD,
+    xc0=None,
+    T=1e-3,
+):
     n = grasp.n
     f_des = B21.reshape(3, 2) if f_des is None else f_des
     plant = _plant(grasp, load=load)
@@ -205,8 +258,16 @@ def _run(grasp, plan, *, Kp, Kd=60.0, kI=4.0, f_des=None, duration=6.0, centrali
     if centralized:
         ctl = CentralizedSqueezeController(grasp, plan, gains, period_s=T, f_des=f_des)
     else:
-        ctl = RobotBank([DecentralizedSqueezeController(i, RobotPlan(plan, tuple(grasp.r[i])), gains[i], period_s=T, f_des=f_des[i])
-                         for i in range(n)], plan, grasp.r)
+        ctl = RobotBank(
+            [
+                DecentralizedSqueezeController(
+                    i, RobotPlan(plan, tuple(grasp.r[i])), gains[i], period_s=T, f_des=f_des[i]
+                )
+                for i in range(n)
+            ],
+            plan,
+            grasp.r,
+        )
     res = simulate_grasp(plant, ctl, plan=plan, duration_s=duration, f_des=f_des, xc0=xc0)
     assert res.status == "complete", res.diagnosis
     return res.trajectory
@@ -247,7 +308,9 @@ def test_finding2_rotational_stability_bound(grasp):
     assert 215 < bound < 222
     below = _pd_ff_run(grasp, 0.8 * bound, f, 4.0, np.array([0.02, 0.0, 0.0]))
     above = _pd_ff_run(grasp, 1.2 * bound, f, 4.0, np.array([0.02, 0.0, 0.0]))
-    assert np.max(np.abs(below["x_c"][:, 0])) > 0.1  # it turns away (to a new equilibrium, 0.19 rad)
+    assert (
+        np.max(np.abs(below["x_c"][:, 0])) > 0.1
+    )  # it turns away (to a new equilibrium, 0.19 rad)
     assert np.abs(above["x_c"][-1, 0]) < 0.005  # it comes back (0.02 → 0.002 in 4 s)
     assert np.abs(above["x_c"][-1, 0]) < np.abs(above["x_c"][1000, 0])
 
@@ -260,7 +323,16 @@ def test_finding4_integral_law_leaves_a_slow_unstable_rotation(grasp, Kp, kI):
     negative constant term, hence a real root λ ≈ k_I s/(k − s + k_I b_c) > 0 (s = Σ|f_i| r_i,
     k = Σ K_p r_i²). The measured growth rate matches to 10 %."""
     f = _projected(grasp)
-    tr = _run(grasp, Hold((0.0, 0.0, 0.0)), Kp=Kp, Kd=100.0, kI=kI, f_des=f, duration=10.0, xc0=np.array([1e-4, 0.0, 0.0]))
+    tr = _run(
+        grasp,
+        Hold((0.0, 0.0, 0.0)),
+        Kp=Kp,
+        Kd=100.0,
+        kI=kI,
+        f_des=f,
+        duration=10.0,
+        xc0=np.array([1e-4, 0.0, 0.0]),
+    )
     th, t = np.abs(tr["x_c"][:, 0]), tr.t
     window = (t > 4) & (th < 0.05)
     lam = np.polyfit(t[window], np.log(th[window]), 1)[0]
@@ -281,8 +353,14 @@ def test_finding3_integral_offset_on_a_damped_load(grasp, Kp, kI):
 def test_finding3_no_offset_without_damping_or_with_the_centralized_law(grasp):
     plan = Trapezoid((0, 0, 0), (0, 0.3, 0.1), 2.0, 0.5, 0.5)
     central = _run(grasp, plan, Kp=1000.0, f_des=_projected(grasp), duration=8.0, centralized=True)
-    undamped = _run(grasp, plan, Kp=1000.0, f_des=_projected(grasp), duration=8.0,
-                    load=LoadParams(1.0, 0.004, damping_N_s_m=0.0, rot_damping_N_m_s=0.5))
+    undamped = _run(
+        grasp,
+        plan,
+        Kp=1000.0,
+        f_des=_projected(grasp),
+        duration=8.0,
+        load=LoadParams(1.0, 0.004, damping_N_s_m=0.0, rot_damping_N_m_s=0.5),
+    )
     for tr in (central, undamped):
         assert np.linalg.norm(tr["x_c"][-1, 1:3] - [0.3, 0.1]) < 1e-3
 
@@ -293,8 +371,14 @@ def test_centralized_squeeze_converges_and_adapts(grasp):
     make the motion disturb the squeeze (with equal gains and masses it would not: ν = 0)."""
     plan = Trapezoid((0, 0, 0), (0, 0.3, 0.1), 1.0, 0.25, 0.2)
     f = _projected(grasp)
-    gains = [GraspGains(800.0, 60.0, 4.0), GraspGains(1000.0, 60.0, 4.0), GraspGains(1300.0, 60.0, 4.0)]
-    ctl = CentralizedSqueezeController(grasp, plan, gains, period_s=1e-3, f_des=f, adapt_alpha_per_s=2.0, adapt_beta=20.0)
+    gains = [
+        GraspGains(800.0, 60.0, 4.0),
+        GraspGains(1000.0, 60.0, 4.0),
+        GraspGains(1300.0, 60.0, 4.0),
+    ]
+    ctl = CentralizedSqueezeController(
+        grasp, plan, gains, period_s=1e-3, f_des=f, adapt_alpha_per_s=2.0, adapt_beta=20.0
+    )
     res = simulate_grasp(_plant(grasp), ctl, plan=plan, duration_s=6.0, f_des=f)
     tr = res.trajectory
     P = squeeze_projector(grasp.A(float(tr["x_c"][-1, 0])))
@@ -305,7 +389,9 @@ def test_centralized_squeeze_converges_and_adapts(grasp):
     plant, peak, F = _plant(grasp), 0.0, f
     for k in range(5000):
         _, fb = plant.accel(xc, vc, F)
-        F, mem, _ = ctl.step(np.full(3, k * 1e-3), grasp.positions(xc), grasp.velocities(xc, vc), fb, mem)
+        F, mem, _ = ctl.step(
+            np.full(3, k * 1e-3), grasp.positions(xc), grasp.velocities(xc, vc), fb, mem
+        )
         peak = max(peak, float(mem[1].max()))
         xc, vc, _ = plant.step(xc, vc, F, 1e-3)
     assert peak > 4.0 + 0.01  # the gain rose while the motion disturbed the squeeze
@@ -317,17 +403,26 @@ def test_centralized_law_turns_its_setpoint_with_the_load(grasp):
     to θ = 0 (the decentralized law, which cannot, has the slow unstable mode of finding 4)."""
     f = _projected(grasp)
     plan = Hold((0.0, 0.0, 0.0))
-    ctl = CentralizedSqueezeController(grasp, plan, [GraspGains(1000.0, 60.0, 4.0)] * 3, period_s=1e-3, f_des=f)
-    res = simulate_grasp(_plant(grasp), ctl, plan=plan, duration_s=10.0, f_des=f, xc0=np.array([1e-2, 0.0, 0.0]))
+    ctl = CentralizedSqueezeController(
+        grasp, plan, [GraspGains(1000.0, 60.0, 4.0)] * 3, period_s=1e-3, f_des=f
+    )
+    res = simulate_grasp(
+        _plant(grasp), ctl, plan=plan, duration_s=10.0, f_des=f, xc0=np.array([1e-2, 0.0, 0.0])
+    )
     assert abs(res.trajectory["x_c"][-1, 0]) < 1e-6
-    dec = _run(grasp, plan, Kp=1000.0, kI=4.0, f_des=f, duration=10.0, xc0=np.array([1e-2, 0.0, 0.0]))
+    dec = _run(
+        grasp, plan, Kp=1000.0, kI=4.0, f_des=f, duration=10.0, xc0=np.array([1e-2, 0.0, 0.0])
+    )
     assert abs(dec["x_c"][-1, 0]) > 0.5
 
 
 def test_circle_plan_derivatives():
     """The plans' velocities and accelerations are the derivatives of their poses."""
     t = np.linspace(0.01, 3.9, 400)
-    for plan in (Circle((0.1, 0.0, 0.0), 0.1, 4.0, 0.5), Trapezoid((0, 0, 0), (0.2, 0.3, 0.1), 2.0, 0.5, 0.3)):
+    for plan in (
+        Circle((0.1, 0.0, 0.0), 0.1, 4.0, 0.5),
+        Trapezoid((0, 0, 0), (0.2, 0.3, 0.1), 2.0, 0.5, 0.3),
+    ):
         h = 1e-6
         p1, v1, _ = plan.at(t + h)
         p0, v0, a0 = plan.at(t)
@@ -339,18 +434,24 @@ def test_circle_plan_derivatives():
 
 # ----------------------------------------------------------------------------- identification
 def test_identification_three_robots(grasp):
-    ident = identify_squeeze(_plant(grasp), 1000.0, 60.0, experiments=12, setpoint_noise_m=1e-3, settle_s=0.8, seed=3)
+    ident = identify_squeeze(
+        _plant(grasp), 1000.0, 60.0, experiments=12, setpoint_noise_m=1e-3, settle_s=0.8, seed=3
+    )
     assert ident.settled and ident.dim == 3 and ident.experiments_to_full_rank == 3
     assert list(ident.dims[:3]) == [1, 2, 3]
     assert np.degrees(np.max(subspace_angles(ident.basis, grasp.squeeze_basis(0.0)))) < 1.0
-    for gk, th in zip(ident.g, ident.theta_star):  # every recorded error is a squeeze force (Prop. 2)
+    for gk, th in zip(
+        ident.g, ident.theta_star
+    ):  # every recorded error is a squeeze force (Prop. 2)
         np.testing.assert_allclose(grasp.A(th).T @ gk, 0, atol=1e-5 * np.linalg.norm(gk))
     f = squeeze_setpoint(ident.basis, 21.9, grasp.positions(np.zeros(3)))
     cos = f.ravel() @ B21 / (np.linalg.norm(f) * np.linalg.norm(B21))
     assert cos > np.cos(np.radians(1.0))  # the identified squeeze is (B21)'s direction
 
 
-def test_identification_stopped_by_numerical_trouble_keeps_the_finished_experiments(grasp, monkeypatch):
+def test_identification_stopped_by_numerical_trouble_keeps_the_finished_experiments(
+    grasp, monkeypatch
+):
     plant = _plant(grasp)
     steps_per_experiment = int(round(0.4 / 1e-3)) * max(1, int(round(1e-3 / plant.dt_s)))
     real, n = plant.step, [0]
@@ -359,19 +460,31 @@ def test_identification_stopped_by_numerical_trouble_keeps_the_finished_experime
         n[0] += 1
         if n[0] == 2 * steps_per_experiment + 7:
             from coforce.errors import NumericalError
+
             raise NumericalError("the load state became NaN/Inf (test)")
         return real(*a)
 
     monkeypatch.setattr(plant, "step", fails_in_the_third)
     ident = identify_squeeze(plant, 1000.0, 60.0, experiments=5, settle_s=0.4, seed=3)
-    assert ident.status == "aborted" and ident.diagnosis.startswith("experiment 3 of 5: the load state became NaN/Inf")
-    assert ident.g.shape == ident.x_des.shape == ident.x_star.shape == (2, 6) and ident.theta_star.shape == (2,)
-    assert ident.singular_values.shape == (2, 6) and list(ident.dims) == [1, 2] and ident.basis.shape == (6, 2)
+    assert ident.status == "aborted" and ident.diagnosis.startswith(
+        "experiment 3 of 5: the load state became NaN/Inf"
+    )
+    assert ident.g.shape == ident.x_des.shape == ident.x_star.shape == (
+        2,
+        6,
+    ) and ident.theta_star.shape == (2,)
+    assert (
+        ident.singular_values.shape == (2, 6)
+        and list(ident.dims) == [1, 2]
+        and ident.basis.shape == (6, 2)
+    )
 
 
 def test_identification_two_robots_is_one_dimensional_along_the_line():
     g = Grasp(np.array([[0.12, 0.0], [-0.12, 0.01]]))
-    ident = identify_squeeze(GraspPlant(g, 1.5, LOAD), 1000.0, 60.0, experiments=6, settle_s=0.8, seed=1)
+    ident = identify_squeeze(
+        GraspPlant(g, 1.5, LOAD), 1000.0, 60.0, experiments=6, settle_s=0.8, seed=1
+    )
     assert ident.dim == 1
     d = g.r[0] - g.r[1]
     line = np.concatenate([d, -d]) / np.linalg.norm(np.concatenate([d, -d]))
@@ -386,9 +499,17 @@ def _grasp_toml(tmp_path, edit):
 @pytest.mark.parametrize(
     "edit,field,words",
     [
-        (lambda d: d["robots"].update(grasp_angles_rad=[0.3]), "robots.grasp_angles_rad", "at least two"),
+        (
+            lambda d: d["robots"].update(grasp_angles_rad=[0.3]),
+            "robots.grasp_angles_rad",
+            "at least two",
+        ),
         (lambda d: d["robots"].update(grasp_angles_rad=[0.3, 0.3, 2.0]), "robots", "coincide"),
-        (lambda d: d["force"].update(f_d_N=[10.0, 0, 10.0, 0, 10.0, 0]), "force.f_d_N", "not a squeeze setpoint"),
+        (
+            lambda d: d["force"].update(f_d_N=[10.0, 0, 10.0, 0, 10.0, 0]),
+            "force.f_d_N",
+            "not a squeeze setpoint",
+        ),
         (lambda d: d["force"].update(f_d_N=[1.0, 2.0]), "force.f_d_N", "needs 6"),
         (lambda d: d["force"].update(setpoint="strict"), "force.f_d_N", "strict"),
         (lambda d: d["gains"].update(K_p_N_m=[1000.0, 1000.0]), "gains.K_p_N_m", "one per robot"),
@@ -396,7 +517,11 @@ def _grasp_toml(tmp_path, edit):
         (lambda d: d.update(clocks={"offset_s": [0.4]}), "clocks.offset_s", "needs 3"),
         (lambda d: d["task"].update(accel_time_s=5.0), "task", "accel_time_s"),
         (lambda d: d.pop("force"), "force.f_d_N", "squeeze setpoint"),
-        (lambda d: d.update(sensor={"delay_s": 0.0015}), "sensor.delay_s", "whole number of control periods"),  # as single-arm files
+        (
+            lambda d: d.update(sensor={"delay_s": 0.0015}),
+            "sensor.delay_s",
+            "whole number of control periods",
+        ),  # as single-arm files
     ],
 )
 def test_grasp_bad_input(tmp_path, capsys, edit, field, words):
@@ -418,7 +543,9 @@ def test_contact_angle_sign_convention(grasp):
     np.testing.assert_allclose(contact_angles_deg(5 * n, n), 0.0, atol=1e-12)
     np.testing.assert_allclose(contact_angles_deg(-5 * n, n), 180.0, atol=1e-12)
     np.testing.assert_allclose(contact_angles_deg(3 * t, n), 90.0, atol=1e-12)
-    np.testing.assert_allclose(contact_angles_deg(n + np.tan(np.radians(10)) * t, n), 10.0, atol=1e-9)
+    np.testing.assert_allclose(
+        contact_angles_deg(n + np.tan(np.radians(10)) * t, n), 10.0, atol=1e-9
+    )
     # (B21) squeezes: every force points into the load
     assert np.all(contact_angles_deg(B21.reshape(3, 2), n) < 0.2)
 
@@ -432,22 +559,52 @@ def test_decentralization_every_signal_of_another_robot(grasp):
     f = _projected(grasp)
     x0 = grasp.positions(np.zeros(3))
     mk = {
-        "squeeze": lambda i: DecentralizedSqueezeController(i, RobotPlan(plan, tuple(grasp.r[i])), GraspGains(3000.0, 100.0, 2.0), period_s=1e-3, f_des=f[i]),
-        "pd": lambda i: PDMotionController(i, RobotPlan(plan, tuple(grasp.r[i])), GraspGains(3000.0, 100.0), period_s=1e-3, f_ff=f[i]),
-        "admittance": lambda i: AdmittanceFollower(i, RobotPlan(plan, tuple(grasp.r[i])), GraspGains(3000.0, 100.0), period_s=1e-3,
-                                                   f_des=f[i], M_a_kg=1.0, D_a_N_s_m=60.0, K_a_N_m=200.0, x0=x0[i]),
+        "squeeze": lambda i: DecentralizedSqueezeController(
+            i,
+            RobotPlan(plan, tuple(grasp.r[i])),
+            GraspGains(3000.0, 100.0, 2.0),
+            period_s=1e-3,
+            f_des=f[i],
+        ),
+        "pd": lambda i: PDMotionController(
+            i,
+            RobotPlan(plan, tuple(grasp.r[i])),
+            GraspGains(3000.0, 100.0),
+            period_s=1e-3,
+            f_ff=f[i],
+        ),
+        "admittance": lambda i: AdmittanceFollower(
+            i,
+            RobotPlan(plan, tuple(grasp.r[i])),
+            GraspGains(3000.0, 100.0),
+            period_s=1e-3,
+            f_des=f[i],
+            M_a_kg=1.0,
+            D_a_N_s_m=60.0,
+            K_a_N_m=200.0,
+            x0=x0[i],
+        ),
     }
     rng = np.random.default_rng(9)
     for name, make in mk.items():
         bank = RobotBank([make(i) for i in range(3)], plan, grasp.r)
-        x, v, fm = x0 + 0.01 * rng.standard_normal((3, 2)), rng.standard_normal((3, 2)), f + rng.standard_normal((3, 2))
+        x, v, fm = (
+            x0 + 0.01 * rng.standard_normal((3, 2)),
+            rng.standard_normal((3, 2)),
+            f + rng.standard_normal((3, 2)),
+        )
         mem = bank.initial_memory()
         F, _, _ = bank.step(np.array([0.3, 0.3, 0.3]), x, v, fm, mem)
         x2, v2, f2 = x.copy(), v.copy(), fm.copy()
         x2[2] += 0.5
         v2[2] -= 3.0
         f2[2] *= -4.0
-        mem2 = [None if m is None else (tuple(a.copy() for a in m) if isinstance(m, tuple) else m.copy()) for m in mem]
+        mem2 = [
+            None
+            if m is None
+            else (tuple(a.copy() for a in m) if isinstance(m, tuple) else m.copy())
+            for m in mem
+        ]
         for m in mem2:
             if isinstance(m, tuple):
                 m[0][2] += 1.0
@@ -467,10 +624,32 @@ def test_leader_follower_baseline_moves_the_load_and_followers_comply(grasp):
     plan = Trapezoid((0, 0, 0), (0, 0.3, 0.1), 2.0, 0.5, 0.5)
     f = _projected(grasp)
     x0 = grasp.positions(np.zeros(3))
-    ctls = [PDMotionController(0, RobotPlan(plan, tuple(grasp.r[0])), GraspGains(3000.0, 100.0), period_s=1e-3, f_ff=f[0])]
-    ctls += [AdmittanceFollower(i, RobotPlan(plan, tuple(grasp.r[i])), GraspGains(3000.0, 100.0), period_s=1e-3, f_des=f[i],
-                                M_a_kg=1.0, D_a_N_s_m=60.0, K_a_N_m=200.0, x0=x0[i]) for i in (1, 2)]
-    res = simulate_grasp(_plant(grasp), RobotBank(ctls, plan, grasp.r), plan=plan, duration_s=8.0, f_des=f)
+    ctls = [
+        PDMotionController(
+            0,
+            RobotPlan(plan, tuple(grasp.r[0])),
+            GraspGains(3000.0, 100.0),
+            period_s=1e-3,
+            f_ff=f[0],
+        )
+    ]
+    ctls += [
+        AdmittanceFollower(
+            i,
+            RobotPlan(plan, tuple(grasp.r[i])),
+            GraspGains(3000.0, 100.0),
+            period_s=1e-3,
+            f_des=f[i],
+            M_a_kg=1.0,
+            D_a_N_s_m=60.0,
+            K_a_N_m=200.0,
+            x0=x0[i],
+        )
+        for i in (1, 2)
+    ]
+    res = simulate_grasp(
+        _plant(grasp), RobotBank(ctls, plan, grasp.r), plan=plan, duration_s=8.0, f_des=f
+    )
     tr = res.trajectory
     assert res.status == "complete"
     assert np.linalg.norm(tr["x_c"][-1, 1:3] - [0.3, 0.1]) < 1e-4 and abs(tr["x_c"][-1, 0]) < 1e-3
@@ -482,11 +661,27 @@ def test_leader_follower_baseline_moves_the_load_and_followers_comply(grasp):
 @pytest.mark.parametrize(
     "edit,field,words",
     [
-        (lambda d: [d["robots"].pop("grasp_angles_rad"), d["robots"].update(grasp_points_m=[[0.1, 0.0], [0.1, 1e-9], [-0.1, 0.0]])],
-         "robots", "coincide"),
-        (lambda d: [d["robots"].pop("grasp_angles_rad"), d["robots"].update(grasp_points_m=[[0.0, 0.0], [0.1, 0.0], [-0.1, 0.05]])],
-         "robots", "load centre"),
-        (lambda d: d["robots"].update(grasp_points_m=[[0.1, 0.0], [0.0, 0.1], [-0.1, 0.0]]), "robots", "exactly one"),
+        (
+            lambda d: [
+                d["robots"].pop("grasp_angles_rad"),
+                d["robots"].update(grasp_points_m=[[0.1, 0.0], [0.1, 1e-9], [-0.1, 0.0]]),
+            ],
+            "robots",
+            "coincide",
+        ),
+        (
+            lambda d: [
+                d["robots"].pop("grasp_angles_rad"),
+                d["robots"].update(grasp_points_m=[[0.0, 0.0], [0.1, 0.0], [-0.1, 0.05]]),
+            ],
+            "robots",
+            "load centre",
+        ),
+        (
+            lambda d: d["robots"].update(grasp_points_m=[[0.1, 0.0], [0.0, 0.1], [-0.1, 0.0]]),
+            "robots",
+            "exactly one",
+        ),
     ],
 )
 def test_grasp_bad_geometry(tmp_path, capsys, edit, field, words):

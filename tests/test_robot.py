@@ -107,8 +107,10 @@ def test_builtin_loads_shipped_file(puma):
 def puma_model_equals_file(robot: Robot) -> bool:
     """The built-in model and a model parsed straight from the shipped file have equal inertias."""
     model = pin.buildModelFromUrdf(str(URDF))
-    return all(np.allclose(a.toDynamicParameters(), b.toDynamicParameters(), rtol=0, atol=1e-15)
-               for a, b in zip(model.inertias, robot.model.inertias))
+    return all(
+        np.allclose(a.toDynamicParameters(), b.toDynamicParameters(), rtol=0, atol=1e-15)
+        for a, b in zip(model.inertias, robot.model.inertias)
+    )
 
 
 # --------------------------------------------------------------------------- 2. FK vs DH
@@ -155,7 +157,9 @@ def test_inertia_matches_rnea_columns(puma):
     for q in random_qs(4, 5):
         H = puma.terms(data, q, np.zeros(6)).H
         G = pin.rnea(puma.model, data2, q, np.zeros(6), np.zeros(6))
-        cols = np.column_stack([pin.rnea(puma.model, data2, q, np.zeros(6), e) - G for e in np.eye(6)])
+        cols = np.column_stack(
+            [pin.rnea(puma.model, data2, q, np.zeros(6), e) - G for e in np.eye(6)]
+        )
         np.testing.assert_allclose(H, cols, rtol=0, atol=1e-12)
 
 
@@ -195,8 +199,12 @@ def test_coriolis_and_gravity_match_rnea(puma):
     for q in random_qs(7, 10):
         dq = rng.standard_normal(6)
         t = puma.terms(data, q, dq)
-        np.testing.assert_allclose(t.C @ dq + t.G, pin.rnea(puma.model, data2, q, dq, np.zeros(6)), rtol=0, atol=1e-10)
-        np.testing.assert_allclose(t.G, pin.rnea(puma.model, data2, q, np.zeros(6), np.zeros(6)), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(
+            t.C @ dq + t.G, pin.rnea(puma.model, data2, q, dq, np.zeros(6)), rtol=0, atol=1e-10
+        )
+        np.testing.assert_allclose(
+            t.G, pin.rnea(puma.model, data2, q, np.zeros(6), np.zeros(6)), rtol=0, atol=1e-12
+        )
 
 
 def test_gravity_is_gradient_of_potential(puma):
@@ -207,7 +215,10 @@ def test_gravity_is_gradient_of_potential(puma):
 
     def U(q):
         pin.forwardKinematics(model, data, q)
-        return -sum(model.inertias[i].mass * g @ data.oMi[i].act(model.inertias[i].lever) for i in range(1, model.njoints))
+        return -sum(
+            model.inertias[i].mass * g @ data.oMi[i].act(model.inertias[i].lever)
+            for i in range(1, model.njoints)
+        )
 
     for q in random_qs(8, 5):
         G = puma.terms(puma.new_data(), q, np.zeros(6)).G
@@ -220,8 +231,13 @@ def test_position_jacobian_by_finite_differences(robot):
     data = robot.new_data()
     for q in random_qs(9, 10):
         J_v = robot.terms(data, q, np.zeros(6), dynamics=False).J_v
-        fd = np.column_stack([(robot.ee_position(data, q + H_FD * e) - robot.ee_position(data, q - H_FD * e)) / (2 * H_FD)
-                              for e in np.eye(6)])
+        fd = np.column_stack(
+            [
+                (robot.ee_position(data, q + H_FD * e) - robot.ee_position(data, q - H_FD * e))
+                / (2 * H_FD)
+                for e in np.eye(6)
+            ]
+        )
         np.testing.assert_allclose(J_v, fd, rtol=0, atol=RTOL_FD)  # |J_v| ~ 1 m/rad
         np.testing.assert_allclose(robot.ee_jacobian6(data, q)[:3], J_v, rtol=0, atol=1e-14)
 
@@ -246,7 +262,9 @@ def test_spatial_jacobian_rate_by_finite_differences(robot):
         dq = rng.standard_normal(6)
         J6, dJ6 = robot.ee_jacobian6_rate(data, q, dq)
         np.testing.assert_allclose(J6, robot.ee_jacobian6(robot.new_data(), q), rtol=0, atol=1e-14)
-        fd = (robot.ee_jacobian6(data, q + H_FD * dq) - robot.ee_jacobian6(data, q - H_FD * dq)) / (2 * H_FD)
+        fd = (robot.ee_jacobian6(data, q + H_FD * dq) - robot.ee_jacobian6(data, q - H_FD * dq)) / (
+            2 * H_FD
+        )
         np.testing.assert_allclose(dJ6, fd, rtol=0, atol=RTOL_FD * max(1.0, np.abs(fd).max()))
 
 
@@ -274,7 +292,9 @@ def test_ee_acceleration_identity(robot):
         t = robot.terms(data, q0, dq, dynamics=False)
         x = lambda s: robot.ee_position(data, q0 + dq * s + 0.5 * ddq * s * s)  # noqa: E731
         fd = (x(h2) - 2 * x(0.0) + x(-h2)) / h2**2
-        np.testing.assert_allclose(t.J_v @ ddq + t.Jdot_v @ dq, fd, rtol=0, atol=1e-6 * max(1.0, np.abs(fd).max()))
+        np.testing.assert_allclose(
+            t.J_v @ ddq + t.Jdot_v @ dq, fd, rtol=0, atol=1e-6 * max(1.0, np.abs(fd).max())
+        )
 
 
 def test_terms_arrays_are_owned_by_caller(puma):
@@ -331,7 +351,9 @@ def test_unknown_builtin():
         Robot.from_builtin("nope")
 
 
-@pytest.mark.parametrize("arm", [np.ones(5), np.ones(7), np.ones((6, 1)), [1, 1, 1, -1, 1, 1], [1, 1, np.nan, 1, 1, 1]])
+@pytest.mark.parametrize(
+    "arm", [np.ones(5), np.ones(7), np.ones((6, 1)), [1, 1, 1, -1, 1, 1], [1, 1, np.nan, 1, 1, 1]]
+)
 def test_bad_armature(arm):
     with pytest.raises(ModelError, match="armature"):
         Robot.from_urdf(URDF, "flange", armature=arm)

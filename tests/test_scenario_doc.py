@@ -16,12 +16,19 @@ from pydantic import BaseModel
 ROOT = Path(__file__).resolve().parents[1]
 TOOL = ROOT / "tools" / "make_scenario_doc.py"
 DOC = ROOT / "docs" / "scenario-format.md"
-SCHEMA_MODULES = ("coforce.scenarios.schema", "coforce.scenarios.grasp_schema", "coforce.scenarios.coop_schema",
-                  "coforce.scenarios.arm_grasp_schema", "coforce.sweep")
+SCHEMA_MODULES = (
+    "coforce.scenarios.schema",
+    "coforce.scenarios.grasp_schema",
+    "coforce.scenarios.coop_schema",
+    "coforce.scenarios.arm_grasp_schema",
+    "coforce.sweep",
+)
 
 
 def _tool():
-    if "make_scenario_doc" not in sys.modules:  # registered first: its dataclasses look their module up
+    if (
+        "make_scenario_doc" not in sys.modules
+    ):  # registered first: its dataclasses look their module up
         spec = importlib.util.spec_from_file_location("make_scenario_doc", TOOL)
         mod = importlib.util.module_from_spec(spec)
         sys.modules["make_scenario_doc"] = mod
@@ -77,8 +84,9 @@ def _shipped():
 
 
 def test_doc_is_up_to_date():
-    assert DOC.exists() and DOC.read_text(encoding="utf-8") == _tool().render(), \
+    assert DOC.exists() and DOC.read_text(encoding="utf-8") == _tool().render(), (
         "docs/scenario-format.md is out of date: run python tools/make_scenario_doc.py"
+    )
 
 
 def test_every_model_is_walked():
@@ -86,9 +94,18 @@ def test_every_model_is_walked():
     import importlib
 
     walked = set(_tool().models())
-    defined = {c for name in SCHEMA_MODULES for c in vars(importlib.import_module(name)).values()
-               if inspect.isclass(c) and issubclass(c, BaseModel) and c.__module__ == name and not c.__name__.startswith("_")}
-    covered = walked | {base for m in walked for base in m.__mro__}  # MetaBase, EngineSpec: their fields are inherited
+    defined = {
+        c
+        for name in SCHEMA_MODULES
+        for c in vars(importlib.import_module(name)).values()
+        if inspect.isclass(c)
+        and issubclass(c, BaseModel)
+        and c.__module__ == name
+        and not c.__name__.startswith("_")
+    }
+    covered = walked | {
+        base for m in walked for base in m.__mro__
+    }  # MetaBase, EngineSpec: their fields are inherited
     assert defined - covered == set(), "models not reachable from a kind's root model"
     assert len(walked) >= 40
 
@@ -124,7 +141,9 @@ def test_the_checks_can_fail():
         tool.kinds = kinds
     assert len(found) == 2 and "Bad.gain" in found[0] and "Bad.flag" in found[1]
     doc = documented(DOC.read_text(encoding="utf-8"))
-    assert key_paths({"scenario": {"name": "x", "no_such_key": 1}}) - doc["liu-arimoto"] == {"scenario.no_such_key"}
+    assert key_paths({"scenario": {"name": "x", "no_such_key": 1}}) - doc["liu-arimoto"] == {
+        "scenario.no_such_key"
+    }
 
 
 def test_every_key_of_every_shipped_file_is_documented():
@@ -149,7 +168,9 @@ def test_every_key_a_shipped_sweep_varies_is_documented():
         scen = data["sweep"]["scenario"]
         target = library_path(scen) if scen in library_names() else (path.parent / scen)
         skind = tool.file_kind(tomllib.loads(target.read_text()), tool.LIBRARY)
-        keys = [p["key"] for p in data["param"]] + [s.split("=", 1)[0].strip() for s in data["sweep"].get("set", [])]
+        keys = [p["key"] for p in data["param"]] + [
+            s.split("=", 1)[0].strip() for s in data["sweep"].get("set", [])
+        ]
         keys += ["scenario.seed"] if "seeds" in data["sweep"] else []
         for k in keys:
             assert k in doc[skind], f"{path.name}: {k} is not a documented field of kind {skind!r}"
@@ -183,7 +204,14 @@ def test_minimal_sweep_example_loads(tmp_path):
     f = tmp_path / path.name
     f.write_text(text)
     a, b = load_sweep_file(f), load_sweep_file(path)
-    assert (a.name, a.scenario, a.params, a.seeds, a.metrics, a.fixed) == (b.name, b.scenario, b.params, b.seeds, b.metrics, b.fixed)
+    assert (a.name, a.scenario, a.params, a.seeds, a.metrics, a.fixed) == (
+        b.name,
+        b.scenario,
+        b.params,
+        b.seeds,
+        b.metrics,
+        b.fixed,
+    )
 
 
 def test_sweep_doc_model_matches_the_loader(tmp_path):
@@ -192,8 +220,14 @@ def test_sweep_doc_model_matches_the_loader(tmp_path):
     from coforce.sweep import SweepTable, load_sweep_file
 
     base = '[sweep]\nscenario = "liu-arimoto-explicit"\n{extra}\n[[param]]\nkey = "gains.lam"\nvalues = [0.01]\n'
-    values = {"name": '"n"', "scenario": '"liu-arimoto-explicit"', "seeds": "2", "metrics": '["final_force_error_N"]',
-              "set": '["scenario.duration_s=1.0"]', "text": '"t"'}
+    values = {
+        "name": '"n"',
+        "scenario": '"liu-arimoto-explicit"',
+        "seeds": "2",
+        "metrics": '["final_force_error_N"]',
+        "set": '["scenario.duration_s=1.0"]',
+        "text": '"t"',
+    }
     assert set(values) == set(SweepTable.model_fields)
     for key, v in values.items():
         f = tmp_path / f"{key}.toml"
@@ -212,8 +246,12 @@ def test_types_constraints_and_units_are_read_from_the_models():
 
     from pydantic import Field
 
-    assert tool.describe(Annotated[list[Annotated[float, Field(gt=0)]], Field(min_length=2, max_length=2)]) == \
-        "list (2) of number > 0 (inf and nan allowed)"
+    assert (
+        tool.describe(
+            Annotated[list[Annotated[float, Field(gt=0)]], Field(min_length=2, max_length=2)]
+        )
+        == "list (2) of number > 0 (inf and nan allowed)"
+    )
     assert tool.describe(Literal["a", "b"] | None) == 'one of `"a"`, `"b"`'
     assert tool.describe(Annotated[int, Field(ge=1, le=10)]) == "integer in [1, 10]"
     assert tool.split_unit("K_d_N_s_m", "x", True)[0] == "N·s/m"
@@ -222,4 +260,4 @@ def test_types_constraints_and_units_are_read_from_the_models():
     text = DOC.read_text(encoding="utf-8")
     assert "| `accel_time_s` | number > 0 | s | required |" in text
     assert "| `max_residual_fraction` | number in (0, 1] | 1 | `0.05` |" in text
-    assert "### `[surface]` with type = \"moving_sphere\"" in text
+    assert '### `[surface]` with type = "moving_sphere"' in text

@@ -26,7 +26,9 @@ def test_delay_bias_and_noise():
     xa = np.array([a.measure(np.zeros(1))[0] for _ in range(4000)])
     xb = np.array([b.measure(np.zeros(1))[0] for _ in range(4000)])
     np.testing.assert_array_equal(xa, xb)  # reproducible from the seed
-    assert abs(xa.std() - 0.1) < 0.005 and abs(xa.mean()) < 0.005  # N(0, σ²): 4000 samples, ~3σ bounds
+    assert (
+        abs(xa.std() - 0.1) < 0.005 and abs(xa.mean()) < 0.005
+    )  # N(0, σ²): 4000 samples, ~3σ bounds
     a.reset()
     assert a.measure(np.zeros(1))[0] == xb[0]  # reset restarts the noise stream
 
@@ -42,11 +44,25 @@ def test_explicit_controller_with_a_noisy_delayed_sensor(tmp_path):
     and shifts the true force by −bias (the integral drives the *measured* error to zero)."""
     from coforce.runner import run_scenario
 
-    noisy = run_scenario("liu-arimoto-explicit", out_dir=tmp_path, duration_s=1.0,
-                         overrides=["sensor.noise_std_N=0.2", "sensor.delay_s=0.001"], figures=False)
+    noisy = run_scenario(
+        "liu-arimoto-explicit",
+        out_dir=tmp_path,
+        duration_s=1.0,
+        overrides=["sensor.noise_std_N=0.2", "sensor.delay_s=0.001"],
+        figures=False,
+    )
     assert noisy.status == "complete"
-    assert noisy.metrics["final_force_error_N"] < 0.3 and noisy.metrics["max_constraint_residual"] < 1e-6
-    biased = run_scenario("liu-arimoto-explicit", out_dir=tmp_path, duration_s=2.0, overrides=["sensor.bias_N=0.5"], figures=False)
+    assert (
+        noisy.metrics["final_force_error_N"] < 0.3
+        and noisy.metrics["max_constraint_residual"] < 1e-6
+    )
+    biased = run_scenario(
+        "liu-arimoto-explicit",
+        out_dir=tmp_path,
+        duration_s=2.0,
+        overrides=["sensor.bias_N=0.5"],
+        figures=False,
+    )
     from coforce.results.store import read_trajectory
 
     tr = read_trajectory(biased.folder / "trajectory.h5")

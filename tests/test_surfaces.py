@@ -75,7 +75,9 @@ OTHER_PLANE = TiltingPlane(
     n0=tuple(np.array([1.0, 1.0, 1.0]) / math.sqrt(3)),
     b0=tuple(np.array([1.0, -1.0, 0.0]) / math.sqrt(2)),
 )
-SPHERE = MovingSphere(center=(0.5, 0, 0), radius_m=0.2, amplitude_m=(0.02, -0.01, 0.05), omega_rad_s=2.0)
+SPHERE = MovingSphere(
+    center=(0.5, 0, 0), radius_m=0.2, amplitude_m=(0.02, -0.01, 0.05), omega_rad_s=2.0
+)
 ANALYTIC = {"paper_plane": PAPER_PLANE, "other_plane": OTHER_PLANE, "sphere": SPHERE}
 ALL = {**ANALYTIC, "wave": Wave(), "wave_analytic": WaveAnalytic()}
 
@@ -90,7 +92,9 @@ def samples(seed: int, n: int = 20):
 
 
 def fd_grad_x(s: Surface, x, t):
-    return np.column_stack([(s.phi(x + H_FD * e, t) - s.phi(x - H_FD * e, t)) / (2 * H_FD) for e in np.eye(3)])
+    return np.column_stack(
+        [(s.phi(x + H_FD * e, t) - s.phi(x - H_FD * e, t)) / (2 * H_FD) for e in np.eye(3)]
+    )
 
 
 def fd_partial_t(s: Surface, x, t):
@@ -103,7 +107,9 @@ def fd_along(f, x, xdot, t):
 
 
 def close(actual, expected, rtol):
-    np.testing.assert_allclose(actual, expected, rtol=0, atol=rtol * max(1.0, float(np.abs(expected).max())))
+    np.testing.assert_allclose(
+        actual, expected, rtol=0, atol=rtol * max(1.0, float(np.abs(expected).max()))
+    )
 
 
 # --------------------------------------------------------------------------- 1. derivatives vs FD
@@ -164,7 +170,13 @@ def test_evaluate_equals_individual_methods(name):
     s = ALL[name]
     for x, xd, t in samples(5, 10):
         got = s.evaluate(x, xd, t)
-        want = (s.phi(x, t), s.grad_x(x, t), s.partial_t(x, t), s.grad_x_rate(x, xd, t), s.partial_t_rate(x, xd, t))
+        want = (
+            s.phi(x, t),
+            s.grad_x(x, t),
+            s.partial_t(x, t),
+            s.grad_x_rate(x, xd, t),
+            s.partial_t_rate(x, xd, t),
+        )
         assert len(got) == 5
         for k, (a, b) in enumerate(zip(got, want)):
             assert a.shape == b.shape == ((s.m,) if k in (0, 2, 4) else (s.m, 3)), k
@@ -177,14 +189,18 @@ def test_gradient_has_unit_norm(name):
     s = ANALYTIC[name]
     for x, xd, t in samples(6):
         np.testing.assert_allclose(np.linalg.norm(s.grad_x(x, t), axis=1), 1.0, rtol=0, atol=1e-14)
-        np.testing.assert_allclose(np.linalg.norm(s.evaluate(x, xd, t)[1], axis=1), 1.0, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(
+            np.linalg.norm(s.evaluate(x, xd, t)[1], axis=1), 1.0, rtol=0, atol=1e-14
+        )
 
 
 def test_sphere_value_is_signed_distance():
     # φ = ‖x − c(t)‖ − R with c(t) = c0 + a sin ωt (direct formula).
     c0, a, w, R = np.array([0.5, 0, 0]), np.array([0.02, -0.01, 0.05]), 2.0, 0.2
     for x, _, t in samples(7, 10):
-        np.testing.assert_allclose(SPHERE.phi(x, t), [np.linalg.norm(x - c0 - a * math.sin(w * t)) - R], rtol=0, atol=1e-15)
+        np.testing.assert_allclose(
+            SPHERE.phi(x, t), [np.linalg.norm(x - c0 - a * math.sin(w * t)) - R], rtol=0, atol=1e-15
+        )
 
 
 # --------------------------------------------------------------------------- 4. joint-space terms
@@ -194,7 +210,10 @@ def puma():
 
 
 CT_TOL = {  # tolerance of the FD checks of J̇_φ and ṗ (see the constants above)
-    "paper_plane": RTOL_FD, "other_plane": RTOL_FD, "sphere": RTOL_FD, "wave_analytic": RTOL_FD,
+    "paper_plane": RTOL_FD,
+    "other_plane": RTOL_FD,
+    "sphere": RTOL_FD,
+    "wave_analytic": RTOL_FD,
     "wave": TOL_NESTED_FD,  # rates are nested FD in the library and again FD in the test
 }
 
@@ -221,7 +240,9 @@ def test_constraint_terms_against_finite_differences(name, puma):
         assert ct.J_phi.shape == ct.Jdot_phi.shape == (1, 6)
         close(ct.phi, phi_q(q0, t0), 1e-14)
         # (A2) J_φ = ∂φ(x(q), t)/∂q
-        fd_J = np.column_stack([(phi_q(q0 + H_FD * e, t0) - phi_q(q0 - H_FD * e, t0)) / (2 * H_FD) for e in np.eye(6)])
+        fd_J = np.column_stack(
+            [(phi_q(q0 + H_FD * e, t0) - phi_q(q0 - H_FD * e, t0)) / (2 * H_FD) for e in np.eye(6)]
+        )
         close(ct.J_phi, fd_J, RTOL_FD)
         # (A3) p = −∂φ/∂t at fixed q
         close(ct.p, -(phi_q(q0, t0 + H_FD) - phi_q(q0, t0 - H_FD)) / (2 * H_FD), RTOL_FD)
@@ -244,7 +265,7 @@ def test_constraint_terms_plane_closed_form(puma):
         q, dq, t = rng.uniform(-2, 2, 6), rng.standard_normal(6), float(rng.uniform(0, 2))
         al = math.pi / 4 + math.pi / 12 * math.sin(math.pi * t)
         ald = math.pi**2 / 12 * math.cos(math.pi * t)
-        aldd = -math.pi**3 / 12 * math.sin(math.pi * t)
+        aldd = -(math.pi**3) / 12 * math.sin(math.pi * t)
         n = np.array([-math.sin(al), 0, math.cos(al)])
         u = np.array([-math.cos(al), 0, -math.sin(al)])  # dn/dα
         dn, ddn = ald * u, aldd * u - ald**2 * n
@@ -263,7 +284,9 @@ def test_paper_plane_normal_at_t0():
     x = np.array([0.4, 0.1, 0.3])
     n = np.array([-math.sin(math.pi / 4), 0.0, math.cos(math.pi / 4)])
     np.testing.assert_allclose(PAPER_PLANE.grad_x(x, 0.0)[0], n, rtol=0, atol=1e-15)
-    np.testing.assert_allclose(PAPER_PLANE.evaluate(x, np.zeros(3), 0.0)[1][0], n, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(
+        PAPER_PLANE.evaluate(x, np.zeros(3), 0.0)[1][0], n, rtol=0, atol=1e-15
+    )
     assert PAPER_PLANE.alpha(0.0)[0] == pytest.approx(math.pi / 4, abs=1e-15)
 
 
@@ -273,11 +296,13 @@ def test_paper_plane_at_half_second():
     al, ald, aldd = PAPER_PLANE.alpha(0.5)
     assert al == pytest.approx(math.pi / 4 + math.pi / 12, abs=1e-15)
     assert ald == pytest.approx(0.0, abs=1e-14)
-    assert aldd == pytest.approx(-math.pi**3 / 12, abs=1e-13)
+    assert aldd == pytest.approx(-(math.pi**3) / 12, abs=1e-13)
     x = np.array([0.4, 0.1, 0.3])
     n = np.array([-math.sin(math.pi / 3), 0.0, math.cos(math.pi / 3)])
     np.testing.assert_allclose(PAPER_PLANE.grad_x(x, 0.5)[0], n, rtol=0, atol=1e-15)
-    np.testing.assert_allclose(PAPER_PLANE.partial_t(x, 0.5), 0.0, atol=1e-14)  # plane momentarily still
+    np.testing.assert_allclose(
+        PAPER_PLANE.partial_t(x, 0.5), 0.0, atol=1e-14
+    )  # plane momentarily still
 
 
 def test_paper_plane_contains_its_centre():
@@ -294,7 +319,12 @@ vec3 = st.tuples(coord, coord, coord).map(np.array)
 
 
 @settings(max_examples=30, deadline=None)
-@given(x=vec3, xd=vec3, t=st.floats(-10.0, 10.0, allow_nan=False), which=st.sampled_from(["paper_plane", "other_plane"]))
+@given(
+    x=vec3,
+    xd=vec3,
+    t=st.floats(-10.0, 10.0, allow_nan=False),
+    which=st.sampled_from(["paper_plane", "other_plane"]),
+)
 def test_plane_fd_identities_property(x, xd, t, which):
     s = ANALYTIC[which]
     close(s.grad_x(x, t), fd_grad_x(s, x, t), RTOL_FD)
@@ -307,7 +337,13 @@ def test_plane_fd_identities_property(x, xd, t, which):
 # --------------------------------------------------------------------------- 7. invalid input
 @pytest.mark.parametrize(
     "n0, b0",
-    [((0, 0, 2), (-1, 0, 0)), ((0, 0, 1), (-2, 0, 0)), ((0, 0, 1), (0, 0, 1)), ((0, 0, 1), (-1, 0, 1e-3)), ((0, 0, 0), (1, 0, 0))],
+    [
+        ((0, 0, 2), (-1, 0, 0)),
+        ((0, 0, 1), (-2, 0, 0)),
+        ((0, 0, 1), (0, 0, 1)),
+        ((0, 0, 1), (-1, 0, 1e-3)),
+        ((0, 0, 0), (1, 0, 0)),
+    ],
 )
 def test_plane_rejects_non_orthonormal_axes(n0, b0):
     with pytest.raises(ValueError, match="orthonormal"):

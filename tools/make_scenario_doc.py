@@ -165,7 +165,7 @@ def _count(meta: list) -> str:
 
 
 def _literal(v) -> str:
-    return f'`{json.dumps(v)}`' if isinstance(v, str) else f"`{v}`"
+    return f"`{json.dumps(v)}`" if isinstance(v, str) else f"`{v}`"
 
 
 def describe(tp, meta=()) -> str:
@@ -190,7 +190,9 @@ def describe(tp, meta=()) -> str:
     if tp is bool:
         return "boolean"
     if tp is str:
-        pattern = next((getattr(m, "pattern", None) for m in meta if getattr(m, "pattern", None)), None)
+        pattern = next(
+            (getattr(m, "pattern", None) for m in meta if getattr(m, "pattern", None)), None
+        )
         return "string" + (f" matching `{pattern}`" if pattern else "")
     if tp is int:
         return "integer" + _bounds(meta, tp)
@@ -218,7 +220,7 @@ def split_unit(name: str, description: str, numeric: bool) -> tuple[str | None, 
         return "—", description
     m = _UNIT_AT_END.search(description)
     if m:
-        return m.group(1), description[: m.start()] + description[m.end():]
+        return m.group(1), description[: m.start()] + description[m.end() :]
     for suffix, unit in SUFFIX_UNITS:
         if name.endswith(suffix):
             return unit, description
@@ -306,8 +308,15 @@ def _variant_label(model: type[BaseModel], discriminator: str) -> str | None:
     return f"{discriminator} = {json.dumps(vals[0])}" if len(vals) == 1 else None
 
 
-def collect(model: type[BaseModel], path: str = "", *, array: bool = False, variant: str | None = None, presence: str = "required",
-            description: str = "") -> list[Table]:
+def collect(
+    model: type[BaseModel],
+    path: str = "",
+    *,
+    array: bool = False,
+    variant: str | None = None,
+    presence: str = "required",
+    description: str = "",
+) -> list[Table]:
     """The table of ``model`` at ``path``, then every table nested in it (depth first)."""
     table = Table(path, array, model, variant, presence, description)
     nested: list[Table] = []
@@ -325,16 +334,29 @@ def collect(model: type[BaseModel], path: str = "", *, array: bool = False, vari
             numeric = is_numeric(value_type)
             for key in keys:
                 unit, desc = split_unit(key, f.description or "", numeric)
-                if desc.startswith(f"{key}: "):  # the description of a one-key table starts with the key
-                    desc = desc[len(key) + 2:][:1].upper() + desc[len(key) + 3:]
-                default = f"`{toml_value(f.default[key])}`" if isinstance(f.default, dict) and key in f.default else "required"
+                if desc.startswith(
+                    f"{key}: "
+                ):  # the description of a one-key table starts with the key
+                    desc = desc[len(key) + 2 :][:1].upper() + desc[len(key) + 3 :]
+                default = (
+                    f"`{toml_value(f.default[key])}`"
+                    if isinstance(f.default, dict) and key in f.default
+                    else "required"
+                )
                 t.rows.append(Row(key, describe(value_type), unit, default, desc))
             nested.append(t)
             continue
         discriminator = f.discriminator if isinstance(f.discriminator, str) else "type"
         for m in arg:
             label = _variant_label(m, discriminator) if len(arg) > 1 else None
-            nested += collect(m, sub, array=kind == "array", variant=label, presence=_presence(f, kind), description=f.description or "")
+            nested += collect(
+                m,
+                sub,
+                array=kind == "array",
+                variant=label,
+                presence=_presence(f, kind),
+                description=f.description or "",
+            )
     return [table, *nested]
 
 
@@ -364,7 +386,9 @@ def problems() -> list[str]:
         for name, f in m.model_fields.items():
             where = f"{m.__module__}.{m.__name__}.{name}"
             if not (f.description or "").strip():
-                out.append(f"{where}: no description (write a string literal on the line under the field)")
+                out.append(
+                    f"{where}: no description (write a string literal on the line under the field)"
+                )
                 continue
             kind, arg = table_kind(f.annotation)
             if kind == "value":
@@ -375,7 +399,9 @@ def problems() -> list[str]:
                 continue
             for n in names:
                 if split_unit(n, f.description, numeric)[0] is None:
-                    out.append(f"{where}: a number without a unit (end the description with [unit], [1] if dimensionless)")
+                    out.append(
+                        f"{where}: a number without a unit (end the description with [unit], [1] if dimensionless)"
+                    )
     return out
 
 
@@ -407,7 +433,9 @@ def reduce(data: dict, model: type[BaseModel]) -> dict:
             continue
         if kind == "table":
             sub = reduce(value, _variant_for(arg, value, f))
-            if sub or f.is_required() or f.default is None:  # an optional table's presence can matter ([identify])
+            if (
+                sub or f.is_required() or f.default is None
+            ):  # an optional table's presence can matter ([identify])
                 out[key] = sub
             continue
         if not f.is_required() and value == f.default:
@@ -418,7 +446,11 @@ def reduce(data: dict, model: type[BaseModel]) -> dict:
 
 def dump_toml(data: dict, prefix: str = "") -> str:
     """A small TOML writer for the examples: keys first, then tables, then arrays of tables."""
-    lines = [f"{k} = {toml_value(v)}" for k, v in data.items() if not isinstance(v, dict) and not _is_array_of_tables(v)]
+    lines = [
+        f"{k} = {toml_value(v)}"
+        for k, v in data.items()
+        if not isinstance(v, dict) and not _is_array_of_tables(v)
+    ]
     for k, v in data.items():
         name = f"{prefix}{k}"
         if isinstance(v, dict):
@@ -434,7 +466,11 @@ def _is_array_of_tables(v) -> bool:
 
 
 def shipped_files(kind: Kind) -> list[Path]:
-    return [p for p in sorted(kind.folder.glob("*.toml")) if file_kind(tomllib.loads(p.read_text()), kind.folder) == kind.kind]
+    return [
+        p
+        for p in sorted(kind.folder.glob("*.toml"))
+        if file_kind(tomllib.loads(p.read_text()), kind.folder) == kind.kind
+    ]
 
 
 def minimal_example(kind: Kind) -> tuple[Path, str]:
@@ -457,7 +493,9 @@ def _rel(p: Path) -> str:
 def _field_table(t: Table) -> list[str]:
     lines = ["| field | type / allowed | unit | default | description |", "|---|---|---|---|---|"]
     for r in t.rows:
-        lines.append(f"| `{r.name}` | {r.type} | {r.unit or '?'} | {r.default} | {_text(r.description)} |")
+        lines.append(
+            f"| `{r.name}` | {r.type} | {r.unit or '?'} | {r.default} | {_text(r.description)} |"
+        )
     return lines
 
 
@@ -473,10 +511,10 @@ def _how_to_read() -> list[str]:
         "Sweep files (`coforce sweep`) have their own section at the end.",
         "- Each section starts with a minimal example (a shipped file with every key at its default left out), "
         "then the file's tables, required or optional, then one table per TOML table: `[name]` is a table, "
-        "`[[name]]` an array of tables (repeat it), and `[name] with type = \"x\"` lists the fields of `[name]` "
-        "when its `type` is `\"x\"`.",
+        '`[[name]]` an array of tables (repeat it), and `[name] with type = "x"` lists the fields of `[name]` '
+        'when its `type` is `"x"`.',
         "- **type / allowed**: `number` is a TOML float or integer (integers are accepted for numbers; strings "
-        "and booleans are never converted); `integer`, `string`, `boolean`; `\"x\"` is exactly that string; "
+        'and booleans are never converted); `integer`, `string`, `boolean`; `"x"` is exactly that string; '
         "`list (3)` has exactly 3 items, `list (≥ 2)` at least 2, `list (1–6)` 1 to 6; bounds are "
         "`> 0`, `≥ 0`, `in (0, 1]` (round bracket: bound excluded). Numbers are finite (inf and nan are "
         "rejected) unless marked.",
@@ -490,7 +528,9 @@ def _how_to_read() -> list[str]:
         "a field only one controller uses) are in the descriptions; breaking one is an error too.",
         "- Every field can be changed for one run on the command line: `coforce run NAME --set gains.lam=0.02` "
         "(a dotted key, a TOML value); a sweep varies them.",
-        "- The metrics a `[[claims]]` table may name: " + ", ".join(f"`{m}`" for m in METRIC_NAMES) + ".",
+        "- The metrics a `[[claims]]` table may name: "
+        + ", ".join(f"`{m}`" for m in METRIC_NAMES)
+        + ".",
     ]
 
 
@@ -501,20 +541,42 @@ def _section(kind: Kind) -> list[str]:
     if kind.kind == "liu-arimoto":  # parse_scenario accepts and drops [scenario] kind for this kind
         for t in sub:
             if t.path == "scenario":
-                t.rows.insert(0, Row("kind", '`"liu-arimoto"`', "—", '`"liu-arimoto"`',
-                                     "Selects this schema; may be left out (the default kind)."))
+                t.rows.insert(
+                    0,
+                    Row(
+                        "kind",
+                        '`"liu-arimoto"`',
+                        "—",
+                        '`"liu-arimoto"`',
+                        "Selects this schema; may be left out (the default kind).",
+                    ),
+                )
     files = shipped_files(kind)
     path, example = minimal_example(kind)
     what = "scenario" if kind.kind != "sweep" else "sweep"
     lines = [f'<a id="kind-{kind.kind}"></a>', "", f"## {kind.title}", ""]
     doc = _text(root.__dict__.get("__doc__"))
-    lines += [f"{doc} Model: `{root.__module__}.{root.__name__}`. Shipped {what} files: "
-              + ", ".join(f"`{p.stem}`" for p in files) + ".", ""]
+    lines += [
+        f"{doc} Model: `{root.__module__}.{root.__name__}`. Shipped {what} files: "
+        + ", ".join(f"`{p.stem}`" for p in files)
+        + ".",
+        "",
+    ]
     lines += ["### Minimal example", ""]
-    left_out = "the keys at their default, the notes, description, citation and claims" if kind.kind != "sweep" else \
-        "the keys at their default"
-    lines += [f"`{_rel(path)}`, the shortest shipped file of this kind with {left_out} left out "
-              f"(the same {'run' if kind.kind != 'sweep' else 'sweep'}):", "", "```toml", example.rstrip("\n"), "```", ""]
+    left_out = (
+        "the keys at their default, the notes, description, citation and claims"
+        if kind.kind != "sweep"
+        else "the keys at their default"
+    )
+    lines += [
+        f"`{_rel(path)}`, the shortest shipped file of this kind with {left_out} left out "
+        f"(the same {'run' if kind.kind != 'sweep' else 'sweep'}):",
+        "",
+        "```toml",
+        example.rstrip("\n"),
+        "```",
+        "",
+    ]
     lines += ["### Tables", "", "| table | presence | description |", "|---|---|---|"]
     shown = set()
     for t in sub:
@@ -523,7 +585,9 @@ def _section(kind: Kind) -> list[str]:
         shown.add((t.path, t.array))
         name = f"[[{t.path}]]" if t.array else f"[{t.path}]"
         variants = [x.variant.split(" = ")[1] for x in sub if x.path == t.path and x.variant]
-        presence = t.presence + (f"; `type` is one of {', '.join(f'`{v}`' for v in variants)}" if variants else "")
+        presence = t.presence + (
+            f"; `type` is one of {', '.join(f'`{v}`' for v in variants)}" if variants else ""
+        )
         desc = _UNIT_AT_END.sub("", t.description)
         lines.append(f"| `{name}` | {presence} | {_text(desc)} |")
     lines.append("")
@@ -553,7 +617,9 @@ def render() -> str:
         "",
         *_how_to_read(),
         "",
-        "Sections: " + " · ".join(f"[{k.title.split(':')[0]}](#kind-{k.kind})" for k in kinds()) + ".",
+        "Sections: "
+        + " · ".join(f"[{k.title.split(':')[0]}](#kind-{k.kind})" for k in kinds())
+        + ".",
         "",
     ]
     for k in kinds():
@@ -569,7 +635,10 @@ def main(argv: list[str]) -> int:
     text = render()
     if "--check" in argv:
         if not OUT.exists() or OUT.read_text(encoding="utf-8") != text:
-            print(f"{_rel(OUT)} is out of date: run python tools/make_scenario_doc.py", file=sys.stderr)
+            print(
+                f"{_rel(OUT)} is out of date: run python tools/make_scenario_doc.py",
+                file=sys.stderr,
+            )
             return 1
         return 0
     OUT.parent.mkdir(parents=True, exist_ok=True)

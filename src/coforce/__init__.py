@@ -6,7 +6,12 @@ constrained-dynamics simulator built on Pinocchio. See README.md.
 
 __version__ = "0.1.0"
 
-from coforce.control import ExplicitForceController, ExplicitGains, ImplicitForceController, ImplicitGains
+from coforce.control import (
+    ExplicitForceController,
+    ExplicitGains,
+    ImplicitForceController,
+    ImplicitGains,
+)
 from coforce.errors import CoforceError, ConstraintError, ModelError, NumericalError, ScenarioError
 from coforce.models import MovingSphere, Robot, Surface, TiltingPlane
 from coforce.sim import ConstrainedPlant, ForceSensor, PlantOptions, simulate

@@ -26,7 +26,12 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from coforce.control.arm_grasp import ArmGraspController, ArmGraspGains, DisplacedTarget, SetpointSchedule
+from coforce.control.arm_grasp import (
+    ArmGraspController,
+    ArmGraspGains,
+    DisplacedTarget,
+    SetpointSchedule,
+)
 from coforce.errors import CoforceError, ScenarioError
 from coforce.identify.squeeze import singular_value_history
 from coforce.models.robot import Robot
@@ -66,24 +71,54 @@ class ArmGraspSetup:
     def plant(self) -> MassiveObjectPlant:
         b = self.sc.box
         g = tuple(self.mounts[0].robot.model.gravity.linear.tolist())
-        return MassiveObjectPlant(self.mounts, self.q0, ObjectParams(b.mass_kg, tuple(b.inertia_kgm2), gravity=g, damping=tuple(b.damping)),
-                                  rows=(0, 1, 2), dt_s=self.period_s)
+        return MassiveObjectPlant(
+            self.mounts,
+            self.q0,
+            ObjectParams(b.mass_kg, tuple(b.inertia_kgm2), gravity=g, damping=tuple(b.damping)),
+            rows=(0, 1, 2),
+            dt_s=self.period_s,
+        )
 
     def sensors(self) -> list[WristFTSensor]:
         s, t = self.sc.sensor, self.sc.tool
-        return [WristFTSensor(m.robot, SENSOR_FRAME, Tool(t.mass_kg[i], tuple(t.com_m)),
-                              WristSensorSpec(s.sample_rate_hz, s.cutoff_hz, s.noise_std_N, s.noise_std_Nm, tuple(s.bias[i]), s.range_N, s.range_Nm,
-                                              seed=self.sc.scenario.seed * 7919 + 17 + i))
-                for i, m in enumerate(self.mounts)]
+        return [
+            WristFTSensor(
+                m.robot,
+                SENSOR_FRAME,
+                Tool(t.mass_kg[i], tuple(t.com_m)),
+                WristSensorSpec(
+                    s.sample_rate_hz,
+                    s.cutoff_hz,
+                    s.noise_std_N,
+                    s.noise_std_Nm,
+                    tuple(s.bias[i]),
+                    s.range_N,
+                    s.range_Nm,
+                    seed=self.sc.scenario.seed * 7919 + 17 + i,
+                ),
+            )
+            for i, m in enumerate(self.mounts)
+        ]
 
     def tares(self, sensors: list[WristFTSensor]) -> list[np.ndarray | None]:
         """Each arm's own bias estimate b̂ from taring its sensor at the start pose (or None)."""
         s, t = self.sc.sensor, self.sc.tool
         if not s.tare:
             return [None] * len(sensors)
-        return [sen.tare(self.q0[i], Tool(t.mass_estimate_kg[i], tuple(t.com_m)), s.tare_samples) for i, sen in enumerate(sensors)]
+        return [
+            sen.tare(self.q0[i], Tool(t.mass_estimate_kg[i], tuple(t.com_m)), s.tare_samples)
+            for i, sen in enumerate(sensors)
+        ]
 
-    def controllers(self, targets, f_des_world, directions_world, *, k_I: float | None = None, bias_estimates=None) -> list[ArmGraspController]:
+    def controllers(
+        self,
+        targets,
+        f_des_world,
+        directions_world,
+        *,
+        k_I: float | None = None,
+        bias_estimates=None,
+    ) -> list[ArmGraspController]:
         g = self.sc.gains
         gains = ArmGraspGains(g.K_p, g.K_d, g.k_I if k_I is None else k_I, g.K_o, g.D_o)
         out = []
@@ -92,10 +127,21 @@ class ArmGraspSetup:
             data = robot.new_data()
             R_hold = robot.ee_pose(data, self.q0[i]).rotation
             d = None if directions_world is None else Rb.T @ directions_world[i]
-            out.append(ArmGraspController(i, robot, sensor_frame=SENSOR_FRAME, tool_mass_estimate_kg=self.sc.tool.mass_estimate_kg[i],
-                                          target=targets[i], gains=gains, f_des=Rb.T @ f_des_world[i], squeeze_direction=d,
-                                          period_s=self.period_s, R_hold=R_hold,
-                                          bias_estimate=None if bias_estimates is None else bias_estimates[i]))
+            out.append(
+                ArmGraspController(
+                    i,
+                    robot,
+                    sensor_frame=SENSOR_FRAME,
+                    tool_mass_estimate_kg=self.sc.tool.mass_estimate_kg[i],
+                    target=targets[i],
+                    gains=gains,
+                    f_des=Rb.T @ f_des_world[i],
+                    squeeze_direction=d,
+                    period_s=self.period_s,
+                    R_hold=R_hold,
+                    bias_estimate=None if bias_estimates is None else bias_estimates[i],
+                )
+            )
         return out
 
     def weight_share(self) -> np.ndarray:
@@ -121,36 +167,76 @@ def _tool_orientation(axis: np.ndarray) -> np.ndarray:
 def build_arm_grasp(sc: ArmGraspScenario, *, source: str = "scenario") -> ArmGraspSetup:
     a, b, t = sc.arms, sc.box, sc.tool
     base_robot = Robot.from_builtin(a.builtin, tool_offset_m=tuple(a.flange_to_grasp_m))
-    if base_robot.model.frames[base_robot.model.frames[base_robot.ee_id].parentFrame].name != SENSOR_FRAME:
-        raise ScenarioError(f"the built-in arm {a.builtin!r} has no {SENSOR_FRAME!r} frame for the wrist sensor", source=source, field="arms.builtin")
+    if (
+        base_robot.model.frames[base_robot.model.frames[base_robot.ee_id].parentFrame].name
+        != SENSOR_FRAME
+    ):
+        raise ScenarioError(
+            f"the built-in arm {a.builtin!r} has no {SENSOR_FRAME!r} frame for the wrist sensor",
+            source=source,
+            field="arms.builtin",
+        )
     true_robots = [base_robot.with_payload(t.mass_kg[i], tuple(t.com_m)) for i in range(2)]
     ctl_robots = [base_robot.with_payload(t.mass_estimate_kg[i], tuple(t.com_m)) for i in range(2)]
-    bases = [pin.SE3(pin.utils.rpyToMatrix(0.0, 0.0, bb[3]), np.array(bb[:3], float)) for bb in a.bases]
+    bases = [
+        pin.SE3(pin.utils.rpyToMatrix(0.0, 0.0, bb[3]), np.array(bb[:3], float)) for bb in a.bases
+    ]
     c, ex = np.asarray(b.centre_m, float), np.array([1.0, 0.0, 0.0])
-    points = [c - b.half_length_m * ex, c + b.half_length_m * ex + np.asarray(b.misalignment_m, float)]
+    points = [
+        c - b.half_length_m * ex,
+        c + b.half_length_m * ex + np.asarray(b.misalignment_m, float),
+    ]
     tilt = pin.exp3(np.radians(np.asarray(b.wrist_tilt_deg, float)))
     R_tools = [_tool_orientation(ex), tilt @ _tool_orientation(-ex)]
     q0 = []
     for i in range(2):
         seed = np.asarray(a.q_seed_rad[i], float)
         if seed.size != base_robot.n:
-            raise ScenarioError(f"needs {base_robot.n} joint angles per arm, got {seed.size}", source=source, field=f"arms.q_seed_rad[{i}]")
+            raise ScenarioError(
+                f"needs {base_robot.n} joint angles per arm, got {seed.size}",
+                source=source,
+                field=f"arms.q_seed_rad[{i}]",
+            )
         Rb, tb = bases[i].rotation, bases[i].translation
         d, R = float(np.linalg.norm(points[i] - tb)), reach_m(base_robot)
         if not (np.all(np.isfinite(R_tools[i])) and np.all(np.isfinite(seed))):
-            raise ScenarioError(f"arm {i + 1}'s tool orientation or inverse-kinematics seed is not finite; give angles of a physical size",
-                                source=source, field="box.wrist_tilt_deg" if i else f"arms.q_seed_rad[{i}]")
+            raise ScenarioError(
+                f"arm {i + 1}'s tool orientation or inverse-kinematics seed is not finite; give angles of a physical size",
+                source=source,
+                field="box.wrist_tilt_deg" if i else f"arms.q_seed_rad[{i}]",
+            )
         if not d <= R:  # before the inverse kinematics: a far target makes it diverge
-            raise ScenarioError(f"arm {i + 1} cannot reach its grasp point: it is {d:.4g} m from its base, beyond its reach ({R:.4g} m); "
-                                "the grasp points must be within the arms' reach", source=source, field="box.centre_m")
+            raise ScenarioError(
+                f"arm {i + 1} cannot reach its grasp point: it is {d:.4g} m from its base, beyond its reach ({R:.4g} m); "
+                "the grasp points must be within the arms' reach",
+                source=source,
+                field="box.centre_m",
+            )
         try:
-            q0.append(solve_ik(base_robot, base_robot.new_data(), seed, Rb.T @ (points[i] - tb), Rb.T @ R_tools[i], max_iter=200))
-        except (CoforceError, np.linalg.LinAlgError) as exc:  # LinAlgError: the iteration blew up on a target far out of reach
-            raise ScenarioError(f"arm {i + 1} cannot reach its grasp point: {exc}; the grasp point must be within the arm's reach",
-                                source=source, field="box.centre_m") from None
+            q0.append(
+                solve_ik(
+                    base_robot,
+                    base_robot.new_data(),
+                    seed,
+                    Rb.T @ (points[i] - tb),
+                    Rb.T @ R_tools[i],
+                    max_iter=200,
+                )
+            )
+        except (
+            CoforceError,
+            np.linalg.LinAlgError,
+        ) as exc:  # LinAlgError: the iteration blew up on a target far out of reach
+            raise ScenarioError(
+                f"arm {i + 1} cannot reach its grasp point: {exc}; the grasp point must be within the arm's reach",
+                source=source,
+                field="box.centre_m",
+            ) from None
     u = (points[1] - points[0]) / np.linalg.norm(points[1] - points[0])
     mounts = [Mount(true_robots[i], bases[i]) for i in range(2)]
-    return ArmGraspSetup(sc, mounts, q0, ctl_robots, u, [R_tools[0][:, 2], R_tools[1][:, 2]], points)
+    return ArmGraspSetup(
+        sc, mounts, q0, ctl_robots, u, [R_tools[0][:, 2], R_tools[1][:, 2]], points
+    )
 
 
 # ----------------------------------------------------------------------------- identification
@@ -169,12 +255,24 @@ def identification_run(setup: ArmGraspSetup, experiments: int):
     """Simulate the identification experiments (PD only); returns (result, offsets per arm)."""
     idn = setup.sc.identification
     offs = _offsets(setup, experiments)
-    targets = [SetpointSchedule(setup.own_position(i), offs[i], idn.experiment_s, idn.ramp_s) for i in range(2)]
+    targets = [
+        SetpointSchedule(setup.own_position(i), offs[i], idn.experiment_s, idn.ramp_s)
+        for i in range(2)
+    ]
     sensors = setup.sensors()
-    ctls = setup.controllers(targets, [setup.weight_share()] * 2, None, k_I=0.0, bias_estimates=setup.tares(sensors))
-    res = simulate_arm_grasp(setup.plant(), sensors, ctls, q0=setup.q0, dq0=[np.zeros_like(q) for q in setup.q0],
-                             duration_s=experiments * idn.experiment_s - setup.period_s, encoder_noise_rad=setup.sc.encoders.noise_std_rad,
-                             seed=setup.sc.scenario.seed)
+    ctls = setup.controllers(
+        targets, [setup.weight_share()] * 2, None, k_I=0.0, bias_estimates=setup.tares(sensors)
+    )
+    res = simulate_arm_grasp(
+        setup.plant(),
+        sensors,
+        ctls,
+        q0=setup.q0,
+        dq0=[np.zeros_like(q) for q in setup.q0],
+        duration_s=experiments * idn.experiment_s - setup.period_s,
+        encoder_noise_rad=setup.sc.encoders.noise_std_rad,
+        seed=setup.sc.scenario.seed,
+    )
     return res, offs
 
 
@@ -195,12 +293,22 @@ def identify_on_arms(setup: ArmGraspSetup, tr, offs: list[np.ndarray]) -> dict:
         sl = slice(max(0, end - n_avg), end)
         xs.append(np.mean(tr["x_meas"][sl], axis=0))
         fs.append(np.mean(tr["f_hat"][sl], axis=0))
-        xd.append(np.concatenate([setup.base_R(i) @ (setup.own_position(i) + offs[i][k]) + setup.mounts[i].base.translation for i in range(2)]))
+        xd.append(
+            np.concatenate(
+                [
+                    setup.base_R(i) @ (setup.own_position(i) + offs[i][k])
+                    + setup.mounts[i].base.translation
+                    for i in range(2)
+                ]
+            )
+        )
     Kp = setup.sc.gains.K_p
     g = Kp * (np.array(xs) - np.array(xd))  # g_k = K_p (x* − x_des)  (Prop. 2), world axes
     G = g[1:] - g[0]  # baseline removed
     F = np.array(fs)[1:] - np.array(fs)[0]
-    noise_N = Kp * setup.sc.encoders.noise_std_rad * 1.0 / math.sqrt(n_avg)  # chosen bound: ≤ 1 m lever from joint to grasp
+    noise_N = (
+        Kp * setup.sc.encoders.noise_std_rad * 1.0 / math.sqrt(n_avg)
+    )  # chosen bound: ≤ 1 m lever from joint to grasp
     svals, dims, basis = singular_value_history(G, noise_N=noise_N, rel_tol=idn.rel_tol)
     _, _, fbasis = singular_value_history(F, rel_tol=idn.rel_tol)
     u = setup.true_line
@@ -218,7 +326,11 @@ def identify_on_arms(setup: ArmGraspSetup, tr, offs: list[np.ndarray]) -> dict:
     line_angle = _angle_deg(line_of(b), u)
     tool_angle = max(_angle_deg(setup.tool_axes[0], u), _angle_deg(setup.tool_axes[1], u))
     return {
-        "G": G, "F": F, "singular_values": svals, "dims": dims, "basis": basis,
+        "G": G,
+        "F": F,
+        "singular_values": svals,
+        "dims": dims,
+        "basis": basis,
         "directions": [b[:3] / np.linalg.norm(b[:3]), b[3:] / np.linalg.norm(b[3:])],
         "metrics": {
             "squeeze_dim_estimated": int(basis.shape[1]),
@@ -226,7 +338,9 @@ def identify_on_arms(setup: ArmGraspSetup, tr, offs: list[np.ndarray]) -> dict:
             "experiments_to_full_rank": int(np.nonzero(dims == dims[-1])[0][0]) + 1,
             "squeeze_principal_angle_deg": _angle_deg(b, v_true),
             "squeeze_line_angle_deg": line_angle,
-            "force_squeeze_line_angle_deg": _angle_deg(line_of(fbasis[:, 0]), u) if fbasis.shape[1] else None,
+            "force_squeeze_line_angle_deg": _angle_deg(line_of(fbasis[:, 0]), u)
+            if fbasis.shape[1]
+            else None,
             "tool_axis_angle_deg": tool_angle,
             "identification_gain": tool_angle / max(line_angle, 1e-9),
             "tool_line_angle_deg": _angle_deg(tool_line, u),
@@ -237,15 +351,26 @@ def identify_on_arms(setup: ArmGraspSetup, tr, offs: list[np.ndarray]) -> dict:
 
 
 # ----------------------------------------------------------------------------- the move
-def move_controllers(setup: ArmGraspSetup, directions_world: list[np.ndarray], sensors: list[WristFTSensor]):
+def move_controllers(
+    setup: ArmGraspSetup, directions_world: list[np.ndarray], sensors: list[WristFTSensor]
+):
     sc = setup.sc
     m = sc.motion
     rng = np.random.default_rng(sc.scenario.seed)
-    lags = [m.clock_offsets_s[i] + (rng.uniform(0.0, m.clock_jitter_s) if m.clock_jitter_s > 0 else 0.0) for i in range(2)]
+    lags = [
+        m.clock_offsets_s[i] + (rng.uniform(0.0, m.clock_jitter_s) if m.clock_jitter_s > 0 else 0.0)
+        for i in range(2)
+    ]
     targets = []
     for i in range(2):
         d = setup.base_R(i).T @ np.asarray(m.displacement_m, float)
-        plan = Trapezoid(start=(0.0, 0.0, 0.0), goal=tuple(d.tolist()), move_time_s=m.move_time_s, accel_time_s=m.accel_time_s, start_s=m.start_s)
+        plan = Trapezoid(
+            start=(0.0, 0.0, 0.0),
+            goal=tuple(d.tolist()),
+            move_time_s=m.move_time_s,
+            accel_time_s=m.accel_time_s,
+            start_s=m.start_s,
+        )
         targets.append(DisplacedTarget(setup.own_position(i), plan, clock_offset_s=lags[i]))
     w = setup.weight_share()
     f_des = [sc.force.squeeze_N * directions_world[i] + w for i in range(2)]
@@ -253,7 +378,9 @@ def move_controllers(setup: ArmGraspSetup, directions_world: list[np.ndarray], s
     return setup.controllers(targets, f_des, dirs, bias_estimates=setup.tares(sensors)), lags, f_des
 
 
-def reading_errors(setup: ArmGraspSetup, q_end: np.ndarray, controllers: list[ArmGraspController]) -> list[np.ndarray]:
+def reading_errors(
+    setup: ArmGraspSetup, q_end: np.ndarray, controllers: list[ArmGraspController]
+) -> list[np.ndarray]:
     """ε_i (world): the constant error of arm i's force estimate at the joint angles q_end,
     −R_WS (b_F − b̂_F) − (m_t − m̂_t) g (coforce.sim.wrist_sensor; b̂ = 0 when not tared)."""
     sc = setup.sc
@@ -261,17 +388,24 @@ def reading_errors(setup: ArmGraspSetup, q_end: np.ndarray, controllers: list[Ar
     out, off = [], 0
     for i, c in enumerate(controllers):
         rob = setup.mounts[i].robot
-        qi = q_end[off:off + rob.n]
+        qi = q_end[off : off + rob.n]
         off += rob.n
         data = rob.new_data()
         pin.forwardKinematics(rob.model, data, qi)
-        R_WS = setup.base_R(i) @ pin.updateFramePlacement(rob.model, data, rob.model.getFrameId(SENSOR_FRAME)).rotation
-        b = np.asarray(sc.sensor.bias[i][:3], float) - (0.0 if c.bias_estimate is None else c.bias_estimate[:3])
+        R_WS = (
+            setup.base_R(i)
+            @ pin.updateFramePlacement(rob.model, data, rob.model.getFrameId(SENSOR_FRAME)).rotation
+        )
+        b = np.asarray(sc.sensor.bias[i][:3], float) - (
+            0.0 if c.bias_estimate is None else c.bias_estimate[:3]
+        )
         out.append(-R_WS @ b - (sc.tool.mass_kg[i] - sc.tool.mass_estimate_kg[i]) * g)
     return out
 
 
-def offset_predictions(setup: ArmGraspSetup, eps: list[np.ndarray], n: list[np.ndarray]) -> tuple[float, float]:
+def offset_predictions(
+    setup: ArmGraspSetup, eps: list[np.ndarray], n: list[np.ndarray]
+) -> tuple[float, float]:
     """(steady squeeze offset, drift velocity along the line) predicted for the "squeeze"
     integral from the quasi-static two-arm analysis (README, "the dual-PUMA experiment"):
     the sum of the integrators settles, so σ → σ_d − (n_1ᵀε_1 + n_2ᵀε_2)/2; their difference
@@ -281,7 +415,9 @@ def offset_predictions(setup: ArmGraspSetup, eps: list[np.ndarray], n: list[np.n
     g = np.array(setup.mounts[0].robot.model.gravity.linear, float)
     u = setup.true_line
     offset = -0.5 * (n[0] @ eps[0] + n[1] @ eps[1])
-    delta = (sc.force.box_mass_estimate_kg - sc.box.mass_kg) * (u @ g) + n[0] @ eps[0] - n[1] @ eps[1]
+    delta = (
+        (sc.force.box_mass_estimate_kg - sc.box.mass_kg) * (u @ g) + n[0] @ eps[0] - n[1] @ eps[1]
+    )
     return float(offset), float(-sc.gains.k_I * delta / (2 * sc.gains.K_p))
 
 
@@ -290,19 +426,39 @@ def _f(x) -> float | None:
     return x if np.isfinite(x) else None
 
 
-def move_metrics(setup: ArmGraspSetup, tr, directions_world, controllers, *, lags: list[float], wall_time_s: float) -> dict:
+def move_metrics(
+    setup: ArmGraspSetup,
+    tr,
+    directions_world,
+    controllers,
+    *,
+    lags: list[float],
+    wall_time_s: float,
+) -> dict:
     sc, T = setup.sc, setup.period_s
     m = sc.motion
     goal = tr["box_p"][0] + np.asarray(m.displacement_m, float)
     late = tr.t >= tr.t[-1] - 0.5
     sq = tr["squeeze_N"]
     offset = float(np.mean(sq[late]) - sc.force.squeeze_N)
-    pred, drift_pred = offset_predictions(setup, reading_errors(setup, np.asarray(tr["q"][-1]), controllers), directions_world)
+    pred, drift_pred = offset_predictions(
+        setup, reading_errors(setup, np.asarray(tr["q"][-1]), controllers), directions_world
+    )
     # drift: a straight-line fit of the box position from 0.5 s after the last arm's plan ends (chosen)
     settled = tr.t >= m.start_s + m.move_time_s + max(lags) + 0.5
-    vel = np.polyfit(tr.t[settled], tr["box_p"][settled], 1)[0] if settled.sum() >= int(0.3 / T) else np.full(3, np.nan)
+    vel = (
+        np.polyfit(tr.t[settled], tr["box_p"][settled], 1)[0]
+        if settled.sum() >= int(0.3 / T)
+        else np.full(3, np.nan)
+    )
     drift = float(vel @ setup.true_line)
-    plan = Trapezoid(start=(0.0, 0.0, 0.0), goal=tuple(m.displacement_m), move_time_s=m.move_time_s, accel_time_s=m.accel_time_s, start_s=m.start_s)
+    plan = Trapezoid(
+        start=(0.0, 0.0, 0.0),
+        goal=tuple(m.displacement_m),
+        move_time_s=m.move_time_s,
+        accel_time_s=m.accel_time_s,
+        start_s=m.start_s,
+    )
     ideal = tr["box_p"][0] + plan.at(tr.t)[0]
     return {
         "final_box_position_error_m": float(np.linalg.norm(tr["box_p"][-1] - goal)),
@@ -316,9 +472,13 @@ def move_metrics(setup: ArmGraspSetup, tr, directions_world, controllers, *, lag
         "abs_drift_along_line_m_s": _f(abs(drift)),
         "predicted_drift_along_line_m_s": drift_pred,
         "drift_prediction_error_m_s": _f(abs(drift - drift_pred)),
-        "drift_prediction_rel_error": _f(abs(drift - drift_pred) / abs(drift_pred)) if drift_pred else None,
+        "drift_prediction_rel_error": _f(abs(drift - drift_pred) / abs(drift_pred))
+        if drift_pred
+        else None,
         "max_box_rotation_deg": float(np.degrees(np.max(np.linalg.norm(tr["box_rotvec"], axis=1)))),
-        "rms_box_tracking_error_m": float(np.sqrt(np.mean(np.sum((tr["box_p"] - ideal) ** 2, axis=1)))),
+        "rms_box_tracking_error_m": float(
+            np.sqrt(np.mean(np.sum((tr["box_p"] - ideal) ** 2, axis=1)))
+        ),
         "max_weld_gap_m": float(np.max(tr["residual"])),
         "max_force_estimate_error_N": float(np.max(np.abs(tr["f_hat"] - tr["f"]))),
         "wall_time_s": float(wall_time_s),
@@ -339,7 +499,9 @@ def _directions(setup: ArmGraspSetup, ident: dict | None) -> list[np.ndarray]:
 def _identify_task(setup: ArmGraspSetup):
     """task = "squeeze-id": the run is the identification (duration_s / experiment_s experiments)."""
     idn = setup.sc.identification
-    res, offs = identification_run(setup, int(math.floor(setup.sc.scenario.duration_s / idn.experiment_s + 1e-9)))
+    res, offs = identification_run(
+        setup, int(math.floor(setup.sc.scenario.duration_s / idn.experiment_s + 1e-9))
+    )
     ident = identify_on_arms(setup, res.trajectory, offs) if res.status == "complete" else None
     return res, ident, dict(ident["metrics"]) if ident else {}
 
@@ -350,27 +512,51 @@ def _move_task(setup: ArmGraspSetup):
     if sc.force.direction == "identify":
         res_id, offs = identification_run(setup, sc.identification.experiments)
         if res_id.status != "complete":  # the identification failed: it is the run's result
-            res_id.diagnosis = f"during the squeeze identification before the move: {res_id.diagnosis}"
+            res_id.diagnosis = (
+                f"during the squeeze identification before the move: {res_id.diagnosis}"
+            )
             return res_id, None, metrics
         ident = identify_on_arms(setup, res_id.trajectory, offs)
-        metrics.update({k if k.startswith(("squeeze", "identification")) else f"identification_{k}": v for k, v in ident["metrics"].items()})
+        metrics.update(
+            {
+                k if k.startswith(("squeeze", "identification")) else f"identification_{k}": v
+                for k, v in ident["metrics"].items()
+            }
+        )
     dirs = _directions(setup, ident)
     sensors = setup.sensors()
     ctls, lags, _ = move_controllers(setup, dirs, sensors)
-    res = simulate_arm_grasp(setup.plant(), sensors, ctls, q0=setup.q0, dq0=[np.zeros_like(q) for q in setup.q0],
-                             duration_s=sc.scenario.duration_s, encoder_noise_rad=sc.encoders.noise_std_rad, seed=sc.scenario.seed)
+    res = simulate_arm_grasp(
+        setup.plant(),
+        sensors,
+        ctls,
+        q0=setup.q0,
+        dq0=[np.zeros_like(q) for q in setup.q0],
+        duration_s=sc.scenario.duration_s,
+        encoder_noise_rad=sc.encoders.noise_std_rad,
+        seed=sc.scenario.seed,
+    )
     res.trajectory.attrs["clock_lags_s"] = [float(x) for x in lags]
-    metrics["sensor_saturated_samples"] = [int(x.saturated) for x in sensors]  # readings clipped at the sensor's range
+    metrics["sensor_saturated_samples"] = [
+        int(x.saturated) for x in sensors
+    ]  # readings clipped at the sensor's range
     if res.status == "complete":
-        metrics.update(move_metrics(setup, res.trajectory, dirs, ctls, lags=lags, wall_time_s=res.wall_time_s))
+        metrics.update(
+            move_metrics(setup, res.trajectory, dirs, ctls, lags=lags, wall_time_s=res.wall_time_s)
+        )
         metrics["clock_lags_s"] = [float(x) for x in lags]
     return res, ident, metrics
 
 
-def run_arm_grasp(sc: ArmGraspScenario, raw: dict, *, out_dir: Path, figures: bool, source: str) -> RunResult:
+def run_arm_grasp(
+    sc: ArmGraspScenario, raw: dict, *, out_dir: Path, figures: bool, source: str
+) -> RunResult:
     t0 = time.perf_counter()
     setup = build_arm_grasp(sc, source=source)
-    setup.plant(), setup.sensors()  # built once before the run folder: what cannot be built writes nothing
+    (
+        setup.plant(),
+        setup.sensors(),
+    )  # built once before the run folder: what cannot be built writes nothing
     build_s = time.perf_counter() - t0
     folder = RunFolder.create(out_dir, sc.name, scenario_raw=raw, seed=sc.scenario.seed)
     with folder.guard():
@@ -381,15 +567,31 @@ def _run(setup: ArmGraspSetup, folder: RunFolder, *, figures: bool, build_s: flo
     from coforce.report.arm_grasp_plots import plot_identification, plot_move
 
     sc = setup.sc
-    res, ident, metrics = (_identify_task if sc.scenario.task == "squeeze-id" else _move_task)(setup)
+    res, ident, metrics = (_identify_task if sc.scenario.task == "squeeze-id" else _move_task)(
+        setup
+    )
     tr = res.trajectory
-    tr.attrs.update({"scenario": sc.name, "task": sc.scenario.task, "stacking": "arms stacked in order along the last axis"})
+    tr.attrs.update(
+        {
+            "scenario": sc.name,
+            "task": sc.scenario.task,
+            "stacking": "arms stacked in order along the last axis",
+        }
+    )
     folder.write_trajectory(tr)
     if ident is not None:
-        folder.write_json("identification.json", {
-            "g_N": ident["G"].tolist(), "f_N": ident["F"].tolist(), "singular_values": ident["singular_values"].tolist(),
-            "dims": ident["dims"].tolist(), "basis": ident["basis"].tolist(), "true_line": setup.true_line.tolist(),
-            "directions": [d.tolist() for d in ident["directions"]]})
+        folder.write_json(
+            "identification.json",
+            {
+                "g_N": ident["G"].tolist(),
+                "f_N": ident["F"].tolist(),
+                "singular_values": ident["singular_values"].tolist(),
+                "dims": ident["dims"].tolist(),
+                "basis": ident["basis"].tolist(),
+                "true_line": setup.true_line.tolist(),
+                "directions": [d.tolist() for d in ident["directions"]],
+            },
+        )
     metrics["status"] = res.status
     folder.write_json("metrics.json", metrics)
     if figures and len(tr) >= 2:
@@ -398,5 +600,12 @@ def _run(setup: ArmGraspSetup, folder: RunFolder, *, figures: bool, build_s: flo
                 plot_identification(ident, figdir / "fig15-singular-values.png", title=sc.name)
             if sc.scenario.task == "move":
                 plot_move(tr, sc.force.squeeze_N, figdir / "overview.png", title=sc.name)
-    folder.finish(status=res.status, diagnosis=res.diagnosis, wall_time_s=res.wall_time_s, extra={"build_time_s": build_s, **guard_meta(res.guards)})
-    return RunResult(sc.name, folder.path, folder.meta["status"], folder.meta["diagnosis"], metrics, sc)
+    folder.finish(
+        status=res.status,
+        diagnosis=res.diagnosis,
+        wall_time_s=res.wall_time_s,
+        extra={"build_time_s": build_s, **guard_meta(res.guards)},
+    )
+    return RunResult(
+        sc.name, folder.path, folder.meta["status"], folder.meta["diagnosis"], metrics, sc
+    )

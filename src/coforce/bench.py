@@ -26,7 +26,13 @@ def _time_calls(fn, *, calls: int, repeats: int) -> dict:
         for _ in range(calls):
             fn()
         per.append((time.perf_counter() - t0) / calls * 1e6)
-    return {"median_us": statistics.median(per), "min_us": min(per), "max_us": max(per), "calls": calls, "repeats": repeats}
+    return {
+        "median_us": statistics.median(per),
+        "min_us": min(per),
+        "max_us": max(per),
+        "calls": calls,
+        "repeats": repeats,
+    }
 
 
 def _cpu_name() -> str:
@@ -40,8 +46,19 @@ def _cpu_name() -> str:
 
 
 #: the stages of :func:`run_bench`, in order (its ``progress`` callback receives each name)
-BENCH_STAGES = ("controller steps", "closed loop, three integrators", "planar load", "two-PUMA cooperation", "rigid-grasp laws",
-                "batched scenarios", "roboticstoolbox comparison", "scaling with N", "profile", "distributed runtime", "dask sweep")
+BENCH_STAGES = (
+    "controller steps",
+    "closed loop, three integrators",
+    "planar load",
+    "two-PUMA cooperation",
+    "rigid-grasp laws",
+    "batched scenarios",
+    "roboticstoolbox comparison",
+    "scaling with N",
+    "profile",
+    "distributed runtime",
+    "dask sweep",
+)
 
 
 def run_bench(*, quick: bool = False, progress=None) -> dict:
@@ -60,19 +77,31 @@ def run_bench(*, quick: bool = False, progress=None) -> dict:
 
     repeats = 5 if quick else 15
     calls = 300 if quick else 1000
-    out: dict = {"machine": {
-        "cpu": _cpu_name(), "cores": os.cpu_count(), "python": platform.python_version(),
-        "numpy": np.__version__, "pinocchio": pin.__version__, "coforce": __version__, "quick": quick}}
+    out: dict = {
+        "machine": {
+            "cpu": _cpu_name(),
+            "cores": os.cpu_count(),
+            "python": platform.python_version(),
+            "numpy": np.__version__,
+            "pinocchio": pin.__version__,
+            "coforce": __version__,
+            "quick": quick,
+        }
+    }
     stage("controller steps")
     for name in ("liu-arimoto-explicit", "liu-arimoto-implicit"):
         setup, _ = load_and_build(str(library_path(name)), ["scenario.duration_s=0.5"])
         ctl = setup.controller
         y = Measurement(t=0.123, q=setup.q0, dq=setup.dq0, f=np.array([9.5]))
         m = ctl.initial_memory()
-        out[f"{name} controller step"] = _time_calls(lambda: ctl(0.123, y, m), calls=calls, repeats=repeats)
+        out[f"{name} controller step"] = _time_calls(
+            lambda: ctl(0.123, y, m), calls=calls, repeats=repeats
+        )
     model, data = setup.robot.model, setup.robot.new_data()
     q, v, a = setup.q0, setup.dq0, np.zeros(setup.robot.n)
-    out["pin.rnea (PUMA 560)"] = _time_calls(lambda: pin.rnea(model, data, q, v, a), calls=calls * 10, repeats=repeats)
+    out["pin.rnea (PUMA 560)"] = _time_calls(
+        lambda: pin.rnea(model, data, q, v, a), calls=calls * 10, repeats=repeats
+    )
     step = out["liu-arimoto-explicit controller step"]["median_us"]
     out["explicit step / rnea"] = {"ratio": step / out["pin.rnea (PUMA 560)"]["median_us"]}
     # closed loop, with the scenario's integrator (RK4 at 1 ms) and the cheaper alternatives
@@ -81,14 +110,35 @@ def run_bench(*, quick: bool = False, progress=None) -> dict:
     for integ in ("rk4", "rk2", "euler"):
         rtf, resid = [], 0.0
         for _ in range(3 if quick else 5):
-            setup, _ = load_and_build(str(library_path("liu-arimoto-explicit")), [f"scenario.duration_s={dur}", f"sim.integrator={integ!r}"])
-            res = simulate(setup.plant, setup.controller, q0=setup.q0, dq0=setup.dq0, duration_s=dur, desired=setup.desired,
-                           sensor=setup.sensor, tau_init=setup.tau_init)
+            setup, _ = load_and_build(
+                str(library_path("liu-arimoto-explicit")),
+                [f"scenario.duration_s={dur}", f"sim.integrator={integ!r}"],
+            )
+            res = simulate(
+                setup.plant,
+                setup.controller,
+                q0=setup.q0,
+                dq0=setup.dq0,
+                duration_s=dur,
+                desired=setup.desired,
+                sensor=setup.sensor,
+                tau_init=setup.tau_init,
+            )
             rtf.append(dur / res.wall_time_s)
             resid = float(np.max(np.abs(res.trajectory["phi"])))
-        label = "closed loop real-time factor (explicit, 1 kHz, RK4 1 ms)" if integ == "rk4" else f"closed loop real-time factor, {integ} 1 ms"
-        out[label] = {"median": statistics.median(rtf), "min": min(rtf), "max": max(rtf), "simulated_s": dur, "runs": len(rtf),
-                      "max_constraint_residual": resid}
+        label = (
+            "closed loop real-time factor (explicit, 1 kHz, RK4 1 ms)"
+            if integ == "rk4"
+            else f"closed loop real-time factor, {integ} 1 ms"
+        )
+        out[label] = {
+            "median": statistics.median(rtf),
+            "min": min(rtf),
+            "max": max(rtf),
+            "simulated_s": dur,
+            "runs": len(rtf),
+            "max_constraint_residual": resid,
+        }
     stage("planar load")
     out.update(_grasp_bench(quick))
     stage("two-PUMA cooperation")
@@ -96,12 +146,20 @@ def run_bench(*, quick: bool = False, progress=None) -> dict:
     from coforce.coop_runner import build_cooperation
     from coforce.sim.cooperation_simulate import simulate_cooperation
 
-    sc, _ = load_and_build(str(library_path("cooperation-puma-explicit")), [f"scenario.duration_s={0.5 if quick else 1.0}"])
+    sc, _ = load_and_build(
+        str(library_path("cooperation-puma-explicit")),
+        [f"scenario.duration_s={0.5 if quick else 1.0}"],
+    )
     plant, ctls, q0, dq0 = build_cooperation(sc)
     res = simulate_cooperation(plant, ctls, q0=q0, dq0=dq0, duration_s=sc.scenario.duration_s)
-    out["two-PUMA cooperation, explicit, 1 kHz, RK4 1 ms"] = {"median": sc.scenario.duration_s / res.wall_time_s, "min": sc.scenario.duration_s / res.wall_time_s,
-                                                            "max": sc.scenario.duration_s / res.wall_time_s, "simulated_s": sc.scenario.duration_s, "runs": 1,
-                                                            "max_constraint_residual": float(np.max(np.abs(res.trajectory["phi"])))}
+    out["two-PUMA cooperation, explicit, 1 kHz, RK4 1 ms"] = {
+        "median": sc.scenario.duration_s / res.wall_time_s,
+        "min": sc.scenario.duration_s / res.wall_time_s,
+        "max": sc.scenario.duration_s / res.wall_time_s,
+        "simulated_s": sc.scenario.duration_s,
+        "runs": 1,
+        "max_constraint_residual": float(np.max(np.abs(res.trajectory["phi"]))),
+    }
     stage("rigid-grasp laws")
     out.update(_law_bench(quick))
     stage("batched scenarios")
@@ -117,15 +175,23 @@ def run_bench(*, quick: bool = False, progress=None) -> dict:
     out.update(_runtime_bench(quick))
     stage("dask sweep")
     out.update(_sweep_bench(quick))
-    out["targets"] = {"controller step median_us": 20.0, "simulation realtime_factor": 30.0,
-                      "rigid grasp realtime_factor N=3/100/1000": [200.0, 20.0, 2.0]}
+    out["targets"] = {
+        "controller step median_us": 20.0,
+        "simulation realtime_factor": 30.0,
+        "rigid grasp realtime_factor N=3/100/1000": [200.0, 20.0, 2.0],
+    }
     return out
 
 
 def _grasp_setup(n: int, integrator: str, *, k_I: float = 2.0, plan=None):
     """N robots evenly on the rim of the paper's load, inward squeeze of 21.9 N each, the
     shipped scenario's gains, decentralized law (B14 + B20), trapezoid of SPEC B.4 (a)."""
-    from coforce.control.rigid_grasp import DecentralizedSqueezeController, GraspGains, RobotBank, RobotPlan
+    from coforce.control.rigid_grasp import (
+        DecentralizedSqueezeController,
+        GraspGains,
+        RobotBank,
+        RobotPlan,
+    )
     from coforce.models.grasp import Grasp, grasp_points_on_circle
     from coforce.sim.grasp_plant import GraspPlant, LoadParams
     from coforce.trajectories.load import Trapezoid
@@ -134,8 +200,16 @@ def _grasp_setup(n: int, integrator: str, *, k_I: float = 2.0, plan=None):
     plant = GraspPlant(g, 1.5, LoadParams(1.0, 0.004), dt_s=1e-3, integrator=integrator)
     plan = plan or Trapezoid((0, 0, 0), (0, 0.3, 0.1), 2.0, 0.5, 0.5)
     f = 21.9 * g.inward_normals(0.0)
-    ctls = [DecentralizedSqueezeController(i, RobotPlan(plan, tuple(g.r[i])), GraspGains(3000.0, 100.0, k_I), period_s=1e-3, f_des=f[i])
-            for i in range(n)]
+    ctls = [
+        DecentralizedSqueezeController(
+            i,
+            RobotPlan(plan, tuple(g.r[i])),
+            GraspGains(3000.0, 100.0, k_I),
+            period_s=1e-3,
+            f_des=f[i],
+        )
+        for i in range(n)
+    ]
     return plant, RobotBank(ctls, plan, g.r), plan, f
 
 
@@ -152,13 +226,19 @@ def _grasp_bench(quick: bool) -> dict:
                 res = simulate_grasp(plant, bank, plan=plan, duration_s=dur, f_des=f)
                 rtf.append(dur / res.wall_time_s)
             out[f"rigid grasp N = {n}, decentralized, {integ} 1 ms"] = {
-                "median": statistics.median(rtf), "min": min(rtf), "max": max(rtf), "simulated_s": dur, "runs": len(rtf),
-                "wall_per_step_us": 1e3 / statistics.median(rtf)}
+                "median": statistics.median(rtf),
+                "min": min(rtf),
+                "max": max(rtf),
+                "simulated_s": dur,
+                "runs": len(rtf),
+                "wall_per_step_us": 1e3 / statistics.median(rtf),
+            }
     plant, bank, plan, f = _grasp_setup(3, "rk4")
     x, v, fm = plant.grasp.positions(np.zeros(3)), np.zeros((3, 2)), f.copy()
     mem = bank.initial_memory()
-    out["rigid grasp bank step, N = 3 (all robots)"] = _time_calls(lambda: bank.step(np.full(3, 0.7), x, v, fm, mem),
-                                                                  calls=300 if quick else 1000, repeats=5)
+    out["rigid grasp bank step, N = 3 (all robots)"] = _time_calls(
+        lambda: bank.step(np.full(3, 0.7), x, v, fm, mem), calls=300 if quick else 1000, repeats=5
+    )
     return out
 
 
@@ -169,7 +249,11 @@ def _runtime_bench(quick: bool) -> dict:
     try:
         import zenoh  # noqa: F401
     except ImportError:
-        return {"distributed runtime": {"skipped": "eclipse-zenoh not installed (pip install '.[runtime]')"}}
+        return {
+            "distributed runtime": {
+                "skipped": "eclipse-zenoh not installed (pip install '.[runtime]')"
+            }
+        }
     import json
     import tempfile
     from pathlib import Path
@@ -185,26 +269,45 @@ def _runtime_bench(quick: bool) -> dict:
                 continue
             meta = json.loads((folder / "meta.json").read_text())
             steps = int(round(dur / 1e-3)) + 1
-            out[f"distributed lock-step, {n} robots ({name})"] = {"steps_per_s": steps / meta["wall_time_s"], "status": meta["status"]}
+            out[f"distributed lock-step, {n} robots ({name})"] = {
+                "steps_per_s": steps / meta["wall_time_s"],
+                "status": meta["status"],
+            }
         for period, label in ((1e-3, "1 kHz"), (4e-3, "250 Hz")):
-            rc, folder, _ = launch("rigid-grasp-trapezoid", out_dir=Path(tmp) / "rt", mode="realtime", duration_s=dur,
-                                   overrides=[f"control.period_s={period}"], watchdog_periods=10**6, timeout_s=300)
+            rc, folder, _ = launch(
+                "rigid-grasp-trapezoid",
+                out_dir=Path(tmp) / "rt",
+                mode="realtime",
+                duration_s=dur,
+                overrides=[f"control.period_s={period}"],
+                watchdog_periods=10**6,
+                timeout_s=300,
+            )
             if folder is None:
                 continue
             rt = json.loads((folder / "runtime.json").read_text())
             rob = rt["robots"]
             out[f"distributed real-time {label}, 3 robots"] = {
-                "rtt_median_us": float(np.median([r["rtt_median_us"] for r in rob if r["rtt_median_us"]])),
+                "rtt_median_us": float(
+                    np.median([r["rtt_median_us"] for r in rob if r["rtt_median_us"]])
+                ),
                 "rtt_p99_us": float(np.max([r["rtt_p99_us"] for r in rob if r["rtt_p99_us"]])),
-                "miss_rate": sum(r["deadline_misses"] for r in rob) / max(1, sum(r["sent"] for r in rob)),
-                "plant_overruns": rt["plant_overruns"]}
+                "miss_rate": sum(r["deadline_misses"] for r in rob)
+                / max(1, sum(r["sent"] for r in rob)),
+                "plant_overruns": rt["plant_overruns"],
+            }
     return out
 
 
 def _law_bench(quick: bool) -> dict:
     """One step of each rigid-grasp law: per robot (as a controller process runs it) and the
     centralized one (all robots)."""
-    from coforce.control.rigid_grasp import AdmittanceFollower, CentralizedSqueezeController, GraspGains, PDMotionController
+    from coforce.control.rigid_grasp import (
+        AdmittanceFollower,
+        CentralizedSqueezeController,
+        GraspGains,
+        PDMotionController,
+    )
     from coforce.signals import Measurement
 
     plant, bank, plan, f = _grasp_setup(3, "rk4")
@@ -212,18 +315,33 @@ def _law_bench(quick: bool) -> dict:
     rp = bank.controllers[1].plan
     y = Measurement(0.7, g.positions(np.zeros(3))[1], np.zeros(2), f[1].copy(), robot=1)
     gains = GraspGains(3000.0, 100.0, 2.0)
-    laws = {"PD (B14)": PDMotionController(1, rp, gains, period_s=1e-3, f_ff=f[1]),
-            "decentralized squeeze (B14 + B20)": bank.controllers[1],
-            "admittance follower": AdmittanceFollower(1, rp, gains, period_s=1e-3, f_des=f[1], M_a_kg=1.0, D_a_N_s_m=50.0, K_a_N_m=200.0, x0=y.q)}
+    laws = {
+        "PD (B14)": PDMotionController(1, rp, gains, period_s=1e-3, f_ff=f[1]),
+        "decentralized squeeze (B14 + B20)": bank.controllers[1],
+        "admittance follower": AdmittanceFollower(
+            1,
+            rp,
+            gains,
+            period_s=1e-3,
+            f_des=f[1],
+            M_a_kg=1.0,
+            D_a_N_s_m=50.0,
+            K_a_N_m=200.0,
+            x0=y.q,
+        ),
+    }
     out = {}
     calls, reps = (300, 5) if quick else (2000, 9)
     for name, c in laws.items():
         m = c.initial_memory()
-        out[f"rigid-grasp controller step, {name}, one robot"] = _time_calls(lambda c=c, m=m: c(0.7, y, m), calls=calls, repeats=reps)
+        out[f"rigid-grasp controller step, {name}, one robot"] = _time_calls(
+            lambda c=c, m=m: c(0.7, y, m), calls=calls, repeats=reps
+        )
     cen = CentralizedSqueezeController(g, plan, [gains] * 3, period_s=1e-3, f_des=f)
     x, v, mem = g.positions(np.zeros(3)), np.zeros((3, 2)), cen.initial_memory()
-    out["rigid-grasp controller step, centralized (B18), all 3 robots"] = _time_calls(lambda: cen.step(np.full(3, 0.7), x, v, f, mem),
-                                                                                     calls=calls, repeats=reps)
+    out["rigid-grasp controller step, centralized (B18), all 3 robots"] = _time_calls(
+        lambda: cen.step(np.full(3, 0.7), x, v, f, mem), calls=calls, repeats=reps
+    )
     return out
 
 
@@ -237,14 +355,22 @@ def _batch_bench(quick: bool) -> dict:
     kIs = np.linspace(0.5, 8.0, B)
     banks = [_grasp_setup(3, "rk4", k_I=k, plan=plan)[1] for k in kIs]
     t0 = time.perf_counter()
-    for bk in banks[: max(5, B // 10)]:  # one by one: a tenth of them, scaled (the cost is the same for each)
+    for bk in banks[
+        : max(5, B // 10)
+    ]:  # one by one: a tenth of them, scaled (the cost is the same for each)
         simulate_grasp(plant, bk, plan=plan, duration_s=dur, f_des=f)
     one = (time.perf_counter() - t0) * B / max(5, B // 10)
     res = simulate_grasp_batch(plant, banks, duration_s=dur)
     if res["status"] != "complete":
         raise CoforceError(f"the batch benchmark run ended {res['status']}: {res['diagnosis']}")
-    return {f"batch of {B} planar-load scenarios vs one by one": {"ratio": one / res["wall_time_s"], "one_by_one_s": one,
-                                                                  "batch_s": res["wall_time_s"], "target": 10.0}}
+    return {
+        f"batch of {B} planar-load scenarios vs one by one": {
+            "ratio": one / res["wall_time_s"],
+            "one_by_one_s": one,
+            "batch_s": res["wall_time_s"],
+            "target": 10.0,
+        }
+    }
 
 
 def _rtb_bench(quick: bool) -> dict:
@@ -254,7 +380,11 @@ def _rtb_bench(quick: bool) -> dict:
     try:
         import roboticstoolbox as rtb
     except ImportError:
-        return {"vs roboticstoolbox-python": {"skipped": "roboticstoolbox-python not installed (pip install '.[bench]')"}}
+        return {
+            "vs roboticstoolbox-python": {
+                "skipped": "roboticstoolbox-python not installed (pip install '.[bench]')"
+            }
+        }
     import pinocchio as pin
 
     from coforce.models.robot import Robot
@@ -280,11 +410,25 @@ def _rtb_bench(quick: bool) -> dict:
 
     robot = Robot.from_builtin("puma560")
     model, data = robot.model, robot.new_data()
-    cf = loop(lambda q, v, a: pin.rnea(model, data, q, v, a), lambda q, v, tau: pin.aba(model, data, q, v, tau), np.array([0.0, 0.8, -2.6, 0, -0.6, 0]))
+    cf = loop(
+        lambda q, v, a: pin.rnea(model, data, q, v, a),
+        lambda q, v, tau: pin.aba(model, data, q, v, tau),
+        np.array([0.0, 0.8, -2.6, 0, -0.6, 0]),
+    )
     p = rtb.models.DH.Puma560()
-    rt = loop(lambda q, v, a: p.rne(q, v, a), lambda q, v, tau: p.accel(q, v, tau), np.asarray(p.qn, float))
-    return {"free PUMA, computed torque, RK4 1 ms: coforce (Pinocchio) vs roboticstoolbox-python": {
-        "ratio": cf / rt, "coforce_realtime_factor": cf, "rtb_realtime_factor": rt, "target": 50.0}}
+    rt = loop(
+        lambda q, v, a: p.rne(q, v, a),
+        lambda q, v, tau: p.accel(q, v, tau),
+        np.asarray(p.qn, float),
+    )
+    return {
+        "free PUMA, computed torque, RK4 1 ms: coforce (Pinocchio) vs roboticstoolbox-python": {
+            "ratio": cf / rt,
+            "coforce_realtime_factor": cf,
+            "rtb_realtime_factor": rt,
+            "target": 50.0,
+        }
+    }
 
 
 def _scaling(quick: bool) -> dict:
@@ -299,7 +443,9 @@ def _scaling(quick: bool) -> dict:
         plant, bank, plan, f = _grasp_setup(n, "rk4")
         res = simulate_grasp(plant, bank, plan=plan, duration_s=dur, f_des=f)
         out["decentralized_s_per_s"].append(res.wall_time_s / dur)
-        cen = CentralizedSqueezeController(plant.grasp, plan, [GraspGains(3000.0, 100.0, 2.0)] * n, period_s=1e-3, f_des=f)
+        cen = CentralizedSqueezeController(
+            plant.grasp, plan, [GraspGains(3000.0, 100.0, 2.0)] * n, period_s=1e-3, f_des=f
+        )
         res = simulate_grasp(plant, cen, plan=plan, duration_s=dur, f_des=f)
         out["centralized_s_per_s"].append(res.wall_time_s / dur)
     N = np.log(np.asarray(Ns, float))
@@ -316,9 +462,20 @@ def plot_scaling(sc: dict, path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6, 4.2), constrained_layout=True)
-    for k, lab in (("decentralized", "decentralized (B14 + B20), one bank"), ("centralized", "centralized (B18)")):
-        ax.loglog(sc["N"], sc[f"{k}_s_per_s"], "o-", label=f"{lab}: slope {sc[f'{k}_slope_large_N']:.2f}")
-    ax.loglog(sc["N"], [sc["decentralized_s_per_s"][-1] * n / sc["N"][-1] for n in sc["N"]], "k:", lw=0.8, label="linear in N")
+    for k, lab in (
+        ("decentralized", "decentralized (B14 + B20), one bank"),
+        ("centralized", "centralized (B18)"),
+    ):
+        ax.loglog(
+            sc["N"], sc[f"{k}_s_per_s"], "o-", label=f"{lab}: slope {sc[f'{k}_slope_large_N']:.2f}"
+        )
+    ax.loglog(
+        sc["N"],
+        [sc["decentralized_s_per_s"][-1] * n / sc["N"][-1] for n in sc["N"]],
+        "k:",
+        lw=0.8,
+        label="linear in N",
+    )
     ax.axhline(1.0, color="r", lw=0.8, ls="--", label="real time")
     ax.set_xlabel("robots N")
     ax.set_ylabel("wall time per simulated second [s]")
@@ -338,15 +495,27 @@ def _profile_puma_loop() -> list[str]:
     from coforce.scenarios.build import library_path, load_and_build
     from coforce.sim.simulate import simulate
 
-    setup, _ = load_and_build(str(library_path("liu-arimoto-explicit")), ["scenario.duration_s=0.5"])
+    setup, _ = load_and_build(
+        str(library_path("liu-arimoto-explicit")), ["scenario.duration_s=0.5"]
+    )
     pr = cProfile.Profile()
     pr.enable()
-    simulate(setup.plant, setup.controller, q0=setup.q0, dq0=setup.dq0, duration_s=0.5, desired=setup.desired, sensor=setup.sensor,
-             tau_init=setup.tau_init)
+    simulate(
+        setup.plant,
+        setup.controller,
+        q0=setup.q0,
+        dq0=setup.dq0,
+        duration_s=0.5,
+        desired=setup.desired,
+        sensor=setup.sensor,
+        tau_init=setup.tau_init,
+    )
     pr.disable()
     buf = io.StringIO()
     pstats.Stats(pr, stream=buf).sort_stats("tottime").print_stats(8)
-    return [ln for ln in buf.getvalue().splitlines() if ln.strip() and ("(" in ln or "ncalls" in ln)][:10]
+    return [
+        ln for ln in buf.getvalue().splitlines() if ln.strip() and ("(" in ln or "ncalls" in ln)
+    ][:10]
 
 
 def _sweep_bench(quick: bool) -> dict:
@@ -363,28 +532,55 @@ def _sweep_bench(quick: bool) -> dict:
     from coforce.sweep import ONE_THREAD, SweepSpec, parse_param, run_sweep
 
     n = 4 if quick else 8
-    spec = SweepSpec("liu-arimoto-explicit", [parse_param("gains.lam=" + ",".join(f"{0.005 * (k + 1):g}" for k in range(n)))],
-                     fixed=[f"scenario.duration_s={1.0 if quick else 3.0}"])
+    spec = SweepSpec(
+        "liu-arimoto-explicit",
+        [parse_param("gains.lam=" + ",".join(f"{0.005 * (k + 1):g}" for k in range(n)))],
+        fixed=[f"scenario.duration_s={1.0 if quick else 3.0}"],
+    )
     reps = 1 if quick else 3
     with tempfile.TemporaryDirectory() as tmp:
         # serial first, with no cluster alive (idle workers and the scheduler would slow it: measured)
-        serials = [run_sweep(spec, out_dir=Path(tmp) / f"s{rep}", serial=True, figures=False)["wall_s"] for rep in range(reps)]
+        serials = [
+            run_sweep(spec, out_dir=Path(tmp) / f"s{rep}", serial=True, figures=False)["wall_s"]
+            for rep in range(reps)
+        ]
         t0 = time.perf_counter()
-        cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None,
-                               env=ONE_THREAD)
+        cluster = LocalCluster(
+            n_workers=2,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=None,
+            env=ONE_THREAD,
+        )
         client = Client(cluster)
         client.run(lambda: __import__("coforce.runner"))  # workers ready, coforce imported
         startup = time.perf_counter() - t0
         try:
-            pars = [run_sweep(spec, out_dir=Path(tmp) / f"p{rep}", scheduler=cluster.scheduler_address, figures=False)["wall_s"]
-                    for rep in range(reps)]
+            pars = [
+                run_sweep(
+                    spec,
+                    out_dir=Path(tmp) / f"p{rep}",
+                    scheduler=cluster.scheduler_address,
+                    figures=False,
+                )["wall_s"]
+                for rep in range(reps)
+            ]
         finally:
             client.close()
             cluster.close()
     serial, par = statistics.median(serials), statistics.median(pars)
-    return {f"dask sweep, {n} runs, 2 workers vs serial": {"ratio": serial / par, "min": min(serials) / max(pars), "max": max(serials) / min(pars),
-                                                          "serial_s": serial, "dask_s": par, "startup_s": startup,
-                                                          "ratio_with_startup": serial / (par + startup)}}
+    return {
+        f"dask sweep, {n} runs, 2 workers vs serial": {
+            "ratio": serial / par,
+            "min": min(serials) / max(pars),
+            "max": max(serials) / min(pars),
+            "serial_s": serial,
+            "dask_s": par,
+            "startup_s": startup,
+            "ratio_with_startup": serial / (par + startup),
+        }
+    }
 
 
 def _target(k: str, v: dict) -> tuple[str, bool | None]:
@@ -419,23 +615,54 @@ def bench_rows(res: dict) -> list[tuple]:
         elif "steps_per_s" in v:
             row = (k, f"{v['steps_per_s']:.0f} steps/s", "", "")
         elif "miss_rate" in v:
-            row = (k + f" (round trip median / p99; {v['plant_overruns']} plant overruns)",
-                   f"{v['rtt_median_us']:.0f} / {v['rtt_p99_us']:.0f} µs", f"misses {100 * v['miss_rate']:.1f} %", "")
+            row = (
+                k + f" (round trip median / p99; {v['plant_overruns']} plant overruns)",
+                f"{v['rtt_median_us']:.0f} / {v['rtt_p99_us']:.0f} µs",
+                f"misses {100 * v['miss_rate']:.1f} %",
+                "",
+            )
         elif "median_us" in v:
             row = (k, f"{v['median_us']:.2f} µs", f"{v['min_us']:.2f}", f"{v['max_us']:.2f}")
         elif "ratio_with_startup" in v:
-            row = (k + f" (serial {v['serial_s']:.1f} s, dask {v['dask_s']:.1f} s + start-up {v['startup_s']:.1f} s; "
-                   f"{v['ratio_with_startup']:.2f}× with start-up)", f"{v['ratio']:.2f}×", f"{v['min']:.2f}", f"{v['max']:.2f}")
+            row = (
+                k
+                + f" (serial {v['serial_s']:.1f} s, dask {v['dask_s']:.1f} s + start-up {v['startup_s']:.1f} s; "
+                f"{v['ratio_with_startup']:.2f}× with start-up)",
+                f"{v['ratio']:.2f}×",
+                f"{v['min']:.2f}",
+                f"{v['max']:.2f}",
+            )
         elif "coforce_realtime_factor" in v:
-            row = (k + f" (coforce {v['coforce_realtime_factor']:.1f}× real time, rtb {v['rtb_realtime_factor']:.2f}×)", f"{v['ratio']:.1f}×", "", "")
+            row = (
+                k
+                + f" (coforce {v['coforce_realtime_factor']:.1f}× real time, rtb {v['rtb_realtime_factor']:.2f}×)",
+                f"{v['ratio']:.1f}×",
+                "",
+                "",
+            )
         elif "batch_s" in v:
-            row = (k + f" (one by one {v['one_by_one_s']:.2f} s, batch {v['batch_s']:.2f} s)", f"{v['ratio']:.1f}×", "", "")
+            row = (
+                k + f" (one by one {v['one_by_one_s']:.2f} s, batch {v['batch_s']:.2f} s)",
+                f"{v['ratio']:.1f}×",
+                "",
+                "",
+            )
         elif "ratio" in v:
             row = (k, f"{v['ratio']:.1f}×", "", "")
         elif "rigid grasp N" in k:
-            row = (k + f" ({v['wall_per_step_us']:.0f} µs/step)", f"{v['median']:.1f}×", f"{v['min']:.1f}", f"{v['max']:.1f}")
+            row = (
+                k + f" ({v['wall_per_step_us']:.0f} µs/step)",
+                f"{v['median']:.1f}×",
+                f"{v['min']:.1f}",
+                f"{v['max']:.1f}",
+            )
         else:
-            row = (k + f" (|φ| ≤ {v['max_constraint_residual']:.0e})", f"{v['median']:.2f}×", f"{v['min']:.2f}", f"{v['max']:.2f}")
+            row = (
+                k + f" (|φ| ≤ {v['max_constraint_residual']:.0e})",
+                f"{v['median']:.2f}×",
+                f"{v['min']:.2f}",
+                f"{v['max']:.2f}",
+            )
         rows.append((*row, target, ok))
     return rows
 
@@ -446,7 +673,9 @@ def print_bench(res: dict) -> None:
 
     m = res["machine"]
     c = Console()
-    c.print(f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, numpy {m['numpy']}, pinocchio {m['pinocchio']}, coforce {m['coforce']}")
+    c.print(
+        f"machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, numpy {m['numpy']}, pinocchio {m['pinocchio']}, coforce {m['coforce']}"
+    )
     t = Table(title="coforce bench")
     for col in ("figure", "median", "min", "max", "target", "met"):
         t.add_column(col)
@@ -456,9 +685,14 @@ def print_bench(res: dict) -> None:
     c.print(t)
     sc = res.get("scaling")
     if sc:
-        c.print("scaling, wall time per simulated second [s] (N: decentralized / centralized): " +
-                ", ".join(f"{n}: {d:.3g} / {z:.3g}" for n, d, z in zip(sc["N"], sc["decentralized_s_per_s"], sc["centralized_s_per_s"])) +
-                f"; log-log slope at large N {sc['decentralized_slope_large_N']:.2f} / {sc['centralized_slope_large_N']:.2f}")
+        c.print(
+            "scaling, wall time per simulated second [s] (N: decentralized / centralized): "
+            + ", ".join(
+                f"{n}: {d:.3g} / {z:.3g}"
+                for n, d, z in zip(sc["N"], sc["decentralized_s_per_s"], sc["centralized_s_per_s"])
+            )
+            + f"; log-log slope at large N {sc['decentralized_slope_large_N']:.2f} / {sc['centralized_slope_large_N']:.2f}"
+        )
     if res.get("profile"):
         c.print("where the PUMA closed loop spends its time (cProfile, own time):")
         for ln in res["profile"]:

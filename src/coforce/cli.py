@@ -11,17 +11,22 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Optional
 
 import typer
 
 from coforce import interrupts
 from coforce.errors import CoforceError
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
-                  help="Model-based motion and force control of constrained robots (Liu & Arimoto 1996, ...).")
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    help="Model-based motion and force control of constrained robots (Liu & Arimoto 1996, ...).",
+)
 
-OutOpt = typer.Option(Path("coforce-out"), "--out", help="output folder; each run writes OUT/<scenario>/")
+OutOpt = typer.Option(
+    Path("coforce-out"), "--out", help="output folder; each run writes OUT/<scenario>/"
+)
 
 
 @app.command("list")
@@ -67,10 +72,23 @@ class _LoopProgress:
         if self.prog is None:
             if time.perf_counter() - self.t0 < self.after_s:
                 return
-            from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+            from rich.progress import (
+                BarColumn,
+                Progress,
+                TextColumn,
+                TimeElapsedColumn,
+                TimeRemainingColumn,
+            )
 
-            self.prog = Progress(TextColumn(f"[bold]{self.label}[/]"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
-                                 TimeElapsedColumn(), TimeRemainingColumn(), console=self.console, transient=True)
+            self.prog = Progress(
+                TextColumn(f"[bold]{self.label}[/]"),
+                BarColumn(),
+                TextColumn("{task.completed}/{task.total}"),
+                TimeElapsedColumn(),
+                TimeRemainingColumn(),
+                console=self.console,
+                transient=True,
+            )
             self.prog.start()
             self.task = self.prog.add_task("", total=K)
         self.prog.update(self.task, completed=k, total=K)
@@ -94,10 +112,16 @@ class _LoopProgress:
 
 @app.command("run")
 def run_cmd(
-    scenario: str = typer.Argument(..., help="a scenario name (see `coforce list`) or a .toml file"),
+    scenario: str = typer.Argument(
+        ..., help="a scenario name (see `coforce list`) or a .toml file"
+    ),
     out: Path = OutOpt,
-    duration: Optional[float] = typer.Option(None, "--duration", help="override scenario.duration_s [s]"),
-    set_: list[str] = typer.Option([], "--set", help="override a field: dotted.key=value (TOML syntax), repeatable"),
+    duration: float | None = typer.Option(
+        None, "--duration", help="override scenario.duration_s [s]"
+    ),
+    set_: list[str] = typer.Option(
+        [], "--set", help="override a field: dotted.key=value (TOML syntax), repeatable"
+    ),
 ) -> None:
     """Run one scenario and write its run folder."""
     from rich.console import Console
@@ -116,18 +140,38 @@ def run_cmd(
         c.print(f"  note: {note}", markup=False)
     from rich.table import Table
 
-    table = Table("metric", "value", title="metrics (every one in metrics.json)", title_justify="left")
-    for k in ("final_joint_error_rad", "final_force_error_N", "max_constraint_residual", "force_settling_time_s",
-              "final_load_position_error_m", "final_squeeze_error_N", "max_force_deviation_N", "max_contact_angle_deg",
-              "squeeze_dim_estimated", "squeeze_principal_angle_deg", "experiments_to_full_rank", "squeeze_line_angle_deg",
-              "final_box_position_error_m", "squeeze_offset_N", "predicted_squeeze_offset_N", "max_squeeze_deviation_N",
-              "drift_along_line_m_s", "realtime_factor"):
+    table = Table(
+        "metric", "value", title="metrics (every one in metrics.json)", title_justify="left"
+    )
+    for k in (
+        "final_joint_error_rad",
+        "final_force_error_N",
+        "max_constraint_residual",
+        "force_settling_time_s",
+        "final_load_position_error_m",
+        "final_squeeze_error_N",
+        "max_force_deviation_N",
+        "max_contact_angle_deg",
+        "squeeze_dim_estimated",
+        "squeeze_principal_angle_deg",
+        "experiments_to_full_rank",
+        "squeeze_line_angle_deg",
+        "final_box_position_error_m",
+        "squeeze_offset_N",
+        "predicted_squeeze_offset_N",
+        "max_squeeze_deviation_N",
+        "drift_along_line_m_s",
+        "realtime_factor",
+    ):
         if k in r.metrics:
             table.add_row(k, _fmt(r.metrics[k]))
     if table.row_count:
         c.print(table)
     if r.status != "complete":
-        print(f"coforce: run {r.status}: {r.diagnosis} (data up to that point kept in {r.folder})", file=sys.stderr)
+        print(
+            f"coforce: run {r.status}: {r.diagnosis} (data up to that point kept in {r.folder})",
+            file=sys.stderr,
+        )
         _SAID.append(r.status)
         raise typer.Exit(interrupts.exit_code() if r.status == "interrupted" else 3)
 
@@ -136,28 +180,43 @@ def run_cmd(
 def reproduce_cmd(
     names: list[str] = typer.Argument(None, help="paper scenarios to run (default: all)"),
     out: Path = OutOpt,
-    duration: Optional[float] = typer.Option(None, "--duration", help="override every scenario's duration [s] (claims are for the full run)"),
-    fresh: bool = typer.Option(False, "--fresh", help="run every scenario again, even those whose run folder is complete and current"),
-    animate: str = typer.Option("default", "--animate", help="the report's animations: default (one per paper), all, or none"),
+    duration: float | None = typer.Option(
+        None,
+        "--duration",
+        help="override every scenario's duration [s] (claims are for the full run)",
+    ),
+    fresh: bool = typer.Option(
+        False,
+        "--fresh",
+        help="run every scenario again, even those whose run folder is complete and current",
+    ),
+    animate: str = typer.Option(
+        "default",
+        "--animate",
+        help="the report's animations: default (one per paper), all, or none",
+    ),
 ) -> None:
     """Run the paper scenarios, check every published claim, print the table (exit 0 only if all hold).
     Resumes: a scenario whose run folder is complete, of the same scenario and coforce version, is
     read back instead of run again (each one skipped is printed with the reason; --fresh runs all)."""
     from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
     from rich.table import Table
 
-    from coforce.reproduce import reproduce
-
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
-    from coforce.reproduce import OPTIONAL_SCENARIOS, PAPER_SCENARIOS
+    from coforce.reproduce import OPTIONAL_SCENARIOS, PAPER_SCENARIOS, reproduce
 
     _check_animate(animate)
     if duration is not None and not duration > 0:
         raise CoforceError(f"--duration must be > 0, got {duration}")
     c = Console() if sys.stdout.isatty() else Console(width=150)
     expected = len(names) if names else len(PAPER_SCENARIOS) + len(OPTIONAL_SCENARIOS)
-    with Progress(TextColumn("[bold]reproduce[/] {task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=c) as prog:
+    with Progress(
+        TextColumn("[bold]reproduce[/] {task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=c,
+    ) as prog:
         task = prog.add_task("", total=expected)
         seen: list[str] = []
 
@@ -169,14 +228,27 @@ def reproduce_cmd(
                 prog.console.print(f"  {n}")
             prog.update(task, description=n.split(" (")[0], total=max(expected, len(seen)))
 
-        runs, claims = reproduce(names or None, out_dir=out, duration_s=duration, progress=step, fresh=fresh)
+        runs, claims = reproduce(
+            names or None, out_dir=out, duration_s=duration, progress=step, fresh=fresh
+        )
         prog.update(task, completed=max(expected, len(seen)), description="done")
     table = Table(title="Published claims: measured values", show_lines=False)
     for col in ("scenario", "claim", "metric", "measured", "needed", "result"):
         table.add_column(col, overflow="fold")
     for cl in claims:
-        needed = f"{cl.op} {cl.reference_label}" if cl.reference_label == _fmt(cl.reference) or cl.reference is None else f"{cl.op} {_fmt(cl.reference)} ({cl.reference_label})"
-        table.add_row(cl.scenario, cl.text, cl.metric, _fmt(cl.measured), needed, "[green]pass[/]" if cl.passed else "[red]FAIL[/]")
+        needed = (
+            f"{cl.op} {cl.reference_label}"
+            if cl.reference_label == _fmt(cl.reference) or cl.reference is None
+            else f"{cl.op} {_fmt(cl.reference)} ({cl.reference_label})"
+        )
+        table.add_row(
+            cl.scenario,
+            cl.text,
+            cl.metric,
+            _fmt(cl.measured),
+            needed,
+            "[green]pass[/]" if cl.passed else "[red]FAIL[/]",
+        )
     c.print(table)
     for r in runs.values():
         if r.status != "complete":
@@ -188,21 +260,33 @@ def reproduce_cmd(
         from rich.markup import escape
 
         d = json.loads(study.read_text())
-        st = Table(title="Measured comparison (reported, not pass/fail): max ‖f − f_des‖ [N] on the 0.32 m move, by move time [s]")
+        st = Table(
+            title="Measured comparison (reported, not pass/fail): max ‖f − f_des‖ [N] on the 0.32 m move, by move time [s]"
+        )
         times = sorted({r["move_time_s"] for r in d["rows"]}, reverse=True)
         st.add_column("scheme")
         for t in times:
             st.add_column(f"{t:g} s")
         st.add_column("achievable move time")
         for scheme in dict.fromkeys(r["scheme"] for r in d["rows"]):
-            vals = {r["move_time_s"]: r["max_force_deviation_N"] for r in d["rows"] if r["scheme"] == scheme}
-            st.add_row(escape(scheme), *[_fmt(vals.get(t)) for t in times], _fmt(d["summary"]["achievable_move_time_s"].get(scheme)))
+            vals = {
+                r["move_time_s"]: r["max_force_deviation_N"]
+                for r in d["rows"]
+                if r["scheme"] == scheme
+            }
+            st.add_row(
+                escape(scheme),
+                *[_fmt(vals.get(t)) for t in times],
+                _fmt(d["summary"]["achievable_move_time_s"].get(scheme)),
+            )
         c.print(st)
     n_fail = sum(not cl.passed for cl in claims)
     from coforce.report.html import write_report
 
     report = write_report(out, animate=animate)
-    c.print(f"{len(claims) - n_fail}/{len(claims)} claims hold; run folders in {out}/; report: {report}")
+    c.print(
+        f"{len(claims) - n_fail}/{len(claims)} claims hold; run folders in {out}/; report: {report}"
+    )
     if n_fail or any(r.status != "complete" for r in runs.values()):
         raise typer.Exit(1)
 
@@ -214,23 +298,33 @@ def _check_animate(animate: str) -> None:
 
 @app.command("report")
 def report_cmd(
-    out: Path = typer.Argument(Path("coforce-out"), help="the output folder of `coforce run` / `reproduce` / `sweep`"),
-    animate: str = typer.Option("default", "--animate", help="draw animations: default (one per paper), all, or none"),
+    out: Path = typer.Argument(
+        Path("coforce-out"), help="the output folder of `coforce run` / `reproduce` / `sweep`"
+    ),
+    animate: str = typer.Option(
+        "default", "--animate", help="draw animations: default (one per paper), all, or none"
+    ),
 ) -> None:
     """Write OUT/report.html (self-contained, figures embedded) from the run folders in OUT."""
     from coforce.report.html import write_report
 
     _check_animate(animate)
     if not out.is_dir():
-        raise CoforceError(f"{out}: no such folder (run `coforce reproduce` first, or name its --out folder)")
+        raise CoforceError(
+            f"{out}: no such folder (run `coforce reproduce` first, or name its --out folder)"
+        )
     print(f"report: {write_report(out, animate=animate)}")
 
 
 @app.command("bench")
 def bench_cmd(
     quick: bool = typer.Option(False, "--quick", help="fewer repeats (under a minute)"),
-    json_out: Optional[Path] = typer.Option(None, "--json", help="also write the figures to this JSON file"),
-    figure: Optional[Path] = typer.Option(None, "--figure", help="also draw the scaling figure (cost against N) to this PNG"),
+    json_out: Path | None = typer.Option(
+        None, "--json", help="also write the figures to this JSON file"
+    ),
+    figure: Path | None = typer.Option(
+        None, "--figure", help="also draw the scaling figure (cost against N) to this PNG"
+    ),
 ) -> None:
     """Every speed figure with its target, measured in one run (medians, min and max, the machine)."""
     from rich.console import Console
@@ -239,10 +333,19 @@ def bench_cmd(
     from coforce.bench import BENCH_STAGES, plot_scaling, print_bench, run_bench
 
     stages = [s for s in BENCH_STAGES if not (quick and s == "profile")]
-    with Progress(TextColumn("[bold]bench[/] {task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                  console=Console(stderr=True), transient=True) as prog:
+    with Progress(
+        TextColumn("[bold]bench[/] {task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=Console(stderr=True),
+        transient=True,
+    ) as prog:
         task = prog.add_task("", total=len(stages))
-        res = run_bench(quick=quick, progress=lambda name: prog.update(task, completed=stages.index(name), description=name))
+        res = run_bench(
+            quick=quick,
+            progress=lambda name: prog.update(task, completed=stages.index(name), description=name),
+        )
     print_bench(res)
     if figure is not None:
         plot_scaling(res["scaling"], figure)
@@ -254,14 +357,26 @@ def bench_cmd(
 
 @app.command("sweep")
 def sweep_cmd(
-    target: str = typer.Argument(..., help="a scenario (name or .toml) with --param, or a sweep file / shipped sweep name"),
-    param: list[str] = typer.Option([], "--param", help="dotted.key=v1,v2,... (TOML values), repeatable: the grid"),
-    seeds: Optional[int] = typer.Option(None, "--seeds", help="also run scenario.seed = 0 … N−1 at every point"),
+    target: str = typer.Argument(
+        ..., help="a scenario (name or .toml) with --param, or a sweep file / shipped sweep name"
+    ),
+    param: list[str] = typer.Option(
+        [], "--param", help="dotted.key=v1,v2,... (TOML values), repeatable: the grid"
+    ),
+    seeds: int | None = typer.Option(
+        None, "--seeds", help="also run scenario.seed = 0 … N−1 at every point"
+    ),
     set_: list[str] = typer.Option([], "--set", help="a fixed override of every point, repeatable"),
     out: Path = OutOpt,
-    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="address of a running dask scheduler (default: a local cluster on 127.0.0.1)"),
+    scheduler: str | None = typer.Option(
+        None,
+        "--scheduler",
+        help="address of a running dask scheduler (default: a local cluster on 127.0.0.1)",
+    ),
     workers: int = typer.Option(2, "--workers", help="local cluster: worker processes"),
-    serial: bool = typer.Option(False, "--serial", help="run the points one after the other in this process"),
+    serial: bool = typer.Option(
+        False, "--serial", help="run the points one after the other in this process"
+    ),
 ) -> None:
     """Run a grid of runs (resumable), then write sweep.csv, sweep.h5 and figures."""
     from rich.console import Console
@@ -270,7 +385,11 @@ def sweep_cmd(
     from coforce.sweep import SweepSpec, library_sweeps, load_sweep_file, parse_param
 
     lib = library_sweeps()
-    if target in lib or (target.endswith(".toml") and Path(target).is_file() and "[sweep]" in Path(target).read_text()):
+    if target in lib or (
+        target.endswith(".toml")
+        and Path(target).is_file()
+        and "[sweep]" in Path(target).read_text()
+    ):
         spec = load_sweep_file(lib.get(target, Path(target)))
         spec.params += [parse_param(p) for p in param]
         spec.fixed += list(set_)
@@ -286,17 +405,34 @@ def sweep_cmd(
     check_writable(out)
 
     c = Console()
-    with Progress(TextColumn(f"[bold]{spec.name}[/]"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=c,
-                  transient=False) as prog:
+    with Progress(
+        TextColumn(f"[bold]{spec.name}[/]"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=c,
+        transient=False,
+    ) as prog:
         task = prog.add_task("points", total=None)
-        res = run_sweep(spec, out_dir=out, scheduler=scheduler, workers=workers, serial=serial,
-                        progress=lambda done, total: prog.update(task, completed=done, total=total))
+        res = run_sweep(
+            spec,
+            out_dir=out,
+            scheduler=scheduler,
+            workers=workers,
+            serial=serial,
+            progress=lambda done, total: prog.update(task, completed=done, total=total),
+        )
     bad = [r for r in res["rows"] if r["status"] != "complete"]
-    c.print(f"{len(res['rows'])} points ({res['skipped']} already done, {res['ran']} run in {res['wall_s']:.1f} s); "
-            f"{len(bad)} not complete; table: {res['folder'] / 'sweep.csv'}")
+    c.print(
+        f"{len(res['rows'])} points ({res['skipped']} already done, {res['ran']} run in {res['wall_s']:.1f} s); "
+        f"{len(bad)} not complete; table: {res['folder'] / 'sweep.csv'}"
+    )
 
 
-node_app = typer.Typer(no_args_is_help=True, help="Start one node of a distributed run (the plant, or one robot's controller).")
+node_app = typer.Typer(
+    no_args_is_help=True,
+    help="Start one node of a distributed run (the plant, or one robot's controller).",
+)
 app.add_typer(node_app, name="node")
 
 
@@ -304,7 +440,9 @@ def _need_zenoh() -> None:
     try:
         import zenoh  # noqa: F401
     except ImportError:
-        raise CoforceError("the distributed runtime needs eclipse-zenoh: pip install 'coforce[runtime]'") from None
+        raise CoforceError(
+            "the distributed runtime needs eclipse-zenoh: pip install 'coforce[runtime]'"
+        ) from None
 
 
 def _net(delay: list[str], loss: list[str], seed: int):
@@ -318,21 +456,29 @@ def _net(delay: list[str], loss: list[str], seed: int):
             try:
                 out[int(i)] = conv(v)
             except ValueError:
-                raise CoforceError(f"--{what}: {it!r} is not ROBOT=VALUE (e.g. 1=2 or 1=0.05)") from None
+                raise CoforceError(
+                    f"--{what}: {it!r} is not ROBOT=VALUE (e.g. 1=2 or 1=0.05)"
+                ) from None
             if not sep or int(i) < 0:
                 raise CoforceError(f"--{what}: {it!r} is not ROBOT=VALUE (e.g. 1=2 or 1=0.05)")
         return out
 
     d, p = parse(delay, "delay", int), parse(loss, "loss", float)
     n = max([*d, *p], default=-1) + 1
-    return NetworkModel(tuple(d.get(i, 0) for i in range(n)), tuple(p.get(i, 0.0) for i in range(n)), seed)
+    return NetworkModel(
+        tuple(d.get(i, 0) for i in range(n)), tuple(p.get(i, 0.0) for i in range(n)), seed
+    )
 
 
-ModeOpt = typer.Option("lockstep", "--mode", help="lockstep (simulated time, exact) or realtime (wall-clock pacing)")
+ModeOpt = typer.Option(
+    "lockstep", "--mode", help="lockstep (simulated time, exact) or realtime (wall-clock pacing)"
+)
 DelayOpt = typer.Option([], "--delay", help="inject a measurement delay: ROBOT=SAMPLES, repeatable")
 LossOpt = typer.Option([], "--loss", help="inject measurement loss: ROBOT=PROBABILITY, repeatable")
 NetSeedOpt = typer.Option(0, "--net-seed", help="seed of the injected loss")
-LockTimeoutOpt = typer.Option(1.0, "--lockstep-timeout", help="lock-step watchdog: wall time to wait for a command [s]")
+LockTimeoutOpt = typer.Option(
+    1.0, "--lockstep-timeout", help="lock-step watchdog: wall time to wait for a command [s]"
+)
 
 
 @app.command("launch")
@@ -340,9 +486,15 @@ def launch_cmd(
     scenario: str = typer.Argument(..., help="a scenario name or a .toml file"),
     out: Path = OutOpt,
     mode: str = ModeOpt,
-    duration: Optional[float] = typer.Option(None, "--duration", help="override scenario.duration_s [s]"),
-    set_: list[str] = typer.Option([], "--set", help="override a field: dotted.key=value, repeatable"),
-    timeout: float = typer.Option(600.0, "--timeout", help="stop everything after this wall time [s]"),
+    duration: float | None = typer.Option(
+        None, "--duration", help="override scenario.duration_s [s]"
+    ),
+    set_: list[str] = typer.Option(
+        [], "--set", help="override a field: dotted.key=value, repeatable"
+    ),
+    timeout: float = typer.Option(
+        600.0, "--timeout", help="stop everything after this wall time [s]"
+    ),
     delay: list[str] = DelayOpt,
     loss: list[str] = LossOpt,
     net_seed: int = NetSeedOpt,
@@ -357,28 +509,54 @@ def launch_cmd(
     if mode not in ("lockstep", "realtime"):
         raise CoforceError(f"--mode must be lockstep or realtime, got {mode!r}")
     _net(delay, loss, net_seed)  # bad values: one line before anything starts
-    net_args = [a for x in delay for a in ("--delay", x)] + [a for x in loss for a in ("--loss", x)] + ["--net-seed", str(net_seed)]
-    rc, folder, logs = launch(scenario, out_dir=out, mode=mode, overrides=set_, duration_s=duration, timeout_s=timeout, net_args=net_args,
-                              lockstep_timeout_s=lockstep_timeout)
+    net_args = (
+        [a for x in delay for a in ("--delay", x)]
+        + [a for x in loss for a in ("--loss", x)]
+        + ["--net-seed", str(net_seed)]
+    )
+    rc, folder, logs = launch(
+        scenario,
+        out_dir=out,
+        mode=mode,
+        overrides=set_,
+        duration_s=duration,
+        timeout_s=timeout,
+        net_args=net_args,
+        lockstep_timeout_s=lockstep_timeout,
+    )
     c = Console()
     if folder is None:
-        tail = (logs / "plant.log").read_text().strip().splitlines()[-1:] if (logs / "plant.log").exists() else []
-        raise CoforceError(f"the plant node failed ({tail[0] if tail else 'no output'}); logs in {logs}")
+        tail = (
+            (logs / "plant.log").read_text().strip().splitlines()[-1:]
+            if (logs / "plant.log").exists()
+            else []
+        )
+        raise CoforceError(
+            f"the plant node failed ({tail[0] if tail else 'no output'}); logs in {logs}"
+        )
     import json
 
     meta = json.loads((folder / "meta.json").read_text())
     if meta["status"] == "running":
         tail = (logs / "plant.log").read_text().strip().splitlines()[-1:]
-        raise CoforceError(f"the plant node stopped without finishing the run ({tail[0] if tail else 'no output'}); "
-                           f"its log and the controllers' are in {logs}")
+        raise CoforceError(
+            f"the plant node stopped without finishing the run ({tail[0] if tail else 'no output'}); "
+            f"its log and the controllers' are in {logs}"
+        )
     c.print(f"[bold]{meta['scenario']}[/]: {meta['status']} ({mode}) → {folder}")
     rt = folder / "runtime.json"
     if rt.exists():
         for i, r in enumerate(json.loads(rt.read_text())["robots"]):
-            c.print(f"  robot {i}: {r['answered']}/{r['sent']} answered, round trip median {_fmt(r['rtt_median_us'])} µs, "
-                    f"p99 {_fmt(r['rtt_p99_us'])} µs, deadline misses {r['deadline_misses']}" + (f", FAULT: {r['fault']['reason']}" if r["fault"] else ""))
+            c.print(
+                f"  robot {i}: {r['answered']}/{r['sent']} answered, round trip median {_fmt(r['rtt_median_us'])} µs, "
+                f"p99 {_fmt(r['rtt_p99_us'])} µs, deadline misses {r['deadline_misses']}"
+                + (f", FAULT: {r['fault']['reason']}" if r["fault"] else "")
+            )
     if meta["status"] != "complete":
-        print(f"coforce: run {meta['status']}: {meta.get('diagnosis')} (data kept in {folder})", file=sys.stderr)
+        print(
+            f"coforce: run {meta['status']}: {meta.get('diagnosis')} (data kept in {folder})",
+            file=sys.stderr,
+        )
         raise typer.Exit(3)
     if rc not in (0, None):
         raise typer.Exit(rc)
@@ -387,29 +565,59 @@ def launch_cmd(
 @node_app.command("plant")
 def node_plant_cmd(
     scenario: str = typer.Argument(..., help="a scenario name or a .toml file"),
-    listen: str = typer.Option("tcp/127.0.0.1:7447", "--listen", help="the endpoint controllers connect to (loopback unless you name another)"),
-    run_id: Optional[str] = typer.Option(None, "--run-id", help="32 hex digits, the same on every node (default: from the scenario's hash)"),
+    listen: str = typer.Option(
+        "tcp/127.0.0.1:7447",
+        "--listen",
+        help="the endpoint controllers connect to (loopback unless you name another)",
+    ),
+    run_id: str | None = typer.Option(
+        None,
+        "--run-id",
+        help="32 hex digits, the same on every node (default: from the scenario's hash)",
+    ),
     out: Path = OutOpt,
     mode: str = ModeOpt,
-    duration: Optional[float] = typer.Option(None, "--duration", help="override scenario.duration_s [s]"),
-    set_: list[str] = typer.Option([], "--set", help="override a field, repeatable (the same on every node)"),
+    duration: float | None = typer.Option(
+        None, "--duration", help="override scenario.duration_s [s]"
+    ),
+    set_: list[str] = typer.Option(
+        [], "--set", help="override a field, repeatable (the same on every node)"
+    ),
     delay: list[str] = DelayOpt,
     loss: list[str] = LossOpt,
     net_seed: int = NetSeedOpt,
     lockstep_timeout: float = LockTimeoutOpt,
-    watchdog_periods: Optional[int] = typer.Option(None, "--watchdog-periods", help="real-time watchdog (default: 10 ms worth)"),
-    hello_timeout: float = typer.Option(30.0, "--hello-timeout", help="wait this long for every controller to connect [s]"),
+    watchdog_periods: int | None = typer.Option(
+        None, "--watchdog-periods", help="real-time watchdog (default: 10 ms worth)"
+    ),
+    hello_timeout: float = typer.Option(
+        30.0, "--hello-timeout", help="wait this long for every controller to connect [s]"
+    ),
 ) -> None:
     """The plant: simulates, sends each robot its own measurement, applies the commands."""
     _need_zenoh()
     from coforce.runtime.nodes import run_plant_node
 
-    run_id = _run_id(run_id, scenario, list(set_) + ([f"scenario.duration_s={float(duration)!r}"] if duration is not None else []))
+    run_id = _run_id(
+        run_id,
+        scenario,
+        list(set_) + ([f"scenario.duration_s={float(duration)!r}"] if duration is not None else []),
+    )
     if mode not in ("lockstep", "realtime"):
         raise CoforceError(f"--mode must be lockstep or realtime, got {mode!r}")
-    r = run_plant_node(scenario, listen=listen, run_id=run_id, out_dir=out, mode=mode, overrides=set_, duration_s=duration,
-                       net=_net(delay, loss, net_seed), lockstep_timeout_s=lockstep_timeout, watchdog_periods=watchdog_periods,
-                       hello_timeout_s=hello_timeout)
+    r = run_plant_node(
+        scenario,
+        listen=listen,
+        run_id=run_id,
+        out_dir=out,
+        mode=mode,
+        overrides=set_,
+        duration_s=duration,
+        net=_net(delay, loss, net_seed),
+        lockstep_timeout_s=lockstep_timeout,
+        watchdog_periods=watchdog_periods,
+        hello_timeout_s=hello_timeout,
+    )
     print(f"{r.name}: {r.status} -> {r.folder}")
     if r.status != "complete":
         print(f"coforce: run {r.status}: {r.diagnosis} (data kept in {r.folder})", file=sys.stderr)
@@ -419,13 +627,27 @@ def node_plant_cmd(
 
 @node_app.command("controller")
 def node_controller_cmd(
-    scenario: str = typer.Argument(..., help="the same scenario (and --set options) as the plant's"),
-    robot: int = typer.Option(..., "--robot", help="which robot's controller this process runs (0-based)"),
+    scenario: str = typer.Argument(
+        ..., help="the same scenario (and --set options) as the plant's"
+    ),
+    robot: int = typer.Option(
+        ..., "--robot", help="which robot's controller this process runs (0-based)"
+    ),
     connect: str = typer.Option("tcp/127.0.0.1:7447", "--connect", help="the plant's endpoint"),
-    run_id: Optional[str] = typer.Option(None, "--run-id", help="the plant's run id (default: from the scenario's hash, as on the plant)"),
-    set_: list[str] = typer.Option([], "--set", help="override a field, repeatable (the same on every node)"),
-    duration: Optional[float] = typer.Option(None, "--duration", help="override scenario.duration_s [s] (as on the plant)"),
-    idle_timeout: float = typer.Option(30.0, "--idle-timeout", help="leave when the plant is silent this long [s]"),
+    run_id: str | None = typer.Option(
+        None,
+        "--run-id",
+        help="the plant's run id (default: from the scenario's hash, as on the plant)",
+    ),
+    set_: list[str] = typer.Option(
+        [], "--set", help="override a field, repeatable (the same on every node)"
+    ),
+    duration: float | None = typer.Option(
+        None, "--duration", help="override scenario.duration_s [s] (as on the plant)"
+    ),
+    idle_timeout: float = typer.Option(
+        30.0, "--idle-timeout", help="leave when the plant is silent this long [s]"
+    ),
 ) -> None:
     """One robot's controller: answers its own measurements with its own commands."""
     _need_zenoh()
@@ -433,7 +655,14 @@ def node_controller_cmd(
 
     ov = list(set_) + ([f"scenario.duration_s={float(duration)!r}"] if duration is not None else [])
     run_id = _run_id(run_id, scenario, ov)
-    st = serve_controller(scenario, robot=robot, connect=connect, run_id=run_id, overrides=ov, idle_timeout_s=idle_timeout)
+    st = serve_controller(
+        scenario,
+        robot=robot,
+        connect=connect,
+        run_id=run_id,
+        overrides=ov,
+        idle_timeout_s=idle_timeout,
+    )
     print(f"robot {robot}: {st['measurements']} measurements, ended: {st.get('ended')}")
 
 
@@ -455,8 +684,10 @@ _SAID: list[str] = []  # a command that explained its own interruption (no secon
 
 
 def _stopped_line() -> str:
-    return (f"{interrupts.describe()}: the run in progress, if any, keeps its data, marked \"interrupted\"; finished runs are untouched "
-            f"(`coforce reproduce` and `coforce sweep` resume when run again)")
+    return (
+        f'{interrupts.describe()}: the run in progress, if any, keeps its data, marked "interrupted"; finished runs are untouched '
+        f"(`coforce reproduce` and `coforce sweep` resume when run again)"
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -475,10 +706,15 @@ def main(argv: list[str] | None = None) -> int:
     with interrupts.handling():
         try:
             _SAID.clear()
-            with np.errstate(all="ignore"), reporting(interrupts.check):  # NaN/overflow is detected and diagnosed by the simulators
+            with (
+                np.errstate(all="ignore"),
+                reporting(interrupts.check),
+            ):  # NaN/overflow is detected and diagnosed by the simulators
                 rc = app(args=argv, prog_name="coforce", standalone_mode=False)
             code = rc if isinstance(rc, int) else 0
-            if interrupts.requested() or (code == 130 and not _SAID):  # typer turns KeyboardInterrupt into exit code 130
+            if interrupts.requested() or (
+                code == 130 and not _SAID
+            ):  # typer turns KeyboardInterrupt into exit code 130
                 code = interrupts.exit_code()
                 if not _SAID:
                     print(f"coforce: {_stopped_line()}", file=sys.stderr)

@@ -14,7 +14,11 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from coforce.control.cooperation import CooperationGains, CooperativeArmController, check_equal_gains
+from coforce.control.cooperation import (
+    CooperationGains,
+    CooperativeArmController,
+    check_equal_gains,
+)
 from coforce.control.liu_arimoto import InvalidGain
 from coforce.errors import CoforceError, ScenarioError
 from coforce.models.robot import Robot
@@ -39,7 +43,11 @@ def _path(sc: CoopScenario):
         e1, e2 = np.zeros(3), np.zeros(3)
         e1[ax[0]], e2[ax[1]] = 1.0, 1.0
         c, s = np.cos(w * t), np.sin(w * t)
-        return R * (s * e1 + (1 - c) * e2), R * w * (c * e1 + s * e2), R * w * w * (-s * e1 + c * e2)
+        return (
+            R * (s * e1 + (1 - c) * e2),
+            R * w * (c * e1 + s * e2),
+            R * w * w * (-s * e1 + c * e2),
+        )
 
     return path
 
@@ -55,58 +63,113 @@ def build_cooperation(sc: CoopScenario, *, source: str = "scenario"):
     for i in range(1, len(a.bases)):  # every arm holds the same object: within reach of arm 1's
         d = float(np.linalg.norm(np.subtract(a.bases[i][:3], a.bases[0][:3])))
         if not d <= 2 * R:
-            raise ScenarioError(f"arms 1 and {i + 1} stand {d:.4g} m apart, beyond what two {robot.name} arms reach together ({2 * R:.4g} m): "
-                                "they cannot hold one object; bases must be within reach of each other", source=source, field="arms.bases")
-    if not 2 * sc.path.radius_m <= 2 * R:  # the circle's diameter: how far each end-effector travels
-        raise ScenarioError(f"the shared motion cannot be followed: a circle of radius {sc.path.radius_m:.4g} m moves each end-effector up to {2 * sc.path.radius_m:.4g} m, "
-                            f"more than a {robot.name} arm can ({2 * R:.4g} m across its reach); the path must lie within the arms' reach",
-                            source=source, field="path.radius_m")
-    mounts = [Mount(robot, pin.SE3(pin.utils.rpyToMatrix(0.0, 0.0, b[3]), np.array(b[:3], float))) for b in a.bases]
+            raise ScenarioError(
+                f"arms 1 and {i + 1} stand {d:.4g} m apart, beyond what two {robot.name} arms reach together ({2 * R:.4g} m): "
+                "they cannot hold one object; bases must be within reach of each other",
+                source=source,
+                field="arms.bases",
+            )
+    if (
+        not 2 * sc.path.radius_m <= 2 * R
+    ):  # the circle's diameter: how far each end-effector travels
+        raise ScenarioError(
+            f"the shared motion cannot be followed: a circle of radius {sc.path.radius_m:.4g} m moves each end-effector up to {2 * sc.path.radius_m:.4g} m, "
+            f"more than a {robot.name} arm can ({2 * R:.4g} m across its reach); the path must lie within the arms' reach",
+            source=source,
+            field="path.radius_m",
+        )
+    mounts = [
+        Mount(robot, pin.SE3(pin.utils.rpyToMatrix(0.0, 0.0, b[3]), np.array(b[:3], float)))
+        for b in a.bases
+    ]
     q_ref = [np.asarray(q, float) for q in a.q_ref_rad]
     if any(q.size != robot.n for q in q_ref):
-        raise ScenarioError(f"each configuration needs {robot.n} joint angles for {robot.name}", source=source, field="arms.q_ref_rad")
+        raise ScenarioError(
+            f"each configuration needs {robot.n} joint angles for {robot.name}",
+            source=source,
+            field="arms.q_ref_rad",
+        )
     try:
         chain = ClosedChain(mounts, q_ref, rows=tuple(a.rows))
         T = sc.control["period_s"]
-        plans = cooperative_plans(chain, q_ref, _path(sc), duration_s=sc.scenario.duration_s, dt_s=T, f_d=np.asarray(sc.force["f_d"], float))
+        plans = cooperative_plans(
+            chain,
+            q_ref,
+            _path(sc),
+            duration_s=sc.scenario.duration_s,
+            dt_s=T,
+            f_d=np.asarray(sc.force["f_d"], float),
+        )
     except CoforceError as exc:
-        raise ScenarioError(f"the shared motion cannot be followed: {exc}", source=source, field="path") from None
+        raise ScenarioError(
+            f"the shared motion cannot be followed: {exc}", source=source, field="path"
+        ) from None
     L = len(mounts)
     if len(sc.gains.K_s) != robot.n:
-        raise ScenarioError(f"needs {robot.n} values (one per joint of {robot.name}), got {len(sc.gains.K_s)}", source=source, field="gains.K_s")
+        raise ScenarioError(
+            f"needs {robot.n} values (one per joint of {robot.name}), got {len(sc.gains.K_s)}",
+            source=source,
+            field="gains.K_s",
+        )
     Kf = sc.gains.K_f
     for i, k in enumerate([] if Kf is None else (Kf if isinstance(Kf[0], list) else [Kf])):
         if len(k) != chain.m:
-            raise ScenarioError(f"needs {chain.m} values (one per constrained row and pair: {len(a.rows)} × {L - 1}), got {len(k)}",
-                                source=source, field="gains.K_f" if not isinstance(Kf[0], list) else f"gains.K_f[{i}]")
+            raise ScenarioError(
+                f"needs {chain.m} values (one per constrained row and pair: {len(a.rows)} × {L - 1}), got {len(k)}",
+                source=source,
+                field="gains.K_f" if not isinstance(Kf[0], list) else f"gains.K_f[{i}]",
+            )
     betas = sc.gains.beta if isinstance(sc.gains.beta, list) else [sc.gains.beta] * L
     Kf = sc.gains.K_f
     Kfs = [None] * L if Kf is None else (Kf if isinstance(Kf[0], list) else [Kf] * L)
     explicit = sc.scenario.controller == "explicit"
     try:
-        gains = [CooperationGains(gamma=sc.gains.gamma, K_s=tuple(sc.gains.K_s), beta=float(betas[i]),
-                                  lam=sc.gains.lam if explicit else None, K_f=tuple(Kfs[i]) if explicit else None) for i in range(L)]
+        gains = [
+            CooperationGains(
+                gamma=sc.gains.gamma,
+                K_s=tuple(sc.gains.K_s),
+                beta=float(betas[i]),
+                lam=sc.gains.lam if explicit else None,
+                K_f=tuple(Kfs[i]) if explicit else None,
+            )
+            for i in range(L)
+        ]
         check_equal_gains(gains, experimental=sc.gains.experimental_unequal_gains)
-        ctls = [CooperativeArmController(i, chain, plans[i], gains[i], period_s=T) for i in range(L)]
+        ctls = [
+            CooperativeArmController(i, chain, plans[i], gains[i], period_s=T) for i in range(L)
+        ]
     except InvalidGain as exc:
         raise ScenarioError(str(exc), source=source, field="gains") from None
     if sc.object.mass_kg > 0:  # the option beyond the paper: a rigid object with mass
         from coforce.sim.multiarm import MassiveObjectPlant, ObjectParams
 
         gz = tuple(robot.model.gravity.linear.tolist())
-        plant = MassiveObjectPlant(mounts, q_ref, ObjectParams(sc.object.mass_kg, tuple(sc.object.inertia_kgm2), gravity=gz), rows=tuple(a.rows))
+        plant = MassiveObjectPlant(
+            mounts,
+            q_ref,
+            ObjectParams(sc.object.mass_kg, tuple(sc.object.inertia_kgm2), gravity=gz),
+            rows=tuple(a.rows),
+        )
     else:
-        plant = MultiArmPlant(ClosedChain(mounts, q_ref, rows=tuple(a.rows)))  # its own chain and Data
+        plant = MultiArmPlant(
+            ClosedChain(mounts, q_ref, rows=tuple(a.rows))
+        )  # its own chain and Data
     J = np.hstack(chain.terms([p.q[0] for p in plans], [np.zeros(robot.n)] * L).blocks)
     rng = np.random.default_rng(sc.scenario.seed)
-    v = np.concatenate([p.dq[0] for p in plans]) + sc.initial.velocity_error_rad_s * rng.standard_normal(J.shape[1])
+    v = np.concatenate(
+        [p.dq[0] for p in plans]
+    ) + sc.initial.velocity_error_rad_s * rng.standard_normal(J.shape[1])
     if np.all(np.isfinite(v)):
         v -= J.T @ np.linalg.lstsq(J @ J.T, J @ v, rcond=None)[0]  # onto Σ J_φi q̇_i = 0
     if not np.all(np.isfinite(v)):
-        raise ScenarioError(f"the initial joint velocity is not finite (velocity_error_rad_s = {sc.initial.velocity_error_rad_s:g} is too large); "
-                            "give a joint-velocity error of a physical size", source=source, field="initial.velocity_error_rad_s")
+        raise ScenarioError(
+            f"the initial joint velocity is not finite (velocity_error_rad_s = {sc.initial.velocity_error_rad_s:g} is too large); "
+            "give a joint-velocity error of a physical size",
+            source=source,
+            field="initial.velocity_error_rad_s",
+        )
     n = robot.n
-    return plant, ctls, [p.q[0] for p in plans], [v[i * n:(i + 1) * n] for i in range(L)]
+    return plant, ctls, [p.q[0] for p in plans], [v[i * n : (i + 1) * n] for i in range(L)]
 
 
 def coop_metrics(tr, *, wall_time_s: float) -> dict:
@@ -126,8 +189,8 @@ def coop_metrics(tr, *, wall_time_s: float) -> dict:
         "sum_dP_max": _f(np.max(np.linalg.norm(tr["sum_dP"], axis=1))),
         "s_decay_rate_per_s": _f(decay_rate(tr.t, s)),
         "force_error_decay_rate_per_s": _f(decay_rate(tr.t, ef)),
-        "s_reduction": _f(s[0] / max(np.max(s[int(0.9 * len(s)):]), 1e-300)),
-        "force_error_reduction": _f(ef[0] / max(np.max(ef[int(0.9 * len(ef)):]), 1e-300)),
+        "s_reduction": _f(s[0] / max(np.max(s[int(0.9 * len(s)) :]), 1e-300)),
+        "force_error_reduction": _f(ef[0] / max(np.max(ef[int(0.9 * len(ef)) :]), 1e-300)),
         "lyapunov_increase_fraction": float(np.mean(np.diff(V)[live] > 0)) if live.any() else 0.0,
         "wall_time_s": float(wall_time_s),
         "realtime_factor": _f(tr.t[-1] / wall_time_s) if wall_time_s > 0 else None,
@@ -156,7 +219,9 @@ def _plot(tr, figdir: Path, name: str):
     ax[2].semilogy(tr.t, np.maximum(tr["s_norm"], 1e-300), label="|s| (all arms)")
     ax[2].semilogy(tr.t, np.maximum(np.max(np.abs(df), axis=1), 1e-300), label="max |Δf|")
     ax[2].semilogy(tr.t, np.maximum(tr["V"], 1e-300), label="V (A36)")
-    ax[2].semilogy(tr.t, np.maximum(np.linalg.norm(tr["sum_dP"], axis=1), 1e-300), label="|Σ ΔP_i| (A35)")
+    ax[2].semilogy(
+        tr.t, np.maximum(np.linalg.norm(tr["sum_dP"], axis=1), 1e-300), label="|Σ ΔP_i| (A35)"
+    )
     ax[2].set_xlabel("t [s]")
     ax[2].legend(fontsize=7)
     for a in ax:
@@ -166,7 +231,9 @@ def _plot(tr, figdir: Path, name: str):
     plt.close(fig)
 
 
-def run_cooperation(sc: CoopScenario, raw: dict, *, out_dir: Path, figures: bool, source: str, remote=None) -> RunResult:
+def run_cooperation(
+    sc: CoopScenario, raw: dict, *, out_dir: Path, figures: bool, source: str, remote=None
+) -> RunResult:
     t0 = time.perf_counter()
     plant, ctls, q0, dq0 = build_cooperation(sc, source=source)
     if remote is not None:  # each arm's controller in its own process (coforce.runtime)
@@ -177,10 +244,18 @@ def run_cooperation(sc: CoopScenario, raw: dict, *, out_dir: Path, figures: bool
         return _run(sc, folder, plant, ctls, q0, dq0, figures=figures, build_s=build_s)
 
 
-def _run(sc: CoopScenario, folder: RunFolder, plant, ctls, q0, dq0, *, figures: bool, build_s: float) -> RunResult:
+def _run(
+    sc: CoopScenario, folder: RunFolder, plant, ctls, q0, dq0, *, figures: bool, build_s: float
+) -> RunResult:
     res = simulate_cooperation(plant, ctls, q0=q0, dq0=dq0, duration_s=sc.scenario.duration_s)
     tr = res.trajectory
-    tr.attrs.update({"scenario": sc.name, "controller": sc.scenario.controller, "stacking": "arms stacked in order along the last axis"})
+    tr.attrs.update(
+        {
+            "scenario": sc.name,
+            "controller": sc.scenario.controller,
+            "stacking": "arms stacked in order along the last axis",
+        }
+    )
     folder.write_trajectory(tr)
     metrics = coop_metrics(tr, wall_time_s=res.wall_time_s) if len(tr) >= 2 else {}
     metrics["status"] = res.status
@@ -188,5 +263,12 @@ def _run(sc: CoopScenario, folder: RunFolder, plant, ctls, q0, dq0, *, figures: 
     if figures and len(tr) >= 2:
         with folder.figures() as figdir:
             _plot(tr, figdir, sc.name)
-    folder.finish(status=res.status, diagnosis=res.diagnosis, wall_time_s=res.wall_time_s, extra={"build_time_s": build_s, **guard_meta(res.guards)})
-    return RunResult(sc.name, folder.path, folder.meta["status"], folder.meta["diagnosis"], metrics, sc)
+    folder.finish(
+        status=res.status,
+        diagnosis=res.diagnosis,
+        wall_time_s=res.wall_time_s,
+        extra={"build_time_s": build_s, **guard_meta(res.guards)},
+    )
+    return RunResult(
+        sc.name, folder.path, folder.meta["status"], folder.meta["diagnosis"], metrics, sc
+    )

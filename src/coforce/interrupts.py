@@ -27,7 +27,7 @@ _state: dict = {"signal": None}
 
 
 def requested() -> str | None:
-    """"SIGINT" or "SIGTERM" once a stop was asked for inside :func:`handling`, else None."""
+    """ "SIGINT" or "SIGTERM" once a stop was asked for inside :func:`handling`, else None."""
     return _state["signal"]
 
 
@@ -74,7 +74,9 @@ def handling():
     before = _state["signal"]
     try:
         for s in sigs:
-            if old[s] != signal.SIG_IGN:  # an ignored signal stays ignored (e.g. SIGINT for `cmd &` in a script)
+            if (
+                old[s] != signal.SIG_IGN
+            ):  # an ignored signal stays ignored (e.g. SIGINT for `cmd &` in a script)
                 signal.signal(s, on_signal)
         yield
     finally:

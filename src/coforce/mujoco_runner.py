@@ -68,20 +68,39 @@ def _plot(pairs, path: Path, title: str) -> None:
     plt.close(fig)
 
 
-def run_mujoco_arm(sc, raw: dict, *, out_dir: Path, figures: bool, base_dir: Path | None, source: str) -> RunResult:
+def run_mujoco_arm(
+    sc, raw: dict, *, out_dir: Path, figures: bool, base_dir: Path | None, source: str
+) -> RunResult:
     from coforce.results.metrics import compute_metrics
     from coforce.scenarios.build import _robot, build
     from coforce.sim.mujoco_plant import ArmMujoco, mujoco_compatible
     from coforce.sim.simulate import simulate
 
     robot, notes = mujoco_compatible(_robot(sc, base_dir, source))
-    setup = build(sc, base_dir=base_dir, source=source, robot=robot)  # both plants and the controller: the corrected model
-    arm = ArmMujoco(robot, setup.surface, timestep_s=sc.sim.mujoco_timestep_s, solref=(sc.sim.contact_timeconst_s, sc.sim.contact_dampratio))
+    setup = build(
+        sc, base_dir=base_dir, source=source, robot=robot
+    )  # both plants and the controller: the corrected model
+    arm = ArmMujoco(
+        robot,
+        setup.surface,
+        timestep_s=sc.sim.mujoco_timestep_s,
+        solref=(sc.sim.contact_timeconst_s, sc.sim.contact_dampratio),
+    )
     folder = RunFolder.create(out_dir, sc.name, scenario_raw=raw, seed=sc.scenario.seed)
     with folder.guard():
-        ref_res = simulate(setup.plant, setup.controller, q0=setup.q0, dq0=setup.dq0, duration_s=sc.scenario.duration_s,
-                           desired=setup.desired, sensor=setup.sensor, tau_init=setup.tau_init)
-        ref = ref_res.trajectory  # a reference run that stopped early makes the side-by-side shorter, and says why
+        ref_res = simulate(
+            setup.plant,
+            setup.controller,
+            q0=setup.q0,
+            dq0=setup.dq0,
+            duration_s=sc.scenario.duration_s,
+            desired=setup.desired,
+            sensor=setup.sensor,
+            tau_init=setup.tau_init,
+        )
+        ref = (
+            ref_res.trajectory
+        )  # a reference run that stopped early makes the side-by-side shorter, and says why
         ctl, sensor = setup.controller, setup.sensor
         sensor.reset()
         mem = ctl.initial_memory()
@@ -107,11 +126,26 @@ def run_mujoco_arm(sc, raw: dict, *, out_dir: Path, figures: bool, base_dir: Pat
                 p = robot.ee_position(data, y.q)
                 d = setup.desired.at(t)
                 phi = setup.surface.evaluate(p, np.zeros(3), t)[0]
-                sig["q"][k], sig["dq"][k], sig["tau"][k], sig["q_d"][k], sig["dq_d"][k] = y.q, y.dq, cmd.tau, d.q, d.dq
-                sig["f"][k], sig["f_meas"][k], sig["f_d"][k], sig["phi"][k], sig["p_WE"][k] = f_true, y.f, d.f, phi, p
+                sig["q"][k], sig["dq"][k], sig["tau"][k], sig["q_d"][k], sig["dq_d"][k] = (
+                    y.q,
+                    y.dq,
+                    cmd.tau,
+                    d.q,
+                    d.dq,
+                )
+                sig["f"][k], sig["f_meas"][k], sig["f_d"][k], sig["phi"][k], sig["p_WE"][k] = (
+                    f_true,
+                    y.f,
+                    d.f,
+                    phi,
+                    p,
+                )
                 sig["V"][k] = info.get("V", np.nan)
                 logged = k + 1
-                if not np.all(np.isfinite(y.q)) or np.max(np.abs(y.q - d.q)) > sc.sim.divergence_rad:
+                if (
+                    not np.all(np.isfinite(y.q))
+                    or np.max(np.abs(y.q - d.q)) > sc.sim.divergence_rad
+                ):
                     raise RuntimeError(f"MuJoCo run diverged at t = {t:.4g} s")
                 arm.step_to(t + T, cmd.tau)
         except RuntimeError as exc:
@@ -119,31 +153,72 @@ def run_mujoco_arm(sc, raw: dict, *, out_dir: Path, figures: bool, base_dir: Pat
         except KeyboardInterrupt:
             status, diagnosis = "interrupted", "interrupted by the user (Ctrl-C)"
         wall = time.perf_counter() - wall0
-        units = {"q": "rad", "dq": "rad/s", "tau": "N*m", "q_d": "rad", "dq_d": "rad/s", "f": "N (MuJoCo force sensor, on the normal)",
-                 "f_d": "N", "f_meas": "N (after coforce's sensor model)", "phi": "m (tool point to surface)", "dF": "", "p_WE": "m", "V": "J"}
-        tr = _merge(sig, ref, ref.t, units, {"scenario": sc.name, "engine": "mujoco", "inertia_notes": "; ".join(notes)})
+        units = {
+            "q": "rad",
+            "dq": "rad/s",
+            "tau": "N*m",
+            "q_d": "rad",
+            "dq_d": "rad/s",
+            "f": "N (MuJoCo force sensor, on the normal)",
+            "f_d": "N",
+            "f_meas": "N (after coforce's sensor model)",
+            "phi": "m (tool point to surface)",
+            "dF": "",
+            "p_WE": "m",
+            "V": "J",
+        }
+        tr = _merge(
+            sig,
+            ref,
+            ref.t,
+            units,
+            {"scenario": sc.name, "engine": "mujoco", "inertia_notes": "; ".join(notes)},
+        )
         if logged < K:
             tr = tr.truncated(logged)
         folder.write_trajectory(tr)
-        metrics = compute_metrics(Trajectory(tr.t, {k: tr[k] for k in sig}, {}, {}), wall_time_s=wall) if len(tr) >= 2 else {}
+        metrics = (
+            compute_metrics(Trajectory(tr.t, {k: tr[k] for k in sig}, {}, {}), wall_time_s=wall)
+            if len(tr) >= 2
+            else {}
+        )
         late = tr.t > 0.3
         if late.sum() > 20:
             w = max(1, int(round(0.010 / T)))
-            metrics.update({
-                "crosscheck_max_joint_diff_rad": float(np.max(np.abs(tr["q"] - tr["ref_q"]))),
-                "crosscheck_force_rms_diff_N": float(np.sqrt(np.mean((_avg(tr["f"], w) - _avg(tr["ref_f_meas"], w))[late][w:-w] ** 2))),
-                "contact_open_fraction": float(np.mean(tr["f"][late, 0] < 0.05)),
-            })
+            metrics.update(
+                {
+                    "crosscheck_max_joint_diff_rad": float(np.max(np.abs(tr["q"] - tr["ref_q"]))),
+                    "crosscheck_force_rms_diff_N": float(
+                        np.sqrt(
+                            np.mean((_avg(tr["f"], w) - _avg(tr["ref_f_meas"], w))[late][w:-w] ** 2)
+                        )
+                    ),
+                    "contact_open_fraction": float(np.mean(tr["f"][late, 0] < 0.05)),
+                }
+            )
         metrics["status"] = status
         folder.write_json("metrics.json", metrics)
         if figures and len(tr) >= 2:
             w = max(1, int(round(0.010 / T)))
             with folder.figures() as figdir:
-                _plot([("joint 2 [rad]", tr.t, tr["q"][:, 1], tr["ref_q"][:, 1]), ("joint 3 [rad]", tr.t, tr["q"][:, 2], tr["ref_q"][:, 2]),
-                       ("contact force, 10 ms average [N]", tr.t, _avg(tr["f"], w)[:, 0], _avg(tr["ref_f_meas"], w)[:, 0])],
-                      figdir / "crosscheck.png", f"{sc.name}: coforce's rigid plant and MuJoCo's soft contact, same controller")
+                _plot(
+                    [
+                        ("joint 2 [rad]", tr.t, tr["q"][:, 1], tr["ref_q"][:, 1]),
+                        ("joint 3 [rad]", tr.t, tr["q"][:, 2], tr["ref_q"][:, 2]),
+                        (
+                            "contact force, 10 ms average [N]",
+                            tr.t,
+                            _avg(tr["f"], w)[:, 0],
+                            _avg(tr["ref_f_meas"], w)[:, 0],
+                        ),
+                    ],
+                    figdir / "crosscheck.png",
+                    f"{sc.name}: coforce's rigid plant and MuJoCo's soft contact, same controller",
+                )
         folder.finish(status=status, diagnosis=diagnosis, wall_time_s=wall, extra={"notes": notes})
-    return RunResult(sc.name, folder.path, folder.meta["status"], folder.meta["diagnosis"], metrics, sc)
+    return RunResult(
+        sc.name, folder.path, folder.meta["status"], folder.meta["diagnosis"], metrics, sc
+    )
 
 
 def run_mujoco_grasp(setup, raw: dict, *, out_dir: Path, figures: bool) -> RunResult:
@@ -155,15 +230,33 @@ def run_mujoco_grasp(setup, raw: dict, *, out_dir: Path, figures: bool) -> RunRe
     if sc.scenario.controller == "identify":
         from coforce.errors import ScenarioError
 
-        raise ScenarioError("the MuJoCo plant runs motion scenarios, not the identification", field="sim.engine")
-    g = setup.grasp  # the MuJoCo model is built before the run folder: a model MuJoCo refuses writes nothing
-    mj = GraspMujoco(g, robot_mass_kg=sc.robots.mass_kg, load_mass_kg=sc.load.mass_kg, load_inertia_kgm2=sc.load.inertia_kgm2,
-                     damping=(sc.load.damping_N_s_m, sc.load.rot_damping_N_m_s), timestep_s=sc.sim.mujoco_timestep_s,
-                     solref=(sc.sim.contact_timeconst_s, sc.sim.contact_dampratio))
+        raise ScenarioError(
+            "the MuJoCo plant runs motion scenarios, not the identification", field="sim.engine"
+        )
+    g = (
+        setup.grasp
+    )  # the MuJoCo model is built before the run folder: a model MuJoCo refuses writes nothing
+    mj = GraspMujoco(
+        g,
+        robot_mass_kg=sc.robots.mass_kg,
+        load_mass_kg=sc.load.mass_kg,
+        load_inertia_kgm2=sc.load.inertia_kgm2,
+        damping=(sc.load.damping_N_s_m, sc.load.rot_damping_N_m_s),
+        timestep_s=sc.sim.mujoco_timestep_s,
+        solref=(sc.sim.contact_timeconst_s, sc.sim.contact_dampratio),
+    )
     folder = RunFolder.create(out_dir, sc.name, scenario_raw=raw, seed=sc.scenario.seed)
     with folder.guard():
-        ref_res = simulate_grasp(setup.plant, setup.controller, plan=setup.plan, duration_s=sc.scenario.duration_s, f_des=setup.f_des,
-                                 clock_offsets_s=setup.offsets, sensor=setup.sensor, Kp=setup.Kp)
+        ref_res = simulate_grasp(
+            setup.plant,
+            setup.controller,
+            plan=setup.plan,
+            duration_s=sc.scenario.duration_s,
+            f_des=setup.f_des,
+            clock_offsets_s=setup.offsets,
+            sensor=setup.sensor,
+            Kp=setup.Kp,
+        )
         ref = ref_res.trajectory
         status, diagnosis, logged = "complete", None, 0
         if ref_res.status != "complete":
@@ -172,8 +265,23 @@ def run_mujoco_grasp(setup, raw: dict, *, out_dir: Path, figures: bool) -> RunRe
         sensor.reset()
         mem = bank.initial_memory()
         T = bank.period_s
-        K, n = len(ref), g.n
-        sig = {k: np.full(ref[k].shape, np.nan) for k in ("x_c", "x_c_des", "x", "x_des", "F", "f", "f_meas", "f_des", "contact_angle_deg", "v_c", "V")}
+        K = len(ref)
+        sig = {
+            k: np.full(ref[k].shape, np.nan)
+            for k in (
+                "x_c",
+                "x_c_des",
+                "x",
+                "x_des",
+                "F",
+                "f",
+                "f_meas",
+                "f_des",
+                "contact_angle_deg",
+                "v_c",
+                "V",
+            )
+        }
         mj.reset(ref["x_c"][0])
         mj.step_to(0.0, setup.f_des)
         wall0 = time.perf_counter()
@@ -186,37 +294,85 @@ def run_mujoco_grasp(setup, raw: dict, *, out_dir: Path, figures: bool) -> RunRe
                 F, mem, info = bank.step(t + setup.offsets, x, v, fm, mem)
                 xc, vc = mj.load()
                 sig["x_c"][k], sig["v_c"][k], sig["x_c_des"][k] = xc, vc, ref["x_c_des"][k]
-                sig["x"][k], sig["x_des"][k], sig["F"][k], sig["f"][k], sig["f_meas"][k] = x.ravel(), info["x_des"].ravel(), F.ravel(), f.ravel(), fm.ravel()
-                sig["f_des"][k], sig["contact_angle_deg"][k] = setup.f_des.ravel(), contact_angles_deg(f, g.inward_normals(xc[0]))
+                sig["x"][k], sig["x_des"][k], sig["F"][k], sig["f"][k], sig["f_meas"][k] = (
+                    x.ravel(),
+                    info["x_des"].ravel(),
+                    F.ravel(),
+                    f.ravel(),
+                    fm.ravel(),
+                )
+                sig["f_des"][k], sig["contact_angle_deg"][k] = (
+                    setup.f_des.ravel(),
+                    contact_angles_deg(f, g.inward_normals(xc[0])),
+                )
                 logged = k + 1
                 if not (np.all(np.isfinite(xc)) and np.all(np.isfinite(F))):
-                    raise RuntimeError(f"MuJoCo run diverged at t = {t:.4g} s (NaN/Inf in the load state or the forces)")
+                    raise RuntimeError(
+                        f"MuJoCo run diverged at t = {t:.4g} s (NaN/Inf in the load state or the forces)"
+                    )
                 mj.step_to(t + T, F)
         except RuntimeError as exc:
             status, diagnosis = "aborted", str(exc)
         except KeyboardInterrupt:
             status, diagnosis = "interrupted", "interrupted by the user (Ctrl-C)"
         wall = time.perf_counter() - wall0
-        tr = _merge(sig, ref, ref.t, {k: ref.units.get(k, "") for k in sig}, {"scenario": sc.name, "engine": "mujoco"})
+        tr = _merge(
+            sig,
+            ref,
+            ref.t,
+            {k: ref.units.get(k, "") for k in sig},
+            {"scenario": sc.name, "engine": "mujoco"},
+        )
         if logged < K:
             tr = tr.truncated(logged)
         folder.write_trajectory(tr)
         if len(tr) < 2:
             folder.write_json("metrics.json", {"status": status})
             folder.finish(status=status, diagnosis=diagnosis, wall_time_s=wall)
-            return RunResult(sc.name, folder.path, folder.meta["status"], folder.meta["diagnosis"], {"status": status}, sc)
-        metrics = grasp_metrics(Trajectory(tr.t, {k: tr[k] for k in sig}, {}, {}), grasp=g, Kp=setup.Kp, kI=setup.kI,
-                                damping_N_s_m=sc.load.damping_N_s_m, wall_time_s=wall,
-                                integral_law=sc.scenario.controller == "decentralized" and sc.task.type == "trapezoid")
+            return RunResult(
+                sc.name,
+                folder.path,
+                folder.meta["status"],
+                folder.meta["diagnosis"],
+                {"status": status},
+                sc,
+            )
+        metrics = grasp_metrics(
+            Trajectory(tr.t, {k: tr[k] for k in sig}, {}, {}),
+            grasp=g,
+            Kp=setup.Kp,
+            kI=setup.kI,
+            damping_N_s_m=sc.load.damping_N_s_m,
+            wall_time_s=wall,
+            integral_law=sc.scenario.controller == "decentralized" and sc.task.type == "trapezoid",
+        )
         late = tr.t > 0.1
-        metrics.update({"crosscheck_max_load_diff_m": float(np.max(np.abs(tr["x_c"][:, 1:3] - tr["ref_x_c"][:, 1:3]))),
-                        "crosscheck_force_rms_diff_N": float(np.sqrt(np.mean((tr["f"] - tr["ref_f"])[late] ** 2))) if late.any() else None,
-                        "status": status})
+        metrics.update(
+            {
+                "crosscheck_max_load_diff_m": float(
+                    np.max(np.abs(tr["x_c"][:, 1:3] - tr["ref_x_c"][:, 1:3]))
+                ),
+                "crosscheck_force_rms_diff_N": float(
+                    np.sqrt(np.mean((tr["f"] - tr["ref_f"])[late] ** 2))
+                )
+                if late.any()
+                else None,
+                "status": status,
+            }
+        )
         folder.write_json("metrics.json", metrics)
         if figures:
             with folder.figures() as figdir:
-                _plot([("load x [m]", tr.t, tr["x_c"][:, 1], tr["ref_x_c"][:, 1]), ("load y [m]", tr.t, tr["x_c"][:, 2], tr["ref_x_c"][:, 2]),
-                       ("robot 1's force, x [N]", tr.t, tr["f"][:, 0], tr["ref_f"][:, 0])],
-                      figdir / "crosscheck.png", f"{sc.name}: coforce's rigid grasp and MuJoCo's soft welds, same controllers")
+                _plot(
+                    [
+                        ("load x [m]", tr.t, tr["x_c"][:, 1], tr["ref_x_c"][:, 1]),
+                        ("load y [m]", tr.t, tr["x_c"][:, 2], tr["ref_x_c"][:, 2]),
+                        ("robot 1's force, x [N]", tr.t, tr["f"][:, 0], tr["ref_f"][:, 0]),
+                    ],
+                    figdir / "crosscheck.png",
+                    f"{sc.name}: coforce's rigid grasp and MuJoCo's soft welds, same controllers",
+                )
         folder.finish(status=status, diagnosis=diagnosis, wall_time_s=wall)
-    return RunResult(sc.name, folder.path, folder.meta["status"], folder.meta["diagnosis"], metrics, sc)
+    return RunResult(
+        sc.name, folder.path, folder.meta["status"], folder.meta["diagnosis"], metrics, sc
+    )

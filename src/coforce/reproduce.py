@@ -7,11 +7,24 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from coforce.report.plots import plot_comparison
-from coforce.results.store import check_writable, read_meta, read_trajectory, scenario_hash, staged_file
+from coforce.results.store import (
+    check_writable,
+    read_meta,
+    read_trajectory,
+    scenario_hash,
+    staged_file,
+)
 from coforce.runner import RunResult, load_run, run_scenario
 from coforce.scenarios.build import library_names
 
-__all__ = ["ClaimResult", "check_claims", "reproduce", "reusable", "PAPER_SCENARIOS", "PAPER_FIGURES"]
+__all__ = [
+    "ClaimResult",
+    "check_claims",
+    "reproduce",
+    "reusable",
+    "PAPER_SCENARIOS",
+    "PAPER_FIGURES",
+]
 
 #: the paper scenarios, in the order they are run (claims with ``other`` need that run)
 PAPER_SCENARIOS = (
@@ -41,31 +54,118 @@ PAPER_SCENARIOS = (
 LIU = "Liu & Arimoto (1996)"
 GRASP = "Rigid-grasp paper"
 PAPER_FIGURES = {
-    "liu-arimoto-implicit": (LIU, "Fig. 2", "implicit controller on the PUMA: joint errors and force error vs time"),
-    "liu-arimoto-explicit": (LIU, "Fig. 3", "explicit controller on the PUMA: joint errors and force error vs time"),
-    "cooperation-planar-implicit": (LIU, "Sec. 6, Theorem 4", "two planar arms holding one object, implicit law (no figure in the paper)"),
-    "cooperation-planar-explicit": (LIU, "Sec. 6, Theorem 4", "two planar arms holding one object, explicit law (no figure in the paper)"),
-    "cooperation-puma-implicit": (LIU, "Sec. 6, Theorem 4", "two PUMA 560 holding one object, implicit law (no figure in the paper)"),
-    "cooperation-puma-explicit": (LIU, "Sec. 6, Theorem 4", "two PUMA 560 holding one object, explicit law (no figure in the paper)"),
-    "cooperation-three-arms": (LIU, "Sec. 6, Theorem 4", "three planar arms holding one object (no figure in the paper)"),
-    "rigid-grasp-squeeze-id": (GRASP, "Fig. 3", "singular values of the identification matrix over random moves (σ = 0.001)"),
-    "rigid-grasp-trapezoid": (GRASP, "Figs. 4–6", "three robots move the load on a trapezoidal velocity profile: motion and contact forces"),
-    "rigid-grasp-circle": (GRASP, "Figs. 7–9", "the load tracks a circle: motion and the induced force transient"),
-    "rigid-grasp-async-0.4": (GRASP, "Fig. 10", "robot 1's desired trajectory 400 ms ahead of the others (trapezoid)"),
-    "rigid-grasp-async-1.0": (GRASP, "Fig. 10", "robot 1's desired trajectory 1 s ahead of the others (trapezoid)"),
-    "rigid-grasp-circle-async": (GRASP, "Figs. 11–12", "circle with robot 1's trajectory 1 s ahead: motion and contact forces"),
-    "rigid-grasp-leader-follower": (GRASP, "Sec. III, conclusion", "the leader/follower baseline the paper compares with (no figure)"),
-    "rigid-grasp-centralized": (GRASP, "Sec. III.B, (B18)", "the centralized squeeze law (no figure)"),
-    "dual-puma-squeeze-id": (GRASP, "Fig. 15", "singular values over the identification experiments on the two PUMA 560: one squeeze direction"),
-    "dual-puma-box-move": (GRASP, "Sec. IV, Fig. 13", "the two PUMA 560 move a box horizontally (the paper shows the set-up, not results)"),
-    "dual-puma-box-move-tared": (GRASP, "Sec. IV", "the box move with wrist sensors tared before grasping (coforce's addition)"),
-    "dual-puma-async": (GRASP, "Sec. IV", "the box move with the arms' clocks started apart (asynchronous operation)"),
-    "mujoco-liu-arimoto-explicit": (LIU, "Fig. 3, cross-checked", "the explicit run in coforce's plant and in MuJoCo side by side"),
-    "mujoco-rigid-grasp-trapezoid": (GRASP, "Figs. 4–6, cross-checked", "the trapezoid run in coforce's plant and in MuJoCo side by side"),
+    "liu-arimoto-implicit": (
+        LIU,
+        "Fig. 2",
+        "implicit controller on the PUMA: joint errors and force error vs time",
+    ),
+    "liu-arimoto-explicit": (
+        LIU,
+        "Fig. 3",
+        "explicit controller on the PUMA: joint errors and force error vs time",
+    ),
+    "cooperation-planar-implicit": (
+        LIU,
+        "Sec. 6, Theorem 4",
+        "two planar arms holding one object, implicit law (no figure in the paper)",
+    ),
+    "cooperation-planar-explicit": (
+        LIU,
+        "Sec. 6, Theorem 4",
+        "two planar arms holding one object, explicit law (no figure in the paper)",
+    ),
+    "cooperation-puma-implicit": (
+        LIU,
+        "Sec. 6, Theorem 4",
+        "two PUMA 560 holding one object, implicit law (no figure in the paper)",
+    ),
+    "cooperation-puma-explicit": (
+        LIU,
+        "Sec. 6, Theorem 4",
+        "two PUMA 560 holding one object, explicit law (no figure in the paper)",
+    ),
+    "cooperation-three-arms": (
+        LIU,
+        "Sec. 6, Theorem 4",
+        "three planar arms holding one object (no figure in the paper)",
+    ),
+    "rigid-grasp-squeeze-id": (
+        GRASP,
+        "Fig. 3",
+        "singular values of the identification matrix over random moves (σ = 0.001)",
+    ),
+    "rigid-grasp-trapezoid": (
+        GRASP,
+        "Figs. 4–6",
+        "three robots move the load on a trapezoidal velocity profile: motion and contact forces",
+    ),
+    "rigid-grasp-circle": (
+        GRASP,
+        "Figs. 7–9",
+        "the load tracks a circle: motion and the induced force transient",
+    ),
+    "rigid-grasp-async-0.4": (
+        GRASP,
+        "Fig. 10",
+        "robot 1's desired trajectory 400 ms ahead of the others (trapezoid)",
+    ),
+    "rigid-grasp-async-1.0": (
+        GRASP,
+        "Fig. 10",
+        "robot 1's desired trajectory 1 s ahead of the others (trapezoid)",
+    ),
+    "rigid-grasp-circle-async": (
+        GRASP,
+        "Figs. 11–12",
+        "circle with robot 1's trajectory 1 s ahead: motion and contact forces",
+    ),
+    "rigid-grasp-leader-follower": (
+        GRASP,
+        "Sec. III, conclusion",
+        "the leader/follower baseline the paper compares with (no figure)",
+    ),
+    "rigid-grasp-centralized": (
+        GRASP,
+        "Sec. III.B, (B18)",
+        "the centralized squeeze law (no figure)",
+    ),
+    "dual-puma-squeeze-id": (
+        GRASP,
+        "Fig. 15",
+        "singular values over the identification experiments on the two PUMA 560: one squeeze direction",
+    ),
+    "dual-puma-box-move": (
+        GRASP,
+        "Sec. IV, Fig. 13",
+        "the two PUMA 560 move a box horizontally (the paper shows the set-up, not results)",
+    ),
+    "dual-puma-box-move-tared": (
+        GRASP,
+        "Sec. IV",
+        "the box move with wrist sensors tared before grasping (coforce's addition)",
+    ),
+    "dual-puma-async": (
+        GRASP,
+        "Sec. IV",
+        "the box move with the arms' clocks started apart (asynchronous operation)",
+    ),
+    "mujoco-liu-arimoto-explicit": (
+        LIU,
+        "Fig. 3, cross-checked",
+        "the explicit run in coforce's plant and in MuJoCo side by side",
+    ),
+    "mujoco-rigid-grasp-trapezoid": (
+        GRASP,
+        "Figs. 4–6, cross-checked",
+        "the trapezoid run in coforce's plant and in MuJoCo side by side",
+    ),
 }
 
 #: scenarios that need an optional extra: run by ``reproduce`` when it is installed, else skipped
-OPTIONAL_SCENARIOS = {"mujoco-liu-arimoto-explicit": "mujoco", "mujoco-rigid-grasp-trapezoid": "mujoco"}
+OPTIONAL_SCENARIOS = {
+    "mujoco-liu-arimoto-explicit": "mujoco",
+    "mujoco-rigid-grasp-trapezoid": "mujoco",
+}
 
 
 def missing_extras(names) -> dict[str, str]:
@@ -98,14 +198,21 @@ class ClaimResult:
     passed: bool
 
 
-def judge(claim, metrics: dict, status: str, others: dict[str, dict]) -> tuple[bool, float | None, float | None]:
+def judge(
+    claim, metrics: dict, status: str, others: dict[str, dict]
+) -> tuple[bool, float | None, float | None]:
     """One claim of a run: (held, measured, reference). ``metrics`` is the run's, ``others`` the
     metrics of the runs a comparison claim names. A claim holds only for a complete run whose
     metric and reference both exist. The one place claims are judged (reproduce, the report and
     the tests that re-read the folders all call it)."""
     measured = metrics.get(claim.metric)
     ref = others.get(claim.other, {}).get(claim.metric) if claim.other is not None else claim.value
-    ok = status == "complete" and measured is not None and ref is not None and _OPS[claim.op](measured, ref)
+    ok = (
+        status == "complete"
+        and measured is not None
+        and ref is not None
+        and _OPS[claim.op](measured, ref)
+    )
     return bool(ok), measured, ref
 
 
@@ -115,11 +222,15 @@ def check_claims(run: RunResult, others: dict[str, RunResult]) -> list[ClaimResu
     for c in run.scenario.claims:
         ok, measured, ref = judge(c, run.metrics, run.status, other_metrics)
         label = c.other if c.other is not None else f"{c.value:g}"
-        out.append(ClaimResult(run.name, c.id, c.text, c.source, c.metric, c.op, measured, ref, label, ok))
+        out.append(
+            ClaimResult(run.name, c.id, c.text, c.source, c.metric, c.op, measured, ref, label, ok)
+        )
     return out
 
 
-def reusable(folder: Path, scenario_hash_: str, files: tuple[str, ...] = ("metrics.json", "trajectory.h5")) -> tuple[bool, str | None]:
+def reusable(
+    folder: Path, scenario_hash_: str, files: tuple[str, ...] = ("metrics.json", "trajectory.h5")
+) -> tuple[bool, str | None]:
     """Whether the run folder holds a finished run of exactly this scenario, made by this coforce
     version, with ``files`` readable: (True, why it is skipped) or (False, why it is run again,
     None if there is no folder)."""
@@ -139,9 +250,15 @@ def reusable(folder: Path, scenario_hash_: str, files: tuple[str, ...] = ("metri
     if status != "complete":
         return False, f"re-running: the run in {folder} is {status}"
     if meta.get("scenario_hash") != scenario_hash_:
-        return False, f"re-running: {folder} holds another version of the scenario (edited, or another --duration)"
+        return (
+            False,
+            f"re-running: {folder} holds another version of the scenario (edited, or another --duration)",
+        )
     if meta.get("coforce_version") != __version__:
-        return False, f"re-running: {folder} was made by coforce {meta.get('coforce_version')}, this is {__version__}"
+        return (
+            False,
+            f"re-running: {folder} was made by coforce {meta.get('coforce_version')}, this is {__version__}",
+        )
     for name in files:
         try:
             if name.endswith(".h5"):
@@ -151,11 +268,20 @@ def reusable(folder: Path, scenario_hash_: str, files: tuple[str, ...] = ("metri
                 json.loads((folder / name).read_text())
         except (OSError, ValueError):
             return False, f"re-running: {folder / name} is missing or unreadable"
-    return True, f"skipped: complete in {folder}, same scenario and coforce version; --fresh runs it again"
+    return (
+        True,
+        f"skipped: complete in {folder}, same scenario and coforce version; --fresh runs it again",
+    )
 
 
-def reproduce(names: list[str] | None = None, *, out_dir: Path = Path("coforce-out"), duration_s: float | None = None,
-              progress=None, fresh: bool = False) -> tuple[dict[str, RunResult], list[ClaimResult]]:
+def reproduce(
+    names: list[str] | None = None,
+    *,
+    out_dir: Path = Path("coforce-out"),
+    duration_s: float | None = None,
+    progress=None,
+    fresh: bool = False,
+) -> tuple[dict[str, RunResult], list[ClaimResult]]:
     """Run the named paper scenarios (default: all) and check their claims. Resumes: a scenario
     whose run folder is complete, of the same scenario as run (its hash) and coforce version, is
     not run again but read back (``fresh=True`` runs everything). ``progress(text)`` is told each
@@ -170,7 +296,9 @@ def reproduce(names: list[str] | None = None, *, out_dir: Path = Path("coforce-o
     if unknown:
         from coforce.errors import ScenarioError
 
-        raise ScenarioError(f"unknown scenario {unknown[0]!r}; scenarios are: {', '.join(library_names())}")
+        raise ScenarioError(
+            f"unknown scenario {unknown[0]!r}; scenarios are: {', '.join(library_names())}"
+        )
     check_writable(out_dir)
     from coforce.scenarios.build import library_path
     from coforce.scenarios.schema import load_scenario
@@ -196,7 +324,9 @@ def reproduce(names: list[str] | None = None, *, out_dir: Path = Path("coforce-o
             resumed.add(n)
             continue
         runs[n] = run_scenario(n, out_dir=out_dir, duration_s=duration_s)
-        if runs[n].status == "interrupted":  # Ctrl-C or SIGTERM inside a run: keep its data, stop the rest
+        if (
+            runs[n].status == "interrupted"
+        ):  # Ctrl-C or SIGTERM inside a run: keep its data, stop the rest
             from coforce import interrupts
 
             interrupts.check()
@@ -204,19 +334,33 @@ def reproduce(names: list[str] | None = None, *, out_dir: Path = Path("coforce-o
     claims: list[ClaimResult] = []
     for n in names:
         claims += check_claims(runs[n], runs)
-    pair = [n for n in ("liu-arimoto-implicit", "liu-arimoto-explicit") if n in runs and runs[n].status == "complete"]
+    pair = [
+        n
+        for n in ("liu-arimoto-implicit", "liu-arimoto-explicit")
+        if n in runs and runs[n].status == "complete"
+    ]
     if len(pair) == 2:
         trs = {n: read_trajectory(runs[n].folder / "trajectory.h5") for n in pair}
         with staged_file(Path(out_dir) / "figures" / "liu-arimoto-figs2-3.png") as tmp:
-            plot_comparison(trs, tmp, title="Liu & Arimoto (1996) Figs. 2-3 on the PUMA 560 stand-in: implicit (left) vs explicit (right)")
+            plot_comparison(
+                trs,
+                tmp,
+                title="Liu & Arimoto (1996) Figs. 2-3 on the PUMA 560 stand-in: implicit (left) vs explicit (right)",
+            )
     study_runs = {"rigid-grasp-trapezoid", "rigid-grasp-leader-follower"}
     if study_runs <= set(runs):
         from coforce.studies import speed_study
 
         study = Path(out_dir) / "rigid-grasp-speed-study"
-        ok, why = (False, None) if fresh or not study_runs <= resumed else reusable(study, _speed_study_hash(), ("study.json",))
+        ok, why = (
+            (False, None)
+            if fresh or not study_runs <= resumed
+            else reusable(study, _speed_study_hash(), ("study.json",))
+        )
         if progress:
-            progress(f"rigid-grasp-speed-study ({why if ok else 'decentralized vs leader/follower; reported, not pass/fail'})")
+            progress(
+                f"rigid-grasp-speed-study ({why if ok else 'decentralized vs leader/follower; reported, not pass/fail'})"
+            )
         if not ok:
             speed_study(Path(out_dir))
     return runs, claims
@@ -229,4 +373,12 @@ def _speed_study_hash() -> str:
     from coforce.studies import MOVE_TIMES_S, SCHEMES, speed_study
 
     band = inspect.signature(speed_study).parameters["force_band_N"].default
-    return scenario_hash({"study": {"move_times_s": list(MOVE_TIMES_S), "schemes": dict(SCHEMES), "force_band_N": band}})
+    return scenario_hash(
+        {
+            "study": {
+                "move_times_s": list(MOVE_TIMES_S),
+                "schemes": dict(SCHEMES),
+                "force_band_N": band,
+            }
+        }
+    )

@@ -56,19 +56,36 @@ def run_scenario(
     if isinstance(setup, CoopScenario):  # cooperating arms
         from coforce.coop_runner import run_cooperation
 
-        return run_cooperation(setup, raw, out_dir=Path(out_dir), figures=figures, source=str(resolve_scenario(name_or_file)), remote=remote)
+        return run_cooperation(
+            setup,
+            raw,
+            out_dir=Path(out_dir),
+            figures=figures,
+            source=str(resolve_scenario(name_or_file)),
+            remote=remote,
+        )
     if remote is not None:
         from coforce.runtime.nodes import local_controllers
 
-        local_controllers(setup, source=str(resolve_scenario(name_or_file)))  # refuses what cannot be distributed, in one line
+        local_controllers(
+            setup, source=str(resolve_scenario(name_or_file))
+        )  # refuses what cannot be distributed, in one line
     if isinstance(setup, ArmGraspScenario):  # the dual-arm box experiment
         from coforce.arm_grasp_runner import run_arm_grasp
 
-        return run_arm_grasp(setup, raw, out_dir=Path(out_dir), figures=figures, source=str(resolve_scenario(name_or_file)))
+        return run_arm_grasp(
+            setup,
+            raw,
+            out_dir=Path(out_dir),
+            figures=figures,
+            source=str(resolve_scenario(name_or_file)),
+        )
     if not hasattr(setup, "robot"):  # a rigid-grasp scenario
         from coforce.grasp_runner import run_grasp
 
-        if setup.scenario.sim.engine == "mujoco":  # the independent plant, side by side with coforce's
+        if (
+            setup.scenario.sim.engine == "mujoco"
+        ):  # the independent plant, side by side with coforce's
             from coforce.mujoco_runner import run_mujoco_grasp
 
             return run_mujoco_grasp(setup, raw, out_dir=Path(out_dir), figures=figures)
@@ -80,18 +97,32 @@ def run_scenario(
         from coforce.mujoco_runner import run_mujoco_arm
 
         path = resolve_scenario(name_or_file)
-        return run_mujoco_arm(sc, raw, out_dir=Path(out_dir), figures=figures, base_dir=path.parent, source=str(path))
+        return run_mujoco_arm(
+            sc, raw, out_dir=Path(out_dir), figures=figures, base_dir=path.parent, source=str(path)
+        )
     controller = setup.controller if remote is None else remote.wrap_single(setup.controller)
     folder = RunFolder.create(out_dir, sc.name, scenario_raw=raw, seed=sc.scenario.seed)
     with folder.guard():
         res = simulate(
-            setup.plant, controller, q0=setup.q0, dq0=setup.dq0, duration_s=sc.scenario.duration_s,
-            desired=setup.desired, sensor=setup.sensor, tau_init=setup.tau_init, divergence_rad=sc.sim.divergence_rad,
+            setup.plant,
+            controller,
+            q0=setup.q0,
+            dq0=setup.dq0,
+            duration_s=sc.scenario.duration_s,
+            desired=setup.desired,
+            sensor=setup.sensor,
+            tau_init=setup.tau_init,
+            divergence_rad=sc.sim.divergence_rad,
             max_force_N=sc.sim.max_force_N,
         )
         tr = res.trajectory
-        tr.attrs.update({"scenario": sc.name, "controller": sc.scenario.controller,
-                         "force_logging": "f: true force after the torque update of the sample; f_meas: sensor, before it"})
+        tr.attrs.update(
+            {
+                "scenario": sc.name,
+                "controller": sc.scenario.controller,
+                "force_logging": "f: true force after the torque update of the sample; f_meas: sensor, before it",
+            }
+        )
         folder.write_trajectory(tr)
         metrics = compute_metrics(tr, wall_time_s=res.wall_time_s) if len(tr) >= 2 else {}
         metrics["status"] = res.status
@@ -99,9 +130,19 @@ def run_scenario(
         if figures and len(tr) >= 2:
             with folder.figures() as figdir:
                 plot_run(tr, figdir, name=sc.name)
-        folder.finish(status=res.status, diagnosis=res.diagnosis, wall_time_s=res.wall_time_s,
-                      extra={"build_time_s": build_s, "simulated_s": float(tr.t[-1]) if len(tr) else 0.0, **guard_meta(res.guards)})
-    return RunResult(sc.name, folder.path, folder.meta["status"], folder.meta["diagnosis"], metrics, sc)
+        folder.finish(
+            status=res.status,
+            diagnosis=res.diagnosis,
+            wall_time_s=res.wall_time_s,
+            extra={
+                "build_time_s": build_s,
+                "simulated_s": float(tr.t[-1]) if len(tr) else 0.0,
+                **guard_meta(res.guards),
+            },
+        )
+    return RunResult(
+        sc.name, folder.path, folder.meta["status"], folder.meta["diagnosis"], metrics, sc
+    )
 
 
 def load_run(folder: Path, scenario=None) -> RunResult:
@@ -116,4 +157,11 @@ def load_run(folder: Path, scenario=None) -> RunResult:
         from coforce.scenarios.schema import load_scenario
 
         scenario = load_scenario(folder / "scenario.toml")[0]
-    return RunResult(meta.get("scenario", folder.name), folder, meta["status"], meta.get("diagnosis"), metrics, scenario)
+    return RunResult(
+        meta.get("scenario", folder.name),
+        folder,
+        meta["status"],
+        meta.get("diagnosis"),
+        metrics,
+        scenario,
+    )

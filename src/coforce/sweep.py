@@ -50,10 +50,23 @@ from coforce.scenarios.schema import _Strict
 
 #: worker environment: one BLAS/OpenMP thread per single-threaded worker (no oversubscription), and
 #: no statistical profiler (it samples every worker's stack every 10 ms: measured, it cost 10-20 %)
-ONE_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
-              "DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED": "False"}
+ONE_THREAD = {
+    "OMP_NUM_THREADS": "1",
+    "OPENBLAS_NUM_THREADS": "1",
+    "MKL_NUM_THREADS": "1",
+    "DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED": "False",
+}
 
-__all__ = ["SweepSpec", "SweepFile", "parse_param", "load_sweep_file", "grid", "run_sweep", "run_point", "library_sweeps"]
+__all__ = [
+    "SweepSpec",
+    "SweepFile",
+    "parse_param",
+    "load_sweep_file",
+    "grid",
+    "run_sweep",
+    "run_point",
+    "library_sweeps",
+]
 
 
 class SweepTable(_Strict):
@@ -105,9 +118,16 @@ class SweepSpec:
 
     def __post_init__(self):
         if not self.params:
-            raise ScenarioError("a sweep needs at least one --param dotted.key=v1,v2,...", field="param")
+            raise ScenarioError(
+                "a sweep needs at least one --param dotted.key=v1,v2,...", field="param"
+            )
         if not self.name:
-            self.name = "sweep-" + Path(self.scenario).stem + "-" + "-".join(k.split(".")[-1] for k, _ in self.params)
+            self.name = (
+                "sweep-"
+                + Path(self.scenario).stem
+                + "-"
+                + "-".join(k.split(".")[-1] for k, _ in self.params)
+            )
 
 
 def _split_top(s: str) -> list[str]:
@@ -136,13 +156,17 @@ def parse_param(s: str) -> tuple[str, list]:
     key, sep, rest = s.partition("=")
     key = key.strip()
     if not sep or not key or not rest.strip():
-        raise ScenarioError(f"--param {s!r}: write dotted.key=v1,v2,... (values in TOML syntax)", field="param")
+        raise ScenarioError(
+            f"--param {s!r}: write dotted.key=v1,v2,... (values in TOML syntax)", field="param"
+        )
     vals = []
     for v in _split_top(rest):
         try:
             vals.append(tomllib.loads(f"x = {v}")["x"])
         except tomllib.TOMLDecodeError:
-            raise ScenarioError(f"--param {key}: {v!r} is not a TOML value (strings need quotes)", field="param") from None
+            raise ScenarioError(
+                f"--param {key}: {v!r} is not a TOML value (strings need quotes)", field="param"
+            ) from None
     return key, vals
 
 
@@ -154,19 +178,45 @@ def load_sweep_file(path: Path) -> SweepSpec:
         raise ScenarioError(f"cannot read the sweep file: {exc}", source=str(path)) from None
     sw = data.get("sweep")
     if not isinstance(sw, dict) or "scenario" not in sw:
-        raise ScenarioError("needs a [sweep] table with scenario = NAME_OR_FILE", source=str(path), field="sweep.scenario")
+        raise ScenarioError(
+            "needs a [sweep] table with scenario = NAME_OR_FILE",
+            source=str(path),
+            field="sweep.scenario",
+        )
     params = data.get("param", [])
-    if not isinstance(params, list) or not all(isinstance(p, dict) and isinstance(p.get("key"), str) and isinstance(p.get("values"), list)
-                                               and p["values"] for p in params):
-        raise ScenarioError("each [[param]] needs key = \"dotted.key\" and a non-empty values = [...]", source=str(path), field="param")
+    if not isinstance(params, list) or not all(
+        isinstance(p, dict)
+        and isinstance(p.get("key"), str)
+        and isinstance(p.get("values"), list)
+        and p["values"]
+        for p in params
+    ):
+        raise ScenarioError(
+            'each [[param]] needs key = "dotted.key" and a non-empty values = [...]',
+            source=str(path),
+            field="param",
+        )
     unknown = set(sw) - set(SweepTable.model_fields)
     if unknown:
-        raise ScenarioError(f"unknown key {sorted(unknown)[0]!r}", source=str(path), field=f"sweep.{sorted(unknown)[0]}")
+        raise ScenarioError(
+            f"unknown key {sorted(unknown)[0]!r}",
+            source=str(path),
+            field=f"sweep.{sorted(unknown)[0]}",
+        )
     scen = sw["scenario"]
-    if (scen.endswith(".toml") or "/" in scen) and not Path(scen).is_absolute():  # a file, relative to the sweep file
+    if (scen.endswith(".toml") or "/" in scen) and not Path(
+        scen
+    ).is_absolute():  # a file, relative to the sweep file
         scen = str(path.parent / scen)
-    return SweepSpec(scen, [(p["key"], list(p["values"])) for p in params], name=sw.get("name", path.stem), seeds=sw.get("seeds"),
-                     metrics=list(sw.get("metrics", [])), fixed=list(sw.get("set", [])), text=sw.get("text", ""))
+    return SweepSpec(
+        scen,
+        [(p["key"], list(p["values"])) for p in params],
+        name=sw.get("name", path.stem),
+        seeds=sw.get("seeds"),
+        metrics=list(sw.get("metrics", [])),
+        fixed=list(sw.get("set", [])),
+        text=sw.get("text", ""),
+    )
 
 
 def library_sweeps() -> dict[str, Path]:
@@ -192,12 +242,23 @@ def grid(spec: SweepSpec) -> list[dict]:
             if seed is not None:
                 ov.append(f"scenario.seed={seed}")
             pid = hashlib.sha256(json.dumps(ov).encode()).hexdigest()[:12]
-            pts.append({"id": pid, "params": {k: v for (k, _), v in zip(spec.params, combo)}, "seed": seed, "overrides": ov})
+            pts.append(
+                {
+                    "id": pid,
+                    "params": {k: v for (k, _), v in zip(spec.params, combo)},
+                    "seed": seed,
+                    "overrides": ov,
+                }
+            )
     return pts
 
 
 def _scalar_metrics(m: dict) -> dict:
-    return {k: (float(v) if v is not None else None) for k, v in m.items() if isinstance(v, (int, float, type(None))) and not isinstance(v, bool)}
+    return {
+        k: (float(v) if v is not None else None)
+        for k, v in m.items()
+        if isinstance(v, (int, float, type(None))) and not isinstance(v, bool)
+    }
 
 
 def run_point(scenario: str, overrides: list[str], folder: str) -> dict:
@@ -214,7 +275,12 @@ def run_point(scenario: str, overrides: list[str], folder: str) -> dict:
     h = scenario_hash(load_scenario(resolve_scenario(scenario), overrides)[1])
     try:
         r = run_scenario(scenario, out_dir=folder, overrides=overrides, figures=False)
-        row = {"status": r.status, "diagnosis": r.diagnosis, "metrics": _scalar_metrics(r.metrics), "run": str(r.folder)}
+        row = {
+            "status": r.status,
+            "diagnosis": r.diagnosis,
+            "metrics": _scalar_metrics(r.metrics),
+            "run": str(r.folder),
+        }
     except CoforceError as exc:
         row = {"status": "error", "diagnosis": str(exc), "metrics": {}, "run": None}
     row.update({"overrides": overrides, "scenario_hash": h, "wall_s": time.perf_counter() - t0})
@@ -230,11 +296,25 @@ def _done(folder: Path, overrides: list[str], h: str) -> dict | None:
         row = json.loads(p.read_text())
     except (OSError, json.JSONDecodeError):
         return None
-    return row if row.get("overrides") == overrides and row.get("scenario_hash") == h and row.get("status") in ("complete", "aborted") else None
+    return (
+        row
+        if row.get("overrides") == overrides
+        and row.get("scenario_hash") == h
+        and row.get("status") in ("complete", "aborted")
+        else None
+    )
 
 
-def run_sweep(spec: SweepSpec, *, out_dir: Path, scheduler: str | None = None, workers: int = 2, serial: bool = False, progress=None,
-              figures: bool = True) -> dict:
+def run_sweep(
+    spec: SweepSpec,
+    *,
+    out_dir: Path,
+    scheduler: str | None = None,
+    workers: int = 2,
+    serial: bool = False,
+    progress=None,
+    figures: bool = True,
+) -> dict:
     """Run (or resume) the sweep; returns {"rows", "skipped", "ran", "wall_s", "folder"}."""
     from coforce.results.store import scenario_hash
     from coforce.scenarios.build import resolve_scenario
@@ -244,7 +324,9 @@ def run_sweep(spec: SweepSpec, *, out_dir: Path, scheduler: str | None = None, w
     pts = grid(spec)
     hashes = {}
     for p in pts:  # every point validates before anything runs (one line for a bad value)
-        hashes[p["id"]] = scenario_hash(load_scenario(resolve_scenario(spec.scenario), p["overrides"])[1])
+        hashes[p["id"]] = scenario_hash(
+            load_scenario(resolve_scenario(spec.scenario), p["overrides"])[1]
+        )
     rows: dict[str, dict] = {}
     todo = []
     for p in pts:
@@ -266,16 +348,33 @@ def run_sweep(spec: SweepSpec, *, out_dir: Path, scheduler: str | None = None, w
         try:
             from dask.distributed import Client, LocalCluster, as_completed
         except ImportError:
-            raise CoforceError("sweeps on dask need the sweep extra: pip install 'coforce[sweep]' (or run with --serial)") from None
+            raise CoforceError(
+                "sweeps on dask need the sweep extra: pip install 'coforce[sweep]' (or run with --serial)"
+            ) from None
         cluster = None
         if scheduler:
             client = Client(scheduler, timeout="20s")
         else:
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None,
-                                   env=ONE_THREAD)
+            cluster = LocalCluster(
+                n_workers=workers,
+                threads_per_worker=1,
+                processes=True,
+                host="127.0.0.1",
+                dashboard_address=None,
+                env=ONE_THREAD,
+            )
             client = Client(cluster)
         try:
-            futs = {client.submit(run_point, spec.scenario, p["overrides"], str(root / "runs" / p["id"]), pure=False): p for p in todo}
+            futs = {
+                client.submit(
+                    run_point,
+                    spec.scenario,
+                    p["overrides"],
+                    str(root / "runs" / p["id"]),
+                    pure=False,
+                ): p
+                for p in todo
+            }
             for fut in as_completed(futs):
                 rows[futs[fut]["id"]] = fut.result()
                 if progress:
@@ -291,9 +390,23 @@ def run_sweep(spec: SweepSpec, *, out_dir: Path, scheduler: str | None = None, w
         _figures(spec, root, table)
     from coforce.results.store import _atomic_write
 
-    summary = json.dumps({"scenario": spec.scenario, "params": spec.params, "seeds": spec.seeds, "text": spec.text,
-                          "points": len(pts), "skipped": skipped, "ran": len(todo), "wall_s": wall}, indent=2, default=str)
-    _atomic_write(root / "sweep.json", lambda p: p.write_text(summary))  # a killed sweep never leaves half a file
+    summary = json.dumps(
+        {
+            "scenario": spec.scenario,
+            "params": spec.params,
+            "seeds": spec.seeds,
+            "text": spec.text,
+            "points": len(pts),
+            "skipped": skipped,
+            "ran": len(todo),
+            "wall_s": wall,
+        },
+        indent=2,
+        default=str,
+    )
+    _atomic_write(
+        root / "sweep.json", lambda p: p.write_text(summary)
+    )  # a killed sweep never leaves half a file
     return {"rows": table, "skipped": skipped, "ran": len(todo), "wall_s": wall, "folder": root}
 
 
@@ -301,7 +414,12 @@ def _table(spec: SweepSpec, pts: list[dict], rows: dict) -> list[dict]:
     out = []
     for p in pts:
         r = rows[p["id"]]
-        row = {"id": p["id"], **{k: p["params"][k] for k, _ in spec.params}, "seed": p["seed"], "status": r["status"]}
+        row = {
+            "id": p["id"],
+            **{k: p["params"][k] for k, _ in spec.params},
+            "seed": p["seed"],
+            "status": r["status"],
+        }
         row.update(r.get("metrics", {}))
         out.append(row)
     return out
@@ -325,10 +443,21 @@ def _write_table(root: Path, table: list[dict]) -> None:
         with h5py.File(p, "w") as h5:
             for c in cols:
                 vals = [r.get(c) for r in table]
-                if all(isinstance(v, (int, float, type(None))) and not isinstance(v, bool) for v in vals):
-                    h5.create_dataset(c, data=np.array([np.nan if v is None else float(v) for v in vals]))
+                if all(
+                    isinstance(v, (int, float, type(None))) and not isinstance(v, bool)
+                    for v in vals
+                ):
+                    h5.create_dataset(
+                        c, data=np.array([np.nan if v is None else float(v) for v in vals])
+                    )
                 else:
-                    h5.create_dataset(c, data=np.array([json.dumps(v) if not isinstance(v, str) else v for v in vals], dtype=h5py.string_dtype()))
+                    h5.create_dataset(
+                        c,
+                        data=np.array(
+                            [json.dumps(v) if not isinstance(v, str) else v for v in vals],
+                            dtype=h5py.string_dtype(),
+                        ),
+                    )
 
     root.mkdir(parents=True, exist_ok=True)
     _atomic_write(root / "sweep.csv", wcsv)
@@ -344,26 +473,46 @@ def _label(x) -> str:
 
 
 def _figures(spec: SweepSpec, root: Path, table: list[dict]) -> None:
-    from coforce.results.store import _atomic_write
-
     import matplotlib
+
+    from coforce.results.store import _atomic_write
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    metrics = spec.metrics or [k for k in ("final_force_error_N", "final_joint_error_rad", "final_load_error", "max_force_deviation_N")
-                               if any(k in r for r in table)][:2]
+    metrics = (
+        spec.metrics
+        or [
+            k
+            for k in (
+                "final_force_error_N",
+                "final_joint_error_rad",
+                "final_load_error",
+                "max_force_deviation_N",
+            )
+            if any(k in r for r in table)
+        ][:2]
+    )
     keys = [k for k, _ in spec.params]
     (root / "figures").mkdir(parents=True, exist_ok=True)
     for m in metrics:
         fig, ax = plt.subplots(figsize=(6, 4.2), constrained_layout=True)
         if len(keys) == 1:
             xs = spec.params[0][1]
-            ys = [np.nanmean([r.get(m) if r.get(m) is not None else np.nan for r in table if r[keys[0]] == x]) for x in xs]
-            bad = [x for x in xs if any(r["status"] != "complete" for r in table if r[keys[0]] == x)]
+            ys = [
+                np.nanmean(
+                    [r.get(m) if r.get(m) is not None else np.nan for r in table if r[keys[0]] == x]
+                )
+                for x in xs
+            ]
+            bad = [
+                x for x in xs if any(r["status"] != "complete" for r in table if r[keys[0]] == x)
+            ]
             ax.plot(range(len(xs)), ys, "o-")
             for x in bad:
-                ax.plot(xs.index(x), ys[xs.index(x)] if np.isfinite(ys[xs.index(x)]) else 0, "rx", ms=12)
+                ax.plot(
+                    xs.index(x), ys[xs.index(x)] if np.isfinite(ys[xs.index(x)]) else 0, "rx", ms=12
+                )
             ax.set_xticks(range(len(xs)), [_label(x) for x in xs])
             ax.set_xlabel(keys[0])
             ax.set_ylabel(m)
@@ -374,7 +523,11 @@ def _figures(spec: SweepSpec, root: Path, table: list[dict]) -> None:
             Z = np.full((len(v2), len(v1)), np.nan)
             for i, a in enumerate(v1):
                 for j, b in enumerate(v2):
-                    vals = [r.get(m) for r in table if r[k1] == a and r[k2] == b and r.get(m) is not None]
+                    vals = [
+                        r.get(m)
+                        for r in table
+                        if r[k1] == a and r[k2] == b and r.get(m) is not None
+                    ]
                     Z[j, i] = np.mean(vals) if vals else np.nan
                     if any(r["status"] != "complete" for r in table if r[k1] == a and r[k2] == b):
                         ax.text(i, j, "×", ha="center", va="center", color="red", fontsize=16)
@@ -382,20 +535,38 @@ def _figures(spec: SweepSpec, root: Path, table: list[dict]) -> None:
             signed = fin.size and fin.min() < 0 < fin.max()
             logs = fin.size and fin.min() > 0 and fin.max() > 100 * fin.min()
             shown = np.log10(Z) if logs else Z
-            if signed:  # a sign change matters (e.g. a contact force below zero): diverging colours about 0
+            if (
+                signed
+            ):  # a sign change matters (e.g. a contact force below zero): diverging colours about 0
                 lim = float(np.max(np.abs(fin)))
-                im = ax.imshow(shown, origin="lower", aspect="auto", cmap="RdBu", vmin=-lim, vmax=lim)
+                im = ax.imshow(
+                    shown, origin="lower", aspect="auto", cmap="RdBu", vmin=-lim, vmax=lim
+                )
             else:
                 im = ax.imshow(shown, origin="lower", aspect="auto", cmap="viridis")
             for i in range(len(v1)):
                 for j in range(len(v2)):
                     if np.isfinite(Z[j, i]):
-                        ax.text(i, j, f"{Z[j, i]:.3g}", ha="center", va="center", color="k" if signed else "w", fontsize=7)
+                        ax.text(
+                            i,
+                            j,
+                            f"{Z[j, i]:.3g}",
+                            ha="center",
+                            va="center",
+                            color="k" if signed else "w",
+                            fontsize=7,
+                        )
             ax.set_xticks(range(len(v1)), [_label(x) for x in v1])
             ax.set_yticks(range(len(v2)), [_label(x) for x in v2])
             ax.set_xlabel(k1)
             ax.set_ylabel(k2)
             fig.colorbar(im, ax=ax, label=("log10 " if logs else "") + m)
-        ax.set_title(f"{spec.name}: {m}" + (" (× = aborted)" if any(r["status"] != "complete" for r in table) else ""), fontsize=9)
-        _atomic_write(root / "figures" / f"{m}.png", lambda p: fig.savefig(p, dpi=100, format="png"))
+        ax.set_title(
+            f"{spec.name}: {m}"
+            + (" (× = aborted)" if any(r["status"] != "complete" for r in table) else ""),
+            fontsize=9,
+        )
+        _atomic_write(
+            root / "figures" / f"{m}.png", lambda p: fig.savefig(p, dpi=100, format="png")
+        )
         plt.close(fig)

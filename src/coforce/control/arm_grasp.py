@@ -66,7 +66,12 @@ class ArmGraspGains:
 
     def __post_init__(self):
         vals = (self.K_p, self.K_d, self.k_I, self.K_o, self.D_o)
-        if not all(np.isfinite(v) for v in vals) or self.K_p <= 0 or self.K_o <= 0 or min(self.K_d, self.k_I, self.D_o) < 0:
+        if (
+            not all(np.isfinite(v) for v in vals)
+            or self.K_p <= 0
+            or self.K_o <= 0
+            or min(self.K_d, self.k_I, self.D_o) < 0
+        ):
             raise ValueError(f"need K_p, K_o > 0 and K_d, k_I, D_o >= 0; got {self}")
 
 
@@ -114,12 +119,29 @@ class ArmGraspController:
     n_i (None: the "full" integral, P_i = I); ``f_des`` f_des,i (3,) [N]; ``bias_estimate`` the
     sensor's tare b̂ (6,) or None (not tared)."""
 
-    def __init__(self, robot_index: int, robot: Robot, *, sensor_frame: str, tool_mass_estimate_kg: float, target, gains: ArmGraspGains,
-                 f_des: np.ndarray, squeeze_direction: np.ndarray | None, period_s: float, R_hold: np.ndarray,
-                 bias_estimate: np.ndarray | None = None):
+    def __init__(
+        self,
+        robot_index: int,
+        robot: Robot,
+        *,
+        sensor_frame: str,
+        tool_mass_estimate_kg: float,
+        target,
+        gains: ArmGraspGains,
+        f_des: np.ndarray,
+        squeeze_direction: np.ndarray | None,
+        period_s: float,
+        R_hold: np.ndarray,
+        bias_estimate: np.ndarray | None = None,
+    ):
         if not period_s > 0:
             raise ValueError("period_s must be > 0")
-        self.robot, self.robot_index, self.target, self.gains = robot, int(robot_index), target, gains
+        self.robot, self.robot_index, self.target, self.gains = (
+            robot,
+            int(robot_index),
+            target,
+            gains,
+        )
         self.period_s, self.m_tool = float(period_s), float(tool_mass_estimate_kg)
         self.f_des = np.asarray(f_des, float).copy()
         if squeeze_direction is None:
@@ -129,7 +151,9 @@ class ArmGraspController:
             n = n / np.linalg.norm(n)
             self.P = np.outer(n, n)
         self.R_hold = np.asarray(R_hold, float).copy()
-        self.bias_estimate = None if bias_estimate is None else np.asarray(bias_estimate, float).copy()
+        self.bias_estimate = (
+            None if bias_estimate is None else np.asarray(bias_estimate, float).copy()
+        )
         self._data = robot.new_data()
         self._S = robot.model.getFrameId(sensor_frame)
         self._g = np.array(robot.model.gravity.linear, float)
@@ -147,13 +171,23 @@ class ArmGraspController:
         x, v, w = E.translation, J[:3] @ dq, J[3:] @ dq
         x_des, v_des = self.target.at(t)
         F_m = -g.K_p * (x - x_des) - g.K_d * (v - v_des)  # (B14)
-        f_hat = contact_force_estimate(meas.f, S.rotation, self.m_tool, self._g, self.bias_estimate)  # own sensor, own tool estimate
+        f_hat = contact_force_estimate(
+            meas.f, S.rotation, self.m_tool, self._g, self.bias_estimate
+        )  # own sensor, own tool estimate
         F_s = -g.k_I * (self.P @ z) + self.f_des  # (B20)
         F = F_m + F_s  # (B11)
         M = -g.K_o * pin.log3(E.rotation @ self.R_hold.T) - g.D_o * w
-        tau = pin.computeGeneralizedGravity(model, data, q) + J[:3].T @ F + J[3:].T @ M  # task-space PD + gravity compensation
-        z_new = z + self.period_s * (self.P @ (f_hat - self.f_des))  # (B20) integrator, rectangle rule
-        return Command(tau, robot=self.robot_index), z_new, {"x": x, "x_des": x_des, "f_hat": f_hat, "F": F, "z": z_new}
+        tau = (
+            pin.computeGeneralizedGravity(model, data, q) + J[:3].T @ F + J[3:].T @ M
+        )  # task-space PD + gravity compensation
+        z_new = z + self.period_s * (
+            self.P @ (f_hat - self.f_des)
+        )  # (B20) integrator, rectangle rule
+        return (
+            Command(tau, robot=self.robot_index),
+            z_new,
+            {"x": x, "x_des": x_des, "f_hat": f_hat, "F": F, "z": z_new},
+        )
 
     def __call__(self, t: float, meas: Measurement, z: np.ndarray):
         cmd, z, _ = self.step(t, meas, z)

@@ -33,7 +33,13 @@ from coforce.control.liu_arimoto import InvalidGain, _diag_pd
 from coforce.control.projection import pinv_and_rate
 from coforce.signals import Command, Measurement
 
-__all__ = ["CooperationGains", "CooperationMemory", "CooperativeArmController", "ArmPlan", "check_equal_gains"]
+__all__ = [
+    "CooperationGains",
+    "CooperationMemory",
+    "CooperativeArmController",
+    "ArmPlan",
+    "check_equal_gains",
+]
 
 
 @dataclass(frozen=True)
@@ -48,8 +54,12 @@ class CooperationGains:
     K_f: tuple[float, ...] | None = None
 
     def __post_init__(self):
-        if not (np.isfinite(self.gamma) and self.gamma > 0 and np.isfinite(self.beta) and self.beta > 0):
-            raise InvalidGain(f"gamma and beta must be > 0, got gamma={self.gamma}, beta={self.beta}")
+        if not (
+            np.isfinite(self.gamma) and self.gamma > 0 and np.isfinite(self.beta) and self.beta > 0
+        ):
+            raise InvalidGain(
+                f"gamma and beta must be > 0, got gamma={self.gamma}, beta={self.beta}"
+            )
         _diag_pd("K_s", self.K_s)
         if (self.lam is None) != (self.K_f is None):
             raise InvalidGain("the explicit law needs both lam and K_f (the implicit law neither)")
@@ -65,11 +75,15 @@ def check_equal_gains(gains: list[CooperationGains], *, experimental: bool = Fal
         return
     betas = {g.beta for g in gains}
     if len(betas) > 1:
-        raise InvalidGain(f"beta must be equal on every arm for the cancellation of (A37) (got {sorted(betas)}); "
-                          "set experimental = true to run anyway (the proof no longer holds)")
+        raise InvalidGain(
+            f"beta must be equal on every arm for the cancellation of (A37) (got {sorted(betas)}); "
+            "set experimental = true to run anyway (the proof no longer holds)"
+        )
     kfs = {None if g.K_f is None else tuple(g.K_f) for g in gains}
     if len(kfs) > 1:
-        raise InvalidGain("K_f must be equal on every arm (Theorem 4, explicit law); set experimental = true to run anyway")
+        raise InvalidGain(
+            "K_f must be equal on every arm (Theorem 4, explicit law); set experimental = true to run anyway"
+        )
 
 
 @dataclass(frozen=True)
@@ -111,7 +125,13 @@ class CooperativeArmController:
     """Arm i's implicit or explicit cooperation law (module docstring); the controller contract."""
 
     def __init__(self, arm: int, chain, plan: ArmPlan, gains: CooperationGains, *, period_s: float):
-        self.arm, self.chain, self.plan, self.gains, self.period_s = int(arm), chain, plan, gains, float(period_s)
+        self.arm, self.chain, self.plan, self.gains, self.period_s = (
+            int(arm),
+            chain,
+            plan,
+            gains,
+            float(period_s),
+        )
         self.robot = chain.mounts[arm].robot
         self._data = self.robot.new_data()
         self._Ks = _diag_pd("K_s", gains.K_s, self.robot.n)
@@ -146,8 +166,13 @@ class CooperativeArmController:
         f_ff = pl.f_d - (self._Kf @ m.dF if self.explicit else 0.0)
         model, data = self.robot.model, self._data
         C = pin.computeCoriolisMatrix(model, data, q, dq)
-        tau = pin.rnea(model, data, q, dq, ddq_r) - (C + self._Ks) @ s - J.T @ f_ff  # (A13)/(A22) per arm
-        m_next = CooperationMemory(P=m.P + self.period_s * (J @ dq), dF=m.dF + self.period_s * df if self.explicit else m.dF)
+        tau = (
+            pin.rnea(model, data, q, dq, ddq_r) - (C + self._Ks) @ s - J.T @ f_ff
+        )  # (A13)/(A22) per arm
+        m_next = CooperationMemory(
+            P=m.P + self.period_s * (J @ dq),
+            dF=m.dF + self.period_s * df if self.explicit else m.dF,
+        )
         return Command(tau=tau, robot=self.arm), m_next, s, dP, dp
 
     def step(self, t: float, y: Measurement, m: CooperationMemory):
@@ -155,7 +180,9 @@ class CooperativeArmController:
         cmd, m_next, s, dP, dp = self._law(t, y, m)
         H = pin.crba(self.robot.model, self._data, y.q)
         lam = self.gains.lam or 0.0
-        V = 0.5 * float(s @ H @ s) + (0.5 * lam * float(m.dF @ m.dF) if self.explicit else 0.0)  # (A36)
+        V = 0.5 * float(s @ H @ s) + (
+            0.5 * lam * float(m.dF @ m.dF) if self.explicit else 0.0
+        )  # (A36)
         return cmd, m_next, {"V": V, "s": s, "dP": dP, "dp": dp}
 
     def __call__(self, t: float, y: Measurement, m: CooperationMemory):

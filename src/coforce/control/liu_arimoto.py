@@ -41,9 +41,16 @@ from coforce.models.surfaces import RANK_TOL, Surface
 from coforce.signals import Command, Measurement
 from coforce.trajectories.joint import DesiredTrajectory
 
-__all__ = ["ImplicitGains", "ExplicitGains", "ImplicitForceController", "ExplicitForceController", "ExplicitMemory"]
+__all__ = [
+    "ImplicitGains",
+    "ExplicitGains",
+    "ImplicitForceController",
+    "ExplicitForceController",
+    "ExplicitMemory",
+]
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
 
 class InvalidGain(CoforceError, ValueError):
     """A gain is out of its admissible range (named in the message)."""
@@ -55,12 +62,16 @@ def _diag_pd(name: str, values, n: int | None = None) -> np.ndarray:
         a = a[None]
     if a.ndim == 2:
         if a.shape[0] != a.shape[1] or not np.allclose(a, a.T):
-            raise InvalidGain(f"{name} must be a symmetric matrix or a list of diagonal entries, got shape {a.shape}")
+            raise InvalidGain(
+                f"{name} must be a symmetric matrix or a list of diagonal entries, got shape {a.shape}"
+            )
         if np.linalg.eigvalsh(a)[0] <= 0:
             raise InvalidGain(f"{name} must be positive definite")
         return a
     if a.ndim != 1 or not np.all(np.isfinite(a)) or np.any(a <= 0):
-        raise InvalidGain(f"{name} must be positive numbers (diagonal of a positive definite matrix), got {a.tolist()}")
+        raise InvalidGain(
+            f"{name} must be positive numbers (diagonal of a positive definite matrix), got {a.tolist()}"
+        )
     if n is not None and a.size not in (1, n):
         raise InvalidGain(f"{name} needs {n} diagonal entries, got {a.size}")
     return np.diag(a if a.size == n or n is None else np.full(n, a[0]))
@@ -124,7 +135,15 @@ class _Reference:
 class _LiuArimoto:
     """Shared machinery: the controller's own model, surface model, desired trajectory and Data."""
 
-    def __init__(self, robot: Robot, surface: Surface, desired: DesiredTrajectory, gains: ImplicitGains, *, period_s: float):
+    def __init__(
+        self,
+        robot: Robot,
+        surface: Surface,
+        desired: DesiredTrajectory,
+        gains: ImplicitGains,
+        *,
+        period_s: float,
+    ):
         if not period_s > 0:
             raise InvalidGain(f"period_s must be > 0, got {period_s}")
         self.robot = robot
@@ -135,11 +154,19 @@ class _LiuArimoto:
         n = robot.n
         self._Ks = _diag_pd("K_s", gains.K_s, n)
         if self._Ks.shape != (n, n):
-            raise InvalidGain(f"K_s needs {n} entries for robot {robot.name!r}, got shape {self._Ks.shape}")
+            raise InvalidGain(
+                f"K_s needs {n} entries for robot {robot.name!r}, got shape {self._Ks.shape}"
+            )
         self._data = robot.new_data()  # this controller's own scratch, shared with nobody
-        self._model, self._fid, self._gamma = robot.model, robot.ee_id, float(gains.gamma)  # hot-path locals
+        self._model, self._fid, self._gamma = (
+            robot.model,
+            robot.ee_id,
+            float(gains.gamma),
+        )  # hot-path locals
 
-    def _law(self, t: float, y: Measurement, lam: float, dF: np.ndarray, Kf: np.ndarray | None) -> tuple:
+    def _law(
+        self, t: float, y: Measurement, lam: float, dF: np.ndarray, Kf: np.ndarray | None
+    ) -> tuple:
         """One evaluation of (A10)–(A13) (lam = 0, Kf = None) or (A19)–(A22).
 
         With a = q̇_d − γΔq and b = q̈_d − γΔq̇, Q = I − J⁺J and Q̇ = −(J̇⁺J + J⁺J̇), the
@@ -181,14 +208,22 @@ class _LiuArimoto:
             j, jd = J[0], Jd[0]
             jj = float(j.dot(j))
             if not jj > RANK_TOL:
-                raise ConstraintError(f"constraint Jacobian J_phi is singular (J_phi J_phiᵀ = {jj:.3g})")
+                raise ConstraintError(
+                    f"constraint Jacobian J_phi is singular (J_phi J_phiᵀ = {jj:.3g})"
+                )
             k = (lam * float(dF[0]) - float(pt[0]) - float(j.dot(a))) / jj  # p = −∂φ/∂t (A3)
-            c = lam * float(df[0]) - float(pt_rate[0]) - float(j.dot(b)) - float(jd.dot(a))  # ṗ = −d/dt ∂φ/∂t
+            c = (
+                lam * float(df[0]) - float(pt_rate[0]) - float(j.dot(b)) - float(jd.dot(a))
+            )  # ṗ = −d/dt ∂φ/∂t
             dq_r = a + k * j  # (A10)/(A19)
             ddq_r = b + ((c - 2.0 * k * float(jd.dot(j))) / jj) * j + k * jd  # (A11)/(A20)
             s = dq - dq_r  # (A12)/(A21)
-            f_ff = float(d.f[0]) if Kf is None else float(d.f[0]) - float(Kf[0, 0]) * float(dF[0])  # f_d (− K_f ΔF)
-            tau = pin.rnea(model, data, q, dq, ddq_r) - (C + self._Ks).dot(s) - f_ff * j  # (A13)/(A22)
+            f_ff = (
+                float(d.f[0]) if Kf is None else float(d.f[0]) - float(Kf[0, 0]) * float(dF[0])
+            )  # f_d (− K_f ΔF)
+            tau = (
+                pin.rnea(model, data, q, dq, ddq_r) - (C + self._Ks).dot(s) - f_ff * j
+            )  # (A13)/(A22)
         else:
             Jp, Jpd = pinv_and_rate(J, Jd)  # (N, M) J⁺ (A7) and J̇⁺
             w_Ja = lam * dF - pt - J @ a  # p + λΔF − J a
@@ -196,8 +231,17 @@ class _LiuArimoto:
             ddq_r = b + Jp @ (lam * df - pt_rate - J @ b - Jd @ a) + Jpd @ w_Ja  # (A11)/(A20)
             s = dq - dq_r  # (A12)/(A21)
             f_ff = d.f if Kf is None else d.f - Kf @ dF  # f_d  or  f_d − K_f ΔF
-            tau = pin.rnea(model, data, q, dq, ddq_r) - (C + self._Ks) @ s - J.T @ f_ff  # (A13)/(A22)
-        return tau, s, dq_r, ddq_r, J, df  # the fields of _Reference (a tuple: this runs every period)
+            tau = (
+                pin.rnea(model, data, q, dq, ddq_r) - (C + self._Ks) @ s - J.T @ f_ff
+            )  # (A13)/(A22)
+        return (
+            tau,
+            s,
+            dq_r,
+            ddq_r,
+            J,
+            df,
+        )  # the fields of _Reference (a tuple: this runs every period)
 
     def _V(self, q: np.ndarray, s: np.ndarray) -> float:
         """½ sᵀ H(q) s (the first term of A15/A24), with this controller's model."""
@@ -211,7 +255,15 @@ class ImplicitForceController(_LiuArimoto):
     The measured force in the :class:`Measurement` is ignored. Memory: none (``None``).
     """
 
-    def __init__(self, robot: Robot, surface: Surface, desired: DesiredTrajectory, gains: ImplicitGains, *, period_s: float):
+    def __init__(
+        self,
+        robot: Robot,
+        surface: Surface,
+        desired: DesiredTrajectory,
+        gains: ImplicitGains,
+        *,
+        period_s: float,
+    ):
         super().__init__(robot, surface, desired, gains, period_s=period_s)
         self._zero = np.zeros(surface.m)
 
@@ -238,13 +290,23 @@ class ExplicitForceController(_LiuArimoto):
     Memory: :class:`ExplicitMemory` holding ΔF.
     """
 
-    def __init__(self, robot: Robot, surface: Surface, desired: DesiredTrajectory, gains: ExplicitGains, *, period_s: float):
+    def __init__(
+        self,
+        robot: Robot,
+        surface: Surface,
+        desired: DesiredTrajectory,
+        gains: ExplicitGains,
+        *,
+        period_s: float,
+    ):
         if not isinstance(gains, ExplicitGains):
             raise InvalidGain("the explicit controller needs ExplicitGains (gamma, K_s, lam, K_f)")
         super().__init__(robot, surface, desired, gains, period_s=period_s)
         self._Kf = _diag_pd("K_f", gains.K_f, surface.m)
         if self._Kf.shape != (surface.m, surface.m):
-            raise InvalidGain(f"K_f needs {surface.m} entries (one per constraint), got shape {self._Kf.shape}")
+            raise InvalidGain(
+                f"K_f needs {surface.m} entries (one per constraint), got shape {self._Kf.shape}"
+            )
 
     def initial_memory(self) -> ExplicitMemory:
         return ExplicitMemory(dF=np.zeros(self.surface.m))
@@ -253,13 +315,19 @@ class ExplicitForceController(_LiuArimoto):
         """All intermediate quantities of one sample (for analysis and tests)."""
         return _Reference(*self._law(t, y, self.gains.lam, m.dF, self._Kf))
 
-    def step(self, t: float, y: Measurement, m: ExplicitMemory) -> tuple[Command, ExplicitMemory, dict]:
+    def step(
+        self, t: float, y: Measurement, m: ExplicitMemory
+    ) -> tuple[Command, ExplicitMemory, dict]:
         """One sample; also returns diagnostics ``{"V": (A24), "s": (A21), "dF": ΔF}``."""
         tau, s, _, _, _, df = self._law(t, y, self.gains.lam, m.dF, self._Kf)
         V = self._V(y.q, s) + 0.5 * self.gains.lam * float(m.dF @ m.dF)  # (A24)
         m_next = ExplicitMemory(dF=m.dF + self.period_s * df)  # ΔF(t_{k+1}) = ΔF(t_k) + T·Δf(t_k)
         return Command(tau=tau, robot=y.robot), m_next, {"V": V, "s": s, "dF": m.dF}
 
-    def __call__(self, t: float, y: Measurement, m: ExplicitMemory) -> tuple[Command, ExplicitMemory]:
+    def __call__(
+        self, t: float, y: Measurement, m: ExplicitMemory
+    ) -> tuple[Command, ExplicitMemory]:
         tau, _, _, _, _, df = self._law(t, y, self.gains.lam, m.dF, self._Kf)
-        return Command(tau=tau, robot=y.robot), ExplicitMemory(dF=m.dF + self.period_s * df)  # ΔF += T·Δf
+        return Command(tau=tau, robot=y.robot), ExplicitMemory(
+            dF=m.dF + self.period_s * df
+        )  # ΔF += T·Δf

@@ -22,7 +22,6 @@ from coforce.models.surfaces import RANK_TOL
 __all__ = ["pinv_and_rate", "Projectors", "projectors"]
 
 
-
 def _inv_small(A: np.ndarray) -> np.ndarray:
     if A.shape == (1, 1):
         a = A[0, 0]
@@ -31,7 +30,9 @@ def _inv_small(A: np.ndarray) -> np.ndarray:
         return np.array([[1.0 / a]])
     w = np.linalg.eigvalsh(A)
     if not w[0] > RANK_TOL:
-        raise ConstraintError(f"constraint Jacobian J_phi has rank < {A.shape[0]} (smallest eigenvalue of J_phi J_phiᵀ = {w[0]:.3g})")
+        raise ConstraintError(
+            f"constraint Jacobian J_phi has rank < {A.shape[0]} (smallest eigenvalue of J_phi J_phiᵀ = {w[0]:.3g})"
+        )
     return np.linalg.inv(A)
 
 

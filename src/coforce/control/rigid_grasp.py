@@ -67,15 +67,25 @@ class GraspGains:
     k_I: float = 0.0
 
     def __post_init__(self):
-        if not (np.isfinite(self.K_p) and self.K_p > 0 and np.isfinite(self.K_d) and self.K_d >= 0 and self.k_I >= 0):
+        if not (
+            np.isfinite(self.K_p)
+            and self.K_p > 0
+            and np.isfinite(self.K_d)
+            and self.K_d >= 0
+            and self.k_I >= 0
+        ):
             raise ValueError(f"need K_p > 0, K_d >= 0, k_I >= 0; got {self}")
 
 
-def desired_robot_states(plan: LoadPlan, r: np.ndarray, clocks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def desired_robot_states(
+    plan: LoadPlan, r: np.ndarray, clocks: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """x_des,i = φ_i(x_c,des(t_i)) (B2) and ẋ_des,i = A_i ẋ_c,des (B3), each robot at its own
     clock t_i and with its own grasp point r_i: rows are independent. Shapes (n, 2)."""
     clocks = np.asarray(clocks, float)
-    if clocks.size == 1 or np.all(clocks == clocks.flat[0]):  # one robot, or synchronous clocks: one scalar plan lookup
+    if clocks.size == 1 or np.all(
+        clocks == clocks.flat[0]
+    ):  # one robot, or synchronous clocks: one scalar plan lookup
         p, v, _ = plan.at(float(clocks.flat[0]))
         c, s = math.cos(p[0]), math.sin(p[0])
         rho = r.dot(np.array([[c, s], [-s, c]]))  # R(θ) r_i for every robot (row-wise)
@@ -112,7 +122,9 @@ def _law_pd(P, x, v, f, x_des, v_des, mem, T):
 
 def _law_squeeze(P, x, v, f, x_des, v_des, z, T):
     """(B14) + (B20): F = F_m − k_I z + f_s,des, z ← z + T (f − f_s,des)."""
-    F = _pd(x, v, x_des, v_des, P["K_p"], P["K_d"]) - P["k_I"][:, None] * z + P["f_des"]  # (B11), (B20)
+    F = (
+        _pd(x, v, x_des, v_des, P["K_p"], P["K_d"]) - P["k_I"][:, None] * z + P["f_des"]
+    )  # (B11), (B20)
     return F, z + T * (f - P["f_des"])
 
 
@@ -120,7 +132,9 @@ def _law_admittance(P, x, v, f, x_des, v_des, mem, T):
     """Follower admittance (module docstring); F = f_s,des + PD to the reference (x_r, ẋ_r)."""
     xr, vr = mem
     F = P["f_des"] - P["K_p"][:, None] * (x - xr) - P["K_d"][:, None] * (v - vr)
-    ar = (-(f - P["f_des"]) - P["D_a"][:, None] * (vr - v_des) - P["K_a"][:, None] * (xr - x_des)) / P["M_a"][:, None]
+    ar = (
+        -(f - P["f_des"]) - P["D_a"][:, None] * (vr - v_des) - P["K_a"][:, None] * (xr - x_des)
+    ) / P["M_a"][:, None]
     vr_n = vr + T * ar
     return F, (xr + T * vr_n, vr_n)
 
@@ -137,7 +151,11 @@ class _PerRobot:
 
     def params(self) -> dict[str, np.ndarray]:
         """This robot's parameters as one-row arrays (what a bank stacks)."""
-        return {"K_p": np.array([self.gains.K_p]), "K_d": np.array([self.gains.K_d]), "k_I": np.array([self.gains.k_I])}
+        return {
+            "K_p": np.array([self.gains.K_p]),
+            "K_d": np.array([self.gains.K_d]),
+            "k_I": np.array([self.gains.k_I]),
+        }
 
     def initial_memory(self):
         return None
@@ -150,8 +168,16 @@ class _PerRobot:
         if P is None:  # the parameters are fixed after construction: build the one-row arrays once
             P = self._P = self.params()
         x_des, v_des = self.plan.at(t)  # t is this robot's own clock
-        F, m2 = type(self).law(P, y.q[None, :], y.dq[None, :], y.f[None, :], x_des[None, :], v_des[None, :],
-                               self._row_memory(m), self.period_s)
+        F, m2 = type(self).law(
+            P,
+            y.q[None, :],
+            y.dq[None, :],
+            y.f[None, :],
+            x_des[None, :],
+            v_des[None, :],
+            self._row_memory(m),
+            self.period_s,
+        )
         return Command(tau=F[0], robot=self.robot), self._unrow(m2)
 
     def _unrow(self, m):
@@ -201,16 +227,38 @@ class AdmittanceFollower(_PerRobot):
 
     law = staticmethod(_law_admittance)
 
-    def __init__(self, robot, plan, gains, *, period_s, f_des, M_a_kg: float, D_a_N_s_m: float, K_a_N_m: float = 0.0, x0):
+    def __init__(
+        self,
+        robot,
+        plan,
+        gains,
+        *,
+        period_s,
+        f_des,
+        M_a_kg: float,
+        D_a_N_s_m: float,
+        K_a_N_m: float = 0.0,
+        x0,
+    ):
         super().__init__(robot, plan, gains, period_s=period_s)
         if not (M_a_kg > 0 and D_a_N_s_m >= 0 and K_a_N_m >= 0):
             raise ValueError("admittance needs M_a > 0, D_a >= 0, K_a >= 0")
-        self.f_des, self.M_a, self.D_a, self.K_a = np.asarray(f_des, float), float(M_a_kg), float(D_a_N_s_m), float(K_a_N_m)
+        self.f_des, self.M_a, self.D_a, self.K_a = (
+            np.asarray(f_des, float),
+            float(M_a_kg),
+            float(D_a_N_s_m),
+            float(K_a_N_m),
+        )
         self.x0 = np.asarray(x0, float)
 
     def params(self):
-        return {**super().params(), "f_des": self.f_des[None, :], "M_a": np.array([self.M_a]), "D_a": np.array([self.D_a]),
-                "K_a": np.array([self.K_a])}
+        return {
+            **super().params(),
+            "f_des": self.f_des[None, :],
+            "M_a": np.array([self.M_a]),
+            "D_a": np.array([self.D_a]),
+            "K_a": np.array([self.K_a]),
+        }
 
     def initial_memory(self):
         return (self.x0.copy(), np.zeros(2))
@@ -238,7 +286,9 @@ class RobotBank:
         self.plan, self.r = plan, np.asarray(r, float)
         for i, c in enumerate(self.controllers):  # the bank must evaluate each robot's own plan
             if c.robot != i or c.plan.plan is not plan or not np.allclose(c.plan.r, self.r[i]):
-                raise ValueError(f"controller {i} does not match the bank (robot index, load plan or grasp point)")
+                raise ValueError(
+                    f"controller {i} does not match the bank (robot index, load plan or grasp point)"
+                )
         self.groups: list[tuple[type, np.ndarray, dict]] = []
         for cls in dict.fromkeys(type(c) for c in self.controllers):
             idx = np.array([i for i, c in enumerate(self.controllers) if type(c) is cls])
@@ -283,8 +333,17 @@ class CentralizedSqueezeController:
     Memory: (z (N, 2), k_I (N,)).
     """
 
-    def __init__(self, grasp: Grasp, plan: LoadPlan, gains: list[GraspGains], *, period_s: float, f_des: np.ndarray,
-                 adapt_alpha_per_s: float = 0.0, adapt_beta: float = 0.0):
+    def __init__(
+        self,
+        grasp: Grasp,
+        plan: LoadPlan,
+        gains: list[GraspGains],
+        *,
+        period_s: float,
+        f_des: np.ndarray,
+        adapt_alpha_per_s: float = 0.0,
+        adapt_beta: float = 0.0,
+    ):
         self.grasp, self.plan, self.period_s = grasp, plan, float(period_s)
         self.Kp = np.array([g.K_p for g in gains])
         self.Kd = np.array([g.K_d for g in gains])
@@ -304,13 +363,19 @@ class CentralizedSqueezeController:
         z, kI = memory
         x_des, v_des = desired_robot_states(self.plan, self.grasp.r, clocks)
         th = self._theta(x)
-        fs = self.grasp.project_squeeze(f.ravel(), th).reshape(-1, 2)  # f_s = A⊥ᵀ(A⊥A⊥ᵀ)⁻¹A⊥ f  (B18), O(N)
+        fs = self.grasp.project_squeeze(f.ravel(), th).reshape(
+            -1, 2
+        )  # f_s = A⊥ᵀ(A⊥A⊥ᵀ)⁻¹A⊥ f  (B18), O(N)
         c, s_ = np.cos(th), np.sin(th)
-        f_des = self.f_des @ np.array([[c, s_], [-s_, c]])  # R(θ̂) f_s,des,i: the squeeze turns with the load
+        f_des = self.f_des @ np.array(
+            [[c, s_], [-s_, c]]
+        )  # R(θ̂) f_s,des,i: the squeeze turns with the load
         err = fs - f_des
         # F_s = −C(s)(f_s − f_s,des) + f_s,des (B18), kept in N(Aᵀ) (B12): with unequal adapted gains
         # −diag(k_I) z would otherwise leave it and move the load
         Fs = self.grasp.project_squeeze((-kI[:, None] * z).ravel(), th).reshape(-1, 2) + f_des
         F = _pd(x, v, x_des, v_des, self.Kp, self.Kd) + Fs  # (B11): F = F_m + F_s
-        kI_n = kI + self.period_s * (-self.alpha * (kI - self.kI0) + self.beta * np.sum(err * err, axis=1))  # adaptation
+        kI_n = kI + self.period_s * (
+            -self.alpha * (kI - self.kI0) + self.beta * np.sum(err * err, axis=1)
+        )  # adaptation
         return F, (z + self.period_s * err, kI_n), {"x_des": x_des, "v_des": v_des, "f_s": fs}

@@ -32,7 +32,14 @@ from coforce.models.grasp import Grasp
 from coforce.sim.grasp_plant import GraspPlant
 from coforce.sim.progress import tick
 
-__all__ = ["SqueezeIdentification", "identify_squeeze", "estimate_dimension", "singular_value_history", "squeeze_setpoint", "steady_state"]
+__all__ = [
+    "SqueezeIdentification",
+    "identify_squeeze",
+    "estimate_dimension",
+    "singular_value_history",
+    "squeeze_setpoint",
+    "steady_state",
+]
 
 
 @dataclass
@@ -56,7 +63,9 @@ class SqueezeIdentification:
         return int(hit[0]) + 1 if hit.size else None
 
 
-def estimate_dimension(s: np.ndarray, k: int, *, rel_tol: float = 0.05, noise_N: float = 0.0) -> int:
+def estimate_dimension(
+    s: np.ndarray, k: int, *, rel_tol: float = 0.05, noise_N: float = 0.0
+) -> int:
     """How many singular values of a 2N×k error matrix are non-zero (module docstring)."""
     if s.size == 0 or s[0] <= 0:
         return 0
@@ -64,8 +73,17 @@ def estimate_dimension(s: np.ndarray, k: int, *, rel_tol: float = 0.05, noise_N:
     return int(np.sum(s > max(rel_tol * s[0], floor, 1e-12 * s[0])))
 
 
-def steady_state(plant: GraspPlant, Kp: np.ndarray, Kd: np.ndarray, x_des: np.ndarray, xc: np.ndarray, vc: np.ndarray, *,
-                 settle_s: float, period_s: float) -> tuple[np.ndarray, np.ndarray]:
+def steady_state(
+    plant: GraspPlant,
+    Kp: np.ndarray,
+    Kd: np.ndarray,
+    x_des: np.ndarray,
+    xc: np.ndarray,
+    vc: np.ndarray,
+    *,
+    settle_s: float,
+    period_s: float,
+) -> tuple[np.ndarray, np.ndarray]:
     """Run decentralized PD (B14, no force control) towards a constant x_des (N, 2)."""
     grasp = plant.grasp
     h = plant.dt_s
@@ -78,9 +96,20 @@ def steady_state(plant: GraspPlant, Kp: np.ndarray, Kd: np.ndarray, x_des: np.nd
     return xc, vc
 
 
-def identify_squeeze(plant: GraspPlant, Kp, Kd, *, experiments: int = 45, setpoint_noise_m: float = 1e-3,
-                     measurement_noise_m: float = 0.0, settle_s: float = 1.0, period_s: float = 1e-3, seed: int = 0,
-                     xc0=(0.0, 0.0, 0.0), rel_tol: float = 0.05) -> SqueezeIdentification:
+def identify_squeeze(
+    plant: GraspPlant,
+    Kp,
+    Kd,
+    *,
+    experiments: int = 45,
+    setpoint_noise_m: float = 1e-3,
+    measurement_noise_m: float = 0.0,
+    settle_s: float = 1.0,
+    period_s: float = 1e-3,
+    seed: int = 0,
+    xc0=(0.0, 0.0, 0.0),
+    rel_tol: float = 0.05,
+) -> SqueezeIdentification:
     """Run the identification experiments one after the other, each from the last rest state.
     Ctrl-C/SIGTERM or numerical trouble ends it early with the experiments done so far
     (``status``, ``diagnosis``), never losing them."""
@@ -98,8 +127,12 @@ def identify_squeeze(plant: GraspPlant, Kp, Kd, *, experiments: int = 45, setpoi
         for k in range(experiments):
             tick(k, experiments)
             x_des = nominal + rng.normal(0.0, setpoint_noise_m, size=(n, 2))  # infeasible setpoint
-            xc, vc = steady_state(plant, Kp, Kd, x_des, xc, vc, settle_s=settle_s, period_s=period_s)
-            x_star = grasp.positions(xc) + (rng.normal(0.0, measurement_noise_m, size=(n, 2)) if measurement_noise_m else 0.0)
+            xc, vc = steady_state(
+                plant, Kp, Kd, x_des, xc, vc, settle_s=settle_s, period_s=period_s
+            )
+            x_star = grasp.positions(xc) + (
+                rng.normal(0.0, measurement_noise_m, size=(n, 2)) if measurement_noise_m else 0.0
+            )
             g = (Kp[:, None] * (x_star - x_des)).ravel()  # g = K_p (x* − x_des)  (Prop. 2)
             settled &= bool(np.max(np.abs(vc)) < 1e-6)
             G.append(g)  # the four lists grow together, after the experiment is whole
@@ -109,15 +142,32 @@ def identify_squeeze(plant: GraspPlant, Kp, Kd, *, experiments: int = 45, setpoi
     except CoforceError as exc:
         status, diagnosis = "aborted", f"experiment {len(G) + 1} of {experiments}: {exc}"
     except KeyboardInterrupt:
-        status, diagnosis = "interrupted", f"{interrupts.describe()} during experiment {len(G) + 1} of {experiments}"
+        status, diagnosis = (
+            "interrupted",
+            f"{interrupts.describe()} during experiment {len(G) + 1} of {experiments}",
+        )
     G = np.array(G).reshape(len(G), 2 * n)
-    svals, dims, basis = singular_value_history(G, noise_N=float(np.max(Kp)) * measurement_noise_m, rel_tol=rel_tol)
-    return SqueezeIdentification(g=G, x_des=np.array(XD).reshape(G.shape), x_star=np.array(XS).reshape(G.shape), theta_star=np.array(TH),
-                                 singular_values=svals, dims=dims, dim=basis.shape[1], basis=basis, settled=settled,
-                                 status=status, diagnosis=diagnosis)
+    svals, dims, basis = singular_value_history(
+        G, noise_N=float(np.max(Kp)) * measurement_noise_m, rel_tol=rel_tol
+    )
+    return SqueezeIdentification(
+        g=G,
+        x_des=np.array(XD).reshape(G.shape),
+        x_star=np.array(XS).reshape(G.shape),
+        theta_star=np.array(TH),
+        singular_values=svals,
+        dims=dims,
+        dim=basis.shape[1],
+        basis=basis,
+        settled=settled,
+        status=status,
+        diagnosis=diagnosis,
+    )
 
 
-def singular_value_history(G: np.ndarray, *, noise_N: float = 0.0, rel_tol: float = 0.05) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def singular_value_history(
+    G: np.ndarray, *, noise_N: float = 0.0, rel_tol: float = 0.05
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """For stacked steady-state errors G (K, n) (row k = g_k, Prop. 2): the singular values of
     [g_1 … g_k] for k = 1 … K (row k−1, zero-padded to n: the paper's Figs. 3 and 15), the
     estimated dimension after each k (:func:`estimate_dimension`) and the final orthonormal
@@ -136,7 +186,13 @@ def singular_value_history(G: np.ndarray, *, noise_N: float = 0.0, rel_tol: floa
     return svals, dims, U[:, : int(dims[-1])]
 
 
-def squeeze_setpoint(basis: np.ndarray, magnitude_N: float, positions: np.ndarray, *, direction: np.ndarray | None = None) -> np.ndarray:
+def squeeze_setpoint(
+    basis: np.ndarray,
+    magnitude_N: float,
+    positions: np.ndarray,
+    *,
+    direction: np.ndarray | None = None,
+) -> np.ndarray:
     """Turn a squeeze basis (N·D, d) into a setpoint f_s,des ∈ span(basis), shape (N, D) (D = 2 for
     the planar robots, 3 for arms holding a load at points).
 

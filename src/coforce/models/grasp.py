@@ -55,13 +55,17 @@ class Grasp:
         tol = 1e-6 * max(size, 1e-3)  # relative: 1e-6 of the grasp's size (1 nm for a 1 mm grasp)
         at_centre = np.nonzero(np.linalg.norm(r, axis=1) < tol)[0]
         if at_centre.size:
-            raise ModelError(f"grasp point {at_centre[0]} is at the load centre: its contact normal is undefined")
+            raise ModelError(
+                f"grasp point {at_centre[0]} is at the load centre: its contact normal is undefined"
+            )
         from scipy.spatial import cKDTree  # O(N log N), also for thousands of robots
 
         pairs = cKDTree(r).query_pairs(tol)
         if pairs:
             i, j = sorted(min(pairs))
-            raise ModelError(f"grasp points {i} and {j} coincide (within {tol:.2g} m): a degenerate grasp, with no squeeze between them")
+            raise ModelError(
+                f"grasp points {i} and {j} coincide (within {tol:.2g} m): a degenerate grasp, with no squeeze between them"
+            )
         spread = r - r.mean(axis=0)
         if np.linalg.matrix_rank(spread, tol=tol) < 1:
             raise ModelError("degenerate grasp: all grasp points coincide")
@@ -109,7 +113,9 @@ class Grasp:
     def squeeze_basis(self, theta: float) -> np.ndarray:
         """Orthonormal basis of N(Aᵀ), (2N, 2N − 3), from the SVD of A."""
         A = self.A(theta)
-        A[:, 0] /= float(np.max(np.linalg.norm(self.r, axis=1)))  # scale-free rank test (rad vs m column)
+        A[:, 0] /= float(
+            np.max(np.linalg.norm(self.r, axis=1))
+        )  # scale-free rank test (rad vs m column)
         U, S, _ = np.linalg.svd(A, full_matrices=True)
         if S[-1] < 1e-9 * S[0]:
             raise ModelError("degenerate grasp: A has rank < 3")

@@ -49,7 +49,9 @@ def _check_urdf_xml(path: Path) -> None:
     except (ET.ParseError, UnicodeDecodeError) as exc:
         raise ModelError(f"{path}: not a URDF (XML) file: {exc}") from None
     if root.tag != "robot":
-        raise ModelError(f"{path}: not a URDF file: the root element is <{root.tag}>, expected <robot>")
+        raise ModelError(
+            f"{path}: not a URDF file: the root element is <{root.tag}>, expected <robot>"
+        )
 
 
 class Robot:
@@ -63,9 +65,13 @@ class Robot:
     def __init__(self, model: pin.Model, ee_frame: str, *, name: str = "robot"):
         if not model.existFrame(ee_frame):
             names = [f.name for f in model.frames if f.name != "universe"]
-            raise ModelError(f"end-effector frame {ee_frame!r} not in model {name!r}; frames are: {', '.join(names)}")
+            raise ModelError(
+                f"end-effector frame {ee_frame!r} not in model {name!r}; frames are: {', '.join(names)}"
+            )
         if model.nq != model.nv:
-            raise ModelError(f"model {name!r} has nq={model.nq} != nv={model.nv}; only revolute/prismatic arms are supported")
+            raise ModelError(
+                f"model {name!r} has nq={model.nq} != nv={model.nv}; only revolute/prismatic arms are supported"
+            )
         self.model = model
         self.name = name
         self.ee_frame = ee_frame
@@ -83,7 +89,7 @@ class Robot:
         tool_offset_m: tuple[float, float, float] | None = None,
         gravity: tuple[float, float, float] = (0.0, 0.0, -9.81),
         name: str | None = None,
-    ) -> "Robot":
+    ) -> Robot:
         """Load a fixed-base arm from a URDF file.
 
         Args:
@@ -106,36 +112,63 @@ class Robot:
         if armature is not None:
             arm = np.asarray(armature, float)
             if arm.shape != (model.nv,) or np.any(arm < 0) or not np.all(np.isfinite(arm)):
-                raise ModelError(f"armature must be {model.nv} non-negative numbers, got {arm.tolist()}")
+                raise ModelError(
+                    f"armature must be {model.nv} non-negative numbers, got {arm.tolist()}"
+                )
             model.armature = arm
         robot_name = name or model.name or path.stem
         if not model.existFrame(ee_frame):
             names = [f.name for f in model.frames if f.name != "universe"]
-            raise ModelError(f"{path}: end-effector frame {ee_frame!r} not found; frames are: {', '.join(names)}")
+            raise ModelError(
+                f"{path}: end-effector frame {ee_frame!r} not found; frames are: {', '.join(names)}"
+            )
         if tool_offset_m is not None:
             parent = model.frames[model.getFrameId(ee_frame)]
             placement = parent.placement * pin.SE3(np.eye(3), np.asarray(tool_offset_m, float))
-            model.addFrame(pin.Frame("tool", parent.parentJoint, model.getFrameId(ee_frame), placement, pin.FrameType.OP_FRAME))
+            model.addFrame(
+                pin.Frame(
+                    "tool",
+                    parent.parentJoint,
+                    model.getFrameId(ee_frame),
+                    placement,
+                    pin.FrameType.OP_FRAME,
+                )
+            )
             ee_frame = "tool"
         return cls(model, ee_frame, name=robot_name)
 
     @classmethod
     def from_builtin(
-        cls, name: str = "puma560", *, armature: bool = True, tool_offset_m: tuple[float, float, float] | None = None,
+        cls,
+        name: str = "puma560",
+        *,
+        armature: bool = True,
+        tool_offset_m: tuple[float, float, float] | None = None,
         gravity: tuple[float, float, float] = (0.0, 0.0, -9.81),
-    ) -> "Robot":
+    ) -> Robot:
         """Load a shipped model (``puma560``, ``planar3r``); ``armature=False`` drops the motor inertia."""
         if name not in BUILTIN_ROBOTS:
-            raise ModelError(f"unknown built-in robot {name!r}; built-in robots are: {', '.join(BUILTIN_ROBOTS)}")
+            raise ModelError(
+                f"unknown built-in robot {name!r}; built-in robots are: {', '.join(BUILTIN_ROBOTS)}"
+            )
         folder = resources.files("coforce.models") / "assets" / name
         meta = tomllib.loads((folder / f"{name}.toml").read_text())
         arm = None
         if armature:
             arm = np.asarray(meta["motor_inertia_kgm2"]) * np.asarray(meta["gear_ratio"]) ** 2
         with resources.as_file(folder / meta["urdf"]) as urdf:
-            return cls.from_urdf(urdf, meta["ee_frame"], armature=arm, tool_offset_m=tool_offset_m, gravity=gravity, name=name)
+            return cls.from_urdf(
+                urdf,
+                meta["ee_frame"],
+                armature=arm,
+                tool_offset_m=tool_offset_m,
+                gravity=gravity,
+                name=name,
+            )
 
-    def with_payload(self, mass_kg: float, com_m=(0.0, 0.0, 0.0), *, frame: str | None = None) -> "Robot":
+    def with_payload(
+        self, mass_kg: float, com_m=(0.0, 0.0, 0.0), *, frame: str | None = None
+    ) -> Robot:
         """A new Robot whose model carries a point mass ``mass_kg`` rigidly attached at ``com_m``
         in the axes of ``frame`` (default: the end-effector's parent frame, e.g. the wrist flange
         for a robot built with ``tool_offset_m``). Used for the tool between a wrist force/torque
@@ -148,10 +181,18 @@ class Robot:
         if frame is not None and not model.existFrame(frame):
             raise ModelError(f"payload frame {frame!r} not in model {self.name!r}")
         parent = model.frames[ref]
-        placement = parent.placement * pin.SE3(np.eye(3), np.asarray(com_m, float))  # in the joint's frame
+        placement = parent.placement * pin.SE3(
+            np.eye(3), np.asarray(com_m, float)
+        )  # in the joint's frame
         if mass_kg > 0:
-            model.appendBodyToJoint(parent.parentJoint, pin.Inertia(float(mass_kg), np.zeros(3), np.zeros((3, 3))), placement)
-        model.addFrame(pin.Frame("payload_com", parent.parentJoint, ref, placement, pin.FrameType.OP_FRAME))
+            model.appendBodyToJoint(
+                parent.parentJoint,
+                pin.Inertia(float(mass_kg), np.zeros(3), np.zeros((3, 3))),
+                placement,
+            )
+        model.addFrame(
+            pin.Frame("payload_com", parent.parentJoint, ref, placement, pin.FrameType.OP_FRAME)
+        )
         return Robot(model, self.ee_frame, name=self.name)
 
     # ----------------------------------------------------------------- evaluation
@@ -173,14 +214,18 @@ class Robot:
         """Spatial Jacobian [v; ω] of the end-effector, world-aligned axes, shape (6, N)."""
         return pin.computeFrameJacobian(self.model, data, q, self.ee_id, _LWA)
 
-    def ee_jacobian6_rate(self, data: pin.Data, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def ee_jacobian6_rate(
+        self, data: pin.Data, q: np.ndarray, dq: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(J, J̇) of the end-effector, world-aligned axes, each (6, N); [ẍ; ω̇] = J q̈ + J̇ q̇."""
         pin.computeJointJacobiansTimeVariation(self.model, data, q, dq)
         pin.updateFramePlacement(self.model, data, self.ee_id)
         J6 = pin.getFrameJacobian(self.model, data, self.ee_id, _LWA).copy()
         return J6, pin.getFrameJacobianTimeVariation(self.model, data, self.ee_id, _LWA).copy()
 
-    def terms(self, data: pin.Data, q: np.ndarray, dq: np.ndarray, *, dynamics: bool = True) -> RobotTerms:
+    def terms(
+        self, data: pin.Data, q: np.ndarray, dq: np.ndarray, *, dynamics: bool = True
+    ) -> RobotTerms:
         """All terms the controllers and the plant need at (q, q̇).
 
         ``J̇_v`` is the linear part of Pinocchio's frame Jacobian time variation in the

@@ -34,7 +34,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Surface", "TiltingPlane", "MovingSphere", "StackedSurface", "SurfaceTerms", "constraint_terms", "RANK_TOL"]
+__all__ = [
+    "Surface",
+    "TiltingPlane",
+    "MovingSphere",
+    "StackedSurface",
+    "SurfaceTerms",
+    "constraint_terms",
+    "RANK_TOL",
+]
 
 #: smallest admissible eigenvalue of J_φ J_φᵀ (or J_φ H⁻¹ J_φᵀ); below it the constraint
 #: Jacobian is treated as rank-deficient (chosen: 1e-10, i.e. σ_min ≈ 1e-5).
@@ -88,7 +96,13 @@ class Surface:
         """All five terms at once: (φ, ∂φ/∂x, ∂φ/∂t, d/dt ∂φ/∂x, d/dt ∂φ/∂t).
 
         Override for speed when the terms share work (the built-in surfaces do)."""
-        return (self.phi(x, t), self.grad_x(x, t), self.partial_t(x, t), self.grad_x_rate(x, xdot, t), self.partial_t_rate(x, xdot, t))
+        return (
+            self.phi(x, t),
+            self.grad_x(x, t),
+            self.partial_t(x, t),
+            self.grad_x_rate(x, xdot, t),
+            self.partial_t_rate(x, xdot, t),
+        )
 
 
 @dataclass(frozen=True)
@@ -112,7 +126,11 @@ class TiltingPlane(Surface):
 
     def __post_init__(self) -> None:
         n0, b0 = np.asarray(self.n0, float), np.asarray(self.b0, float)
-        if abs(np.linalg.norm(n0) - 1) > 1e-9 or abs(np.linalg.norm(b0) - 1) > 1e-9 or abs(n0 @ b0) > 1e-9:
+        if (
+            abs(np.linalg.norm(n0) - 1) > 1e-9
+            or abs(np.linalg.norm(b0) - 1) > 1e-9
+            or abs(n0 @ b0) > 1e-9
+        ):
             raise ValueError("TiltingPlane: n0 and b0 must be orthonormal")
         object.__setattr__(self, "_n0", n0)
         object.__setattr__(self, "_b0", b0)
@@ -155,7 +173,9 @@ class TiltingPlane(Surface):
             np.array([[nx, ny, nz]]),  # ∂φ/∂x = nᵀ
             np.array([dnx * rx + dny * ry + dnz * rz]),  # ∂φ/∂t = ṅᵀ(x − c)
             np.array([[dnx, dny, dnz]]),  # d/dt ∂φ/∂x = ṅᵀ
-            np.array([ddnx * rx + ddny * ry + ddnz * rz + dnx * vx + dny * vy + dnz * vz]),  # n̈ᵀ(x − c) + ṅᵀẋ
+            np.array(
+                [ddnx * rx + ddny * ry + ddnz * rz + dnx * vx + dny * vy + dnz * vz]
+            ),  # n̈ᵀ(x − c) + ṅᵀẋ
         )
 
     def phi(self, x, t):
@@ -240,7 +260,13 @@ class MovingSphere(Surface):
         u = d / rho
         v = xdot - dc
         du = (v - u * (u @ v)) / rho
-        return (np.array([rho - self.radius_m]), u[None, :], np.array([-(u @ dc)]), du[None, :], np.array([-(du @ dc) - u @ ddc]))
+        return (
+            np.array([rho - self.radius_m]),
+            u[None, :],
+            np.array([-(u @ dc)]),
+            du[None, :],
+            np.array([-(du @ dc) - u @ ddc]),
+        )
 
 
 class StackedSurface(Surface):
@@ -270,7 +296,9 @@ class StackedSurface(Surface):
 
     def evaluate(self, x, xdot, t):
         parts = [sf.evaluate(x, xdot, t) for sf in self.surfaces]
-        return tuple((np.vstack if k in (1, 3) else np.concatenate)([p[k] for p in parts]) for k in range(5))
+        return tuple(
+            (np.vstack if k in (1, 3) else np.concatenate)([p[k] for p in parts]) for k in range(5)
+        )
 
 
 @dataclass(slots=True)
@@ -284,7 +312,14 @@ class SurfaceTerms:
     pdot: np.ndarray  # (M,)
 
 
-def constraint_terms(surface: Surface, p_WE: np.ndarray, J_v: np.ndarray, Jdot_v: np.ndarray, dq: np.ndarray, t: float) -> SurfaceTerms:
+def constraint_terms(
+    surface: Surface,
+    p_WE: np.ndarray,
+    J_v: np.ndarray,
+    Jdot_v: np.ndarray,
+    dq: np.ndarray,
+    t: float,
+) -> SurfaceTerms:
     """J_φ, p, J̇_φ, ṗ from the surface and the end-effector kinematics (SPEC A.2)."""
     phi, g, pt, g_rate, pt_rate = surface.evaluate(p_WE, J_v @ dq, t)  # g: (M, 3)
     return SurfaceTerms(

@@ -53,7 +53,16 @@ def animate_run(folder: Path, *, frames: int = 50, fps: int = 10) -> Path | None
         (robots,) = ax.plot([], [], "o", color="C1", ms=8)
         (path,) = ax.plot([], [], "C0-", lw=0.8)
         scale = 0.5 * R / max(1e-9, float(np.max(np.abs(f))))
-        arrows = ax.quiver(x[0, :, 0], x[0, :, 1], f[0, :, 0], f[0, :, 1], angles="xy", scale_units="xy", scale=1 / scale, color="C3")
+        arrows = ax.quiver(
+            x[0, :, 0],
+            x[0, :, 1],
+            f[0, :, 0],
+            f[0, :, 1],
+            angles="xy",
+            scale_units="xy",
+            scale=1 / scale,
+            color="C3",
+        )
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
 
@@ -65,7 +74,9 @@ def animate_run(folder: Path, *, frames: int = 50, fps: int = 10) -> Path | None
             path.set_data(xc[: k + 1, 1], xc[: k + 1, 2])
             arrows.set_offsets(x[k])
             arrows.set_UVC(f[k, :, 0], f[k, :, 1])
-            ax.set_title(f"{folder.name}: t = {tr.t[k]:.2f} s (arrows: forces on the load)", fontsize=8)
+            ax.set_title(
+                f"{folder.name}: t = {tr.t[k]:.2f} s (arrows: forces on the load)", fontsize=8
+            )
     elif "box_p" in tr:  # the dual-arm box, top view
         x, f = tr["x"].reshape(len(tr), -1, 3), tr["f"].reshape(len(tr), -1, 3)
         pts = x.reshape(-1, 3)
@@ -74,7 +85,16 @@ def animate_run(folder: Path, *, frames: int = 50, fps: int = 10) -> Path | None
         (box,) = ax.plot([], [], "-", color="#789", lw=8, solid_capstyle="butt")
         (grips,) = ax.plot([], [], "o", color="C1", ms=8)
         scale = 0.1 / max(1e-9, float(np.max(np.abs(f[..., :2]))))
-        arrows = ax.quiver(x[0, :, 0], x[0, :, 1], f[0, :, 0], f[0, :, 1], angles="xy", scale_units="xy", scale=1 / scale, color="C3")
+        arrows = ax.quiver(
+            x[0, :, 0],
+            x[0, :, 1],
+            f[0, :, 0],
+            f[0, :, 1],
+            angles="xy",
+            scale_units="xy",
+            scale=1 / scale,
+            color="C3",
+        )
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
 
@@ -83,7 +103,10 @@ def animate_run(folder: Path, *, frames: int = 50, fps: int = 10) -> Path | None
             grips.set_data(x[k, :, 0], x[k, :, 1])
             arrows.set_offsets(x[k, :, :2])
             arrows.set_UVC(f[k, :, 0], f[k, :, 1])
-            ax.set_title(f"{folder.name}: t = {tr.t[k]:.2f} s, top view (arrows: forces on the box)", fontsize=8)
+            ax.set_title(
+                f"{folder.name}: t = {tr.t[k]:.2f} s, top view (arrows: forces on the box)",
+                fontsize=8,
+            )
     elif "p_WE" in tr and "phi" in tr:  # the arm on the tilting plane (x-z plane)
         p = tr["p_WE"]
         import tomllib
@@ -95,8 +118,12 @@ def animate_run(folder: Path, *, frames: int = 50, fps: int = 10) -> Path | None
             return None
         from coforce.models.surfaces import TiltingPlane
 
-        plane = TiltingPlane(center=tuple(s.get("center_m", (0.55, 0.0, 0.2))), alpha0_rad=s.get("alpha0_rad", np.pi / 4),
-                             amplitude_rad=s.get("amplitude_rad", np.pi / 12), omega_rad_s=s.get("omega_rad_s", np.pi))
+        plane = TiltingPlane(
+            center=tuple(s.get("center_m", (0.55, 0.0, 0.2))),
+            alpha0_rad=s.get("alpha0_rad", np.pi / 4),
+            amplitude_rad=s.get("amplitude_rad", np.pi / 12),
+            omega_rad_s=s.get("omega_rad_s", np.pi),
+        )
         c = np.asarray(plane.center)
         ax.set_xlim(c[0] - 0.2, c[0] + 0.2)
         ax.set_ylim(c[2] - 0.2, c[2] + 0.2)
@@ -109,10 +136,16 @@ def animate_run(folder: Path, *, frames: int = 50, fps: int = 10) -> Path | None
         def draw(k):
             n, _, _ = plane.normal(float(tr.t[k]))
             tang = np.array([n[2], -n[0]])  # in the x-z plane, along the surface
-            line.set_data([c[0] - 0.2 * tang[0], c[0] + 0.2 * tang[0]], [c[2] - 0.2 * tang[1], c[2] + 0.2 * tang[1]])
+            line.set_data(
+                [c[0] - 0.2 * tang[0], c[0] + 0.2 * tang[0]],
+                [c[2] - 0.2 * tang[1], c[2] + 0.2 * tang[1]],
+            )
             tool.set_data([p[k, 0]], [p[k, 2]])
             trace.set_data(p[: k + 1, 0], p[: k + 1, 2])
-            ax.set_title(f"{folder.name}: t = {tr.t[k]:.2f} s (the plane's trace and the tool, x-z)", fontsize=8)
+            ax.set_title(
+                f"{folder.name}: t = {tr.t[k]:.2f} s (the plane's trace and the tool, x-z)",
+                fontsize=8,
+            )
     else:
         plt.close(fig)
         return None

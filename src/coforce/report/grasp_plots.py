@@ -27,9 +27,16 @@ def plot_grasp_run(tr: Trajectory, folder: Path, *, name: str, load_radius_m: fl
     for i in range(n):
         a.plot(x[:, i, 0], x[:, i, 1], lw=0.8, alpha=0.7, label=f"robot {i + 1}")
     for k in np.linspace(0, len(tr) - 1, 5).astype(int):
-        a.add_patch(plt.Circle((xc[k, 1], xc[k, 2]), load_radius_m, fill=False, color="0.6", lw=0.8))
+        a.add_patch(
+            plt.Circle((xc[k, 1], xc[k, 2]), load_radius_m, fill=False, color="0.6", lw=0.8)
+        )
         a.plot(*np.append(x[k], x[k, :1], axis=0).T, "o-", color="0.4", ms=3, lw=0.6)
-        a.plot([xc[k, 1], xc[k, 1] + load_radius_m * np.cos(xc[k, 0])], [xc[k, 2], xc[k, 2] + load_radius_m * np.sin(xc[k, 0])], color="C3", lw=1)
+        a.plot(
+            [xc[k, 1], xc[k, 1] + load_radius_m * np.cos(xc[k, 0])],
+            [xc[k, 2], xc[k, 2] + load_radius_m * np.sin(xc[k, 0])],
+            color="C3",
+            lw=1,
+        )
     a.set_aspect("equal")
     a.set_xlabel("x [m]")
     a.set_ylabel("y [m]")
@@ -38,7 +45,13 @@ def plot_grasp_run(tr: Trajectory, folder: Path, *, name: str, load_radius_m: fl
     mag = np.linalg.norm(tr["f"].reshape(len(tr), n, 2), axis=2)
     for i in range(n):
         ax[1].plot(tr.t, mag[:, i], label=f"|f{i + 1}|")
-    ax[1].plot(tr.t, np.linalg.norm(tr["f_des"].reshape(len(tr), n, 2), axis=2)[:, 0], "k--", lw=1, label="|f_des,1|")
+    ax[1].plot(
+        tr.t,
+        np.linalg.norm(tr["f_des"].reshape(len(tr), n, 2), axis=2)[:, 0],
+        "k--",
+        lw=1,
+        label="|f_des,1|",
+    )
     ax[1].set_xlabel("t [s]")
     ax[1].set_ylabel("contact force magnitude [N]")
     ax[1].set_title("contact forces")
@@ -63,14 +76,18 @@ def plot_grasp_run(tr: Trajectory, folder: Path, *, name: str, load_radius_m: fl
     return [path]
 
 
-def plot_singular_values(singular_values: np.ndarray, path: Path, *, title: str, true_dim: int) -> Path:
+def plot_singular_values(
+    singular_values: np.ndarray, path: Path, *, title: str, true_dim: int
+) -> Path:
     """Singular values of [g_1 … g_k] against k (the paper's Fig. 3 / Fig. 15)."""
     K, m = singular_values.shape
     fig, ax = plt.subplots(figsize=(6.5, 4.2), constrained_layout=True)
     k = np.arange(1, K + 1)
     for j in range(m):
         s = singular_values[:, j]
-        ax.semilogy(k[s > 0], s[s > 0], "o-" if j < true_dim else "x--", ms=3, lw=1, label=f"σ{j + 1}")
+        ax.semilogy(
+            k[s > 0], s[s > 0], "o-" if j < true_dim else "x--", ms=3, lw=1, label=f"σ{j + 1}"
+        )
     ax.set_xlabel("number of infeasible-setpoint experiments")
     ax.set_ylabel("singular values of [K_p Δx_1 … K_p Δx_k] [N]")
     ax.set_title(title)
@@ -85,11 +102,20 @@ def plot_singular_values(singular_values: np.ndarray, path: Path, *, title: str,
 def plot_speed_study(rows: list[dict], path: Path) -> Path:
     """Force regulation error and final error against move time, both control schemes."""
     fig, ax = plt.subplots(1, 2, figsize=(11, 4.2), constrained_layout=True)
-    for scheme, mark in (("decentralized", "o-"), ("leader-follower", "s--"), ("leader-follower (best-tuned)", "^:")):
+    for scheme, mark in (
+        ("decentralized", "o-"),
+        ("leader-follower", "s--"),
+        ("leader-follower (best-tuned)", "^:"),
+    ):
         rr = sorted((r for r in rows if r["scheme"] == scheme), key=lambda r: r["move_time_s"])
         t = [r["move_time_s"] for r in rr]
         ax[0].loglog(t, [r["max_force_deviation_N"] or np.nan for r in rr], mark, label=scheme)
-        ax[1].loglog(t, [max(r["final_load_position_error_m"] or np.nan, 1e-5) for r in rr], mark, label=scheme)
+        ax[1].loglog(
+            t,
+            [max(r["final_load_position_error_m"] or np.nan, 1e-5) for r in rr],
+            mark,
+            label=scheme,
+        )
     ax[0].set_xlabel("move time of the 0.32 m trapezoid [s] (shorter = faster)")
     ax[0].set_ylabel("max ‖f − f_des‖ during the move [N]")
     ax[1].set_xlabel("move time [s]")

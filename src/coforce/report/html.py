@@ -13,7 +13,7 @@ from __future__ import annotations
 import base64
 import html
 import json
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 from coforce.reproduce import PAPER_FIGURES
@@ -33,7 +33,10 @@ figure{margin:.6em 0}figcaption{color:#555;font-size:.85em}.paper{background:#ee
 _SECTIONS = (
     ("Liu & Arimoto (1996): force control on a moving surface", ("liu-arimoto-",)),
     ("Decentralized control of robots rigidly grasping a load: simulation", ("rigid-grasp-",)),
-    ("Decentralized control of robots rigidly grasping a load: the dual-PUMA experiment, simulated", ("dual-puma-",)),
+    (
+        "Decentralized control of robots rigidly grasping a load: the dual-PUMA experiment, simulated",
+        ("dual-puma-",),
+    ),
     ("Liu & Arimoto, Section 6: cooperation of several arms", ("cooperation-",)),
     ("Cross-check against MuJoCo", ("mujoco-",)),
 )
@@ -66,30 +69,70 @@ def _fmt(x) -> str:
 def _metric_table(runs: dict, names: list[str], metrics: tuple[str, ...]) -> str:
     """Metrics of several runs side by side (a comparison): one row per metric."""
     names = [n for n in names if n in runs]
-    head = "<tr><th>metric</th>" + "".join(f'<th><a href="#{html.escape(n)}">{html.escape(n)}</a></th>' for n in names) + "</tr>"
-    rows = [f"<tr><td><code>{m}</code></td>" + "".join(f"<td>{_fmt(runs[n][2].get(m))}</td>" for n in names) + "</tr>"
-            for m in metrics if any(m in runs[n][2] for n in names)]
+    head = (
+        "<tr><th>metric</th>"
+        + "".join(f'<th><a href="#{html.escape(n)}">{html.escape(n)}</a></th>' for n in names)
+        + "</tr>"
+    )
+    rows = [
+        f"<tr><td><code>{m}</code></td>"
+        + "".join(f"<td>{_fmt(runs[n][2].get(m))}</td>" for n in names)
+        + "</tr>"
+        for m in metrics
+        if any(m in runs[n][2] for n in names)
+    ]
     return f"<table>{head}{''.join(rows)}</table>" if rows else ""
 
 
 #: the comparisons the papers make (or that their conclusions invite): runs side by side
 _COMPARISONS = (
-    ("Implicit vs explicit force control (Liu & Arimoto, Figs. 2 and 3)",
-     "The implicit law has no force sensor: its force error decays with the motion error. The explicit law's integral force "
-     "feedback makes the force error decay at its own, faster rate.",
-     ("liu-arimoto-implicit", "liu-arimoto-explicit"),
-     ("final_joint_error_rad", "final_force_error_N", "joint_error_decay_rate_per_s", "force_error_decay_rate_per_s",
-      "force_settling_time_s", "force_error_time_to_0p1N_s", "max_constraint_residual", "lyapunov_increase_fraction")),
-    ("Implicit vs explicit in cooperation (Liu & Arimoto, Sec. 6)",
-     "The same two laws, each arm running its own, holding one object: planar arms and two PUMA 560.",
-     ("cooperation-planar-implicit", "cooperation-planar-explicit", "cooperation-puma-implicit", "cooperation-puma-explicit"),
-     ("final_joint_error_rad", "final_force_error_N", "force_error_decay_rate_per_s", "s_decay_rate_per_s", "sum_dP_max",
-      "max_constraint_residual")),
-    ("Decentralized vs leader/follower vs centralized (rigid-grasp paper, Sec. III and conclusion)",
-     "The same trapezoidal move of the load: every robot in both motion and force control (B14 + B20), a leader with "
-     "compliant followers, and the centralized squeeze law (B18).",
-     ("rigid-grasp-trapezoid", "rigid-grasp-leader-follower", "rigid-grasp-centralized"),
-     ("final_load_position_error_m", "rms_tracking_error_m", "max_force_deviation_N", "final_squeeze_error_N", "max_contact_angle_deg")),
+    (
+        "Implicit vs explicit force control (Liu & Arimoto, Figs. 2 and 3)",
+        "The implicit law has no force sensor: its force error decays with the motion error. The explicit law's integral force "
+        "feedback makes the force error decay at its own, faster rate.",
+        ("liu-arimoto-implicit", "liu-arimoto-explicit"),
+        (
+            "final_joint_error_rad",
+            "final_force_error_N",
+            "joint_error_decay_rate_per_s",
+            "force_error_decay_rate_per_s",
+            "force_settling_time_s",
+            "force_error_time_to_0p1N_s",
+            "max_constraint_residual",
+            "lyapunov_increase_fraction",
+        ),
+    ),
+    (
+        "Implicit vs explicit in cooperation (Liu & Arimoto, Sec. 6)",
+        "The same two laws, each arm running its own, holding one object: planar arms and two PUMA 560.",
+        (
+            "cooperation-planar-implicit",
+            "cooperation-planar-explicit",
+            "cooperation-puma-implicit",
+            "cooperation-puma-explicit",
+        ),
+        (
+            "final_joint_error_rad",
+            "final_force_error_N",
+            "force_error_decay_rate_per_s",
+            "s_decay_rate_per_s",
+            "sum_dP_max",
+            "max_constraint_residual",
+        ),
+    ),
+    (
+        "Decentralized vs leader/follower vs centralized (rigid-grasp paper, Sec. III and conclusion)",
+        "The same trapezoidal move of the load: every robot in both motion and force control (B14 + B20), a leader with "
+        "compliant followers, and the centralized squeeze law (B18).",
+        ("rigid-grasp-trapezoid", "rigid-grasp-leader-follower", "rigid-grasp-centralized"),
+        (
+            "final_load_position_error_m",
+            "rms_tracking_error_m",
+            "max_force_deviation_N",
+            "final_squeeze_error_N",
+            "max_contact_angle_deg",
+        ),
+    ),
 )
 
 
@@ -99,28 +142,53 @@ def _comparisons(out_dir: Path, runs: dict) -> list[str]:
         table = _metric_table(runs, list(names), metrics)
         if table:
             parts.append(f"<h3>{html.escape(title)}</h3><p>{html.escape(text)}</p>{table}")
-        if names[0] == "liu-arimoto-implicit" and (out_dir / "figures" / "liu-arimoto-figs2-3.png").exists():
-            parts.append(_img(out_dir / "figures" / "liu-arimoto-figs2-3.png", "coforce: implicit (left) and explicit (right) side by side, "
-                                                                              "beside Liu &amp; Arimoto's Figs. 2 and 3"))
+        if (
+            names[0] == "liu-arimoto-implicit"
+            and (out_dir / "figures" / "liu-arimoto-figs2-3.png").exists()
+        ):
+            parts.append(
+                _img(
+                    out_dir / "figures" / "liu-arimoto-figs2-3.png",
+                    "coforce: implicit (left) and explicit (right) side by side, "
+                    "beside Liu &amp; Arimoto's Figs. 2 and 3",
+                )
+            )
     study = out_dir / "rigid-grasp-speed-study" / "study.json"
     if study.exists():
         d = json.loads(study.read_text())
         times = sorted({r["move_time_s"] for r in d["rows"]}, reverse=True)
-        head = "<tr><th>scheme</th>" + "".join(f"<th>{t:g} s</th>" for t in times) + "<th>achievable move time</th></tr>"
+        head = (
+            "<tr><th>scheme</th>"
+            + "".join(f"<th>{t:g} s</th>" for t in times)
+            + "<th>achievable move time</th></tr>"
+        )
         rows = []
         for scheme in dict.fromkeys(r["scheme"] for r in d["rows"]):
-            vals = {r["move_time_s"]: r["max_force_deviation_N"] for r in d["rows"] if r["scheme"] == scheme}
+            vals = {
+                r["move_time_s"]: r["max_force_deviation_N"]
+                for r in d["rows"]
+                if r["scheme"] == scheme
+            }
             ach = d["summary"]["achievable_move_time_s"].get(scheme)
-            rows.append(f"<tr><td>{html.escape(scheme)}</td>" + "".join(f"<td>{_fmt(vals.get(t))}</td>" for t in times)
-                        + f"<td>{_fmt(ach)}{' s' if ach is not None else ''}</td></tr>")
-        parts.append("<h3>Speed study: decentralized vs leader/follower (reported, not pass/fail)</h3>"
-                     "<p>The paper concludes that decentralized control allows tighter force regulation and higher speed. Measured: "
-                     f"max ‖f − f_des‖ [N] on the 0.32 m move, by move time; achievable = the shortest move time whose force deviation "
-                     f"stays below {_fmt(d['summary'].get('force_band_N'))} N with the load within 2 cm of its goal. "
-                     '<a href="rigid-grasp-speed-study/study.csv">study.csv</a></p>'
-                     f"<table>{head}{''.join(rows)}</table>")
+            rows.append(
+                f"<tr><td>{html.escape(scheme)}</td>"
+                + "".join(f"<td>{_fmt(vals.get(t))}</td>" for t in times)
+                + f"<td>{_fmt(ach)}{' s' if ach is not None else ''}</td></tr>"
+            )
+        parts.append(
+            "<h3>Speed study: decentralized vs leader/follower (reported, not pass/fail)</h3>"
+            "<p>The paper concludes that decentralized control allows tighter force regulation and higher speed. Measured: "
+            f"max ‖f − f_des‖ [N] on the 0.32 m move, by move time; achievable = the shortest move time whose force deviation "
+            f"stays below {_fmt(d['summary'].get('force_band_N'))} N with the load within 2 cm of its goal. "
+            '<a href="rigid-grasp-speed-study/study.csv">study.csv</a></p>'
+            f"<table>{head}{''.join(rows)}</table>"
+        )
         for fig in sorted((study.parent / "figures").glob("*.png")):
-            parts.append(_img(fig, "coforce: force deviation and tracking error against move time, per scheme"))
+            parts.append(
+                _img(
+                    fig, "coforce: force deviation and tracking error against move time, per scheme"
+                )
+            )
     return (["<h2>Comparisons</h2>"] + parts) if parts else []
 
 
@@ -128,9 +196,11 @@ def _summary_table(rows: list[tuple]) -> str:
     """The table at the top: every run with the paper figure it reproduces and its claims."""
     if not rows:
         return ""
-    body = "".join(f'<tr><td><a href="#{html.escape(n)}">{html.escape(n)}</a></td><td>{html.escape(fig)}</td>'
-                   f'<td class="{"allheld" if ok == k and st == "complete" else "notheld"}">{ok}/{k}</td><td>{html.escape(st)}</td></tr>'
-                   for n, fig, ok, k, st in rows)
+    body = "".join(
+        f'<tr><td><a href="#{html.escape(n)}">{html.escape(n)}</a></td><td>{html.escape(fig)}</td>'
+        f'<td class="{"allheld" if ok == k and st == "complete" else "notheld"}">{ok}/{k}</td><td>{html.escape(st)}</td></tr>'
+        for n, fig, ok, k, st in rows
+    )
     return f"<table><tr><th>scenario</th><th>reproduces</th><th>claims held</th><th>status</th></tr>{body}</table>"
 
 
@@ -147,14 +217,26 @@ def _benchmarks(out_dir: Path) -> list[str]:
     except (OSError, ValueError, KeyError, TypeError) as e:
         return [f"<h2>Benchmarks</h2><p>bench.json could not be read: {html.escape(str(e))}</p>"]
     m = res.get("machine", {})
-    head = "<tr><th>figure</th><th>median</th><th>min</th><th>max</th><th>target</th><th>met</th></tr>"
-    body = "".join("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in r[:5])
-                   + ("<td></td>" if r[5] is None else f'<td class="{"pass" if r[5] else "fail"}">{"pass" if r[5] else "miss"}</td>') + "</tr>"
-                   for r in rows)
-    return [f"<h2>Benchmarks</h2><p class=\"meta\">coforce bench{' --quick' if m.get('quick') else ''} on {html.escape(str(m.get('cpu', '?')))}, "
-            f"{m.get('cores', '?')} cores, Python {html.escape(str(m.get('python', '?')))}, pinocchio {html.escape(str(m.get('pinocchio', '?')))}. "
-            "Shared machines are noisy: compare ratios measured in one run.</p>"
-            f"<table>{head}{body}</table>"]
+    head = (
+        "<tr><th>figure</th><th>median</th><th>min</th><th>max</th><th>target</th><th>met</th></tr>"
+    )
+    body = "".join(
+        "<tr>"
+        + "".join(f"<td>{html.escape(str(c))}</td>" for c in r[:5])
+        + (
+            "<td></td>"
+            if r[5] is None
+            else f'<td class="{"pass" if r[5] else "fail"}">{"pass" if r[5] else "miss"}</td>'
+        )
+        + "</tr>"
+        for r in rows
+    )
+    return [
+        f'<h2>Benchmarks</h2><p class="meta">coforce bench{" --quick" if m.get("quick") else ""} on {html.escape(str(m.get("cpu", "?")))}, '
+        f"{m.get('cores', '?')} cores, Python {html.escape(str(m.get('python', '?')))}, pinocchio {html.escape(str(m.get('pinocchio', '?')))}. "
+        "Shared machines are noisy: compare ratios measured in one run.</p>"
+        f"<table>{head}{body}</table>"
+    ]
 
 
 def _claims_rows(name: str, metrics: dict, status: str, others: dict) -> tuple[str, int, int]:
@@ -173,8 +255,10 @@ def _claims_rows(name: str, metrics: dict, status: str, others: dict) -> tuple[s
         if c.other:
             need += f" ({html.escape(c.other)})"
         meas = f"{measured:.4g}" if isinstance(measured, (int, float)) else "—"
-        rows.append(f"<tr><td>{html.escape(c.text)}</td><td>{html.escape(c.source)}</td><td><code>{html.escape(c.metric)}</code></td>"
-                    f"<td>{meas}</td><td>{need}</td><td class=\"{'pass' if ok else 'fail'}\">{'pass' if ok else 'FAIL'}</td></tr>")
+        rows.append(
+            f"<tr><td>{html.escape(c.text)}</td><td>{html.escape(c.source)}</td><td><code>{html.escape(c.metric)}</code></td>"
+            f'<td>{meas}</td><td>{need}</td><td class="{"pass" if ok else "fail"}">{"pass" if ok else "FAIL"}</td></tr>'
+        )
     if not rows:
         return "", 0, 0
     head = "<tr><th>claim</th><th>source</th><th>metric</th><th>measured</th><th>needed</th><th>result</th></tr>"
@@ -184,14 +268,22 @@ def _claims_rows(name: str, metrics: dict, status: str, others: dict) -> tuple[s
 def _params(name: str, folder: Path) -> str:
     from coforce.scenarios.build import library_names, library_path
 
-    text = library_path(name).read_text() if name in library_names() else (folder / "scenario.toml").read_text()
+    text = (
+        library_path(name).read_text()
+        if name in library_names()
+        else (folder / "scenario.toml").read_text()
+    )
     lines = []
     for ln in text.splitlines():
         if ln.startswith("[[claims]]"):
             break
         cls = ' class="chosen"' if "chosen" in ln else ""
         lines.append(f"<span{cls}>{html.escape(ln)}</span>")
-    return "<details><summary>parameters (highlighted: chosen, not given by the paper)</summary><pre>" + "\n".join(lines) + "</pre></details>"
+    return (
+        "<details><summary>parameters (highlighted: chosen, not given by the paper)</summary><pre>"
+        + "\n".join(lines)
+        + "</pre></details>"
+    )
 
 
 #: runs animated by default (one per paper; each GIF takes a few seconds to draw)
@@ -207,7 +299,9 @@ def write_report(out_dir: Path, *, animate: str = "default") -> Path:
         from coforce.report.animate import animate_run
 
         for folder in sorted(p.parent for p in out_dir.glob("*/trajectory.h5")):
-            if (animate == "all" or folder.name in DEFAULT_ANIMATIONS) and not (folder / "figures" / "animation.gif").exists():
+            if (animate == "all" or folder.name in DEFAULT_ANIMATIONS) and not (
+                folder / "figures" / "animation.gif"
+            ).exists():
                 animate_run(folder)
     from coforce.results.store import read_meta
 
@@ -216,7 +310,11 @@ def write_report(out_dir: Path, *, animate: str = "default") -> Path:
         folder = meta.parent
         try:
             m = read_meta(folder)  # a "running" folder whose process is gone shows as "incomplete"
-            metrics = json.loads((folder / "metrics.json").read_text()) if (folder / "metrics.json").exists() else {}
+            metrics = (
+                json.loads((folder / "metrics.json").read_text())
+                if (folder / "metrics.json").exists()
+                else {}
+            )
         except (OSError, json.JSONDecodeError):
             continue
         runs[folder.name] = (folder, m, metrics)
@@ -228,7 +326,10 @@ def write_report(out_dir: Path, *, animate: str = "default") -> Path:
     order = {n: i for i, n in enumerate((*PAPER_SCENARIOS, *OPTIONAL_SCENARIOS))}
     summary = []  # (name, paper figure, claims held, claims, status) for the table at the top
     for title, prefixes in _SECTIONS:
-        names = sorted((n for n in runs if n.startswith(prefixes) and n != "rigid-grasp-speed-study"), key=lambda n: (order.get(n, len(order)), n))  # the papers' order
+        names = sorted(
+            (n for n in runs if n.startswith(prefixes) and n != "rigid-grasp-speed-study"),
+            key=lambda n: (order.get(n, len(order)), n),
+        )  # the papers' order
         if not names:
             continue
         parts.append(f"<h2>{html.escape(title)}</h2>")
@@ -245,24 +346,36 @@ def write_report(out_dir: Path, *, animate: str = "default") -> Path:
                 sc, _ = load_scenario(library_path(n))
                 desc, cite = sc.scenario.description, sc.scenario.citation
             status = meta.get("status", "?")
-            parts.append(f'<h3 id="{html.escape(n)}">{html.escape(n)}</h3><p>{html.escape(desc)}<br><span class="meta">{html.escape(cite)}</span><br>'
-                         f'<span class="meta">status <b>{html.escape(status)}</b>'
-                         + (f" — {html.escape(str(meta.get('diagnosis')))}" if meta.get("diagnosis") else "")
-                         + f' · <a href="{html.escape(folder.name)}/">run folder</a>'
-                         + (f' · <a href="{html.escape(folder.name)}/figures/animation.gif">animation</a>' if (folder / "figures" / "animation.gif").exists() else "")
-                         + f' · wall time {meta.get("wall_time_s", 0):.1f} s</span></p>')
+            parts.append(
+                f'<h3 id="{html.escape(n)}">{html.escape(n)}</h3><p>{html.escape(desc)}<br><span class="meta">{html.escape(cite)}</span><br>'
+                f'<span class="meta">status <b>{html.escape(status)}</b>'
+                + (f" — {html.escape(str(meta.get('diagnosis')))}" if meta.get("diagnosis") else "")
+                + f' · <a href="{html.escape(folder.name)}/">run folder</a>'
+                + (
+                    f' · <a href="{html.escape(folder.name)}/figures/animation.gif">animation</a>'
+                    if (folder / "figures" / "animation.gif").exists()
+                    else ""
+                )
+                + f" · wall time {meta.get('wall_time_s', 0):.1f} s</span></p>"
+            )
             paper = PAPER_FIGURES.get(n)
             summary.append((n, f"{paper[0]}, {paper[1]}" if paper else "", ok, k, status))
             if meta.get("sensor_events"):
-                parts.append(f'<p class="meta">force-sensor guard: {sum(meta.get("bad_force_readings", []))} bad readings replaced '
-                             f'(first at t = {meta["sensor_events"][0]["t_s"]:.4g} s, robot {meta["sensor_events"][0]["robot"]}: '
-                             f'{html.escape(meta["sensor_events"][0]["kind"])}); every event is in meta.json</p>')
+                parts.append(
+                    f'<p class="meta">force-sensor guard: {sum(meta.get("bad_force_readings", []))} bad readings replaced '
+                    f"(first at t = {meta['sensor_events'][0]['t_s']:.4g} s, robot {meta['sensor_events'][0]['robot']}: "
+                    f"{html.escape(meta['sensor_events'][0]['kind'])}); every event is in meta.json</p>"
+                )
             if paper:
-                parts.append(f'<p class="paper">Reproduces <b>{html.escape(paper[0])}, {html.escape(paper[1])}</b>: {html.escape(paper[2])}.</p>')
+                parts.append(
+                    f'<p class="paper">Reproduces <b>{html.escape(paper[0])}, {html.escape(paper[1])}</b>: {html.escape(paper[2])}.</p>'
+                )
             if table:
                 parts.append(f"<p>{ok}/{k} claims hold.</p>{table}")
             for fig in sorted((folder / "figures").glob("*.png")):
-                cap = f"coforce: {html.escape(n)}, {html.escape(fig.stem)}" + (f" (beside the paper's {html.escape(paper[1])})" if paper else "")
+                cap = f"coforce: {html.escape(n)}, {html.escape(fig.stem)}" + (
+                    f" (beside the paper's {html.escape(paper[1])})" if paper else ""
+                )
                 parts.append(_img(fig, cap))
             parts.append(_params(n, folder))
     parts += _comparisons(out_dir, runs)
@@ -272,9 +385,12 @@ def write_report(out_dir: Path, *, animate: str = "default") -> Path:
         parts.append("<h2>Other runs and studies</h2>")
         for n in rest:
             folder, meta, _ = runs[n]
-            parts.append(f'<h3>{html.escape(n)}</h3><p class="meta">status {html.escape(meta.get("status", "?"))}'
-                         + (f" — {html.escape(str(meta.get('diagnosis')))}" if meta.get("diagnosis") else "") + ' · '
-                         f'<a href="{html.escape(folder.name)}/">run folder</a></p>')
+            parts.append(
+                f'<h3>{html.escape(n)}</h3><p class="meta">status {html.escape(meta.get("status", "?"))}'
+                + (f" — {html.escape(str(meta.get('diagnosis')))}" if meta.get("diagnosis") else "")
+                + " · "
+                f'<a href="{html.escape(folder.name)}/">run folder</a></p>'
+            )
             for fig in sorted((folder / "figures").glob("*.png")) + sorted(folder.glob("*.png")):
                 parts.append(_img(fig))
     sweeps = sorted(out_dir.glob("*/sweep.json"))
@@ -282,25 +398,35 @@ def write_report(out_dir: Path, *, animate: str = "default") -> Path:
         parts.append("<h2>Sweeps</h2>")
         for sj in sweeps:
             d = json.loads(sj.read_text())
-            parts.append(f"<h3>{html.escape(sj.parent.name)}</h3><p>{html.escape(str(d.get('text', '')))} "
-                         f"<span class=\"meta\">{d.get('points')} points of {html.escape(str(d.get('scenario')))} · "
-                         f'<a href="{html.escape(sj.parent.name)}/sweep.csv">sweep.csv</a></span></p>')
+            parts.append(
+                f"<h3>{html.escape(sj.parent.name)}</h3><p>{html.escape(str(d.get('text', '')))} "
+                f'<span class="meta">{d.get("points")} points of {html.escape(str(d.get("scenario")))} · '
+                f'<a href="{html.escape(sj.parent.name)}/sweep.csv">sweep.csv</a></span></p>'
+            )
             for fig in sorted((sj.parent / "figures").glob("*.png")):
                 parts.append(_img(fig))
-    more = [f for f in sorted((out_dir / "figures").glob("*.png")) if f.name != "liu-arimoto-figs2-3.png"]
+    more = [
+        f
+        for f in sorted((out_dir / "figures").glob("*.png"))
+        if f.name != "liu-arimoto-figs2-3.png"
+    ]
     if more:
         parts.append("<h2>More comparison figures</h2>")
         parts += [_img(f, html.escape(f.stem)) for f in more]
     parts += _benchmarks(out_dir)
     from coforce import __version__
 
-    head = (f"<!doctype html><html lang=\"en\"><head><meta charset=\"utf-8\"><title>coforce reproduction report</title>"
-            f"<style>{_CSS}</style><script>{_SELF_CHECK}</script></head><body><h1>coforce reproduction report</h1>"
-            f"<p class=\"meta\">coforce {__version__} · written {datetime.now(timezone.utc).isoformat(timespec='seconds')} · "
-            f"{len(runs)} runs in {html.escape(str(out_dir))}</p>"
-            f"<p><b>{total_ok}/{total} published claims hold.</b></p>" + _summary_table(summary))
+    head = (
+        f'<!doctype html><html lang="en"><head><meta charset="utf-8"><title>coforce reproduction report</title>'
+        f"<style>{_CSS}</style><script>{_SELF_CHECK}</script></head><body><h1>coforce reproduction report</h1>"
+        f'<p class="meta">coforce {__version__} · written {datetime.now(UTC).isoformat(timespec="seconds")} · '
+        f"{len(runs)} runs in {html.escape(str(out_dir))}</p>"
+        f"<p><b>{total_ok}/{total} published claims hold.</b></p>" + _summary_table(summary)
+    )
     path = out_dir / "report.html"
     from coforce.results.store import _atomic_write
 
-    _atomic_write(path, lambda p: p.write_text(head + "".join(parts) + "</body></html>\n", encoding="utf-8"))
+    _atomic_write(
+        path, lambda p: p.write_text(head + "".join(parts) + "</body></html>\n", encoding="utf-8")
+    )
     return path

@@ -64,11 +64,15 @@ def plot_run(tr: Trajectory, folder: Path, *, name: str) -> list[Path]:
     return [path]
 
 
-def plot_comparison(runs: dict[str, Trajectory], path: Path, *, window_s: float = 2.0, title: str = "") -> Path:
+def plot_comparison(
+    runs: dict[str, Trajectory], path: Path, *, window_s: float = 2.0, title: str = ""
+) -> Path:
     """Side-by-side figure like the paper's Figs. 2–3: joint errors, contact force against f_d,
     force error, and log-scale force error (rows), one column per run, first ``window_s``."""
     cols = len(runs)
-    fig, axes = plt.subplots(4, cols, figsize=(6 * cols, 13), constrained_layout=True, squeeze=False, sharey="row")
+    fig, axes = plt.subplots(
+        4, cols, figsize=(6 * cols, 13), constrained_layout=True, squeeze=False, sharey="row"
+    )
     for j, (name, tr) in enumerate(runs.items()):
         k = tr.t <= window_s + 1e-12
         sub = tr.truncated(int(np.sum(k)))

@@ -36,8 +36,16 @@ def _f(x):
     return x if math.isfinite(x) else None
 
 
-def grasp_metrics(tr: Trajectory, *, grasp: Grasp, Kp: np.ndarray, kI: np.ndarray, damping_N_s_m: float, wall_time_s: float,
-                  integral_law: bool) -> dict:
+def grasp_metrics(
+    tr: Trajectory,
+    *,
+    grasp: Grasp,
+    Kp: np.ndarray,
+    kI: np.ndarray,
+    damping_N_s_m: float,
+    wall_time_s: float,
+    integral_law: bool,
+) -> dict:
     xc, xd = tr["x_c"], tr["x_c_des"]
     pos_err = np.linalg.norm(xc[:, 1:3] - xd[:, 1:3], axis=1)
     f, fdes = tr["f"], tr["f_des"]
@@ -52,7 +60,9 @@ def grasp_metrics(tr: Trajectory, *, grasp: Grasp, Kp: np.ndarray, kI: np.ndarra
         "late_force_deviation_N": _f(np.max(np.linalg.norm(f[late] - fdes[late], axis=1))),
         "max_contact_angle_deg": _f(np.max(tr["contact_angle_deg"])),
         # a point contact with friction coefficient μ holds f_i iff its angle to the normal is ≤ atan μ
-        "friction_coefficient_required": _f(np.tan(np.radians(min(float(np.max(tr["contact_angle_deg"])), 89.999)))),
+        "friction_coefficient_required": _f(
+            np.tan(np.radians(min(float(np.max(tr["contact_angle_deg"])), 89.999)))
+        ),
         "rms_tracking_error_m": _f(np.sqrt(np.mean(pos_err**2))),
         "rms_tracking_error_late_m": _f(np.sqrt(np.mean(pos_err[late] ** 2))),
         "max_load_angle_rad": _f(np.max(np.abs(xc[:, 0]))),
@@ -68,15 +78,23 @@ def grasp_metrics(tr: Trajectory, *, grasp: Grasp, Kp: np.ndarray, kI: np.ndarra
     return out
 
 
-def identification_metrics(ident, *, grasp: Grasp, f_b21: np.ndarray | None, identified_setpoint: np.ndarray | None,
-                           wall_time_s: float) -> dict:
+def identification_metrics(
+    ident,
+    *,
+    grasp: Grasp,
+    f_b21: np.ndarray | None,
+    identified_setpoint: np.ndarray | None,
+    wall_time_s: float,
+) -> dict:
     from scipy.linalg import subspace_angles
 
     true = grasp.squeeze_basis(0.0)
     out = {
         "squeeze_dim_estimated": int(ident.dim),
         "squeeze_dim_true": int(grasp.squeeze_dim),
-        "squeeze_principal_angle_deg": _f(np.degrees(np.max(subspace_angles(ident.basis, true)))) if ident.dim == grasp.squeeze_dim else None,
+        "squeeze_principal_angle_deg": _f(np.degrees(np.max(subspace_angles(ident.basis, true))))
+        if ident.dim == grasp.squeeze_dim
+        else None,
         "experiments_to_full_rank": ident.experiments_to_full_rank,
         "singular_values": [float(x) for x in ident.singular_values[-1]],
         "all_experiments_settled": bool(ident.settled),
@@ -84,6 +102,8 @@ def identification_metrics(ident, *, grasp: Grasp, f_b21: np.ndarray | None, ide
     }
     if f_b21 is not None and identified_setpoint is not None:
         a, b = f_b21.ravel(), identified_setpoint.ravel()
-        out["identified_setpoint_angle_to_B21_deg"] = _f(np.degrees(np.arccos(np.clip(a @ b / (np.linalg.norm(a) * np.linalg.norm(b)), -1, 1))))
+        out["identified_setpoint_angle_to_B21_deg"] = _f(
+            np.degrees(np.arccos(np.clip(a @ b / (np.linalg.norm(a) * np.linalg.norm(b)), -1, 1)))
+        )
         out["identified_setpoint_N"] = [float(x) for x in b]
     return out

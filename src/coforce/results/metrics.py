@@ -41,7 +41,7 @@ def decay_rate(t: np.ndarray, e: np.ndarray) -> float:
         return math.nan
     env = np.maximum.accumulate(e[::-1])[::-1]
     k0 = 0  # env is non-increasing: its peak is the first sample
-    floor = float(np.max(e[int(0.9 * len(e)):]))
+    floor = float(np.max(e[int(0.9 * len(e)) :]))
     stop = max(1e-2 * env[k0], 5 * floor)
     below = np.nonzero(env[k0:] <= stop)[0]
     k1 = k0 + (int(below[0]) if below.size else len(env) - 1 - k0)

@@ -29,7 +29,7 @@ import shutil
 import socket
 import tempfile
 from contextlib import contextmanager
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 import h5py
@@ -39,8 +39,17 @@ from coforce import interrupts
 from coforce.errors import CoforceError
 from coforce.results.trajectory import Trajectory
 
-__all__ = ["RunFolder", "StoreError", "read_trajectory", "write_toml", "read_meta", "scenario_hash", "check_writable", "run_is_live",
-           "staged_file"]
+__all__ = [
+    "RunFolder",
+    "StoreError",
+    "read_trajectory",
+    "write_toml",
+    "read_meta",
+    "scenario_hash",
+    "check_writable",
+    "run_is_live",
+    "staged_file",
+]
 
 
 class StoreError(CoforceError):
@@ -98,7 +107,9 @@ def staged_file(path: Path, *, suffix: str | None = None, make_parents: bool = T
     path = Path(path)
     if make_parents:
         path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix if suffix is None else suffix, dir=path.parent)
+    fd, tmp = tempfile.mkstemp(
+        prefix=f".{path.name}.", suffix=path.suffix if suffix is None else suffix, dir=path.parent
+    )
     os.close(fd)
     try:
         os.chmod(tmp, _FILE_MODE)  # mkstemp makes 0600; give the usual permissions
@@ -126,8 +137,14 @@ def check_writable(out_dir: Path) -> None:
     if not probe.is_dir():
         raise StoreError(f"{out_dir}: cannot be the output folder: {probe} is a file, not a folder")
     if not os.access(probe, os.W_OK | os.X_OK):
-        what = "the output folder" if probe == out_dir.absolute() else f"{probe}, where it would be made,"
-        raise StoreError(f"{out_dir}: cannot write here: {what} is not writable (permission denied)")
+        what = (
+            "the output folder"
+            if probe == out_dir.absolute()
+            else f"{probe}, where it would be made,"
+        )
+        raise StoreError(
+            f"{out_dir}: cannot write here: {what} is not writable (permission denied)"
+        )
 
 
 def _proc_start(pid: int) -> int | None:
@@ -175,7 +192,9 @@ def _toml_value(v) -> str:
     if isinstance(v, int):
         return repr(v)
     if isinstance(v, float):
-        return repr(v) if np.isfinite(v) else ("nan" if np.isnan(v) else ("inf" if v > 0 else "-inf"))
+        return (
+            repr(v) if np.isfinite(v) else ("nan" if np.isnan(v) else ("inf" if v > 0 else "-inf"))
+        )
     if isinstance(v, str):
         return json.dumps(v, ensure_ascii=False)
     if isinstance(v, (list, tuple)):
@@ -188,7 +207,11 @@ def _toml_value(v) -> str:
 def write_toml(data: dict) -> str:
     """A small TOML writer for scenario dicts (tables, arrays of tables, scalars, arrays)."""
     lines: list[str] = []
-    scalars = {k: v for k, v in data.items() if not isinstance(v, dict) and not (isinstance(v, list) and v and isinstance(v[0], dict))}
+    scalars = {
+        k: v
+        for k, v in data.items()
+        if not isinstance(v, dict) and not (isinstance(v, list) and v and isinstance(v[0], dict))
+    }
     for k, v in scalars.items():
         lines.append(f"{k} = {_toml_value(v)}")
     for k, v in data.items():
@@ -202,13 +225,22 @@ def write_toml(data: dict) -> str:
 
 
 #: files of an earlier run that a new run in the same folder removes (after meta.json says "running")
-_STALE = ("metrics.json", "trajectory.h5", "study.json", "study.csv", "identification.json", "runtime.json")
+_STALE = (
+    "metrics.json",
+    "trajectory.h5",
+    "study.json",
+    "study.csv",
+    "identification.json",
+    "runtime.json",
+)
 
 
 def _is_debris(entry: Path) -> bool:
     """A temporary file or figures folder of a coforce write that was killed before its rename
     (``staged_file`` names them ``.NAME.XXXX.SUFFIX``; figures stage in ``.figures-*``)."""
-    return entry.name.startswith(".") and (entry.name.endswith(".tmp") or entry.name.startswith(".figures-"))
+    return entry.name.startswith(".") and (
+        entry.name.endswith(".tmp") or entry.name.startswith(".figures-")
+    )
 
 
 def _foreign_or_busy(path: Path) -> None:
@@ -228,11 +260,15 @@ def _foreign_or_busy(path: Path) -> None:
     except (OSError, ValueError):
         meta = None
     if not (isinstance(meta, dict) and "coforce_version" in meta and "status" in meta):
-        raise StoreError(f"{path}: exists with {len(entries)} entries but no coforce meta.json: not a coforce run folder, "
-                         f"so it is not overwritten; give another --out or move it away")
+        raise StoreError(
+            f"{path}: exists with {len(entries)} entries but no coforce meta.json: not a coforce run folder, "
+            f"so it is not overwritten; give another --out or move it away"
+        )
     if meta.get("status") == "running" and meta.get("pid") != os.getpid() and run_is_live(meta):
-        raise StoreError(f"{path}: coforce process {meta['pid']} on this host is writing this run now; "
-                         f"wait for it, stop it, or give another --out")
+        raise StoreError(
+            f"{path}: coforce process {meta['pid']} on this host is writing this run now; "
+            f"wait for it, stop it, or give another --out"
+        )
 
 
 class RunFolder:
@@ -243,11 +279,13 @@ class RunFolder:
         self.path = Path(path)
         self.meta: dict = {}
         self.written: list[str] = []  # files written by this run, in order
-        self.errors: list[tuple[str, OSError]] = []  # (file, error) of writes that failed inside guard()
+        self.errors: list[
+            tuple[str, OSError]
+        ] = []  # (file, error) of writes that failed inside guard()
         self._deferring = False
 
     @classmethod
-    def create(cls, out_dir: Path, name: str, *, scenario_raw: dict, seed: int) -> "RunFolder":
+    def create(cls, out_dir: Path, name: str, *, scenario_raw: dict, seed: int) -> RunFolder:
         """Start the run folder ``out_dir/name``: meta.json first (status "running", this
         process's id and host, the scenario's hash), then the old run's files are removed and
         scenario.toml written. Refuses (StoreError, one line) a folder that is not coforce's, one
@@ -261,7 +299,9 @@ class RunFolder:
         try:
             path.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
-            raise StoreError(f"{exc.filename or path}: cannot make the run folder: {_why(exc)}") from None
+            raise StoreError(
+                f"{exc.filename or path}: cannot make the run folder: {_why(exc)}"
+            ) from None
         rf = cls(path)
         pid = os.getpid()
         rf.meta = {
@@ -270,7 +310,7 @@ class RunFolder:
             "seed": seed,
             "status": "running",
             "scenario_hash": scenario_hash(scenario_raw),
-            "started_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "started_utc": datetime.now(UTC).isoformat(timespec="seconds"),
             "pid": pid,
             "host": socket.gethostname(),
             "pid_start": _proc_start(pid),
@@ -280,7 +320,9 @@ class RunFolder:
         try:
             rf._write_meta()  # first: from here on the folder says it is not finished
             for stale in _STALE:
-                (path / stale).unlink(missing_ok=True)  # never mix an old run's files with a new one
+                (path / stale).unlink(
+                    missing_ok=True
+                )  # never mix an old run's files with a new one
             for old in path.glob(".*.tmp"):  # temporary files of a process that was killed
                 old.unlink(missing_ok=True)
             for old in path.glob(".figures-*"):
@@ -291,11 +333,17 @@ class RunFolder:
                     old.unlink()
             rf.write_text("scenario.toml", write_toml(scenario_raw))
         except (OSError, StoreError) as exc:
-            msg = str(exc) if isinstance(exc, StoreError) else f"{exc.filename or path}: cannot write the run folder: {_why(exc)}"
+            msg = (
+                str(exc)
+                if isinstance(exc, StoreError)
+                else f"{exc.filename or path}: cannot write the run folder: {_why(exc)}"
+            )
             rf._end_early("aborted", f"could not start: {msg}")
             raise StoreError(msg) from None
         except KeyboardInterrupt:
-            rf._end_early("interrupted", f"{interrupts.describe()} while the run folder was being made")
+            rf._end_early(
+                "interrupted", f"{interrupts.describe()} while the run folder was being made"
+            )
             raise
         return rf
 
@@ -319,7 +367,9 @@ class RunFolder:
         return self._write(name, lambda p: p.write_text(text, encoding="utf-8"))
 
     def write_json(self, name: str, obj) -> bool:
-        return self.write_text(name, json.dumps(obj, indent=2, sort_keys=False, allow_nan=False) + "\n")
+        return self.write_text(
+            name, json.dumps(obj, indent=2, sort_keys=False, allow_nan=False) + "\n"
+        )
 
     def _write_meta(self) -> None:
         text = json.dumps(self.meta, indent=2, allow_nan=False) + "\n"
@@ -331,7 +381,9 @@ class RunFolder:
                 ds = h5.create_dataset("t", data=tr.t)
                 ds.attrs["units"] = "s"
                 for name, arr in tr.signals.items():
-                    ds = h5.create_dataset(name, data=arr, compression="gzip", compression_opts=4, shuffle=True)
+                    ds = h5.create_dataset(
+                        name, data=arr, compression="gzip", compression_opts=4, shuffle=True
+                    )
                     ds.attrs["units"] = tr.units.get(name, "")
                 for k, v in tr.attrs.items():
                     h5.attrs[k] = v
@@ -363,7 +415,9 @@ class RunFolder:
             _fsync_dir(dest)
         except OSError as exc:
             if not self._deferring:
-                raise StoreError(f"{exc.filename or self.path / 'figures'}: cannot write: {_why(exc)}") from None
+                raise StoreError(
+                    f"{exc.filename or self.path / 'figures'}: cannot write: {_why(exc)}"
+                ) from None
             self.errors.append(("figures/", exc))
         finally:
             shutil.rmtree(stage, ignore_errors=True)
@@ -396,14 +450,21 @@ class RunFolder:
     def _end_early(self, status: str, why: str) -> None:
         if self.meta.get("status") != "running":
             return
-        self.meta.update({"status": status, "diagnosis": f"{why} before the run's files were all written ({self._kept()})",
-                          "finished_utc": datetime.now(timezone.utc).isoformat(timespec="seconds")})
+        self.meta.update(
+            {
+                "status": status,
+                "diagnosis": f"{why} before the run's files were all written ({self._kept()})",
+                "finished_utc": datetime.now(UTC).isoformat(timespec="seconds"),
+            }
+        )
         try:
             self._write_meta()
         except (OSError, ValueError):
             pass  # left "running": read_meta reports it incomplete once this process is gone
 
-    def finish(self, *, status: str, diagnosis: str | None, wall_time_s: float, extra: dict | None = None) -> None:
+    def finish(
+        self, *, status: str, diagnosis: str | None, wall_time_s: float, extra: dict | None = None
+    ) -> None:
         """Write the final meta.json. If some file could not be written (inside guard()), the
         status is "aborted" with the file and the reason, and StoreError is raised after
         meta.json was written (one line: the file, why, what was kept)."""
@@ -411,22 +472,35 @@ class RunFolder:
             diagnosis = interrupts.describe()
         if self.errors:
             failed = ", ".join(dict.fromkeys(n for n, _ in self.errors))
-            diagnosis = (f"could not write {failed}: {_why(self.errors[0][1])}; the run itself ended {status}"
-                         + (f" ({diagnosis})" if diagnosis else "") + f"; {self._kept()}")
+            diagnosis = (
+                f"could not write {failed}: {_why(self.errors[0][1])}; the run itself ended {status}"
+                + (f" ({diagnosis})" if diagnosis else "")
+                + f"; {self._kept()}"
+            )
             status = "aborted"
-        self.meta.update({"status": status, "diagnosis": diagnosis, "wall_time_s": wall_time_s,
-                          "finished_utc": datetime.now(timezone.utc).isoformat(timespec="seconds")})
+        self.meta.update(
+            {
+                "status": status,
+                "diagnosis": diagnosis,
+                "wall_time_s": wall_time_s,
+                "finished_utc": datetime.now(UTC).isoformat(timespec="seconds"),
+            }
+        )
         if extra:
             self.meta.update(extra)
         try:
             self._write_meta()
         except OSError as exc:
             first = self.errors[0] if self.errors else ("meta.json", exc)
-            raise StoreError(f"{self.path / first[0]}: cannot write: {_why(first[1])}; meta.json could not be updated either, "
-                             f"so the folder will show as incomplete; {self._kept()}") from None
+            raise StoreError(
+                f"{self.path / first[0]}: cannot write: {_why(first[1])}; meta.json could not be updated either, "
+                f"so the folder will show as incomplete; {self._kept()}"
+            ) from None
         if self.errors:
             name, exc = self.errors[0]
-            raise StoreError(f"{self.path / name}: cannot write: {_why(exc)}; meta.json says \"aborted\"; {self._kept()}")
+            raise StoreError(
+                f'{self.path / name}: cannot write: {_why(exc)}; meta.json says "aborted"; {self._kept()}'
+            )
 
 
 def read_trajectory(path: Path) -> Trajectory:
@@ -435,7 +509,10 @@ def read_trajectory(path: Path) -> Trajectory:
         t = h5["t"][()]
         sig = {k: h5[k][()] for k in h5.keys() if k != "t"}
         units = {k: str(h5[k].attrs.get("units", "")) for k in h5.keys() if k != "t"}
-        attrs = {k: (v.tolist() if getattr(v, "size", 1) != 1 else v.item() if hasattr(v, "item") else v) for k, v in h5.attrs.items()}
+        attrs = {
+            k: (v.tolist() if getattr(v, "size", 1) != 1 else v.item() if hasattr(v, "item") else v)
+            for k, v in h5.attrs.items()
+        }
     return Trajectory(t, sig, units, attrs)
 
 
@@ -450,10 +527,22 @@ def read_meta(folder: Path) -> dict:
     if live:
         return meta
     pid, host = meta.get("pid"), meta.get("host")
-    if live is None and isinstance(pid, int) and host is not None:  # another host: it cannot be checked from here
-        return {**meta, "diagnosis": f"running on {host} (pid {pid}), as far as can be told from this host"}
-    why = (f"the process that ran it (pid {pid} on {host}) is gone" if isinstance(pid, int)
-           else "no process id recorded (an older coforce), presumed stopped")
-    return {**meta, "status": "incomplete", "status_in_file": "running",
-            "diagnosis": f"{why}: it stopped before finishing (killed, or the machine went down); the files present are whole, "
-                         f"the run is not"}
+    if (
+        live is None and isinstance(pid, int) and host is not None
+    ):  # another host: it cannot be checked from here
+        return {
+            **meta,
+            "diagnosis": f"running on {host} (pid {pid}), as far as can be told from this host",
+        }
+    why = (
+        f"the process that ran it (pid {pid} on {host}) is gone"
+        if isinstance(pid, int)
+        else "no process id recorded (an older coforce), presumed stopped"
+    )
+    return {
+        **meta,
+        "status": "incomplete",
+        "status_in_file": "running",
+        "diagnosis": f"{why}: it stopped before finishing (killed, or the machine went down); the files present are whole, "
+        f"the run is not",
+    }

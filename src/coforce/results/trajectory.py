@@ -27,7 +27,9 @@ class Trajectory:
         try:
             return self.signals[name]
         except KeyError:
-            raise KeyError(f"no signal {name!r}; signals are: t, {', '.join(self.signals)}") from None
+            raise KeyError(
+                f"no signal {name!r}; signals are: t, {', '.join(self.signals)}"
+            ) from None
 
     def __contains__(self, name: str) -> bool:
         return name == "t" or name in self.signals
@@ -35,6 +37,11 @@ class Trajectory:
     def __len__(self) -> int:
         return len(self.t)
 
-    def truncated(self, k: int) -> "Trajectory":
+    def truncated(self, k: int) -> Trajectory:
         """The first k samples."""
-        return Trajectory(self.t[:k].copy(), {n: a[:k].copy() for n, a in self.signals.items()}, dict(self.units), dict(self.attrs))
+        return Trajectory(
+            self.t[:k].copy(),
+            {n: a[:k].copy() for n, a in self.signals.items()},
+            dict(self.units),
+            dict(self.attrs),
+        )

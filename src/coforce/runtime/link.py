@@ -39,8 +39,17 @@ from coforce.errors import CoforceError
 from coforce.signals import Command, Measurement
 from coforce.sim.simulate import call_controller
 
-__all__ = ["NetworkModel", "Link", "LocalLink", "ControllerFault", "Fallback", "RemoteController", "RemoteGroup", "RemoteBank",
-           "FALLBACK_DAMPING"]
+__all__ = [
+    "NetworkModel",
+    "Link",
+    "LocalLink",
+    "ControllerFault",
+    "Fallback",
+    "RemoteController",
+    "RemoteGroup",
+    "RemoteBank",
+    "FALLBACK_DAMPING",
+]
 
 #: joint damping of the arms' fallback [N·m·s/rad] and the point robots' [N·s/m] (chosen)
 FALLBACK_DAMPING = 20.0
@@ -58,11 +67,13 @@ class NetworkModel:
     loss: tuple[float, ...] = ()
     seed: int = 0
 
-    def for_robots(self, n: int) -> "NetworkModel":
+    def for_robots(self, n: int) -> NetworkModel:
         d = tuple(self.delay_periods) + (0,) * (n - len(self.delay_periods))
         p = tuple(self.loss) + (0.0,) * (n - len(self.loss))
         if len(d) > n or len(p) > n or any(x < 0 for x in d) or any(not 0 <= x < 1 for x in p):
-            raise CoforceError(f"network model: need at most {n} delays >= 0 and loss probabilities in [0, 1)")
+            raise CoforceError(
+                f"network model: need at most {n} delays >= 0 and loss probabilities in [0, 1)"
+            )
         return NetworkModel(d, p, self.seed)
 
 
@@ -81,9 +92,27 @@ class RobotStats:
 
     def summary(self) -> dict:
         r = np.asarray(self.rtt_s) * 1e6
-        out = {k: getattr(self, k) for k in ("sent", "answered", "lost_injected", "deadline_misses", "late", "ignored", "held")}
-        out.update({"rtt_median_us": float(np.median(r)) if r.size else None, "rtt_p99_us": float(np.percentile(r, 99)) if r.size else None,
-                    "rtt_max_us": float(r.max()) if r.size else None, "fault": self.fault, "controller": self.controller})
+        out = {
+            k: getattr(self, k)
+            for k in (
+                "sent",
+                "answered",
+                "lost_injected",
+                "deadline_misses",
+                "late",
+                "ignored",
+                "held",
+            )
+        }
+        out.update(
+            {
+                "rtt_median_us": float(np.median(r)) if r.size else None,
+                "rtt_p99_us": float(np.percentile(r, 99)) if r.size else None,
+                "rtt_max_us": float(r.max()) if r.size else None,
+                "fault": self.fault,
+                "controller": self.controller,
+            }
+        )
         return out
 
 
@@ -101,7 +130,10 @@ class Fallback:
     def __call__(self, y: Measurement) -> np.ndarray:
         if self._robot is None:
             return -FALLBACK_DAMPING * np.asarray(y.dq, float)
-        return pin.computeGeneralizedGravity(self._robot.model, self._data, y.q) - FALLBACK_DAMPING * y.dq
+        return (
+            pin.computeGeneralizedGravity(self._robot.model, self._data, y.q)
+            - FALLBACK_DAMPING * y.dq
+        )
 
 
 class Link:
@@ -111,12 +143,24 @@ class Link:
     mode = "lockstep"
     lockstep_timeout_s = 1.0
 
-    def __init__(self, n: int, *, period_s: float, fallbacks: list, net: NetworkModel | None = None, watchdog_periods: int | None = None,
-                 fallback_s: float = 0.1):
+    def __init__(
+        self,
+        n: int,
+        *,
+        period_s: float,
+        fallbacks: list,
+        net: NetworkModel | None = None,
+        watchdog_periods: int | None = None,
+        fallback_s: float = 0.1,
+    ):
         self.n, self.period_s = n, float(period_s)
         self.net = (net or NetworkModel()).for_robots(n)
         self.fallbacks = fallbacks
-        self.watchdog = int(watchdog_periods) if watchdog_periods else max(1, math.ceil(0.010 / self.period_s - 1e-9))  # default: 10 ms
+        self.watchdog = (
+            int(watchdog_periods)
+            if watchdog_periods
+            else max(1, math.ceil(0.010 / self.period_s - 1e-9))
+        )  # default: 10 ms
         self.fallback_s = float(fallback_s)
         self._rng = np.random.default_rng(self.net.seed)
         self._fifo = [deque(maxlen=d + 1) for d in self.net.delay_periods]
@@ -125,7 +169,9 @@ class Link:
         self._fault_t: list[float | None] = [None] * n
         self.stats = [RobotStats() for _ in range(n)]
 
-    def _round(self, k: int, t: float, sends: dict[int, Measurement]) -> dict[int, tuple[np.ndarray, dict]]:
+    def _round(
+        self, k: int, t: float, sends: dict[int, Measurement]
+    ) -> dict[int, tuple[np.ndarray, dict]]:
         raise NotImplementedError
 
     def exchange(self, k: int, t: float, meas: list[Measurement]) -> list[tuple[np.ndarray, dict]]:
@@ -149,14 +195,24 @@ class Link:
                 self._misses[i] += 1
                 self.stats[i].deadline_misses += 1
                 if self.mode == "lockstep" or self._misses[i] >= self.watchdog:
-                    self._declare_fault(i, t, "did not answer" + (f" within {self.lockstep_timeout_s:g} s (lock-step)" if self.mode == "lockstep"
-                                                                 else f" for {self._misses[i]} periods in a row (watchdog)"))
+                    self._declare_fault(
+                        i,
+                        t,
+                        "did not answer"
+                        + (
+                            f" within {self.lockstep_timeout_s:g} s (lock-step)"
+                            if self.mode == "lockstep"
+                            else f" for {self._misses[i]} periods in a row (watchdog)"
+                        ),
+                    )
             if self._fault_t[i] is not None:
                 if t - self._fault_t[i] >= self.fallback_s - 1e-12:
                     f = self.stats[i].fault
-                    raise ControllerFault(f"robot {i}'s controller {f['reason']} at t = {f['t_s']:.4g} s; the fallback ({f['fallback']}) "
-                                          f"held it for {self.fallback_s:g} s, then the run stopped. A restarted controller cannot rejoin: "
-                                          "its integrators died with it")
+                    raise ControllerFault(
+                        f"robot {i}'s controller {f['reason']} at t = {f['t_s']:.4g} s; the fallback ({f['fallback']}) "
+                        f"held it for {self.fallback_s:g} s, then the run stopped. A restarted controller cannot rejoin: "
+                        "its integrators died with it"
+                    )
                 info = self._last[i][1] if self._last[i] is not None else {}
                 out.append((np.asarray(self.fallbacks[i](y), float), info))
             elif self._last[i] is None:
@@ -173,9 +229,18 @@ class Link:
         self.stats[i].fault = {"t_s": t, "reason": reason, "fallback": self.fallbacks[i].label}
 
     def report(self) -> dict:
-        return {"mode": self.mode, "period_s": self.period_s, "watchdog_periods": self.watchdog, "fallback_s": self.fallback_s,
-                "network_model": {"delay_periods": list(self.net.delay_periods), "loss": list(self.net.loss), "seed": self.net.seed},
-                "robots": [s.summary() for s in self.stats]}
+        return {
+            "mode": self.mode,
+            "period_s": self.period_s,
+            "watchdog_periods": self.watchdog,
+            "fallback_s": self.fallback_s,
+            "network_model": {
+                "delay_periods": list(self.net.delay_periods),
+                "loss": list(self.net.loss),
+                "seed": self.net.seed,
+            },
+            "robots": [s.summary() for s in self.stats],
+        }
 
     def close(self) -> None:
         pass
@@ -188,14 +253,21 @@ class LocalLink(Link):
     lockstep_timeout_s = 0.0
 
     def __init__(self, controllers: list, **kw):
-        super().__init__(len(controllers), period_s=controllers[0].period_s, fallbacks=[Fallback(c) for c in controllers], **kw)
+        super().__init__(
+            len(controllers),
+            period_s=controllers[0].period_s,
+            fallbacks=[Fallback(c) for c in controllers],
+            **kw,
+        )
         self.controllers = controllers
         self.memories = [c.initial_memory() for c in controllers]
 
     def _round(self, k, t, sends):
         out = {}
         for i, y in sends.items():
-            cmd, self.memories[i], info = call_controller(self.controllers[i], y.t, y, self.memories[i])
+            cmd, self.memories[i], info = call_controller(
+                self.controllers[i], y.t, y, self.memories[i]
+            )
             out[i] = (np.asarray(cmd.tau, float), info)
             self.stats[i].sent += 1
             self.stats[i].answered += 1
@@ -221,7 +293,7 @@ class RemoteController(_Proxy):
         self._k = 0
 
     def step(self, t, y, m):
-        (tau, info), = self._link.exchange(self._k, t, [y])
+        ((tau, info),) = self._link.exchange(self._k, t, [y])
         self._k += 1
         return Command(tau, robot=0), m, info
 
@@ -241,7 +313,11 @@ class RemoteGroup(list):
     def step_all(self, t: float, meas: list[Measurement], mems: list):
         answers = self.link.exchange(self._k, t, meas)
         self._k += 1
-        return [Command(tau, robot=i) for i, (tau, _) in enumerate(answers)], mems, [info for _, info in answers]
+        return (
+            [Command(tau, robot=i) for i, (tau, _) in enumerate(answers)],
+            mems,
+            [info for _, info in answers],
+        )
 
 
 class RemoteBank(_Proxy):
@@ -256,7 +332,10 @@ class RemoteBank(_Proxy):
         from coforce.control.rigid_grasp import desired_robot_states
 
         clocks = np.broadcast_to(np.asarray(clocks, float), (x.shape[0],))
-        meas = [Measurement(float(clocks[i]), x[i].copy(), v[i].copy(), f[i].copy(), robot=i) for i in range(x.shape[0])]
+        meas = [
+            Measurement(float(clocks[i]), x[i].copy(), v[i].copy(), f[i].copy(), robot=i)
+            for i in range(x.shape[0])
+        ]
         answers = self._link.exchange(self._k, float(clocks.min()), meas)
         self._k += 1
         x_des, v_des = desired_robot_states(self._local.plan, self._local.r, clocks)

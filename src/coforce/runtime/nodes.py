@@ -28,14 +28,37 @@ from pathlib import Path
 import numpy as np
 
 from coforce.errors import CoforceError, ScenarioError
-from coforce.results.store import scenario_hash  # moved to the run folder's module; re-exported here
+from coforce.results.store import (
+    scenario_hash,  # moved to the run folder's module; re-exported here
+)
 from coforce.runtime.link import NetworkModel, RemoteBank, RemoteController, RemoteGroup
-from coforce.runtime.wire import BYE, CMD, HELLO, MEAS, STOP, Message, WireError, check_endpoint, command_key, decode, encode, measurement_key, \
-    zenoh_config
+from coforce.runtime.wire import (
+    BYE,
+    CMD,
+    HELLO,
+    MEAS,
+    STOP,
+    Message,
+    WireError,
+    check_endpoint,
+    command_key,
+    decode,
+    encode,
+    measurement_key,
+    zenoh_config,
+)
 from coforce.signals import Measurement
 from coforce.sim.simulate import call_controller
 
-__all__ = ["scenario_hash", "local_controllers", "serve_controller", "run_plant_node", "launch", "free_port", "Remote"]
+__all__ = [
+    "scenario_hash",
+    "local_controllers",
+    "serve_controller",
+    "run_plant_node",
+    "launch",
+    "free_port",
+    "Remote",
+]
 
 
 def local_controllers(setup, *, source: str = "scenario") -> list:
@@ -48,15 +71,26 @@ def local_controllers(setup, *, source: str = "scenario") -> list:
 
         return build_cooperation(setup, source=source)[1]
     if isinstance(setup, ArmGraspScenario):
-        raise ScenarioError("the dual-arm experiment runs a squeeze identification before its move (a supervisor's procedure); "
-                            "run it with `coforce run`", source=source, field="scenario.kind")
+        raise ScenarioError(
+            "the dual-arm experiment runs a squeeze identification before its move (a supervisor's procedure); "
+            "run it with `coforce run`",
+            source=source,
+            field="scenario.kind",
+        )
     if hasattr(setup, "grasp"):  # rigid grasp
         from coforce.control.rigid_grasp import RobotBank
 
         if not isinstance(setup.controller, RobotBank):
-            why = "squeeze identification is a supervisor's procedure" if setup.controller is None else \
-                "the centralized law needs every robot's force in one place"
-            raise ScenarioError(f"cannot run one process per robot: {why}", source=source, field="scenario.controller")
+            why = (
+                "squeeze identification is a supervisor's procedure"
+                if setup.controller is None
+                else "the centralized law needs every robot's force in one place"
+            )
+            raise ScenarioError(
+                f"cannot run one process per robot: {why}",
+                source=source,
+                field="scenario.controller",
+            )
         return list(setup.controller.controllers)
     return [setup.controller]
 
@@ -84,8 +118,16 @@ class Remote:
 
 
 # ----------------------------------------------------------------------------- controller node
-def serve_controller(name_or_file: str, *, robot: int, connect: str, run_id: str, overrides: list[str] | None = None,
-                     idle_timeout_s: float = 30.0, hello_period_s: float = 0.2) -> dict:
+def serve_controller(
+    name_or_file: str,
+    *,
+    robot: int,
+    connect: str,
+    run_id: str,
+    overrides: list[str] | None = None,
+    idle_timeout_s: float = 30.0,
+    hello_period_s: float = 0.2,
+) -> dict:
     """Run robot ``robot``'s controller until the plant says stop (or is silent for
     ``idle_timeout_s``). Returns the statistics it also sends to the plant (BYE)."""
     import zenoh
@@ -111,8 +153,23 @@ def serve_controller(name_or_file: str, *, robot: int, connect: str, run_id: str
     session = zenoh.open(zenoh_config(listen=[], connect=[connect]))
     sub = session.declare_subscriber(measurement_key(run_id, robot), on_sample)  # its own key only
     pub = session.declare_publisher(command_key(run_id, robot))
-    hello = encode(Message(HELLO, rid, robot, 0, 0.0, text=json.dumps({"scenario_hash": scenario_hash(raw), "pid": os.getpid()})))
-    stats = {"measurements": 0, "ignored": 0, "skipped_stale": 0, "compute_us": [], "keys_seen": keys_seen}
+    hello = encode(
+        Message(
+            HELLO,
+            rid,
+            robot,
+            0,
+            0.0,
+            text=json.dumps({"scenario_hash": scenario_hash(raw), "pid": os.getpid()}),
+        )
+    )
+    stats = {
+        "measurements": 0,
+        "ignored": 0,
+        "skipped_stale": 0,
+        "compute_us": [],
+        "keys_seen": keys_seen,
+    }
     started, last = False, time.monotonic()
     try:
         while True:
@@ -152,10 +209,18 @@ def serve_controller(name_or_file: str, *, robot: int, connect: str, run_id: str
             if meas is not None:
                 started = True
                 t0 = time.perf_counter()
-                y = Measurement(meas.t, meas.arrays["q"], meas.arrays["dq"], meas.arrays["f"], robot=robot)
+                y = Measurement(
+                    meas.t, meas.arrays["q"], meas.arrays["dq"], meas.arrays["f"], robot=robot
+                )
                 cmd, mem, info = call_controller(c, meas.t, y, mem)
                 arrays = {"tau": np.asarray(cmd.tau, float)}
-                arrays.update({f"i:{k}": np.asarray(v, float) for k, v in info.items() if np.asarray(v).dtype.kind in "fiub"})
+                arrays.update(
+                    {
+                        f"i:{k}": np.asarray(v, float)
+                        for k, v in info.items()
+                        if np.asarray(v).dtype.kind in "fiub"
+                    }
+                )
                 pub.put(encode(Message(CMD, rid, robot, meas.k, meas.t, arrays)))
                 stats["measurements"] += 1
                 stats["compute_us"].append((time.perf_counter() - t0) * 1e6)
@@ -173,9 +238,21 @@ def serve_controller(name_or_file: str, *, robot: int, connect: str, run_id: str
 
 
 # ----------------------------------------------------------------------------- plant node
-def run_plant_node(name_or_file: str, *, listen: str, run_id: str, out_dir: Path, mode: str = "lockstep",
-                   overrides: list[str] | None = None, duration_s: float | None = None, net: NetworkModel | None = None,
-                   lockstep_timeout_s: float = 1.0, watchdog_periods: int | None = None, hello_timeout_s: float = 30.0, figures: bool = True):
+def run_plant_node(
+    name_or_file: str,
+    *,
+    listen: str,
+    run_id: str,
+    out_dir: Path,
+    mode: str = "lockstep",
+    overrides: list[str] | None = None,
+    duration_s: float | None = None,
+    net: NetworkModel | None = None,
+    lockstep_timeout_s: float = 1.0,
+    watchdog_periods: int | None = None,
+    hello_timeout_s: float = 30.0,
+    figures: bool = True,
+):
     """Run the scenario's plant with every controller remote; writes the run folder and
     ``runtime.json`` (per robot: messages, round trips, misses, faults, what the controller saw)."""
     from coforce.results.store import RunFolder
@@ -184,13 +261,24 @@ def run_plant_node(name_or_file: str, *, listen: str, run_id: str, out_dir: Path
     from coforce.scenarios.build import load_and_build
 
     check_endpoint(listen, what="--listen")
-    ov = list(overrides or []) + ([f"scenario.duration_s={float(duration_s)!r}"] if duration_s is not None else [])
+    ov = list(overrides or []) + (
+        [f"scenario.duration_s={float(duration_s)!r}"] if duration_s is not None else []
+    )
     _, raw = load_and_build(name_or_file, ov)  # validates before anything is opened
     h = scenario_hash(raw)
 
     def make_link(locals_):
-        link = ZenohPlantLink(locals_, listen=listen, run_id=run_id, scenario_hash=h, mode=mode, lockstep_timeout_s=lockstep_timeout_s,
-                              hello_timeout_s=hello_timeout_s, net=net, watchdog_periods=watchdog_periods)
+        link = ZenohPlantLink(
+            locals_,
+            listen=listen,
+            run_id=run_id,
+            scenario_hash=h,
+            mode=mode,
+            lockstep_timeout_s=lockstep_timeout_s,
+            hello_timeout_s=hello_timeout_s,
+            net=net,
+            watchdog_periods=watchdog_periods,
+        )
         try:
             link.wait_for_controllers()
         except BaseException:
@@ -200,7 +288,9 @@ def run_plant_node(name_or_file: str, *, listen: str, run_id: str, out_dir: Path
 
     remote = Remote(make_link)
     try:
-        result = run_scenario(name_or_file, out_dir=out_dir, overrides=ov, figures=figures, remote=remote)
+        result = run_scenario(
+            name_or_file, out_dir=out_dir, overrides=ov, figures=figures, remote=remote
+        )
     finally:
         if remote.link is not None:
             remote.link.close()
@@ -217,9 +307,19 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def launch(name_or_file: str, *, out_dir: Path, mode: str = "lockstep", overrides: list[str] | None = None, duration_s: float | None = None,
-           timeout_s: float = 600.0, net_args: list[str] | None = None, lockstep_timeout_s: float = 1.0, watchdog_periods: int | None = None,
-           on_started=None):
+def launch(
+    name_or_file: str,
+    *,
+    out_dir: Path,
+    mode: str = "lockstep",
+    overrides: list[str] | None = None,
+    duration_s: float | None = None,
+    timeout_s: float = 600.0,
+    net_args: list[str] | None = None,
+    lockstep_timeout_s: float = 1.0,
+    watchdog_periods: int | None = None,
+    on_started=None,
+):
     """Start the plant and one controller per robot as processes on this machine, wait for the
     plant, stop everything by process id. Returns (plant exit code, run folder or None, logs).
 
@@ -227,7 +327,9 @@ def launch(name_or_file: str, *, out_dir: Path, mode: str = "lockstep", override
     once every process is started."""
     from coforce.scenarios.build import load_and_build
 
-    ov = list(overrides or []) + ([f"scenario.duration_s={float(duration_s)!r}"] if duration_s is not None else [])
+    ov = list(overrides or []) + (
+        [f"scenario.duration_s={float(duration_s)!r}"] if duration_s is not None else []
+    )
     setup, _ = load_and_build(name_or_file, ov)  # bad input: one line, nothing started
     n = len(local_controllers(setup, source=str(name_or_file)))
     port, run_id = free_port(), uuid.uuid4().hex
@@ -239,15 +341,47 @@ def launch(name_or_file: str, *, out_dir: Path, mode: str = "lockstep", override
 
     def start(key, args):
         f = open(logs / f"{key}.log", "w")
-        procs[key] = subprocess.Popen(exe + args, stdout=f, stderr=subprocess.STDOUT, start_new_session=True)
+        procs[key] = subprocess.Popen(
+            exe + args, stdout=f, stderr=subprocess.STDOUT, start_new_session=True
+        )
 
     try:
-        start("plant", ["plant", "--listen", ep, "--run-id", run_id, "--mode", mode, "--out", str(out_dir),
-                        "--lockstep-timeout", str(lockstep_timeout_s), *(["--watchdog-periods", str(watchdog_periods)] if watchdog_periods else []),
-                        *(net_args or []), *sets, str(name_or_file)])
+        start(
+            "plant",
+            [
+                "plant",
+                "--listen",
+                ep,
+                "--run-id",
+                run_id,
+                "--mode",
+                mode,
+                "--out",
+                str(out_dir),
+                "--lockstep-timeout",
+                str(lockstep_timeout_s),
+                *(["--watchdog-periods", str(watchdog_periods)] if watchdog_periods else []),
+                *(net_args or []),
+                *sets,
+                str(name_or_file),
+            ],
+        )
         time.sleep(0.3)  # let the plant bind before the controllers connect (they retry anyway)
         for i in range(n):
-            start(i, ["controller", "--robot", str(i), "--connect", ep, "--run-id", run_id, *sets, str(name_or_file)])
+            start(
+                i,
+                [
+                    "controller",
+                    "--robot",
+                    str(i),
+                    "--connect",
+                    ep,
+                    "--run-id",
+                    run_id,
+                    *sets,
+                    str(name_or_file),
+                ],
+            )
         if on_started:
             on_started(procs, ep, run_id)
         try:

@@ -29,8 +29,21 @@ import numpy as np
 
 from coforce.errors import CoforceError
 
-__all__ = ["MEAS", "CMD", "HELLO", "BYE", "STOP", "Message", "encode", "decode", "measurement_key", "command_key", "zenoh_config",
-           "check_endpoint", "WireError"]
+__all__ = [
+    "MEAS",
+    "CMD",
+    "HELLO",
+    "BYE",
+    "STOP",
+    "Message",
+    "encode",
+    "decode",
+    "measurement_key",
+    "command_key",
+    "zenoh_config",
+    "check_endpoint",
+    "WireError",
+]
 
 MAGIC = b"CFRC"
 VERSION = 1
@@ -60,7 +73,9 @@ def encode(m: Message) -> bytes:
         arrays["__text__"] = np.frombuffer(m.text.encode(), dtype=np.uint8).astype(np.float64)
     parts.append(struct.pack("<B", len(arrays)))
     for name, a in arrays.items():
-        a = np.asarray(a, dtype=np.float64, order="C")  # (ascontiguousarray would make a 0-d array 1-d)
+        a = np.asarray(
+            a, dtype=np.float64, order="C"
+        )  # (ascontiguousarray would make a 0-d array 1-d)
         nb = name.encode()
         parts.append(struct.pack(f"<B{len(nb)}sB{a.ndim}I", len(nb), nb, a.ndim, *a.shape))
         parts.append(a.tobytes())
@@ -81,7 +96,7 @@ def decode(b: bytes) -> Message:
         for _ in range(n):
             (ln,) = struct.unpack_from("<B", b, off)
             off += 1
-            name = b[off:off + ln].decode()
+            name = b[off : off + ln].decode()
             off += ln
             (nd,) = struct.unpack_from("<B", b, off)
             off += 1
@@ -112,7 +127,9 @@ def check_endpoint(endpoint: str, *, what: str) -> str:
     proto, _, rest = endpoint.partition("/")
     host, _, port = rest.rpartition(":")
     if proto not in ("tcp", "udp") or not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise WireError(f"{what}: {endpoint!r} is not an endpoint; write tcp/HOST:PORT, e.g. tcp/127.0.0.1:7447")
+        raise WireError(
+            f"{what}: {endpoint!r} is not an endpoint; write tcp/HOST:PORT, e.g. tcp/127.0.0.1:7447"
+        )
     return endpoint
 
 
@@ -126,6 +143,8 @@ def zenoh_config(*, listen: list[str], connect: list[str]):
     c.insert_json5("connect/endpoints", json.dumps(connect))
     c.insert_json5("scouting/multicast/enabled", "false")
     c.insert_json5("scouting/gossip/enabled", "false")
-    c.insert_json5("transport/unicast/lowlatency", "true")  # measured: 360 µs round trip against 425 µs with the default
+    c.insert_json5(
+        "transport/unicast/lowlatency", "true"
+    )  # measured: 360 µs round trip against 425 µs with the default
     c.insert_json5("transport/unicast/qos/enabled", "false")  # required by lowlatency
     return c

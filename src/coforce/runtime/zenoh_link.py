@@ -10,8 +10,20 @@ import numpy as np
 
 from coforce.errors import CoforceError
 from coforce.runtime.link import Fallback, Link
-from coforce.runtime.wire import BYE, CMD, HELLO, MEAS, STOP, Message, WireError, command_key, decode, encode, measurement_key, zenoh_config
-from coforce.signals import Measurement
+from coforce.runtime.wire import (
+    BYE,
+    CMD,
+    HELLO,
+    MEAS,
+    STOP,
+    Message,
+    WireError,
+    command_key,
+    decode,
+    encode,
+    measurement_key,
+    zenoh_config,
+)
 
 __all__ = ["ZenohPlantLink"]
 
@@ -23,23 +35,52 @@ class ZenohPlantLink(Link):
     controllers connect to it. ``run_id`` (32 hex digits) is in every key and message;
     ``scenario_hash`` must match every controller's (they build the same scenario)."""
 
-    def __init__(self, locals_: list, *, listen: str, run_id: str, scenario_hash: str, mode: str = "lockstep",
-                 lockstep_timeout_s: float = 1.0, hello_timeout_s: float = 30.0, **kw):
+    def __init__(
+        self,
+        locals_: list,
+        *,
+        listen: str,
+        run_id: str,
+        scenario_hash: str,
+        mode: str = "lockstep",
+        lockstep_timeout_s: float = 1.0,
+        hello_timeout_s: float = 30.0,
+        **kw,
+    ):
         import zenoh
 
         if mode not in ("lockstep", "realtime"):
             raise CoforceError(f"mode must be lockstep or realtime, got {mode!r}")
-        super().__init__(len(locals_), period_s=locals_[0].period_s, fallbacks=[Fallback(c) for c in locals_], **kw)
-        self.mode, self.lockstep_timeout_s, self.hello_timeout_s = mode, float(lockstep_timeout_s), float(hello_timeout_s)
-        self.run_id, self._rid, self.scenario_hash, self.listen = run_id, bytes.fromhex(run_id), scenario_hash, listen
+        super().__init__(
+            len(locals_),
+            period_s=locals_[0].period_s,
+            fallbacks=[Fallback(c) for c in locals_],
+            **kw,
+        )
+        self.mode, self.lockstep_timeout_s, self.hello_timeout_s = (
+            mode,
+            float(lockstep_timeout_s),
+            float(hello_timeout_s),
+        )
+        self.run_id, self._rid, self.scenario_hash, self.listen = (
+            run_id,
+            bytes.fromhex(run_id),
+            scenario_hash,
+            listen,
+        )
         self._cv = threading.Condition()
         self._inbox: list[dict[int, tuple]] = [{} for _ in range(self.n)]
         self._hello: list[str | None] = [None] * self.n
         self._bye: list[dict | None] = [None] * self.n
         self._sent_at: list[dict[int, float]] = [{} for _ in range(self.n)]
         self._session = zenoh.open(zenoh_config(listen=[listen], connect=[]))
-        self._pubs = [self._session.declare_publisher(measurement_key(run_id, i)) for i in range(self.n)]
-        self._subs = [self._session.declare_subscriber(command_key(run_id, i), self._on_command(i)) for i in range(self.n)]
+        self._pubs = [
+            self._session.declare_publisher(measurement_key(run_id, i)) for i in range(self.n)
+        ]
+        self._subs = [
+            self._session.declare_subscriber(command_key(run_id, i), self._on_command(i))
+            for i in range(self.n)
+        ]
         self._t0: float | None = None
         self.plant_overruns = 0
 
@@ -65,7 +106,11 @@ class ZenohPlantLink(Link):
                     if sent is None:
                         self.stats[i].late += 1  # a command for a sample already given up on
                     else:
-                        info = {k[2:]: (v if v.ndim else float(v)) for k, v in m.arrays.items() if k.startswith("i:")}
+                        info = {
+                            k[2:]: (v if v.ndim else float(v))
+                            for k, v in m.arrays.items()
+                            if k.startswith("i:")
+                        }
                         self._inbox[i][m.k] = (m.arrays["tau"], info)
                         self.stats[i].rtt_s.append(now - sent)
                 else:
@@ -83,13 +128,17 @@ class ZenohPlantLink(Link):
                 left = end - time.monotonic()
                 if left <= 0:
                     missing = [i for i, h in enumerate(self._hello) if h is None]
-                    raise CoforceError(f"no controller for robot(s) {missing} connected to {self.listen} within {self.hello_timeout_s:g} s")
+                    raise CoforceError(
+                        f"no controller for robot(s) {missing} connected to {self.listen} within {self.hello_timeout_s:g} s"
+                    )
                 self._cv.wait(timeout=min(left, 0.1))
         for i, h in enumerate(self._hello):
             theirs = json.loads(h).get("scenario_hash")
             if theirs != self.scenario_hash:
-                raise CoforceError(f"robot {i}'s controller runs a different scenario (hash {str(theirs)[:12]}…, the plant's "
-                                   f"{self.scenario_hash[:12]}…): start every node with the same file and --set options")
+                raise CoforceError(
+                    f"robot {i}'s controller runs a different scenario (hash {str(theirs)[:12]}…, the plant's "
+                    f"{self.scenario_hash[:12]}…): start every node with the same file and --set options"
+                )
 
     def _round(self, k, t, sends):
         if self.mode == "realtime":
@@ -102,8 +151,18 @@ class ZenohPlantLink(Link):
             elif now > due + self.period_s:
                 self.plant_overruns += 1  # the plant itself is slower than real time here
         for i, y in sends.items():
-            msg = Message(MEAS, self._rid, i, k, float(y.t), {"q": np.asarray(y.q, float), "dq": np.asarray(y.dq, float),
-                                                              "f": np.asarray(y.f, float)})
+            msg = Message(
+                MEAS,
+                self._rid,
+                i,
+                k,
+                float(y.t),
+                {
+                    "q": np.asarray(y.q, float),
+                    "dq": np.asarray(y.dq, float),
+                    "f": np.asarray(y.f, float),
+                },
+            )
             with self._cv:
                 self._sent_at[i][k] = time.perf_counter()
             self._pubs[i].put(encode(msg))
@@ -133,7 +192,10 @@ class ZenohPlantLink(Link):
             self._pubs[i].put(encode(Message(STOP, self._rid, i, 0, 0.0)))
         end = time.monotonic() + 2.0
         with self._cv:
-            while any(b is None for b, s in zip(self._bye, self.stats) if s.fault is None) and time.monotonic() < end:
+            while (
+                any(b is None for b, s in zip(self._bye, self.stats) if s.fault is None)
+                and time.monotonic() < end
+            ):
                 self._cv.wait(timeout=0.05)
             for i, b in enumerate(self._bye):
                 self.stats[i].controller = b
@@ -141,9 +203,17 @@ class ZenohPlantLink(Link):
 
     def report(self) -> dict:
         r = super().report()
-        r.update({"run_id": self.run_id, "listen": self.listen, "plant_overruns": self.plant_overruns,
-                  "keys": {"measurement": measurement_key(self.run_id, 0).replace("robot0", "robot<i>"),
-                           "command": command_key(self.run_id, 0).replace("robot0", "robot<i>")}})
+        r.update(
+            {
+                "run_id": self.run_id,
+                "listen": self.listen,
+                "plant_overruns": self.plant_overruns,
+                "keys": {
+                    "measurement": measurement_key(self.run_id, 0).replace("robot0", "robot<i>"),
+                    "command": command_key(self.run_id, 0).replace("robot0", "robot<i>"),
+                },
+            }
+        )
         if self.mode == "lockstep":
             r["lockstep_timeout_s"] = self.lockstep_timeout_s
         return r

@@ -17,7 +17,18 @@ from typing import Annotated, Literal
 from pydantic import Field, model_validator
 
 from coforce.scenarios.coop_schema import check_bases
-from coforce.scenarios.schema import MAX_SAMPLES, MAX_SUBSTEPS, Claim, Finite, MetaBase, NonNeg, Pos, Vec3, _Strict, check_timing
+from coforce.scenarios.schema import (
+    MAX_SAMPLES,
+    MAX_SUBSTEPS,
+    Claim,
+    Finite,
+    MetaBase,
+    NonNeg,
+    Pos,
+    Vec3,
+    _Strict,
+    check_timing,
+)
 
 __all__ = ["ArmGraspScenario"]
 
@@ -45,7 +56,10 @@ class ArmsSpec(_Strict):
 
     builtin: Literal["puma560"]
     """The arm model, both arms; its flange carries the wrist sensor."""
-    bases: Annotated[list[Annotated[list[Finite], Field(min_length=4, max_length=4)]], Field(min_length=2, max_length=2)]
+    bases: Annotated[
+        list[Annotated[list[Finite], Field(min_length=4, max_length=4)]],
+        Field(min_length=2, max_length=2),
+    ]
     """Each arm's base pose in the world, [x, y, z, yaw], two arms [m, rad]."""
     flange_to_grasp_m: Vec3 = [0.0, 0.0, 0.1]
     """The grasp point in the flange (sensor) frame."""
@@ -219,33 +233,59 @@ class ArmGraspScenario(_Strict):
     @model_validator(mode="after")
     def _consistent(self):
         if "period_s" not in self.control:
-            raise ValueError("control.period_s: required field is missing (a [control] table must give it; without the table it is 0.001 s)")
+            raise ValueError(
+                "control.period_s: required field is missing (a [control] table must give it; without the table it is 0.001 s)"
+            )
         check_timing(self.scenario.duration_s, self.control["period_s"], self.control["period_s"])
         check_bases(self.arms.bases, "arms.bases")
         T = self.control["period_s"]
         if self.sensor.sample_rate_hz * T > MAX_SUBSTEPS:
-            raise ValueError(f"sensor.sample_rate_hz: at most {MAX_SUBSTEPS} samples per control period ({MAX_SUBSTEPS / T:g} Hz), "
-                             f"got {self.sensor.sample_rate_hz}")
+            raise ValueError(
+                f"sensor.sample_rate_hz: at most {MAX_SUBSTEPS} samples per control period ({MAX_SUBSTEPS / T:g} Hz), "
+                f"got {self.sensor.sample_rate_hz}"
+            )
         idn = self.identification
-        if self.scenario.task == "move" and self.force.direction == "identify" and idn.experiments * idn.experiment_s / T > MAX_SAMPLES:
-            raise ValueError(f"identification.experiment_s: {idn.experiments} experiments of {idn.experiment_s} s are "
-                             f"{idn.experiments * idn.experiment_s / T:.3g} control periods; at most {MAX_SAMPLES:.0e}")
+        if (
+            self.scenario.task == "move"
+            and self.force.direction == "identify"
+            and idn.experiments * idn.experiment_s / T > MAX_SAMPLES
+        ):
+            raise ValueError(
+                f"identification.experiment_s: {idn.experiments} experiments of {idn.experiment_s} s are "
+                f"{idn.experiments * idn.experiment_s / T:.3g} control periods; at most {MAX_SAMPLES:.0e}"
+            )
         b = self.box
         if math.hypot(*b.wrist_tilt_deg) > 180:
-            raise ValueError(f"box.wrist_tilt_deg: a rotation vector of at most 180 degrees, got {math.hypot(*b.wrist_tilt_deg):.4g}")
-        gap = math.dist([-b.half_length_m, 0.0, 0.0], [b.half_length_m + b.misalignment_m[0], b.misalignment_m[1], b.misalignment_m[2]])
+            raise ValueError(
+                f"box.wrist_tilt_deg: a rotation vector of at most 180 degrees, got {math.hypot(*b.wrist_tilt_deg):.4g}"
+            )
+        gap = math.dist(
+            [-b.half_length_m, 0.0, 0.0],
+            [b.half_length_m + b.misalignment_m[0], b.misalignment_m[1], b.misalignment_m[2]],
+        )
         if not gap >= MIN_GRASP_GAP_M:
-            raise ValueError(f"box.half_length_m: the two grasp points (centre ∓ half_length_m·x̂, arm 2's moved by misalignment_m) are "
-                             f"{gap:.3g} m apart; they must be at least {MIN_GRASP_GAP_M * 1e3:g} mm apart")
+            raise ValueError(
+                f"box.half_length_m: the two grasp points (centre ∓ half_length_m·x̂, arm 2's moved by misalignment_m) are "
+                f"{gap:.3g} m apart; they must be at least {MIN_GRASP_GAP_M * 1e3:g} mm apart"
+            )
         idn = self.identification
         if idn.ramp_s + idn.average_s > idn.experiment_s:
-            raise ValueError("identification.average_s: ramp_s + average_s must fit in experiment_s")
+            raise ValueError(
+                "identification.average_s: ramp_s + average_s must fit in experiment_s"
+            )
         if self.scenario.task == "squeeze-id" and self.scenario.duration_s < 3 * idn.experiment_s:
-            raise ValueError(f"scenario.duration_s: the identification needs at least 3 experiments of {idn.experiment_s} s")
+            raise ValueError(
+                f"scenario.duration_s: the identification needs at least 3 experiments of {idn.experiment_s} s"
+            )
         if self.motion.accel_time_s > self.motion.move_time_s / 2:
             raise ValueError("motion.accel_time_s: must be at most half of move_time_s")
-        if self.sensor.cutoff_hz is not None and self.sensor.cutoff_hz >= self.sensor.sample_rate_hz / 2:
-            raise ValueError("sensor.cutoff_hz: must be below the Nyquist frequency (sample_rate_hz / 2)")
+        if (
+            self.sensor.cutoff_hz is not None
+            and self.sensor.cutoff_hz >= self.sensor.sample_rate_hz / 2
+        ):
+            raise ValueError(
+                "sensor.cutoff_hz: must be below the Nyquist frequency (sample_rate_hz / 2)"
+            )
         return self
 
     @property

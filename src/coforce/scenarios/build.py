@@ -3,14 +3,19 @@
 from __future__ import annotations
 
 import math
-
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
-from coforce.control.liu_arimoto import ExplicitForceController, ExplicitGains, ImplicitForceController, ImplicitGains, InvalidGain
+from coforce.control.liu_arimoto import (
+    ExplicitForceController,
+    ExplicitGains,
+    ImplicitForceController,
+    ImplicitGains,
+    InvalidGain,
+)
 from coforce.control.projection import pinv_and_rate
 from coforce.errors import ConstraintError, ModelError, NumericalError, ScenarioError
 from coforce.models.robot import Robot
@@ -21,7 +26,15 @@ from coforce.sim.sensors import ForceSensor
 from coforce.trajectories.joint import DesiredTrajectory
 from coforce.trajectories.tasks import circle_on_tilting_plane, joint_trajectory
 
-__all__ = ["Setup", "build", "library_names", "resolve_scenario", "library_path", "initial_state", "reach_m"]
+__all__ = [
+    "Setup",
+    "build",
+    "library_names",
+    "resolve_scenario",
+    "library_path",
+    "initial_state",
+    "reach_m",
+]
 
 
 @dataclass
@@ -56,7 +69,9 @@ def resolve_scenario(name_or_file: str) -> Path:
         return p
     if name_or_file in library_names():
         return library_path(name_or_file)
-    raise ScenarioError(f"no scenario named {name_or_file!r}; scenarios are: {', '.join(library_names())} (or give a .toml path)")
+    raise ScenarioError(
+        f"no scenario named {name_or_file!r}; scenarios are: {', '.join(library_names())} (or give a .toml path)"
+    )
 
 
 def _robot(sc: Scenario, base: Path | None, source: str) -> Robot:
@@ -68,11 +83,19 @@ def _robot(sc: Scenario, base: Path | None, source: str) -> Robot:
             if not path.is_absolute() and base is not None:
                 path = base / path
             if not path.is_file():
-                raise ScenarioError(f"URDF file {str(path)!r} does not exist", source=source, field="robot.urdf")
-            return Robot.from_urdf(path, spec.ee_frame, armature=spec.armature_kgm2, tool_offset_m=tool)
+                raise ScenarioError(
+                    f"URDF file {str(path)!r} does not exist", source=source, field="robot.urdf"
+                )
+            return Robot.from_urdf(
+                path, spec.ee_frame, armature=spec.armature_kgm2, tool_offset_m=tool
+            )
         robot = Robot.from_builtin(spec.builtin, armature=spec.armature, tool_offset_m=tool)
         if spec.ee_frame is not None and spec.ee_frame != robot.ee_frame:
-            raise ScenarioError("ee_frame can only be set with urdf (use tool_offset_m for a built-in robot)", source=source, field="robot.ee_frame")
+            raise ScenarioError(
+                "ee_frame can only be set with urdf (use tool_offset_m for a built-in robot)",
+                source=source,
+                field="robot.ee_frame",
+            )
         return robot
     except ModelError as exc:
         raise ScenarioError(str(exc), source=source, field="robot") from None
@@ -81,15 +104,29 @@ def _robot(sc: Scenario, base: Path | None, source: str) -> Robot:
 def _surface(sc: Scenario) -> Surface:
     s = sc.surface
     if s.type == "tilting_plane":
-        return TiltingPlane(center=tuple(s.center_m), alpha0_rad=s.alpha0_rad, amplitude_rad=s.amplitude_rad,
-                            omega_rad_s=s.omega_rad_s, phase_rad=s.phase_rad, n0=tuple(s.n0), b0=tuple(s.b0))
-    return MovingSphere(center=tuple(s.center_m), radius_m=s.radius_m, amplitude_m=tuple(s.amplitude_m), omega_rad_s=s.omega_rad_s)
+        return TiltingPlane(
+            center=tuple(s.center_m),
+            alpha0_rad=s.alpha0_rad,
+            amplitude_rad=s.amplitude_rad,
+            omega_rad_s=s.omega_rad_s,
+            phase_rad=s.phase_rad,
+            n0=tuple(s.n0),
+            b0=tuple(s.b0),
+        )
+    return MovingSphere(
+        center=tuple(s.center_m),
+        radius_m=s.radius_m,
+        amplitude_m=tuple(s.amplitude_m),
+        omega_rad_s=s.omega_rad_s,
+    )
 
 
 def _need_len(values, n: int, field: str, source: str, what: str) -> np.ndarray:
     a = np.asarray(values, float)
     if a.shape != (n,):
-        raise ScenarioError(f"needs {n} values ({what}), got {len(values)}", source=source, field=field)
+        raise ScenarioError(
+            f"needs {n} values ({what}), got {len(values)}", source=source, field=field
+        )
     return a
 
 
@@ -100,7 +137,9 @@ def reach_m(robot: Robot) -> float:
     names = [m.joints[j].shortname() for j in range(1, m.njoints)]
     if not all(n.startswith(("JointModelR", "JointModelRevolute")) for n in names):
         return math.inf
-    links = sum(float(np.linalg.norm(m.jointPlacements[j].translation)) for j in range(1, m.njoints))
+    links = sum(
+        float(np.linalg.norm(m.jointPlacements[j].translation)) for j in range(1, m.njoints)
+    )
     return links + float(np.linalg.norm(m.frames[robot.ee_id].placement.translation))
 
 
@@ -114,12 +153,17 @@ def _check_reach(robot: Robot, task, duration_s: float, source: str) -> None:
             d = float(np.linalg.norm(p))
         if not np.all(np.isfinite(p)) or not d <= R:
             shown = f"{d:.4g} m" if np.isfinite(d) else "not finite"
-            raise ScenarioError(f"the desired circle cannot be followed, it leaves the arm's reach: at t = {t:.4g} s its point is {shown} from the base, "
-                                f"and {robot.name} reaches at most {R:.4g} m; it must lie within the arm's reach (surface.center_m, task.radius_m)",
-                                source=source, field="task")
+            raise ScenarioError(
+                f"the desired circle cannot be followed, it leaves the arm's reach: at t = {t:.4g} s its point is {shown} from the base, "
+                f"and {robot.name} reaches at most {R:.4g} m; it must lie within the arm's reach (surface.center_m, task.radius_m)",
+                source=source,
+                field="task",
+            )
 
 
-def initial_state(robot: Robot, plant: ConstrainedPlant, desired: DesiredTrajectory, offset: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def initial_state(
+    robot: Robot, plant: ConstrainedPlant, desired: DesiredTrajectory, offset: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """q(0) = q_d(0) + Q·offset corrected onto φ = 0; q̇(0) = Q q̇_d(0) + J⁺p (so J_φ q̇ = p)."""
     d0 = desired.at(0.0)
     rt = robot.terms(robot.new_data(), d0.q, d0.dq, dynamics=False)
@@ -129,12 +173,20 @@ def initial_state(robot: Robot, plant: ConstrainedPlant, desired: DesiredTraject
     q0, dq0 = plant.project(0.0, d0.q + tangent, d0.dq, iterations=8)  # q̇(0) = Q q̇_d + J⁺p (A8, A9)
     phi, dphi = plant.residual(0.0, q0, dq0)
     if not (np.max(np.abs(phi)) <= 1e-10 and np.max(np.abs(dphi)) <= 1e-10):
-        raise ConstraintError(f"cannot put the initial state on the surface (|phi| = {np.max(np.abs(phi)):.2g}, "
-                              f"|J_phi dq - p| = {np.max(np.abs(dphi)):.2g})")
+        raise ConstraintError(
+            f"cannot put the initial state on the surface (|phi| = {np.max(np.abs(phi)):.2g}, "
+            f"|J_phi dq - p| = {np.max(np.abs(dphi)):.2g})"
+        )
     return q0, dq0
 
 
-def build(sc: Scenario, *, base_dir: Path | None = None, source: str = "scenario", robot: Robot | None = None) -> Setup:
+def build(
+    sc: Scenario,
+    *,
+    base_dir: Path | None = None,
+    source: str = "scenario",
+    robot: Robot | None = None,
+) -> Setup:
     """Build every object of a run; semantic errors name the scenario field. ``robot``: use this
     model instead of the scenario's (e.g. the MuJoCo-compatible copy, coforce.sim.mujoco_plant)."""
     robot = robot if robot is not None else _robot(sc, base_dir, source)
@@ -143,57 +195,124 @@ def build(sc: Scenario, *, base_dir: Path | None = None, source: str = "scenario
     m = surface.m
     Ks = _need_len(sc.gains.K_s, n, "gains.K_s", source, f"one per joint of {robot.name}")
     f_d = _need_len(sc.task.f_d_N, m, "task.f_d_N", source, "one per constraint")
-    guess = _need_len(sc.task.ik_guess_rad, n, "task.ik_guess_rad", source, f"one per joint of {robot.name}")
-    offset = _need_len(sc.initial.joint_offset_rad, n, "initial.joint_offset_rad", source, f"one per joint of {robot.name}")
+    guess = _need_len(
+        sc.task.ik_guess_rad, n, "task.ik_guess_rad", source, f"one per joint of {robot.name}"
+    )
+    offset = _need_len(
+        sc.initial.joint_offset_rad,
+        n,
+        "initial.joint_offset_rad",
+        source,
+        f"one per joint of {robot.name}",
+    )
     T = sc.control.period_s
-    task = circle_on_tilting_plane(surface, radius_m=sc.task.radius_m, omega_rad_s=sc.task.omega_rad_s,
-                                   phase_rad=sc.task.phase_rad, orient=sc.task.orient)
+    task = circle_on_tilting_plane(
+        surface,
+        radius_m=sc.task.radius_m,
+        omega_rad_s=sc.task.omega_rad_s,
+        phase_rad=sc.task.phase_rad,
+        orient=sc.task.orient,
+    )
     _check_reach(robot, task, sc.scenario.duration_s, source)
     try:
-        cover = math.ceil(sc.scenario.duration_s / T - 1e-9) * T  # the last control sample too, when T does not divide the duration
-        desired = joint_trajectory(robot, task, duration_s=max(cover, sc.scenario.duration_s), dt_s=T, q_guess=guess, f_d=f_d)
-    except (ModelError, np.linalg.LinAlgError) as exc:  # LinAlgError: the IK iteration blew up on a circle far out of reach
-        raise ScenarioError(f"the desired circle cannot be followed: {exc}; it must lie within the arm's reach", source=source, field="task") from None
+        cover = (
+            math.ceil(sc.scenario.duration_s / T - 1e-9) * T
+        )  # the last control sample too, when T does not divide the duration
+        desired = joint_trajectory(
+            robot,
+            task,
+            duration_s=max(cover, sc.scenario.duration_s),
+            dt_s=T,
+            q_guess=guess,
+            f_d=f_d,
+        )
+    except (
+        ModelError,
+        np.linalg.LinAlgError,
+    ) as exc:  # LinAlgError: the IK iteration blew up on a circle far out of reach
+        raise ScenarioError(
+            f"the desired circle cannot be followed: {exc}; it must lie within the arm's reach",
+            source=source,
+            field="task",
+        ) from None
     if not all(np.all(np.isfinite(a)) for a in (desired.q, desired.dq, desired.ddq)):
-        raise ScenarioError("the desired trajectory is not finite (IK or its derivatives blew up)", source=source, field="task")
+        raise ScenarioError(
+            "the desired trajectory is not finite (IK or its derivatives blew up)",
+            source=source,
+            field="task",
+        )
     lo, hi = robot.model.lowerPositionLimit, robot.model.upperPositionLimit
     limited = np.isfinite(lo) & np.isfinite(hi) & (hi > lo)
     bad = limited & ((desired.q < lo - 1e-9) | (desired.q > hi + 1e-9))
     if np.any(bad):
         k, j = np.argwhere(bad)[0]
-        raise ScenarioError(f"the desired trajectory leaves joint {j + 1}'s limits [{lo[j]:.4g}, {hi[j]:.4g}] rad "
-                            f"(q_d = {desired.q[k, j]:.4g} rad at t = {k * T:.4g} s); choose another ik_guess_rad branch",
-                            source=source, field="task.ik_guess_rad")
+        raise ScenarioError(
+            f"the desired trajectory leaves joint {j + 1}'s limits [{lo[j]:.4g}, {hi[j]:.4g}] rad "
+            f"(q_d = {desired.q[k, j]:.4g} rad at t = {k * T:.4g} s); choose another ik_guess_rad branch",
+            source=source,
+            field="task.ik_guess_rad",
+        )
     plant_robot, plant_surface = robot, surface
-    if sc.sim.plant_payload_kg > 0:  # model error: the plant carries a mass the controller does not know
+    if (
+        sc.sim.plant_payload_kg > 0
+    ):  # model error: the plant carries a mass the controller does not know
         plant_robot = robot.with_payload(sc.sim.plant_payload_kg, frame=robot.ee_frame)
-    if sc.sim.plant_amplitude_scale != 1.0:  # model error: the surface moves otherwise than the controller believes
+    if (
+        sc.sim.plant_amplitude_scale != 1.0
+    ):  # model error: the surface moves otherwise than the controller believes
         import dataclasses
 
         if not hasattr(surface, "amplitude_rad"):
-            raise ScenarioError("sim.plant_amplitude_scale applies to a tilting plane only", source=source, field="sim.plant_amplitude_scale")
-        plant_surface = dataclasses.replace(surface, amplitude_rad=surface.amplitude_rad * sc.sim.plant_amplitude_scale)
+            raise ScenarioError(
+                "sim.plant_amplitude_scale applies to a tilting plane only",
+                source=source,
+                field="sim.plant_amplitude_scale",
+            )
+        plant_surface = dataclasses.replace(
+            surface, amplitude_rad=surface.amplitude_rad * sc.sim.plant_amplitude_scale
+        )
     try:
-        plant = ConstrainedPlant(plant_robot, plant_surface, PlantOptions(
-            dt_s=sc.sim.dt_s, integrator=sc.sim.integrator, baumgarte_alpha_per_s=sc.sim.baumgarte_alpha_per_s,
-            baumgarte_beta_per_s=sc.sim.baumgarte_beta_per_s, project=sc.sim.project))
+        plant = ConstrainedPlant(
+            plant_robot,
+            plant_surface,
+            PlantOptions(
+                dt_s=sc.sim.dt_s,
+                integrator=sc.sim.integrator,
+                baumgarte_alpha_per_s=sc.sim.baumgarte_alpha_per_s,
+                baumgarte_beta_per_s=sc.sim.baumgarte_beta_per_s,
+                project=sc.sim.project,
+            ),
+        )
         q0, dq0 = initial_state(robot, plant, desired, offset)
         st = plant.prepare(0.0, q0, dq0)
     except (ConstraintError, NumericalError) as exc:
-        raise ScenarioError(f"singular or infeasible start: {exc}; the start must be a finite state on the surface", source=source, field="initial") from None
+        raise ScenarioError(
+            f"singular or infeasible start: {exc}; the start must be a finite state on the surface",
+            source=source,
+            field="initial",
+        ) from None
     try:
         if sc.scenario.controller == "explicit":
             Kf = _need_len(sc.gains.K_f, m, "gains.K_f", source, "one per constraint")
-            gains = ExplicitGains(gamma=sc.gains.gamma, K_s=tuple(Ks), lam=sc.gains.lam, K_f=tuple(Kf))
+            gains = ExplicitGains(
+                gamma=sc.gains.gamma, K_s=tuple(Ks), lam=sc.gains.lam, K_f=tuple(Kf)
+            )
             controller = ExplicitForceController(robot, surface, desired, gains, period_s=T)
         else:
             gains = ImplicitGains(gamma=sc.gains.gamma, K_s=tuple(Ks))
             controller = ImplicitForceController(robot, surface, desired, gains, period_s=T)
     except InvalidGain as exc:
         raise ScenarioError(str(exc), source=source, field="gains") from None
-    sensor = ForceSensor(period_s=T, noise_std_N=sc.sensor.noise_std_N, bias_N=sc.sensor.bias_N, delay_s=sc.sensor.delay_s, seed=sc.scenario.seed,
-                         range_N=sc.sensor.range_N or float("inf"), dropout_s=tuple(tuple(w) for w in sc.sensor.dropout_s),
-                         max_bad_s=sc.sensor.max_bad_s)
+    sensor = ForceSensor(
+        period_s=T,
+        noise_std_N=sc.sensor.noise_std_N,
+        bias_N=sc.sensor.bias_N,
+        delay_s=sc.sensor.delay_s,
+        seed=sc.scenario.seed,
+        range_N=sc.sensor.range_N or float("inf"),
+        dropout_s=tuple(tuple(w) for w in sc.sensor.dropout_s),
+        max_bad_s=sc.sensor.max_bad_s,
+    )
     rt = robot.terms(robot.new_data(), q0, dq0)
     tau_init = rt.G - st.J.T @ f_d  # chosen: static hold pressing with f_d before t = 0
     return Setup(sc, robot, surface, desired, plant, controller, sensor, q0, dq0, tau_init)
@@ -206,11 +325,12 @@ def load_and_build(name_or_file: str, overrides: list[str] | None = None):
     source = str(path) if not overrides else f"{path} (with --set)"
     if isinstance(sc, Scenario):
         return build(sc, base_dir=path.parent, source=source), raw
+    from coforce.scenarios.arm_grasp_schema import ArmGraspScenario
     from coforce.scenarios.coop_schema import CoopScenario
 
-    from coforce.scenarios.arm_grasp_schema import ArmGraspScenario
-
-    if isinstance(sc, (CoopScenario, ArmGraspScenario)):  # built when run (coforce.coop_runner, coforce.arm_grasp_runner)
+    if isinstance(
+        sc, (CoopScenario, ArmGraspScenario)
+    ):  # built when run (coforce.coop_runner, coforce.arm_grasp_runner)
         return sc, raw
     from coforce.scenarios.grasp_build import build_grasp
 

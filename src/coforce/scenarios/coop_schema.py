@@ -7,7 +7,16 @@ from typing import Annotated, Literal
 
 from pydantic import Field, model_validator
 
-from coforce.scenarios.schema import Claim, Finite, MetaBase, NonNeg, Pos, ToolOffset, check_timing, _Strict
+from coforce.scenarios.schema import (
+    Claim,
+    Finite,
+    MetaBase,
+    NonNeg,
+    Pos,
+    ToolOffset,
+    _Strict,
+    check_timing,
+)
 
 __all__ = ["CoopScenario"]
 
@@ -22,8 +31,10 @@ def check_bases(bases: list[list[float]], field: str) -> None:
         for j in range(i):
             d = math.dist(bases[i][:3], bases[j][:3])
             if d < MIN_BASE_SEPARATION_M:
-                raise ValueError(f"{field}: arms {j + 1} and {i + 1} stand on the same spot ({d:.3g} m apart); "
-                                 f"bases must be at least {MIN_BASE_SEPARATION_M * 1e3:g} mm apart")
+                raise ValueError(
+                    f"{field}: arms {j + 1} and {i + 1} stand on the same spot ({d:.3g} m apart); "
+                    f"bases must be at least {MIN_BASE_SEPARATION_M * 1e3:g} mm apart"
+                )
 
 
 class CoopMeta(MetaBase):
@@ -42,18 +53,29 @@ class ArmsSpec(_Strict):
     """The arm model, the same for every arm."""
     tool_offset_m: ToolOffset | None = None
     """A tool point at this offset in each end-effector frame's axes becomes the end-effector; not set: the frame itself."""
-    bases: Annotated[list[Annotated[list[Finite], Field(min_length=4, max_length=4)]], Field(min_length=2)]
+    bases: Annotated[
+        list[Annotated[list[Finite], Field(min_length=4, max_length=4)]], Field(min_length=2)
+    ]
     """Each arm's base pose in the world, [x, y, z, yaw], one per arm (at least 2) [m, rad]."""
     q_ref_rad: list[list[Finite]]
     """One joint configuration per arm (each with the arm's joint count): it defines the grasp (A29) and the start of the desired motion."""
-    rows: Annotated[list[Annotated[int, Field(ge=0, le=5)]], Field(min_length=1, max_length=6)] = [0, 1, 2, 3, 4, 5]
+    rows: Annotated[list[Annotated[int, Field(ge=0, le=5)]], Field(min_length=1, max_length=6)] = [
+        0,
+        1,
+        2,
+        3,
+        4,
+        5,
+    ]
     """Constrained components of each pair (arm j relative to arm 0), distinct: 0..5 = x, y, z, rx, ry, rz; planar arms: [0, 1, 5] [1]."""
 
     @model_validator(mode="after")
     def _lengths(self):
         check_bases(self.bases, "arms.bases")
         if len(self.q_ref_rad) != len(self.bases):
-            raise ValueError(f"arms.q_ref_rad: needs one configuration per arm ({len(self.bases)}), got {len(self.q_ref_rad)}")
+            raise ValueError(
+                f"arms.q_ref_rad: needs one configuration per arm ({len(self.bases)}), got {len(self.q_ref_rad)}"
+            )
         if len(set(self.rows)) != len(self.rows):
             raise ValueError("arms.rows: must be distinct")
         return self
@@ -83,7 +105,11 @@ class CoopGainsSpec(_Strict):
     """β of the integral correction of p_i (A32): one value, or one per arm (equal unless experimental_unequal_gains) [1/s]."""
     lam: Pos | None = None
     """Explicit law only, required there (an implicit file must not give it): λ, weight of the integrated force error [m/(N·s²), rad/(N·m·s²)]."""
-    K_f: Annotated[list[Pos], Field(min_length=1)] | Annotated[list[list[Pos]], Field(min_length=2)] | None = None
+    K_f: (
+        Annotated[list[Pos], Field(min_length=1)]
+        | Annotated[list[list[Pos]], Field(min_length=2)]
+        | None
+    ) = None
     """Explicit law only, required there (an implicit file must not give it): diagonal of K_f, one per constrained row and pair, or one such list per arm (equal unless experimental_unequal_gains) [1/s]."""
     experimental_unequal_gains: bool = False
     """Accept unequal beta or K_f on the arms (Theorem 4's proof then no longer holds)."""
@@ -133,32 +159,54 @@ class CoopScenario(_Strict):
     @model_validator(mode="after")
     def _consistent(self):
         if "f_d" not in self.force:
-            raise ValueError("force.f_d: required field is missing (the [force] table gives the internal-force setpoint f_d)")
+            raise ValueError(
+                "force.f_d: required field is missing (the [force] table gives the internal-force setpoint f_d)"
+            )
         if "period_s" not in self.control:
-            raise ValueError("control.period_s: required field is missing (a [control] table must give it; without the table it is 0.001 s)")
+            raise ValueError(
+                "control.period_s: required field is missing (a [control] table must give it; without the table it is 0.001 s)"
+            )
         L = len(self.arms.bases)
         M = len(self.arms.rows) * (L - 1)
         if len(self.force["f_d"]) != M:
-            raise ValueError(f"force.f_d: needs {M} values ({len(self.arms.rows)} constrained rows × {L - 1} pairs), got {len(self.force['f_d'])}")
-        if self.scenario.controller == "explicit" and (self.gains.lam is None or self.gains.K_f is None):
+            raise ValueError(
+                f"force.f_d: needs {M} values ({len(self.arms.rows)} constrained rows × {L - 1} pairs), got {len(self.force['f_d'])}"
+            )
+        if self.scenario.controller == "explicit" and (
+            self.gains.lam is None or self.gains.K_f is None
+        ):
             raise ValueError("gains.K_f: the explicit law needs lam and K_f")
-        if self.scenario.controller == "implicit" and (self.gains.lam is not None or self.gains.K_f is not None):
-            raise ValueError("gains.lam: lam and K_f belong to the explicit law; remove them for controller = 'implicit' (as in single-arm files)")
+        if self.scenario.controller == "implicit" and (
+            self.gains.lam is not None or self.gains.K_f is not None
+        ):
+            raise ValueError(
+                "gains.lam: lam and K_f belong to the explicit law; remove them for controller = 'implicit' (as in single-arm files)"
+            )
         if self.scenario.controller == "explicit" and L > 2:
-            raise ValueError("scenario.controller: the explicit law needs the whole shared multiplier from each arm's own sensor, "
-                             "which only two arms have; use 'implicit' for three or more arms")
+            raise ValueError(
+                "scenario.controller: the explicit law needs the whole shared multiplier from each arm's own sensor, "
+                "which only two arms have; use 'implicit' for three or more arms"
+            )
         if isinstance(self.gains.beta, list) and len(self.gains.beta) != L:
             raise ValueError(f"gains.beta: needs one value per arm ({L}) or a single value")
-        if isinstance(self.gains.beta, list) and len(set(self.gains.beta)) > 1 and not self.gains.experimental_unequal_gains:
-            raise ValueError("gains.beta: must be equal on every arm (Theorem 4: the cross term of A37 cancels only then); "
-                             "set gains.experimental_unequal_gains = true to run anyway — the proof no longer holds")
+        if (
+            isinstance(self.gains.beta, list)
+            and len(set(self.gains.beta)) > 1
+            and not self.gains.experimental_unequal_gains
+        ):
+            raise ValueError(
+                "gains.beta: must be equal on every arm (Theorem 4: the cross term of A37 cancels only then); "
+                "set gains.experimental_unequal_gains = true to run anyway — the proof no longer holds"
+            )
         Kf = self.gains.K_f
         if Kf is not None and isinstance(Kf[0], list):
             if len(Kf) != L:
                 raise ValueError(f"gains.K_f: needs one list per arm ({L}) or a single list")
             if len({tuple(k) for k in Kf}) > 1 and not self.gains.experimental_unequal_gains:
-                raise ValueError("gains.K_f: must be equal on every arm (Theorem 4, explicit law); "
-                                 "set gains.experimental_unequal_gains = true to run anyway — the proof no longer holds")
+                raise ValueError(
+                    "gains.K_f: must be equal on every arm (Theorem 4, explicit law); "
+                    "set gains.experimental_unequal_gains = true to run anyway — the proof no longer holds"
+                )
         check_timing(self.scenario.duration_s, self.control["period_s"], self.control["period_s"])
         return self
 

@@ -45,31 +45,52 @@ def _per_robot(v, n) -> np.ndarray:
     return np.broadcast_to(np.asarray(v, float), (n,)).copy()
 
 
-def setpoint_in_squeeze_subspace(grasp: Grasp, f_d: np.ndarray, *, theta: float = 0.0) -> tuple[np.ndarray, float]:
+def setpoint_in_squeeze_subspace(
+    grasp: Grasp, f_d: np.ndarray, *, theta: float = 0.0
+) -> tuple[np.ndarray, float]:
     """(projection of f_d onto N(Aᵀ(θ)), residual ‖Aᵀ f_d‖ [N])."""
     grasp.squeeze_basis(theta)  # raises ModelError for a degenerate A
     f = np.asarray(f_d, float).ravel()
-    return grasp.project_squeeze(f, theta).reshape(-1, 2), float(np.linalg.norm(grasp.A(theta).T @ f))
+    return grasp.project_squeeze(f, theta).reshape(-1, 2), float(
+        np.linalg.norm(grasp.A(theta).T @ f)
+    )
 
 
-def gain_notes(grasp: Grasp, Kp: np.ndarray, kI: np.ndarray, f_des: np.ndarray, damping_N_s_m: float, rot_damping: float,
-               *, integral: bool, move_m: float) -> list[str]:
+def gain_notes(
+    grasp: Grasp,
+    Kp: np.ndarray,
+    kI: np.ndarray,
+    f_des: np.ndarray,
+    damping_N_s_m: float,
+    rot_damping: float,
+    *,
+    integral: bool,
+    move_m: float,
+) -> list[str]:
     """What the chosen gains imply (SPEC B.4 findings 2–4), so a user sees why a run behaves."""
     rr = np.linalg.norm(grasp.r, axis=1)
-    s = float(np.sum(np.linalg.norm(f_des, axis=1) * rr))  # Σ|f_i| r_i: squeeze's negative rotational stiffness
+    s = float(
+        np.sum(np.linalg.norm(f_des, axis=1) * rr)
+    )  # Σ|f_i| r_i: squeeze's negative rotational stiffness
     k = float(np.sum(Kp * rr**2))  # Σ K_p r_i²
     notes = []
     if k <= s:
-        notes.append(f"WARNING: rotational stiffness Σ K_p r_i² = {k:.3g} N·m/rad does not exceed the squeeze's Σ|f_i| r_i = {s:.3g}: "
-                     f"θ = 0 is statically unstable (finding 2); raise K_p above about {s / float(np.sum(rr**2)):.3g} N/m")
+        notes.append(
+            f"WARNING: rotational stiffness Σ K_p r_i² = {k:.3g} N·m/rad does not exceed the squeeze's Σ|f_i| r_i = {s:.3g}: "
+            f"θ = 0 is statically unstable (finding 2); raise K_p above about {s / float(np.sum(rr**2)):.3g} N/m"
+        )
     if integral and s > 0 and k - s + float(np.mean(kI)) * rot_damping > 0:
         kI_m = float(np.mean(kI))
         lam = kI_m * s / (k - s + kI_m * rot_damping)
-        notes.append(f"integral squeeze law with a world-fixed setpoint: slow rotation mode, growth rate ≈ {lam:.3g} 1/s (finding 4)")
+        notes.append(
+            f"integral squeeze law with a world-fixed setpoint: slow rotation mode, growth rate ≈ {lam:.3g} 1/s (finding 4)"
+        )
     if integral and move_m > 0 and np.allclose(Kp, Kp[0]) and np.allclose(kI, kI[0]):
         rho = float(kI[0]) * damping_N_s_m / (grasp.n * float(Kp[0]))
-        notes.append(f"damped-load integral offset: the load stops short by {move_m * rho / (1 + rho) * 1000:.3g} mm "
-                     f"(k_I b/(N K_p) = {rho:.3g}, finding 3)")
+        notes.append(
+            f"damped-load integral offset: the load stops short by {move_m * rho / (1 + rho) * 1000:.3g} mm "
+            f"(k_I b/(N K_p) = {rho:.3g}, finding 3)"
+        )
     return notes
 
 
@@ -87,20 +108,38 @@ def build_grasp(sc: GraspScenario, *, source: str = "scenario") -> GraspSetup:
     rb = sc.robots
     n = rb.count
     try:
-        r = grasp_points_on_circle(sc.load.radius_m, rb.grasp_angles_rad) if rb.grasp_angles_rad is not None else np.asarray(rb.grasp_points_m, float)
+        r = (
+            grasp_points_on_circle(sc.load.radius_m, rb.grasp_angles_rad)
+            if rb.grasp_angles_rad is not None
+            else np.asarray(rb.grasp_points_m, float)
+        )
         with np.errstate(over="ignore", invalid="ignore"):
             sizes = np.sum(r * r, axis=1)
         if not np.all(np.isfinite(sizes)):
             where = "load.radius_m" if rb.grasp_angles_rad is not None else "robots.grasp_points_m"
-            raise ScenarioError("grasp points must be of a physical size (their distance from the load centre overflows)", source=source, field=where)
+            raise ScenarioError(
+                "grasp points must be of a physical size (their distance from the load centre overflows)",
+                source=source,
+                field=where,
+            )
         grasp = Grasp(r)
     except ModelError as exc:
-        raise ScenarioError(f"{exc}; grasp points must be distinct and away from the load centre", source=source, field="robots") from None
-    load = LoadParams(sc.load.mass_kg, sc.load.inertia_kgm2, sc.load.damping_N_s_m, sc.load.rot_damping_N_m_s)
-    plant = GraspPlant(grasp, _per_robot(rb.mass_kg, n), load, dt_s=sc.sim.dt_s, integrator=sc.sim.integrator)
+        raise ScenarioError(
+            f"{exc}; grasp points must be distinct and away from the load centre",
+            source=source,
+            field="robots",
+        ) from None
+    load = LoadParams(
+        sc.load.mass_kg, sc.load.inertia_kgm2, sc.load.damping_N_s_m, sc.load.rot_damping_N_m_s
+    )
+    plant = GraspPlant(
+        grasp, _per_robot(rb.mass_kg, n), load, dt_s=sc.sim.dt_s, integrator=sc.sim.integrator
+    )
     plan = _plan(sc)
     T = sc.control.period_s
-    Kp, Kd, kI = (_per_robot(v, n) for v in (sc.gains.K_p_N_m, sc.gains.K_d_N_s_m, sc.gains.k_I_per_s))
+    Kp, Kd, kI = (
+        _per_robot(v, n) for v in (sc.gains.K_p_N_m, sc.gains.K_d_N_s_m, sc.gains.k_I_per_s)
+    )
     offsets = np.zeros(n) if sc.clocks is None else np.asarray(sc.clocks.offset_s, float)
     notes: list[str] = []
     f_des = np.zeros((n, 2))
@@ -113,45 +152,97 @@ def build_grasp(sc: GraspScenario, *, source: str = "scenario") -> GraspSetup:
         norm = float(np.linalg.norm(f_raw))
         mode = sc.force.setpoint
         if mode == "strict" and resid > 1e-9:
-            raise ScenarioError(f"not in the squeeze subspace N(Aᵀ): |Aᵀ f_d| = {resid:.3g} N (setpoint = 'strict')", source=source, field="force.f_d_N")
+            raise ScenarioError(
+                f"not in the squeeze subspace N(Aᵀ): |Aᵀ f_d| = {resid:.3g} N (setpoint = 'strict')",
+                source=source,
+                field="force.f_d_N",
+            )
         if mode == "project":
             if resid > sc.force.max_residual_fraction * max(norm, 1e-12):
                 raise ScenarioError(
                     f"not a squeeze setpoint: |Aᵀ f_d| = {resid:.3g} N is more than {sc.force.max_residual_fraction:.0%} of |f_d| = {norm:.3g} N "
-                    "(it would push the load); give a force in N(Aᵀ), or set force.setpoint = 'as-is'", source=source, field="force.f_d_N")
+                    "(it would push the load); give a force in N(Aᵀ), or set force.setpoint = 'as-is'",
+                    source=source,
+                    field="force.f_d_N",
+                )
             f_des = f_proj
             if resid > 1e-9:
-                notes.append(f"force.f_d_N projected onto N(Aᵀ): removed |Aᵀ f_d| = {resid:.3g} N (SPEC B.4 finding 1)")
+                notes.append(
+                    f"force.f_d_N projected onto N(Aᵀ): removed |Aᵀ f_d| = {resid:.3g} N (SPEC B.4 finding 1)"
+                )
         elif mode == "as-is":
             f_des = f_raw
             if resid > 1e-9:
-                notes.append(f"force.f_d_N used as given, |Aᵀ f_d| = {resid:.3g} N: no equilibrium for the integral law")
+                notes.append(
+                    f"force.f_d_N used as given, |Aᵀ f_d| = {resid:.3g} N: no equilibrium for the integral law"
+                )
         else:
             f_des = f_proj
     ctl_kind = sc.scenario.controller
-    move = float(np.linalg.norm(np.asarray(sc.task.goal[1:3]))) if sc.task.type == "trapezoid" else 0.0
-    notes += gain_notes(grasp, Kp, kI, f_des, sc.load.damping_N_s_m, sc.load.rot_damping_N_m_s,
-                        integral=ctl_kind == "decentralized", move_m=move)
+    move = (
+        float(np.linalg.norm(np.asarray(sc.task.goal[1:3]))) if sc.task.type == "trapezoid" else 0.0
+    )
+    notes += gain_notes(
+        grasp,
+        Kp,
+        kI,
+        f_des,
+        sc.load.damping_N_s_m,
+        sc.load.rot_damping_N_m_s,
+        integral=ctl_kind == "decentralized",
+        move_m=move,
+    )
     plans = [RobotPlan(plan, tuple(grasp.r[i])) for i in range(n)]
     gains = [GraspGains(float(Kp[i]), float(Kd[i]), float(kI[i])) for i in range(n)]
     if ctl_kind == "decentralized":
-        ctls = [DecentralizedSqueezeController(i, plans[i], gains[i], period_s=T, f_des=f_des[i]) for i in range(n)]
+        ctls = [
+            DecentralizedSqueezeController(i, plans[i], gains[i], period_s=T, f_des=f_des[i])
+            for i in range(n)
+        ]
         controller = RobotBank(ctls, plan, grasp.r)
     elif ctl_kind == "pd":
-        ctls = [PDMotionController(i, plans[i], gains[i], period_s=T, f_ff=f_des[i]) for i in range(n)]
+        ctls = [
+            PDMotionController(i, plans[i], gains[i], period_s=T, f_ff=f_des[i]) for i in range(n)
+        ]
         controller = RobotBank(ctls, plan, grasp.r)
     elif ctl_kind == "leader-follower":
         x0 = grasp.positions(plan.at(0.0)[0])
         ctls = [PDMotionController(0, plans[0], gains[0], period_s=T, f_ff=f_des[0])]
-        ctls += [AdmittanceFollower(i, plans[i], gains[i], period_s=T, f_des=f_des[i], M_a_kg=sc.gains.follower_M_a_kg,
-                                    D_a_N_s_m=sc.gains.follower_D_a_N_s_m, K_a_N_m=sc.gains.follower_K_a_N_m, x0=x0[i]) for i in range(1, n)]
+        ctls += [
+            AdmittanceFollower(
+                i,
+                plans[i],
+                gains[i],
+                period_s=T,
+                f_des=f_des[i],
+                M_a_kg=sc.gains.follower_M_a_kg,
+                D_a_N_s_m=sc.gains.follower_D_a_N_s_m,
+                K_a_N_m=sc.gains.follower_K_a_N_m,
+                x0=x0[i],
+            )
+            for i in range(1, n)
+        ]
         controller = RobotBank(ctls, plan, grasp.r)
     elif ctl_kind == "centralized":
-        controller = CentralizedSqueezeController(grasp, plan, gains, period_s=T, f_des=f_des,
-                                                  adapt_alpha_per_s=sc.gains.adapt_alpha_per_s, adapt_beta=sc.gains.adapt_beta)
+        controller = CentralizedSqueezeController(
+            grasp,
+            plan,
+            gains,
+            period_s=T,
+            f_des=f_des,
+            adapt_alpha_per_s=sc.gains.adapt_alpha_per_s,
+            adapt_beta=sc.gains.adapt_beta,
+        )
     else:  # identify
         controller = None
-    sensor = ForceSensor(period_s=T, noise_std_N=sc.sensor.noise_std_N, bias_N=sc.sensor.bias_N, delay_s=sc.sensor.delay_s, seed=sc.scenario.seed,
-                         range_N=sc.sensor.range_N or float("inf"), dropout_s=tuple(tuple(w) for w in sc.sensor.dropout_s),
-                         max_bad_s=sc.sensor.max_bad_s)
+    sensor = ForceSensor(
+        period_s=T,
+        noise_std_N=sc.sensor.noise_std_N,
+        bias_N=sc.sensor.bias_N,
+        delay_s=sc.sensor.delay_s,
+        seed=sc.scenario.seed,
+        range_N=sc.sensor.range_N or float("inf"),
+        dropout_s=tuple(tuple(w) for w in sc.sensor.dropout_s),
+        max_bad_s=sc.sensor.max_bad_s,
+    )
     return GraspSetup(sc, grasp, plant, plan, controller, f_des, offsets, sensor, Kp, Kd, kI, notes)

@@ -10,7 +10,20 @@ from typing import Annotated, Literal
 
 from pydantic import Field, model_validator
 
-from coforce.scenarios.schema import MAX_SAMPLES, Claim, EngineSpec, Finite, MetaBase, NonNeg, Pos, SensorSpec, _Strict, check_engine, check_sensor_delay, check_timing
+from coforce.scenarios.schema import (
+    MAX_SAMPLES,
+    Claim,
+    EngineSpec,
+    Finite,
+    MetaBase,
+    NonNeg,
+    Pos,
+    SensorSpec,
+    _Strict,
+    check_engine,
+    check_sensor_delay,
+    check_timing,
+)
 
 __all__ = ["GraspScenario"]
 
@@ -59,7 +72,9 @@ class RobotsSpec(_Strict):
 
     @property
     def count(self) -> int:
-        return len(self.grasp_angles_rad if self.grasp_angles_rad is not None else self.grasp_points_m)
+        return len(
+            self.grasp_angles_rad if self.grasp_angles_rad is not None else self.grasp_points_m
+        )
 
 
 class GraspGainsSpec(_Strict):
@@ -206,24 +221,43 @@ class GraspScenario(_Strict):
     def _consistent(self):
         # messages start with the dotted field they are about (see schema._first_error)
         n = self.robots.count
-        where = "robots.grasp_angles_rad" if self.robots.grasp_angles_rad is not None else "robots.grasp_points_m"
+        where = (
+            "robots.grasp_angles_rad"
+            if self.robots.grasp_angles_rad is not None
+            else "robots.grasp_points_m"
+        )
         if n < 2:
             raise ValueError(f"{where}: a rigid grasp needs at least two robots, got {n}")
-        for name, v in (("robots.mass_kg", self.robots.mass_kg), ("gains.K_p_N_m", self.gains.K_p_N_m),
-                        ("gains.K_d_N_s_m", self.gains.K_d_N_s_m), ("gains.k_I_per_s", self.gains.k_I_per_s)):
+        for name, v in (
+            ("robots.mass_kg", self.robots.mass_kg),
+            ("gains.K_p_N_m", self.gains.K_p_N_m),
+            ("gains.K_d_N_s_m", self.gains.K_d_N_s_m),
+            ("gains.k_I_per_s", self.gains.k_I_per_s),
+        ):
             if isinstance(v, list) and len(v) != n:
                 raise ValueError(f"{name}: needs 1 or {n} values (one per robot), got {len(v)}")
         ctl = self.scenario.controller
         if ctl in ("decentralized", "centralized", "leader-follower") and self.force is None:
-            raise ValueError(f"force.f_d_N: controller {ctl!r} needs a [force] table with the squeeze setpoint")
+            raise ValueError(
+                f"force.f_d_N: controller {ctl!r} needs a [force] table with the squeeze setpoint"
+            )
         if self.force is not None and len(self.force.f_d_N) != 2 * n:
-            raise ValueError(f"force.f_d_N: needs {2 * n} values (x and y per robot), got {len(self.force.f_d_N)}")
+            raise ValueError(
+                f"force.f_d_N: needs {2 * n} values (x and y per robot), got {len(self.force.f_d_N)}"
+            )
         if self.clocks is not None and len(self.clocks.offset_s) != n:
-            raise ValueError(f"clocks.offset_s: needs {n} values (one per robot), got {len(self.clocks.offset_s)}")
+            raise ValueError(
+                f"clocks.offset_s: needs {n} values (one per robot), got {len(self.clocks.offset_s)}"
+            )
         if ctl == "identify" and self.identify is None:
-            raise ValueError("identify.experiments: controller 'identify' needs an [identify] table")
+            raise ValueError(
+                "identify.experiments: controller 'identify' needs an [identify] table"
+            )
         kI = self.gains.k_I_per_s
-        if ctl in ("decentralized", "centralized") and (min(kI) if isinstance(kI, list) else kI) <= 0:
+        if (
+            ctl in ("decentralized", "centralized")
+            and (min(kI) if isinstance(kI, list) else kI) <= 0
+        ):
             raise ValueError("gains.k_I_per_s: squeeze control needs k_I > 0 on every robot")
         check_timing(self.scenario.duration_s, self.control.period_s, self.sim.dt_s)
         check_engine(self.sim, self.control.period_s)
@@ -231,11 +265,15 @@ class GraspScenario(_Strict):
         if ctl == "identify" and self.identify is not None:
             samples = self.identify.experiments * self.identify.settle_s / self.control.period_s
             if samples > MAX_SAMPLES:
-                raise ValueError(f"identify.settle_s: {self.identify.experiments} experiments of {self.identify.settle_s} s are {samples:.3g} "
-                                 f"control periods; at most {MAX_SAMPLES:.0e}")
+                raise ValueError(
+                    f"identify.settle_s: {self.identify.experiments} experiments of {self.identify.settle_s} s are {samples:.3g} "
+                    f"control periods; at most {MAX_SAMPLES:.0e}"
+                )
         if self.sim.engine == "mujoco" and ctl == "identify":
-            raise ValueError("sim.engine: the MuJoCo plant runs motion scenarios, not the identification (controller = 'identify'); "
-                             "use engine = 'coforce'")
+            raise ValueError(
+                "sim.engine: the MuJoCo plant runs motion scenarios, not the identification (controller = 'identify'); "
+                "use engine = 'coforce'"
+            )
         return self
 
     @property

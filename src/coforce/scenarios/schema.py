@@ -14,7 +14,15 @@ import tomllib
 from pathlib import Path
 from typing import Annotated, Any, Literal, get_args, get_origin
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 from pydantic.fields import FieldInfo
 
 from coforce.errors import ScenarioError
@@ -22,12 +30,13 @@ from coforce.errors import ScenarioError
 __all__ = ["Scenario", "load_scenario", "parse_scenario", "apply_overrides", "METRIC_NAMES"]
 
 
-
 def _not_subnormal(x: float) -> float:
     """Refuse subnormal numbers (0 < |x| < 2.2e-308): no physical value, and some consumers (e.g.
     MuJoCo's model parser) fail on them."""
     if x != 0 and abs(x) < sys.float_info.min:
-        raise ValueError(f"must be 0 or at least {sys.float_info.min:.3g} in size (a subnormal number is no physical value)")
+        raise ValueError(
+            f"must be 0 or at least {sys.float_info.min:.3g} in size (a subnormal number is no physical value)"
+        )
     return x
 
 
@@ -36,7 +45,9 @@ NonNeg = Annotated[float, Field(ge=0, allow_inf_nan=False), AfterValidator(_not_
 Finite = Annotated[float, Field(allow_inf_nan=False), AfterValidator(_not_subnormal)]
 Vec3 = Annotated[list[Finite], Field(min_length=3, max_length=3)]
 #: a tool offset: each component within ±10 m (chosen: no tool is longer; beyond it the kinematics lose all precision)
-ToolOffset = Annotated[list[Annotated[Finite, Field(ge=-10.0, le=10.0)]], Field(min_length=3, max_length=3)]
+ToolOffset = Annotated[
+    list[Annotated[Finite, Field(ge=-10.0, le=10.0)]], Field(min_length=3, max_length=3)
+]
 
 #: metrics a claim may name (see coforce.results.metrics)
 METRIC_NAMES = (
@@ -120,7 +131,9 @@ class _Strict(BaseModel):
     # use_attribute_docstrings: the string under each field is its description, with its unit in
     # [brackets] at the end when the name's suffix does not give it; docs/scenario-format.md is
     # generated from them (python tools/make_scenario_doc.py; tests/test_scenario_doc.py checks it)
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, use_attribute_docstrings=True)
+    model_config = ConfigDict(
+        extra="forbid", frozen=True, strict=True, use_attribute_docstrings=True
+    )
 
 
 class MetaBase(_Strict):
@@ -192,7 +205,11 @@ class TiltingPlaneSpec(_Strict):
     @model_validator(mode="after")
     def _orthonormal(self):
         n, b = self.n0, self.b0
-        if abs(math.fsum(x * x for x in n) - 1) > 1e-9 or abs(math.fsum(x * x for x in b) - 1) > 1e-9 or abs(math.fsum(x * y for x, y in zip(n, b))) > 1e-9:
+        if (
+            abs(math.fsum(x * x for x in n) - 1) > 1e-9
+            or abs(math.fsum(x * x for x in b) - 1) > 1e-9
+            or abs(math.fsum(x * y for x, y in zip(n, b))) > 1e-9
+        ):
             raise ValueError("n0 and b0 must be orthonormal unit vectors")
         return self
 
@@ -224,7 +241,9 @@ class CircleTask(_Strict):
     """Angular velocity of the desired point on the circle."""
     phase_rad: Finite = 0.0
     """Starting angle θ0 on the circle."""
-    f_d_N: Annotated[list[Annotated[float, Field(gt=0, allow_inf_nan=False)]], Field(min_length=1)]  # pressing (unilateral contact)
+    f_d_N: Annotated[
+        list[Annotated[float, Field(gt=0, allow_inf_nan=False)]], Field(min_length=1)
+    ]  # pressing (unilateral contact)
     """Desired contact force, one per constraint (1 for a plane); > 0 presses on the surface."""
     ik_guess_rad: list[Finite]
     """Starting guess of the inverse kinematics, one per joint: picks the arm's branch (the desired motion must stay inside the joint limits)."""
@@ -317,7 +336,9 @@ class SensorSpec(_Strict):
     def _windows(self):
         for i, (t0, t1) in enumerate(self.dropout_s):
             if not t1 > t0:
-                raise ValueError(f"dropout_s[{i}]: a window [t0, t1] needs t1 > t0, got [{t0}, {t1}]")
+                raise ValueError(
+                    f"dropout_s[{i}]: a window [t0, t1] needs t1 > t0, got [{t0}, {t1}]"
+                )
         return self
 
 
@@ -384,26 +405,45 @@ class Scenario(_Strict):
         if self.scenario.controller == "explicit" and self.gains.lam is None:
             raise ValueError("gains.lam: the explicit controller needs lam (λ > 0)")
         if self.scenario.controller == "explicit" and self.gains.K_f is None:
-            raise ValueError("gains.K_f: the explicit controller needs K_f (one entry per constraint)")
-        if self.scenario.controller == "implicit" and (self.gains.lam is not None or self.gains.K_f is not None):
-            raise ValueError("gains.lam: lam and K_f belong to the explicit controller; remove them for controller = 'implicit'")
+            raise ValueError(
+                "gains.K_f: the explicit controller needs K_f (one entry per constraint)"
+            )
+        if self.scenario.controller == "implicit" and (
+            self.gains.lam is not None or self.gains.K_f is not None
+        ):
+            raise ValueError(
+                "gains.lam: lam and K_f belong to the explicit controller; remove them for controller = 'implicit'"
+            )
         if self.task.type == "circle" and self.surface.type != "tilting_plane":
-            raise ValueError("surface.type: task.type = 'circle' needs surface.type = 'tilting_plane'")
+            raise ValueError(
+                "surface.type: task.type = 'circle' needs surface.type = 'tilting_plane'"
+            )
         check_timing(self.scenario.duration_s, self.control.period_s, self.sim.dt_s)
         check_engine(self.sim, self.control.period_s)
         for name in ("baumgarte_alpha_per_s", "baumgarte_beta_per_s"):
             if getattr(self.sim, name) * self.sim.dt_s > 1:
-                raise ValueError(f"sim.{name}: must be at most 1 / sim.dt_s = {1 / self.sim.dt_s:g} 1/s (faster drift correction than "
-                                 f"the step makes the integration unstable), got {getattr(self.sim, name)}")
+                raise ValueError(
+                    f"sim.{name}: must be at most 1 / sim.dt_s = {1 / self.sim.dt_s:g} 1/s (faster drift correction than "
+                    f"the step makes the integration unstable), got {getattr(self.sim, name)}"
+                )
         check_sensor_delay(self.sensor.delay_s, self.control.period_s, self.scenario.duration_s)
-        if max((abs(x) for x in self.initial.joint_offset_rad), default=0.0) > self.sim.divergence_rad:
-            raise ValueError(f"initial.joint_offset_rad: offsets must stay below sim.divergence_rad = {self.sim.divergence_rad} rad")
+        if (
+            max((abs(x) for x in self.initial.joint_offset_rad), default=0.0)
+            > self.sim.divergence_rad
+        ):
+            raise ValueError(
+                f"initial.joint_offset_rad: offsets must stay below sim.divergence_rad = {self.sim.divergence_rad} rad"
+            )
         if self.robot.urdf is not None and "builtin" in self.robot.model_fields_set:
             raise ValueError("robot.builtin: give either builtin or urdf, not both")
         if self.robot.urdf is None and self.robot.armature_kgm2 is not None:
-            raise ValueError("robot.armature_kgm2: only with urdf (a built-in robot has its own motor inertia; use armature = false to drop it)")
+            raise ValueError(
+                "robot.armature_kgm2: only with urdf (a built-in robot has its own motor inertia; use armature = false to drop it)"
+            )
         if self.robot.urdf is not None and "armature" in self.robot.model_fields_set:
-            raise ValueError("robot.armature: only for a built-in robot; with urdf give armature_kgm2")
+            raise ValueError(
+                "robot.armature: only for a built-in robot; with urdf give armature_kgm2"
+            )
         return self
 
     @property
@@ -430,9 +470,13 @@ def unwrap_annotated(tp) -> tuple[Any, list]:
 def check_sensor_delay(delay_s: float, period_s: float, duration_s: float) -> None:
     """[sensor] delay_s: a whole number of control periods (the sensor delays by samples), at most the run."""
     if delay_s > duration_s:  # first: a huge delay overflows the test below
-        raise ValueError(f"sensor.delay_s: must be at most scenario.duration_s ({duration_s} s), got {delay_s}")
+        raise ValueError(
+            f"sensor.delay_s: must be at most scenario.duration_s ({duration_s} s), got {delay_s}"
+        )
     if delay_s > 0 and abs(delay_s / period_s - round(delay_s / period_s)) > 1e-9:
-        raise ValueError(f"sensor.delay_s: must be a whole number of control periods ({period_s} s), got {delay_s}")
+        raise ValueError(
+            f"sensor.delay_s: must be a whole number of control periods ({period_s} s), got {delay_s}"
+        )
 
 
 def check_timing(duration_s: float, period_s: float, dt_s: float) -> None:
@@ -441,12 +485,18 @@ def check_timing(duration_s: float, period_s: float, dt_s: float) -> None:
     if not math.isfinite(n_sub) or abs(n_sub - round(n_sub)) > 1e-9 or round(n_sub) < 1:
         raise ValueError(f"sim.dt_s: must divide control.period_s ({period_s} s), got {dt_s}")
     if round(n_sub) > MAX_SUBSTEPS:
-        raise ValueError(f"sim.dt_s: at most {MAX_SUBSTEPS} integrator steps per control period ({period_s} s), got {dt_s} s, {n_sub:.3g} steps")
+        raise ValueError(
+            f"sim.dt_s: at most {MAX_SUBSTEPS} integrator steps per control period ({period_s} s), got {dt_s} s, {n_sub:.3g} steps"
+        )
     samples = duration_s / period_s
     if samples > MAX_SAMPLES:
-        raise ValueError(f"scenario.duration_s: {duration_s} s at a period of {period_s} s is {samples:.3g} samples; at most {MAX_SAMPLES:.0e}")
+        raise ValueError(
+            f"scenario.duration_s: {duration_s} s at a period of {period_s} s is {samples:.3g} samples; at most {MAX_SAMPLES:.0e}"
+        )
     if samples < MIN_SAMPLES:
-        raise ValueError(f"scenario.duration_s: must cover at least {MIN_SAMPLES} control periods ({MIN_SAMPLES * period_s:g} s)")
+        raise ValueError(
+            f"scenario.duration_s: must cover at least {MIN_SAMPLES} control periods ({MIN_SAMPLES * period_s:g} s)"
+        )
 
 
 def check_engine(sim: EngineSpec, period_s: float) -> None:
@@ -455,14 +505,32 @@ def check_engine(sim: EngineSpec, period_s: float) -> None:
         return
     h = sim.mujoco_timestep_s
     if h > period_s * (1 + 1e-9) or period_s / h > MAX_SUBSTEPS:
-        raise ValueError(f"sim.mujoco_timestep_s: must be at most control.period_s ({period_s} s) and at least 1/{MAX_SUBSTEPS} of it, got {h} s")
+        raise ValueError(
+            f"sim.mujoco_timestep_s: must be at most control.period_s ({period_s} s) and at least 1/{MAX_SUBSTEPS} of it, got {h} s"
+        )
     if sim.contact_timeconst_s < 2 * h:
-        raise ValueError(f"sim.contact_timeconst_s: must be at least 2 × sim.mujoco_timestep_s ({2 * h:g} s), got {sim.contact_timeconst_s} s")
+        raise ValueError(
+            f"sim.contact_timeconst_s: must be at least 2 × sim.mujoco_timestep_s ({2 * h:g} s), got {sim.contact_timeconst_s} s"
+        )
     if not 1e-3 <= sim.contact_dampratio <= 1e3:
-        raise ValueError(f"sim.contact_dampratio: must be between 0.001 and 1000, got {sim.contact_dampratio}")
+        raise ValueError(
+            f"sim.contact_dampratio: must be between 0.001 and 1000, got {sim.contact_dampratio}"
+        )
 
 
-_TYPE_TAGS = {"float", "int", "bool", "str", "list", "dict", "tilting_plane", "moving_sphere", "trapezoid", "circle", "hold"}
+_TYPE_TAGS = {
+    "float",
+    "int",
+    "bool",
+    "str",
+    "list",
+    "dict",
+    "tilting_plane",
+    "moving_sphere",
+    "trapezoid",
+    "circle",
+    "hold",
+}
 
 
 def _loc(loc: tuple) -> str:
@@ -481,7 +549,11 @@ def _loc(loc: tuple) -> str:
 def _dotted_head(msg: str, field: str | None) -> bool:
     """Whether ``msg`` starts with ``dotted.field: `` inside ``field`` (the model that checked it)."""
     head, sep, _ = msg.partition(": ")
-    if not (sep and "." in head and head.replace(".", "").replace("_", "").replace("[", "").replace("]", "").isalnum()):
+    if not (
+        sep
+        and "." in head
+        and head.replace(".", "").replace("_", "").replace("[", "").replace("]", "").isalnum()
+    ):
         return False
     return field is None or head.startswith(field + ".")
 
@@ -512,8 +584,12 @@ def _tags_at(model, loc: tuple) -> str:
         if not nxt:
             break
         tps = nxt
-    tags = [v for m in (m for t in tps for m in models_in(t)) if "type" in m.model_fields
-            for v in get_args(m.model_fields["type"].annotation)]
+    tags = [
+        v
+        for m in (m for t in tps for m in models_in(t))
+        if "type" in m.model_fields
+        for v in get_args(m.model_fields["type"].annotation)
+    ]
     return ", ".join(repr(t) for t in dict.fromkeys(tags))
 
 
@@ -522,11 +598,22 @@ def _first_error(exc: ValidationError, source: str, model=None) -> ScenarioError
     errors.sort(key=lambda e: e["type"] != "extra_forbidden")  # a misspelt key explains the rest
     err = errors[0]
     f0 = _loc(err["loc"])
-    if err["type"] != "extra_forbidden":  # a union (e.g. a number or a list): the member that looked inside says more
-        err = max((e for e in errors if (g := _loc(e["loc"])) == f0 or (f0 and g.startswith((f0 + ".", f0 + "[")))),
-                  key=lambda e: len(_loc(e["loc"])), default=err)
+    if (
+        err["type"] != "extra_forbidden"
+    ):  # a union (e.g. a number or a list): the member that looked inside says more
+        err = max(
+            (
+                e
+                for e in errors
+                if (g := _loc(e["loc"])) == f0 or (f0 and g.startswith((f0 + ".", f0 + "[")))
+            ),
+            key=lambda e: len(_loc(e["loc"])),
+            default=err,
+        )
     field = _loc(err["loc"]) or None
-    if err["type"] == "extra_forbidden" and err["loc"]:  # the last part is the file's own key, whatever it is called
+    if (
+        err["type"] == "extra_forbidden" and err["loc"]
+    ):  # the last part is the file's own key, whatever it is called
         head = _loc(err["loc"][:-1])
         field = f"{head}.{err['loc'][-1]}" if head else str(err["loc"][-1])
     msg = err["msg"].removeprefix("Value error, ")
@@ -534,11 +621,16 @@ def _first_error(exc: ValidationError, source: str, model=None) -> ScenarioError
         msg = "unknown key (check its spelling; see the shipped scenarios for the allowed keys)"
     elif err["type"] == "missing":
         msg = "required field is missing"
-    elif err["type"] in ("union_tag_not_found", "union_tag_invalid"):  # a table whose `type` selects its schema
+    elif err["type"] in (
+        "union_tag_not_found",
+        "union_tag_invalid",
+    ):  # a table whose `type` selects its schema
         ctx = err.get("ctx") or {}
         disc = ctx.get("discriminator", "type").strip("'")
         field = f"{field}.{disc}" if field else disc
-        tags = ctx.get("expected_tags") or (_tags_at(model, err["loc"]) if model is not None else "")
+        tags = ctx.get("expected_tags") or (
+            _tags_at(model, err["loc"]) if model is not None else ""
+        )
         if err["type"] == "union_tag_not_found":
             msg = f"required field is missing: it selects the table's kind, one of {tags}"
         else:
@@ -546,7 +638,9 @@ def _first_error(exc: ValidationError, source: str, model=None) -> ScenarioError
     elif err["type"] == "value_error" and _dotted_head(msg, field):
         # model-level checks start their message with the dotted field they are about
         field, _, msg = msg.partition(": ")
-    elif "input" in err and not isinstance(err["input"], dict) and err["type"] not in ("model_type",):
+    elif (
+        "input" in err and not isinstance(err["input"], dict) and err["type"] not in ("model_type",)
+    ):
         shown = repr(err["input"])
         msg = f"{msg} (got {shown if len(shown) < 80 else shown[:77] + '...'})"
     n = len(errors)
@@ -563,7 +657,11 @@ def parse_scenario(data: dict, *, source: str):
     meta = data.get("scenario") if isinstance(data, dict) else None
     kind = meta.get("kind", "liu-arimoto") if isinstance(meta, dict) else "liu-arimoto"
     if not isinstance(kind, str):
-        raise ScenarioError(f"must be a string, one of {', '.join(map(repr, KINDS))}, got {kind!r:.60}", source=source, field="scenario.kind")
+        raise ScenarioError(
+            f"must be a string, one of {', '.join(map(repr, KINDS))}, got {kind!r:.60}",
+            source=source,
+            field="scenario.kind",
+        )
     if kind == "rigid-grasp":
         from coforce.scenarios.grasp_schema import GraspScenario as model
     elif kind == "cooperation":
@@ -575,7 +673,11 @@ def parse_scenario(data: dict, *, source: str):
         if isinstance(meta, dict) and "kind" in meta:
             data = {**data, "scenario": {k: v for k, v in meta.items() if k != "kind"}}
     else:
-        raise ScenarioError(f"unknown kind {kind!r:.60}; kinds are: liu-arimoto, rigid-grasp, cooperation, arm-grasp", source=source, field="scenario.kind")
+        raise ScenarioError(
+            f"unknown kind {kind!r:.60}; kinds are: liu-arimoto, rigid-grasp, cooperation, arm-grasp",
+            source=source,
+            field="scenario.kind",
+        )
     try:
         return model.model_validate(data)
     except ValidationError as exc:
@@ -600,11 +702,19 @@ def _kind_hint(data: dict, source: str) -> None:
     foreign = [k for k in data if k not in Scenario.model_fields]
     if not foreign:
         return
-    for kind, model in (("rigid-grasp", GraspScenario), ("cooperation", CoopScenario), ("arm-grasp", ArmGraspScenario)):
+    for kind, model in (
+        ("rigid-grasp", GraspScenario),
+        ("cooperation", CoopScenario),
+        ("arm-grasp", ArmGraspScenario),
+    ):
         if all(k in model.model_fields for k in data):
             tables = ", ".join(f"[{k}]" for k in foreign)
-            raise ScenarioError(f"required field is missing: without it the file is read as kind 'liu-arimoto', which has no {tables}; "
-                                f"give kind = {kind!r} (kinds are: {', '.join(KINDS)})", source=source, field="scenario.kind")
+            raise ScenarioError(
+                f"required field is missing: without it the file is read as kind 'liu-arimoto', which has no {tables}; "
+                f"give kind = {kind!r} (kinds are: {', '.join(KINDS)})",
+                source=source,
+                field="scenario.kind",
+            )
 
 
 #: tables and arrays may nest at most this deep (a scenario needs 4)
@@ -619,16 +729,27 @@ def read_toml(path: Path) -> dict:
     except FileNotFoundError:
         raise ScenarioError("file not found", source=str(path)) from None
     except UnicodeDecodeError as exc:
-        raise ScenarioError(f"not a text file: a scenario must be UTF-8 encoded TOML (invalid byte at offset {exc.start})", source=str(path)) from None
+        raise ScenarioError(
+            f"not a text file: a scenario must be UTF-8 encoded TOML (invalid byte at offset {exc.start})",
+            source=str(path),
+        ) from None
     _check_text(text, source=str(path))
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"not valid TOML: {exc} (expected TOML key = value lines and [tables])", source=str(path)) from None
+        raise ScenarioError(
+            f"not valid TOML: {exc} (expected TOML key = value lines and [tables])",
+            source=str(path),
+        ) from None
     except RecursionError:
-        raise ScenarioError(f"not a scenario: arrays or tables nested too deeply (at most {MAX_DEPTH} levels)", source=str(path)) from None
+        raise ScenarioError(
+            f"not a scenario: arrays or tables nested too deeply (at most {MAX_DEPTH} levels)",
+            source=str(path),
+        ) from None
     except ValueError as exc:  # e.g. an integer of thousands of digits
-        raise ScenarioError(f"not valid TOML: {exc} (TOML integers are 64-bit)", source=str(path)) from None
+        raise ScenarioError(
+            f"not valid TOML: {exc} (TOML integers are 64-bit)", source=str(path)
+        ) from None
     check_depth(data, source=str(path))
     return data
 
@@ -637,19 +758,30 @@ def read_toml(path: Path) -> dict:
 MAX_TEXT_BYTES = 1 << 20
 # a dotted key of more than MAX_DEPTH parts, where a key starts (line start, a [table] header, or
 # inside an inline table): TOML parsers take quadratic time on thousands of parts
-_DEEP_KEY = re.compile(r"(?:^|[{,])[ \t]*\[*[ \t]*(?:(?:[A-Za-z0-9_-]+|\"[^\"\n]*\"|'[^'\n]*')[ \t]*\.[ \t]*){%d,}" % MAX_DEPTH,
-                       re.MULTILINE)
+_DEEP_KEY = re.compile(
+    r"(?:^|[{,])[ \t]*\[*[ \t]*(?:(?:[A-Za-z0-9_-]+|\"[^\"\n]*\"|'[^'\n]*')[ \t]*\.[ \t]*){%d,}"
+    % MAX_DEPTH,
+    re.MULTILINE,
+)
 
 
 def _check_text(text: str, *, source: str, field: str | None = None) -> None:
     """Refuse, before parsing, text that is too large or has absurdly deep dotted keys."""
     if len(text) > MAX_TEXT_BYTES:
-        raise ScenarioError(f"too large for a scenario: {len(text)} characters, at most {MAX_TEXT_BYTES}", source=source, field=field)
+        raise ScenarioError(
+            f"too large for a scenario: {len(text)} characters, at most {MAX_TEXT_BYTES}",
+            source=source,
+            field=field,
+        )
     m = _DEEP_KEY.search(text)
     if m:
         line = text.count("\n", 0, m.start() + 1) + 1
-        raise ScenarioError(f"nested too deeply: a dotted key of more than {MAX_DEPTH} parts (line {line}); at most {MAX_DEPTH} levels "
-                            "of tables and arrays are read", source=source, field=field)
+        raise ScenarioError(
+            f"nested too deeply: a dotted key of more than {MAX_DEPTH} parts (line {line}); at most {MAX_DEPTH} levels "
+            "of tables and arrays are read",
+            source=source,
+            field=field,
+        )
 
 
 def check_depth(data, *, source: str, where: str = "", depth: int = 0) -> None:
@@ -660,8 +792,11 @@ def check_depth(data, *, source: str, where: str = "", depth: int = 0) -> None:
         node, where, depth = stack.pop()
         if depth > MAX_DEPTH:  # named by its first keys (the field that holds it)
             shown = ".".join(where.split(".")[:4])[:120]
-            raise ScenarioError(f"nested too deeply: at most {MAX_DEPTH} levels of tables and arrays are read (no scenario field nests more than 4)",
-                                source=source, field=shown or None)
+            raise ScenarioError(
+                f"nested too deeply: at most {MAX_DEPTH} levels of tables and arrays are read (no scenario field nests more than 4)",
+                source=source,
+                field=shown or None,
+            )
         if isinstance(node, dict):
             stack += [(v, f"{where}.{k}" if where else str(k), depth + 1) for k, v in node.items()]
         elif isinstance(node, list):
@@ -682,26 +817,44 @@ def apply_overrides(data: dict, overrides: list[str], *, source: str = "--set") 
         key = key.strip()
         parts = key.split(".")
         if not all(p.strip() for p in parts):
-            raise ScenarioError(f"--set expected dotted.key=value with no empty key part, got {item!r:.80}", source=source, field=key or None)
+            raise ScenarioError(
+                f"--set expected dotted.key=value with no empty key part, got {item!r:.80}",
+                source=source,
+                field=key or None,
+            )
         if len(parts) > MAX_DEPTH:
-            raise ScenarioError(f"--set key nested too deeply: at most {MAX_DEPTH} parts, got {len(parts)}", source=source,
-                                field=".".join(parts[:4]))
+            raise ScenarioError(
+                f"--set key nested too deeply: at most {MAX_DEPTH} parts, got {len(parts)}",
+                source=source,
+                field=".".join(parts[:4]),
+            )
         _check_text(raw, source=source, field=key)
         try:
             value = tomllib.loads(f"v = {raw}")["v"]
         except tomllib.TOMLDecodeError:
             value = raw
         except RecursionError:
-            raise ScenarioError(f"--set value nested too deeply (at most {MAX_DEPTH} levels)", source=source, field=key) from None
+            raise ScenarioError(
+                f"--set value nested too deeply (at most {MAX_DEPTH} levels)",
+                source=source,
+                field=key,
+            ) from None
         except ValueError as exc:  # e.g. an integer of thousands of digits
-            raise ScenarioError(f"--set value is not a valid TOML value: {exc} (TOML integers are 64-bit)", source=source, field=key) from None
+            raise ScenarioError(
+                f"--set value is not a valid TOML value: {exc} (TOML integers are 64-bit)",
+                source=source,
+                field=key,
+            ) from None
         check_depth(value, source=source, where=key, depth=len(parts))
         node = data
         for i, p in enumerate(parts[:-1]):
             if p not in node or not isinstance(node[p], dict):
                 if p in node:
-                    raise ScenarioError(f"--set {key}: {'.'.join(parts[:i + 1])} is not a table, so it has no key {parts[i + 1]!r}",
-                                        source=source, field=key)
+                    raise ScenarioError(
+                        f"--set {key}: {'.'.join(parts[: i + 1])} is not a table, so it has no key {parts[i + 1]!r}",
+                        source=source,
+                        field=key,
+                    )
                 node[p] = {}
             node = node[p]
         node[parts[-1]] = value

@@ -28,10 +28,10 @@ import pinocchio as pin
 from coforce.errors import CoforceError, NumericalError
 from coforce.results.trajectory import Trajectory
 from coforce.signals import Measurement
+from coforce.sim import progress as _progress
 from coforce.sim.guards import ReadingGuard
 from coforce.sim.multiarm import MassiveObjectPlant
 from coforce.sim.simulate import SimulationResult, step_controllers
-from coforce.sim import progress as _progress
 
 __all__ = ["simulate_arm_grasp", "squeeze_along_line"]
 
@@ -43,9 +43,20 @@ def squeeze_along_line(points: np.ndarray, f: np.ndarray) -> float:
     return float(0.5 * (u @ f[0] - u @ f[1]))
 
 
-def simulate_arm_grasp(plant: MassiveObjectPlant, sensors: list, controllers: list, *, q0: list[np.ndarray], dq0: list[np.ndarray],
-                       duration_s: float, encoder_noise_rad: float = 0.0, seed: int = 0, max_residual_m: float = 1e-3,
-                       max_force_N: float = 1e4, guard: ReadingGuard | None = None) -> SimulationResult:
+def simulate_arm_grasp(
+    plant: MassiveObjectPlant,
+    sensors: list,
+    controllers: list,
+    *,
+    q0: list[np.ndarray],
+    dq0: list[np.ndarray],
+    duration_s: float,
+    encoder_noise_rad: float = 0.0,
+    seed: int = 0,
+    max_residual_m: float = 1e-3,
+    max_force_N: float = 1e4,
+    guard: ReadingGuard | None = None,
+) -> SimulationResult:
     """Run the loop (module docstring). Stops with status "aborted" and a diagnosis when the
     welds open beyond ``max_residual_m`` or a force exceeds ``max_force_N`` (kept data up to it).
     ``guard`` (default :class:`ReadingGuard`) replaces a NaN/Inf wrist reading by that arm's last
@@ -56,13 +67,40 @@ def simulate_arm_grasp(plant: MassiveObjectPlant, sensors: list, controllers: li
     n = sum(plant.sizes)
     Rb = [m.base.rotation for m in plant.mounts]
     nan = lambda *shape: np.full((K, *shape), np.nan)  # noqa: E731
-    sig = {"q": nan(n), "dq": nan(n), "tau": nan(n), "box_p": nan(3), "box_rotvec": nan(3), "x": nan(3 * L), "x_des": nan(3 * L),
-           "f": nan(3 * L), "f_hat": nan(3 * L), "wrench_true": nan(6 * L), "wrench_meas": nan(6 * L), "z": nan(3 * L),
-           "x_meas": nan(3 * L), "squeeze_N": nan(), "residual": nan()}
-    units = {"q": "rad (arms stacked)", "dq": "rad/s", "tau": "N*m", "box_p": "m (world)", "box_rotvec": "rad (log R R0')",
-             "x": "m (world, grasp points)", "x_des": "m (world)", "f": "N (world, arm on load)", "f_hat": "N (world, each arm's estimate)",
-             "wrench_true": "N, N*m (sensor axes)", "wrench_meas": "N, N*m (sensor axes, filtered)", "z": "N*s (base axes)",
-             "x_meas": "m (world, each arm's own encoder-based grasp position)", "squeeze_N": "N (along the contact line)", "residual": "m"}
+    sig = {
+        "q": nan(n),
+        "dq": nan(n),
+        "tau": nan(n),
+        "box_p": nan(3),
+        "box_rotvec": nan(3),
+        "x": nan(3 * L),
+        "x_des": nan(3 * L),
+        "f": nan(3 * L),
+        "f_hat": nan(3 * L),
+        "wrench_true": nan(6 * L),
+        "wrench_meas": nan(6 * L),
+        "z": nan(3 * L),
+        "x_meas": nan(3 * L),
+        "squeeze_N": nan(),
+        "residual": nan(),
+    }
+    units = {
+        "q": "rad (arms stacked)",
+        "dq": "rad/s",
+        "tau": "N*m",
+        "box_p": "m (world)",
+        "box_rotvec": "rad (log R R0')",
+        "x": "m (world, grasp points)",
+        "x_des": "m (world)",
+        "f": "N (world, arm on load)",
+        "f_hat": "N (world, each arm's estimate)",
+        "wrench_true": "N, N*m (sensor axes)",
+        "wrench_meas": "N, N*m (sensor axes, filtered)",
+        "z": "N*s (base axes)",
+        "x_meas": "m (world, each arm's own encoder-based grasp position)",
+        "squeeze_N": "N (along the contact line)",
+        "residual": "m",
+    }
     rng = np.random.default_rng(seed)
     q, dq = [np.array(x, float) for x in q0], [np.array(x, float) for x in dq0]
     mem = [c.initial_memory() for c in controllers]
@@ -79,33 +117,60 @@ def simulate_arm_grasp(plant: MassiveObjectPlant, sensors: list, controllers: li
             ddq, lam = plant.dynamics(q, dq, tau_held)  # causal: under the torques held so far
             meas, w_true = [], []
             for i in range(L):
-                Fc = Rb[i].T @ lam[3 * i:3 * i + 3]  # the load's force on the tool, arm i's base axes
+                Fc = (
+                    Rb[i].T @ lam[3 * i : 3 * i + 3]
+                )  # the load's force on the tool, arm i's base axes
                 w_true.append(sensors[i].true_wrench(q[i], dq[i], ddq[i], Fc))
-                reading = guard.check(t, sensors[i].sample(t, w_true[i]), None, i)  # NaN/Inf: the last good reading
-                q_meas = q[i] + (rng.normal(0.0, encoder_noise_rad, q[i].shape) if encoder_noise_rad else 0.0)
+                reading = guard.check(
+                    t, sensors[i].sample(t, w_true[i]), None, i
+                )  # NaN/Inf: the last good reading
+                q_meas = q[i] + (
+                    rng.normal(0.0, encoder_noise_rad, q[i].shape) if encoder_noise_rad else 0.0
+                )
                 meas.append(Measurement(t, q_meas, dq[i].copy(), reading, robot=i))
             cmds, mem, infos = step_controllers(controllers, t, meas, mem)
             taus = []
             for i, (cmd, info) in enumerate(zip(cmds, infos)):
                 tau = np.asarray(cmd.tau, float)
                 if not np.all(np.isfinite(tau)):
-                    raise NumericalError(f"arm {i}'s controller returned a NaN/Inf torque", time_s=t)
+                    raise NumericalError(
+                        f"arm {i}'s controller returned a NaN/Inf torque", time_s=t
+                    )
                 taus.append(tau)
                 reading = meas[i].f
                 sl3, sl6 = slice(3 * i, 3 * i + 3), slice(6 * i, 6 * i + 6)
                 tb = plant.mounts[i].base.translation
-                sig["x_des"][k, sl3], sig["f_hat"][k, sl3] = Rb[i] @ info["x_des"] + tb, Rb[i] @ info["f_hat"]
+                sig["x_des"][k, sl3], sig["f_hat"][k, sl3] = (
+                    Rb[i] @ info["x_des"] + tb,
+                    Rb[i] @ info["f_hat"],
+                )
                 sig["x_meas"][k, sl3] = Rb[i] @ info["x"] + tb
-                sig["wrench_true"][k, sl6], sig["wrench_meas"][k, sl6], sig["z"][k, sl3] = w_true[i], reading, info["z"]
+                sig["wrench_true"][k, sl6], sig["wrench_meas"][k, sl6], sig["z"][k, sl3] = (
+                    w_true[i],
+                    reading,
+                    info["z"],
+                )
             pts = plant.grasp_points()
-            sig["q"][k], sig["dq"][k], sig["tau"][k] = np.concatenate(q), np.concatenate(dq), np.concatenate(taus)
-            sig["box_p"][k], sig["box_rotvec"][k], sig["x"][k] = plant.p, pin.log3(plant.R @ R0.T), pts.ravel()
+            sig["q"][k], sig["dq"][k], sig["tau"][k] = (
+                np.concatenate(q),
+                np.concatenate(dq),
+                np.concatenate(taus),
+            )
+            sig["box_p"][k], sig["box_rotvec"][k], sig["x"][k] = (
+                plant.p,
+                pin.log3(plant.R @ R0.T),
+                pts.ravel(),
+            )
             res = plant.grasp_residual(q)
             sig["residual"][k] = res
             if res > max_residual_m:
-                raise NumericalError(f"the grasp opened: weld gap {res:.3g} m > {max_residual_m} m", time_s=t)
+                raise NumericalError(
+                    f"the grasp opened: weld gap {res:.3g} m > {max_residual_m} m", time_s=t
+                )
             if k < K - 1:
-                q_next, dq_next, lam_after = plant.step(q, dq, taus, T)  # λ at t_k under the new torques
+                q_next, dq_next, lam_after = plant.step(
+                    q, dq, taus, T
+                )  # λ at t_k under the new torques
             else:
                 lam_after = plant.dynamics(q, dq, taus)[1]
             f = -lam_after.reshape(L, 3)  # the arms' forces on the load
@@ -113,7 +178,9 @@ def simulate_arm_grasp(plant: MassiveObjectPlant, sensors: list, controllers: li
             if L == 2:
                 sig["squeeze_N"][k] = squeeze_along_line(pts, f)
             if float(np.max(np.abs(f))) > max_force_N:
-                raise NumericalError(f"diverged: contact force {np.max(np.abs(f)):.3g} N > {max_force_N} N", time_s=t)
+                raise NumericalError(
+                    f"diverged: contact force {np.max(np.abs(f)):.3g} N > {max_force_N} N", time_s=t
+                )
             logged = k + 1
             if k < K - 1:
                 q, dq, tau_held = q_next, dq_next, taus
@@ -125,15 +192,21 @@ def simulate_arm_grasp(plant: MassiveObjectPlant, sensors: list, controllers: li
     tr = Trajectory(np.arange(K) * T, sig, units, {"period_s": T, "arms": L})
     if logged < K:
         tr = tr.truncated(logged)
-    return SimulationResult(trajectory=tr, status=status, diagnosis=diagnosis, wall_time_s=wall, guards=guard.summary())
+    return SimulationResult(
+        trajectory=tr, status=status, diagnosis=diagnosis, wall_time_s=wall, guards=guard.summary()
+    )
 
 
-def _hold_torques(plant: MassiveObjectPlant, controllers: list, q: list[np.ndarray]) -> list[np.ndarray]:
+def _hold_torques(
+    plant: MassiveObjectPlant, controllers: list, q: list[np.ndarray]
+) -> list[np.ndarray]:
     """Torques before t = 0 (chosen): each arm's own gravity compensation plus its feedforward
     force f_des (weight share and squeeze), as if it had been holding the load at rest."""
     out = []
     for c, qi in zip(controllers, q):
         model, data = c.robot.model, c.robot.new_data()
-        J = pin.computeFrameJacobian(model, data, qi, c.robot.ee_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        J = pin.computeFrameJacobian(
+            model, data, qi, c.robot.ee_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        )
         out.append(pin.computeGeneralizedGravity(model, data, qi) + J[:3].T @ c.f_des)
     return out

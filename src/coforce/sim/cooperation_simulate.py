@@ -18,16 +18,25 @@ import numpy as np
 from coforce.errors import CoforceError, NumericalError
 from coforce.results.trajectory import Trajectory
 from coforce.signals import Measurement
+from coforce.sim import progress as _progress
 from coforce.sim.guards import ReadingGuard
 from coforce.sim.multiarm import MultiArmPlant
 from coforce.sim.simulate import SimulationResult, step_controllers
-from coforce.sim import progress as _progress
 
 __all__ = ["simulate_cooperation"]
 
 
-def simulate_cooperation(plant: MultiArmPlant, controllers: list, *, q0: list[np.ndarray], dq0: list[np.ndarray], duration_s: float,
-                         memories: list | None = None, guard: ReadingGuard | None = None, max_force_N: float = 1e5) -> SimulationResult:
+def simulate_cooperation(
+    plant: MultiArmPlant,
+    controllers: list,
+    *,
+    q0: list[np.ndarray],
+    dq0: list[np.ndarray],
+    duration_s: float,
+    memories: list | None = None,
+    guard: ReadingGuard | None = None,
+    max_force_N: float = 1e5,
+) -> SimulationResult:
     """Run the arms' loop. ``guard`` (default :class:`ReadingGuard`) replaces an arm's NaN/Inf or
     saturated reading by its force setpoint f_d (its integral of (A35) holds); a force beyond
     ``max_force_N`` (chosen: 1e5 N) or a NaN/Inf torque stops the run (status "aborted", data kept);
@@ -36,11 +45,30 @@ def simulate_cooperation(plant: MultiArmPlant, controllers: list, *, q0: list[np
     K = int(round(duration_s / T)) + 1
     L, M = len(controllers), plant.chain.m
     n = sum(plant.sizes)
-    sig = {"q": np.full((K, n), np.nan), "dq": np.full((K, n), np.nan), "q_d": np.full((K, n), np.nan), "tau": np.full((K, n), np.nan),
-           "f": np.full((K, M), np.nan), "f_d": np.full((K, M), np.nan), "phi": np.full((K, M), np.nan), "V": np.full(K, np.nan),
-           "s_norm": np.full(K, np.nan), "sum_dP": np.full((K, M), np.nan)}
-    units = {"q": "rad (arms stacked in order)", "dq": "rad/s", "q_d": "rad", "tau": "N*m", "f": "N, N*m (shared multiplier)",
-             "f_d": "N, N*m", "phi": "m, rad", "V": "J (A36)", "s_norm": "rad/s (|s| over all arms)", "sum_dP": "Σ_i ΔP_i (A35)"}
+    sig = {
+        "q": np.full((K, n), np.nan),
+        "dq": np.full((K, n), np.nan),
+        "q_d": np.full((K, n), np.nan),
+        "tau": np.full((K, n), np.nan),
+        "f": np.full((K, M), np.nan),
+        "f_d": np.full((K, M), np.nan),
+        "phi": np.full((K, M), np.nan),
+        "V": np.full(K, np.nan),
+        "s_norm": np.full(K, np.nan),
+        "sum_dP": np.full((K, M), np.nan),
+    }
+    units = {
+        "q": "rad (arms stacked in order)",
+        "dq": "rad/s",
+        "q_d": "rad",
+        "tau": "N*m",
+        "f": "N, N*m (shared multiplier)",
+        "f_d": "N, N*m",
+        "phi": "m, rad",
+        "V": "J (A36)",
+        "s_norm": "rad/s (|s| over all arms)",
+        "sum_dP": "Σ_i ΔP_i (A35)",
+    }
     q, dq = [np.array(x, float) for x in q0], [np.array(x, float) for x in dq0]
     mem = list(memories) if memories is not None else [c.initial_memory() for c in controllers]
     tau_held = [np.zeros_like(x) for x in q]
@@ -60,24 +88,50 @@ def simulate_cooperation(plant: MultiArmPlant, controllers: list, *, q0: list[np
             meas = []
             for i in range(L):
                 fd = controllers[i].plan.f_d
-                safe = fd if np.shape(fd) == np.shape(reads[i]) else None  # the setpoint, else the last good reading
-                meas.append(Measurement(t, q[i].copy(), dq[i].copy(), guard.check(t, reads[i].copy(), safe, i), robot=i))
+                safe = (
+                    fd if np.shape(fd) == np.shape(reads[i]) else None
+                )  # the setpoint, else the last good reading
+                meas.append(
+                    Measurement(
+                        t,
+                        q[i].copy(),
+                        dq[i].copy(),
+                        guard.check(t, reads[i].copy(), safe, i),
+                        robot=i,
+                    )
+                )
             cmds, mem, infos = step_controllers(controllers, t, meas, mem)
             for i, (cmd, info) in enumerate(zip(cmds, infos)):
                 taus.append(np.asarray(cmd.tau, float))
                 if not np.all(np.isfinite(taus[-1])):
-                    raise NumericalError(f"arm {i}'s controller returned a NaN/Inf torque", time_s=t)
-                V, s2, sdp = V + float(info["V"]), s2 + float(info["s"] @ info["s"]), sdp + info["dP"]
+                    raise NumericalError(
+                        f"arm {i}'s controller returned a NaN/Inf torque", time_s=t
+                    )
+                V, s2, sdp = (
+                    V + float(info["V"]),
+                    s2 + float(info["s"] @ info["s"]),
+                    sdp + info["dP"],
+                )
             _, f_after = plant.dynamics(q, dq, taus)
             if massive:
                 f_after = plant.readings(q, f_after)[1]
-            sig["q"][k], sig["dq"][k], sig["tau"][k] = np.concatenate(q), np.concatenate(dq), np.concatenate(taus)
+            sig["q"][k], sig["dq"][k], sig["tau"][k] = (
+                np.concatenate(q),
+                np.concatenate(dq),
+                np.concatenate(taus),
+            )
             sig["q_d"][k] = np.concatenate([c.plan.q[c.plan.index(t)] for c in controllers])
-            sig["f"][k], sig["f_d"][k], sig["phi"][k] = f_after, controllers[0].plan.f_d, plant.chain.terms(q, dq).phi
+            sig["f"][k], sig["f_d"][k], sig["phi"][k] = (
+                f_after,
+                controllers[0].plan.f_d,
+                plant.chain.terms(q, dq).phi,
+            )
             sig["V"][k], sig["s_norm"][k], sig["sum_dP"][k] = V, np.sqrt(s2), sdp
             logged = k + 1
             if not float(np.max(np.abs(f_after))) <= max_force_N:
-                raise NumericalError(f"diverged: force {np.max(np.abs(f_after)):.3g} > {max_force_N:g} N", time_s=t)
+                raise NumericalError(
+                    f"diverged: force {np.max(np.abs(f_after)):.3g} > {max_force_N:g} N", time_s=t
+                )
             if k < K - 1:
                 q, dq, _ = plant.step(q, dq, taus, T)
                 tau_held = taus
@@ -89,4 +143,6 @@ def simulate_cooperation(plant: MultiArmPlant, controllers: list, *, q0: list[np
     tr = Trajectory(np.arange(K) * T, sig, units, {"period_s": T, "arms": L})
     if logged < K:
         tr = tr.truncated(logged)
-    return SimulationResult(trajectory=tr, status=status, diagnosis=diagnosis, wall_time_s=wall, guards=guard.summary())
+    return SimulationResult(
+        trajectory=tr, status=status, diagnosis=diagnosis, wall_time_s=wall, guards=guard.summary()
+    )

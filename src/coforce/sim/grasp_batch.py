@@ -15,7 +15,12 @@ import time
 import numpy as np
 
 from coforce import interrupts
-from coforce.control.rigid_grasp import DecentralizedSqueezeController, RobotBank, _law_squeeze, desired_robot_states
+from coforce.control.rigid_grasp import (
+    DecentralizedSqueezeController,
+    RobotBank,
+    _law_squeeze,
+    desired_robot_states,
+)
 from coforce.errors import CoforceError, NumericalError
 from coforce.models.grasp import _ROT90
 from coforce.sim.grasp_plant import GraspPlant
@@ -50,7 +55,11 @@ class BatchGraspPlant:
         mt = p._mtot
         tdd = (r0 - (b * r1 + c * r2) / mt) / (p._a - (b * b + c * c) / mt)
         xdd, ydd = (r1 - b * tdd) / mt, (r2 - c * tdd) / mt
-        f = g - p._mcol[None] * np.stack([xdd, ydd], axis=1)[:, None, :] - tdd[:, None, None] * mperp  # (B1, B5)
+        f = (
+            g
+            - p._mcol[None] * np.stack([xdd, ydd], axis=1)[:, None, :]
+            - tdd[:, None, None] * mperp
+        )  # (B1, B5)
         return np.stack([tdd, xdd, ydd], axis=1), f
 
     def step(self, xc, vc, F, h):
@@ -64,12 +73,21 @@ class BatchGraspPlant:
         vn = vc + (h / 6.0) * (a1 + 2.0 * (a2 + a3) + a4)
         ok = np.isfinite(xn).all(axis=1) & np.isfinite(vn).all(axis=1)
         if not ok.all():
-            raise NumericalError(f"the load state of scenario {int(np.argmin(ok))} of the batch became NaN/Inf")
+            raise NumericalError(
+                f"the load state of scenario {int(np.argmin(ok))} of the batch became NaN/Inf"
+            )
         return xn, vn, f1
 
 
-def simulate_grasp_batch(plant: GraspPlant, banks: list[RobotBank], *, duration_s: float, clock_offsets_s: np.ndarray | None = None,
-                         xc0: np.ndarray | None = None, max_force_N: float = 1e5) -> dict:
+def simulate_grasp_batch(
+    plant: GraspPlant,
+    banks: list[RobotBank],
+    *,
+    duration_s: float,
+    clock_offsets_s: np.ndarray | None = None,
+    xc0: np.ndarray | None = None,
+    max_force_N: float = 1e5,
+) -> dict:
     """Run B decentralized scenarios together (module docstring): ``banks[b]`` is scenario b's
     RobotBank (all DecentralizedSqueezeController, one plan shared by all). Ideal sensors.
     Returns {"t", "x_c" (K, B, 3), "f" (K, B, N, 2), "wall_time_s", "status", "diagnosis"}.
@@ -80,13 +98,26 @@ def simulate_grasp_batch(plant: GraspPlant, banks: list[RobotBank], *, duration_
     B, n = len(banks), plant.grasp.n
     plan, T = banks[0].plan, banks[0].period_s
     for bk in banks:
-        if bk.plan is not plan or bk.period_s != T or any(type(c) is not DecentralizedSqueezeController for c in bk.controllers):
-            raise CoforceError("the batch path needs decentralized controllers sharing one plan and one period")
-    P = {k: np.concatenate([np.concatenate([c.params()[k] for c in bk.controllers]) for bk in banks]) for k in ("K_p", "K_d", "k_I", "f_des")}
+        if (
+            bk.plan is not plan
+            or bk.period_s != T
+            or any(type(c) is not DecentralizedSqueezeController for c in bk.controllers)
+        ):
+            raise CoforceError(
+                "the batch path needs decentralized controllers sharing one plan and one period"
+            )
+    P = {
+        k: np.concatenate([np.concatenate([c.params()[k] for c in bk.controllers]) for bk in banks])
+        for k in ("K_p", "K_d", "k_I", "f_des")
+    }
     n_sub = int(round(T / plant.dt_s))
     h = T / n_sub
     K = int(round(duration_s / T)) + 1
-    offs = np.zeros((B, n)) if clock_offsets_s is None else np.broadcast_to(np.asarray(clock_offsets_s, float), (B, n))
+    offs = (
+        np.zeros((B, n))
+        if clock_offsets_s is None
+        else np.broadcast_to(np.asarray(clock_offsets_s, float), (B, n))
+    )
     r_rows = np.tile(plant.grasp.r, (B, 1))
     bp = BatchGraspPlant(plant)
     xc = np.tile(plan.at(0.0)[0], (B, 1)) if xc0 is None else np.array(xc0, float)
@@ -103,12 +134,22 @@ def simulate_grasp_batch(plant: GraspPlant, banks: list[RobotBank], *, duration_
             _, f_before = bp.accel(xc, vc, F_held)  # the sensors' reading, before the update
             th = xc[:, 0]
             cs, sn = np.cos(th), np.sin(th)
-            rho = np.stack([cs[:, None] * grasp.r[None, :, 0] - sn[:, None] * grasp.r[None, :, 1],
-                            sn[:, None] * grasp.r[None, :, 0] + cs[:, None] * grasp.r[None, :, 1]], axis=2)  # (B, N, 2)
+            rho = np.stack(
+                [
+                    cs[:, None] * grasp.r[None, :, 0] - sn[:, None] * grasp.r[None, :, 1],
+                    sn[:, None] * grasp.r[None, :, 0] + cs[:, None] * grasp.r[None, :, 1],
+                ],
+                axis=2,
+            )  # (B, N, 2)
             x = (xc[:, None, 1:3] + rho).reshape(B * n, 2)  # φ_i(x_c) (B2)
-            v = (vc[:, None, 1:3] + vc[:, 0, None, None] * np.stack([-rho[..., 1], rho[..., 0]], axis=2)).reshape(B * n, 2)  # A_i ẋ_c (B3)
+            v = (
+                vc[:, None, 1:3]
+                + vc[:, 0, None, None] * np.stack([-rho[..., 1], rho[..., 0]], axis=2)
+            ).reshape(B * n, 2)  # A_i ẋ_c (B3)
             x_des, v_des = desired_robot_states(plan, r_rows, (t + offs).ravel())
-            F, z = _law_squeeze(P, x, v, f_before.reshape(B * n, 2), x_des, v_des, z, T)  # (B14) + (B20), all rows at once
+            F, z = _law_squeeze(
+                P, x, v, f_before.reshape(B * n, 2), x_des, v_des, z, T
+            )  # (B14) + (B20), all rows at once
             F = F.reshape(B, n, 2)
             xn, vn, f_after = bp.step(xc, vc, F, h)
             out_x[k], out_f[k] = xc, f_after
@@ -116,7 +157,10 @@ def simulate_grasp_batch(plant: GraspPlant, banks: list[RobotBank], *, duration_
             big = np.max(np.abs(f_after), axis=(1, 2))
             if not np.all(big <= max_force_N):
                 b = int(np.argmax(~(big <= max_force_N)))
-                raise NumericalError(f"diverged: scenario {b} of the batch has a contact force {big[b]:.3g} N > {max_force_N:g} N", time_s=t)
+                raise NumericalError(
+                    f"diverged: scenario {b} of the batch has a contact force {big[b]:.3g} N > {max_force_N:g} N",
+                    time_s=t,
+                )
             if k == K - 1:
                 break
             xc, vc = xn, vn
@@ -127,5 +171,11 @@ def simulate_grasp_batch(plant: GraspPlant, banks: list[RobotBank], *, duration_
         status, diagnosis = "aborted", str(exc)
     except KeyboardInterrupt:
         status, diagnosis = "interrupted", interrupts.describe()
-    return {"t": np.arange(done) * T, "x_c": out_x[:done], "f": out_f[:done], "wall_time_s": time.perf_counter() - wall0,
-            "status": status, "diagnosis": diagnosis}
+    return {
+        "t": np.arange(done) * T,
+        "x_c": out_x[:done],
+        "f": out_f[:done],
+        "wall_time_s": time.perf_counter() - wall0,
+        "status": status,
+        "diagnosis": diagnosis,
+    }

@@ -38,14 +38,27 @@ class LoadParams:
     rot_damping_N_m_s: float = 0.5
 
     def __post_init__(self):
-        if not (self.mass_kg > 0 and self.inertia_kgm2 > 0 and self.damping_N_s_m >= 0 and self.rot_damping_N_m_s >= 0):
+        if not (
+            self.mass_kg > 0
+            and self.inertia_kgm2 > 0
+            and self.damping_N_s_m >= 0
+            and self.rot_damping_N_m_s >= 0
+        ):
             raise ValueError("load mass and inertia must be > 0, dampings >= 0")
 
 
 class GraspPlant:
     """Integrates the rigid-grasp dynamics; ``accel`` gives (ẍ_c, f) for applied forces F (N, 2)."""
 
-    def __init__(self, grasp: Grasp, robot_mass_kg, load: LoadParams, *, dt_s: float = 1e-3, integrator: str = "rk4"):
+    def __init__(
+        self,
+        grasp: Grasp,
+        robot_mass_kg,
+        load: LoadParams,
+        *,
+        dt_s: float = 1e-3,
+        integrator: str = "rk4",
+    ):
         self.grasp = grasp
         self.m = np.broadcast_to(np.asarray(robot_mass_kg, float), (grasp.n,)).copy()  # (N,)
         if np.any(self.m <= 0):
@@ -61,7 +74,9 @@ class GraspPlant:
         self._ones = np.ones(grasp.n)
         self._bc, self._bt = float(load.rot_damping_N_m_s), float(load.damping_N_s_m)
         self._mtot = load.mass_kg + float(self.m.sum())
-        self._a = load.inertia_kgm2 + float(np.sum(self.m * np.sum(grasp.r**2, axis=1)))  # I_c + Σ m_i |r_i|²
+        self._a = load.inertia_kgm2 + float(
+            np.sum(self.m * np.sum(grasp.r**2, axis=1))
+        )  # I_c + Σ m_i |r_i|²
         self._Bc = np.array([load.rot_damping_N_m_s, load.damping_N_s_m, load.damping_N_s_m])
 
     def accel(self, xc: np.ndarray, vc: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -90,7 +105,9 @@ class GraspPlant:
         f = g - self._mcol * np.array([xdd, ydd]) - tdd * mperp  # f = F − M(Aẍ_c + Ȧẋ_c) (B1, B5)
         return np.array([tdd, xdd, ydd]), f
 
-    def step(self, xc: np.ndarray, vc: np.ndarray, F: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def step(
+        self, xc: np.ndarray, vc: np.ndarray, F: np.ndarray, h: float
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Advance the load state by h with F held; returns (x_c, ẋ_c, f at the start)."""
         a1, f1 = self.accel(xc, vc, F)
         if self.integrator == "euler":  # semi-implicit Euler
@@ -110,4 +127,6 @@ class GraspPlant:
     def energy(self, xc: np.ndarray, vc: np.ndarray) -> float:
         """Kinetic energy of load and robots, ½ẋ_cᵀM_cẋ_c + ½ẋᵀMẋ (the first terms of B13)."""
         v = self.grasp.velocities(xc, vc)
-        return 0.5 * (self.load.inertia_kgm2 * vc[0] ** 2 + self.load.mass_kg * (vc[1] ** 2 + vc[2] ** 2)) + 0.5 * float(np.sum(self.m[:, None] * v * v))
+        return 0.5 * (
+            self.load.inertia_kgm2 * vc[0] ** 2 + self.load.mass_kg * (vc[1] ** 2 + vc[2] ** 2)
+        ) + 0.5 * float(np.sum(self.m[:, None] * v * v))

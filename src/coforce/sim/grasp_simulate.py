@@ -9,18 +9,17 @@ held. Robot i's clock reads t + offset_i (SPEC B.4 (c): robot 1's plan runs ahea
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 
 import numpy as np
 
 from coforce.errors import CoforceError, NumericalError
 from coforce.results.trajectory import Trajectory
+from coforce.sim import progress as _progress
 from coforce.sim.grasp_plant import GraspPlant
 from coforce.sim.guards import ReadingGuard
 from coforce.sim.sensors import ForceSensor
 from coforce.sim.simulate import SimulationResult
 from coforce.trajectories.load import LoadPlan
-from coforce.sim import progress as _progress
 
 __all__ = ["simulate_grasp", "contact_angles_deg"]
 
@@ -74,12 +73,32 @@ def simulate_grasp(
     vc = np.zeros(3) if vc0 is None else np.array(vc0, float)
     f_des = np.asarray(f_des, float).reshape(n, 2)
     nan = lambda *s: np.full(s, np.nan)  # noqa: E731
-    sig = {"x_c": nan(K, 3), "x_c_des": nan(K, 3), "x": nan(K, 2 * n), "x_des": nan(K, 2 * n), "F": nan(K, 2 * n),
-           "f": nan(K, 2 * n), "f_meas": nan(K, 2 * n), "f_des": nan(K, 2 * n), "contact_angle_deg": nan(K, n),
-           "v_c": nan(K, 3), "V": nan(K)}
-    units = {"x_c": "rad, m, m", "x_c_des": "rad, m, m", "x": "m", "x_des": "m", "F": "N", "f": "N", "f_meas": "N",
-             "f_des": "N", "contact_angle_deg": "deg (0 = along the inward normal; f·n > 0 squeezes)",
-             "v_c": "rad/s, m/s, m/s", "V": "J (B13, with the logged x_des)"}
+    sig = {
+        "x_c": nan(K, 3),
+        "x_c_des": nan(K, 3),
+        "x": nan(K, 2 * n),
+        "x_des": nan(K, 2 * n),
+        "F": nan(K, 2 * n),
+        "f": nan(K, 2 * n),
+        "f_meas": nan(K, 2 * n),
+        "f_des": nan(K, 2 * n),
+        "contact_angle_deg": nan(K, n),
+        "v_c": nan(K, 3),
+        "V": nan(K),
+    }
+    units = {
+        "x_c": "rad, m, m",
+        "x_c_des": "rad, m, m",
+        "x": "m",
+        "x_des": "m",
+        "F": "N",
+        "f": "N",
+        "f_meas": "N",
+        "f_des": "N",
+        "contact_angle_deg": "deg (0 = along the inward normal; f·n > 0 squeezes)",
+        "v_c": "rad/s, m/s, m/s",
+        "V": "J (B13, with the logged x_des)",
+    }
     plan_des = plan.at(np.arange(K) * T)[0]
     mem = controller.initial_memory()
     F_held = f_des.copy()  # chosen: before t = 0 the robots hold the squeeze setpoint
@@ -93,7 +112,9 @@ def simulate_grasp(
             f_meas = sensor.measure(f_before)
             x = grasp.positions(xc)
             v = grasp.velocities(xc, vc)
-            F, mem, info = controller.step(t + offsets, x, v, guard.check_rows(t, f_meas, f_des), mem)
+            F, mem, info = controller.step(
+                t + offsets, x, v, guard.check_rows(t, f_meas, f_des), mem
+            )
             if not np.all(np.isfinite(F)):
                 raise NumericalError("a controller returned a NaN/Inf force", time_s=t)
             if k == K - 1:
@@ -102,17 +123,28 @@ def simulate_grasp(
                 xn, vn, f_after = plant.step(xc, vc, F, h)
             sig["x_c"][k], sig["v_c"][k], sig["x_c_des"][k] = xc, vc, plan_des[k]
             sig["x"][k], sig["x_des"][k], sig["F"][k] = x.ravel(), info["x_des"].ravel(), F.ravel()
-            sig["f"][k], sig["f_meas"][k], sig["f_des"][k] = f_after.ravel(), f_meas.ravel(), f_des.ravel()
+            sig["f"][k], sig["f_meas"][k], sig["f_des"][k] = (
+                f_after.ravel(),
+                f_meas.ravel(),
+                f_des.ravel(),
+            )
             sig["contact_angle_deg"][k] = contact_angles_deg(f_after, grasp.inward_normals(xc[0]))
             if Kp is not None:
                 dx = x - info["x_des"]
-                sig["V"][k] = plant.energy(xc, vc) + 0.5 * float(np.sum(Kp[:, None] * dx * dx))  # (B13)
+                sig["V"][k] = plant.energy(xc, vc) + 0.5 * float(
+                    np.sum(Kp[:, None] * dx * dx)
+                )  # (B13)
             logged = k + 1
             err = float(np.hypot(*(xc[1:3] - plan_des[k][1:3])))
             if not err <= divergence_m:
-                raise NumericalError(f"diverged: load position error {err:.3g} m > {divergence_m} m", time_s=t)
+                raise NumericalError(
+                    f"diverged: load position error {err:.3g} m > {divergence_m} m", time_s=t
+                )
             if not float(np.max(np.abs(f_after))) <= max_force_N:
-                raise NumericalError(f"diverged: contact force {np.max(np.abs(f_after)):.3g} N > {max_force_N:g} N", time_s=t)
+                raise NumericalError(
+                    f"diverged: contact force {np.max(np.abs(f_after)):.3g} N > {max_force_N:g} N",
+                    time_s=t,
+                )
             if k == K - 1:
                 break
             xc, vc = xn, vn
@@ -127,4 +159,6 @@ def simulate_grasp(
     tr = Trajectory(np.arange(K) * T, sig, units, {"period_s": T, "dt_s": h, "robots": n})
     if k_done < K:
         tr = tr.truncated(k_done)
-    return SimulationResult(trajectory=tr, status=status, diagnosis=diagnosis, wall_time_s=wall, guards=guard.summary())
+    return SimulationResult(
+        trajectory=tr, status=status, diagnosis=diagnosis, wall_time_s=wall, guards=guard.summary()
+    )

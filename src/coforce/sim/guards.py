@@ -59,7 +59,9 @@ class ReadingGuard:
         """One vectorised test: every value finite (NaN/Inf anywhere makes the sum non-finite,
         tot - tot != 0) and inside the range."""
         tot = float(np.sum(f))
-        return tot - tot == 0.0 and (self.range_N == math.inf or float(np.max(np.abs(f))) < self.range_N)
+        return tot - tot == 0.0 and (
+            self.range_N == math.inf or float(np.max(np.abs(f))) < self.range_N
+        )
 
     def _kind(self, f: np.ndarray) -> str | None:
         if not np.all(np.isfinite(f)):
@@ -72,7 +74,9 @@ class ReadingGuard:
         """The reading to hand to robot ``robot``'s controller at time ``t``: ``f`` if it is good,
         else ``safe`` (its force setpoint; None: its last good reading, zeros before the first).
         Raises NumericalError when the readings stayed bad for ``max_bad_s``."""
-        kind = None if self._all_good(f) else self._kind(f)  # _kind: finite values whose sum overflowed are good
+        kind = (
+            None if self._all_good(f) else self._kind(f)
+        )  # _kind: finite values whose sum overflowed are good
         if kind is None:
             self._last[robot] = f
             if self._bad_since:
@@ -83,22 +87,33 @@ class ReadingGuard:
             safe = self._last[robot] if self._last[robot] is not None else np.zeros_like(f)
         self.bad_samples[robot] += 1
         if len(self.events) < MAX_EVENTS:
-            self.events.append({"t_s": float(t), "robot": robot, "kind": f"force reading {kind}",
-                                "reading": [float(x) if math.isfinite(x) else str(x) for x in np.ravel(f)],
-                                "action": "replaced by the force setpoint (force integral held)" if safe_is_setpoint
-                                else "replaced by the last good reading"})
+            self.events.append(
+                {
+                    "t_s": float(t),
+                    "robot": robot,
+                    "kind": f"force reading {kind}",
+                    "reading": [float(x) if math.isfinite(x) else str(x) for x in np.ravel(f)],
+                    "action": "replaced by the force setpoint (force integral held)"
+                    if safe_is_setpoint
+                    else "replaced by the last good reading",
+                }
+            )
         since = self._bad_since.setdefault(robot, t)
         if t - since >= self.max_bad_s - 1e-12:
             raise NumericalError(
                 f"robot {robot}'s force sensor failed: readings {kind} since t = {since:.6g} s "
                 f"({self.bad_samples[robot]} bad samples, limit {self.max_bad_s:g} s); each was replaced by the safe value "
-                "until then", time_s=t)
+                "until then",
+                time_s=t,
+            )
         return np.asarray(safe, float).copy()
 
     def check_rows(self, t: float, f: np.ndarray, safe: np.ndarray) -> np.ndarray:
         """:meth:`check` for every robot at once: row i of ``f`` (N, m) is robot i's reading, row i
         of ``safe`` its setpoint. One vectorised test when every reading is good (the usual case)."""
-        if self._all_good(f):  # no per-robot work on the hot path (the last good reading is only needed when safe is None)
+        if self._all_good(
+            f
+        ):  # no per-robot work on the hot path (the last good reading is only needed when safe is None)
             if self._bad_since:
                 self._bad_since.clear()
             return f
@@ -106,8 +121,11 @@ class ReadingGuard:
 
     def summary(self) -> dict:
         """For metrics/meta: bad samples per robot and the kept events."""
-        return {"bad_force_readings": list(self.bad_samples), "events": list(self.events),
-                "events_dropped": max(0, sum(self.bad_samples) - len(self.events))}
+        return {
+            "bad_force_readings": list(self.bad_samples),
+            "events": list(self.events),
+            "events_dropped": max(0, sum(self.bad_samples) - len(self.events)),
+        }
 
 
 def guard_meta(summary: dict | None) -> dict:
@@ -116,5 +134,8 @@ def guard_meta(summary: dict | None) -> dict:
     ``bad_force_readings`` (per robot) and ``sensor_events_dropped``."""
     if not summary or not any(summary.get("bad_force_readings", ())):
         return {}
-    return {"sensor_events": summary["events"], "bad_force_readings": summary["bad_force_readings"],
-            "sensor_events_dropped": summary["events_dropped"]}
+    return {
+        "sensor_events": summary["events"],
+        "bad_force_readings": summary["bad_force_readings"],
+        "sensor_events_dropped": summary["events_dropped"],
+    }

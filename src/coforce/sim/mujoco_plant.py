@@ -39,7 +39,14 @@ import pinocchio as pin
 
 from coforce.models.robot import Robot
 
-__all__ = ["mujoco_compatible", "arm_model", "ArmMujoco", "grasp_model", "GraspMujoco", "MUJOCO_PIN"]
+__all__ = [
+    "mujoco_compatible",
+    "arm_model",
+    "ArmMujoco",
+    "grasp_model",
+    "GraspMujoco",
+    "MUJOCO_PIN",
+]
 
 MUJOCO_PIN = "mujoco>=3.3,<4"  # 4.x changed qM / mj_fullM
 
@@ -60,7 +67,9 @@ def _need_mujoco():
     except ImportError:
         from coforce.errors import CoforceError
 
-        raise CoforceError("the MuJoCo plant needs the mujoco package: pip install 'coforce[mujoco]'") from None
+        raise CoforceError(
+            "the MuJoCo plant needs the mujoco package: pip install 'coforce[mujoco]'"
+        ) from None
     if mujoco.get_mju_user_warning() is None:  # a handler the user installed is left alone
         mujoco.set_mju_user_warning(_on_warning)
     return mujoco
@@ -72,7 +81,9 @@ def _raise_on_warning(t: float) -> None:
     if _WARNINGS:
         msg = _WARNINGS[-1]
         _WARNINGS.clear()
-        raise RuntimeError(f"MuJoCo warned at t = {t:.4g} s: {msg} (MuJoCo resets an unstable simulation, so the run stops here)")
+        raise RuntimeError(
+            f"MuJoCo warned at t = {t:.4g} s: {msg} (MuJoCo resets an unstable simulation, so the run stops here)"
+        )
 
 
 def mujoco_compatible(robot: Robot) -> tuple[Robot, list[str]]:
@@ -86,17 +97,23 @@ def mujoco_compatible(robot: Robot) -> tuple[Robot, list[str]]:
         changed = False
         if mass <= 0:
             mass, changed = 1e-9, True
-            notes.append(f"link {j}: no mass; given 1 µg on its joint axis (no effect on the dynamics)")
+            notes.append(
+                f"link {j}: no mass; given 1 µg on its joint axis (no effect on the dynamics)"
+            )
         if w[0] + w[1] < w[2] * (1 + 1e-9):
             if w[1] <= 1e-12:  # a rotor about one axis only (link 1): its other moments never enter
                 w = np.array([w[2] / 2, w[2] / 2, w[2]]) * (1 + 1e-6)
-                notes.append(f"link {j}: only one principal moment ({np.linalg.eigvalsh(Ic)[2]:.4g} kg m^2); "
-                             "the other two set to half of it (no effect: the link turns about that axis only)")
+                notes.append(
+                    f"link {j}: only one principal moment ({np.linalg.eigvalsh(Ic)[2]:.4g} kg m^2); "
+                    "the other two set to half of it (no effect: the link turns about that axis only)"
+                )
             else:
                 gap = w[2] - w[0] - w[1]
                 w = w + np.array([gap / 2 + 1e-6, gap / 2 + 1e-6, 0.0])
-                notes.append(f"link {j}: principal moments break the triangle inequality by {gap:.4g} kg m^2; "
-                             f"the two smaller ones raised by {gap / 2:.4g} each (the nearest valid body)")
+                notes.append(
+                    f"link {j}: principal moments break the triangle inequality by {gap:.4g} kg m^2; "
+                    f"the two smaller ones raised by {gap / 2:.4g} each (the nearest valid body)"
+                )
             Ic, changed = (V * w) @ V.T, True
         if changed:
             model.inertias[j] = pin.Inertia(mass, c, Ic)
@@ -127,7 +144,15 @@ def _axis(joint) -> np.ndarray:
     raise ModelError(f"the MuJoCo plant supports revolute joints only, got {name}")
 
 
-def arm_model(robot: Robot, surface, *, timestep_s: float, sphere_radius_m: float = 0.01, solref=(0.002, 1.0), probe_mass_kg: float = 1e-9) -> str:
+def arm_model(
+    robot: Robot,
+    surface,
+    *,
+    timestep_s: float,
+    sphere_radius_m: float = 0.01,
+    solref=(0.002, 1.0),
+    probe_mass_kg: float = 1e-9,
+) -> str:
     """MJCF of the arm (module docstring) and the tilting plane; returns the XML text. The plane
     turns on a hinge that is *driven* (its angle and rate set to α(t), α̇(t) before every step):
     MuJoCo then knows the plane's velocity, which a teleported mocap body would not give it
@@ -144,17 +169,23 @@ def arm_model(robot: Robot, surface, *, timestep_s: float, sphere_radius_m: floa
         I = m.inertias[j]
         Ic = np.array(I.inertia)
         full = [Ic[0, 0], Ic[1, 1], Ic[2, 2], Ic[0, 1], Ic[0, 2], Ic[1, 2]]
-        s = (f'{indent}<body name="link{j}" pos="{_vec(Mj.translation)}" quat="{_quat(Mj.rotation)}">\n'
-             f'{indent}  <joint name="j{j}" type="hinge" axis="{_vec(_axis(m.joints[j]))}" armature="{float(m.armature[j - 1]):.17g}" damping="0"/>\n'
-             f'{indent}  <inertial pos="{_vec(I.lever)}" mass="{max(float(I.mass), 1e-9):.17g}" fullinertia="{_vec(full)}"/>\n')
-        if ee.parentJoint == j:  # the probe with the force sensor's site, and the sphere at the tool point
+        s = (
+            f'{indent}<body name="link{j}" pos="{_vec(Mj.translation)}" quat="{_quat(Mj.rotation)}">\n'
+            f'{indent}  <joint name="j{j}" type="hinge" axis="{_vec(_axis(m.joints[j]))}" armature="{float(m.armature[j - 1]):.17g}" damping="0"/>\n'
+            f'{indent}  <inertial pos="{_vec(I.lever)}" mass="{max(float(I.mass), 1e-9):.17g}" fullinertia="{_vec(full)}"/>\n'
+        )
+        if (
+            ee.parentJoint == j
+        ):  # the probe with the force sensor's site, and the sphere at the tool point
             P = ee.placement
-            s += (f'{indent}  <body name="probe" pos="{_vec(P.translation)}" quat="{_quat(P.rotation)}">\n'
-                  f'{indent}    <inertial pos="0 0 0" mass="{probe_mass_kg}" diaginertia="1e-15 1e-15 1e-15"/>\n'
-                  f'{indent}    <site name="ft" pos="0 0 0"/>\n'
-                  f'{indent}    <geom name="tip" type="sphere" size="{sphere_radius_m}" contype="1" conaffinity="2" condim="1" '
-                  f'solref="{_vec(solref)}" mass="0"/>\n'
-                  f'{indent}  </body>\n')
+            s += (
+                f'{indent}  <body name="probe" pos="{_vec(P.translation)}" quat="{_quat(P.rotation)}">\n'
+                f'{indent}    <inertial pos="0 0 0" mass="{probe_mass_kg}" diaginertia="1e-15 1e-15 1e-15"/>\n'
+                f'{indent}    <site name="ft" pos="0 0 0"/>\n'
+                f'{indent}    <geom name="tip" type="sphere" size="{sphere_radius_m}" contype="1" conaffinity="2" condim="1" '
+                f'solref="{_vec(solref)}" mass="0"/>\n'
+                f"{indent}  </body>\n"
+            )
         for c in children.get(j, []):
             s += body(c, indent + "  ")
         return s + f"{indent}</body>\n"
@@ -164,7 +195,11 @@ def arm_model(robot: Robot, surface, *, timestep_s: float, sphere_radius_m: floa
     n0, b0 = np.asarray(surface.n0, float), np.asarray(surface.b0, float)
     axis = np.cross(n0, b0)  # n(α) = cos α n0 + sin α b0 is n0 turned by α about n0 × b0
     zt = np.cross([0.0, 0.0, 1.0], n0)
-    R_g = np.eye(3) if np.linalg.norm(zt) < 1e-12 else pin.exp3(zt / np.linalg.norm(zt) * math.acos(np.clip(n0[2], -1, 1)))
+    R_g = (
+        np.eye(3)
+        if np.linalg.norm(zt) < 1e-12
+        else pin.exp3(zt / np.linalg.norm(zt) * math.acos(np.clip(n0[2], -1, 1)))
+    )
     return f"""<mujoco model="{robot.name}-coforce">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{timestep_s:.17g}" gravity="{_vec(g)}" integrator="RK4"/>
@@ -188,11 +223,27 @@ def arm_model(robot: Robot, surface, *, timestep_s: float, sphere_radius_m: floa
 class ArmMujoco:
     """The arm on the moving plane in MuJoCo. ``step_to(t, tau)`` integrates to t with τ held."""
 
-    def __init__(self, robot: Robot, surface, *, timestep_s: float = 2.5e-4, sphere_radius_m: float = 0.01, solref=(0.002, 1.0)):
+    def __init__(
+        self,
+        robot: Robot,
+        surface,
+        *,
+        timestep_s: float = 2.5e-4,
+        sphere_radius_m: float = 0.01,
+        solref=(0.002, 1.0),
+    ):
         mujoco = _need_mujoco()
         _WARNINGS.clear()  # what an earlier model in this process warned is not this run's
         self.mj = mujoco
-        self.model = mujoco.MjModel.from_xml_string(arm_model(robot, surface, timestep_s=timestep_s, sphere_radius_m=sphere_radius_m, solref=solref))
+        self.model = mujoco.MjModel.from_xml_string(
+            arm_model(
+                robot,
+                surface,
+                timestep_s=timestep_s,
+                sphere_radius_m=sphere_radius_m,
+                solref=solref,
+            )
+        )
         self.data = mujoco.MjData(self.model)
         self.surface, self.r, self.n = surface, float(sphere_radius_m), robot.n
         self._site = self.model.site("ft").id
@@ -211,7 +262,7 @@ class ArmMujoco:
 
     def reset(self, q0, dq0, t0: float = 0.0) -> None:
         self.mj.mj_resetData(self.model, self.data)
-        self.data.qpos[:self.n], self.data.qvel[:self.n] = q0, dq0
+        self.data.qpos[: self.n], self.data.qvel[: self.n] = q0, dq0
         self.t = self.data.time = t0
         self._drive_surface(t0)
         self.mj.mj_forward(self.model, self.data)
@@ -220,13 +271,13 @@ class ArmMujoco:
         """Press into the surface with τ held, the surface frozen at its pose at t (chosen): a
         compliant contact carries force only with some penetration, so the run starts from the
         settled one instead of from the rigid model's zero. Then the velocities are restored."""
-        qvel = self.data.qvel[:self.n].copy()
+        qvel = self.data.qvel[: self.n].copy()
         self.data.qvel[:] = 0.0
         self.data.ctrl[:] = tau
         for _ in range(int(round(settle_s / self.model.opt.timestep))):
             self._drive_surface(self.t, frozen=True)
             self.mj.mj_step(self.model, self.data)
-        self.data.qvel[:self.n] = qvel
+        self.data.qvel[: self.n] = qvel
         self._drive_surface(self.t)
         self.data.time = self.t
         self.mj.mj_forward(self.model, self.data)
@@ -260,23 +311,35 @@ class ArmMujoco:
 
     @property
     def q(self):
-        return self.data.qpos[:self.n].copy()
+        return self.data.qpos[: self.n].copy()
 
     @property
     def dq(self):
-        return self.data.qvel[:self.n].copy()
+        return self.data.qvel[: self.n].copy()
 
 
-def grasp_model(grasp, *, robot_mass_kg: float, load_mass_kg: float, load_inertia_kgm2: float, damping: tuple[float, float],
-                timestep_s: float, solref=(0.002, 1.0)) -> str:
+def grasp_model(
+    grasp,
+    *,
+    robot_mass_kg: float,
+    load_mass_kg: float,
+    load_inertia_kgm2: float,
+    damping: tuple[float, float],
+    timestep_s: float,
+    solref=(0.002, 1.0),
+) -> str:
     """MJCF of the planar load and its point robots (module docstring)."""
     b, b_c = damping
     robots, eqs, motors = "", "", ""
     for i, r in enumerate(grasp.r):
-        robots += (f'    <body name="robot{i}" pos="{r[0]:.17g} {r[1]:.17g} 0">\n'
-                   f'      <joint name="r{i}x" type="slide" axis="1 0 0"/>\n      <joint name="r{i}y" type="slide" axis="0 1 0"/>\n'
-                   f'      <inertial pos="0 0 0" mass="{robot_mass_kg}" diaginertia="1e-6 1e-6 1e-6"/>\n    </body>\n')
-        eqs += f'    <connect body1="robot{i}" body2="load" anchor="0 0 0" solref="{_vec(solref)}"/>\n'
+        robots += (
+            f'    <body name="robot{i}" pos="{r[0]:.17g} {r[1]:.17g} 0">\n'
+            f'      <joint name="r{i}x" type="slide" axis="1 0 0"/>\n      <joint name="r{i}y" type="slide" axis="0 1 0"/>\n'
+            f'      <inertial pos="0 0 0" mass="{robot_mass_kg}" diaginertia="1e-6 1e-6 1e-6"/>\n    </body>\n'
+        )
+        eqs += (
+            f'    <connect body1="robot{i}" body2="load" anchor="0 0 0" solref="{_vec(solref)}"/>\n'
+        )
         motors += f'    <motor joint="r{i}x" gear="1"/>\n    <motor joint="r{i}y" gear="1"/>\n'
     return f"""<mujoco model="rigid-grasp-coforce">
   <option timestep="{timestep_s:.17g}" gravity="0 0 0" integrator="RK4"/>
@@ -299,13 +362,31 @@ def grasp_model(grasp, *, robot_mass_kg: float, load_mass_kg: float, load_inerti
 class GraspMujoco:
     """The planar load and its welded robots in MuJoCo; robot and load states in coforce's terms."""
 
-    def __init__(self, grasp, *, robot_mass_kg, load_mass_kg, load_inertia_kgm2, damping, timestep_s: float = 2.5e-4, solref=(0.002, 1.0)):
+    def __init__(
+        self,
+        grasp,
+        *,
+        robot_mass_kg,
+        load_mass_kg,
+        load_inertia_kgm2,
+        damping,
+        timestep_s: float = 2.5e-4,
+        solref=(0.002, 1.0),
+    ):
         mujoco = _need_mujoco()
         _WARNINGS.clear()  # what an earlier model in this process warned is not this run's
         self.mj, self.grasp = mujoco, grasp
-        self.model = mujoco.MjModel.from_xml_string(grasp_model(grasp, robot_mass_kg=robot_mass_kg, load_mass_kg=load_mass_kg,
-                                                                load_inertia_kgm2=load_inertia_kgm2, damping=damping, timestep_s=timestep_s,
-                                                                solref=solref))
+        self.model = mujoco.MjModel.from_xml_string(
+            grasp_model(
+                grasp,
+                robot_mass_kg=robot_mass_kg,
+                load_mass_kg=load_mass_kg,
+                load_inertia_kgm2=load_inertia_kgm2,
+                damping=damping,
+                timestep_s=timestep_s,
+                solref=solref,
+            )
+        )
         self.data = mujoco.MjData(self.model)
         self.n = grasp.n
         self.t = 0.0
@@ -316,7 +397,9 @@ class GraspMujoco:
         self.data.qpos[:3] = [xc0[1], xc0[2], xc0[0]]  # load: x, y, θ
         pos = self.grasp.positions(xc0)
         for i in range(self.n):
-            self.data.qpos[3 + 2 * i:5 + 2 * i] = pos[i] - self.grasp.r[i]  # slide from the body's rest position
+            self.data.qpos[3 + 2 * i : 5 + 2 * i] = (
+                pos[i] - self.grasp.r[i]
+            )  # slide from the body's rest position
         self.t = 0.0
         self.mj.mj_forward(self.model, self.data)
 
@@ -336,7 +419,12 @@ class GraspMujoco:
             if self.data.efc_type[row] == self.mj.mjtConstraint.mjCNSTR_EQUALITY:
                 i = int(self.data.efc_id[row])
                 # rows of a connect: its 3 world axes in order; the force acts on body1 (the robot): −f_i
-                k = row - int(np.nonzero((self.data.efc_type == self.mj.mjtConstraint.mjCNSTR_EQUALITY) & (self.data.efc_id == i))[0][0])
+                k = row - int(
+                    np.nonzero(
+                        (self.data.efc_type == self.mj.mjtConstraint.mjCNSTR_EQUALITY)
+                        & (self.data.efc_id == i)
+                    )[0][0]
+                )
                 if k < 2:
                     f[i, k] = -self.data.efc_force[row]
         return f

@@ -82,7 +82,11 @@ class ClosedChain:
             raise ConstraintError("a closed chain needs at least two arms")
         self.mounts = list(mounts)
         self.rows = np.asarray(rows, int)
-        if self.rows.size == 0 or np.any((self.rows < 0) | (self.rows > 5)) or len(set(self.rows.tolist())) != self.rows.size:
+        if (
+            self.rows.size == 0
+            or np.any((self.rows < 0) | (self.rows > 5))
+            or len(set(self.rows.tolist())) != self.rows.size
+        ):
             raise ConstraintError("rows must be distinct indices in 0..5 (x, y, z, rx, ry, rz)")
         self._data = [m.robot.new_data() for m in mounts]
         ee = [self.ee(i, q, np.zeros_like(q)) for i, q in enumerate(q_ref)]
@@ -102,7 +106,14 @@ class ClosedChain:
         Rb, tb = mount.base.rotation, mount.base.translation
         Jw = np.vstack([Rb @ J[:3], Rb @ J[3:]])
         Jdw = np.vstack([Rb @ Jd[:3], Rb @ Jd[3:]])
-        return _EE(p=Rb @ M.translation + tb, R=Rb @ M.rotation, J=Jw, Jd=Jdw, Jdot_dq=Jdw @ dq, w=Jw[3:] @ dq)
+        return _EE(
+            p=Rb @ M.translation + tb,
+            R=Rb @ M.rotation,
+            J=Jw,
+            Jd=Jdw,
+            Jdot_dq=Jdw @ dq,
+            w=Jw[3:] @ dq,
+        )
 
     def terms(self, q: list[np.ndarray], dq: list[np.ndarray]) -> ChainTerms:
         ee = [self.ee(i, qi, dqi) for i, (qi, dqi) in enumerate(zip(q, dq))]
@@ -114,10 +125,19 @@ class ClosedChain:
             ej = ee[j]
             rj = e0.R @ self.d[j]
             sl = slice((j - 1) * k, j * k)
-            full_phi = np.concatenate([ej.p - e0.p - rj, pin.log3(ej.R @ (e0.R @ self.R0j[j]).T)])  # (A29)
+            full_phi = np.concatenate(
+                [ej.p - e0.p - rj, pin.log3(ej.R @ (e0.R @ self.R0j[j]).T)]
+            )  # (A29)
             B0 = np.vstack([-e0.J[:3] + _skew(rj) @ e0.J[3:], -e0.J[3:]])
-            dr = np.concatenate([ej.Jdot_dq[:3] - e0.Jdot_dq[:3] + cross3(rj, e0.Jdot_dq[3:]) - cross3(e0.w, cross3(e0.w, rj)),
-                                 ej.Jdot_dq[3:] - e0.Jdot_dq[3:]])
+            dr = np.concatenate(
+                [
+                    ej.Jdot_dq[:3]
+                    - e0.Jdot_dq[:3]
+                    + cross3(rj, e0.Jdot_dq[3:])
+                    - cross3(e0.w, cross3(e0.w, rj)),
+                    ej.Jdot_dq[3:] - e0.Jdot_dq[3:],
+                ]
+            )
             phi[sl], drift[sl] = full_phi[self.rows], dr[self.rows]
             blocks[j][sl] = ej.J[self.rows]
             blocks[0][sl] = B0[self.rows]
@@ -138,10 +158,14 @@ class ClosedChain:
             elif i == 0:
                 rj = e.R @ self.d[j]
                 B[sl] = np.vstack([-Jv + _skew(rj) @ Jw, -Jw])[self.rows]
-                Bd[sl] = np.vstack([-Jdv + _skew(cross3(e.w, rj)) @ Jw + _skew(rj) @ Jdw, -Jdw])[self.rows]
+                Bd[sl] = np.vstack([-Jdv + _skew(cross3(e.w, rj)) @ Jw + _skew(rj) @ Jdw, -Jdw])[
+                    self.rows
+                ]
         return B, Bd
 
-    def wrenches(self, blocks_f_unused=None, *, q: list[np.ndarray], f: np.ndarray) -> list[np.ndarray]:
+    def wrenches(
+        self, blocks_f_unused=None, *, q: list[np.ndarray], f: np.ndarray
+    ) -> list[np.ndarray]:
         """World wrench [force; moment about the end-effector] that the object exerts on each arm's
         end-effector for the multiplier f: the w_i with J_iᵀ w_i = J_φiᵀ f."""
         ee = [self.ee(i, qi, np.zeros_like(qi)) for i, qi in enumerate(q)]
@@ -149,7 +173,7 @@ class ClosedChain:
         out = [np.zeros(6) for _ in ee]
         for j in range(1, len(ee)):
             fj = np.zeros(6)
-            fj[self.rows] = f[(j - 1) * k: j * k]
+            fj[self.rows] = f[(j - 1) * k : j * k]
             rj = ee[0].R @ self.d[j]
             out[j] += fj
             # J_φj,0ᵀ f_j = J_0ᵀ [−F ; −N − r_j × F]: minus the force, moved to arm 0's frame
@@ -160,14 +184,23 @@ class ClosedChain:
 class MultiArmPlant:
     """L arms in one closed chain (module docstring). State: lists q_i, q̇_i."""
 
-    def __init__(self, chain: ClosedChain, *, dt_s: float = 1e-3, baumgarte_alpha_per_s: float = 20.0, baumgarte_beta_per_s: float = 20.0):
+    def __init__(
+        self,
+        chain: ClosedChain,
+        *,
+        dt_s: float = 1e-3,
+        baumgarte_alpha_per_s: float = 20.0,
+        baumgarte_beta_per_s: float = 20.0,
+    ):
         self.chain = chain
         self.dt_s = dt_s
         self.alpha, self.beta = baumgarte_alpha_per_s, baumgarte_beta_per_s
         self._data = [m.robot.new_data() for m in chain.mounts]  # the plant's own scratch
         self.sizes = [m.robot.n for m in chain.mounts]
 
-    def dynamics(self, q: list[np.ndarray], dq: list[np.ndarray], tau: list[np.ndarray]) -> tuple[list[np.ndarray], np.ndarray]:
+    def dynamics(
+        self, q: list[np.ndarray], dq: list[np.ndarray], tau: list[np.ndarray]
+    ) -> tuple[list[np.ndarray], np.ndarray]:
         """(q̈_i per arm, f (M,)) from the one KKT system (Schur complement)."""
         ct = self.chain.terms(q, dq)
         a_free, HiJT = [], []
@@ -188,12 +221,15 @@ class MultiArmPlant:
         rhs = -ct.drift - 2 * self.alpha * Jdq - self.beta**2 * ct.phi
         w = np.linalg.eigvalsh(D)
         if not w[0] > RANK_TOL * max(1.0, w[-1]):
-            raise ConstraintError("the closed chain's constraint Jacobian is rank-deficient (singular arms or redundant rows)")
+            raise ConstraintError(
+                "the closed chain's constraint Jacobian is rank-deficient (singular arms or redundant rows)"
+            )
         f = np.linalg.solve(D, rhs - Ja)
         return [af + HB @ f for af, HB in zip(a_free, HiJT)], f
 
     def step(self, q, dq, tau, h):
         """RK4 step of all arms with τ held; returns (q, q̇, f at the start)."""
+
         def acc(qq, vv):
             return self.dynamics(qq, vv, tau)
 
@@ -205,8 +241,14 @@ class MultiArmPlant:
         a3, _ = acc(add(q, v2, h / 2), v3)
         v4 = add(dq, a3, h)
         a4, _ = acc(add(q, v3, h), v4)
-        qn = [qi + (h / 6) * (d1 + 2 * d2 + 2 * d3 + d4) for qi, d1, d2, d3, d4 in zip(q, dq, v2, v3, v4)]
-        vn = [vi + (h / 6) * (b1 + 2 * b2 + 2 * b3 + b4) for vi, b1, b2, b3, b4 in zip(dq, a1, a2, a3, a4)]
+        qn = [
+            qi + (h / 6) * (d1 + 2 * d2 + 2 * d3 + d4)
+            for qi, d1, d2, d3, d4 in zip(q, dq, v2, v3, v4)
+        ]
+        vn = [
+            vi + (h / 6) * (b1 + 2 * b2 + 2 * b3 + b4)
+            for vi, b1, b2, b3, b4 in zip(dq, a1, a2, a3, a4)
+        ]
         if not all(np.all(np.isfinite(x)) for x in qn + vn):
             raise NumericalError("the arms' state became NaN/Inf")
         return qn, vn, f1
@@ -220,7 +262,10 @@ class ObjectParams:
     mass_kg: float
     inertia_kgm2: tuple[float, float, float]
     gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
-    damping: tuple[float, float] = (0.0, 0.0)  # viscous, −b v [N·s/m] and −b_c ω [N·m·s] (as B_c of B1), chosen
+    damping: tuple[float, float] = (
+        0.0,
+        0.0,
+    )  # viscous, −b v [N·s/m] and −b_c ω [N·m·s] (as B_c of B1), chosen
 
     def __post_init__(self):
         if not (self.mass_kg > 0 and all(i > 0 for i in self.inertia_kgm2)):
@@ -245,9 +290,20 @@ class MassiveObjectPlant:
     twist; the attitude advances by R ← exp(h ω̄) R with ω̄ the RK4-weighted angular velocity.
     """
 
-    def __init__(self, mounts: list[Mount], q_ref: list[np.ndarray], obj: ObjectParams, *, rows=(0, 1, 2, 3, 4, 5), dt_s: float = 1e-3,
-                 baumgarte_alpha_per_s: float = 20.0, baumgarte_beta_per_s: float = 20.0):
-        self.chain = ClosedChain(mounts, q_ref, rows=rows)  # for the kinematics and the massless readings
+    def __init__(
+        self,
+        mounts: list[Mount],
+        q_ref: list[np.ndarray],
+        obj: ObjectParams,
+        *,
+        rows=(0, 1, 2, 3, 4, 5),
+        dt_s: float = 1e-3,
+        baumgarte_alpha_per_s: float = 20.0,
+        baumgarte_beta_per_s: float = 20.0,
+    ):
+        self.chain = ClosedChain(
+            mounts, q_ref, rows=rows
+        )  # for the kinematics and the massless readings
         self.mounts, self.obj, self.rows, self.dt_s = list(mounts), obj, np.asarray(rows, int), dt_s
         self.alpha, self.beta = baumgarte_alpha_per_s, baumgarte_beta_per_s
         self._data = [m.robot.new_data() for m in mounts]
@@ -273,7 +329,9 @@ class MassiveObjectPlant:
         Mo_inv[:3, :3] = np.eye(3) / self.obj.mass_kg
         Mo_inv[3:, 3:] = (R / Ib) @ R.T  # I_w⁻¹ = R diag(1/I) Rᵀ
         b, b_c = self.obj.damping
-        g_o = np.concatenate([self.obj.mass_kg * np.asarray(self.obj.gravity) - b * v, -cross3(w, I_w @ w) - b_c * w])
+        g_o = np.concatenate(
+            [self.obj.mass_kg * np.asarray(self.obj.gravity) - b * v, -cross3(w, I_w @ w) - b_c * w]
+        )
         a_o_free = Mo_inv @ g_o
         D = np.zeros((m, m))
         rhs = np.zeros(m)
@@ -300,12 +358,14 @@ class MassiveObjectPlant:
             # constraint J_i q̇_i − T_i ν_o = 0; position error e_i for Baumgarte
             e = np.concatenate([ee.p - p - r, pin.log3(ee.R @ (R @ self.R_oi[i]).T)])[self.rows]
             de = A @ dq[i] - Ti @ nu
-            drift = np.concatenate([ee.Jdot_dq[:3] - cross3(w, cross3(w, r)), ee.Jdot_dq[3:]])[self.rows]
+            drift = np.concatenate([ee.Jdot_dq[:3] - cross3(w, cross3(w, r)), ee.Jdot_dq[3:]])[
+                self.rows
+            ]
             rhs[sl] = -drift - 2 * self.alpha * de - self.beta**2 * e
             Ja_free[sl] = A @ af
         D += Tstack @ Mo_inv @ Tstack.T
         lam = np.linalg.solve(D, rhs - Ja_free + Tstack @ a_o_free)
-        ddq = [af + HA @ lam[i * k:(i + 1) * k] for i, (af, HA) in enumerate(zip(a_free, HiA))]
+        ddq = [af + HA @ lam[i * k : (i + 1) * k] for i, (af, HA) in enumerate(zip(a_free, HiA))]
         nu_dot = a_o_free - Mo_inv @ (Tstack.T @ lam)
         return ddq, nu_dot, lam
 
@@ -316,7 +376,7 @@ class MassiveObjectPlant:
 
     def wrist_wrenches(self, lam: np.ndarray) -> list[np.ndarray]:
         k = self.rows.size
-        return [lam[i * k:(i + 1) * k] for i in range(len(self.mounts))]
+        return [lam[i * k : (i + 1) * k] for i in range(len(self.mounts))]
 
     def readings(self, q: list[np.ndarray], lam: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
         """What each arm's controller reads as "the shared multiplier f" from its *own* wrist
@@ -337,10 +397,12 @@ class MassiveObjectPlant:
                 full = np.concatenate([Fv, -w0[3:] - cross3(r1, Fv)])
                 out.append(full[self.rows])
             elif i == 0:
-                out.append(np.zeros(k * (L - 1)))  # three or more arms: arm 0 cannot separate the pairs
+                out.append(
+                    np.zeros(k * (L - 1))
+                )  # three or more arms: arm 0 cannot separate the pairs
             else:
                 fi = np.zeros(k * (L - 1))
-                fi[(i - 1) * k:i * k] = W[i]
+                fi[(i - 1) * k : i * k] = W[i]
                 out.append(fi if L > 2 else W[i])
         return out, f_log
 
@@ -353,7 +415,9 @@ class MassiveObjectPlant:
             ddq, nud, _ = self._solve(qq, vv, tau, p, R, v, w)
             return ddq, nud
 
-        a1, n1, lam1 = self._solve(q, dq, tau, p0, R0, v0, w0)  # λ at the start of the step (returned)
+        a1, n1, lam1 = self._solve(
+            q, dq, tau, p0, R0, v0, w0
+        )  # λ at the start of the step (returned)
         h2 = h / 2
         v2, V2, W2 = add(dq, a1, h2), v0 + h2 * n1[:3], w0 + h2 * n1[3:]
         a2, n2 = f(add(q, dq, h2), v2, p0 + h2 * v0, pin.exp3(h2 * w0) @ R0, V2, W2)
@@ -361,8 +425,14 @@ class MassiveObjectPlant:
         a3, n3 = f(add(q, v2, h2), v3, p0 + h2 * V2, pin.exp3(h2 * W2) @ R0, V3, W3)
         v4, V4, W4 = add(dq, a3, h), v0 + h * n3[:3], w0 + h * n3[3:]
         a4, n4 = f(add(q, v3, h), v4, p0 + h * V3, pin.exp3(h * W3) @ R0, V4, W4)
-        qn = [qi + (h / 6) * (d1 + 2 * d2 + 2 * d3 + d4) for qi, d1, d2, d3, d4 in zip(q, dq, v2, v3, v4)]
-        vn = [vi + (h / 6) * (b1 + 2 * b2 + 2 * b3 + b4) for vi, b1, b2, b3, b4 in zip(dq, a1, a2, a3, a4)]
+        qn = [
+            qi + (h / 6) * (d1 + 2 * d2 + 2 * d3 + d4)
+            for qi, d1, d2, d3, d4 in zip(q, dq, v2, v3, v4)
+        ]
+        vn = [
+            vi + (h / 6) * (b1 + 2 * b2 + 2 * b3 + b4)
+            for vi, b1, b2, b3, b4 in zip(dq, a1, a2, a3, a4)
+        ]
         self.p = p0 + (h / 6) * (v0 + 2 * V2 + 2 * V3 + V4)
         self.R = pin.exp3((h / 6) * (w0 + 2 * W2 + 2 * W3 + W4)) @ R0
         nd = (n1 + 2 * n2 + 2 * n3 + n4) / 6
@@ -379,7 +449,9 @@ class MassiveObjectPlant:
         """max_i |p_i(q_i) − (p_o + R_o c_i)| [m]: how far the welds are from closed."""
         pts = self.grasp_points()
         gaps = []
-        for i, (m, d, qi) in enumerate(zip(self.mounts, self._data, q)):  # positions only: no Jacobians on this per-sample path
+        for i, (m, d, qi) in enumerate(
+            zip(self.mounts, self._data, q)
+        ):  # positions only: no Jacobians on this per-sample path
             p = m.base.act(m.robot.ee_position(d, qi))
             gaps.append(np.linalg.norm(p - pts[i]))
         return float(max(gaps))
@@ -387,6 +459,13 @@ class MassiveObjectPlant:
     def energy(self, q, dq) -> float:
         e = 0.0
         for m, qi, vi, d in zip(self.mounts, q, dq, self._data):
-            e += 0.5 * vi @ pin.crba(m.robot.model, d, qi) @ vi + pin.computePotentialEnergy(m.robot.model, d, qi)
+            e += 0.5 * vi @ pin.crba(m.robot.model, d, qi) @ vi + pin.computePotentialEnergy(
+                m.robot.model, d, qi
+            )
         I_w = self.R @ np.diag(self.obj.inertia_kgm2) @ self.R.T
-        return e + 0.5 * self.obj.mass_kg * self.v @ self.v + 0.5 * self.w @ I_w @ self.w - self.obj.mass_kg * np.asarray(self.obj.gravity) @ self.p
+        return (
+            e
+            + 0.5 * self.obj.mass_kg * self.v @ self.v
+            + 0.5 * self.w @ I_w @ self.w
+            - self.obj.mass_kg * np.asarray(self.obj.gravity) @ self.p
+        )

@@ -57,7 +57,9 @@ class PlantOptions:
         if not self.dt_s > 0:
             raise ValueError(f"dt_s must be > 0, got {self.dt_s}")
         if self.integrator not in INTEGRATORS:
-            raise ValueError(f"integrator must be one of {', '.join(INTEGRATORS)}, got {self.integrator!r}")
+            raise ValueError(
+                f"integrator must be one of {', '.join(INTEGRATORS)}, got {self.integrator!r}"
+            )
         if self.baumgarte_alpha_per_s < 0 or self.baumgarte_beta_per_s < 0:
             raise ValueError("Baumgarte gains must be >= 0")
 
@@ -82,7 +84,9 @@ class StateTerms:
     rhs: np.ndarray  # (M,) ṗ − J̇_φ q̇ − 2α(J_φ q̇ − p) − β²φ
 
 
-def _singular_diagnosis(t: float, q: np.ndarray, J: np.ndarray, J_v: np.ndarray, D: np.ndarray) -> str:
+def _singular_diagnosis(
+    t: float, q: np.ndarray, J: np.ndarray, J_v: np.ndarray, D: np.ndarray
+) -> str:
     """One line for a rank-deficient constraint: when, where, and how singular (the smallest
     eigenvalue of J_φ H⁻¹ J_φᵀ against RANK_TOL, the condition numbers of J_φ J_φᵀ and of the arm's
     translational Jacobian J_v, the latter telling a kinematic singularity of the arm apart from a
@@ -90,11 +94,15 @@ def _singular_diagnosis(t: float, q: np.ndarray, J: np.ndarray, J_v: np.ndarray,
     lam = float(np.linalg.eigvalsh(D)[0]) if np.all(np.isfinite(D)) else float("nan")
     with np.errstate(all="ignore"):
         cond_j = float(np.linalg.cond(J @ J.T)) if np.all(np.isfinite(J)) else float("nan")
-        sv = np.linalg.svd(J_v, compute_uv=False) if np.all(np.isfinite(J_v)) else np.full(1, np.nan)
+        sv = (
+            np.linalg.svd(J_v, compute_uv=False) if np.all(np.isfinite(J_v)) else np.full(1, np.nan)
+        )
     cond_v = float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
-    return (f"t = {t:.6g} s: the constraint Jacobian is rank-deficient: smallest eigenvalue of J_phi H^-1 J_phi^T = {lam:.3g} "
-            f"(limit {RANK_TOL:g}), cond(J_phi J_phi^T) = {cond_j:.3g}, cond(J_v) = {cond_v:.3g}"
-            f"{' (the arm is at a kinematic singularity)' if cond_v > 1e6 else ''}; q = {np.array2string(np.asarray(q), precision=4)} rad")
+    return (
+        f"t = {t:.6g} s: the constraint Jacobian is rank-deficient: smallest eigenvalue of J_phi H^-1 J_phi^T = {lam:.3g} "
+        f"(limit {RANK_TOL:g}), cond(J_phi J_phi^T) = {cond_j:.3g}, cond(J_v) = {cond_v:.3g}"
+        f"{' (the arm is at a kinematic singularity)' if cond_v > 1e6 else ''}; q = {np.array2string(np.asarray(q), precision=4)} rad"
+    )
 
 
 class ConstrainedPlant:
@@ -128,7 +136,9 @@ class ConstrainedPlant:
         HiJT = Minv.dot(J.T)
         D = J.dot(HiJT)  # (M, M) J_φ H⁻¹ J_φᵀ
         if not (np.all(np.isfinite(D)) and np.all(np.isfinite(rhs)) and np.all(np.isfinite(h))):
-            raise NumericalError("NaN/Inf in the dynamics (the state or the torque blew up)", time_s=t)
+            raise NumericalError(
+                "NaN/Inf in the dynamics (the state or the torque blew up)", time_s=t
+            )
         if D.shape == (1, 1):
             if not D[0, 0] > RANK_TOL:
                 raise ConstraintError(_singular_diagnosis(t, q, J, J_v, D))
@@ -137,7 +147,18 @@ class ConstrainedPlant:
             if not np.linalg.eigvalsh(D)[0] > RANK_TOL:
                 raise ConstraintError(_singular_diagnosis(t, q, J, J_v, D))
             Dinv = np.linalg.inv(D)
-        return StateTerms(t=t, phi=phi, J=J, p=-pt, p_WE=p_WE, Minv=Minv, a0=-Minv.dot(h), HiJT=HiJT, Dinv=Dinv, rhs=rhs)
+        return StateTerms(
+            t=t,
+            phi=phi,
+            J=J,
+            p=-pt,
+            p_WE=p_WE,
+            Minv=Minv,
+            a0=-Minv.dot(h),
+            HiJT=HiJT,
+            Dinv=Dinv,
+            rhs=rhs,
+        )
 
     @staticmethod
     def solve(st: StateTerms, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -146,7 +167,9 @@ class ConstrainedPlant:
         f = st.Dinv.dot(st.rhs - st.J.dot(a_free))
         return a_free + st.HiJT.dot(f), f  # (A4): H q̈ = τ − Cq̇ − G + J_φᵀ f
 
-    def dynamics(self, t: float, q: np.ndarray, dq: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def dynamics(
+        self, t: float, q: np.ndarray, dq: np.ndarray, tau: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(q̈, f) at (t, q, q̇) under torque τ: the KKT solve of the module docstring."""
         return self.solve(self.prepare(t, q, dq), tau)
 
@@ -154,21 +177,27 @@ class ConstrainedPlant:
         """The multiplier f (A4) at this state under torque τ [N for a normalised φ]."""
         return self.dynamics(t, q, dq, tau)[1]
 
-    def residual(self, t: float, q: np.ndarray, dq: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def residual(
+        self, t: float, q: np.ndarray, dq: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(φ, J_φ q̇ − p) at this state."""
         dq = np.zeros(self.robot.n) if dq is None else dq
         rt = self.robot.terms(self._data, q, dq, dynamics=False)
         st = constraint_terms(self.surface, rt.p_WE, rt.J_v, rt.Jdot_v, dq, t)
         return st.phi, st.J_phi @ dq - st.p
 
-    def project(self, t: float, q: np.ndarray, dq: np.ndarray, *, tol: float = 1e-13, iterations: int = 4) -> tuple[np.ndarray, np.ndarray]:
+    def project(
+        self, t: float, q: np.ndarray, dq: np.ndarray, *, tol: float = 1e-13, iterations: int = 4
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Move (q, q̇) onto φ(q, t) = 0 and J_φ q̇ = p with minimum-norm corrections
         (Gauss–Newton q ← q − J⁺φ, then q̇ ← q̇ − J⁺(J_φ q̇ − p))."""
         for _ in range(iterations):
             rt = self.robot.terms(self._data, q, dq, dynamics=False)
             st = constraint_terms(self.surface, rt.p_WE, rt.J_v, rt.Jdot_v, dq, t)
             J = st.J_phi
-            Jp = J.T / float(J[0] @ J[0]) if J.shape[0] == 1 else J.T @ np.linalg.inv(J @ J.T)  # J⁺ (A7)
+            Jp = (
+                J.T / float(J[0] @ J[0]) if J.shape[0] == 1 else J.T @ np.linalg.inv(J @ J.T)
+            )  # J⁺ (A7)
             if np.max(np.abs(st.phi)) < tol:
                 break
             q = q - Jp @ st.phi
@@ -176,7 +205,14 @@ class ConstrainedPlant:
         return q, dq
 
     def step(
-        self, t: float, q: np.ndarray, dq: np.ndarray, tau: np.ndarray, h: float, *, start: StateTerms | None = None
+        self,
+        t: float,
+        q: np.ndarray,
+        dq: np.ndarray,
+        tau: np.ndarray,
+        h: float,
+        *,
+        start: StateTerms | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Advance (q, q̇) by h under constant τ. Returns (q, q̇, f(t)) — f at the step's start.
 
@@ -202,7 +238,9 @@ class ConstrainedPlant:
             q_n = q + (h / 6) * (dq + 2 * v2 + 2 * v3 + v4)
             dq_n = dq + (h / 6) * (a1 + 2 * a2 + 2 * a3 + a4)
         if not (np.all(np.isfinite(q_n)) and np.all(np.isfinite(dq_n))):
-            raise NumericalError("the state became NaN/Inf during integration (torque or step too large?)", time_s=t)
+            raise NumericalError(
+                "the state became NaN/Inf during integration (torque or step too large?)", time_s=t
+            )
         if self.options.project:
             q_n, dq_n = self.project(t + h, q_n, dq_n, iterations=1)
         return q_n, dq_n, f1

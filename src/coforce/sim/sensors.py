@@ -43,8 +43,13 @@ class ForceSensor:
 
     @property
     def ideal(self) -> bool:
-        return (self.noise_std_N == 0 and self.bias_N == 0 and self.delay_samples == 0 and self.range_N == float("inf")
-                and not self.dropout_s)
+        return (
+            self.noise_std_N == 0
+            and self.bias_N == 0
+            and self.delay_samples == 0
+            and self.range_N == float("inf")
+            and not self.dropout_s
+        )
 
     def reset(self) -> None:
         self._buf = deque(maxlen=self.delay_samples + 1)

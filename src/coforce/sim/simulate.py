@@ -29,11 +29,11 @@ import numpy as np
 from coforce.errors import CoforceError, NumericalError
 from coforce.results.trajectory import Trajectory
 from coforce.signals import Measurement
-from coforce.sim.plant import ConstrainedPlant
+from coforce.sim import progress as _progress
 from coforce.sim.guards import ReadingGuard
+from coforce.sim.plant import ConstrainedPlant
 from coforce.sim.sensors import ForceSensor
 from coforce.trajectories.joint import DesiredTrajectory
-from coforce.sim import progress as _progress
 
 __all__ = ["simulate", "SimulationResult", "call_controller", "step_controllers"]
 
@@ -108,10 +108,14 @@ def simulate(
     """
     T = controller.period_s
     if desired is not None and desired.duration_s < duration_s - 1e-9:
-        raise CoforceError(f"the desired trajectory lasts {desired.duration_s} s, shorter than the run ({duration_s} s)")
+        raise CoforceError(
+            f"the desired trajectory lasts {desired.duration_s} s, shorter than the run ({duration_s} s)"
+        )
     n_sub = int(round(T / plant.options.dt_s))
     if n_sub < 1 or abs(n_sub * plant.options.dt_s - T) > 1e-12 * max(1.0, T):
-        raise CoforceError(f"integrator step {plant.options.dt_s} s must divide the control period {T} s")
+        raise CoforceError(
+            f"integrator step {plant.options.dt_s} s must divide the control period {T} s"
+        )
     h = T / n_sub
     K = int(round(duration_s / T)) + 1
     N, Mc = plant.robot.n, plant.surface.m
@@ -121,15 +125,33 @@ def simulate(
     desired_at = desired.at if desired is not None else None
 
     sig = {
-        "q": np.full((K, N), np.nan), "dq": np.full((K, N), np.nan), "tau": np.full((K, N), np.nan),
-        "q_d": np.full((K, N), np.nan), "dq_d": np.full((K, N), np.nan),
-        "f": np.full((K, Mc), np.nan), "f_d": np.full((K, Mc), np.nan), "f_meas": np.full((K, Mc), np.nan),
-        "p_WE": np.full((K, 3), np.nan), "phi": np.full((K, Mc), np.nan),
-        "V": np.full(K, np.nan), "dF": np.full((K, Mc), np.nan),
+        "q": np.full((K, N), np.nan),
+        "dq": np.full((K, N), np.nan),
+        "tau": np.full((K, N), np.nan),
+        "q_d": np.full((K, N), np.nan),
+        "dq_d": np.full((K, N), np.nan),
+        "f": np.full((K, Mc), np.nan),
+        "f_d": np.full((K, Mc), np.nan),
+        "f_meas": np.full((K, Mc), np.nan),
+        "p_WE": np.full((K, 3), np.nan),
+        "phi": np.full((K, Mc), np.nan),
+        "V": np.full(K, np.nan),
+        "dF": np.full((K, Mc), np.nan),
     }
-    units = {"q": "rad", "dq": "rad/s", "tau": "N*m (N for prismatic joints)", "q_d": "rad", "dq_d": "rad/s",
-             "f": "N", "f_d": "N", "f_meas": "N", "p_WE": "m", "phi": "m (normalised constraint)",
-             "V": "J", "dF": "N*s"}
+    units = {
+        "q": "rad",
+        "dq": "rad/s",
+        "tau": "N*m (N for prismatic joints)",
+        "q_d": "rad",
+        "dq_d": "rad/s",
+        "f": "N",
+        "f_d": "N",
+        "f_meas": "N",
+        "p_WE": "m",
+        "phi": "m (normalised constraint)",
+        "V": "J",
+        "dF": "N*s",
+    }
     t_axis = np.arange(K) * T
     has_step = hasattr(controller, "step")
     mem = controller.initial_memory()
@@ -148,7 +170,9 @@ def simulate(
             f_read = sensor.measure(f_before)
             if desired_at is not None:
                 d = desired_at(t)
-            f_use = guard.check(t, f_read, d.f if desired_at is not None else np.zeros(Mc))  # NaN/saturated → f_d
+            f_use = guard.check(
+                t, f_read, d.f if desired_at is not None else np.zeros(Mc)
+            )  # NaN/saturated → f_d
             y = Measurement(t=t, q=q.copy(), dq=dq.copy(), f=f_use)
             if has_step:
                 cmd, mem, info = controller.step(t, y, mem)
@@ -158,7 +182,12 @@ def simulate(
             if not np.all(np.isfinite(tau)):
                 raise NumericalError("the controller returned a NaN/Inf torque", time_s=t)
             # log the state at t_k
-            sig["q"][k], sig["dq"][k], sig["tau"][k], sig["f_meas"][k] = q, dq, tau, f_read  # the raw reading
+            sig["q"][k], sig["dq"][k], sig["tau"][k], sig["f_meas"][k] = (
+                q,
+                dq,
+                tau,
+                f_read,
+            )  # the raw reading
             if desired_at is not None:
                 sig["q_d"][k], sig["dq_d"][k], sig["f_d"][k] = d.q, d.dq, d.f
             if "V" in info:
@@ -168,16 +197,24 @@ def simulate(
             phi = st.phi
             sig["phi"][k], sig["p_WE"][k] = phi, st.p_WE
             if float(np.max(np.abs(phi))) > max_residual:
-                raise NumericalError(f"constraint lost: |phi| = {np.max(np.abs(phi)):.3g} > {max_residual}", time_s=t)
+                raise NumericalError(
+                    f"constraint lost: |phi| = {np.max(np.abs(phi)):.3g} > {max_residual}", time_s=t
+                )
             if desired_at is not None and float(np.max(np.abs(q - sig["q_d"][k]))) > divergence_rad:
                 raise NumericalError(
-                    f"diverged: max |q - q_d| = {np.max(np.abs(q - sig['q_d'][k])):.3g} rad > {divergence_rad} rad", time_s=t
+                    f"diverged: max |q - q_d| = {np.max(np.abs(q - sig['q_d'][k])):.3g} rad > {divergence_rad} rad",
+                    time_s=t,
                 )
-            sig["f"][k] = f_after = plant.solve(st, tau)[1]  # force after the torque update (module docstring)
+            sig["f"][k] = f_after = plant.solve(st, tau)[
+                1
+            ]  # force after the torque update (module docstring)
             logged = k + 1  # sample k is complete: it is kept whatever happens next
             if not float(np.max(np.abs(f_after))) <= max_force_N:
-                raise NumericalError(f"diverged: contact force |f| = {np.max(np.abs(f_after)):.3g} N > {max_force_N:g} N "
-                                     f"(q = {np.array2string(q, precision=4)})", time_s=t)
+                raise NumericalError(
+                    f"diverged: contact force |f| = {np.max(np.abs(f_after)):.3g} N > {max_force_N:g} N "
+                    f"(q = {np.array2string(q, precision=4)})",
+                    time_s=t,
+                )
             if k == K - 1:
                 break
             q, dq, _ = plant.step(t, q, dq, tau, h, start=st)
@@ -192,4 +229,10 @@ def simulate(
     traj = Trajectory(t_axis, sig, units, {"period_s": T, "dt_s": h})
     if k_done < K:
         traj = traj.truncated(k_done)
-    return SimulationResult(trajectory=traj, status=status, diagnosis=diagnosis, wall_time_s=wall, guards=guard.summary())
+    return SimulationResult(
+        trajectory=traj,
+        status=status,
+        diagnosis=diagnosis,
+        wall_time_s=wall,
+        guards=guard.summary(),
+    )

@@ -45,7 +45,14 @@ import pinocchio as pin
 from coforce.models.robot import Robot
 from coforce.sim.multiarm import cross3
 
-__all__ = ["Tool", "WristSensorSpec", "WristFTSensor", "contact_force_estimate", "expected_tool_wrench", "sensor_wrench"]
+__all__ = [
+    "Tool",
+    "WristSensorSpec",
+    "WristFTSensor",
+    "contact_force_estimate",
+    "expected_tool_wrench",
+    "sensor_wrench",
+]
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
@@ -84,17 +91,32 @@ class WristSensorSpec:
             raise ValueError("range_N and range_Nm must be > 0")
 
 
-def sensor_wrench(R_WS: np.ndarray, p_S: np.ndarray, p_g: np.ndarray, p_c: np.ndarray, F_c: np.ndarray, m_t: float,
-                  gravity: np.ndarray, a_c: np.ndarray | None = None) -> np.ndarray:
+def sensor_wrench(
+    R_WS: np.ndarray,
+    p_S: np.ndarray,
+    p_g: np.ndarray,
+    p_c: np.ndarray,
+    F_c: np.ndarray,
+    m_t: float,
+    gravity: np.ndarray,
+    a_c: np.ndarray | None = None,
+) -> np.ndarray:
     """The exact wrench [F_S; N_S] (sensor axes, about the sensor origin) of the module docstring."""
-    w_t = m_t * (np.asarray(gravity, float) - (0.0 if a_c is None else a_c))  # tool weight minus its inertial force
+    w_t = m_t * (
+        np.asarray(gravity, float) - (0.0 if a_c is None else a_c)
+    )  # tool weight minus its inertial force
     F = F_c + w_t
     N = cross3(p_g - p_S, F_c) + cross3(p_c - p_S, w_t)
     return np.concatenate([R_WS.T @ F, R_WS.T @ N])
 
 
-def contact_force_estimate(reading: np.ndarray, R_WS: np.ndarray, tool_mass_estimate_kg: float, gravity: np.ndarray,
-                           bias_estimate: np.ndarray | None = None) -> np.ndarray:
+def contact_force_estimate(
+    reading: np.ndarray,
+    R_WS: np.ndarray,
+    tool_mass_estimate_kg: float,
+    gravity: np.ndarray,
+    bias_estimate: np.ndarray | None = None,
+) -> np.ndarray:
     """f̂ = −(R_WS (F_S − b̂_F) − m̂_t g): the force the arm exerts on the load, from its own
     reading, its own tool estimate and (if tared) its own bias estimate (module docstring)."""
     F = reading[:3] if bias_estimate is None else reading[:3] - bias_estimate[:3]
@@ -127,7 +149,11 @@ class WristFTSensor:
         self._data = self.robot.new_data()
         self._g = np.array(m.gravity.linear, float)
         self._Ts = 1.0 / self.spec.sample_rate_hz
-        self._alpha = 1.0 if self.spec.cutoff_hz is None else 1.0 - np.exp(-2 * np.pi * self.spec.cutoff_hz * self._Ts)
+        self._alpha = (
+            1.0
+            if self.spec.cutoff_hz is None
+            else 1.0 - np.exp(-2 * np.pi * self.spec.cutoff_hz * self._Ts)
+        )
         self._bias = np.asarray(self.spec.bias, float)
         self._sigma = np.array([self.spec.noise_std_N] * 3 + [self.spec.noise_std_Nm] * 3)
         self._range = np.array([self.spec.range_N] * 3 + [self.spec.range_Nm] * 3)
@@ -139,7 +165,9 @@ class WristFTSensor:
         self._y: np.ndarray | None = None
         self.saturated = 0
 
-    def true_wrench(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, F_c: np.ndarray) -> np.ndarray:
+    def true_wrench(
+        self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, F_c: np.ndarray
+    ) -> np.ndarray:
         """The exact sensor wrench at the arm's state (q, q̇, q̈) for the contact force F_c [N, world]."""
         model, data = self.robot.model, self._data
         pin.forwardKinematics(model, data, q, dq, ddq)
@@ -147,7 +175,16 @@ class WristFTSensor:
         g = pin.updateFramePlacement(model, data, self.robot.ee_id)
         c = pin.updateFramePlacement(model, data, self._C)
         a_c = pin.getFrameClassicalAcceleration(model, data, self._C, _LWA).linear
-        return sensor_wrench(S.rotation, S.translation, g.translation, c.translation, F_c, self.tool.mass_kg, self._g, a_c)
+        return sensor_wrench(
+            S.rotation,
+            S.translation,
+            g.translation,
+            c.translation,
+            F_c,
+            self.tool.mass_kg,
+            self._g,
+            a_c,
+        )
 
     def tare(self, q: np.ndarray, tool_estimate: Tool, samples: int) -> np.ndarray:
         """b̂ (6,): ``samples`` raw readings at rest at q with no contact, averaged, minus the
@@ -157,7 +194,9 @@ class WristFTSensor:
         R_WS = data.oMf[self._S].rotation.copy()
         rng = np.random.default_rng(self.spec.seed + 104729)
         raw = w + self._bias + self._sigma * rng.standard_normal((int(samples), 6))
-        return np.mean(np.clip(raw, -self._range, self._range), axis=0) - expected_tool_wrench(R_WS, tool_estimate, self._g)
+        return np.mean(np.clip(raw, -self._range, self._range), axis=0) - expected_tool_wrench(
+            R_WS, tool_estimate, self._g
+        )
 
     def sample(self, t: float, wrench: np.ndarray) -> np.ndarray:
         """Advance the sensor to time t (every sample instant j·T_s ≤ t not yet taken sees
@@ -170,7 +209,9 @@ class WristFTSensor:
             clipped = np.clip(x, -self._range, self._range)
             if np.any(clipped != x):
                 self.saturated += 1
-            self._y = clipped.copy() if self._y is None else self._y + self._alpha * (clipped - self._y)
+            self._y = (
+                clipped.copy() if self._y is None else self._y + self._alpha * (clipped - self._y)
+            )
         self._ticks = max(self._ticks, due)
         if self._y is None:  # before the first sample
             return np.zeros(6)

@@ -9,7 +9,7 @@ the object without turning it). Arm j's end-effector target is then p_0(t) + R_0
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 import pinocchio as pin
@@ -21,7 +21,16 @@ from coforce.sim.multiarm import ClosedChain
 __all__ = ["cooperative_plans", "ik_arm"]
 
 
-def ik_arm(chain: ClosedChain, i: int, q0: np.ndarray, p: np.ndarray, R: np.ndarray, *, tol: float = 1e-12, max_iter: int = 50) -> np.ndarray:
+def ik_arm(
+    chain: ClosedChain,
+    i: int,
+    q0: np.ndarray,
+    p: np.ndarray,
+    R: np.ndarray,
+    *,
+    tol: float = 1e-12,
+    max_iter: int = 50,
+) -> np.ndarray:
     """Newton IK of arm i's end-effector to (p, R) in the world, on the chain's constrained rows."""
     rows = chain.rows
     q = np.array(q0, float)
@@ -31,16 +40,27 @@ def ik_arm(chain: ClosedChain, i: int, q0: np.ndarray, p: np.ndarray, R: np.ndar
         if np.max(np.abs(e)) < tol:
             return q
         q = q + np.linalg.lstsq(ee.J[rows], e, rcond=None)[0]
-    raise ModelError(f"inverse kinematics of arm {i} did not converge (residual {np.max(np.abs(e)):.3g})")
+    raise ModelError(
+        f"inverse kinematics of arm {i} did not converge (residual {np.max(np.abs(e)):.3g})"
+    )
 
 
-def cooperative_plans(chain: ClosedChain, q_ref: list[np.ndarray], path: Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]], *,
-                      duration_s: float, dt_s: float, f_d: np.ndarray) -> list[ArmPlan]:
+def cooperative_plans(
+    chain: ClosedChain,
+    q_ref: list[np.ndarray],
+    path: Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]],
+    *,
+    duration_s: float,
+    dt_s: float,
+    f_d: np.ndarray,
+) -> list[ArmPlan]:
     """Per-arm plans for an object translation ``path(t) -> (offset, velocity, acceleration)`` (3,)."""
     L = len(chain.mounts)
     ref = [chain.ee(i, q, np.zeros_like(q)) for i, q in enumerate(q_ref)]
     K = int(round(duration_s / dt_s)) + 1
-    out = {k: [np.zeros((K, chain.mounts[i].robot.n)) for i in range(L)] for k in ("q", "dq", "ddq")}
+    out = {
+        k: [np.zeros((K, chain.mounts[i].robot.n)) for i in range(L)] for k in ("q", "dq", "ddq")
+    }
     p, pdot = [np.zeros((K, chain.m)) for _ in range(L)], [np.zeros((K, chain.m)) for _ in range(L)]
     q_prev = [np.array(q, float) for q in q_ref]
     rows = chain.rows
@@ -63,11 +83,25 @@ def cooperative_plans(chain: ClosedChain, q_ref: list[np.ndarray], path: Callabl
             q_prev[i] = qi
     total = sum(p)
     if np.max(np.abs(total)) > 1e-8 * max(1.0, max(np.max(np.abs(x)) for x in p)):
-        raise ConstraintError(f"the desired trajectories are not consistent: max |Σ p_di| = {np.max(np.abs(total)):.3g} (A34)")
+        raise ConstraintError(
+            f"the desired trajectories are not consistent: max |Σ p_di| = {np.max(np.abs(total)):.3g} (A34)"
+        )
     plans = []
     for i in range(L):
         P = np.zeros_like(p[i])
-        P[1:] = np.cumsum(0.5 * dt_s * (p[i][1:] + p[i][:-1]), axis=0)  # P_di = ∫ p_di (trapezoid rule)
-        plans.append(ArmPlan(dt_s=dt_s, q=out["q"][i], dq=out["dq"][i], ddq=out["ddq"][i], p=p[i], pdot=pdot[i], P=P,
-                             f_d=np.asarray(f_d, float)))
+        P[1:] = np.cumsum(
+            0.5 * dt_s * (p[i][1:] + p[i][:-1]), axis=0
+        )  # P_di = ∫ p_di (trapezoid rule)
+        plans.append(
+            ArmPlan(
+                dt_s=dt_s,
+                q=out["q"][i],
+                dq=out["dq"][i],
+                ddq=out["ddq"][i],
+                p=p[i],
+                pdot=pdot[i],
+                P=P,
+                f_d=np.asarray(f_d, float),
+            )
+        )
     return plans

@@ -36,7 +36,11 @@ class DesiredTrajectory:
     def __post_init__(self):
         # one DesiredSample per grid point (row views), so the on-grid lookup the controller
         # does every period allocates nothing
-        object.__setattr__(self, "_samples", [DesiredSample(*row) for row in zip(self.q, self.dq, self.ddq, self.f)])
+        object.__setattr__(
+            self,
+            "_samples",
+            [DesiredSample(*row) for row in zip(self.q, self.dq, self.ddq, self.f)],
+        )
 
     @property
     def duration_s(self) -> float:
@@ -58,7 +62,12 @@ class DesiredTrajectory:
         i = min(int(np.floor(u)), last - 1)
         s = u - i
         h = self.dt_s
-        h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
+        h00, h10, h01, h11 = (
+            2 * s**3 - 3 * s**2 + 1,
+            s**3 - 2 * s**2 + s,
+            -2 * s**3 + 3 * s**2,
+            s**3 - s**2,
+        )
         q = h00 * self.q[i] + h10 * h * self.dq[i] + h01 * self.q[i + 1] + h11 * h * self.dq[i + 1]
         lin = lambda a: (1 - s) * a[i] + s * a[i + 1]  # noqa: E731
         return DesiredSample(q, lin(self.dq), lin(self.ddq), lin(self.f))

@@ -74,16 +74,26 @@ class Trapezoid(LoadPlan):
         vmax = 1.0 / (T - ta)  # area of the trapezoid = 1
         a = vmax / ta
         tau = np.clip(np.asarray(t, float) - self.start_s, 0.0, T)
-        s = np.where(tau < ta, 0.5 * a * tau**2,
-                     np.where(tau < T - ta, 0.5 * a * ta**2 + vmax * (tau - ta), 1.0 - 0.5 * a * (T - tau) ** 2))
+        s = np.where(
+            tau < ta,
+            0.5 * a * tau**2,
+            np.where(
+                tau < T - ta, 0.5 * a * ta**2 + vmax * (tau - ta), 1.0 - 0.5 * a * (T - tau) ** 2
+            ),
+        )
         ds = np.where(tau < ta, a * tau, np.where(tau < T - ta, vmax, a * (T - tau)))
         dds = np.where(tau < ta, a, np.where(tau < T - ta, 0.0, -a))
-        moving = (np.asarray(t, float) - self.start_s > 0) & (np.asarray(t, float) - self.start_s < T)
+        moving = (np.asarray(t, float) - self.start_s > 0) & (
+            np.asarray(t, float) - self.start_s < T
+        )
         return s, ds * moving, dds * moving
 
     def at(self, t):
         s, ds, dds = self._s(t)
-        p0, d = np.asarray(self.start, float), np.asarray(self.goal, float) - np.asarray(self.start, float)
+        p0, d = (
+            np.asarray(self.start, float),
+            np.asarray(self.goal, float) - np.asarray(self.start, float),
+        )
         return p0 + s[..., None] * d, ds[..., None] * d, dds[..., None] * d
 
 
@@ -128,8 +138,11 @@ class Circle(LoadPlan):
         R = self.radius_m
         th, x0, y0 = self.start
         c, s = math.cos(ph), math.sin(ph)
-        return (np.array([th, x0 + R - R * c, y0 + R * s]), np.array([0.0, R * s * dph, R * c * dph]),
-                np.array([0.0, R * (c * dph * dph + s * ddph), R * (-s * dph * dph + c * ddph)]))
+        return (
+            np.array([th, x0 + R - R * c, y0 + R * s]),
+            np.array([0.0, R * s * dph, R * c * dph]),
+            np.array([0.0, R * (c * dph * dph + s * ddph), R * (-s * dph * dph + c * ddph)]),
+        )
 
     def at(self, t):
         if np.ndim(t) == 0:

@@ -8,8 +8,8 @@ kinematics at every grid point, with q̇_d = J⁻¹ V_d and q̈_d = J⁻¹ (A_d 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -33,7 +33,12 @@ class TaskSample:
 
 
 def circle_on_tilting_plane(
-    plane: TiltingPlane, *, radius_m: float, omega_rad_s: float, phase_rad: float = 0.0, orient: bool = True
+    plane: TiltingPlane,
+    *,
+    radius_m: float,
+    omega_rad_s: float,
+    phase_rad: float = 0.0,
+    orient: bool = True,
 ) -> Callable[[float], TaskSample]:
     """The paper's task (SPEC A.6): a circle of radius r about the plane's centre, in the
     moving plane, traced at angular velocity ω.
@@ -91,7 +96,9 @@ def joint_trajectory(
     first = task(0.0)
     dim = 3 if first.R is None else 6
     if robot.n != dim:
-        raise ModelError(f"robot {robot.name!r} has {robot.n} joints but the task has {dim} dimensions; they must be equal")
+        raise ModelError(
+            f"robot {robot.name!r} has {robot.n} joints but the task has {dim} dimensions; they must be equal"
+        )
     K = int(round(duration_s / dt_s)) + 1
     Q, DQ, DDQ = (np.empty((K, robot.n)) for _ in range(3))
     q = np.asarray(q_guess, float)
@@ -107,7 +114,9 @@ def joint_trajectory(
             V, A = np.concatenate([s.v, s.w]), np.concatenate([s.a, s.dw])
         sv = np.linalg.svd(J, compute_uv=False)
         if sv[-1] < 1e-4 * sv[0]:
-            raise ModelError(f"desired trajectory passes a singular configuration at t = {k * dt_s:.4g} s (σ_min/σ_max = {sv[-1] / sv[0]:.2g})")
+            raise ModelError(
+                f"desired trajectory passes a singular configuration at t = {k * dt_s:.4g} s (σ_min/σ_max = {sv[-1] / sv[0]:.2g})"
+            )
         dq = np.linalg.solve(J, V)
         _, dJ6 = robot.ee_jacobian6_rate(data, q, dq)
         dJ = dJ6[:3] if dim == 3 else dJ6

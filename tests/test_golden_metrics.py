@@ -1,0 +1,66 @@
+"""A refactor changes no result: every shipped scenario, run at the short duration of
+tests/golden.py, gives the metrics recorded in tests/golden_metrics.json before the one-engine
+redesign (by tools/record_golden.py on the main of 2026-12-16), every number equal to 1e-9
+relative (timings excluded)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from coforce.runner import run_scenario
+from golden import DURATIONS, comparable
+
+GOLDEN = json.loads((Path(__file__).parent / "golden_metrics.json").read_text())
+RTOL = 1e-9
+
+
+def _diff(path: str, want, got, out: list[str]) -> None:
+    if isinstance(want, dict):
+        if not isinstance(got, dict) or set(want) != set(got):
+            missing, extra = set(want) - set(got or {}), set(got or {}) - set(want)
+            out.append(f"{path}: keys differ (missing {sorted(missing)}, new {sorted(extra)})")
+            return
+        for k in want:
+            _diff(f"{path}.{k}", want[k], got[k], out)
+    elif isinstance(want, list):
+        if not isinstance(got, list) or len(want) != len(got):
+            out.append(f"{path}: {want!r} != {got!r}")
+            return
+        for i, (a, b) in enumerate(zip(want, got)):
+            _diff(f"{path}[{i}]", a, b, out)
+    elif isinstance(want, float) and isinstance(got, (int, float)) and not isinstance(got, bool):
+        if not (
+            math.isclose(want, got, rel_tol=RTOL, abs_tol=0.0)
+            or (math.isnan(want) and math.isnan(got))
+        ):
+            out.append(
+                f"{path}: {want!r} != {got!r} (rel {abs(got - want) / max(abs(want), 1e-300):.2e})"
+            )
+    elif want != got:
+        out.append(f"{path}: {want!r} != {got!r}")
+
+
+def test_every_shipped_scenario_is_in_the_golden_file():
+    from coforce.scenarios.build import library_names
+
+    assert sorted(GOLDEN) == sorted(DURATIONS) == sorted(library_names())
+
+
+@pytest.mark.parametrize("name", sorted(GOLDEN))
+def test_metrics_equal_the_golden_file(name, tmp_path):
+    want = GOLDEN[name]
+    r = run_scenario(name, out_dir=tmp_path, duration_s=want["duration_s"], figures=False)
+    assert r.status == want["status"], r.diagnosis
+    problems: list[str] = []
+    _diff(name, want["metrics"], comparable(r.metrics), problems)
+    assert not problems, "\n".join(problems)
+
+
+def test_the_comparison_can_fail():
+    problems: list[str] = []
+    _diff("x", {"a": 1.0, "b": [1, 2]}, {"a": 1.0 + 1e-8, "b": [1, 3]}, problems)
+    assert len(problems) == 2
