@@ -45,7 +45,7 @@ def edited_scenario(tmp_path, name: str, edit, filename: str = "edited.toml"):
     """Write library scenario ``name`` after ``edit(data)`` to a TOML file in ``tmp_path``."""
     import tomllib
 
-    from coforce.results.store import write_toml
+    from coforce.results.toml_writer import write_toml
     from coforce.scenarios.build import library_path
 
     data = tomllib.loads(library_path(name).read_text())

@@ -210,7 +210,7 @@ def test_tare_removes_bias_and_tool_mass_error_at_the_tare_pose(arm_with_tool):
 def box_setup():
     from coforce.arm_grasp_runner import build_arm_grasp
     from coforce.scenarios.build import library_path
-    from coforce.scenarios.schema import load_scenario
+    from coforce.scenarios.files import load_scenario
 
     sc, _ = load_scenario(library_path("dual-puma-box-move"))
     return build_arm_grasp(sc)
@@ -338,7 +338,7 @@ def test_asynchronous_start_grows_the_transient_but_stays_stable(tmp_path):
         late.metrics["final_box_position_error_m"] < 0.005
         and late.metrics["final_squeeze_error_N"] < 0.5
     )
-    from coforce.results.store import read_trajectory
+    from coforce.results.run_folder import read_trajectory
 
     tr = read_trajectory(
         late.folder / "trajectory.h5"

@@ -47,12 +47,14 @@ from pydantic.fields import FieldInfo
 
 from coforce.cli import main
 from coforce.errors import CoforceError
-from coforce.results.store import RunFolder, write_toml
-from coforce.scenarios.arm_grasp_schema import ArmGraspScenario
+from coforce.kinds.arm_grasp.schema import ArmGraspScenario
+from coforce.kinds.cooperation.schema import CoopScenario
+from coforce.kinds.liu_arimoto.schema import Scenario
+from coforce.kinds.rigid_grasp.schema import GraspScenario
+from coforce.results.run_folder import RunFolder
+from coforce.results.toml_writer import write_toml
 from coforce.scenarios.build import library_names, library_path
-from coforce.scenarios.coop_schema import CoopScenario
-from coforce.scenarios.grasp_schema import GraspScenario
-from coforce.scenarios.schema import Scenario, unwrap_annotated
+from coforce.scenarios.fields import unwrap_annotated
 
 ROOT = Path(__file__).resolve().parents[1]
 MODELS: dict[str, type[BaseModel]] = {
@@ -262,7 +264,7 @@ def table_fields(data: dict, path: tuple) -> dict[str, bool] | None:
             if get_origin(k) is Literal:
                 return {
                     x: True for x in get_args(k)
-                }  # a dict table given must hold its keys (see coop_schema)
+                }  # a dict table given must hold its keys (see coforce.kinds.cooperation.schema)
     return None
 
 
@@ -1201,14 +1203,19 @@ _CODE_NAMES = {
 
 def _loader_sources() -> list[Path]:
     src = ROOT / "src" / "coforce"
-    return sorted((src / "scenarios").glob("*.py")) + [
-        src / "results" / "store.py",
-        src / "sweep.py",
-        src / "runner.py",
-        src / "coop_runner.py",
-        src / "arm_grasp_runner.py",
-        src / "grasp_runner.py",
-    ]
+    results = ("atomic.py", "liveness.py", "run_folder.py", "toml_writer.py")
+    return (
+        sorted((src / "scenarios").glob("*.py"))
+        + sorted((src / "kinds").glob("*/schema.py"))
+        + [src / "results" / name for name in results]
+        + [
+            src / "sweep.py",
+            src / "runner.py",
+            src / "coop_runner.py",
+            src / "arm_grasp_runner.py",
+            src / "grasp_runner.py",
+        ]
+    )
 
 
 def test_no_code_is_executed_from_scenario_data():

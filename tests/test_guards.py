@@ -274,7 +274,7 @@ def test_run_folder_records_the_sensor_events(tmp_path):
     )  # 200 ms of NaN: a failed sensor
     meta = json.loads((tmp_path / "rigid-grasp-trapezoid" / "meta.json").read_text())
     assert meta["status"] == "aborted" and "force sensor failed" in meta["diagnosis"]
-    from coforce.results.store import read_trajectory
+    from coforce.results.run_folder import read_trajectory
 
     tr = read_trajectory(tmp_path / "rigid-grasp-trapezoid" / "trajectory.h5")
     assert tr.t[-1] == pytest.approx(0.549, abs=2e-3) and set(

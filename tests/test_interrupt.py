@@ -29,7 +29,7 @@ import numpy as np
 import pytest
 
 from coforce.cli import main
-from coforce.results.store import read_meta
+from coforce.results.run_folder import read_meta
 
 RNG = random.Random(20261213)  # the waits before each signal: random, but the same on every run
 ENV = dict(
@@ -447,7 +447,7 @@ def test_a_folder_killed_before_its_meta_landed_is_reused(tmp_path, capsys):
 def test_a_run_another_process_is_writing_is_refused(tmp_path, capsys):
     import socket
 
-    from coforce.results.store import _proc_start
+    from coforce.results.liveness import process_start_time
 
     busy = tmp_path / SCENARIO
     busy.mkdir()
@@ -459,7 +459,7 @@ def test_a_run_another_process_is_writing_is_refused(tmp_path, capsys):
                 "status": "running",
                 "pid": other,
                 "host": socket.gethostname(),
-                "pid_start": _proc_start(other),
+                "pid_start": process_start_time(other),
             }
         )
     )
@@ -512,16 +512,16 @@ def test_unwritable_output_folder_fails_before_anything_runs(tmp_path, capsys, m
 def test_full_disk_during_the_final_writes(tmp_path, capsys, monkeypatch):
     """trajectory.h5 cannot be written (ENOSPC): one line naming the file, exit 2; the other
     files are written, meta.json says aborted and why, no temporary file is left."""
-    import coforce.results.store as store
+    import coforce.results.run_folder as run_folder
 
-    real = store.h5py.File
+    real = run_folder.h5py.File
 
     def full_disk(name, mode="r", *a, **k):
         if mode != "r":
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(name))
         return real(name, mode, *a, **k)
 
-    monkeypatch.setattr(store.h5py, "File", full_disk)
+    monkeypatch.setattr(run_folder.h5py, "File", full_disk)
     assert main(["run", SCENARIO, "--out", str(tmp_path), "--duration", "0.3"]) == 2
     err = _one_line(capsys)
     folder = tmp_path / SCENARIO
@@ -540,7 +540,7 @@ def test_full_disk_during_the_final_writes(tmp_path, capsys, monkeypatch):
 
 
 def test_atomic_write_interrupted_leaves_the_old_file(tmp_path):
-    from coforce.results.store import _atomic_write
+    from coforce.results.atomic import atomic_write
 
     target = tmp_path / "metrics.json"
     target.write_text('{"old": 1}')
@@ -550,7 +550,7 @@ def test_atomic_write_interrupted_leaves_the_old_file(tmp_path):
         raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        _atomic_write(target, stopped)
+        atomic_write(target, stopped)
     assert target.read_text() == '{"old": 1}' and [p.name for p in tmp_path.iterdir()] == [
         "metrics.json"
     ]

@@ -11,14 +11,14 @@ import json
 import numpy as np
 
 from coforce.cli import main
-from coforce.results.store import read_trajectory
+from coforce.results.run_folder import read_trajectory
 
 
 def _claims_from_folders(out) -> tuple[dict, list[tuple[str, str, bool, float | None]]]:
     """Every claim of every run folder in ``out``, judged from its metrics.json (what the report reads)."""
     from coforce.reproduce import judge
     from coforce.scenarios.build import library_path
-    from coforce.scenarios.schema import load_scenario
+    from coforce.scenarios.files import load_scenario
 
     metrics = {p.parent.name: json.loads(p.read_text()) for p in out.glob("*/metrics.json")}
     status = {p.parent.name: json.loads(p.read_text())["status"] for p in out.glob("*/meta.json")}
@@ -73,7 +73,7 @@ def test_new_users_report_shows_every_claim_with_its_figure(new_user):
     from coforce.report.html import DEFAULT_ANIMATIONS
     from coforce.reproduce import PAPER_FIGURES
     from coforce.scenarios.build import library_path
-    from coforce.scenarios.schema import load_scenario
+    from coforce.scenarios.files import load_scenario
 
     html = (new_user.out / "report.html").read_text()
     _, claims = _claims_from_folders(new_user.out)
@@ -119,7 +119,7 @@ def test_reproduce_fails_when_a_claim_fails(tmp_path, capsys):
 
 def test_a_claim_holds_only_for_a_complete_run_with_both_numbers():
     from coforce.reproduce import judge
-    from coforce.scenarios.schema import Claim
+    from coforce.scenarios.fields import Claim
 
     bound = Claim(id="b", text="t", metric="final_force_error_N", op="<", value=0.1)
     assert judge(bound, {"final_force_error_N": 0.05}, "complete", {}) == (True, 0.05, 0.1)
@@ -159,7 +159,7 @@ def test_report_html_is_self_contained_and_shows_every_claim(tmp_path):
     assert main(["reproduce", "liu-arimoto-explicit", "--out", str(tmp_path)]) == 0
     html = (tmp_path / "report.html").read_text()
     from coforce.scenarios.build import library_path
-    from coforce.scenarios.schema import load_scenario
+    from coforce.scenarios.files import load_scenario
 
     for name in (
         "liu-arimoto-explicit",

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from coforce.results.metrics import compute_metrics, decay_rate, settling_time
-from coforce.results.store import RunFolder, read_trajectory, write_toml
+from coforce.results.run_folder import RunFolder, read_trajectory
+from coforce.results.toml_writer import write_toml
 from coforce.results.trajectory import Trajectory
 
 

@@ -13,7 +13,7 @@ import time
 import numpy as np
 import pytest
 
-from coforce.results.store import read_trajectory
+from coforce.results.run_folder import read_trajectory
 from coforce.runner import run_scenario
 from coforce.runtime.link import FALLBACK_DAMPING, LocalLink, NetworkModel
 from coforce.runtime.nodes import Remote

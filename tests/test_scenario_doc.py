@@ -17,10 +17,11 @@ ROOT = Path(__file__).resolve().parents[1]
 TOOL = ROOT / "tools" / "make_scenario_doc.py"
 DOC = ROOT / "docs" / "scenario-format.md"
 SCHEMA_MODULES = (
-    "coforce.scenarios.schema",
-    "coforce.scenarios.grasp_schema",
-    "coforce.scenarios.coop_schema",
-    "coforce.scenarios.arm_grasp_schema",
+    "coforce.scenarios.fields",
+    "coforce.kinds.liu_arimoto.schema",
+    "coforce.kinds.rigid_grasp.schema",
+    "coforce.kinds.cooperation.schema",
+    "coforce.kinds.arm_grasp.schema",
     "coforce.sweep",
 )
 
@@ -120,9 +121,9 @@ def test_every_field_has_a_description_and_every_number_a_unit():
 
 def test_the_checks_can_fail():
     tool = _tool()
-    from coforce.scenarios.schema import _Strict
+    from coforce.scenarios.fields import Strict
 
-    class Bad(_Strict):
+    class Bad(Strict):
         period_s: float = 1.0
         """Has its unit in its name."""
         gain: float = 2.0
@@ -181,7 +182,7 @@ def test_every_key_a_shipped_sweep_varies_is_documented():
 @pytest.mark.parametrize("kind", ["liu-arimoto", "rigid-grasp", "cooperation", "arm-grasp"])
 def test_minimal_example_is_the_same_scenario(kind):
     """The doc's minimal example validates and is the shipped file's scenario (claims and notes aside)."""
-    from coforce.scenarios.schema import parse_scenario
+    from coforce.scenarios.files import parse_scenario
 
     tool = _tool()
     k = next(x for x in tool.kinds() if x.kind == kind)

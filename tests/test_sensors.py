@@ -63,7 +63,7 @@ def test_explicit_controller_with_a_noisy_delayed_sensor(tmp_path):
         overrides=["sensor.bias_N=0.5"],
         figures=False,
     )
-    from coforce.results.store import read_trajectory
+    from coforce.results.run_folder import read_trajectory
 
     tr = read_trajectory(biased.folder / "trajectory.h5")
     late = tr.t > 1.5

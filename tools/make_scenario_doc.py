@@ -1,8 +1,8 @@
 """Write docs/scenario-format.md: the scenario and sweep file format, from the pydantic models.
 
 Every field's type, allowed values, unit, default and description is read from the models that
-validate the files: src/coforce/scenarios/{schema,grasp_schema,coop_schema,arm_grasp_schema}.py
-and src/coforce/sweep.py. A field's description is the string literal under it (pydantic's
+validate the files: src/coforce/kinds/*/schema.py (the shared parts in
+src/coforce/scenarios/fields.py) and src/coforce/sweep.py. A field's description is the string literal under it (pydantic's
 ``use_attribute_docstrings``); its unit is the ``[...]`` at the end of the description or else the
 suffix of its name (``_s``, ``_m``, ``_N``, ...). Nothing is written by hand here, so the document
 cannot drift from the code: tests/test_scenario_doc.py checks that the file equals :func:`render`,
@@ -28,7 +28,7 @@ import annotated_types as at
 from pydantic import BaseModel
 from pydantic.fields import FieldInfo
 
-from coforce.scenarios.schema import unwrap_annotated
+from coforce.scenarios.fields import unwrap_annotated
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "docs" / "scenario-format.md"
@@ -67,11 +67,11 @@ class Kind:
 
 
 def kinds() -> list[Kind]:
-    """The scenario kinds (coforce.scenarios.schema.parse_scenario) and the sweep file."""
-    from coforce.scenarios.arm_grasp_schema import ArmGraspScenario
-    from coforce.scenarios.coop_schema import CoopScenario
-    from coforce.scenarios.grasp_schema import GraspScenario
-    from coforce.scenarios.schema import Scenario
+    """The scenario kinds (coforce.scenarios.files.parse_scenario) and the sweep file."""
+    from coforce.kinds.arm_grasp.schema import ArmGraspScenario
+    from coforce.kinds.cooperation.schema import CoopScenario
+    from coforce.kinds.liu_arimoto.schema import Scenario
+    from coforce.kinds.rigid_grasp.schema import GraspScenario
     from coforce.sweep import SweepFile
 
     return [
@@ -419,7 +419,7 @@ def _variant_for(models_: list, value: dict, f: FieldInfo):
 def reduce(data: dict, model: type[BaseModel]) -> dict:
     """``data`` without the keys at their default, optional arrays of tables ([[claims]]) and the
     [scenario] keys that only document the run: the same scenario, minimal."""
-    from coforce.scenarios.schema import MetaBase
+    from coforce.scenarios.fields import MetaBase
 
     out = {}
     for key, value in data.items():
@@ -500,7 +500,7 @@ def _field_table(t: Table) -> list[str]:
 
 
 def _how_to_read() -> list[str]:
-    from coforce.scenarios.schema import METRIC_NAMES
+    from coforce.scenarios.fields import METRIC_NAMES
 
     suffixes = ", ".join(f"`{s}` {u}" for s, u in SUFFIX_UNITS)
     return [
@@ -611,7 +611,7 @@ def render() -> str:
         "",
         "Every field of every scenario kind and of the sweep files: its type and allowed values, its unit, its "
         "default and what it does. This file is generated from the models that validate the files "
-        "(`src/coforce/scenarios/schema.py`, `grasp_schema.py`, `coop_schema.py`, `arm_grasp_schema.py` and "
+        "(`src/coforce/kinds/*/schema.py`, their shared parts in `src/coforce/scenarios/fields.py`, and "
         "`src/coforce/sweep.py`); a field's description is the docstring under it. After changing a model, run "
         "`python tools/make_scenario_doc.py`: `tests/test_scenario_doc.py` fails while this file is out of date.",
         "",

@@ -36,7 +36,7 @@ def list_cmd() -> None:
     from rich.table import Table
 
     from coforce.scenarios.build import library_names, library_path
-    from coforce.scenarios.schema import load_scenario
+    from coforce.scenarios.files import load_scenario
 
     table = Table(show_header=True, header_style="bold")
     table.add_column("scenario")
@@ -399,7 +399,7 @@ def sweep_cmd(
         spec = SweepSpec(target, [parse_param(p) for p in param], seeds=seeds, fixed=list(set_))
     if workers < 1:
         raise CoforceError(f"--workers must be >= 1, got {workers}")
-    from coforce.results.store import check_writable
+    from coforce.results.atomic import check_writable
     from coforce.sweep import run_sweep
 
     check_writable(out)
@@ -670,9 +670,9 @@ def _run_id(run_id: str | None, scenario: str, overrides: list[str]) -> str:
     """The given run id (checked), or one derived from the scenario as run: nodes started by
     hand with the same scenario and options then agree without being told."""
     if run_id is None:
-        from coforce.results.store import scenario_hash
+        from coforce.results.run_folder import scenario_hash
         from coforce.scenarios.build import resolve_scenario
-        from coforce.scenarios.schema import load_scenario
+        from coforce.scenarios.files import load_scenario
 
         return scenario_hash(load_scenario(resolve_scenario(scenario), overrides)[1])[:32]
     if len(run_id) != 32 or any(ch not in "0123456789abcdef" for ch in run_id.lower()):

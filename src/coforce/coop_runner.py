@@ -21,12 +21,12 @@ from coforce.control.cooperation import (
 )
 from coforce.control.liu_arimoto import InvalidGain
 from coforce.errors import CoforceError, ScenarioError
+from coforce.kinds.cooperation.schema import CoopScenario
 from coforce.models.robot import Robot
 from coforce.results.metrics import decay_rate
-from coforce.results.store import RunFolder
+from coforce.results.run_folder import RunFolder
 from coforce.runner import RunResult
 from coforce.scenarios.build import reach_m
-from coforce.scenarios.coop_schema import CoopScenario
 from coforce.sim.cooperation_simulate import simulate_cooperation
 from coforce.sim.guards import guard_meta
 from coforce.sim.multiarm import ClosedChain, Mount, MultiArmPlant

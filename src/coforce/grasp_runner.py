@@ -11,7 +11,7 @@ import numpy as np
 from coforce.identify.squeeze import identify_squeeze, squeeze_setpoint
 from coforce.report.grasp_plots import plot_grasp_run, plot_singular_values
 from coforce.results.grasp_metrics import grasp_metrics, identification_metrics
-from coforce.results.store import RunFolder
+from coforce.results.run_folder import RunFolder
 from coforce.results.trajectory import Trajectory
 from coforce.runner import RunResult
 from coforce.scenarios.grasp_build import GraspSetup

@@ -6,7 +6,7 @@ The command line (``coforce.cli.main``, only there, restored on return) installs
 samples on Ctrl-C (status ``"interrupted"``) keeps them on SIGTERM too. The signal is also
 recorded: from then on :func:`check` raises again (the loops call it through the progress
 hook, so the next loop stops at its first sample), no new run folder is started
-(``coforce.results.store.RunFolder.create``), and the exit code is 130 (SIGINT) or 143
+(``coforce.results.run_folder.RunFolder.create``), and the exit code is 130 (SIGINT) or 143
 (SIGTERM). A library user who never enters :func:`handling` sees none of this.
 """
 

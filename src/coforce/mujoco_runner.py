@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coforce.results.store import RunFolder
+from coforce.results.run_folder import RunFolder
 from coforce.results.trajectory import Trajectory
 from coforce.runner import RunResult
 from coforce.signals import Measurement

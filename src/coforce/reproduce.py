@@ -7,13 +7,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from coforce.report.plots import plot_comparison
-from coforce.results.store import (
-    check_writable,
-    read_meta,
-    read_trajectory,
-    scenario_hash,
-    staged_file,
-)
+from coforce.results.atomic import check_writable, staged_file
+from coforce.results.run_folder import read_meta, read_trajectory, scenario_hash
 from coforce.runner import RunResult, load_run, run_scenario
 from coforce.scenarios.build import library_names
 
@@ -301,7 +296,7 @@ def reproduce(
         )
     check_writable(out_dir)
     from coforce.scenarios.build import library_path
-    from coforce.scenarios.schema import load_scenario
+    from coforce.scenarios.files import load_scenario
 
     ordered: list[str] = []
     for n in names:  # claims comparing with another scenario need that run too: run it first

@@ -9,8 +9,9 @@ from pathlib import Path
 
 from coforce import interrupts
 from coforce.report.plots import plot_run
+from coforce.results.atomic import check_writable
 from coforce.results.metrics import compute_metrics
-from coforce.results.store import RunFolder, check_writable, read_meta
+from coforce.results.run_folder import RunFolder, read_meta
 from coforce.scenarios.build import load_and_build
 from coforce.sim.guards import guard_meta
 from coforce.sim.simulate import simulate
@@ -49,9 +50,9 @@ def run_scenario(
     t_build = time.perf_counter()
     setup, raw = load_and_build(name_or_file, overrides)
     build_s = time.perf_counter() - t_build
-    from coforce.scenarios.arm_grasp_schema import ArmGraspScenario
+    from coforce.kinds.arm_grasp.schema import ArmGraspScenario
+    from coforce.kinds.cooperation.schema import CoopScenario
     from coforce.scenarios.build import resolve_scenario
-    from coforce.scenarios.coop_schema import CoopScenario
 
     if isinstance(setup, CoopScenario):  # cooperating arms
         from coforce.coop_runner import run_cooperation
@@ -154,7 +155,7 @@ def load_run(folder: Path, scenario=None) -> RunResult:
     metrics_path = folder / "metrics.json"
     metrics = json.loads(metrics_path.read_text()) if metrics_path.exists() else {}
     if scenario is None:
-        from coforce.scenarios.schema import load_scenario
+        from coforce.scenarios.files import load_scenario
 
         scenario = load_scenario(folder / "scenario.toml")[0]
     return RunResult(

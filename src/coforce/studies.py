@@ -21,7 +21,7 @@ import numpy as np
 
 from coforce.report.grasp_plots import plot_speed_study
 from coforce.results.grasp_metrics import grasp_metrics
-from coforce.results.store import RunFolder
+from coforce.results.run_folder import RunFolder
 from coforce.scenarios.build import library_path, load_and_build
 from coforce.sim.grasp_simulate import simulate_grasp
 

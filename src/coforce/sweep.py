@@ -46,7 +46,7 @@ import numpy as np
 from pydantic import Field
 
 from coforce.errors import CoforceError, ScenarioError
-from coforce.scenarios.schema import _Strict
+from coforce.scenarios.fields import Strict
 
 #: worker environment: one BLAS/OpenMP thread per single-threaded worker (no oversubscription), and
 #: no statistical profiler (it samples every worker's stack every 10 ms: measured, it cost 10-20 %)
@@ -69,7 +69,7 @@ __all__ = [
 ]
 
 
-class SweepTable(_Strict):
+class SweepTable(Strict):
     """The ``[sweep]`` table. ``load_sweep_file`` reads sweep files itself and accepts exactly these
     keys; these models document the format (docs/scenario-format.md)."""
 
@@ -87,7 +87,7 @@ class SweepTable(_Strict):
     """What the sweep studies, in ``sweep.json`` and in the report."""
 
 
-class ParamTable(_Strict):
+class ParamTable(Strict):
     """One ``[[param]]``: an axis of the grid."""
 
     key: str
@@ -96,7 +96,7 @@ class ParamTable(_Strict):
     """Its values on the grid, each a TOML value of the field's type (a list for a list field) [the field's unit]."""
 
 
-class SweepFile(_Strict):
+class SweepFile(Strict):
     """A sweep file: a scenario plus the grid; every combination of the [[param]] values (times the
     seeds) is one point, an ordinary run with those overrides."""
 
@@ -227,9 +227,9 @@ def library_sweeps() -> dict[str, Path]:
 
 
 def _val(v) -> str:
-    from coforce.results.store import _toml_value
+    from coforce.results.toml_writer import toml_value
 
-    return _toml_value(v)
+    return toml_value(v)
 
 
 def grid(spec: SweepSpec) -> list[dict]:
@@ -264,10 +264,10 @@ def _scalar_metrics(m: dict) -> dict:
 def run_point(scenario: str, overrides: list[str], folder: str) -> dict:
     """One grid point (runs in a dask worker): the run, then ``point.json``. Never raises for a
     run that fails: the row says so."""
-    from coforce.results.store import RunFolder, scenario_hash
+    from coforce.results.run_folder import RunFolder, scenario_hash
     from coforce.runner import run_scenario
     from coforce.scenarios.build import resolve_scenario
-    from coforce.scenarios.schema import load_scenario
+    from coforce.scenarios.files import load_scenario
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -316,9 +316,9 @@ def run_sweep(
     figures: bool = True,
 ) -> dict:
     """Run (or resume) the sweep; returns {"rows", "skipped", "ran", "wall_s", "folder"}."""
-    from coforce.results.store import scenario_hash
+    from coforce.results.run_folder import scenario_hash
     from coforce.scenarios.build import resolve_scenario
-    from coforce.scenarios.schema import load_scenario
+    from coforce.scenarios.files import load_scenario
 
     root = Path(out_dir) / spec.name
     pts = grid(spec)
@@ -388,7 +388,7 @@ def run_sweep(
     _write_table(root, table)
     if figures:
         _figures(spec, root, table)
-    from coforce.results.store import _atomic_write
+    from coforce.results.atomic import atomic_write
 
     summary = json.dumps(
         {
@@ -404,7 +404,7 @@ def run_sweep(
         indent=2,
         default=str,
     )
-    _atomic_write(
+    atomic_write(
         root / "sweep.json", lambda p: p.write_text(summary)
     )  # a killed sweep never leaves half a file
     return {"rows": table, "skipped": skipped, "ran": len(todo), "wall_s": wall, "folder": root}
@@ -428,7 +428,7 @@ def _table(spec: SweepSpec, pts: list[dict], rows: dict) -> list[dict]:
 def _write_table(root: Path, table: list[dict]) -> None:
     import h5py
 
-    from coforce.results.store import _atomic_write
+    from coforce.results.atomic import atomic_write
 
     cols = list(dict.fromkeys(k for r in table for k in r))
 
@@ -460,8 +460,8 @@ def _write_table(root: Path, table: list[dict]) -> None:
                     )
 
     root.mkdir(parents=True, exist_ok=True)
-    _atomic_write(root / "sweep.csv", wcsv)
-    _atomic_write(root / "sweep.h5", wh5)
+    atomic_write(root / "sweep.csv", wcsv)
+    atomic_write(root / "sweep.h5", wh5)
 
 
 def _label(x) -> str:
@@ -475,7 +475,7 @@ def _label(x) -> str:
 def _figures(spec: SweepSpec, root: Path, table: list[dict]) -> None:
     import matplotlib
 
-    from coforce.results.store import _atomic_write
+    from coforce.results.atomic import atomic_write
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -566,7 +566,5 @@ def _figures(spec: SweepSpec, root: Path, table: list[dict]) -> None:
             + (" (× = aborted)" if any(r["status"] != "complete" for r in table) else ""),
             fontsize=9,
         )
-        _atomic_write(
-            root / "figures" / f"{m}.png", lambda p: fig.savefig(p, dpi=100, format="png")
-        )
+        atomic_write(root / "figures" / f"{m}.png", lambda p: fig.savefig(p, dpi=100, format="png"))
         plt.close(fig)

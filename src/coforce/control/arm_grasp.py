@@ -44,7 +44,7 @@ import numpy as np
 import pinocchio as pin
 
 from coforce.models.robot import Robot
-from coforce.signals import Command, Measurement
+from coforce.signals import NO_INFO, Command, Measurement, Step
 from coforce.sim.wrist_sensor import contact_force_estimate
 from coforce.trajectories.load import LoadPlan
 
@@ -161,7 +161,9 @@ class ArmGraspController:
     def initial_memory(self) -> np.ndarray:
         return np.zeros(3)
 
-    def step(self, t: float, meas: Measurement, z: np.ndarray) -> tuple[Command, np.ndarray, dict]:
+    def step(
+        self, t: float, meas: Measurement, z: np.ndarray, /, *, want_info: bool = False
+    ) -> Step:
         model, data, g = self.robot.model, self._data, self.gains
         q, dq = meas.q, meas.dq
         pin.computeJointJacobians(model, data, q)  # forward kinematics and every joint Jacobian
@@ -183,12 +185,7 @@ class ArmGraspController:
         z_new = z + self.period_s * (
             self.P @ (f_hat - self.f_des)
         )  # (B20) integrator, rectangle rule
-        return (
-            Command(tau, robot=self.robot_index),
-            z_new,
-            {"x": x, "x_des": x_des, "f_hat": f_hat, "F": F, "z": z_new},
+        info = (
+            {"x": x, "x_des": x_des, "f_hat": f_hat, "F": F, "z": z_new} if want_info else NO_INFO
         )
-
-    def __call__(self, t: float, meas: Measurement, z: np.ndarray):
-        cmd, z, _ = self.step(t, meas, z)
-        return cmd, z
+        return Step(Command(tau, robot=self.robot_index), z_new, info)

@@ -31,7 +31,7 @@ import pinocchio as pin
 
 from coforce.control.liu_arimoto import InvalidGain, _diag_pd
 from coforce.control.projection import pinv_and_rate
-from coforce.signals import Command, Measurement
+from coforce.signals import NO_INFO, Command, Measurement, Step
 
 __all__ = [
     "CooperationGains",
@@ -175,16 +175,17 @@ class CooperativeArmController:
         )
         return Command(tau=tau, robot=self.arm), m_next, s, dP, dp
 
-    def step(self, t: float, y: Measurement, m: CooperationMemory):
-        """One sample; also returns diagnostics: V (arm i's share of A36), s_i, ΔP_i, Δp_i."""
+    def step(
+        self, t: float, y: Measurement, m: CooperationMemory, /, *, want_info: bool = False
+    ) -> Step:
+        """One sample; with ``want_info`` the diagnostics: V (arm i's share of A36), s_i, ΔP_i,
+        Δp_i."""
         cmd, m_next, s, dP, dp = self._law(t, y, m)
+        if not want_info:
+            return Step(cmd, m_next, NO_INFO)
         H = pin.crba(self.robot.model, self._data, y.q)
         lam = self.gains.lam or 0.0
         V = 0.5 * float(s @ H @ s) + (
             0.5 * lam * float(m.dF @ m.dF) if self.explicit else 0.0
         )  # (A36)
-        return cmd, m_next, {"V": V, "s": s, "dP": dP, "dp": dp}
-
-    def __call__(self, t: float, y: Measurement, m: CooperationMemory):
-        cmd, m_next, *_ = self._law(t, y, m)
-        return cmd, m_next
+        return Step(cmd, m_next, {"V": V, "s": s, "dP": dP, "dp": dp})

@@ -38,7 +38,7 @@ from coforce.control.projection import pinv_and_rate
 from coforce.errors import CoforceError, ConstraintError
 from coforce.models.robot import Robot
 from coforce.models.surfaces import RANK_TOL, Surface
-from coforce.signals import Command, Measurement
+from coforce.signals import NO_INFO, Command, Measurement, Step
 from coforce.trajectories.joint import DesiredTrajectory
 
 __all__ = [
@@ -274,14 +274,13 @@ class ImplicitForceController(_LiuArimoto):
         """All intermediate quantities of one sample (for analysis and tests)."""
         return _Reference(*self._law(t, y, 0.0, self._zero, None))
 
-    def step(self, t: float, y: Measurement, m: None) -> tuple[Command, None, dict]:
-        """One sample; also returns diagnostics ``{"V": (A15), "s": (A12)}`` for logging."""
+    def step(self, t: float, y: Measurement, m: None, /, *, want_info: bool = False) -> Step:
+        """One sample (A10–A13); with ``want_info`` the diagnostics ``{"V": (A15), "s": (A12)}``."""
         tau, s, *_ = self._law(t, y, 0.0, self._zero, None)
+        if not want_info:
+            return Step(Command(tau=tau, robot=y.robot), None, NO_INFO)
         V = self._V(y.q, s)  # (A15) V = ½ sᵀHs
-        return Command(tau=tau, robot=y.robot), None, {"V": V, "s": s}
-
-    def __call__(self, t: float, y: Measurement, m: None) -> tuple[Command, None]:
-        return Command(tau=self._law(t, y, 0.0, self._zero, None)[0], robot=y.robot), None
+        return Step(Command(tau=tau, robot=y.robot), None, {"V": V, "s": s})
 
 
 class ExplicitForceController(_LiuArimoto):
@@ -316,18 +315,13 @@ class ExplicitForceController(_LiuArimoto):
         return _Reference(*self._law(t, y, self.gains.lam, m.dF, self._Kf))
 
     def step(
-        self, t: float, y: Measurement, m: ExplicitMemory
-    ) -> tuple[Command, ExplicitMemory, dict]:
-        """One sample; also returns diagnostics ``{"V": (A24), "s": (A21), "dF": ΔF}``."""
+        self, t: float, y: Measurement, m: ExplicitMemory, /, *, want_info: bool = False
+    ) -> Step:
+        """One sample (A19–A22); with ``want_info`` the diagnostics ``{"V": (A24), "s": (A21),
+        "dF": ΔF}``."""
         tau, s, _, _, _, df = self._law(t, y, self.gains.lam, m.dF, self._Kf)
-        V = self._V(y.q, s) + 0.5 * self.gains.lam * float(m.dF @ m.dF)  # (A24)
         m_next = ExplicitMemory(dF=m.dF + self.period_s * df)  # ΔF(t_{k+1}) = ΔF(t_k) + T·Δf(t_k)
-        return Command(tau=tau, robot=y.robot), m_next, {"V": V, "s": s, "dF": m.dF}
-
-    def __call__(
-        self, t: float, y: Measurement, m: ExplicitMemory
-    ) -> tuple[Command, ExplicitMemory]:
-        tau, _, _, _, _, df = self._law(t, y, self.gains.lam, m.dF, self._Kf)
-        return Command(tau=tau, robot=y.robot), ExplicitMemory(
-            dF=m.dF + self.period_s * df
-        )  # ΔF += T·Δf
+        if not want_info:
+            return Step(Command(tau=tau, robot=y.robot), m_next, NO_INFO)
+        V = self._V(y.q, s) + 0.5 * self.gains.lam * float(m.dF @ m.dF)  # (A24)
+        return Step(Command(tau=tau, robot=y.robot), m_next, {"V": V, "s": s, "dF": m.dF})

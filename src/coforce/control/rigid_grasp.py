@@ -43,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from coforce.models.grasp import _ROT90, Grasp
-from coforce.signals import Command, Measurement
+from coforce.signals import NO_INFO, Command, GroupStep, Measurement, StackedMeasurements, Step
 from coforce.trajectories.load import LoadPlan
 
 __all__ = [
@@ -163,7 +163,9 @@ class _PerRobot:
     def _row_memory(self, m):
         return m
 
-    def __call__(self, t: float, y: Measurement, m):
+    def step(self, t: float, y: Measurement, m, /, *, want_info: bool = False) -> Step:
+        """One sample of this robot's law on its own measurement (q: its position x_i, dq: its
+        velocity, f: its force sensor, t: its own clock); info: its desired state."""
         P = self.__dict__.get("_P")
         if P is None:  # the parameters are fixed after construction: build the one-row arrays once
             P = self._P = self.params()
@@ -178,7 +180,8 @@ class _PerRobot:
             self._row_memory(m),
             self.period_s,
         )
-        return Command(tau=F[0], robot=self.robot), self._unrow(m2)
+        info = {"x_des": x_des, "v_des": v_des} if want_info else NO_INFO
+        return Step(Command(tau=F[0], robot=self.robot), self._unrow(m2), info)
 
     def _unrow(self, m):
         return m
@@ -307,7 +310,11 @@ class RobotBank:
                 mems.append(np.stack(ms))
         return mems
 
-    def step(self, clocks, x, v, f, memory):
+    def step_all(self, t: float, ys, memory, /, *, want_info: bool = False) -> GroupStep:
+        """Every robot's law on its own row of the stacked measurements (clock, position,
+        velocity, force); the commands are the rows of F (N, 2)."""
+        ys = StackedMeasurements.stack(ys)
+        clocks, x, v, f = ys.t, ys.q, ys.dq, ys.f
         x_des, v_des = desired_robot_states(self.plan, self.r, clocks)
         F = np.empty_like(x)
         out = []
@@ -315,7 +322,7 @@ class RobotBank:
             Fg, mg = cls.law(P, x[idx], v[idx], f[idx], x_des[idx], v_des[idx], mem, self.period_s)
             F[idx] = Fg
             out.append(mg)
-        return F, out, {"x_des": x_des, "v_des": v_des}
+        return GroupStep(F, out, {"x_des": x_des, "v_des": v_des} if want_info else NO_INFO)
 
 
 class CentralizedSqueezeController:
@@ -359,7 +366,10 @@ class CentralizedSqueezeController:
         rc = r - r.mean(axis=0)
         return float(np.arctan2(np.sum(rc[:, 0] * xc[:, 1] - rc[:, 1] * xc[:, 0]), np.sum(rc * xc)))
 
-    def step(self, clocks, x, v, f, memory):
+    def step_all(self, t: float, ys, memory, /, *, want_info: bool = False) -> GroupStep:
+        """All robots at once: it needs every robot's force (that is what makes it central)."""
+        ys = StackedMeasurements.stack(ys)
+        clocks, x, v, f = ys.t, ys.q, ys.dq, ys.f
         z, kI = memory
         x_des, v_des = desired_robot_states(self.plan, self.grasp.r, clocks)
         th = self._theta(x)
@@ -378,4 +388,5 @@ class CentralizedSqueezeController:
         kI_n = kI + self.period_s * (
             -self.alpha * (kI - self.kI0) + self.beta * np.sum(err * err, axis=1)
         )  # adaptation
-        return F, (z + self.period_s * err, kI_n), {"x_des": x_des, "v_des": v_des, "f_s": fs}
+        info = {"x_des": x_des, "v_des": v_des, "f_s": fs} if want_info else NO_INFO
+        return GroupStep(F, (z + self.period_s * err, kI_n), info)

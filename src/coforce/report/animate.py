@@ -28,7 +28,7 @@ def animate_run(folder: Path, *, frames: int = 50, fps: int = 10) -> Path | None
     import matplotlib.pyplot as plt
     from matplotlib.animation import FuncAnimation, PillowWriter
 
-    from coforce.results.store import read_trajectory
+    from coforce.results.run_folder import read_trajectory
 
     folder = Path(folder)
     try:

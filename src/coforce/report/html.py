@@ -242,7 +242,7 @@ def _benchmarks(out_dir: Path) -> list[str]:
 def _claims_rows(name: str, metrics: dict, status: str, others: dict) -> tuple[str, int, int]:
     from coforce.reproduce import judge
     from coforce.scenarios.build import library_names, library_path
-    from coforce.scenarios.schema import load_scenario
+    from coforce.scenarios.files import load_scenario
 
     if name not in library_names():
         return "", 0, 0
@@ -303,7 +303,7 @@ def write_report(out_dir: Path, *, animate: str = "default") -> Path:
                 folder / "figures" / "animation.gif"
             ).exists():
                 animate_run(folder)
-    from coforce.results.store import read_meta
+    from coforce.results.run_folder import read_meta
 
     runs = {}
     for meta in sorted(out_dir.glob("*/meta.json")):
@@ -340,7 +340,7 @@ def write_report(out_dir: Path, *, animate: str = "default") -> Path:
             total_ok, total = total_ok + ok, total + k
             desc = cite = ""
             from coforce.scenarios.build import library_names, library_path
-            from coforce.scenarios.schema import load_scenario
+            from coforce.scenarios.files import load_scenario
 
             if n in library_names():
                 sc, _ = load_scenario(library_path(n))
@@ -424,9 +424,9 @@ def write_report(out_dir: Path, *, animate: str = "default") -> Path:
         f"<p><b>{total_ok}/{total} published claims hold.</b></p>" + _summary_table(summary)
     )
     path = out_dir / "report.html"
-    from coforce.results.store import _atomic_write
+    from coforce.results.atomic import atomic_write
 
-    _atomic_write(
+    atomic_write(
         path, lambda p: p.write_text(head + "".join(parts) + "</body></html>\n", encoding="utf-8")
     )
     return path

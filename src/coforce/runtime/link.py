@@ -1,10 +1,8 @@
 """The plant's side of the controller link, and the proxies the simulation loops call.
 
-The simulation loops (coforce.sim.*) are unchanged: they call controller objects. For a
-distributed run the plant node hands them *proxies* (:class:`RemoteController`,
-:class:`RemoteGroup`, :class:`RemoteBank`) that look like the in-process controllers (their
-attributes are the locally built controllers', used for logging only) but whose ``step`` sends
-each robot its own Measurement over a :class:`Link` and returns the Command that comes back.
+The one loop (coforce.sim.loop) is unchanged: it steps a controller group. For a distributed
+run the plant node hands it a :class:`RemoteGroup`, a group whose ``step_all`` sends each robot
+its own Measurement over a :class:`Link` and returns the commands that come back.
 
 One exchange per control sample k (:meth:`Link.exchange`):
 
@@ -36,8 +34,8 @@ import numpy as np
 import pinocchio as pin
 
 from coforce.errors import CoforceError
-from coforce.signals import Command, Measurement
-from coforce.sim.simulate import call_controller
+from coforce.control.base import StackedInfo
+from coforce.signals import NO_INFO, GroupStep, Measurement
 
 __all__ = [
     "NetworkModel",
@@ -45,9 +43,7 @@ __all__ = [
     "LocalLink",
     "ControllerFault",
     "Fallback",
-    "RemoteController",
     "RemoteGroup",
-    "RemoteBank",
     "FALLBACK_DAMPING",
 ]
 
@@ -265,8 +261,8 @@ class LocalLink(Link):
     def _round(self, k, t, sends):
         out = {}
         for i, y in sends.items():
-            cmd, self.memories[i], info = call_controller(
-                self.controllers[i], y.t, y, self.memories[i]
+            cmd, self.memories[i], info = self.controllers[i].step(
+                y.t, y, self.memories[i], want_info=True
             )
             out[i] = (np.asarray(cmd.tau, float), info)
             self.stats[i].sent += 1
@@ -275,68 +271,35 @@ class LocalLink(Link):
 
 
 # ----------------------------------------------------------------------------- proxies
-class _Proxy:
-    """Looks like the local controller (attributes delegate to it); ``step`` goes over the link."""
+class RemoteGroup:
+    """The controllers of an experiment's robots, each in its own process, as one
+    :class:`~coforce.signals.ControllerGroup`: :meth:`step_all` sends robot i its own
+    Measurement over the :class:`Link` (one exchange per sample) and returns the commands that
+    come back, with each robot's info from the wire. ``local_info(ys)``, if given, computes the
+    logged info here instead (the rigid grasp's desired states, from the shared plan, exactly
+    as the in-process bank does). The locally built laws are kept (``controllers``) for their
+    attributes (plans, gains), never stepped. Memory: the remote processes hold it; the loop's
+    memory is None."""
 
-    def __init__(self, local, link: Link, index: int):
-        self._local, self._link, self._index = local, link, index
-
-    def __getattr__(self, name):
-        return getattr(self._local, name)
-
-
-class RemoteController(_Proxy):
-    """One robot (the single-arm loop): ``step(t, y, m)`` → (Command, m, info)."""
-
-    def __init__(self, local, link: Link):
-        super().__init__(local, link, 0)
-        self._k = 0
-
-    def step(self, t, y, m):
-        ((tau, info),) = self._link.exchange(self._k, t, [y])
-        self._k += 1
-        return Command(tau, robot=0), m, info
-
-    def __call__(self, t, y, m):
-        cmd, m, _ = self.step(t, y, m)
-        return cmd, m
-
-
-class RemoteGroup(list):
-    """Several robots' proxies; the loops call :meth:`step_all` once per sample (one exchange)."""
-
-    def __init__(self, locals_: list, link: Link):
-        super().__init__(_Proxy(c, link, i) for i, c in enumerate(locals_))
+    def __init__(self, locals_: list, link: Link, *, local_info=None):
+        self.controllers = list(locals_)
         self.link = link
+        self.period_s = float(self.controllers[0].period_s)
+        self._local_info = local_info
         self._k = 0
 
-    def step_all(self, t: float, meas: list[Measurement], mems: list):
-        answers = self.link.exchange(self._k, t, meas)
+    def __len__(self) -> int:
+        return len(self.controllers)
+
+    def initial_memory(self) -> None:
+        return None
+
+    def step_all(self, t: float, ys, m, /, *, want_info: bool = False) -> GroupStep:
+        answers = self.link.exchange(self._k, float(t), list(ys))
         self._k += 1
-        return (
-            [Command(tau, robot=i) for i, (tau, _) in enumerate(answers)],
-            mems,
-            [info for _, info in answers],
-        )
-
-
-class RemoteBank(_Proxy):
-    """The rigid-grasp loop's bank interface ``step(clocks, x, v, f, memory)`` over the link:
-    robot i is sent its own row only. ``x_des`` (logging) is evaluated here from the plan."""
-
-    def __init__(self, bank, link: Link):
-        super().__init__(bank, link, 0)
-        self._k = 0
-
-    def step(self, clocks, x, v, f, memory):
-        from coforce.control.rigid_grasp import desired_robot_states
-
-        clocks = np.broadcast_to(np.asarray(clocks, float), (x.shape[0],))
-        meas = [
-            Measurement(float(clocks[i]), x[i].copy(), v[i].copy(), f[i].copy(), robot=i)
-            for i in range(x.shape[0])
-        ]
-        answers = self._link.exchange(self._k, float(clocks.min()), meas)
-        self._k += 1
-        x_des, v_des = desired_robot_states(self._local.plan, self._local.r, clocks)
-        return np.array([tau for tau, _ in answers]), memory, {"x_des": x_des, "v_des": v_des}
+        cmds = [tau for tau, _ in answers]
+        if not want_info:
+            return GroupStep(cmds, m, NO_INFO)
+        if self._local_info is not None:
+            return GroupStep(cmds, m, self._local_info(ys))
+        return GroupStep(cmds, m, StackedInfo([info for _, info in answers]))

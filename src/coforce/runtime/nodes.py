@@ -28,10 +28,10 @@ from pathlib import Path
 import numpy as np
 
 from coforce.errors import CoforceError, ScenarioError
-from coforce.results.store import (
+from coforce.results.run_folder import (
     scenario_hash,  # moved to the run folder's module; re-exported here
 )
-from coforce.runtime.link import NetworkModel, RemoteBank, RemoteController, RemoteGroup
+from coforce.runtime.link import NetworkModel, RemoteGroup
 from coforce.runtime.wire import (
     BYE,
     CMD,
@@ -48,7 +48,6 @@ from coforce.runtime.wire import (
     zenoh_config,
 )
 from coforce.signals import Measurement
-from coforce.sim.simulate import call_controller
 
 __all__ = [
     "scenario_hash",
@@ -63,8 +62,8 @@ __all__ = [
 
 def local_controllers(setup, *, source: str = "scenario") -> list:
     """The per-robot controller objects of a built scenario, in robot order (module docstring)."""
-    from coforce.scenarios.arm_grasp_schema import ArmGraspScenario
-    from coforce.scenarios.coop_schema import CoopScenario
+    from coforce.kinds.arm_grasp.schema import ArmGraspScenario
+    from coforce.kinds.cooperation.schema import CoopScenario
 
     if isinstance(setup, CoopScenario):
         from coforce.coop_runner import build_cooperation
@@ -107,14 +106,11 @@ class Remote:
         self.link = self._make_link(locals_)
         return self.link
 
-    def wrap_single(self, ctl):
-        return RemoteController(ctl, self._open([ctl]))
-
-    def wrap_bank(self, bank):
-        return RemoteBank(bank, self._open(list(bank.controllers)))
-
-    def wrap_group(self, ctls):
-        return RemoteGroup(list(ctls), self._open(list(ctls)))
+    def wrap(self, controllers, *, local_info=None) -> RemoteGroup:
+        """The group of remote proxies for these laws (one law, a list, or a bank of them)."""
+        laws = list(getattr(controllers, "controllers", None) or (
+            [controllers] if hasattr(controllers, "step") else controllers))
+        return RemoteGroup(laws, self._open(laws), local_info=local_info)
 
 
 # ----------------------------------------------------------------------------- controller node
@@ -212,7 +208,7 @@ def serve_controller(
                 y = Measurement(
                     meas.t, meas.arrays["q"], meas.arrays["dq"], meas.arrays["f"], robot=robot
                 )
-                cmd, mem, info = call_controller(c, meas.t, y, mem)
+                cmd, mem, info = c.step(meas.t, y, mem, want_info=True)
                 arrays = {"tau": np.asarray(cmd.tau, float)}
                 arrays.update(
                     {
@@ -255,7 +251,7 @@ def run_plant_node(
 ):
     """Run the scenario's plant with every controller remote; writes the run folder and
     ``runtime.json`` (per robot: messages, round trips, misses, faults, what the controller saw)."""
-    from coforce.results.store import RunFolder
+    from coforce.results.run_folder import RunFolder
     from coforce.runner import run_scenario
     from coforce.runtime.zenoh_link import ZenohPlantLink
     from coforce.scenarios.build import load_and_build
@@ -417,7 +413,7 @@ def launch(
     if rc is None:
         raise CoforceError(f"the plant did not finish within {timeout_s:g} s; logs in {logs}")
     from coforce.scenarios.build import resolve_scenario
-    from coforce.scenarios.schema import load_scenario
+    from coforce.scenarios.files import load_scenario
 
     name = load_scenario(resolve_scenario(name_or_file), ov)[0].name
     folder = Path(out_dir) / name

@@ -18,9 +18,10 @@ from coforce.control.liu_arimoto import (
 )
 from coforce.control.projection import pinv_and_rate
 from coforce.errors import ConstraintError, ModelError, NumericalError, ScenarioError
+from coforce.kinds.liu_arimoto.schema import Scenario
 from coforce.models.robot import Robot
 from coforce.models.surfaces import MovingSphere, Surface, TiltingPlane, constraint_terms
-from coforce.scenarios.schema import Scenario, load_scenario
+from coforce.scenarios.files import load_scenario
 from coforce.sim.plant import ConstrainedPlant, PlantOptions
 from coforce.sim.sensors import ForceSensor
 from coforce.trajectories.joint import DesiredTrajectory
@@ -325,8 +326,8 @@ def load_and_build(name_or_file: str, overrides: list[str] | None = None):
     source = str(path) if not overrides else f"{path} (with --set)"
     if isinstance(sc, Scenario):
         return build(sc, base_dir=path.parent, source=source), raw
-    from coforce.scenarios.arm_grasp_schema import ArmGraspScenario
-    from coforce.scenarios.coop_schema import CoopScenario
+    from coforce.kinds.arm_grasp.schema import ArmGraspScenario
+    from coforce.kinds.cooperation.schema import CoopScenario
 
     if isinstance(
         sc, (CoopScenario, ArmGraspScenario)

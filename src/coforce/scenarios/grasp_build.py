@@ -16,8 +16,8 @@ from coforce.control.rigid_grasp import (
     RobotPlan,
 )
 from coforce.errors import ModelError, ScenarioError
+from coforce.kinds.rigid_grasp.schema import GraspScenario
 from coforce.models.grasp import Grasp, grasp_points_on_circle
-from coforce.scenarios.grasp_schema import GraspScenario
 from coforce.sim.grasp_plant import GraspPlant, LoadParams
 from coforce.sim.sensors import ForceSensor
 from coforce.trajectories.load import Circle, Hold, LoadPlan, Trapezoid

@@ -1,39 +1,59 @@
-"""Closed loop of arms holding a load at points, each with a wrist F/T sensor (SPEC B.5).
+"""Arms holding a load at points, each with a wrist F/T sensor (SPEC B.5), in the one loop
+(coforce.sim.loop).
 
-Timing of one control sample k (t_k = k·T), as coforce.sim.simulate:
+Timing of one control sample k (t_k = k·T), as the loop defines it:
 
 1. The plant's multipliers under the torques held so far (τ_{k−1}) give each arm's contact
    force and joint accelerations; each arm's sensor turns them into its wrist wrench (tool
    weight and inertia included, coforce.sim.wrist_sensor) and samples it at its own rate.
 2. Each controller gets a Measurement of *its own arm only*: q_i (+ encoder noise), q̇_i, its
    sensor's reading (6,), its clock. All of it in the arm's own base frame.
-3. The plant integrates [t_k, t_{k+1}) with the new torques (RK4, one step per period); the
-   logged true forces are those at t_k under the new torques.
+3. The plant integrates [t_k, t_{k+1}) with the new torques (RK4 at the plant's step); the
+   logged true forces are those at t_k under the new torques (the first stage, computed once).
 
 Logged (world axes unless said): ``q``/``dq``/``tau`` (arms stacked), ``box_p`` and
 ``box_rotvec`` (log of R_o R_o,0ᵀ), ``x`` the true grasp points (K, 3L), ``x_des`` each arm's
 target, ``f`` the true force each arm exerts on the load (K, 3L), ``f_hat`` each arm's own
 estimate of it, ``wrench_true``/``wrench_meas`` (K, 6L, sensor axes), ``z`` the integrators,
-``x_meas`` each arm's own (encoder-noisy) grasp position, ``squeeze_N`` the true internal force along the current contact line (two arms:
-σ = (uᵀf_1 − uᵀf_2)/2, u from grasp point 1 to 2; > 0 squeezes), ``residual`` the welds' gap.
+``x_meas`` each arm's own (encoder-noisy) grasp position, ``squeeze_N`` the true internal force
+along the current contact line (two arms: σ = (uᵀf_1 − uᵀf_2)/2, u from grasp point 1 to 2;
+> 0 squeezes), ``residual`` the welds' gap.
 """
 
 from __future__ import annotations
 
-import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
 
-from coforce.errors import CoforceError, NumericalError
-from coforce.results.trajectory import Trajectory
-from coforce.signals import Measurement
-from coforce.sim import progress as _progress
+from coforce.errors import NumericalError
+from coforce.signals import GroupStep, Measurement
 from coforce.sim.guards import ReadingGuard
+from coforce.sim.loop import SimulationResult, run_loop, substeps
 from coforce.sim.multiarm import MassiveObjectPlant
-from coforce.sim.simulate import SimulationResult, step_controllers
 
-__all__ = ["simulate_arm_grasp", "squeeze_along_line"]
+__all__ = ["simulate_arm_grasp", "squeeze_along_line", "HeldBox", "ArmGraspLog", "ARM_GRASP_UNITS"]
+
+ARM_GRASP_UNITS = {
+    "q": "rad (arms stacked)",
+    "dq": "rad/s",
+    "tau": "N*m",
+    "box_p": "m (world)",
+    "box_rotvec": "rad (log R R0')",
+    "x": "m (world, grasp points)",
+    "x_des": "m (world)",
+    "f": "N (world, arm on load)",
+    "f_hat": "N (world, each arm's estimate)",
+    "wrench_true": "N, N*m (sensor axes)",
+    "wrench_meas": "N, N*m (sensor axes, filtered)",
+    "z": "N*s (base axes)",
+    "x_meas": "m (world, each arm's own encoder-based grasp position)",
+    "squeeze_N": "N (along the contact line)",
+    "residual": "m",
+}
 
 
 def squeeze_along_line(points: np.ndarray, f: np.ndarray) -> float:
@@ -41,6 +61,154 @@ def squeeze_along_line(points: np.ndarray, f: np.ndarray) -> float:
     u = points[1] - points[0]
     u = u / np.linalg.norm(u)
     return float(0.5 * (u @ f[0] - u @ f[1]))
+
+
+@dataclass(slots=True)
+class HeldBoxState:
+    """The arms' q, q̇ and held torques (the box's state lives in the MassiveObjectPlant)."""
+
+    q: list
+    dq: list
+    tau: list
+    w_true: list | None = None
+    start: tuple | None = None
+
+
+class HeldBox:
+    """The loop's plant: arms welded at points to a box with mass (MassiveObjectPlant), each
+    arm behind its own wrist F/T sensor and encoders (noise ``encoder_noise_rad``, seeded).
+    Stops when the welds open beyond ``max_residual_m`` or a force exceeds ``max_force_N``."""
+
+    def __init__(
+        self,
+        plant: MassiveObjectPlant,
+        sensors: list,
+        *,
+        q0,
+        dq0,
+        tau_init,
+        encoder_noise_rad: float = 0.0,
+        seed: int = 0,
+        max_residual_m: float = 1e-3,
+        max_force_N: float = 1e4,
+    ):
+        self.plant, self.sensors = plant, sensors
+        self.q0 = [np.array(x, float) for x in q0]
+        self.dq0 = [np.array(x, float) for x in dq0]
+        self.tau_init = [np.asarray(x, float) for x in tau_init]
+        self.noise, self.seed = float(encoder_noise_rad), seed
+        self.max_residual_m, self.max_force_N = float(max_residual_m), float(max_force_N)
+        self.Rb = [m.base.rotation for m in plant.mounts]
+        self.L = len(plant.mounts)
+        self._sub: dict[float, tuple[int, float]] = {}
+
+    def initial_state(self) -> HeldBoxState:
+        self._rng = np.random.default_rng(self.seed)
+        for s in self.sensors:
+            s.reset()
+        self.R0 = self.plant.R.copy()
+        return HeldBoxState(list(self.q0), list(self.dq0), list(self.tau_init))
+
+    def observe(self, s: HeldBoxState, t: float) -> list[Measurement]:
+        q, dq = s.q, s.dq
+        ddq, lam = self.plant.dynamics(q, dq, s.tau)  # causal: under the torques held so far
+        meas, s.w_true = [], []
+        for i in range(self.L):
+            Fc = self.Rb[i].T @ lam[3 * i : 3 * i + 3]  # the load's force on the tool, base axes
+            w = self.sensors[i].true_wrench(q[i], dq[i], ddq[i], Fc)
+            s.w_true.append(w)
+            reading = self.sensors[i].sample(t, w)
+            q_meas = q[i] + (self._rng.normal(0.0, self.noise, q[i].shape) if self.noise else 0.0)
+            meas.append(Measurement(t, q_meas, dq[i].copy(), reading, robot=i))
+        return meas
+
+    def truth(self, s: HeldBoxState, t: float, commands) -> dict[str, Any]:
+        taus = list(commands)
+        plant = self.plant
+        s.start = plant.first_stage(s.q, s.dq, taus)  # λ at t_k under the new torques
+        f = -s.start[2].reshape(self.L, 3)  # the arms' forces on the load
+        pts = plant.grasp_points()
+        return {
+            "q": np.concatenate(s.q),
+            "dq": np.concatenate(s.dq),
+            "tau": np.concatenate(taus),
+            "box_p": plant.p,
+            "box_rotvec": pin.log3(plant.R @ self.R0.T),
+            "x": pts.ravel(),
+            "f": f.ravel(),
+            "wrench_true": np.concatenate(s.w_true),
+            "squeeze_N": squeeze_along_line(pts, f) if self.L == 2 else np.nan,
+            "residual": plant.grasp_residual(s.q),
+        }
+
+    def check(self, truth: Mapping[str, Any], t: float) -> None:
+        res = truth["residual"]
+        if res > self.max_residual_m:
+            raise NumericalError(
+                f"the grasp opened: weld gap {res:.3g} m > {self.max_residual_m} m", time_s=t
+            )
+        f = float(np.max(np.abs(truth["f"])))
+        if f > self.max_force_N:
+            raise NumericalError(
+                f"diverged: contact force {f:.3g} N > {self.max_force_N} N", time_s=t
+            )
+
+    def advance(self, s: HeldBoxState, commands, t: float, T: float) -> HeldBoxState:
+        sub = self._sub.get(T)
+        if sub is None:
+            sub = self._sub[T] = substeps(T, self.plant.dt_s)
+        n_sub, h = sub
+        taus = list(commands)
+        q, dq, _ = self.plant.step(s.q, s.dq, taus, h, start=s.start)
+        for _ in range(1, n_sub):
+            q, dq, _ = self.plant.step(q, dq, taus, h)
+        return HeldBoxState(q, dq, taus)
+
+
+class ArmGraspLog:
+    """What the dual-arm experiment logs beside the plant's truth: each arm's own target,
+    force estimate and integrator (from its law's info, turned into world axes), its own
+    encoder-based grasp position and the (guarded) wrist readings. The guard's safe value is
+    each arm's last good reading."""
+
+    units = ARM_GRASP_UNITS
+
+    def __init__(self, mounts):
+        self.Rb = [m.base.rotation for m in mounts]
+        self.tb = [m.base.translation for m in mounts]
+        self._safe = [None] * len(mounts)
+
+    def setpoints(self, t: float) -> list:
+        return self._safe
+
+    def row(self, t: float, ys, step: GroupStep, truth: Mapping[str, Any]) -> dict[str, Any]:
+        x_des, f_hat, x_meas, z = [], [], [], []
+        for i, info in enumerate(step.info.robots):
+            Rb, tb = self.Rb[i], self.tb[i]
+            x_des.append(Rb @ info["x_des"] + tb)
+            f_hat.append(Rb @ info["f_hat"])
+            x_meas.append(Rb @ info["x"] + tb)
+            z.append(info["z"])
+        return {
+            "q": truth["q"],
+            "dq": truth["dq"],
+            "tau": truth["tau"],
+            "box_p": truth["box_p"],
+            "box_rotvec": truth["box_rotvec"],
+            "x": truth["x"],
+            "x_des": np.concatenate(x_des),
+            "f": truth["f"],
+            "f_hat": np.concatenate(f_hat),
+            "wrench_true": truth["wrench_true"],
+            "wrench_meas": np.concatenate([y.f for y in ys]),
+            "z": np.concatenate(z),
+            "x_meas": np.concatenate(x_meas),
+            "squeeze_N": truth["squeeze_N"],
+            "residual": truth["residual"],
+        }
+
+    def check(self, row, t: float) -> None:
+        pass
 
 
 def simulate_arm_grasp(
@@ -61,145 +229,30 @@ def simulate_arm_grasp(
     welds open beyond ``max_residual_m`` or a force exceeds ``max_force_N`` (kept data up to it).
     ``guard`` (default :class:`ReadingGuard`) replaces a NaN/Inf wrist reading by that arm's last
     good reading, for at most its ``max_bad_s``."""
-    T = controllers[0].period_s
-    K = int(round(duration_s / T)) + 1
-    L = len(controllers)
-    n = sum(plant.sizes)
-    Rb = [m.base.rotation for m in plant.mounts]
-    nan = lambda *shape: np.full((K, *shape), np.nan)  # noqa: E731
-    sig = {
-        "q": nan(n),
-        "dq": nan(n),
-        "tau": nan(n),
-        "box_p": nan(3),
-        "box_rotvec": nan(3),
-        "x": nan(3 * L),
-        "x_des": nan(3 * L),
-        "f": nan(3 * L),
-        "f_hat": nan(3 * L),
-        "wrench_true": nan(6 * L),
-        "wrench_meas": nan(6 * L),
-        "z": nan(3 * L),
-        "x_meas": nan(3 * L),
-        "squeeze_N": nan(),
-        "residual": nan(),
-    }
-    units = {
-        "q": "rad (arms stacked)",
-        "dq": "rad/s",
-        "tau": "N*m",
-        "box_p": "m (world)",
-        "box_rotvec": "rad (log R R0')",
-        "x": "m (world, grasp points)",
-        "x_des": "m (world)",
-        "f": "N (world, arm on load)",
-        "f_hat": "N (world, each arm's estimate)",
-        "wrench_true": "N, N*m (sensor axes)",
-        "wrench_meas": "N, N*m (sensor axes, filtered)",
-        "z": "N*s (base axes)",
-        "x_meas": "m (world, each arm's own encoder-based grasp position)",
-        "squeeze_N": "N (along the contact line)",
-        "residual": "m",
-    }
-    rng = np.random.default_rng(seed)
-    q, dq = [np.array(x, float) for x in q0], [np.array(x, float) for x in dq0]
-    mem = [c.initial_memory() for c in controllers]
-    for s in sensors:
-        s.reset()
-    tau_held = [np.asarray(c_tau, float) for c_tau in _hold_torques(plant, controllers, q)]
-    R0 = plant.R.copy()
-    guard = guard or ReadingGuard(L)
-    status, diagnosis, logged = "complete", None, 0
-    wall0 = time.perf_counter()
-    try:
-        for k in _progress.samples(K):
-            t = k * T
-            ddq, lam = plant.dynamics(q, dq, tau_held)  # causal: under the torques held so far
-            meas, w_true = [], []
-            for i in range(L):
-                Fc = (
-                    Rb[i].T @ lam[3 * i : 3 * i + 3]
-                )  # the load's force on the tool, arm i's base axes
-                w_true.append(sensors[i].true_wrench(q[i], dq[i], ddq[i], Fc))
-                reading = guard.check(
-                    t, sensors[i].sample(t, w_true[i]), None, i
-                )  # NaN/Inf: the last good reading
-                q_meas = q[i] + (
-                    rng.normal(0.0, encoder_noise_rad, q[i].shape) if encoder_noise_rad else 0.0
-                )
-                meas.append(Measurement(t, q_meas, dq[i].copy(), reading, robot=i))
-            cmds, mem, infos = step_controllers(controllers, t, meas, mem)
-            taus = []
-            for i, (cmd, info) in enumerate(zip(cmds, infos)):
-                tau = np.asarray(cmd.tau, float)
-                if not np.all(np.isfinite(tau)):
-                    raise NumericalError(
-                        f"arm {i}'s controller returned a NaN/Inf torque", time_s=t
-                    )
-                taus.append(tau)
-                reading = meas[i].f
-                sl3, sl6 = slice(3 * i, 3 * i + 3), slice(6 * i, 6 * i + 6)
-                tb = plant.mounts[i].base.translation
-                sig["x_des"][k, sl3], sig["f_hat"][k, sl3] = (
-                    Rb[i] @ info["x_des"] + tb,
-                    Rb[i] @ info["f_hat"],
-                )
-                sig["x_meas"][k, sl3] = Rb[i] @ info["x"] + tb
-                sig["wrench_true"][k, sl6], sig["wrench_meas"][k, sl6], sig["z"][k, sl3] = (
-                    w_true[i],
-                    reading,
-                    info["z"],
-                )
-            pts = plant.grasp_points()
-            sig["q"][k], sig["dq"][k], sig["tau"][k] = (
-                np.concatenate(q),
-                np.concatenate(dq),
-                np.concatenate(taus),
-            )
-            sig["box_p"][k], sig["box_rotvec"][k], sig["x"][k] = (
-                plant.p,
-                pin.log3(plant.R @ R0.T),
-                pts.ravel(),
-            )
-            res = plant.grasp_residual(q)
-            sig["residual"][k] = res
-            if res > max_residual_m:
-                raise NumericalError(
-                    f"the grasp opened: weld gap {res:.3g} m > {max_residual_m} m", time_s=t
-                )
-            if k < K - 1:
-                q_next, dq_next, lam_after = plant.step(
-                    q, dq, taus, T
-                )  # λ at t_k under the new torques
-            else:
-                lam_after = plant.dynamics(q, dq, taus)[1]
-            f = -lam_after.reshape(L, 3)  # the arms' forces on the load
-            sig["f"][k] = f.ravel()
-            if L == 2:
-                sig["squeeze_N"][k] = squeeze_along_line(pts, f)
-            if float(np.max(np.abs(f))) > max_force_N:
-                raise NumericalError(
-                    f"diverged: contact force {np.max(np.abs(f)):.3g} N > {max_force_N} N", time_s=t
-                )
-            logged = k + 1
-            if k < K - 1:
-                q, dq, tau_held = q_next, dq_next, taus
-    except CoforceError as exc:
-        status, diagnosis = "aborted", str(exc)
-    except KeyboardInterrupt:
-        status, diagnosis = "interrupted", "interrupted by the user (Ctrl-C)"
-    wall = time.perf_counter() - wall0
-    tr = Trajectory(np.arange(K) * T, sig, units, {"period_s": T, "arms": L})
-    if logged < K:
-        tr = tr.truncated(logged)
-    return SimulationResult(
-        trajectory=tr, status=status, diagnosis=diagnosis, wall_time_s=wall, guards=guard.summary()
+    laws = getattr(controllers, "controllers", controllers)
+    box = HeldBox(
+        plant,
+        sensors,
+        q0=q0,
+        dq0=dq0,
+        tau_init=_hold_torques(laws, q0),
+        encoder_noise_rad=encoder_noise_rad,
+        seed=seed,
+        max_residual_m=max_residual_m,
+        max_force_N=max_force_N,
+    )
+    log = ArmGraspLog(plant.mounts)
+    return run_loop(
+        box,
+        controllers,
+        duration_s=duration_s,
+        log=log,
+        guard=guard or ReadingGuard(len(laws)),
+        attrs={"arms": len(laws)},
     )
 
 
-def _hold_torques(
-    plant: MassiveObjectPlant, controllers: list, q: list[np.ndarray]
-) -> list[np.ndarray]:
+def _hold_torques(controllers: list, q: list[np.ndarray]) -> list[np.ndarray]:
     """Torques before t = 0 (chosen): each arm's own gravity compensation plus its feedforward
     force f_des (weight share and squeeze), as if it had been holding the load at rest."""
     out = []
@@ -208,5 +261,7 @@ def _hold_torques(
         J = pin.computeFrameJacobian(
             model, data, qi, c.robot.ee_id, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
         )
-        out.append(pin.computeGeneralizedGravity(model, data, qi) + J[:3].T @ c.f_des)
+        out.append(
+            pin.computeGeneralizedGravity(model, data, np.asarray(qi, float)) + J[:3].T @ c.f_des
+        )
     return out

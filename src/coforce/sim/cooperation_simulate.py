@@ -1,29 +1,156 @@
-"""Closed loop of cooperating arms: each arm's controller sees only its own Measurement.
+"""Cooperating arms in the one loop (coforce.sim.loop): each arm's controller sees only its
+own Measurement.
 
-Per sample (as coforce.sim.simulate): the force reading is the shared multiplier f under the
+Per sample (as the loop defines it): the force reading is the shared multiplier f under the
 torques held so far (massless object: for two arms either wrist sensor determines f, so every
 arm is given f itself; object with mass: each arm reads its own wrist wrench through the
 massless relation, MassiveObjectPlant.readings), the controllers act, and the plant integrates
-the whole chain with the new torques. The logged ``f`` is the multiplier (massless) or the
-wrenches on arms 1 … L−1 (with mass).
-Arm i's Measurement holds q_i, q̇_i, f and its own clock — nothing of the other arms.
+the whole chain with the new torques, starting from the dynamics of t_k that gave the logged
+force (computed once). The logged ``f`` is the multiplier (massless) or the wrenches on arms
+1 … L−1 (with mass). Arm i's Measurement holds q_i, q̇_i, f and its own clock — nothing of the
+other arms.
 """
 
 from __future__ import annotations
 
-import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from coforce.errors import CoforceError, NumericalError
-from coforce.results.trajectory import Trajectory
-from coforce.signals import Measurement
-from coforce.sim import progress as _progress
+from coforce.errors import NumericalError
+from coforce.signals import GroupStep, Measurement
 from coforce.sim.guards import ReadingGuard
+from coforce.sim.loop import SimulationResult, run_loop, substeps
 from coforce.sim.multiarm import MultiArmPlant
-from coforce.sim.simulate import SimulationResult, step_controllers
 
-__all__ = ["simulate_cooperation"]
+__all__ = ["simulate_cooperation", "CooperatingArms", "CoopLog", "COOP_UNITS"]
+
+COOP_UNITS = {
+    "q": "rad (arms stacked in order)",
+    "dq": "rad/s",
+    "q_d": "rad",
+    "tau": "N*m",
+    "f": "N, N*m (shared multiplier)",
+    "f_d": "N, N*m",
+    "phi": "m, rad",
+    "V": "J (A36)",
+    "s_norm": "rad/s (|s| over all arms)",
+    "sum_dP": "Σ_i ΔP_i (A35)",
+}
+
+
+@dataclass(slots=True)
+class ArmsState:
+    q: list
+    dq: list
+    tau: list
+    start: tuple | None = None
+
+
+class CooperatingArms:
+    """The loop's plant for L arms in one closed chain (MultiArmPlant, massless object) or
+    holding an object with mass (MassiveObjectPlant; its object state lives in the plant).
+    ``max_force_N`` stops a diverging run."""
+
+    def __init__(self, plant, *, q0, dq0, tau_init=None, max_force_N: float = 1e5):
+        self.plant = plant
+        self.q0 = [np.array(x, float) for x in q0]
+        self.dq0 = [np.array(x, float) for x in dq0]
+        self.tau_init = [np.zeros_like(x) for x in self.q0] if tau_init is None else tau_init
+        self.massive = hasattr(plant, "readings")
+        self.max_force_N = float(max_force_N)
+        self._sub: dict[float, tuple[int, float]] = {}
+
+    def initial_state(self) -> ArmsState:
+        return ArmsState(list(self.q0), list(self.dq0), list(self.tau_init))
+
+    def _dynamics(self, q, dq, tau) -> tuple[tuple, np.ndarray]:
+        """(the first RK stage, the multiplier / wrist wrenches λ) under tau."""
+        if self.massive:
+            st = self.plant.first_stage(q, dq, tau)
+            return st, st[2]
+        st = self.plant.dynamics(q, dq, tau)
+        return st, st[1]
+
+    def observe(self, s: ArmsState, t: float) -> list[Measurement]:
+        _, f_before = self._dynamics(s.q, s.dq, s.tau)
+        L = len(s.q)
+        if self.massive:  # each arm reads its own wrist wrench (MassiveObjectPlant.readings)
+            reads, _ = self.plant.readings(s.q, f_before)
+        else:
+            reads = [f_before] * L
+        return [
+            Measurement(t, s.q[i].copy(), s.dq[i].copy(), reads[i].copy(), robot=i)
+            for i in range(L)
+        ]
+
+    def truth(self, s: ArmsState, t: float, commands) -> dict[str, Any]:
+        taus = list(commands)
+        s.start, f_after = self._dynamics(s.q, s.dq, taus)
+        if self.massive:
+            f_after = self.plant.readings(s.q, f_after)[1]
+        return {
+            "q": np.concatenate(s.q),
+            "dq": np.concatenate(s.dq),
+            "tau": np.concatenate(taus),
+            "f": f_after,
+            "phi": self.plant.chain.terms(s.q, s.dq).phi,
+        }
+
+    def check(self, truth: Mapping[str, Any], t: float) -> None:
+        f = float(np.max(np.abs(truth["f"])))
+        if not f <= self.max_force_N:
+            raise NumericalError(f"diverged: force {f:.3g} > {self.max_force_N:g} N", time_s=t)
+
+    def advance(self, s: ArmsState, commands, t: float, T: float) -> ArmsState:
+        sub = self._sub.get(T)
+        if sub is None:
+            sub = self._sub[T] = substeps(T, self.plant.dt_s)
+        n_sub, h = sub
+        taus = list(commands)
+        q, dq, _ = self.plant.step(s.q, s.dq, taus, h, start=s.start)
+        for _ in range(1, n_sub):
+            q, dq, _ = self.plant.step(q, dq, taus, h)
+        return ArmsState(q, dq, taus)
+
+
+class CoopLog:
+    """What the cooperation experiment logs beside the plant's truth: each arm's planned q_d,
+    the internal-force setpoint f_d, V (A36) summed over the arms, ‖(s_1 … s_L)‖ and Σ ΔP_i
+    (A35). The guard's safe value of arm i is its setpoint f_d (where its reading has f_d's
+    shape; else its last good reading)."""
+
+    units = COOP_UNITS
+
+    def __init__(self, plans):
+        self.plans = list(plans)
+        self.f_d = self.plans[0].f_d
+        self._safe = [p.f_d for p in self.plans]
+
+    def setpoints(self, t: float) -> list:
+        return self._safe
+
+    def row(self, t: float, ys, step: GroupStep, truth: Mapping[str, Any]) -> dict[str, Any]:
+        V, s2, sdp = 0.0, 0.0, np.zeros(len(self.f_d))
+        for info in step.info.robots:
+            V, s2, sdp = V + float(info["V"]), s2 + float(info["s"] @ info["s"]), sdp + info["dP"]
+        return {
+            "q": truth["q"],
+            "dq": truth["dq"],
+            "q_d": np.concatenate([p.q[p.index(t)] for p in self.plans]),
+            "tau": truth["tau"],
+            "f": truth["f"],
+            "f_d": self.f_d,
+            "phi": truth["phi"],
+            "V": V,
+            "s_norm": np.sqrt(s2),
+            "sum_dP": sdp,
+        }
+
+    def check(self, row, t: float) -> None:
+        pass
 
 
 def simulate_cooperation(
@@ -37,112 +164,20 @@ def simulate_cooperation(
     guard: ReadingGuard | None = None,
     max_force_N: float = 1e5,
 ) -> SimulationResult:
-    """Run the arms' loop. ``guard`` (default :class:`ReadingGuard`) replaces an arm's NaN/Inf or
-    saturated reading by its force setpoint f_d (its integral of (A35) holds); a force beyond
-    ``max_force_N`` (chosen: 1e5 N) or a NaN/Inf torque stops the run (status "aborted", data kept);
-    Ctrl-C stops it with status "interrupted"."""
-    T = controllers[0].period_s
-    K = int(round(duration_s / T)) + 1
-    L, M = len(controllers), plant.chain.m
-    n = sum(plant.sizes)
-    sig = {
-        "q": np.full((K, n), np.nan),
-        "dq": np.full((K, n), np.nan),
-        "q_d": np.full((K, n), np.nan),
-        "tau": np.full((K, n), np.nan),
-        "f": np.full((K, M), np.nan),
-        "f_d": np.full((K, M), np.nan),
-        "phi": np.full((K, M), np.nan),
-        "V": np.full(K, np.nan),
-        "s_norm": np.full(K, np.nan),
-        "sum_dP": np.full((K, M), np.nan),
-    }
-    units = {
-        "q": "rad (arms stacked in order)",
-        "dq": "rad/s",
-        "q_d": "rad",
-        "tau": "N*m",
-        "f": "N, N*m (shared multiplier)",
-        "f_d": "N, N*m",
-        "phi": "m, rad",
-        "V": "J (A36)",
-        "s_norm": "rad/s (|s| over all arms)",
-        "sum_dP": "Σ_i ΔP_i (A35)",
-    }
-    q, dq = [np.array(x, float) for x in q0], [np.array(x, float) for x in dq0]
-    mem = list(memories) if memories is not None else [c.initial_memory() for c in controllers]
-    tau_held = [np.zeros_like(x) for x in q]
-    status, diagnosis, logged = "complete", None, 0
-    massive = hasattr(plant, "readings")
-    guard = guard or ReadingGuard(L)
-    wall0 = time.perf_counter()
-    try:
-        for k in _progress.samples(K):
-            t = k * T
-            _, f_before = plant.dynamics(q, dq, tau_held)
-            if massive:  # each arm reads its own wrist wrench (MassiveObjectPlant.readings)
-                reads, _ = plant.readings(q, f_before)
-            else:
-                reads = [f_before] * L
-            taus, V, s2, sdp = [], 0.0, 0.0, np.zeros(M)
-            meas = []
-            for i in range(L):
-                fd = controllers[i].plan.f_d
-                safe = (
-                    fd if np.shape(fd) == np.shape(reads[i]) else None
-                )  # the setpoint, else the last good reading
-                meas.append(
-                    Measurement(
-                        t,
-                        q[i].copy(),
-                        dq[i].copy(),
-                        guard.check(t, reads[i].copy(), safe, i),
-                        robot=i,
-                    )
-                )
-            cmds, mem, infos = step_controllers(controllers, t, meas, mem)
-            for i, (cmd, info) in enumerate(zip(cmds, infos)):
-                taus.append(np.asarray(cmd.tau, float))
-                if not np.all(np.isfinite(taus[-1])):
-                    raise NumericalError(
-                        f"arm {i}'s controller returned a NaN/Inf torque", time_s=t
-                    )
-                V, s2, sdp = (
-                    V + float(info["V"]),
-                    s2 + float(info["s"] @ info["s"]),
-                    sdp + info["dP"],
-                )
-            _, f_after = plant.dynamics(q, dq, taus)
-            if massive:
-                f_after = plant.readings(q, f_after)[1]
-            sig["q"][k], sig["dq"][k], sig["tau"][k] = (
-                np.concatenate(q),
-                np.concatenate(dq),
-                np.concatenate(taus),
-            )
-            sig["q_d"][k] = np.concatenate([c.plan.q[c.plan.index(t)] for c in controllers])
-            sig["f"][k], sig["f_d"][k], sig["phi"][k] = (
-                f_after,
-                controllers[0].plan.f_d,
-                plant.chain.terms(q, dq).phi,
-            )
-            sig["V"][k], sig["s_norm"][k], sig["sum_dP"][k] = V, np.sqrt(s2), sdp
-            logged = k + 1
-            if not float(np.max(np.abs(f_after))) <= max_force_N:
-                raise NumericalError(
-                    f"diverged: force {np.max(np.abs(f_after)):.3g} > {max_force_N:g} N", time_s=t
-                )
-            if k < K - 1:
-                q, dq, _ = plant.step(q, dq, taus, T)
-                tau_held = taus
-    except CoforceError as exc:
-        status, diagnosis = "aborted", str(exc)
-    except KeyboardInterrupt:
-        status, diagnosis = "interrupted", "interrupted by the user (Ctrl-C)"
-    wall = time.perf_counter() - wall0
-    tr = Trajectory(np.arange(K) * T, sig, units, {"period_s": T, "arms": L})
-    if logged < K:
-        tr = tr.truncated(logged)
-    return SimulationResult(
-        trajectory=tr, status=status, diagnosis=diagnosis, wall_time_s=wall, guards=guard.summary()
+    """Run the arms' loop. ``controllers``: the arms' laws (or a group of them, e.g. remote
+    proxies), each with its ``plan``. ``guard`` (default :class:`ReadingGuard`) replaces an arm's
+    NaN/Inf or saturated reading by its force setpoint f_d (its integral of (A35) holds); a force
+    beyond ``max_force_N`` (chosen: 1e5 N) or a NaN/Inf torque stops the run (status "aborted",
+    data kept); Ctrl-C stops it with status "interrupted"."""
+    laws = getattr(controllers, "controllers", controllers)
+    arms = CooperatingArms(plant, q0=q0, dq0=dq0, max_force_N=max_force_N)
+    log = CoopLog([c.plan for c in laws])
+    return run_loop(
+        arms,
+        controllers,
+        duration_s=duration_s,
+        log=log,
+        guard=guard or ReadingGuard(len(laws)),
+        memory=list(memories) if memories is not None else None,
+        attrs={"arms": len(laws)},
     )

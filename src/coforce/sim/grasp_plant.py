@@ -106,10 +106,11 @@ class GraspPlant:
         return np.array([tdd, xdd, ydd]), f
 
     def step(
-        self, xc: np.ndarray, vc: np.ndarray, F: np.ndarray, h: float
+        self, xc: np.ndarray, vc: np.ndarray, F: np.ndarray, h: float, *, start=None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Advance the load state by h with F held; returns (x_c, ẋ_c, f at the start)."""
-        a1, f1 = self.accel(xc, vc, F)
+        """Advance the load state by h with F held; returns (x_c, ẋ_c, f at the start).
+        ``start``: ``accel(xc, vc, F)`` if already computed (the first stage)."""
+        a1, f1 = self.accel(xc, vc, F) if start is None else start
         if self.integrator == "euler":  # semi-implicit Euler
             vn = vc + h * a1
             xn = xc + h * vn

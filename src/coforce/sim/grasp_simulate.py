@@ -1,27 +1,44 @@
-"""The rigid-grasp closed loop: each robot's controller (own clock, own signals) + the load.
+"""The rigid-grasp experiment in the one loop (coforce.sim.loop): N robots (points) holding a
+planar load, each robot's controller on its own clock and its own signals.
 
-Timing per control sample k, as for the arm (coforce.sim.simulate): the force sensors read
-f under the forces held so far (before the update); the controllers compute F_k; the logged
-true ``f`` is the contact force under F_k (after the update); the plant integrates with F_k
-held. Robot i's clock reads t + offset_i (SPEC B.4 (c): robot 1's plan runs ahead).
+Timing per control sample k, as the loop defines it: the force sensors read f under the
+forces held so far (before the update); the controllers compute F_k; the logged true ``f`` is
+the contact force under F_k (after the update), which is also the first stage of the
+integration of [t_k, t_{k+1}) with F_k held (computed once). Robot i's clock reads
+t + offset_i (SPEC B.4 (c): robot 1's plan runs ahead).
 """
 
 from __future__ import annotations
 
-import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from coforce.errors import CoforceError, NumericalError
-from coforce.results.trajectory import Trajectory
-from coforce.sim import progress as _progress
+from coforce.errors import NumericalError
+from coforce.signals import GroupStep, StackedMeasurements
 from coforce.sim.grasp_plant import GraspPlant
 from coforce.sim.guards import ReadingGuard
+from coforce.sim.loop import SimulationResult, run_loop, substeps
 from coforce.sim.sensors import ForceSensor
-from coforce.sim.simulate import SimulationResult
 from coforce.trajectories.load import LoadPlan
 
-__all__ = ["simulate_grasp", "contact_angles_deg"]
+__all__ = ["simulate_grasp", "contact_angles_deg", "GraspLoad", "GraspLog", "GRASP_UNITS"]
+
+GRASP_UNITS = {
+    "x_c": "rad, m, m",
+    "x_c_des": "rad, m, m",
+    "x": "m",
+    "x_des": "m",
+    "F": "N",
+    "f": "N",
+    "f_meas": "N",
+    "f_des": "N",
+    "contact_angle_deg": "deg (0 = along the inward normal; f·n > 0 squeezes)",
+    "v_c": "rad/s, m/s, m/s",
+    "V": "J (B13, with the logged x_des)",
+}
 
 
 def contact_angles_deg(f: np.ndarray, normals: np.ndarray) -> np.ndarray:
@@ -30,6 +47,152 @@ def contact_angles_deg(f: np.ndarray, normals: np.ndarray) -> np.ndarray:
     dot = np.sum(f * normals, axis=-1)
     cross = f[..., 0] * normals[..., 1] - f[..., 1] * normals[..., 0]
     return np.degrees(np.arctan2(np.abs(cross), dot))
+
+
+@dataclass(slots=True)
+class LoadState:
+    """The load's x_c, ẋ_c (3,), the forces held (N, 2), and what one sample computed."""
+
+    xc: np.ndarray
+    vc: np.ndarray
+    F: np.ndarray
+    x: np.ndarray | None = None
+    f_meas: np.ndarray | None = None
+    start: tuple | None = None
+
+
+class GraspLoad:
+    """The loop's plant for the rigid grasp: coforce's planar load with the robots as points
+    (GraspPlant) behind a force-sensor model; robot i's clock reads t + ``clock_offsets_s[i]``.
+
+    ``F_init`` is held before t = 0 (chosen by the experiment: the squeeze setpoint).
+    ``max_force_N`` stops a diverging run. ``energy``: put the kinetic energy (the first terms
+    of B13) into the truth, for the experiment's V.
+    """
+
+    def __init__(
+        self,
+        plant: GraspPlant,
+        sensor: ForceSensor,
+        *,
+        xc0: np.ndarray,
+        vc0: np.ndarray,
+        F_init: np.ndarray,
+        clock_offsets_s: np.ndarray | None = None,
+        max_force_N: float = 1e5,
+        energy: bool = False,
+    ):
+        self.plant, self.sensor, self.grasp = plant, sensor, plant.grasp
+        n = self.grasp.n
+        self.xc0, self.vc0 = np.array(xc0, float), np.array(vc0, float)
+        self.F_init = np.asarray(F_init, float).reshape(n, 2).copy()
+        self.offsets = (
+            np.zeros(n) if clock_offsets_s is None else np.asarray(clock_offsets_s, float)
+        )
+        self.max_force_N, self.energy = float(max_force_N), bool(energy)
+        self._sub: dict[float, tuple[int, float]] = {}
+
+    def initial_state(self) -> LoadState:
+        self.sensor.reset()
+        return LoadState(self.xc0.copy(), self.vc0.copy(), self.F_init)
+
+    def observe(self, s: LoadState, t: float) -> StackedMeasurements:
+        g = self.grasp
+        _, f_before = self.plant.accel(s.xc, s.vc, s.F)  # under the forces held so far
+        s.f_meas = self.sensor.measure(f_before)
+        s.x = g.positions(s.xc)
+        return StackedMeasurements(t + self.offsets, s.x, g.velocities(s.xc, s.vc), s.f_meas)
+
+    def truth(self, s: LoadState, t: float, commands) -> dict[str, Any]:
+        F = np.asarray(commands, float)
+        a1, f_after = self.plant.accel(s.xc, s.vc, F)  # after the update; the first RK stage
+        s.start = (a1, f_after)
+        out = {
+            "x_c": s.xc,
+            "v_c": s.vc,
+            "x": s.x,
+            "F": F,
+            "f": f_after,
+            "f_meas": s.f_meas,
+            "contact_angle_deg": contact_angles_deg(f_after, self.grasp.inward_normals(s.xc[0])),
+        }
+        if self.energy:
+            out["kinetic_energy"] = self.plant.energy(s.xc, s.vc)
+        return out
+
+    def check(self, truth: Mapping[str, Any], t: float) -> None:
+        f = float(np.max(np.abs(truth["f"])))
+        if not f <= self.max_force_N:
+            raise NumericalError(
+                f"diverged: contact force {f:.3g} N > {self.max_force_N:g} N", time_s=t
+            )
+
+    def advance(self, s: LoadState, commands, t: float, T: float) -> LoadState:
+        sub = self._sub.get(T)
+        if sub is None:
+            sub = self._sub[T] = substeps(T, self.plant.dt_s)
+        n_sub, h = sub
+        F, step = np.asarray(commands, float), self.plant.step
+        xc, vc, _ = step(s.xc, s.vc, F, h, start=s.start)
+        for _ in range(1, n_sub):
+            xc, vc, _ = step(xc, vc, F, h)
+        return LoadState(xc, vc, F)
+
+
+class GraspLog:
+    """What the rigid-grasp experiment logs beside the plant's truth: the load plan
+    ``x_c_des``, the robots' own targets ``x_des``, the setpoints ``f_des`` (N, 2) (also the
+    guard's safe values), and with ``Kp`` (N,) the PD energy V of (B13) (meaningful for
+    constant setpoints); stops when the load is farther than ``divergence_m`` from its plan."""
+
+    units = GRASP_UNITS
+
+    def __init__(
+        self,
+        plan: LoadPlan,
+        *,
+        f_des: np.ndarray,
+        period_s: float,
+        duration_s: float,
+        Kp: np.ndarray | None = None,
+        divergence_m: float = 1.0,
+    ):
+        n = len(np.asarray(f_des).reshape(-1, 2))
+        self.f_des = np.asarray(f_des, float).reshape(n, 2)
+        self.T, self.Kp, self.divergence_m = float(period_s), Kp, float(divergence_m)
+        K = int(round(duration_s / period_s)) + 1
+        self.plan_des = plan.at(np.arange(K) * period_s)[0]  # (K, 3), on the loop's grid
+
+    def setpoints(self, t: float) -> np.ndarray:
+        return self.f_des
+
+    def row(self, t: float, ys, step: GroupStep, truth: Mapping[str, Any]) -> dict[str, Any]:
+        x_des = step.info["x_des"]
+        V = np.nan
+        if self.Kp is not None:
+            dx = truth["x"] - x_des
+            V = truth["kinetic_energy"] + 0.5 * float(np.sum(self.Kp[:, None] * dx * dx))  # (B13)
+        return {
+            "x_c": truth["x_c"],
+            "x_c_des": self.plan_des[int(round(t / self.T))],
+            "x": truth["x"].ravel(),
+            "x_des": x_des.ravel(),
+            "F": truth["F"].ravel(),
+            "f": truth["f"].ravel(),
+            "f_meas": truth["f_meas"].ravel(),
+            "f_des": self.f_des.ravel(),
+            "contact_angle_deg": truth["contact_angle_deg"],
+            "v_c": truth["v_c"],
+            "V": V,
+        }
+
+    def check(self, row: Mapping[str, Any], t: float) -> None:
+        d = row["x_c"][1:3] - row["x_c_des"][1:3]
+        err = float(np.hypot(*d))
+        if not err <= self.divergence_m:
+            raise NumericalError(
+                f"diverged: load position error {err:.3g} m > {self.divergence_m} m", time_s=t
+            )
 
 
 def simulate_grasp(
@@ -48,117 +211,40 @@ def simulate_grasp(
     max_force_N: float = 1e5,
     guard: ReadingGuard | None = None,
 ) -> SimulationResult:
-    """Run the loop; ``controller.step(clocks, x, v, f_meas, memory) -> (F, memory, info)``.
+    """Run the rigid-grasp loop; ``controller`` is a group (a RobotBank, the centralized law,
+    remote proxies) or a list of per-robot laws.
 
-    ``f_des`` (N, 2) is logged as the force setpoint (the controllers hold their own copies);
-    ``Kp`` (N,), if given, logs the PD energy V of (B13) (meaningful for constant setpoints).
-    ``guard`` (a default :class:`ReadingGuard` if None) replaces a robot's NaN/Inf or saturated
-    force reading by its setpoint f_des, so its squeeze integral (B20) holds; ``max_force_N``
-    (chosen: 1e5 N) and ``divergence_m`` stop a diverging run.
+    ``f_des`` (N, 2) is logged as the force setpoint (the controllers hold their own copies)
+    and held before t = 0 (chosen: the robots hold the squeeze setpoint); ``Kp`` (N,), if
+    given, logs the PD energy V of (B13). ``guard`` (a default :class:`ReadingGuard` if None)
+    replaces a robot's NaN/Inf or saturated force reading by its setpoint f_des, so its squeeze
+    integral (B20) holds; ``max_force_N`` (chosen: 1e5 N) and ``divergence_m`` stop a
+    diverging run.
     """
-    grasp = plant.grasp
-    n = grasp.n
+    n = plant.grasp.n
     T = controller.period_s
-    n_sub = int(round(T / plant.dt_s))
-    if n_sub < 1 or abs(n_sub * plant.dt_s - T) > 1e-12 * max(1.0, T):
-        raise CoforceError(f"integrator step {plant.dt_s} s must divide the control period {T} s")
-    h = T / n_sub
-    K = int(round(duration_s / T)) + 1
-    offsets = np.zeros(n) if clock_offsets_s is None else np.asarray(clock_offsets_s, float)
+    _, h = substeps(T, plant.dt_s)
     sensor = sensor or ForceSensor(period_s=T)
-    sensor.reset()
     guard = guard or ReadingGuard(n, range_N=sensor.range_N, max_bad_s=sensor.max_bad_s)
-    p0, _, _ = plan.at(0.0)
-    xc = np.array(p0 if xc0 is None else xc0, float)
-    vc = np.zeros(3) if vc0 is None else np.array(vc0, float)
     f_des = np.asarray(f_des, float).reshape(n, 2)
-    nan = lambda *s: np.full(s, np.nan)  # noqa: E731
-    sig = {
-        "x_c": nan(K, 3),
-        "x_c_des": nan(K, 3),
-        "x": nan(K, 2 * n),
-        "x_des": nan(K, 2 * n),
-        "F": nan(K, 2 * n),
-        "f": nan(K, 2 * n),
-        "f_meas": nan(K, 2 * n),
-        "f_des": nan(K, 2 * n),
-        "contact_angle_deg": nan(K, n),
-        "v_c": nan(K, 3),
-        "V": nan(K),
-    }
-    units = {
-        "x_c": "rad, m, m",
-        "x_c_des": "rad, m, m",
-        "x": "m",
-        "x_des": "m",
-        "F": "N",
-        "f": "N",
-        "f_meas": "N",
-        "f_des": "N",
-        "contact_angle_deg": "deg (0 = along the inward normal; f·n > 0 squeezes)",
-        "v_c": "rad/s, m/s, m/s",
-        "V": "J (B13, with the logged x_des)",
-    }
-    plan_des = plan.at(np.arange(K) * T)[0]
-    mem = controller.initial_memory()
-    F_held = f_des.copy()  # chosen: before t = 0 the robots hold the squeeze setpoint
-    status, diagnosis, k_done = "complete", None, K
-    wall0 = time.perf_counter()
-    k, logged = 0, 0
-    try:
-        for k in _progress.samples(K):
-            t = k * T
-            _, f_before = plant.accel(xc, vc, F_held)
-            f_meas = sensor.measure(f_before)
-            x = grasp.positions(xc)
-            v = grasp.velocities(xc, vc)
-            F, mem, info = controller.step(
-                t + offsets, x, v, guard.check_rows(t, f_meas, f_des), mem
-            )
-            if not np.all(np.isfinite(F)):
-                raise NumericalError("a controller returned a NaN/Inf force", time_s=t)
-            if k == K - 1:
-                _, f_after = plant.accel(xc, vc, F)
-            else:  # the first integration stage is the force after the update: reuse it
-                xn, vn, f_after = plant.step(xc, vc, F, h)
-            sig["x_c"][k], sig["v_c"][k], sig["x_c_des"][k] = xc, vc, plan_des[k]
-            sig["x"][k], sig["x_des"][k], sig["F"][k] = x.ravel(), info["x_des"].ravel(), F.ravel()
-            sig["f"][k], sig["f_meas"][k], sig["f_des"][k] = (
-                f_after.ravel(),
-                f_meas.ravel(),
-                f_des.ravel(),
-            )
-            sig["contact_angle_deg"][k] = contact_angles_deg(f_after, grasp.inward_normals(xc[0]))
-            if Kp is not None:
-                dx = x - info["x_des"]
-                sig["V"][k] = plant.energy(xc, vc) + 0.5 * float(
-                    np.sum(Kp[:, None] * dx * dx)
-                )  # (B13)
-            logged = k + 1
-            err = float(np.hypot(*(xc[1:3] - plan_des[k][1:3])))
-            if not err <= divergence_m:
-                raise NumericalError(
-                    f"diverged: load position error {err:.3g} m > {divergence_m} m", time_s=t
-                )
-            if not float(np.max(np.abs(f_after))) <= max_force_N:
-                raise NumericalError(
-                    f"diverged: contact force {np.max(np.abs(f_after)):.3g} N > {max_force_N:g} N",
-                    time_s=t,
-                )
-            if k == K - 1:
-                break
-            xc, vc = xn, vn
-            for i in range(1, n_sub):
-                xc, vc, _ = plant.step(xc, vc, F, h)
-            F_held = F
-    except CoforceError as exc:
-        status, diagnosis, k_done = "aborted", str(exc), logged
-    except KeyboardInterrupt:
-        status, diagnosis, k_done = "interrupted", "interrupted by the user (Ctrl-C)", logged
-    wall = time.perf_counter() - wall0
-    tr = Trajectory(np.arange(K) * T, sig, units, {"period_s": T, "dt_s": h, "robots": n})
-    if k_done < K:
-        tr = tr.truncated(k_done)
-    return SimulationResult(
-        trajectory=tr, status=status, diagnosis=diagnosis, wall_time_s=wall, guards=guard.summary()
+    load = GraspLoad(
+        plant,
+        sensor,
+        xc0=plan.at(0.0)[0] if xc0 is None else xc0,
+        vc0=np.zeros(3) if vc0 is None else vc0,
+        F_init=f_des,
+        clock_offsets_s=clock_offsets_s,
+        max_force_N=max_force_N,
+        energy=Kp is not None,
+    )
+    log = GraspLog(
+        plan, f_des=f_des, period_s=T, duration_s=duration_s, Kp=Kp, divergence_m=divergence_m
+    )
+    return run_loop(
+        load,
+        controller,
+        duration_s=duration_s,
+        log=log,
+        guard=guard,
+        attrs={"dt_s": h, "robots": n},
     )

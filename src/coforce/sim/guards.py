@@ -72,7 +72,8 @@ class ReadingGuard:
 
     def check(self, t: float, f: np.ndarray, safe: np.ndarray | None, robot: int = 0) -> np.ndarray:
         """The reading to hand to robot ``robot``'s controller at time ``t``: ``f`` if it is good,
-        else ``safe`` (its force setpoint; None: its last good reading, zeros before the first).
+        else ``safe`` (its force setpoint; None, or a setpoint of another shape than the reading:
+        its last good reading, zeros before the first).
         Raises NumericalError when the readings stayed bad for ``max_bad_s``."""
         kind = (
             None if self._all_good(f) else self._kind(f)
@@ -82,6 +83,8 @@ class ReadingGuard:
             if self._bad_since:
                 self._bad_since.pop(robot, None)
             return f
+        if safe is not None and np.shape(safe) != np.shape(f):
+            safe = None  # a setpoint of another shape than the reading is no substitute for it
         safe_is_setpoint = safe is not None
         if safe is None:
             safe = self._last[robot] if self._last[robot] is not None else np.zeros_like(f)

@@ -227,14 +227,15 @@ class MultiArmPlant:
         f = np.linalg.solve(D, rhs - Ja)
         return [af + HB @ f for af, HB in zip(a_free, HiJT)], f
 
-    def step(self, q, dq, tau, h):
-        """RK4 step of all arms with τ held; returns (q, q̇, f at the start)."""
+    def step(self, q, dq, tau, h, *, start=None):
+        """RK4 step of all arms with τ held; returns (q, q̇, f at the start). ``start``:
+        ``dynamics(q, dq, tau)`` if already computed (the first stage)."""
 
         def acc(qq, vv):
             return self.dynamics(qq, vv, tau)
 
         add = lambda xs, ys, c: [x + c * y for x, y in zip(xs, ys)]  # noqa: E731
-        a1, f1 = acc(q, dq)
+        a1, f1 = acc(q, dq) if start is None else start
         v2 = add(dq, a1, h / 2)
         a2, _ = acc(add(q, dq, h / 2), v2)
         v3 = add(dq, a2, h / 2)
@@ -406,8 +407,13 @@ class MassiveObjectPlant:
                 out.append(fi if L > 2 else W[i])
         return out, f_log
 
-    def step(self, q, dq, tau, h):
-        """RK4 step of the arms and the object with τ held; returns (q, q̇, λ at the start of the step)."""
+    def first_stage(self, q, dq, tau):
+        """(q̈_i, ν̇_o, λ) at the plant's current object state: what :meth:`step` starts from."""
+        return self._solve(q, dq, tau, self.p, self.R, self.v, self.w)
+
+    def step(self, q, dq, tau, h, *, start=None):
+        """RK4 step of the arms and the object with τ held; returns (q, q̇, λ at the start of
+        the step). ``start``: :meth:`first_stage` of (q, dq, tau) if already computed."""
         add = lambda xs, ys, c: [x + c * y for x, y in zip(xs, ys)]  # noqa: E731
         p0, R0, v0, w0 = self.p, self.R, self.v, self.w
 
@@ -415,8 +421,8 @@ class MassiveObjectPlant:
             ddq, nud, _ = self._solve(qq, vv, tau, p, R, v, w)
             return ddq, nud
 
-        a1, n1, lam1 = self._solve(
-            q, dq, tau, p0, R0, v0, w0
+        a1, n1, lam1 = (
+            self._solve(q, dq, tau, p0, R0, v0, w0) if start is None else start
         )  # λ at the start of the step (returned)
         h2 = h / 2
         v2, V2, W2 = add(dq, a1, h2), v0 + h2 * n1[:3], w0 + h2 * n1[3:]

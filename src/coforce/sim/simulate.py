@@ -1,6 +1,7 @@
-"""The closed loop: sampled controller (ZOH) + constrained plant + sensor.
+"""One arm on a (moving) surface in the one loop (coforce.sim.loop): the plant, the log and
+:func:`simulate`, the Python API of the single-arm experiment.
 
-Timing of one control sample k (t_k = k·period):
+Timing of one control sample k (t_k = k·period), as the loop defines it:
 
 1. The force sensor reads the contact force at t_k under the torque held *so far*
    (τ_{k−1}): a causal reading, taken **before** the torque update of the sample.
@@ -8,6 +9,9 @@ Timing of one control sample k (t_k = k·period):
 3. The logged true force ``f`` is the multiplier at t_k under τ_k, **after** the update:
    the force that acts at the start of [t_k, t_{k+1}). The logged ``f_meas`` is step 1's.
 4. The plant integrates [t_k, t_{k+1}) with τ_k held, in ``period/dt`` steps.
+
+The τ-independent KKT terms of t_k (``ConstrainedPlant.prepare``) are computed once per sample
+and shared by the reading, the logged force and the first integrator stage.
 
 Before t = 0 the held torque is ``tau_init``. The scenarios choose G(q₀) − J_φᵀ f_d(0), the
 torque that would hold the arm at rest pressing with f_d; on the *moving* plane, with the
@@ -21,58 +25,177 @@ diagnosis; the samples up to that point are kept (status "aborted"). Ctrl-C keep
 
 from __future__ import annotations
 
-import time
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from coforce.errors import CoforceError, NumericalError
-from coforce.results.trajectory import Trajectory
-from coforce.signals import Measurement
-from coforce.sim import progress as _progress
+from coforce.signals import GroupStep, Measurement
 from coforce.sim.guards import ReadingGuard
-from coforce.sim.plant import ConstrainedPlant
+from coforce.sim.loop import SimulationResult, run_loop, substeps
+from coforce.sim.plant import ConstrainedPlant, StateTerms
 from coforce.sim.sensors import ForceSensor
 from coforce.trajectories.joint import DesiredTrajectory
 
-__all__ = ["simulate", "SimulationResult", "call_controller", "step_controllers"]
+__all__ = ["simulate", "SimulationResult", "SurfaceArm", "ArmLog", "ARM_UNITS"]
+
+ARM_UNITS = {
+    "q": "rad",
+    "dq": "rad/s",
+    "tau": "N*m (N for prismatic joints)",
+    "q_d": "rad",
+    "dq_d": "rad/s",
+    "f": "N",
+    "f_d": "N",
+    "f_meas": "N",
+    "p_WE": "m",
+    "phi": "m (normalised constraint)",
+    "V": "J",
+    "dF": "N*s",
+}
 
 
-def call_controller(c, t: float, y: Measurement, m):
-    """(Command, memory, info) from either controller interface (``step`` or ``__call__``)."""
-    if hasattr(c, "step"):
-        return c.step(t, y, m)
-    cmd, m = c(t, y, m)
-    return cmd, m, {}
+@dataclass(slots=True)
+class ArmState:
+    """q, q̇ (N,), the torque held since the last sample, and what observe computed at t_k."""
+
+    q: np.ndarray
+    dq: np.ndarray
+    tau: np.ndarray
+    terms: StateTerms | None = None
+    f_read: np.ndarray | None = None
 
 
-def step_controllers(controllers, t: float, meas: list, mems: list):
-    """What the multi-robot loops call once per sample: each controller's own step on its own
-    Measurement, in turn; a distributed group (coforce.runtime.link.RemoteGroup) does the same
-    in one exchange over the network. Returns (commands, memories, infos)."""
-    if hasattr(controllers, "step_all"):
-        return controllers.step_all(t, meas, mems)
-    cmds, new, infos = [], [], []
-    for c, y, m in zip(controllers, meas, mems):
-        cmd, m2, info = call_controller(c, t, y, m)
-        cmds.append(cmd)
-        new.append(m2)
-        infos.append(info)
-    return cmds, new, infos
+class SurfaceArm:
+    """The loop's plant for one arm on a surface: coforce's constrained plant (KKT, rigid
+    contact) behind a force sensor model.
+
+    Args:
+        plant: the constrained plant (its own model may differ from the controller's).
+        sensor: force sensor model (reset at :meth:`initial_state`).
+        q0, dq0, tau_init: the initial state and the torque held before t = 0.
+        max_residual: stop when |φ| exceeds this (the constraint is lost).
+        max_force_N: stop when the contact force |f| exceeds this (diverged).
+    """
+
+    def __init__(
+        self,
+        plant: ConstrainedPlant,
+        sensor: ForceSensor,
+        *,
+        q0: np.ndarray,
+        dq0: np.ndarray,
+        tau_init: np.ndarray | None = None,
+        max_residual: float = 1e-3,
+        max_force_N: float = 1e4,
+    ):
+        self.plant, self.sensor = plant, sensor
+        self.q0, self.dq0 = np.array(q0, float), np.array(dq0, float)
+        self.tau_init = np.zeros(plant.robot.n) if tau_init is None else np.asarray(tau_init, float)
+        self.max_residual, self.max_force_N = float(max_residual), float(max_force_N)
+        self._sub: dict[float, tuple[int, float]] = {}
+
+    def initial_state(self) -> ArmState:
+        self.sensor.reset()
+        return ArmState(self.q0.copy(), self.dq0.copy(), self.tau_init)
+
+    def observe(self, s: ArmState, t: float) -> list[Measurement]:
+        st = s.terms = self.plant.prepare(t, s.q, s.dq)  # τ-independent KKT terms at t_k, shared
+        s.f_read = self.sensor.measure(self.plant.solve(st, s.tau)[1])  # under the held torque
+        return [Measurement(t=t, q=s.q.copy(), dq=s.dq.copy(), f=s.f_read)]
+
+    def truth(self, s: ArmState, t: float, commands: Sequence[np.ndarray]) -> dict[str, Any]:
+        st, tau = s.terms, commands[0]
+        return {
+            "q": s.q,
+            "dq": s.dq,
+            "tau": tau,
+            "f": self.plant.solve(st, tau)[1],  # after the torque update (module docstring)
+            "f_meas": s.f_read,  # the raw reading, before the guard
+            "p_WE": st.p_WE,
+            "phi": st.phi,
+        }
+
+    def check(self, truth: Mapping[str, Any], t: float) -> None:
+        phi = float(np.max(np.abs(truth["phi"])))
+        if phi > self.max_residual:
+            raise NumericalError(
+                f"constraint lost: |phi| = {phi:.3g} > {self.max_residual}", time_s=t
+            )
+        f = float(np.max(np.abs(truth["f"])))
+        if not f <= self.max_force_N:
+            raise NumericalError(
+                f"diverged: contact force |f| = {f:.3g} N > {self.max_force_N:g} N "
+                f"(q = {np.array2string(truth['q'], precision=4)})",
+                time_s=t,
+            )
+
+    def advance(self, s: ArmState, commands: Sequence[np.ndarray], t: float, T: float) -> ArmState:
+        sub = self._sub.get(T)
+        if sub is None:
+            sub = self._sub[T] = substeps(T, self.plant.options.dt_s)
+        n_sub, h = sub
+        tau, step = commands[0], self.plant.step
+        q, dq, _ = step(t, s.q, s.dq, tau, h, start=s.terms)
+        for i in range(1, n_sub):
+            q, dq, _ = step(t + i * h, q, dq, tau, h)
+        return ArmState(q, dq, tau)
 
 
-@dataclass
-class SimulationResult:
-    trajectory: Trajectory
-    status: str  # "complete" | "aborted" | "interrupted"
-    diagnosis: str | None
-    wall_time_s: float
-    #: what the guards saw (coforce.sim.guards.ReadingGuard.summary): bad readings per robot, events
-    guards: dict | None = None
+class ArmLog:
+    """What the single-arm experiment logs beside the plant's truth: the desired trajectory
+    (``q_d``/``dq_d``/``f_d``), the law's V and ΔF; the guard's safe value is f_d; stops when
+    max |q − q_d| exceeds ``divergence_rad``."""
 
-    @property
-    def ok(self) -> bool:
-        return self.status == "complete"
+    units = ARM_UNITS
+
+    def __init__(
+        self, desired: DesiredTrajectory | None, *, m: int, n: int, divergence_rad: float = 1.0
+    ):
+        self.desired, self.divergence_rad = desired, float(divergence_rad)
+        self._nan_n, self._nan_m, self._zero_m = np.full(n, np.nan), np.full(m, np.nan), np.zeros(m)
+        self._t, self._d = None, None
+
+    def _at(self, t: float):
+        if t != self._t:
+            self._t, self._d = t, self.desired.at(t)
+        return self._d
+
+    def setpoints(self, t: float) -> list[np.ndarray]:
+        return [self._at(t).f if self.desired is not None else self._zero_m]
+
+    def row(self, t: float, ys, step: GroupStep, truth: Mapping[str, Any]) -> dict[str, Any]:
+        info = step.info
+        if self.desired is not None:
+            d = self._at(t)
+            q_d, dq_d, f_d = d.q, d.dq, d.f
+        else:
+            q_d = dq_d = self._nan_n
+            f_d = self._nan_m
+        return {
+            "q": truth["q"],
+            "dq": truth["dq"],
+            "tau": truth["tau"],
+            "q_d": q_d,
+            "dq_d": dq_d,
+            "f": truth["f"],
+            "f_d": f_d,
+            "f_meas": truth["f_meas"],
+            "p_WE": truth["p_WE"],
+            "phi": truth["phi"],
+            "V": info["V"][0] if "V" in info else np.nan,
+            "dF": info["dF"][0] if "dF" in info else self._nan_m,
+        }
+
+    def check(self, row: Mapping[str, Any], t: float) -> None:
+        if self.desired is not None:
+            e = float(np.max(np.abs(row["q"] - row["q_d"])))
+            if e > self.divergence_rad:
+                raise NumericalError(
+                    f"diverged: max |q - q_d| = {e:.3g} rad > {self.divergence_rad} rad", time_s=t
+                )
 
 
 def simulate(
@@ -90,12 +213,12 @@ def simulate(
     max_force_N: float = 1e4,
     guard: ReadingGuard | None = None,
 ) -> SimulationResult:
-    """Run the closed loop for ``duration_s`` and return the logged trajectory.
+    """Run one arm's closed loop for ``duration_s`` and return the logged trajectory.
 
     Args:
         plant: the constrained plant (its own model may differ from the controller's).
-        controller: any object of the controller contract; if it has ``step`` returning
-            ``(command, memory, info)`` the info's ``V`` (and ``dF``) are logged.
+        controller: a law of the controller contract (coforce.signals.Controller), or a
+            group of one (e.g. a remote proxy); its ``V`` (and ``dF``) are logged.
         q0, dq0: initial state (should satisfy φ = 0 and J_φ q̇ = p).
         desired: the desired trajectory, logged as ``q_d``/``dq_d``/``f_d``.
         sensor: force sensor model (ideal if None).
@@ -111,128 +234,17 @@ def simulate(
         raise CoforceError(
             f"the desired trajectory lasts {desired.duration_s} s, shorter than the run ({duration_s} s)"
         )
-    n_sub = int(round(T / plant.options.dt_s))
-    if n_sub < 1 or abs(n_sub * plant.options.dt_s - T) > 1e-12 * max(1.0, T):
-        raise CoforceError(
-            f"integrator step {plant.options.dt_s} s must divide the control period {T} s"
-        )
-    h = T / n_sub
-    K = int(round(duration_s / T)) + 1
-    N, Mc = plant.robot.n, plant.surface.m
+    _, h = substeps(T, plant.options.dt_s)
     sensor = sensor or ForceSensor(period_s=T)
-    sensor.reset()
     guard = guard or ReadingGuard(1, range_N=sensor.range_N, max_bad_s=sensor.max_bad_s)
-    desired_at = desired.at if desired is not None else None
-
-    sig = {
-        "q": np.full((K, N), np.nan),
-        "dq": np.full((K, N), np.nan),
-        "tau": np.full((K, N), np.nan),
-        "q_d": np.full((K, N), np.nan),
-        "dq_d": np.full((K, N), np.nan),
-        "f": np.full((K, Mc), np.nan),
-        "f_d": np.full((K, Mc), np.nan),
-        "f_meas": np.full((K, Mc), np.nan),
-        "p_WE": np.full((K, 3), np.nan),
-        "phi": np.full((K, Mc), np.nan),
-        "V": np.full(K, np.nan),
-        "dF": np.full((K, Mc), np.nan),
-    }
-    units = {
-        "q": "rad",
-        "dq": "rad/s",
-        "tau": "N*m (N for prismatic joints)",
-        "q_d": "rad",
-        "dq_d": "rad/s",
-        "f": "N",
-        "f_d": "N",
-        "f_meas": "N",
-        "p_WE": "m",
-        "phi": "m (normalised constraint)",
-        "V": "J",
-        "dF": "N*s",
-    }
-    t_axis = np.arange(K) * T
-    has_step = hasattr(controller, "step")
-    mem = controller.initial_memory()
-    q, dq = np.array(q0, float), np.array(dq0, float)
-    if tau_init is None:
-        tau_init = np.zeros(N)
-    tau_held = np.asarray(tau_init, float)
-    status, diagnosis, k_done = "complete", None, K
-    t_wall = time.perf_counter()
-    k, logged = 0, 0
-    try:
-        for k in _progress.samples(K):
-            t = k * T
-            st = plant.prepare(t, q, dq)  # τ-independent KKT terms at t_k, shared below
-            f_before = plant.solve(st, tau_held)[1]
-            f_read = sensor.measure(f_before)
-            if desired_at is not None:
-                d = desired_at(t)
-            f_use = guard.check(
-                t, f_read, d.f if desired_at is not None else np.zeros(Mc)
-            )  # NaN/saturated → f_d
-            y = Measurement(t=t, q=q.copy(), dq=dq.copy(), f=f_use)
-            if has_step:
-                cmd, mem, info = controller.step(t, y, mem)
-            else:
-                (cmd, mem), info = controller(t, y, mem), {}
-            tau = np.asarray(cmd.tau, float)
-            if not np.all(np.isfinite(tau)):
-                raise NumericalError("the controller returned a NaN/Inf torque", time_s=t)
-            # log the state at t_k
-            sig["q"][k], sig["dq"][k], sig["tau"][k], sig["f_meas"][k] = (
-                q,
-                dq,
-                tau,
-                f_read,
-            )  # the raw reading
-            if desired_at is not None:
-                sig["q_d"][k], sig["dq_d"][k], sig["f_d"][k] = d.q, d.dq, d.f
-            if "V" in info:
-                sig["V"][k] = info["V"]
-            if "dF" in info:
-                sig["dF"][k] = info["dF"]
-            phi = st.phi
-            sig["phi"][k], sig["p_WE"][k] = phi, st.p_WE
-            if float(np.max(np.abs(phi))) > max_residual:
-                raise NumericalError(
-                    f"constraint lost: |phi| = {np.max(np.abs(phi)):.3g} > {max_residual}", time_s=t
-                )
-            if desired_at is not None and float(np.max(np.abs(q - sig["q_d"][k]))) > divergence_rad:
-                raise NumericalError(
-                    f"diverged: max |q - q_d| = {np.max(np.abs(q - sig['q_d'][k])):.3g} rad > {divergence_rad} rad",
-                    time_s=t,
-                )
-            sig["f"][k] = f_after = plant.solve(st, tau)[
-                1
-            ]  # force after the torque update (module docstring)
-            logged = k + 1  # sample k is complete: it is kept whatever happens next
-            if not float(np.max(np.abs(f_after))) <= max_force_N:
-                raise NumericalError(
-                    f"diverged: contact force |f| = {np.max(np.abs(f_after)):.3g} N > {max_force_N:g} N "
-                    f"(q = {np.array2string(q, precision=4)})",
-                    time_s=t,
-                )
-            if k == K - 1:
-                break
-            q, dq, _ = plant.step(t, q, dq, tau, h, start=st)
-            for i in range(1, n_sub):
-                q, dq, _ = plant.step(t + i * h, q, dq, tau, h)
-            tau_held = tau
-    except CoforceError as exc:
-        status, diagnosis, k_done = "aborted", str(exc), logged
-    except KeyboardInterrupt:
-        status, diagnosis, k_done = "interrupted", "interrupted by the user (Ctrl-C)", logged
-    wall = time.perf_counter() - t_wall
-    traj = Trajectory(t_axis, sig, units, {"period_s": T, "dt_s": h})
-    if k_done < K:
-        traj = traj.truncated(k_done)
-    return SimulationResult(
-        trajectory=traj,
-        status=status,
-        diagnosis=diagnosis,
-        wall_time_s=wall,
-        guards=guard.summary(),
+    arm = SurfaceArm(
+        plant,
+        sensor,
+        q0=q0,
+        dq0=dq0,
+        tau_init=tau_init,
+        max_residual=max_residual,
+        max_force_N=max_force_N,
     )
+    log = ArmLog(desired, m=plant.surface.m, n=plant.robot.n, divergence_rad=divergence_rad)
+    return run_loop(arm, controller, duration_s=duration_s, log=log, guard=guard, attrs={"dt_s": h})

@@ -33,195 +33,30 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 import h5py
-import numpy as np
 
 from coforce import interrupts
-from coforce.errors import CoforceError
+from coforce.results.atomic import (
+    StoreError,
+    atomic_write,
+    describe_os_error,
+    fsync_dir,
+    fsync_file,
+)
+from coforce.results.liveness import process_start_time, run_is_live
+from coforce.results.toml_writer import write_toml
 from coforce.results.trajectory import Trajectory
 
 __all__ = [
     "RunFolder",
-    "StoreError",
     "read_trajectory",
-    "write_toml",
     "read_meta",
     "scenario_hash",
-    "check_writable",
-    "run_is_live",
-    "staged_file",
 ]
-
-
-class StoreError(CoforceError):
-    """A run folder or one of its files cannot be written (one line: the file and why)."""
 
 
 def scenario_hash(raw: dict) -> str:
     """SHA-256 of the scenario as run (the raw dict after overrides): equal hashes, equal runs."""
     return hashlib.sha256(json.dumps(raw, sort_keys=True, default=str).encode()).hexdigest()
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-_FILE_MODE = 0o666 & ~_umask()
-
-
-def _fsync_file(path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def _fsync_dir(path) -> None:
-    """Make a rename in ``path`` durable (best effort: not every file system allows it)."""
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
-
-
-def _atomic_write(path: Path, write) -> None:
-    """``write(tmp)`` to a temporary file next to ``path``, fsync it, rename it onto ``path``.
-    On any failure (or Ctrl-C) the temporary file is removed and ``path`` is as it was."""
-    with staged_file(path, suffix=".tmp", make_parents=False) as tmp:
-        write(tmp)
-
-
-@contextmanager
-def staged_file(path: Path, *, suffix: str | None = None, make_parents: bool = True):
-    """Yield a temporary path next to ``path`` (by default with the same suffix, for writers
-    that choose the format from the file name, e.g. matplotlib); on success it is fsynced and
-    renamed onto ``path``, on any failure (or Ctrl-C) removed, ``path`` left as it was."""
-    path = Path(path)
-    if make_parents:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(
-        prefix=f".{path.name}.", suffix=path.suffix if suffix is None else suffix, dir=path.parent
-    )
-    os.close(fd)
-    try:
-        os.chmod(tmp, _FILE_MODE)  # mkstemp makes 0600; give the usual permissions
-        yield Path(tmp)
-        _fsync_file(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    _fsync_dir(path.parent)
-
-
-def _why(exc: OSError) -> str:
-    return exc.strerror or str(exc) or type(exc).__name__
-
-
-def check_writable(out_dir: Path) -> None:
-    """Raise :class:`StoreError` (one line) if run folders cannot be made under ``out_dir``,
-    before anything is run or written: the nearest existing folder on its path must be a
-    folder this process may write into."""
-    out_dir = Path(out_dir)
-    probe = out_dir.absolute()
-    while not probe.exists() and probe != probe.parent:
-        probe = probe.parent
-    if not probe.is_dir():
-        raise StoreError(f"{out_dir}: cannot be the output folder: {probe} is a file, not a folder")
-    if not os.access(probe, os.W_OK | os.X_OK):
-        what = (
-            "the output folder"
-            if probe == out_dir.absolute()
-            else f"{probe}, where it would be made,"
-        )
-        raise StoreError(
-            f"{out_dir}: cannot write here: {what} is not writable (permission denied)"
-        )
-
-
-def _proc_start(pid: int) -> int | None:
-    """The start time of process ``pid`` (clock ticks since boot, Linux), to tell it from a
-    later process that reuses the id; None where /proc does not say."""
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-        return int(stat.rsplit(")", 1)[1].split()[19])
-    except (OSError, ValueError, IndexError):
-        return None
-
-
-def run_is_live(meta: dict) -> bool | None:
-    """Whether the process that wrote a ``running`` meta.json still runs: True or False on the
-    host that ran it, None when it cannot be told (no pid recorded, or another host)."""
-    pid, host = meta.get("pid"), meta.get("host")
-    if not isinstance(pid, int) or host is None:
-        return None
-    if host != socket.gethostname():
-        return None
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        pass  # another user's process: it exists
-    except OSError:
-        return None
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
-        if state in ("Z", "X"):  # exited, not yet reaped
-            return False
-    except (OSError, IndexError):
-        pass
-    start = meta.get("pid_start")
-    now = _proc_start(pid)
-    if start is not None and now is not None and now != start:
-        return False  # the id now belongs to another process
-    return True
-
-
-def _toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return repr(v)
-    if isinstance(v, float):
-        return (
-            repr(v) if np.isfinite(v) else ("nan" if np.isnan(v) else ("inf" if v > 0 else "-inf"))
-        )
-    if isinstance(v, str):
-        return json.dumps(v, ensure_ascii=False)
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    if isinstance(v, dict):
-        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
-    raise TypeError(f"cannot write {type(v).__name__} to TOML")
-
-
-def write_toml(data: dict) -> str:
-    """A small TOML writer for scenario dicts (tables, arrays of tables, scalars, arrays)."""
-    lines: list[str] = []
-    scalars = {
-        k: v
-        for k, v in data.items()
-        if not isinstance(v, dict) and not (isinstance(v, list) and v and isinstance(v[0], dict))
-    }
-    for k, v in scalars.items():
-        lines.append(f"{k} = {_toml_value(v)}")
-    for k, v in data.items():
-        if isinstance(v, dict):
-            lines += ["", f"[{k}]"] + [f"{kk} = {_toml_value(vv)}" for kk, vv in v.items()]
-    for k, v in data.items():
-        if isinstance(v, list) and v and isinstance(v[0], dict):
-            for item in v:
-                lines += ["", f"[[{k}]]"] + [f"{kk} = {_toml_value(vv)}" for kk, vv in item.items()]
-    return "\n".join(lines).lstrip("\n") + "\n"
 
 
 #: files of an earlier run that a new run in the same folder removes (after meta.json says "running")
@@ -252,7 +87,7 @@ def _foreign_or_busy(path: Path) -> None:
     try:
         entries = list(path.iterdir())
     except OSError as exc:
-        raise StoreError(f"{path}: cannot read the run folder: {_why(exc)}") from None
+        raise StoreError(f"{path}: cannot read the run folder: {describe_os_error(exc)}") from None
     if all(_is_debris(e) for e in entries):
         return  # empty, or only what a coforce process killed before meta.json landed left behind
     try:
@@ -300,7 +135,7 @@ class RunFolder:
             path.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise StoreError(
-                f"{exc.filename or path}: cannot make the run folder: {_why(exc)}"
+                f"{exc.filename or path}: cannot make the run folder: {describe_os_error(exc)}"
             ) from None
         rf = cls(path)
         pid = os.getpid()
@@ -313,7 +148,7 @@ class RunFolder:
             "started_utc": datetime.now(UTC).isoformat(timespec="seconds"),
             "pid": pid,
             "host": socket.gethostname(),
-            "pid_start": _proc_start(pid),
+            "pid_start": process_start_time(pid),
             "python": platform.python_version(),
             "machine": platform.machine(),
         }
@@ -336,7 +171,7 @@ class RunFolder:
             msg = (
                 str(exc)
                 if isinstance(exc, StoreError)
-                else f"{exc.filename or path}: cannot write the run folder: {_why(exc)}"
+                else f"{exc.filename or path}: cannot write the run folder: {describe_os_error(exc)}"
             )
             rf._end_early("aborted", f"could not start: {msg}")
             raise StoreError(msg) from None
@@ -353,10 +188,12 @@ class RunFolder:
         naming the file, or inside guard() is recorded for finish() so the other files are
         still written. Returns whether it was written."""
         try:
-            _atomic_write(self.path / name, write)
+            atomic_write(self.path / name, write)
         except OSError as exc:
             if not self._deferring:
-                raise StoreError(f"{self.path / name}: cannot write: {_why(exc)}") from None
+                raise StoreError(
+                    f"{self.path / name}: cannot write: {describe_os_error(exc)}"
+                ) from None
             self.errors.append((name, exc))
             return False
         if name not in self.written:
@@ -373,7 +210,7 @@ class RunFolder:
 
     def _write_meta(self) -> None:
         text = json.dumps(self.meta, indent=2, allow_nan=False) + "\n"
-        _atomic_write(self.path / "meta.json", lambda p: p.write_text(text, encoding="utf-8"))
+        atomic_write(self.path / "meta.json", lambda p: p.write_text(text, encoding="utf-8"))
 
     def write_trajectory(self, tr: Trajectory) -> bool:
         def write(p: Path):
@@ -399,7 +236,9 @@ class RunFolder:
             stage = Path(tempfile.mkdtemp(prefix=".figures-", dir=self.path))
         except OSError as exc:
             if not self._deferring:
-                raise StoreError(f"{self.path / 'figures'}: cannot write: {_why(exc)}") from None
+                raise StoreError(
+                    f"{self.path / 'figures'}: cannot write: {describe_os_error(exc)}"
+                ) from None
             self.errors.append(("figures/", exc))
             with tempfile.TemporaryDirectory(prefix="coforce-figures-") as tmp:
                 yield Path(tmp)  # drawn, then dropped
@@ -409,14 +248,14 @@ class RunFolder:
             dest = self.path / "figures"
             dest.mkdir(exist_ok=True)
             for f in sorted(stage.iterdir()):
-                _fsync_file(f)
+                fsync_file(f)
                 os.replace(f, dest / f.name)
                 self.written.append(f"figures/{f.name}")
-            _fsync_dir(dest)
+            fsync_dir(dest)
         except OSError as exc:
             if not self._deferring:
                 raise StoreError(
-                    f"{exc.filename or self.path / 'figures'}: cannot write: {_why(exc)}"
+                    f"{exc.filename or self.path / 'figures'}: cannot write: {describe_os_error(exc)}"
                 ) from None
             self.errors.append(("figures/", exc))
         finally:
@@ -473,7 +312,7 @@ class RunFolder:
         if self.errors:
             failed = ", ".join(dict.fromkeys(n for n, _ in self.errors))
             diagnosis = (
-                f"could not write {failed}: {_why(self.errors[0][1])}; the run itself ended {status}"
+                f"could not write {failed}: {describe_os_error(self.errors[0][1])}; the run itself ended {status}"
                 + (f" ({diagnosis})" if diagnosis else "")
                 + f"; {self._kept()}"
             )
@@ -493,13 +332,13 @@ class RunFolder:
         except OSError as exc:
             first = self.errors[0] if self.errors else ("meta.json", exc)
             raise StoreError(
-                f"{self.path / first[0]}: cannot write: {_why(first[1])}; meta.json could not be updated either, "
+                f"{self.path / first[0]}: cannot write: {describe_os_error(first[1])}; meta.json could not be updated either, "
                 f"so the folder will show as incomplete; {self._kept()}"
             ) from None
         if self.errors:
             name, exc = self.errors[0]
             raise StoreError(
-                f'{self.path / name}: cannot write: {_why(exc)}; meta.json says "aborted"; {self._kept()}'
+                f'{self.path / name}: cannot write: {describe_os_error(exc)}; meta.json says "aborted"; {self._kept()}'
             )
 
 

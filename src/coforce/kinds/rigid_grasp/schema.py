@@ -1,6 +1,6 @@
 """Scenario files for the rigid-grasp paper (SPEC Part B): ``[scenario] kind = "rigid-grasp"``.
 
-Same conventions as the Liu–Arimoto files (coforce.scenarios.schema): units in the names,
+Same conventions as the Liu–Arimoto files (coforce.kinds.liu_arimoto.schema): units in the names,
 unknown keys rejected, every value the paper does not give marked "chosen" in the file.
 """
 
@@ -10,7 +10,7 @@ from typing import Annotated, Literal
 
 from pydantic import Field, model_validator
 
-from coforce.scenarios.schema import (
+from coforce.scenarios.fields import (
     MAX_SAMPLES,
     Claim,
     EngineSpec,
@@ -19,7 +19,7 @@ from coforce.scenarios.schema import (
     NonNeg,
     Pos,
     SensorSpec,
-    _Strict,
+    Strict,
     check_engine,
     check_sensor_delay,
     check_timing,
@@ -38,7 +38,7 @@ class GraspMeta(MetaBase):
     """"decentralized": B14 + B20 on every robot, each with its own force only; "centralized": B18 on the projected squeeze error (optional gain adaptation); "leader-follower": robot 0 runs B14, the others an admittance (baseline); "pd": B14 with the setpoint as open-loop feedforward; "identify": the squeeze identification of Prop. 2 (needs [identify]; duration_s is then not simulated)."""
 
 
-class LoadSpec(_Strict):
+class LoadSpec(Strict):
     """The planar load; its pose is x_c = [θ, x, y], starting at [0, 0, 0] (SPEC B.4, Table I)."""
 
     mass_kg: Pos
@@ -53,7 +53,7 @@ class LoadSpec(_Strict):
     """Load radius r_c: the rim on which grasp_angles_rad places the robots; also drawn in the figures."""
 
 
-class RobotsSpec(_Strict):
+class RobotsSpec(Strict):
     """Grasp points on the rim (``grasp_angles_rad``, r_i = r_c[cos a_i, sin a_i]) or explicit
     ``grasp_points_m`` ([[x, y], ...] in the load frame)."""
 
@@ -77,7 +77,7 @@ class RobotsSpec(_Strict):
         )
 
 
-class GraspGainsSpec(_Strict):
+class GraspGainsSpec(Strict):
     """Gains of the rigid-grasp laws (coforce.control.rigid_grasp); a list gives one value per robot."""
 
     K_p_N_m: ScalarOrList
@@ -98,7 +98,7 @@ class GraspGainsSpec(_Strict):
     """Leader-follower only: the admittance spring K_a to the follower's planned position (with 0 the load turns about the leader) [N/m]."""
 
 
-class TrapezoidTask(_Strict):
+class TrapezoidTask(Strict):
     type: Literal["trapezoid"]
     """Selects this task: a rest-to-rest straight-line move of the load from [0, 0, 0], trapezoidal velocity profile."""
     goal: Vec3
@@ -117,7 +117,7 @@ class TrapezoidTask(_Strict):
         return self
 
 
-class CircleTask(_Strict):
+class CircleTask(Strict):
     type: Literal["circle"]
     """Selects this task: the load's centre on a circle at constant orientation, from its leftmost point (the origin), clockwise."""
     radius_m: Pos
@@ -130,12 +130,12 @@ class CircleTask(_Strict):
     """Time the circle starts."""
 
 
-class HoldTask(_Strict):
+class HoldTask(Strict):
     type: Literal["hold"]
     """Selects this task: hold the start pose [0, 0, 0]."""
 
 
-class ForceSpec(_Strict):
+class ForceSpec(Strict):
     """Squeeze setpoint f_s,des, stacked [f_1ˣ f_1ʸ f_2ˣ …] [N].
 
     ``setpoint``: "project" (default) projects it onto N(Aᵀ) at the start pose when the
@@ -152,12 +152,12 @@ class ForceSpec(_Strict):
     """setpoint = "project" only: the largest residual ‖Aᵀ f‖ / ‖f‖ accepted [1]."""
 
 
-class ClockSpec(_Strict):
+class ClockSpec(Strict):
     offset_s: list[Finite]  # robot i's clock reads t + offset_i: its plan runs ahead by offset_i
     """Clock offset of each robot, one per robot: robot i's clock reads t + offset_i, so its plan runs ahead by offset_i."""
 
 
-class IdentifySpec(_Strict):
+class IdentifySpec(Strict):
     """Squeeze identification (Prop. 2, controller = "identify"): PD only, K experiments with random
     infeasible setpoints, each settling from the last; the SVD of the steady errors estimates N(Aᵀ)."""
 
@@ -173,7 +173,7 @@ class IdentifySpec(_Strict):
     """Singular values below rel_tol × the largest count as zero in the estimated dimension [1]."""
 
 
-class GraspControlSpec(_Strict):
+class GraspControlSpec(Strict):
     period_s: Pos = 1e-3
     """Controller sample period (zero-order hold); sim.dt_s must divide it."""
 
@@ -189,7 +189,7 @@ class GraspSimSpec(EngineSpec):
     """Abort the run when a contact force exceeds this (diverged)."""
 
 
-class GraspScenario(_Strict):
+class GraspScenario(Strict):
     """Point robots rigidly grasping a planar load (SPEC B.4)."""
 
     scenario: GraspMeta
@@ -219,7 +219,7 @@ class GraspScenario(_Strict):
 
     @model_validator(mode="after")
     def _consistent(self):
-        # messages start with the dotted field they are about (see schema._first_error)
+        # messages start with the dotted field they are about (see coforce.scenarios.messages.first_error)
         n = self.robots.count
         where = (
             "robots.grasp_angles_rad"

@@ -16,8 +16,7 @@ from typing import Annotated, Literal
 
 from pydantic import Field, model_validator
 
-from coforce.scenarios.coop_schema import check_bases
-from coforce.scenarios.schema import (
+from coforce.scenarios.fields import (
     MAX_SAMPLES,
     MAX_SUBSTEPS,
     Claim,
@@ -25,8 +24,9 @@ from coforce.scenarios.schema import (
     MetaBase,
     NonNeg,
     Pos,
+    Strict,
     Vec3,
-    _Strict,
+    check_bases,
     check_timing,
 )
 
@@ -48,7 +48,7 @@ class ArmGraspMeta(MetaBase):
     """"squeeze-id": the run is the identification, duration_s / identification.experiment_s experiments (at least 3); "move": the box moves by [motion], after an identification run when force.direction = "identify"."""
 
 
-class ArmsSpec(_Strict):
+class ArmsSpec(Strict):
     """Two copies of a built-in arm. ``bases``: [x, y, z, yaw] (m, rad) of each base in the world;
     ``flange_to_grasp_m``: the grasp point in the flange (sensor) frame; ``q_seed_rad``: the
     starting guess of each arm's inverse kinematics (which places each tool at its grasp point,
@@ -67,7 +67,7 @@ class ArmsSpec(_Strict):
     """Starting guess of each arm's inverse kinematics, one list of joint angles per arm."""
 
 
-class BoxSpec(_Strict):
+class BoxSpec(Strict):
     """The load: a rigid box held at two points. Nominal grasp points: centre ∓ half_length·x̂
     (world). ``misalignment_m`` moves arm 2's grasp point off that line and ``wrist_tilt_deg``
     (a rotation vector, degrees) tilts arm 2's tool axis: the wrists are not aligned (SPEC B.5).
@@ -90,7 +90,7 @@ class BoxSpec(_Strict):
     """Viscous damping on the box, [translation, rotation] [N·s/m, N·m·s]."""
 
 
-class ToolSpec(_Strict):
+class ToolSpec(Strict):
     """The tool between each wrist sensor and its grasp point: true mass and centre of mass (sensor
     axes) in the plant; ``mass_estimate_kg``: what each controller compensates (its own guess)."""
 
@@ -102,7 +102,7 @@ class ToolSpec(_Strict):
     """Each arm's own estimate of its tool mass: what its controller compensates."""
 
 
-class WristSensorSpecTOML(_Strict):
+class WristSensorSpecTOML(Strict):
     """Each arm's 6-axis wrist sensor: rate [Hz], first-order low-pass cutoff [Hz] (none if
     omitted), noise σ [N, N·m], bias per arm (6 values, sensor axes), range, and taring."""
 
@@ -126,12 +126,12 @@ class WristSensorSpecTOML(_Strict):
     """Readings averaged by the tare [1]."""
 
 
-class EncoderSpec(_Strict):
+class EncoderSpec(Strict):
     noise_std_rad: NonNeg = 0.0
     """Standard deviation of the white noise on each joint-angle reading."""
 
 
-class ArmGainsSpec(_Strict):
+class ArmGainsSpec(Strict):
     """Every arm's gains (coforce.control.arm_grasp), the same on both arms."""
 
     K_p: Pos
@@ -146,7 +146,7 @@ class ArmGainsSpec(_Strict):
     """Damping of the wrist-orientation hold [N·m·s/rad]."""
 
 
-class ForceSpec(_Strict):
+class ForceSpec(Strict):
     """Squeeze setpoint σ_d [N] along each arm's squeeze direction: ``identify`` (the
     identification's estimate), ``tool-axis`` (each arm's own tool axis at the start: the guess
     without identification) or ``true`` (the true contact line: an oracle, for comparison).
@@ -163,7 +163,7 @@ class ForceSpec(_Strict):
     """The box mass in the plan: each arm feeds its share of the weight forward (0: none)."""
 
 
-class MotionSpec(_Strict):
+class MotionSpec(Strict):
     """A rest-to-rest translation of the box by ``displacement_m`` (world), trapezoidal velocity;
     ``clock_offsets_s``: each arm's clock lag (its trajectory starts that much later);
     ``clock_jitter_s``: plus a random lag U(0, jitter) per arm from ``scenario.seed``."""
@@ -184,7 +184,7 @@ class MotionSpec(_Strict):
     """Plus a random lag U(0, clock_jitter_s) per arm (seeded by scenario.seed)."""
 
 
-class IdentificationSpec(_Strict):
+class IdentificationSpec(Strict):
     """Squeeze identification on the arms (Prop. 2; module docstring of coforce.arm_grasp_runner):
     PD only, experiment 0 holds the start, then random infeasible setpoints, one per experiment."""
 
@@ -202,7 +202,7 @@ class IdentificationSpec(_Strict):
     """Singular values below rel_tol × the largest count as zero in the estimated dimension [1]."""
 
 
-class ArmGraspScenario(_Strict):
+class ArmGraspScenario(Strict):
     """Two arms with wrist force/torque sensors holding a box at two points (SPEC B.5)."""
 
     scenario: ArmGraspMeta

@@ -2,39 +2,23 @@
 
 from __future__ import annotations
 
-import math
 from typing import Annotated, Literal
 
 from pydantic import Field, model_validator
 
-from coforce.scenarios.schema import (
+from coforce.scenarios.fields import (
     Claim,
     Finite,
     MetaBase,
     NonNeg,
     Pos,
+    Strict,
     ToolOffset,
-    _Strict,
+    check_bases,
     check_timing,
 )
 
 __all__ = ["CoopScenario"]
-
-
-#: two arm bases closer than this are on the same spot
-MIN_BASE_SEPARATION_M = 1e-3
-
-
-def check_bases(bases: list[list[float]], field: str) -> None:
-    """Two arms cannot stand on the same spot: each pair of bases [x, y, z, yaw] at least 1 mm apart."""
-    for i in range(len(bases)):
-        for j in range(i):
-            d = math.dist(bases[i][:3], bases[j][:3])
-            if d < MIN_BASE_SEPARATION_M:
-                raise ValueError(
-                    f"{field}: arms {j + 1} and {i + 1} stand on the same spot ({d:.3g} m apart); "
-                    f"bases must be at least {MIN_BASE_SEPARATION_M * 1e3:g} mm apart"
-                )
 
 
 class CoopMeta(MetaBase):
@@ -44,7 +28,7 @@ class CoopMeta(MetaBase):
     """The cooperation law (A32, A33): "implicit" (no force sensor) or "explicit" (integral force feedback; needs gains.lam and gains.K_f, two arms only)."""
 
 
-class ArmsSpec(_Strict):
+class ArmsSpec(Strict):
     """All arms are the same built-in model; ``bases`` gives each base pose [x, y, z, yaw] (m, rad);
     ``q_ref_rad`` the configuration that defines the grasp (A29); ``rows`` the constrained
     components of each pair (0..5 = x, y, z, rx, ry, rz; planar arms: [0, 1, 5])."""
@@ -81,7 +65,7 @@ class ArmsSpec(_Strict):
         return self
 
 
-class PathSpec(_Strict):
+class PathSpec(Strict):
     """The object's centre on a circle at constant orientation (chosen)."""
 
     type: Literal["circle"]
@@ -94,7 +78,7 @@ class PathSpec(_Strict):
     """Plane of the circle, world axes: "xy" (horizontal) or "xz" (vertical)."""
 
 
-class CoopGainsSpec(_Strict):
+class CoopGainsSpec(Strict):
     """Every arm's gains (coforce.control.cooperation); Theorem 4 needs beta and K_f equal on every arm."""
 
     gamma: Pos
@@ -115,7 +99,7 @@ class CoopGainsSpec(_Strict):
     """Accept unequal beta or K_f on the arms (Theorem 4's proof then no longer holds)."""
 
 
-class ObjectSpec(_Strict):
+class ObjectSpec(Strict):
     """The held object: massless by default (as in the paper); with ``mass_kg`` > 0 a rigid body
     with principal inertia ``inertia_kgm2`` (its frame at the end-effectors' centroid, arm 0's
     orientation); the controllers still use the massless model (model error)."""
@@ -126,7 +110,7 @@ class ObjectSpec(_Strict):
     """Principal moments of inertia of the object (used when mass_kg > 0)."""
 
 
-class CoopInitialSpec(_Strict):
+class CoopInitialSpec(Strict):
     """Initial velocity error: a random joint-velocity vector of this size (seeded), projected onto
     the chain's tangent space so the constraint holds; the arms start on q_d(0)."""
 
@@ -134,7 +118,7 @@ class CoopInitialSpec(_Strict):
     """Standard deviation per joint of the random initial joint-velocity error (seeded by scenario.seed), before its projection."""
 
 
-class CoopScenario(_Strict):
+class CoopScenario(Strict):
     """Several arms holding one object, each with its own decentralized controller (SPEC A.5)."""
 
     scenario: CoopMeta

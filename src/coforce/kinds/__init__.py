@@ -1,0 +1,1 @@
+"""Scenario kinds: each subpackage holds one kind's schema."""

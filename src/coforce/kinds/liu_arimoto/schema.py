@@ -1,0 +1,257 @@
+"""The single-arm scenario (SPEC Part A): ``[scenario] kind = "liu-arimoto"`` (the default when
+``kind`` is left out): one arm on a moving surface under the Liu–Arimoto implicit or explicit
+force law.
+
+Every field has its unit in its name or description. Unknown keys, wrong types and
+out-of-range values are rejected. Values the paper does not give are marked ``# chosen`` in the
+shipped files.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Literal
+
+from pydantic import Field, model_validator
+
+from coforce.scenarios.fields import (
+    Claim,
+    EngineSpec,
+    Finite,
+    MetaBase,
+    NonNeg,
+    Pos,
+    SensorSpec,
+    Strict,
+    ToolOffset,
+    Vec3,
+    check_engine,
+    check_sensor_delay,
+    check_timing,
+)
+
+__all__ = ["Scenario"]
+
+
+class ScenarioMeta(MetaBase):
+    controller: Literal["implicit", "explicit"]
+    """The force law: "implicit" (A10–A13, reads no force sensor) or "explicit" (A19–A22, integral feedback of the sensed force; needs gains.lam and gains.K_f)."""
+
+
+class RobotSpec(Strict):
+    """Either ``builtin`` (a shipped model) or ``urdf`` (a path, relative to the scenario file)."""
+
+    builtin: Literal["puma560"] | None = "puma560"
+    """A shipped arm model (its joint limits, motor inertia and end-effector frame included); leave it out when giving urdf."""
+    urdf: str | None = None
+    """A URDF file of a fixed-base arm, relative to the scenario file (or absolute); needs ee_frame."""
+    ee_frame: str | None = None
+    """With urdf (required there): the end-effector frame, a link or joint name of the URDF. A built-in arm has its own (use tool_offset_m instead)."""
+    armature: bool = True
+    """Built-in arm only: add the reflected motor inertia J_m·G² to H (needed at a 1 ms period, SPEC A.6); false drops it."""
+    armature_kgm2: list[NonNeg] | None = None
+    """URDF arm only: reflected motor inertia, one per joint, added to H's diagonal (not set: none)."""
+    tool_offset_m: ToolOffset | None = None
+    """A tool point at this offset in the end-effector frame's axes becomes the end-effector (e.g. a probe); not set: the frame itself."""
+
+    @model_validator(mode="after")
+    def _one_source(self):
+        if self.urdf is not None and self.ee_frame is None:
+            raise ValueError("ee_frame is required with urdf")
+        return self
+
+
+class TiltingPlaneSpec(Strict):
+    """A plane through ``center_m`` whose unit normal tilts (A38–A39): n(α) = cos α·n0 + sin α·b0,
+    α(t) = alpha0_rad + amplitude_rad·sin(omega_rad_s·t + phase_rad); the defaults are the paper's plane."""
+
+    type: Literal["tilting_plane"]
+    """Selects this surface."""
+    center_m: Vec3 = [0.55, 0.0, 0.2]
+    """A point of the plane, world frame: the centre of the circle task."""
+    alpha0_rad: Finite = math.pi / 4
+    """Mean tilt angle α0."""
+    amplitude_rad: Finite = math.pi / 12
+    """Amplitude A of the sinusoidal tilt."""
+    omega_rad_s: Finite = math.pi
+    """Angular frequency ω of the tilt."""
+    phase_rad: Finite = 0.0
+    """Phase ψ of the tilt."""
+    n0: Vec3 = [0.0, 0.0, 1.0]
+    """Unit normal at α = 0, world frame; orthonormal to b0 [1]."""
+    b0: Vec3 = [-1.0, 0.0, 0.0]
+    """Unit vector the normal tilts towards (the sin α part), orthonormal to n0; the plane turns about n0 × b0 [1]."""
+
+    @model_validator(mode="after")
+    def _orthonormal(self):
+        n, b = self.n0, self.b0
+        if (
+            abs(math.fsum(x * x for x in n) - 1) > 1e-9
+            or abs(math.fsum(x * x for x in b) - 1) > 1e-9
+            or abs(math.fsum(x * y for x, y in zip(n, b))) > 1e-9
+        ):
+            raise ValueError("n0 and b0 must be orthonormal unit vectors")
+        return self
+
+
+class MovingSphereSpec(Strict):
+    """A sphere whose centre oscillates, c(t) = center_m + amplitude_m·sin(omega_rad_s·t); φ = ‖x − c(t)‖ − R.
+    Accepted here, but no task uses it yet: the only task (circle) needs a tilting_plane."""
+
+    type: Literal["moving_sphere"]
+    """Selects this surface."""
+    center_m: Vec3
+    """Mean position of the sphere's centre, world frame."""
+    radius_m: Pos
+    """Sphere radius R."""
+    amplitude_m: Vec3 = [0.0, 0.0, 0.0]
+    """Amplitude of the centre's oscillation along each world axis."""
+    omega_rad_s: Finite = 0.0
+    """Angular frequency of the centre's oscillation."""
+
+
+class CircleTask(Strict):
+    """The paper's circle in the moving plane (needs a tilting_plane surface)."""
+
+    type: Literal["circle"]
+    """Selects this task: x_d(t) = c + r (cos θ·u(α) + sin θ·b), θ = omega_rad_s·t + phase_rad, about the plane's centre (SPEC A.6)."""
+    radius_m: Pos
+    """Circle radius r."""
+    omega_rad_s: Finite
+    """Angular velocity of the desired point on the circle."""
+    phase_rad: Finite = 0.0
+    """Starting angle θ0 on the circle."""
+    f_d_N: Annotated[
+        list[Annotated[float, Field(gt=0, allow_inf_nan=False)]], Field(min_length=1)
+    ]  # pressing (unilateral contact)
+    """Desired contact force, one per constraint (1 for a plane); > 0 presses on the surface."""
+    ik_guess_rad: list[Finite]
+    """Starting guess of the inverse kinematics, one per joint: picks the arm's branch (the desired motion must stay inside the joint limits)."""
+    orient: bool = True
+    """Also prescribe the tool orientation (tool z into the surface, turning with it); false: the tool position only."""
+
+
+class InitialSpec(Strict):
+    """Initial joint error Δq(0) = Q·joint_offset_rad (projected on the tangent space, then
+    corrected onto φ = 0); q̇(0) = Q q̇_d(0) + J⁺p (consistent with J_φ q̇ = p)."""
+
+    joint_offset_rad: list[Finite]
+    """Initial joint error before its projection on the tangent space, one per joint; each below sim.divergence_rad."""
+
+
+class GainsSpec(Strict):
+    """Gains of the Liu–Arimoto laws (coforce.control.liu_arimoto)."""
+
+    gamma: Pos
+    """γ: position-error feedback in the reference velocity (A10, A19) [1/s]."""
+    K_s: Annotated[list[Pos], Field(min_length=1)]
+    """Diagonal of K_s, one per joint (A13, A22) [N·m·s/rad]."""
+    lam: Pos | None = None
+    """Explicit law only, required there: λ, weight of the integrated force error ΔF in the reference velocity (A19); small (Remark 4) [m/(N·s²)]."""
+    K_f: list[Pos] | None = None
+    """Explicit law only, required there: diagonal of K_f, the integral force feedback (A22), one per constraint [1/s]."""
+
+
+class ControlSpec(Strict):
+    period_s: Pos = 1e-3
+    """Controller sample period (zero-order hold); sim.dt_s must divide it."""
+
+
+class SimSpec(EngineSpec):
+    dt_s: Pos = 1e-3
+    """Integrator step of coforce's plant; must divide control.period_s."""
+    integrator: Literal["rk4", "rk2", "euler"] = "rk4"
+    """"rk4", "rk2" (Heun) or "euler" (semi-implicit Euler)."""
+    baumgarte_alpha_per_s: NonNeg = 20.0
+    """Constraint drift stabilisation: α of φ̈ + 2αφ̇ + β²φ = 0; at most 1 / dt_s."""
+    baumgarte_beta_per_s: NonNeg = 20.0
+    """Constraint drift stabilisation: β of φ̈ + 2αφ̇ + β²φ = 0; at most 1 / dt_s."""
+    project: bool = False
+    """Project (q, q̇) onto φ = 0, J_φ q̇ = p after every step (off: RK4 at 1 ms with Baumgarte keeps |φ| ≈ 1e-12)."""
+    divergence_rad: Pos = 1.0
+    """Abort the run when max |q − q_d| exceeds this; also the bound on initial.joint_offset_rad."""
+    max_force_N: Pos = 1e4
+    """Abort the run when the contact force |f| exceeds this (diverged)."""
+    # model error between plant and controller (robustness studies): an unmodelled point mass at
+    # the tool [kg], and the plant's surface swinging with amplitude × this factor while the
+    # controller believes the scenario's motion law
+    plant_payload_kg: NonNeg = 0.0
+    """Model error: a point mass at the tool in the plant that the controller does not know."""
+    plant_amplitude_scale: NonNeg = 1.0
+    """Model error: the plant's plane swings with amplitude_rad × this factor, the controller assumes the scenario's (tilting_plane only) [1]."""
+
+
+class Scenario(Strict):
+    """One arm on a moving surface under the Liu–Arimoto implicit or explicit force law (SPEC Part A)."""
+
+    scenario: ScenarioMeta
+    """Name, duration, seed and the force law."""
+    robot: RobotSpec = RobotSpec()
+    """The arm: a built-in model or a URDF file."""
+    surface: Annotated[TiltingPlaneSpec | MovingSphereSpec, Field(discriminator="type")]
+    """The moving surface the end-effector is held on; ``type`` selects which."""
+    task: CircleTask
+    """The desired motion and contact force."""
+    initial: InitialSpec
+    """The initial joint error."""
+    gains: GainsSpec
+    """The controller's gains."""
+    control: ControlSpec = ControlSpec()
+    """The controller's sample period."""
+    sim: SimSpec = SimSpec()
+    """The plant: engine, integrator, divergence limit and model error."""
+    sensor: SensorSpec = SensorSpec()
+    """The force sensor: noise, bias, delay."""
+    claims: list[Claim] = []
+    """Published claims, checked by ``coforce reproduce`` (none: the run is only simulated)."""
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        # messages start with the dotted field they are about (see coforce.scenarios.messages.first_error)
+        if self.scenario.controller == "explicit" and self.gains.lam is None:
+            raise ValueError("gains.lam: the explicit controller needs lam (λ > 0)")
+        if self.scenario.controller == "explicit" and self.gains.K_f is None:
+            raise ValueError(
+                "gains.K_f: the explicit controller needs K_f (one entry per constraint)"
+            )
+        if self.scenario.controller == "implicit" and (
+            self.gains.lam is not None or self.gains.K_f is not None
+        ):
+            raise ValueError(
+                "gains.lam: lam and K_f belong to the explicit controller; remove them for controller = 'implicit'"
+            )
+        if self.task.type == "circle" and self.surface.type != "tilting_plane":
+            raise ValueError(
+                "surface.type: task.type = 'circle' needs surface.type = 'tilting_plane'"
+            )
+        check_timing(self.scenario.duration_s, self.control.period_s, self.sim.dt_s)
+        check_engine(self.sim, self.control.period_s)
+        for name in ("baumgarte_alpha_per_s", "baumgarte_beta_per_s"):
+            if getattr(self.sim, name) * self.sim.dt_s > 1:
+                raise ValueError(
+                    f"sim.{name}: must be at most 1 / sim.dt_s = {1 / self.sim.dt_s:g} 1/s (faster drift correction than "
+                    f"the step makes the integration unstable), got {getattr(self.sim, name)}"
+                )
+        check_sensor_delay(self.sensor.delay_s, self.control.period_s, self.scenario.duration_s)
+        if (
+            max((abs(x) for x in self.initial.joint_offset_rad), default=0.0)
+            > self.sim.divergence_rad
+        ):
+            raise ValueError(
+                f"initial.joint_offset_rad: offsets must stay below sim.divergence_rad = {self.sim.divergence_rad} rad"
+            )
+        if self.robot.urdf is not None and "builtin" in self.robot.model_fields_set:
+            raise ValueError("robot.builtin: give either builtin or urdf, not both")
+        if self.robot.urdf is None and self.robot.armature_kgm2 is not None:
+            raise ValueError(
+                "robot.armature_kgm2: only with urdf (a built-in robot has its own motor inertia; use armature = false to drop it)"
+            )
+        if self.robot.urdf is not None and "armature" in self.robot.model_fields_set:
+            raise ValueError(
+                "robot.armature: only for a built-in robot; with urdf give armature_kgm2"
+            )
+        return self
+
+    @property
+    def name(self) -> str:
+        return self.scenario.name
