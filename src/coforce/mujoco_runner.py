@@ -20,7 +20,6 @@ samples for both laws and for contact time constants from 0.5 to 10 ms; the join
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
@@ -28,8 +27,10 @@ import numpy as np
 from coforce.results.run_folder import RunFolder
 from coforce.results.trajectory import Trajectory
 from coforce.runner import RunResult
-from coforce.signals import Measurement
-from coforce.sim import progress as _progress
+from coforce.sim.grasp_simulate import GraspLog
+from coforce.sim.loop import run_loop
+from coforce.sim.mujoco_plant import MujocoArmPlant, MujocoGraspPlant
+from coforce.sim.simulate import ArmLog
 
 __all__ = ["run_mujoco_arm", "run_mujoco_grasp"]
 
@@ -46,6 +47,23 @@ def _merge(mj: dict, ref: Trajectory, t: np.ndarray, units: dict, attrs: dict) -
         sig[f"ref_{k}"] = v
         un[f"ref_{k}"] = ref.units.get(k, "") + " (coforce's plant)"
     return Trajectory(t, sig, un, attrs)
+
+
+def _side_run(mj_plant, controller, log, ref_res):
+    """The same controllers against MuJoCo for as many samples as coforce's reference run
+    kept; returns (signals padded to that length, status, diagnosis, samples, wall time). A
+    reference run that stopped early makes the side-by-side shorter, and says why."""
+    K = len(ref_res.trajectory)
+    T = controller.period_s
+    res = run_loop(mj_plant, controller, duration_s=(K - 1) * T, log=log)
+    sig = {}
+    for k, v in res.trajectory.signals.items():
+        sig[k] = np.full((K, *v.shape[1:]), np.nan)
+        sig[k][: len(v)] = v
+    status, diagnosis = res.status, res.diagnosis
+    if ref_res.status != "complete":
+        status, diagnosis = ref_res.status, f"coforce's reference run: {ref_res.diagnosis}"
+    return sig, status, diagnosis, len(res.trajectory), res.wall_time_s
 
 
 def _plot(pairs, path: Path, title: str) -> None:
@@ -101,58 +119,13 @@ def run_mujoco_arm(
         ref = (
             ref_res.trajectory
         )  # a reference run that stopped early makes the side-by-side shorter, and says why
-        ctl, sensor = setup.controller, setup.sensor
-        sensor.reset()
-        mem = ctl.initial_memory()
-        T = ctl.period_s
+        T = setup.controller.period_s
         K = len(ref)
-        n = robot.n
-        sig = {k: np.full((K, n), np.nan) for k in ("q", "dq", "tau", "q_d", "dq_d")}
-        sig.update({k: np.full((K, 1), np.nan) for k in ("f", "f_d", "f_meas", "phi", "dF")})
-        sig.update({"p_WE": np.full((K, 3), np.nan), "V": np.full(K, np.nan)})
-        arm.reset(setup.q0, setup.dq0)
-        arm.preload(setup.tau_init)
-        data = robot.new_data()
-        status, diagnosis, logged = "complete", None, 0
-        if ref_res.status != "complete":
-            status, diagnosis = ref_res.status, f"coforce's reference run: {ref_res.diagnosis}"
-        wall0 = time.perf_counter()
-        try:
-            for k in _progress.samples(K):
-                t = k * T
-                f_true = arm.normal_force()
-                y = Measurement(t, arm.q, arm.dq, sensor.measure(np.array([f_true])))
-                cmd, mem, info = ctl.step(t, y, mem)
-                p = robot.ee_position(data, y.q)
-                d = setup.desired.at(t)
-                phi = setup.surface.evaluate(p, np.zeros(3), t)[0]
-                sig["q"][k], sig["dq"][k], sig["tau"][k], sig["q_d"][k], sig["dq_d"][k] = (
-                    y.q,
-                    y.dq,
-                    cmd.tau,
-                    d.q,
-                    d.dq,
-                )
-                sig["f"][k], sig["f_meas"][k], sig["f_d"][k], sig["phi"][k], sig["p_WE"][k] = (
-                    f_true,
-                    y.f,
-                    d.f,
-                    phi,
-                    p,
-                )
-                sig["V"][k] = info.get("V", np.nan)
-                logged = k + 1
-                if (
-                    not np.all(np.isfinite(y.q))
-                    or np.max(np.abs(y.q - d.q)) > sc.sim.divergence_rad
-                ):
-                    raise RuntimeError(f"MuJoCo run diverged at t = {t:.4g} s")
-                arm.step_to(t + T, cmd.tau)
-        except RuntimeError as exc:
-            status, diagnosis = "aborted", str(exc)
-        except KeyboardInterrupt:
-            status, diagnosis = "interrupted", "interrupted by the user (Ctrl-C)"
-        wall = time.perf_counter() - wall0
+        mj_plant = MujocoArmPlant(
+            arm, robot, setup.sensor, q0=setup.q0, dq0=setup.dq0, tau_init=setup.tau_init
+        )
+        log = ArmLog(setup.desired, m=1, n=robot.n, divergence_rad=sc.sim.divergence_rad)
+        sig, status, diagnosis, logged, wall = _side_run(mj_plant, setup.controller, log, ref_res)
         units = {
             "q": "rad",
             "dq": "rad/s",
@@ -223,7 +196,7 @@ def run_mujoco_arm(
 
 def run_mujoco_grasp(setup, raw: dict, *, out_dir: Path, figures: bool) -> RunResult:
     from coforce.results.grasp_metrics import grasp_metrics
-    from coforce.sim.grasp_simulate import contact_angles_deg, simulate_grasp
+    from coforce.sim.grasp_simulate import simulate_grasp
     from coforce.sim.mujoco_plant import GraspMujoco
 
     sc = setup.scenario
@@ -258,64 +231,18 @@ def run_mujoco_grasp(setup, raw: dict, *, out_dir: Path, figures: bool) -> RunRe
             Kp=setup.Kp,
         )
         ref = ref_res.trajectory
-        status, diagnosis, logged = "complete", None, 0
-        if ref_res.status != "complete":
-            status, diagnosis = ref_res.status, f"coforce's reference run: {ref_res.diagnosis}"
-        bank, sensor = setup.controller, setup.sensor
-        sensor.reset()
-        mem = bank.initial_memory()
-        T = bank.period_s
+        T = setup.controller.period_s
         K = len(ref)
-        sig = {
-            k: np.full(ref[k].shape, np.nan)
-            for k in (
-                "x_c",
-                "x_c_des",
-                "x",
-                "x_des",
-                "F",
-                "f",
-                "f_meas",
-                "f_des",
-                "contact_angle_deg",
-                "v_c",
-                "V",
-            )
-        }
-        mj.reset(ref["x_c"][0])
-        mj.step_to(0.0, setup.f_des)
-        wall0 = time.perf_counter()
-        try:
-            for k in _progress.samples(K):
-                t = k * T
-                f = mj.contact_forces()
-                x, v = mj.robots()
-                fm = sensor.measure(f)
-                F, mem, info = bank.step(t + setup.offsets, x, v, fm, mem)
-                xc, vc = mj.load()
-                sig["x_c"][k], sig["v_c"][k], sig["x_c_des"][k] = xc, vc, ref["x_c_des"][k]
-                sig["x"][k], sig["x_des"][k], sig["F"][k], sig["f"][k], sig["f_meas"][k] = (
-                    x.ravel(),
-                    info["x_des"].ravel(),
-                    F.ravel(),
-                    f.ravel(),
-                    fm.ravel(),
-                )
-                sig["f_des"][k], sig["contact_angle_deg"][k] = (
-                    setup.f_des.ravel(),
-                    contact_angles_deg(f, g.inward_normals(xc[0])),
-                )
-                logged = k + 1
-                if not (np.all(np.isfinite(xc)) and np.all(np.isfinite(F))):
-                    raise RuntimeError(
-                        f"MuJoCo run diverged at t = {t:.4g} s (NaN/Inf in the load state or the forces)"
-                    )
-                mj.step_to(t + T, F)
-        except RuntimeError as exc:
-            status, diagnosis = "aborted", str(exc)
-        except KeyboardInterrupt:
-            status, diagnosis = "interrupted", "interrupted by the user (Ctrl-C)"
-        wall = time.perf_counter() - wall0
+        mj_plant = MujocoGraspPlant(
+            mj,
+            g,
+            setup.sensor,
+            xc0=ref["x_c"][0],
+            F_init=setup.f_des,
+            clock_offsets_s=setup.offsets,
+        )
+        log = GraspLog(setup.plan, f_des=setup.f_des, period_s=T, duration_s=(K - 1) * T)
+        sig, status, diagnosis, logged, wall = _side_run(mj_plant, setup.controller, log, ref_res)
         tr = _merge(
             sig,
             ref,

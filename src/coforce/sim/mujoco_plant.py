@@ -436,3 +436,105 @@ class GraspMujoco:
             self.mj.mj_step(self.model, self.data)
             self.t += h
         _raise_on_warning(self.t)
+
+
+# ----------------------------------------------------------------------------- the loop's plants
+class MujocoArmPlant:
+    """:class:`ArmMujoco` as a plant of the one loop (coforce.sim.loop): the arm's measurement
+    is MuJoCo's joint state and its force sensor on the contact normal (through coforce's
+    sensor model); the logged truth is MuJoCo's (the force at t_k, under the torque held so
+    far: MuJoCo's force sensor has no "after the update" value). Before t = 0 the arm settles
+    under ``tau_init`` (:meth:`ArmMujoco.preload`)."""
+
+    def __init__(self, arm: ArmMujoco, robot: Robot, sensor, *, q0, dq0, tau_init):
+        self.arm, self.robot, self.sensor = arm, robot, sensor
+        self.q0, self.dq0, self.tau_init = q0, dq0, tau_init
+        self._data = robot.new_data()
+
+    def initial_state(self):
+        self.sensor.reset()
+        self.arm.reset(self.q0, self.dq0)
+        self.arm.preload(self.tau_init)
+        return self.arm
+
+    def observe(self, s, t: float):
+        from coforce.signals import Measurement
+
+        self._f = np.array([self.arm.normal_force()])
+        self._fm = self.sensor.measure(self._f)
+        return [Measurement(t, self.arm.q, self.arm.dq, self._fm)]
+
+    def truth(self, s, t: float, commands):
+        q, dq = self.arm.q, self.arm.dq
+        p = self.robot.ee_position(self._data, q)
+        return {
+            "q": q,
+            "dq": dq,
+            "tau": commands[0],
+            "f": self._f,
+            "f_meas": self._fm,
+            "p_WE": p,
+            "phi": self.arm.surface.evaluate(p, np.zeros(3), t)[0],
+        }
+
+    def check(self, truth, t: float) -> None:
+        if not np.all(np.isfinite(truth["q"])):
+            from coforce.errors import NumericalError
+
+            raise NumericalError("the MuJoCo run diverged (NaN/Inf joint state)", time_s=t)
+
+    def advance(self, s, commands, t: float, T: float):
+        self.arm.step_to(t + T, commands[0])
+        return s
+
+
+class MujocoGraspPlant:
+    """:class:`GraspMujoco` as a plant of the one loop: the robots' positions, velocities and
+    their weld forces (through coforce's sensor model, each robot's clock offset applied); the
+    logged truth is MuJoCo's at t_k."""
+
+    def __init__(self, mj: GraspMujoco, grasp, sensor, *, xc0, F_init, clock_offsets_s):
+        self.mj, self.grasp, self.sensor = mj, grasp, sensor
+        self.xc0, self.F_init = xc0, F_init
+        self.offsets = np.asarray(clock_offsets_s, float)
+
+    def initial_state(self):
+        self.sensor.reset()
+        self.mj.reset(self.xc0)
+        self.mj.step_to(0.0, self.F_init)
+        return self.mj
+
+    def observe(self, s, t: float):
+        from coforce.signals import StackedMeasurements
+
+        self._f = self.mj.contact_forces()
+        self._x, v = self.mj.robots()
+        self._fm = self.sensor.measure(self._f)
+        return StackedMeasurements(t + self.offsets, self._x, v, self._fm)
+
+    def truth(self, s, t: float, commands):
+        from coforce.sim.grasp_simulate import contact_angles_deg
+
+        xc, vc = self.mj.load()
+        F = np.asarray(commands, float)
+        return {
+            "x_c": xc,
+            "v_c": vc,
+            "x": self._x,
+            "F": F,
+            "f": self._f,
+            "f_meas": self._fm,
+            "contact_angle_deg": contact_angles_deg(self._f, self.grasp.inward_normals(xc[0])),
+        }
+
+    def check(self, truth, t: float) -> None:
+        if not (np.all(np.isfinite(truth["x_c"])) and np.all(np.isfinite(truth["F"]))):
+            from coforce.errors import NumericalError
+
+            raise NumericalError(
+                "the MuJoCo run diverged (NaN/Inf in the load state or the forces)", time_s=t
+            )
+
+    def advance(self, s, commands, t: float, T: float):
+        self.mj.step_to(t + T, np.asarray(commands, float))
+        return s
