@@ -23,7 +23,8 @@ def plane() -> TiltingPlane:
 
 @pytest.fixture(scope="session")
 def explicit_setup():
-    from coforce.scenarios.build import library_path, load_and_build
+    from coforce.kinds.pipeline import load_and_build
+    from coforce.scenarios.build import library_path
 
     setup, _ = load_and_build(
         str(library_path("liu-arimoto-explicit")), ["scenario.duration_s=1.0"]
@@ -33,7 +34,8 @@ def explicit_setup():
 
 @pytest.fixture(scope="session")
 def implicit_setup():
-    from coforce.scenarios.build import library_path, load_and_build
+    from coforce.kinds.pipeline import load_and_build
+    from coforce.scenarios.build import library_path
 
     setup, _ = load_and_build(
         str(library_path("liu-arimoto-implicit")), ["scenario.duration_s=1.0"]

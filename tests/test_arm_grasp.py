@@ -208,9 +208,9 @@ def test_tare_removes_bias_and_tool_mass_error_at_the_tare_pose(arm_with_tool):
 # ----------------------------------------------------------------------------- plant and loop
 @pytest.fixture(scope="module")
 def box_setup():
-    from coforce.arm_grasp_runner import build_arm_grasp
+    from coforce.kinds import load_scenario
+    from coforce.kinds.arm_grasp.run import build_arm_grasp
     from coforce.scenarios.build import library_path
-    from coforce.scenarios.files import load_scenario
 
     sc, _ = load_scenario(library_path("dual-puma-box-move"))
     return build_arm_grasp(sc)
@@ -244,7 +244,7 @@ def test_point_grasp_geometry_and_free_motion_energy(box_setup):
 
 
 def test_each_controller_sees_only_its_own_arm(box_setup):
-    from coforce.arm_grasp_runner import move_controllers
+    from coforce.kinds.arm_grasp.run import move_controllers
     from coforce.sim.arm_grasp_simulate import simulate_arm_grasp
 
     s = box_setup
@@ -279,7 +279,7 @@ def test_each_controller_sees_only_its_own_arm(box_setup):
 def test_identification_on_the_arms_short(tmp_path):
     """Four experiments (a baseline and three infeasible setpoints) under sensor and encoder
     noise already give one squeeze direction within 2.5° of the true line."""
-    from coforce.runner import run_scenario
+    from coforce.kinds.pipeline import run_scenario
 
     r = run_scenario("dual-puma-squeeze-id", out_dir=tmp_path, duration_s=4.0, figures=False)
     m = r.metrics
@@ -291,7 +291,7 @@ def test_identification_on_the_arms_short(tmp_path):
 
 
 def _move(tmp_path, name, **edits):
-    from coforce.runner import run_scenario
+    from coforce.kinds.pipeline import run_scenario
 
     ov = [
         f"{k}={v}"

@@ -260,10 +260,10 @@ def test_not_toml_and_debug_traceback(tmp_path):
 def test_library_scenarios_validate_and_mark_chosen_values():
     """Every shipped scenario validates, cites its source and has claims, with the papers' values:
     Liu & Arimoto's gains (SPEC A.6), Table I and (B21) for the rigid grasp (SPEC B.4)."""
+    from coforce.kinds import load_scenario
     from coforce.kinds.arm_grasp.schema import ArmGraspScenario
     from coforce.kinds.cooperation.schema import CoopScenario
     from coforce.kinds.rigid_grasp.schema import GraspScenario
-    from coforce.scenarios.files import load_scenario
 
     for name in library_names():
         sc, raw = load_scenario(library_path(name))

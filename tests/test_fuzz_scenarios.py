@@ -172,7 +172,7 @@ def would_run(path: Path, sets: list[str]):
     """True if ``coforce run path --set ...`` would get as far as making its run folder (the case
     is valid: nothing is run or written), else the CoforceError it stops with. Any other
     exception propagates: that is a bug (a raw error leaking from the build)."""
-    from coforce.runner import run_scenario
+    from coforce.kinds.pipeline import run_scenario
 
     with (
         tempfile.TemporaryDirectory() as tmp,

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from coforce.runner import run_scenario
+from coforce.kinds.pipeline import run_scenario
 from golden import DURATIONS, comparable
 
 GOLDEN = json.loads((Path(__file__).parent / "golden_metrics.json").read_text())

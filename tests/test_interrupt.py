@@ -469,12 +469,12 @@ def test_a_run_another_process_is_writing_is_refused(tmp_path, capsys):
 
 
 def _no_build(monkeypatch):
-    import coforce.runner
+    import coforce.kinds.pipeline
 
     def fail(*a, **k):
         raise AssertionError("the scenario was built although the output folder cannot be written")
 
-    monkeypatch.setattr(coforce.runner, "load_and_build", fail)
+    monkeypatch.setattr(coforce.kinds.pipeline, "load_and_build", fail)
 
 
 def test_output_under_a_regular_file_fails_before_anything_runs(tmp_path, capsys, monkeypatch):

@@ -93,8 +93,8 @@ def test_an_unstable_mujoco_state_stops_the_run_and_writes_no_log_file(
 
 
 def test_force_sensor_reads_the_contact_force_on_the_normal(puma_fixed):
+    from coforce.kinds import load_scenario
     from coforce.scenarios.build import build, library_path
-    from coforce.scenarios.files import load_scenario
     from coforce.sim.mujoco_plant import ArmMujoco
 
     robot, _ = puma_fixed
@@ -122,8 +122,8 @@ def test_force_sensor_reads_the_contact_force_on_the_normal(puma_fixed):
     ],
 )
 def test_cross_check_short(tmp_path, name, bounds):
+    from coforce.kinds.pipeline import run_scenario
     from coforce.results.run_folder import read_trajectory
-    from coforce.runner import run_scenario
 
     r = run_scenario(name, out_dir=tmp_path, duration_s=1.0)
     assert r.status == "complete"
@@ -159,8 +159,8 @@ def test_mujoco_run_interrupted_keeps_its_data(tmp_path, monkeypatch, name, cls)
     plants' samples up to the stop (it used to end with no trajectory)."""
     import json
 
+    from coforce.kinds.pipeline import run_scenario
     from coforce.results.run_folder import read_trajectory
-    from coforce.runner import run_scenario
     from coforce.sim import mujoco_plant
 
     orig = getattr(mujoco_plant, cls).step_to

@@ -344,7 +344,7 @@ def test_cooperation_bad_input(tmp_path, capsys, name, edit, field, words):
 
 
 def test_unequal_beta_allowed_only_behind_the_experimental_flag(tmp_path):
-    from coforce.runner import run_scenario
+    from coforce.kinds.pipeline import run_scenario
 
     p = _coop_toml(
         tmp_path,
@@ -397,7 +397,7 @@ def test_massive_object_energy_and_closure_and_wrenches():
 def test_object_mass_option_is_continuous_at_zero_mass(tmp_path):
     """The scenario option `[object] mass_kg`: a very light object behaves like the paper's
     massless one (the laws converge alike); the wrist readings then agree with the multiplier."""
-    from coforce.runner import run_scenario
+    from coforce.kinds.pipeline import run_scenario
 
     light = run_scenario(
         "cooperation-planar-explicit",

@@ -165,9 +165,9 @@ def _check_matlab(body: str, cwd: Path) -> None:
 
 
 def test_scenario_table_matches_the_library():
+    from coforce.kinds import load_scenario
     from coforce.reproduce import OPTIONAL_SCENARIOS, PAPER_FIGURES, PAPER_SCENARIOS
     from coforce.scenarios.build import library_names, library_path
-    from coforce.scenarios.files import load_scenario
 
     assert (
         set(PAPER_FIGURES) == set(library_names()) == set(PAPER_SCENARIOS) | set(OPTIONAL_SCENARIOS)

@@ -16,9 +16,9 @@ from coforce.results.run_folder import read_trajectory
 
 def _claims_from_folders(out) -> tuple[dict, list[tuple[str, str, bool, float | None]]]:
     """Every claim of every run folder in ``out``, judged from its metrics.json (what the report reads)."""
+    from coforce.kinds import load_scenario
     from coforce.reproduce import judge
     from coforce.scenarios.build import library_path
-    from coforce.scenarios.files import load_scenario
 
     metrics = {p.parent.name: json.loads(p.read_text()) for p in out.glob("*/metrics.json")}
     status = {p.parent.name: json.loads(p.read_text())["status"] for p in out.glob("*/meta.json")}
@@ -70,10 +70,10 @@ def test_new_users_report_shows_every_claim_with_its_figure(new_user):
     import re
     from html import escape
 
+    from coforce.kinds import load_scenario
     from coforce.report.html import DEFAULT_ANIMATIONS
     from coforce.reproduce import PAPER_FIGURES
     from coforce.scenarios.build import library_path
-    from coforce.scenarios.files import load_scenario
 
     html = (new_user.out / "report.html").read_text()
     _, claims = _claims_from_folders(new_user.out)
@@ -158,8 +158,8 @@ def test_report_html_is_self_contained_and_shows_every_claim(tmp_path):
 
     assert main(["reproduce", "liu-arimoto-explicit", "--out", str(tmp_path)]) == 0
     html = (tmp_path / "report.html").read_text()
+    from coforce.kinds import load_scenario
     from coforce.scenarios.build import library_path
-    from coforce.scenarios.files import load_scenario
 
     for name in (
         "liu-arimoto-explicit",

@@ -13,8 +13,8 @@ import time
 import numpy as np
 import pytest
 
+from coforce.kinds.pipeline import run_scenario
 from coforce.results.run_folder import read_trajectory
-from coforce.runner import run_scenario
 from coforce.runtime.link import FALLBACK_DAMPING, LocalLink, NetworkModel
 from coforce.runtime.nodes import Remote
 from coforce.runtime.wire import CMD, MEAS, Message, WireError, check_endpoint, decode, encode
@@ -190,7 +190,7 @@ def test_killed_controller_watchdog_fallback_and_kept_data(tmp_path):
     after = tr.t >= t_f
     F1, v1 = tr["F"][after][:, 2:4], None
     # the fallback is pure damping on robot 1's own velocity: F = −b ẋ (coforce.runtime.link)
-    from coforce.scenarios.build import load_and_build
+    from coforce.kinds.pipeline import load_and_build
 
     setup, _ = load_and_build("rigid-grasp-trapezoid")
     v1 = np.array(

@@ -182,7 +182,7 @@ def test_every_key_a_shipped_sweep_varies_is_documented():
 @pytest.mark.parametrize("kind", ["liu-arimoto", "rigid-grasp", "cooperation", "arm-grasp"])
 def test_minimal_example_is_the_same_scenario(kind):
     """The doc's minimal example validates and is the shipped file's scenario (claims and notes aside)."""
-    from coforce.scenarios.files import parse_scenario
+    from coforce.kinds import parse_scenario
 
     tool = _tool()
     k = next(x for x in tool.kinds() if x.kind == kind)

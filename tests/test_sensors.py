@@ -42,7 +42,7 @@ def test_explicit_controller_with_a_noisy_delayed_sensor(tmp_path):
     """The explicit law integrates the measured force: zero-mean noise averages out in ΔF, so
     the true force still converges to f_d (within a few noise σ); a bias does not average out
     and shifts the true force by −bias (the integral drives the *measured* error to zero)."""
-    from coforce.runner import run_scenario
+    from coforce.kinds.pipeline import run_scenario
 
     noisy = run_scenario(
         "liu-arimoto-explicit",

@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from coforce.runner import run_scenario  # noqa: E402
+from coforce.kinds.pipeline import run_scenario  # noqa: E402
 from golden import DURATIONS, comparable  # noqa: E402
 
 

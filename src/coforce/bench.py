@@ -71,7 +71,8 @@ def run_bench(*, quick: bool = False, progress=None) -> dict:
             progress(name)
 
     from coforce import __version__
-    from coforce.scenarios.build import library_path, load_and_build
+    from coforce.kinds.pipeline import load_and_build
+    from coforce.scenarios.build import library_path
     from coforce.signals import Measurement
     from coforce.sim.simulate import simulate
 
@@ -95,7 +96,7 @@ def run_bench(*, quick: bool = False, progress=None) -> dict:
         y = Measurement(t=0.123, q=setup.q0, dq=setup.dq0, f=np.array([9.5]))
         m = ctl.initial_memory()
         out[f"{name} controller step"] = _time_calls(
-            lambda: ctl(0.123, y, m), calls=calls, repeats=repeats
+            lambda: ctl.step(0.123, y, m), calls=calls, repeats=repeats
         )
     model, data = setup.robot.model, setup.robot.new_data()
     q, v, a = setup.q0, setup.dq0, np.zeros(setup.robot.n)
@@ -143,7 +144,7 @@ def run_bench(*, quick: bool = False, progress=None) -> dict:
     out.update(_grasp_bench(quick))
     stage("two-PUMA cooperation")
     # two PUMA 560 in a closed chain (SPEC A.5), explicit cooperation law
-    from coforce.coop_runner import build_cooperation
+    from coforce.kinds.cooperation.run import build_cooperation
     from coforce.sim.cooperation_simulate import simulate_cooperation
 
     sc, _ = load_and_build(
@@ -214,6 +215,7 @@ def _grasp_setup(n: int, integrator: str, *, k_I: float = 2.0, plan=None):
 
 
 def _grasp_bench(quick: bool) -> dict:
+    from coforce.signals import StackedMeasurements
     from coforce.sim.grasp_simulate import simulate_grasp
 
     out = {}
@@ -236,8 +238,9 @@ def _grasp_bench(quick: bool) -> dict:
     plant, bank, plan, f = _grasp_setup(3, "rk4")
     x, v, fm = plant.grasp.positions(np.zeros(3)), np.zeros((3, 2)), f.copy()
     mem = bank.initial_memory()
+    ys = StackedMeasurements(np.full(3, 0.7), x, v, fm)
     out["rigid grasp bank step, N = 3 (all robots)"] = _time_calls(
-        lambda: bank.step(np.full(3, 0.7), x, v, fm, mem), calls=300 if quick else 1000, repeats=5
+        lambda: bank.step_all(0.7, ys, mem), calls=300 if quick else 1000, repeats=5
     )
     return out
 
@@ -308,7 +311,7 @@ def _law_bench(quick: bool) -> dict:
         GraspGains,
         PDMotionController,
     )
-    from coforce.signals import Measurement
+    from coforce.signals import Measurement, StackedMeasurements
 
     plant, bank, plan, f = _grasp_setup(3, "rk4")
     g = plant.grasp
@@ -335,12 +338,13 @@ def _law_bench(quick: bool) -> dict:
     for name, c in laws.items():
         m = c.initial_memory()
         out[f"rigid-grasp controller step, {name}, one robot"] = _time_calls(
-            lambda c=c, m=m: c(0.7, y, m), calls=calls, repeats=reps
+            lambda c=c, m=m: c.step(0.7, y, m), calls=calls, repeats=reps
         )
     cen = CentralizedSqueezeController(g, plan, [gains] * 3, period_s=1e-3, f_des=f)
     x, v, mem = g.positions(np.zeros(3)), np.zeros((3, 2)), cen.initial_memory()
+    ys = StackedMeasurements(np.full(3, 0.7), x, v, f)
     out["rigid-grasp controller step, centralized (B18), all 3 robots"] = _time_calls(
-        lambda: cen.step(np.full(3, 0.7), x, v, f, mem), calls=calls, repeats=reps
+        lambda: cen.step_all(0.7, ys, mem), calls=calls, repeats=reps
     )
     return out
 
@@ -492,7 +496,8 @@ def _profile_puma_loop() -> list[str]:
     import io
     import pstats
 
-    from coforce.scenarios.build import library_path, load_and_build
+    from coforce.kinds.pipeline import load_and_build
+    from coforce.scenarios.build import library_path
     from coforce.sim.simulate import simulate
 
     setup, _ = load_and_build(
@@ -554,7 +559,7 @@ def _sweep_bench(quick: bool) -> dict:
             env=ONE_THREAD,
         )
         client = Client(cluster)
-        client.run(lambda: __import__("coforce.runner"))  # workers ready, coforce imported
+        client.run(lambda: __import__("coforce.kinds.pipeline"))  # workers ready, coforce imported
         startup = time.perf_counter() - t0
         try:
             pars = [

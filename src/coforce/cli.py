@@ -35,8 +35,8 @@ def list_cmd() -> None:
     from rich.console import Console
     from rich.table import Table
 
+    from coforce.kinds import load_scenario
     from coforce.scenarios.build import library_names, library_path
-    from coforce.scenarios.files import load_scenario
 
     table = Table(show_header=True, header_style="bold")
     table.add_column("scenario")
@@ -126,7 +126,7 @@ def run_cmd(
     """Run one scenario and write its run folder."""
     from rich.console import Console
 
-    from coforce.runner import run_scenario
+    from coforce.kinds.pipeline import run_scenario
 
     if duration is not None and not duration > 0:
         raise CoforceError(f"--duration must be > 0, got {duration}")
@@ -670,9 +670,9 @@ def _run_id(run_id: str | None, scenario: str, overrides: list[str]) -> str:
     """The given run id (checked), or one derived from the scenario as run: nodes started by
     hand with the same scenario and options then agree without being told."""
     if run_id is None:
+        from coforce.kinds import load_scenario
         from coforce.results.run_folder import scenario_hash
         from coforce.scenarios.build import resolve_scenario
-        from coforce.scenarios.files import load_scenario
 
         return scenario_hash(load_scenario(resolve_scenario(scenario), overrides)[1])[:32]
     if len(run_id) != 32 or any(ch not in "0123456789abcdef" for ch in run_id.lower()):

@@ -6,10 +6,10 @@ import operator
 from dataclasses import dataclass
 from pathlib import Path
 
+from coforce.kinds.pipeline import RunResult, load_run, run_scenario
 from coforce.report.plots import plot_comparison
 from coforce.results.atomic import check_writable, staged_file
 from coforce.results.run_folder import read_meta, read_trajectory, scenario_hash
-from coforce.runner import RunResult, load_run, run_scenario
 from coforce.scenarios.build import library_names
 
 __all__ = [
@@ -295,8 +295,8 @@ def reproduce(
             f"unknown scenario {unknown[0]!r}; scenarios are: {', '.join(library_names())}"
         )
     check_writable(out_dir)
+    from coforce.kinds import load_scenario
     from coforce.scenarios.build import library_path
-    from coforce.scenarios.files import load_scenario
 
     ordered: list[str] = []
     for n in names:  # claims comparing with another scenario need that run too: run it first

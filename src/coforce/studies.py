@@ -19,10 +19,11 @@ from pathlib import Path
 
 import numpy as np
 
+from coforce.kinds.pipeline import load_and_build
 from coforce.report.grasp_plots import plot_speed_study
 from coforce.results.grasp_metrics import grasp_metrics
 from coforce.results.run_folder import RunFolder
-from coforce.scenarios.build import library_path, load_and_build
+from coforce.scenarios.build import library_path
 from coforce.sim.grasp_simulate import simulate_grasp
 
 __all__ = ["speed_study", "MOVE_TIMES_S"]

@@ -264,10 +264,10 @@ def _scalar_metrics(m: dict) -> dict:
 def run_point(scenario: str, overrides: list[str], folder: str) -> dict:
     """One grid point (runs in a dask worker): the run, then ``point.json``. Never raises for a
     run that fails: the row says so."""
+    from coforce.kinds import load_scenario
+    from coforce.kinds.pipeline import run_scenario
     from coforce.results.run_folder import RunFolder, scenario_hash
-    from coforce.runner import run_scenario
     from coforce.scenarios.build import resolve_scenario
-    from coforce.scenarios.files import load_scenario
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -316,9 +316,9 @@ def run_sweep(
     figures: bool = True,
 ) -> dict:
     """Run (or resume) the sweep; returns {"rows", "skipped", "ran", "wall_s", "folder"}."""
+    from coforce.kinds import load_scenario
     from coforce.results.run_folder import scenario_hash
     from coforce.scenarios.build import resolve_scenario
-    from coforce.scenarios.files import load_scenario
 
     root = Path(out_dir) / spec.name
     pts = grid(spec)

@@ -240,9 +240,9 @@ def _benchmarks(out_dir: Path) -> list[str]:
 
 
 def _claims_rows(name: str, metrics: dict, status: str, others: dict) -> tuple[str, int, int]:
+    from coforce.kinds import load_scenario
     from coforce.reproduce import judge
     from coforce.scenarios.build import library_names, library_path
-    from coforce.scenarios.files import load_scenario
 
     if name not in library_names():
         return "", 0, 0
@@ -339,8 +339,8 @@ def write_report(out_dir: Path, *, animate: str = "default") -> Path:
             table, ok, k = _claims_rows(n, metrics, meta.get("status", "?"), others)
             total_ok, total = total_ok + ok, total + k
             desc = cite = ""
+            from coforce.kinds import load_scenario
             from coforce.scenarios.build import library_names, library_path
-            from coforce.scenarios.files import load_scenario
 
             if n in library_names():
                 sc, _ = load_scenario(library_path(n))

@@ -33,8 +33,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from coforce.errors import CoforceError
 from coforce.control.base import StackedInfo
+from coforce.errors import CoforceError
 from coforce.signals import NO_INFO, GroupStep, Measurement
 
 __all__ = [

@@ -27,7 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
-from coforce.errors import CoforceError, ScenarioError
+from coforce.errors import CoforceError
+from coforce.kinds.pipeline import local_controllers as pipeline_local_controllers
+from coforce.kinds.pipeline import prepare
 from coforce.results.run_folder import (
     scenario_hash,  # moved to the run folder's module; re-exported here
 )
@@ -60,42 +62,19 @@ __all__ = [
 ]
 
 
-def local_controllers(setup, *, source: str = "scenario") -> list:
-    """The per-robot controller objects of a built scenario, in robot order (module docstring)."""
-    from coforce.kinds.arm_grasp.schema import ArmGraspScenario
-    from coforce.kinds.cooperation.schema import CoopScenario
+def local_controllers(name_or_file: str, overrides: list[str] | None = None) -> list:
+    """The per-robot laws of a scenario, in robot order, as its kind builds them (module
+    docstring); ScenarioError (one line) for what cannot be distributed."""
+    kind, setup, _, _, _ = prepare(name_or_file, overrides)
+    return _laws(kind, setup, name_or_file)
 
-    if isinstance(setup, CoopScenario):
-        from coforce.coop_runner import build_cooperation
 
-        return build_cooperation(setup, source=source)[1]
-    if isinstance(setup, ArmGraspScenario):
-        raise ScenarioError(
-            "the dual-arm experiment runs a squeeze identification before its move (a supervisor's procedure); "
-            "run it with `coforce run`",
-            source=source,
-            field="scenario.kind",
-        )
-    if hasattr(setup, "grasp"):  # rigid grasp
-        from coforce.control.rigid_grasp import RobotBank
-
-        if not isinstance(setup.controller, RobotBank):
-            why = (
-                "squeeze identification is a supervisor's procedure"
-                if setup.controller is None
-                else "the centralized law needs every robot's force in one place"
-            )
-            raise ScenarioError(
-                f"cannot run one process per robot: {why}",
-                source=source,
-                field="scenario.controller",
-            )
-        return list(setup.controller.controllers)
-    return [setup.controller]
+def _laws(kind, setup, name_or_file) -> list:
+    return pipeline_local_controllers(kind, setup, source=str(name_or_file))
 
 
 class Remote:
-    """What the runners receive to put proxies in place of their controllers (coforce.runner).
+    """What the runners receive to put proxies in place of their controllers (coforce.kinds.pipeline).
     ``make_link(locals)`` opens the link (and waits for the controllers)."""
 
     def __init__(self, make_link):
@@ -108,8 +87,10 @@ class Remote:
 
     def wrap(self, controllers, *, local_info=None) -> RemoteGroup:
         """The group of remote proxies for these laws (one law, a list, or a bank of them)."""
-        laws = list(getattr(controllers, "controllers", None) or (
-            [controllers] if hasattr(controllers, "step") else controllers))
+        laws = list(
+            getattr(controllers, "controllers", None)
+            or ([controllers] if hasattr(controllers, "step") else controllers)
+        )
         return RemoteGroup(laws, self._open(laws), local_info=local_info)
 
 
@@ -128,11 +109,9 @@ def serve_controller(
     ``idle_timeout_s``). Returns the statistics it also sends to the plant (BYE)."""
     import zenoh
 
-    from coforce.scenarios.build import load_and_build
-
     check_endpoint(connect, what="--connect")
-    setup, raw = load_and_build(name_or_file, overrides)
-    ctls = local_controllers(setup, source=str(name_or_file))
+    kind, setup, raw, _, _ = prepare(name_or_file, overrides)
+    ctls = _laws(kind, setup, name_or_file)
     if not 0 <= robot < len(ctls):
         raise CoforceError(f"--robot must be in 0..{len(ctls) - 1} for this scenario, got {robot}")
     c = ctls[robot]
@@ -251,16 +230,15 @@ def run_plant_node(
 ):
     """Run the scenario's plant with every controller remote; writes the run folder and
     ``runtime.json`` (per robot: messages, round trips, misses, faults, what the controller saw)."""
+    from coforce.kinds.pipeline import run_scenario
     from coforce.results.run_folder import RunFolder
-    from coforce.runner import run_scenario
     from coforce.runtime.zenoh_link import ZenohPlantLink
-    from coforce.scenarios.build import load_and_build
 
     check_endpoint(listen, what="--listen")
     ov = list(overrides or []) + (
         [f"scenario.duration_s={float(duration_s)!r}"] if duration_s is not None else []
     )
-    _, raw = load_and_build(name_or_file, ov)  # validates before anything is opened
+    _, _, raw, _, _ = prepare(name_or_file, ov)  # validates before anything is opened
     h = scenario_hash(raw)
 
     def make_link(locals_):
@@ -321,13 +299,11 @@ def launch(
 
     ``on_started(procs, endpoint, run_id)`` (tests) is called with {"plant": Popen, 0: Popen, …}
     once every process is started."""
-    from coforce.scenarios.build import load_and_build
-
     ov = list(overrides or []) + (
         [f"scenario.duration_s={float(duration_s)!r}"] if duration_s is not None else []
     )
-    setup, _ = load_and_build(name_or_file, ov)  # bad input: one line, nothing started
-    n = len(local_controllers(setup, source=str(name_or_file)))
+    kind, setup, _, _, _ = prepare(name_or_file, ov)  # bad input: one line, nothing started
+    n = len(_laws(kind, setup, name_or_file))
     port, run_id = free_port(), uuid.uuid4().hex
     ep = f"tcp/127.0.0.1:{port}"
     sets = [a for o in ov for a in ("--set", o)]
@@ -412,8 +388,8 @@ def launch(
                 p.wait(timeout=5)
     if rc is None:
         raise CoforceError(f"the plant did not finish within {timeout_s:g} s; logs in {logs}")
+    from coforce.kinds import load_scenario
     from coforce.scenarios.build import resolve_scenario
-    from coforce.scenarios.files import load_scenario
 
     name = load_scenario(resolve_scenario(name_or_file), ov)[0].name
     folder = Path(out_dir) / name

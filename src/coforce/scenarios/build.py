@@ -21,7 +21,6 @@ from coforce.errors import ConstraintError, ModelError, NumericalError, Scenario
 from coforce.kinds.liu_arimoto.schema import Scenario
 from coforce.models.robot import Robot
 from coforce.models.surfaces import MovingSphere, Surface, TiltingPlane, constraint_terms
-from coforce.scenarios.files import load_scenario
 from coforce.sim.plant import ConstrainedPlant, PlantOptions
 from coforce.sim.sensors import ForceSensor
 from coforce.trajectories.joint import DesiredTrajectory
@@ -317,22 +316,3 @@ def build(
     rt = robot.terms(robot.new_data(), q0, dq0)
     tau_init = rt.G - st.J.T @ f_d  # chosen: static hold pressing with f_d before t = 0
     return Setup(sc, robot, surface, desired, plant, controller, sensor, q0, dq0, tau_init)
-
-
-def load_and_build(name_or_file: str, overrides: list[str] | None = None):
-    """(Setup or GraspSetup, raw dict as run) for a library name or a TOML file."""
-    path = resolve_scenario(name_or_file)
-    sc, raw = load_scenario(path, overrides)
-    source = str(path) if not overrides else f"{path} (with --set)"
-    if isinstance(sc, Scenario):
-        return build(sc, base_dir=path.parent, source=source), raw
-    from coforce.kinds.arm_grasp.schema import ArmGraspScenario
-    from coforce.kinds.cooperation.schema import CoopScenario
-
-    if isinstance(
-        sc, (CoopScenario, ArmGraspScenario)
-    ):  # built when run (coforce.coop_runner, coforce.arm_grasp_runner)
-        return sc, raw
-    from coforce.scenarios.grasp_build import build_grasp
-
-    return build_grasp(sc, source=source), raw

@@ -77,7 +77,7 @@ METRIC_NAMES = (
     "force_error_time_to_0p1N_s",
     "wall_time_s",
     "realtime_factor",
-    # MuJoCo cross-check (coforce.mujoco_runner)
+    # MuJoCo cross-check (coforce.kinds.crosscheck)
     "crosscheck_max_joint_diff_rad",
     "crosscheck_force_rms_diff_N",
     "crosscheck_max_load_diff_m",
@@ -102,11 +102,11 @@ METRIC_NAMES = (
     "squeeze_principal_angle_deg",
     "experiments_to_full_rank",
     "identified_setpoint_angle_to_B21_deg",
-    # cooperation (coforce.coop_runner)
+    # cooperation (coforce.kinds.cooperation.run)
     "sum_dP_max",
     "s_decay_rate_per_s",
     "s_reduction",
-    # the dual-arm box experiment (coforce.arm_grasp_runner)
+    # the dual-arm box experiment (coforce.kinds.arm_grasp.run)
     "squeeze_line_angle_deg",
     "force_squeeze_line_angle_deg",
     "tool_axis_angle_deg",

@@ -3,7 +3,7 @@ executed from files.
 
 :func:`read_toml` refuses a file that is missing, not UTF-8, not TOML, too large or nested
 absurdly deep; :func:`apply_overrides` applies ``--set dotted.key=value``; :func:`parse_scenario`
-picks the schema by ``[scenario] kind`` (:data:`KINDS`) and validates; :func:`load_scenario`
+picks the schema by ``[scenario] kind`` (from the kinds' registry, passed in) and validates; :func:`load_scenario`
 does all three. Every error is one :class:`ScenarioError` naming the file and the field.
 """
 
@@ -11,16 +11,17 @@ from __future__ import annotations
 
 import re
 import tomllib
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 from pydantic import ValidationError
 
 from coforce.errors import ScenarioError
-from coforce.kinds.liu_arimoto.schema import Scenario
 from coforce.scenarios.messages import first_error
 
 __all__ = [
-    "KINDS",
+    "DEFAULT_KIND",
     "MAX_DEPTH",
     "MAX_TEXT_BYTES",
     "read_toml",
@@ -31,69 +32,56 @@ __all__ = [
 ]
 
 
-def parse_scenario(data: dict, *, source: str):
+DEFAULT_KIND = "liu-arimoto"
+
+
+def parse_scenario(data: dict, *, source: str, schemas: Mapping[str, type]):
     """Validate a scenario dict; raise :class:`ScenarioError` with file and field.
 
-    ``[scenario] kind`` selects the schema: "liu-arimoto" (default, :class:`Scenario`) or
-    "rigid-grasp" (:class:`coforce.kinds.rigid_grasp.schema.GraspScenario`)."""
+    ``[scenario] kind`` selects the schema from ``schemas`` (kind name → pydantic model: the
+    kinds' registry, coforce.kinds.schemas()); a file without it is of kind
+    :data:`DEFAULT_KIND`, whose schema has no ``kind`` field (it is accepted and dropped)."""
+    names = tuple(schemas)
     meta = data.get("scenario") if isinstance(data, dict) else None
-    kind = meta.get("kind", "liu-arimoto") if isinstance(meta, dict) else "liu-arimoto"
+    kind = meta.get("kind", DEFAULT_KIND) if isinstance(meta, dict) else DEFAULT_KIND
     if not isinstance(kind, str):
         raise ScenarioError(
-            f"must be a string, one of {', '.join(map(repr, KINDS))}, got {kind!r:.60}",
+            f"must be a string, one of {', '.join(map(repr, names))}, got {kind!r:.60}",
             source=source,
             field="scenario.kind",
         )
-    if kind == "rigid-grasp":
-        from coforce.kinds.rigid_grasp.schema import GraspScenario as model
-    elif kind == "cooperation":
-        from coforce.kinds.cooperation.schema import CoopScenario as model
-    elif kind == "arm-grasp":
-        from coforce.kinds.arm_grasp.schema import ArmGraspScenario as model
-    elif kind == "liu-arimoto":
-        model = Scenario
-        if isinstance(meta, dict) and "kind" in meta:
-            data = {**data, "scenario": {k: v for k, v in meta.items() if k != "kind"}}
-    else:
+    model = schemas.get(kind)
+    if model is None:
         raise ScenarioError(
-            f"unknown kind {kind!r:.60}; kinds are: liu-arimoto, rigid-grasp, cooperation, arm-grasp",
+            f"unknown kind {kind!r:.60}; kinds are: {', '.join(names)}",
             source=source,
             field="scenario.kind",
         )
+    if kind == DEFAULT_KIND and isinstance(meta, dict) and "kind" in meta:
+        data = {**data, "scenario": {k: v for k, v in meta.items() if k != "kind"}}
     try:
         return model.model_validate(data)
     except ValidationError as exc:
-        if model is Scenario and not (isinstance(meta, dict) and "kind" in meta):
-            _kind_hint(data, source)
+        if kind == DEFAULT_KIND and not (isinstance(meta, dict) and "kind" in meta):
+            _kind_hint(data, source, schemas)
         raise first_error(exc, source, model) from None
 
 
-#: the values of [scenario] kind
-KINDS = ("liu-arimoto", "rigid-grasp", "cooperation", "arm-grasp")
-
-
-def _kind_hint(data: dict, source: str) -> None:
-    """A file without ``scenario.kind`` is read as a single-arm scenario; when its tables are
+def _kind_hint(data: dict, source: str, schemas: Mapping[str, type]) -> None:
+    """A file without ``scenario.kind`` is read as of the default kind; when its tables are
     another kind's, say that kind is missing instead of listing its tables as unknown keys."""
     if not isinstance(data, dict):
         return
-    from coforce.kinds.arm_grasp.schema import ArmGraspScenario
-    from coforce.kinds.cooperation.schema import CoopScenario
-    from coforce.kinds.rigid_grasp.schema import GraspScenario
-
-    foreign = [k for k in data if k not in Scenario.model_fields]
+    default = schemas[DEFAULT_KIND]
+    foreign = [k for k in data if k not in default.model_fields]
     if not foreign:
         return
-    for kind, model in (
-        ("rigid-grasp", GraspScenario),
-        ("cooperation", CoopScenario),
-        ("arm-grasp", ArmGraspScenario),
-    ):
-        if all(k in model.model_fields for k in data):
+    for kind, model in schemas.items():
+        if kind != DEFAULT_KIND and all(k in model.model_fields for k in data):
             tables = ", ".join(f"[{k}]" for k in foreign)
             raise ScenarioError(
-                f"required field is missing: without it the file is read as kind 'liu-arimoto', which has no {tables}; "
-                f"give kind = {kind!r} (kinds are: {', '.join(KINDS)})",
+                f"required field is missing: without it the file is read as kind {DEFAULT_KIND!r}, which has no {tables}; "
+                f"give kind = {kind!r} (kinds are: {', '.join(schemas)})",
                 source=source,
                 field="scenario.kind",
             )
@@ -243,9 +231,12 @@ def apply_overrides(data: dict, overrides: list[str], *, source: str = "--set") 
     return data
 
 
-def load_scenario(path: str | Path, overrides: list[str] | None = None) -> tuple[Scenario, dict]:
-    """Read, override and validate a scenario file. Returns (scenario, raw dict as run)."""
+def load_scenario(
+    path: str | Path, overrides: list[str] | None = None, *, schemas: Mapping[str, type]
+) -> tuple[Any, dict]:
+    """Read, override and validate a scenario file with the kinds' ``schemas`` (use
+    coforce.kinds.load_scenario, which passes the registry's). Returns (scenario, raw dict)."""
     path = Path(path)
     source = str(path) if not overrides else f"{path} (with --set)"
     data = apply_overrides(read_toml(path), overrides or [], source=source)
-    return parse_scenario(data, source=source), data
+    return parse_scenario(data, source=source, schemas=schemas), data

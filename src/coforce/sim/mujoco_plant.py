@@ -2,7 +2,7 @@
 
 MuJoCo's contacts and equality constraints are *soft* (a spring-damper set by ``solref``), where
 coforce's plant is rigid (KKT). So the two agree up to the contact compliance: the cross-check
-(coforce.mujoco_runner) runs both and reports the differences against stated bounds.
+(coforce.kinds.crosscheck) runs both and reports the differences against stated bounds.
 
 **The arm** (``arm_model``): the Pinocchio model is written out as MJCF body by body (joint
 placements, axes, inertias about the centre of mass, and the reflected motor inertia as MuJoCo's

@@ -185,7 +185,7 @@ class MotionSpec(Strict):
 
 
 class IdentificationSpec(Strict):
-    """Squeeze identification on the arms (Prop. 2; module docstring of coforce.arm_grasp_runner):
+    """Squeeze identification on the arms (Prop. 2; module docstring of coforce.kinds.arm_grasp.run):
     PD only, experiment 0 holds the start, then random infeasible setpoints, one per experiment."""
 
     experiments: Annotated[int, Field(ge=3, le=1000)] = 6

@@ -1,1 +1,21 @@
-"""The single-arm kind (SPEC Part A): one arm on a moving surface, Liu–Arimoto force laws."""
+"""Kind "liu-arimoto": one arm on a (moving) surface under Liu & Arimoto's implicit or
+explicit force controller (the default kind of a scenario file)."""
+
+from coforce.kinds.base import ExperimentKind, register
+from coforce.kinds.liu_arimoto.run import (
+    build_liu_arimoto,
+    liu_arimoto_controllers,
+    run_liu_arimoto,
+)
+from coforce.kinds.liu_arimoto.schema import Scenario
+
+KIND = register(
+    ExperimentKind(
+        name="liu-arimoto",
+        schema=Scenario,
+        build=build_liu_arimoto,
+        run=run_liu_arimoto,
+        controllers=liu_arimoto_controllers,
+        description="one arm on a moving surface, Liu & Arimoto's implicit or explicit law",
+    )
+)

@@ -1,5 +1,5 @@
 """Run one rigid-grasp scenario (SPEC Part B) into its run folder; the same folder contract
-as the arm scenarios (coforce.runner)."""
+as the arm scenarios (coforce.kinds.pipeline)."""
 
 from __future__ import annotations
 
@@ -9,11 +9,11 @@ from pathlib import Path
 import numpy as np
 
 from coforce.identify.squeeze import identify_squeeze, squeeze_setpoint
+from coforce.kinds.base import RunResult
 from coforce.report.grasp_plots import plot_grasp_run, plot_singular_values
 from coforce.results.grasp_metrics import grasp_metrics, identification_metrics
 from coforce.results.run_folder import RunFolder
 from coforce.results.trajectory import Trajectory
-from coforce.runner import RunResult
 from coforce.scenarios.grasp_build import GraspSetup
 from coforce.sim.grasp_simulate import simulate_grasp
 from coforce.sim.guards import guard_meta

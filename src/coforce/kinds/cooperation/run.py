@@ -21,11 +21,11 @@ from coforce.control.cooperation import (
 )
 from coforce.control.liu_arimoto import InvalidGain
 from coforce.errors import CoforceError, ScenarioError
+from coforce.kinds.base import RunResult
 from coforce.kinds.cooperation.schema import CoopScenario
 from coforce.models.robot import Robot
 from coforce.results.metrics import decay_rate
 from coforce.results.run_folder import RunFolder
-from coforce.runner import RunResult
 from coforce.scenarios.build import reach_m
 from coforce.sim.cooperation_simulate import simulate_cooperation
 from coforce.sim.guards import guard_meta
@@ -237,7 +237,7 @@ def run_cooperation(
     t0 = time.perf_counter()
     plant, ctls, q0, dq0 = build_cooperation(sc, source=source)
     if remote is not None:  # each arm's controller in its own process (coforce.runtime)
-        ctls = remote.wrap_group(ctls)
+        ctls = remote.wrap(ctls)
     build_s = time.perf_counter() - t0
     folder = RunFolder.create(out_dir, sc.name, scenario_raw=raw, seed=sc.scenario.seed)
     with folder.guard():

@@ -35,9 +35,9 @@ from coforce.control.arm_grasp import (
 from coforce.errors import CoforceError, ScenarioError
 from coforce.identify.squeeze import singular_value_history
 from coforce.kinds.arm_grasp.schema import ArmGraspScenario
+from coforce.kinds.base import RunResult
 from coforce.models.robot import Robot
 from coforce.results.run_folder import RunFolder
-from coforce.runner import RunResult
 from coforce.scenarios.build import reach_m
 from coforce.sim.arm_grasp_simulate import simulate_arm_grasp
 from coforce.sim.guards import guard_meta

@@ -24,9 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
+from coforce.kinds.base import RunResult
 from coforce.results.run_folder import RunFolder
 from coforce.results.trajectory import Trajectory
-from coforce.runner import RunResult
 from coforce.sim.grasp_simulate import GraspLog
 from coforce.sim.loop import run_loop
 from coforce.sim.mujoco_plant import MujocoArmPlant, MujocoGraspPlant
