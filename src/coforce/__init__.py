@@ -4,8 +4,6 @@ Liu & Arimoto (1996) implicit/explicit force control on moving surfaces, with a
 constrained-dynamics simulator built on Pinocchio. See README.md.
 """
 
-__version__ = "0.1.0"
-
 from coforce.control import (
     ExplicitForceController,
     ExplicitGains,
@@ -15,6 +13,7 @@ from coforce.control import (
 from coforce.errors import CoforceError, ConstraintError, ModelError, NumericalError, ScenarioError
 from coforce.models import MovingSphere, Robot, Surface, TiltingPlane
 from coforce.sim import ConstrainedPlant, ForceSensor, PlantOptions, simulate
+from coforce.version import __version__
 
 __all__ = [
     "__version__",

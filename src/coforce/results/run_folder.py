@@ -126,7 +126,7 @@ class RunFolder:
         scenario.toml written. Refuses (StoreError, one line) a folder that is not coforce's, one
         another process is writing, or one that cannot be written; starts nothing once a stop
         (Ctrl-C, SIGTERM) was asked for."""
-        from coforce import __version__
+        from coforce.version import __version__
 
         interrupts.check()  # a stop was asked for: no new run
         path = Path(out_dir) / name
