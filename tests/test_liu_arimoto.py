@@ -170,7 +170,9 @@ def test_lyapunov_derivative_matches_theorem(puma, plane, state, kind):
         tt = t + sign * h
         qq = q + sign * h * dq + 0.5 * h * h * ddq
         vv = dq + sign * h * ddq
-        _, _, info = ctl.step(tt, Measurement(tt, qq, vv, f_true), mem(dF + sign * h * df))
+        _, _, info = ctl.step(
+            tt, Measurement(tt, qq, vv, f_true), mem(dF + sign * h * df), want_info=True
+        )
         return info["V"]
 
     h = 1e-5

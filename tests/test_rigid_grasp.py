@@ -19,7 +19,7 @@ from coforce.control.rigid_grasp import (
 from coforce.errors import ModelError
 from coforce.identify import identify_squeeze, squeeze_setpoint
 from coforce.models.grasp import Grasp, grasp_points_on_circle, squeeze_projector
-from coforce.signals import Measurement
+from coforce.signals import Measurement, StackedMeasurements
 from coforce.sim.grasp_plant import GraspPlant, LoadParams
 from coforce.sim.grasp_simulate import simulate_grasp
 from coforce.trajectories.load import Circle, Hold, Trapezoid
@@ -223,7 +223,12 @@ def test_bank_equals_per_robot_controllers_and_rows_are_independent(grasp):
     )
     clocks = np.array([0.9, 0.5, 0.5])  # robot 1's clock runs 0.4 s ahead
     mem = [rng.standard_normal((3, 2))]
-    F, mem2, _ = bank.step(clocks, x, v, f, mem)
+    F, mem2, _ = bank.step_all(
+        0.0,
+        StackedMeasurements(np.broadcast_to(np.asarray(clocks, float), (len(x),)), x, v, f),
+        mem,
+        want_info=True,
+    )
     for i, c in enumerate(ctls):
         cmd, m2 = c(clocks[i], Measurement(clocks[i], x[i], v[i], f[i], robot=i), mem[0][i])
         np.testing.assert_allclose(F[i], cmd.tau, atol=1e-12)
@@ -231,7 +236,12 @@ def test_bank_equals_per_robot_controllers_and_rows_are_independent(grasp):
     x2, f2 = x.copy(), f.copy()
     x2[2] += 1.0
     f2[2] -= 50.0
-    F2, _, _ = bank.step(clocks, x2, v, f2, mem)
+    F2, _, _ = bank.step_all(
+        0.0,
+        StackedMeasurements(np.broadcast_to(np.asarray(clocks, float), (len(x2),)), x2, v, f2),
+        mem,
+        want_info=True,
+    )
     np.testing.assert_array_equal(F2[:2], F[:2])
     assert not np.allclose(F2[2], F[2])
 
@@ -389,8 +399,12 @@ def test_centralized_squeeze_converges_and_adapts(grasp):
     plant, peak, F = _plant(grasp), 0.0, f
     for k in range(5000):
         _, fb = plant.accel(xc, vc, F)
-        F, mem, _ = ctl.step(
-            np.full(3, k * 1e-3), grasp.positions(xc), grasp.velocities(xc, vc), fb, mem
+        F, mem, _ = ctl.step_all(
+            k * 1e-3,
+            StackedMeasurements(
+                np.full(3, k * 1e-3), grasp.positions(xc), grasp.velocities(xc, vc), fb
+            ),
+            mem,
         )
         peak = max(peak, float(mem[1].max()))
         xc, vc, _ = plant.step(xc, vc, F, 1e-3)
@@ -594,7 +608,9 @@ def test_decentralization_every_signal_of_another_robot(grasp):
             f + rng.standard_normal((3, 2)),
         )
         mem = bank.initial_memory()
-        F, _, _ = bank.step(np.array([0.3, 0.3, 0.3]), x, v, fm, mem)
+        F, _, _ = bank.step_all(
+            0.0, StackedMeasurements(np.array([0.3, 0.3, 0.3]), x, v, fm), mem, want_info=True
+        )
         x2, v2, f2 = x.copy(), v.copy(), fm.copy()
         x2[2] += 0.5
         v2[2] -= 3.0
@@ -610,7 +626,9 @@ def test_decentralization_every_signal_of_another_robot(grasp):
                 m[0][2] += 1.0
             elif m is not None:
                 m[2] += 7.0
-        F2, _, _ = bank.step(np.array([0.3, 0.3, 1.7]), x2, v2, f2, mem2)
+        F2, _, _ = bank.step_all(
+            0.0, StackedMeasurements(np.array([0.3, 0.3, 1.7]), x2, v2, f2), mem2, want_info=True
+        )
         np.testing.assert_array_equal(F2[:2], F[:2], err_msg=name)
         assert not np.allclose(F2[2], F[2]), name
 
