@@ -254,9 +254,9 @@ def test_each_controller_sees_only_its_own_arm(box_setup):
     for c in ctls:
         orig = c.step
 
-        def spy(t, meas, z, orig=orig, i=c.robot_index):
+        def spy(t, meas, z, /, *, want_info=False, orig=orig, i=c.robot_index):
             seen[i].append((meas.robot, meas.q.copy(), meas.f.copy()))
-            return orig(t, meas, z)
+            return orig(t, meas, z, want_info=want_info)
 
         c.step = spy
     res = simulate_arm_grasp(

@@ -174,10 +174,12 @@ def test_singular_constraint_in_the_loop_stops_with_time_state_and_condition():
         def initial_memory(self):
             return None
 
-        def __call__(self, t, y, m):
-            from coforce.signals import Command
+        def step(self, t, y, m, /, *, want_info=False):
+            from coforce.signals import NO_INFO, Command, Step
 
-            return Command(tau=arm.terms(arm.new_data(), y.q, y.dq).G - 5.0 * y.dq), m
+            return Step(
+                Command(tau=arm.terms(arm.new_data(), y.q, y.dq).G - 5.0 * y.dq), m, NO_INFO
+            )
 
     plant = ConstrainedPlant(arm, Turning())
     res = simulate(plant, Hold(), q0=q, dq0=np.zeros(6), duration_s=0.5)

@@ -211,11 +211,11 @@ def test_controller_is_pure_given_memory(puma, plane, state):
     _, exp = _controllers(puma, plane, AnalyticDesired(Q_NOMINAL))
     y = Measurement(t, q, dq, np.array([9.0]))
     m = ExplicitMemory(dF=np.array([0.1]))
-    c1, m1 = exp(t, y, m)
-    exp(
+    c1, m1, _ = exp.step(t, y, m)
+    exp.step(
         t + 0.5, Measurement(t + 0.5, q + 0.01, dq, np.array([3.0])), m1
     )  # something else in between
-    c2, m2 = exp(t, y, m)
+    c2, m2, _ = exp.step(t, y, m)
     np.testing.assert_array_equal(c1.tau, c2.tau)
     np.testing.assert_array_equal(m1.dF, m2.dF)
     np.testing.assert_allclose(m1.dF, m.dF + 1e-3 * (9.0 - 10.0))  # ΔF(t+T) = ΔF + T·Δf

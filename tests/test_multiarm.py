@@ -270,11 +270,11 @@ def test_each_controller_sees_only_its_own_arm():
     y0 = Measurement(
         0.3, plans[0].q[300] + 0.01, plans[0].dq[300], np.array([-4.0, 0.5, 0.1]), robot=0
     )
-    c1, _ = ctls[0](0.3, y0, m[0])
-    ctls[1](
+    c1, _, _ = ctls[0].step(0.3, y0, m[0])
+    ctls[1].step(
         0.3, Measurement(0.3, np.full(3, 9.0), np.full(3, -9.0), np.full(3, 1e3), robot=1), m[1]
     )  # garbage for the other
-    c2, _ = ctls[0](0.3, y0, m[0])
+    c2, _, _ = ctls[0].step(0.3, y0, m[0])
     np.testing.assert_array_equal(c1.tau, c2.tau)
 
 

@@ -230,7 +230,7 @@ def test_bank_equals_per_robot_controllers_and_rows_are_independent(grasp):
         want_info=True,
     )
     for i, c in enumerate(ctls):
-        cmd, m2 = c(clocks[i], Measurement(clocks[i], x[i], v[i], f[i], robot=i), mem[0][i])
+        cmd, m2, _ = c.step(clocks[i], Measurement(clocks[i], x[i], v[i], f[i], robot=i), mem[0][i])
         np.testing.assert_allclose(F[i], cmd.tau, atol=1e-12)
         np.testing.assert_allclose(mem2[0][i], m2, atol=1e-15)
     x2, f2 = x.copy(), f.copy()
