@@ -14,6 +14,7 @@ import numpy as np
 
 from coforce.errors import CoforceError, NumericalError
 from coforce.results.trajectory import Trajectory
+from coforce.signals import StackedMeasurements
 from coforce.sim import progress as _progress
 from coforce.sim.grasp_plant import GraspPlant
 from coforce.sim.guards import ReadingGuard
@@ -48,7 +49,7 @@ def simulate_grasp(
     max_force_N: float = 1e5,
     guard: ReadingGuard | None = None,
 ) -> SimulationResult:
-    """Run the loop; ``controller.step(clocks, x, v, f_meas, memory) -> (F, memory, info)``.
+    """Run the loop; ``controller.step_all(t, ys, memory, want_info=True) -> (F, memory, info)``.
 
     ``f_des`` (N, 2) is logged as the force setpoint (the controllers hold their own copies);
     ``Kp`` (N,), if given, logs the PD energy V of (B13) (meaningful for constant setpoints).
@@ -112,9 +113,9 @@ def simulate_grasp(
             f_meas = sensor.measure(f_before)
             x = grasp.positions(xc)
             v = grasp.velocities(xc, vc)
-            F, mem, info = controller.step(
-                t + offsets, x, v, guard.check_rows(t, f_meas, f_des), mem
-            )
+            ys = StackedMeasurements(t + offsets, x, v, guard.check_rows(t, f_meas, f_des))
+            # today's group contract, with the info every sample as the old loop had it
+            F, mem, info = controller.step_all(t, ys, mem, want_info=True)
             if not np.all(np.isfinite(F)):
                 raise NumericalError("a controller returned a NaN/Inf force", time_s=t)
             if k == K - 1:

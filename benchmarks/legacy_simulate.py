@@ -40,8 +40,8 @@ __all__ = ["simulate", "SimulationResult", "call_controller", "step_controllers"
 
 def call_controller(c, t: float, y: Measurement, m):
     """(Command, memory, info) from either controller interface (``step`` or ``__call__``)."""
-    if hasattr(c, "step"):
-        return c.step(t, y, m)
+    if hasattr(c, "step"):  # today's laws: the diagnostics every sample, as the old loop had them
+        return c.step(t, y, m, want_info=True)
     cmd, m = c(t, y, m)
     return cmd, m, {}
 
@@ -175,7 +175,7 @@ def simulate(
             )  # NaN/saturated → f_d
             y = Measurement(t=t, q=q.copy(), dq=dq.copy(), f=f_use)
             if has_step:
-                cmd, mem, info = controller.step(t, y, mem)
+                cmd, mem, info = controller.step(t, y, mem, want_info=True)
             else:
                 (cmd, mem), info = controller(t, y, mem), {}
             tau = np.asarray(cmd.tau, float)

@@ -1206,15 +1206,10 @@ def _loader_sources() -> list[Path]:
     results = ("atomic.py", "liveness.py", "run_folder.py", "toml_writer.py")
     return (
         sorted((src / "scenarios").glob("*.py"))
-        + sorted((src / "kinds").glob("*/schema.py"))
+        # each kind's schema, build and run (the runners moved there), and the pipeline
+        + sorted((src / "kinds").rglob("*.py"))
         + [src / "results" / name for name in results]
-        + [
-            src / "sweep.py",
-            src / "runner.py",
-            src / "coop_runner.py",
-            src / "arm_grasp_runner.py",
-            src / "grasp_runner.py",
-        ]
+        + [src / "sweep.py"]
     )
 
 

@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -18,13 +19,15 @@ from coforce.control.liu_arimoto import (
 )
 from coforce.control.projection import pinv_and_rate
 from coforce.errors import ConstraintError, ModelError, NumericalError, ScenarioError
-from coforce.kinds.liu_arimoto.schema import Scenario
 from coforce.models.robot import Robot
 from coforce.models.surfaces import MovingSphere, Surface, TiltingPlane, constraint_terms
 from coforce.sim.plant import ConstrainedPlant, PlantOptions
 from coforce.sim.sensors import ForceSensor
 from coforce.trajectories.joint import DesiredTrajectory
 from coforce.trajectories.tasks import circle_on_tilting_plane, joint_trajectory
+
+if TYPE_CHECKING:  # a module-level import would start the kinds' registration half-way (a cycle)
+    from coforce.kinds.liu_arimoto.schema import Scenario
 
 __all__ = [
     "Setup",
