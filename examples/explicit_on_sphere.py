@@ -18,7 +18,7 @@ from coforce.control.liu_arimoto import ExplicitForceController, ExplicitGains
 from coforce.models.robot import Robot
 from coforce.models.surfaces import MovingSphere
 from coforce.results.metrics import compute_metrics
-from coforce.scenarios.build import initial_state
+from coforce.kinds.liu_arimoto.build import initial_state
 from coforce.sim.plant import ConstrainedPlant, PlantOptions
 from coforce.sim.simulate import simulate
 from coforce.trajectories.tasks import TaskSample, joint_trajectory
@@ -112,7 +112,7 @@ def main(duration_s: float = 2.0, out: Path | None = None) -> dict:
     ):
         print(f"{key:26s} {metrics[key]:.3g}")
     if out is not None:
-        from coforce.report.plots import plot_run  # matplotlib only when a figure is wanted
+        from coforce.kinds.liu_arimoto.figures import plot_run  # matplotlib only when a figure is wanted
 
         for path in plot_run(res.trajectory, Path(out), name="rrr_arm on a moving sphere"):
             print(f"figure: {path}")

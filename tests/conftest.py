@@ -24,7 +24,7 @@ def plane() -> TiltingPlane:
 @pytest.fixture(scope="session")
 def explicit_setup():
     from coforce.kinds.pipeline import load_and_build
-    from coforce.scenarios.build import library_path
+    from coforce.scenarios.library import library_path
 
     setup, _ = load_and_build(
         str(library_path("liu-arimoto-explicit")), ["scenario.duration_s=1.0"]
@@ -35,7 +35,7 @@ def explicit_setup():
 @pytest.fixture(scope="session")
 def implicit_setup():
     from coforce.kinds.pipeline import load_and_build
-    from coforce.scenarios.build import library_path
+    from coforce.scenarios.library import library_path
 
     setup, _ = load_and_build(
         str(library_path("liu-arimoto-implicit")), ["scenario.duration_s=1.0"]
@@ -48,7 +48,7 @@ def edited_scenario(tmp_path, name: str, edit, filename: str = "edited.toml"):
     import tomllib
 
     from coforce.results.toml_writer import write_toml
-    from coforce.scenarios.build import library_path
+    from coforce.scenarios.library import library_path
 
     data = tomllib.loads(library_path(name).read_text())
     edit(data)

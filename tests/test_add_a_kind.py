@@ -11,8 +11,8 @@ from typing import Literal
 
 import numpy as np
 
-from coforce.kinds import ExperimentKind, RunResult, names, register
-from coforce.results.run_folder import RunFolder, read_trajectory
+from coforce.kinds import ExperimentKind, Outcome, names, register
+from coforce.results.run_folder import read_trajectory
 from coforce.scenarios.fields import MetaBase, Strict
 from coforce.signals import NO_INFO, Command, Measurement, Step
 from coforce.sim.loop import run_loop
@@ -90,23 +90,15 @@ class LineLog:
         pass
 
 
-def _run(sc, raw, *, out_dir, figures, path, source, build_s, remote=None) -> RunResult:
-    folder = RunFolder.create(out_dir, sc.name, scenario_raw=raw, seed=sc.scenario.seed)
-    with folder.guard():
-        res = run_loop(PointOnLine(sc), PD(sc), duration_s=sc.scenario.duration_s, log=LineLog())
-        tr = res.trajectory
-        folder.write_trajectory(tr)
-        e = np.abs(tr["x"][:, 0] - tr["x_d"])
-        metrics = {
-            "initial_error_m": float(e[0]),
-            "final_error_m": float(e[-1]),
-            "status": res.status,
-        }
-        folder.write_json("metrics.json", metrics)
-        folder.finish(status=res.status, diagnosis=res.diagnosis, wall_time_s=res.wall_time_s)
-    return RunResult(
-        sc.name, folder.path, folder.meta["status"], folder.meta["diagnosis"], metrics, sc
+def _execute(sc, *, remote=None) -> Outcome:
+    return Outcome.of(
+        run_loop(PointOnLine(sc), PD(sc), duration_s=sc.scenario.duration_s, log=LineLog())
     )
+
+
+def _metrics(sc, out: Outcome) -> dict:
+    e = np.abs(out.trajectory["x"][:, 0] - out.trajectory["x_d"])
+    return {"initial_error_m": float(e[0]), "final_error_m": float(e[-1])}
 
 
 def test_a_kind_from_outside_runs_end_to_end_through_coforce_run(tmp_path: Path, monkeypatch):
@@ -120,7 +112,8 @@ def test_a_kind_from_outside_runs_end_to_end_through_coforce_run(tmp_path: Path,
             name="point-on-line",
             schema=LineScenario,
             build=lambda sc, *, path, source: sc,
-            run=_run,
+            execute=_execute,
+            metrics=_metrics,
             description="a point mass tracking a moving point on a line",
         )
     )
@@ -139,6 +132,7 @@ def test_a_kind_from_outside_runs_end_to_end_through_coforce_run(tmp_path: Path,
     assert len(tr) == 2001 and tr.units["x"] == "m"
     # the error dynamics are ë + 40 ė + 400 e = 0 (critically damped, rate 20/s): after 2 s the
     # initial 5 cm error is below 5e-2 * (1 + 40) * e^-40, up to the sampling (ZOH) floor
+    assert metrics["status"] == "complete" and meta["simulated_s"] == 2.0
     assert metrics["initial_error_m"] == 0.05
     assert metrics["final_error_m"] < 1e-3 * metrics["initial_error_m"]
     # a bad field of the new kind is one clear line, exit 2

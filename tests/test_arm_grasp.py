@@ -210,7 +210,7 @@ def test_tare_removes_bias_and_tool_mass_error_at_the_tare_pose(arm_with_tool):
 def box_setup():
     from coforce.kinds import load_scenario
     from coforce.kinds.arm_grasp.run import build_arm_grasp
-    from coforce.scenarios.build import library_path
+    from coforce.scenarios.library import library_path
 
     sc, _ = load_scenario(library_path("dual-puma-box-move"))
     return build_arm_grasp(sc)

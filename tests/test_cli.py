@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from coforce.cli import main
-from coforce.scenarios.build import library_names, library_path
+from coforce.scenarios.library import library_names, library_path
 from conftest import edited_scenario
 
 

@@ -1,7 +1,7 @@
 """Property-based fuzzing of scenario files and ``--set`` overrides (hypothesis).
 
-Every generated case starts from a shipped library file (all four kinds) and breaks it: wrong
-types, unknown keys at every level, missing required keys, NaN/Inf/negative/zero/huge numbers,
+Every generated case starts from a shipped library file (of every registered kind) and breaks
+it: wrong types, unknown keys at every level, missing required keys, NaN/Inf/negative/zero/huge numbers,
 wrong vector lengths, unreachable or degenerate geometry, TOML syntax errors, empty files, binary
 garbage, invalid UTF-8, deep nesting, bad overrides. For each one ``coforce run`` must answer
 exit code 2 with exactly one line ``coforce: error: FILE: FIELD: what is allowed``, no traceback,
@@ -47,22 +47,16 @@ from pydantic.fields import FieldInfo
 
 from coforce.cli import main
 from coforce.errors import CoforceError
-from coforce.kinds.arm_grasp.schema import ArmGraspScenario
-from coforce.kinds.cooperation.schema import CoopScenario
-from coforce.kinds.liu_arimoto.schema import Scenario
-from coforce.kinds.rigid_grasp.schema import GraspScenario
+from coforce.kinds import base as kinds
 from coforce.results.run_folder import RunFolder
 from coforce.results.toml_writer import write_toml
-from coforce.scenarios.build import library_names, library_path
 from coforce.scenarios.fields import unwrap_annotated
+from coforce.scenarios.files import DEFAULT_KIND
+from coforce.scenarios.library import library_names, library_path
 
 ROOT = Path(__file__).resolve().parents[1]
-MODELS: dict[str, type[BaseModel]] = {
-    "liu-arimoto": Scenario,
-    "rigid-grasp": GraspScenario,
-    "cooperation": CoopScenario,
-    "arm-grasp": ArmGraspScenario,
-}
+#: kind → the model of its files: every registered kind (coforce.kinds.base)
+MODELS: dict[str, type[BaseModel]] = {n: kinds.get(n).schema for n in kinds.names()}
 NAMES = library_names()
 
 # ----------------------------------------------------------------------------- settings
@@ -139,7 +133,7 @@ def _report_counts(request):
 # ----------------------------------------------------------------------------- the shipped files
 def kind_of(data) -> str:
     meta = data.get("scenario", {}) if isinstance(data, dict) else {}
-    return meta.get("kind", "liu-arimoto") if isinstance(meta, dict) else "liu-arimoto"
+    return meta.get("kind", DEFAULT_KIND) if isinstance(meta, dict) else DEFAULT_KIND
 
 
 _BASES: dict[str, dict] = {}

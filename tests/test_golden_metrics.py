@@ -45,7 +45,7 @@ def _diff(path: str, want, got, out: list[str]) -> None:
 
 
 def test_every_shipped_scenario_is_in_the_golden_file():
-    from coforce.scenarios.build import library_names
+    from coforce.scenarios.library import library_names
 
     assert sorted(GOLDEN) == sorted(DURATIONS) == sorted(library_names())
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from coforce.kinds.pipeline import load_and_build
-from coforce.scenarios.build import library_path
+from coforce.scenarios.library import library_path
 from coforce.sim.grasp_simulate import simulate_grasp
 from coforce.sim.guards import MAX_EVENTS, ReadingGuard
 from coforce.sim.simulate import simulate

@@ -249,8 +249,8 @@ def test_wrong_gain_sizes_are_rejected(puma, plane):
 
 
 def _run(setup, period_s, duration_s):
+    from coforce.kinds.liu_arimoto.build import build
     from coforce.results.metrics import compute_metrics
-    from coforce.scenarios.build import build
     from coforce.sim import simulate
 
     sc = setup.scenario.model_copy(

@@ -94,7 +94,8 @@ def test_an_unstable_mujoco_state_stops_the_run_and_writes_no_log_file(
 
 def test_force_sensor_reads_the_contact_force_on_the_normal(puma_fixed):
     from coforce.kinds import load_scenario
-    from coforce.scenarios.build import build, library_path
+    from coforce.kinds.liu_arimoto.build import build
+    from coforce.scenarios.library import library_path
     from coforce.sim.mujoco_plant import ArmMujoco
 
     robot, _ = puma_fixed

@@ -163,7 +163,7 @@ def _coop_setup(explicit: bool, *, beta=(5.0, 5.0)):
         CooperativeArmController,
         check_equal_gains,
     )
-    from coforce.trajectories.cooperative import cooperative_plans
+    from coforce.kinds.cooperation.plans import cooperative_plans
 
     mounts, q0, rows = _planar_pair()
     chain = ClosedChain(mounts, q0, rows=rows)
@@ -244,8 +244,8 @@ def test_initial_position_error_is_not_corrected_with_q_equal_zero():
     """Non-redundant arms in a rigid grasp have Q_i = 0 (J_φi square): the law's only position
     feedback is ΔP_i = ∫(J_φi q̇_i − p_di), which starts at 0, so an initial *position* offset of
     the chain is kept (s and Δf still converge, as Theorem 4 says). A documented limitation."""
+    from coforce.kinds.cooperation.plans import ik_arm
     from coforce.sim.cooperation_simulate import simulate_cooperation
-    from coforce.trajectories.cooperative import ik_arm
 
     mounts, q0, rows, chain, ctls, plans = _coop_setup(False)
     plant = MultiArmPlant(ClosedChain(mounts, q0, rows=rows))

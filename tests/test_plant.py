@@ -7,8 +7,8 @@ import pinocchio as pin
 import pytest
 
 from coforce.errors import ConstraintError
+from coforce.kinds.liu_arimoto.build import initial_state
 from coforce.models import MovingSphere, TiltingPlane, constraint_terms
-from coforce.scenarios.build import initial_state
 from coforce.sim import ConstrainedPlant, PlantOptions
 from conftest import Q_NOMINAL
 

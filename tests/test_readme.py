@@ -11,8 +11,8 @@
   ``my_arm.urdf`` is a copy of ``examples/assets/rrr_arm.urdf`` as the README suggests.
 - ``matlab`` blocks cannot run here (no MATLAB); every dataset and attribute they read must
   exist in the file they name, with the shape the comments promise after the transpose.
-- The scenario table lists every shipped scenario with the paper figure of
-  ``coforce.reproduce.PAPER_FIGURES`` and its number of claims.
+- The scenario table lists every shipped scenario with the paper figure of its
+  ``[scenario.paper]`` table, the extra it needs, and its number of claims.
 """
 
 from __future__ import annotations
@@ -166,15 +166,20 @@ def _check_matlab(body: str, cwd: Path) -> None:
 
 def test_scenario_table_matches_the_library():
     from coforce.kinds import load_scenario
-    from coforce.reproduce import OPTIONAL_SCENARIOS, PAPER_FIGURES, PAPER_SCENARIOS
-    from coforce.scenarios.build import library_names, library_path
+    from coforce.reproduce import paper_scenarios
+    from coforce.scenarios.library import library_names, library_path
 
-    assert (
-        set(PAPER_FIGURES) == set(library_names()) == set(PAPER_SCENARIOS) | set(OPTIONAL_SCENARIOS)
-    )
-    for name, (paper, fig, what) in PAPER_FIGURES.items():
+    assert paper_scenarios() and set(paper_scenarios()) == set(library_names())
+    rows = []
+    for name in paper_scenarios():
+        sc = load_scenario(library_path(name))[0]
+        paper = sc.scenario.paper
         row = re.search(rf"^\| `{re.escape(name)}`.*$", README, flags=re.M)
         assert row, f"README's scenario table lacks {name}"
+        rows.append(row.start())
         cells = [c.strip() for c in row.group(0).strip("|").split("|")]
-        assert cells[1] == f"{paper}, {fig}" and cells[2] == what, cells
-        assert int(cells[3]) == len(load_scenario(library_path(name))[0].claims), (name, cells[3])
+        needs = f" (needs `[{paper.extra}]`)" if paper.extra else ""
+        assert cells[0] == f"`{name}`{needs}", cells
+        assert cells[1] == f"{paper.source}, {paper.figure}" and cells[2] == paper.shows, cells
+        assert int(cells[3]) == len(sc.claims), (name, cells[3])
+    assert rows == sorted(rows), "README's scenario table is not in the papers' order"

@@ -18,7 +18,7 @@ def _claims_from_folders(out) -> tuple[dict, list[tuple[str, str, bool, float | 
     """Every claim of every run folder in ``out``, judged from its metrics.json (what the report reads)."""
     from coforce.kinds import load_scenario
     from coforce.reproduce import judge
-    from coforce.scenarios.build import library_path
+    from coforce.scenarios.library import library_path
 
     metrics = {p.parent.name: json.loads(p.read_text()) for p in out.glob("*/metrics.json")}
     status = {p.parent.name: json.loads(p.read_text())["status"] for p in out.glob("*/meta.json")}
@@ -36,13 +36,13 @@ def test_full_reproduction_all_claims_hold(new_user):
     """Every paper scenario, full length, every claim: the README's ``coforce reproduce`` in a fresh
     folder (the ``new_user`` fixture, about four minutes on 2 cores), judged again here from the
     files it left."""
-    from coforce.reproduce import OPTIONAL_SCENARIOS, PAPER_SCENARIOS, missing_extras
+    from coforce.reproduce import missing_extras, paper_scenarios
 
     out = new_user.out
     assert new_user.rc == 0  # exit 0 only if every claim holds and every run completed
     metrics, claims = _claims_from_folders(out)
-    assert set(metrics) - {"rigid-grasp-speed-study"} == set(PAPER_SCENARIOS) | (
-        set(OPTIONAL_SCENARIOS) - set(missing_extras(OPTIONAL_SCENARIOS))
+    assert set(metrics) - {"rigid-grasp-speed-study"} == set(paper_scenarios()) - set(
+        missing_extras(paper_scenarios())
     )
     failed = [f"{n}:{cid} measured {got}" for n, cid, ok, got in claims if not ok]
     assert not failed, failed
@@ -72,8 +72,7 @@ def test_new_users_report_shows_every_claim_with_its_figure(new_user):
 
     from coforce.kinds import load_scenario
     from coforce.report.html import DEFAULT_ANIMATIONS
-    from coforce.reproduce import PAPER_FIGURES
-    from coforce.scenarios.build import library_path
+    from coforce.scenarios.library import library_path
 
     html = (new_user.out / "report.html").read_text()
     _, claims = _claims_from_folders(new_user.out)
@@ -82,9 +81,10 @@ def test_new_users_report_shows_every_claim_with_its_figure(new_user):
     by_name = {s.split('"', 1)[0]: s for s in sections[1:]}
     for name in {c[0] for c in claims}:
         sec = by_name[name]
-        for c in load_scenario(library_path(name))[0].claims:
+        sc = load_scenario(library_path(name))[0]
+        for c in sc.claims:
             assert escape(c.text) in sec, (name, c.text)
-        paper, fig, _ = PAPER_FIGURES[name]
+        paper, fig = sc.scenario.paper.source, sc.scenario.paper.figure
         assert f"Reproduces <b>{escape(paper)}, {escape(fig)}</b>" in sec, name
         assert sec.count("data:image/png;base64,") >= 1, name  # its figure is there
         assert (
@@ -159,7 +159,7 @@ def test_report_html_is_self_contained_and_shows_every_claim(tmp_path):
     assert main(["reproduce", "liu-arimoto-explicit", "--out", str(tmp_path)]) == 0
     html = (tmp_path / "report.html").read_text()
     from coforce.kinds import load_scenario
-    from coforce.scenarios.build import library_path
+    from coforce.scenarios.library import library_path
 
     for name in (
         "liu-arimoto-explicit",

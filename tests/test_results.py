@@ -89,7 +89,7 @@ def test_failed_write_leaves_previous_file_intact(tmp_path):
 
 
 def test_write_toml_roundtrip_of_library_scenarios():
-    from coforce.scenarios.build import library_names, library_path
+    from coforce.scenarios.library import library_names, library_path
 
     for name in library_names():
         data = tomllib.loads(library_path(name).read_text())

@@ -13,15 +13,16 @@ from typing import Literal
 import pytest
 from pydantic import BaseModel
 
+from coforce.kinds import base as kinds
+from coforce.scenarios.files import DEFAULT_KIND
+
 ROOT = Path(__file__).resolve().parents[1]
 TOOL = ROOT / "tools" / "make_scenario_doc.py"
 DOC = ROOT / "docs" / "scenario-format.md"
+#: the modules that define the schemas: the shared parts, each registered kind's, the sweep file's
 SCHEMA_MODULES = (
     "coforce.scenarios.fields",
-    "coforce.kinds.liu_arimoto.schema",
-    "coforce.kinds.rigid_grasp.schema",
-    "coforce.kinds.cooperation.schema",
-    "coforce.kinds.arm_grasp.schema",
+    *dict.fromkeys(kinds.get(n).schema.__module__ for n in kinds.names()),
     "coforce.sweep",
 )
 
@@ -142,14 +143,14 @@ def test_the_checks_can_fail():
         tool.kinds = kinds
     assert len(found) == 2 and "Bad.gain" in found[0] and "Bad.flag" in found[1]
     doc = documented(DOC.read_text(encoding="utf-8"))
-    assert key_paths({"scenario": {"name": "x", "no_such_key": 1}}) - doc["liu-arimoto"] == {
+    assert key_paths({"scenario": {"name": "x", "no_such_key": 1}}) - doc[DEFAULT_KIND] == {
         "scenario.no_such_key"
     }
 
 
 def test_every_key_of_every_shipped_file_is_documented():
     doc = documented(DOC.read_text(encoding="utf-8"))
-    assert set(doc) == {"liu-arimoto", "rigid-grasp", "cooperation", "arm-grasp", "sweep"}
+    assert set(doc) == {*kinds.names(), "sweep"}
     missing = []
     for path, data, kind in _shipped():
         missing += [f"{path.name}: {k}" for k in sorted(key_paths(data) - doc[kind])]
@@ -158,7 +159,7 @@ def test_every_key_of_every_shipped_file_is_documented():
 
 def test_every_key_a_shipped_sweep_varies_is_documented():
     """[[param]] key, [sweep] set and seeds are scenario keys of the sweep's scenario's kind."""
-    from coforce.scenarios.build import library_names, library_path
+    from coforce.scenarios.library import library_names, library_path
 
     doc = documented(DOC.read_text(encoding="utf-8"))
     tool = _tool()
@@ -179,7 +180,7 @@ def test_every_key_a_shipped_sweep_varies_is_documented():
     assert checked >= 10
 
 
-@pytest.mark.parametrize("kind", ["liu-arimoto", "rigid-grasp", "cooperation", "arm-grasp"])
+@pytest.mark.parametrize("kind", kinds.names())
 def test_minimal_example_is_the_same_scenario(kind):
     """The doc's minimal example validates and is the shipped file's scenario (claims and notes aside)."""
     from coforce.kinds import parse_scenario

@@ -41,7 +41,7 @@ def test_param_parsing_and_grid():
 def test_shipped_sweep_files_validate():
     from coforce.kinds import load_scenario
     from coforce.runtime.nodes import scenario_hash  # noqa: F401  (run_point's hash)
-    from coforce.scenarios.build import resolve_scenario
+    from coforce.scenarios.library import resolve_scenario
 
     sweeps = library_sweeps()
     assert {

@@ -55,7 +55,7 @@ SUFFIX_UNITS = (
 _UNIT_AT_END = re.compile(r"\s*\[([^\[\]]+)\](?=\.?$)")
 
 #: [scenario] keys that only document a run (left out of the minimal examples)
-DOC_ONLY = ("description", "citation", "notes")
+DOC_ONLY = ("description", "citation", "notes", "paper")
 
 
 @dataclass(frozen=True)
@@ -64,31 +64,32 @@ class Kind:
     title: str
     model: type[BaseModel]
     folder: Path  # where the shipped files of this kind are
+    label: str = ""  # the section's name in the list of sections (empty: the kind)
 
 
 def kinds() -> list[Kind]:
-    """The scenario kinds (coforce.scenarios.files.parse_scenario) and the sweep file."""
-    from coforce.kinds.arm_grasp.schema import ArmGraspScenario
-    from coforce.kinds.cooperation.schema import CoopScenario
-    from coforce.kinds.liu_arimoto.schema import Scenario
-    from coforce.kinds.rigid_grasp.schema import GraspScenario
+    """The scenario kinds, from the kinds' registry (coforce.kinds.base, in registration order:
+    the default kind first), and the sweep file (not a kind)."""
+    from coforce.kinds import base
+    from coforce.scenarios.files import DEFAULT_KIND
     from coforce.sweep import SweepFile
 
-    return [
-        Kind("liu-arimoto", 'Single arm: `kind = "liu-arimoto"` (the default)', Scenario, LIBRARY),
-        Kind("rigid-grasp", 'Rigid grasp: `kind = "rigid-grasp"`', GraspScenario, LIBRARY),
-        Kind("cooperation", 'Cooperating arms: `kind = "cooperation"`', CoopScenario, LIBRARY),
-        Kind("arm-grasp", 'Arms holding a box: `kind = "arm-grasp"`', ArmGraspScenario, LIBRARY),
-        Kind("sweep", "Sweep files", SweepFile, SWEEPS),
-    ]
+    out = []
+    for name in base.names():
+        k = base.get(name)
+        default = " (the default)" if name == DEFAULT_KIND else ""
+        out.append(Kind(name, f'`kind = "{name}"`{default} — {k.description}', k.schema, LIBRARY))
+    return [*out, Kind("sweep", "Sweep files", SweepFile, SWEEPS, "sweep files")]
 
 
 def file_kind(data: dict, folder: Path) -> str:
     """The kind of a parsed shipped file (as parse_scenario picks it)."""
+    from coforce.scenarios.files import DEFAULT_KIND
+
     if folder == SWEEPS:
         return "sweep"
     meta = data.get("scenario", {})
-    return meta.get("kind", "liu-arimoto") if isinstance(meta, dict) else "liu-arimoto"
+    return meta.get("kind", DEFAULT_KIND) if isinstance(meta, dict) else DEFAULT_KIND
 
 
 # ----------------------------------------------------------------------------- types
@@ -500,14 +501,19 @@ def _field_table(t: Table) -> list[str]:
 
 
 def _how_to_read() -> list[str]:
+    from coforce.kinds import base
     from coforce.scenarios.fields import METRIC_NAMES
+    from coforce.scenarios.files import DEFAULT_KIND
 
     suffixes = ", ".join(f"`{s}` {u}" for s, u in SUFFIX_UNITS)
+    names = ", ".join(
+        f'`"{n}"`' + (" (the default when `kind` is left out)" if n == DEFAULT_KIND else "")
+        for n in base.names()
+    )
     return [
         "## How to read this",
         "",
-        "- A scenario file is TOML. `[scenario] kind` selects its schema, one section below each: "
-        '`"liu-arimoto"` (the default when `kind` is left out), `"rigid-grasp"`, `"cooperation"`, `"arm-grasp"`. '
+        f"- A scenario file is TOML. `[scenario] kind` selects its schema, one section below each: {names}. "
         "Sweep files (`coforce sweep`) have their own section at the end.",
         "- Each section starts with a minimal example (a shipped file with every key at its default left out), "
         "then the file's tables, required or optional, then one table per TOML table: `[name]` is a table, "
@@ -535,19 +541,21 @@ def _how_to_read() -> list[str]:
 
 
 def _section(kind: Kind) -> list[str]:
+    from coforce.scenarios.files import DEFAULT_KIND
+
     root = kind.model
     tables = collect(root)
     top, sub = tables[0], tables[1:]
-    if kind.kind == "liu-arimoto":  # parse_scenario accepts and drops [scenario] kind for this kind
+    if kind.kind == DEFAULT_KIND:  # parse_scenario accepts and drops [scenario] kind for this kind
         for t in sub:
             if t.path == "scenario":
                 t.rows.insert(
                     0,
                     Row(
                         "kind",
-                        '`"liu-arimoto"`',
+                        f'`"{DEFAULT_KIND}"`',
                         "—",
-                        '`"liu-arimoto"`',
+                        f'`"{DEFAULT_KIND}"`',
                         "Selects this schema; may be left out (the default kind).",
                     ),
                 )
@@ -564,7 +572,7 @@ def _section(kind: Kind) -> list[str]:
     ]
     lines += ["### Minimal example", ""]
     left_out = (
-        "the keys at their default, the notes, description, citation and claims"
+        "the keys at their default, the notes, description, citation, paper table and claims"
         if kind.kind != "sweep"
         else "the keys at their default"
     )
@@ -617,9 +625,7 @@ def render() -> str:
         "",
         *_how_to_read(),
         "",
-        "Sections: "
-        + " · ".join(f"[{k.title.split(':')[0]}](#kind-{k.kind})" for k in kinds())
-        + ".",
+        "Sections: " + " · ".join(f"[{k.label or k.kind}](#kind-{k.kind})" for k in kinds()) + ".",
         "",
     ]
     for k in kinds():

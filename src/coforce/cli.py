@@ -36,7 +36,7 @@ def list_cmd() -> None:
     from rich.table import Table
 
     from coforce.kinds import load_scenario
-    from coforce.scenarios.build import library_names, library_path
+    from coforce.scenarios.library import library_names, library_path
 
     table = Table(show_header=True, header_style="bold")
     table.add_column("scenario")
@@ -203,13 +203,13 @@ def reproduce_cmd(
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
     from rich.table import Table
 
-    from coforce.reproduce import OPTIONAL_SCENARIOS, PAPER_SCENARIOS, reproduce
+    from coforce.reproduce import paper_scenarios, reproduce
 
     _check_animate(animate)
     if duration is not None and not duration > 0:
         raise CoforceError(f"--duration must be > 0, got {duration}")
     c = Console() if sys.stdout.isatty() else Console(width=150)
-    expected = len(names) if names else len(PAPER_SCENARIOS) + len(OPTIONAL_SCENARIOS)
+    expected = len(names) if names else len(paper_scenarios())
     with Progress(
         TextColumn("[bold]reproduce[/] {task.description}"),
         BarColumn(),
@@ -281,9 +281,10 @@ def reproduce_cmd(
             )
         c.print(st)
     n_fail = sum(not cl.passed for cl in claims)
+    from coforce.bench import bench_rows
     from coforce.report.html import write_report
 
-    report = write_report(out, animate=animate)
+    report = write_report(out, animate=animate, bench_rows=bench_rows)
     c.print(
         f"{len(claims) - n_fail}/{len(claims)} claims hold; run folders in {out}/; report: {report}"
     )
@@ -306,6 +307,7 @@ def report_cmd(
     ),
 ) -> None:
     """Write OUT/report.html (self-contained, figures embedded) from the run folders in OUT."""
+    from coforce.bench import bench_rows
     from coforce.report.html import write_report
 
     _check_animate(animate)
@@ -313,7 +315,7 @@ def report_cmd(
         raise CoforceError(
             f"{out}: no such folder (run `coforce reproduce` first, or name its --out folder)"
         )
-    print(f"report: {write_report(out, animate=animate)}")
+    print(f"report: {write_report(out, animate=animate, bench_rows=bench_rows)}")
 
 
 @app.command("bench")
@@ -672,7 +674,7 @@ def _run_id(run_id: str | None, scenario: str, overrides: list[str]) -> str:
     if run_id is None:
         from coforce.kinds import load_scenario
         from coforce.results.run_folder import scenario_hash
-        from coforce.scenarios.build import resolve_scenario
+        from coforce.scenarios.library import resolve_scenario
 
         return scenario_hash(load_scenario(resolve_scenario(scenario), overrides)[1])[:32]
     if len(run_id) != 32 or any(ch not in "0123456789abcdef" for ch in run_id.lower()):

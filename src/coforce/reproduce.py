@@ -2,181 +2,63 @@
 
 from __future__ import annotations
 
-import operator
 from dataclasses import dataclass
 from pathlib import Path
 
+from coforce.kinds.liu_arimoto.figures import plot_comparison
 from coforce.kinds.pipeline import RunResult, load_run, run_scenario
-from coforce.report.plots import plot_comparison
 from coforce.results.atomic import check_writable, staged_file
+from coforce.results.claims import judge
 from coforce.results.run_folder import read_meta, read_trajectory, scenario_hash
-from coforce.scenarios.build import library_names
+from coforce.scenarios.fields import PaperFigure, paper_order
+from coforce.scenarios.library import library_names
 
 __all__ = [
     "ClaimResult",
     "check_claims",
+    "judge",
     "reproduce",
     "reusable",
-    "PAPER_SCENARIOS",
-    "PAPER_FIGURES",
+    "paper_scenarios",
+    "missing_extras",
 ]
 
-#: the paper scenarios, in the order they are run (claims with ``other`` need that run)
-PAPER_SCENARIOS = (
-    "liu-arimoto-implicit",
-    "liu-arimoto-explicit",
-    "rigid-grasp-squeeze-id",
-    "rigid-grasp-trapezoid",
-    "rigid-grasp-circle",
-    "rigid-grasp-async-0.4",
-    "rigid-grasp-async-1.0",
-    "rigid-grasp-circle-async",
-    "rigid-grasp-leader-follower",
-    "rigid-grasp-centralized",
-    "cooperation-planar-implicit",
-    "cooperation-planar-explicit",
-    "cooperation-puma-implicit",
-    "cooperation-puma-explicit",
-    "cooperation-three-arms",
-    "dual-puma-squeeze-id",
-    "dual-puma-box-move",
-    "dual-puma-box-move-tared",
-    "dual-puma-async",
-)
 
-#: what each paper scenario reproduces: (paper, figure(s) or section, what the paper shows there).
-#: The report puts it beside coforce's figure; the README's scenario table is checked against it.
-LIU = "Liu & Arimoto (1996)"
-GRASP = "Rigid-grasp paper"
-PAPER_FIGURES = {
-    "liu-arimoto-implicit": (
-        LIU,
-        "Fig. 2",
-        "implicit controller on the PUMA: joint errors and force error vs time",
-    ),
-    "liu-arimoto-explicit": (
-        LIU,
-        "Fig. 3",
-        "explicit controller on the PUMA: joint errors and force error vs time",
-    ),
-    "cooperation-planar-implicit": (
-        LIU,
-        "Sec. 6, Theorem 4",
-        "two planar arms holding one object, implicit law (no figure in the paper)",
-    ),
-    "cooperation-planar-explicit": (
-        LIU,
-        "Sec. 6, Theorem 4",
-        "two planar arms holding one object, explicit law (no figure in the paper)",
-    ),
-    "cooperation-puma-implicit": (
-        LIU,
-        "Sec. 6, Theorem 4",
-        "two PUMA 560 holding one object, implicit law (no figure in the paper)",
-    ),
-    "cooperation-puma-explicit": (
-        LIU,
-        "Sec. 6, Theorem 4",
-        "two PUMA 560 holding one object, explicit law (no figure in the paper)",
-    ),
-    "cooperation-three-arms": (
-        LIU,
-        "Sec. 6, Theorem 4",
-        "three planar arms holding one object (no figure in the paper)",
-    ),
-    "rigid-grasp-squeeze-id": (
-        GRASP,
-        "Fig. 3",
-        "singular values of the identification matrix over random moves (σ = 0.001)",
-    ),
-    "rigid-grasp-trapezoid": (
-        GRASP,
-        "Figs. 4–6",
-        "three robots move the load on a trapezoidal velocity profile: motion and contact forces",
-    ),
-    "rigid-grasp-circle": (
-        GRASP,
-        "Figs. 7–9",
-        "the load tracks a circle: motion and the induced force transient",
-    ),
-    "rigid-grasp-async-0.4": (
-        GRASP,
-        "Fig. 10",
-        "robot 1's desired trajectory 400 ms ahead of the others (trapezoid)",
-    ),
-    "rigid-grasp-async-1.0": (
-        GRASP,
-        "Fig. 10",
-        "robot 1's desired trajectory 1 s ahead of the others (trapezoid)",
-    ),
-    "rigid-grasp-circle-async": (
-        GRASP,
-        "Figs. 11–12",
-        "circle with robot 1's trajectory 1 s ahead: motion and contact forces",
-    ),
-    "rigid-grasp-leader-follower": (
-        GRASP,
-        "Sec. III, conclusion",
-        "the leader/follower baseline the paper compares with (no figure)",
-    ),
-    "rigid-grasp-centralized": (
-        GRASP,
-        "Sec. III.B, (B18)",
-        "the centralized squeeze law (no figure)",
-    ),
-    "dual-puma-squeeze-id": (
-        GRASP,
-        "Fig. 15",
-        "singular values over the identification experiments on the two PUMA 560: one squeeze direction",
-    ),
-    "dual-puma-box-move": (
-        GRASP,
-        "Sec. IV, Fig. 13",
-        "the two PUMA 560 move a box horizontally (the paper shows the set-up, not results)",
-    ),
-    "dual-puma-box-move-tared": (
-        GRASP,
-        "Sec. IV",
-        "the box move with wrist sensors tared before grasping (coforce's addition)",
-    ),
-    "dual-puma-async": (
-        GRASP,
-        "Sec. IV",
-        "the box move with the arms' clocks started apart (asynchronous operation)",
-    ),
-    "mujoco-liu-arimoto-explicit": (
-        LIU,
-        "Fig. 3, cross-checked",
-        "the explicit run in coforce's plant and in MuJoCo side by side",
-    ),
-    "mujoco-rigid-grasp-trapezoid": (
-        GRASP,
-        "Figs. 4–6, cross-checked",
-        "the trapezoid run in coforce's plant and in MuJoCo side by side",
-    ),
-}
+def _papers() -> dict[str, PaperFigure]:
+    """Shipped scenario → its ``[scenario.paper]`` table (what it reproduces), for every shipped
+    scenario that has one, in the papers' order (``order``; claims with ``other`` need that run
+    too: :func:`reproduce` runs it first)."""
+    from coforce.kinds import load_scenario
+    from coforce.scenarios.library import library_path
 
-#: scenarios that need an optional extra: run by ``reproduce`` when it is installed, else skipped
-OPTIONAL_SCENARIOS = {
-    "mujoco-liu-arimoto-explicit": "mujoco",
-    "mujoco-rigid-grasp-trapezoid": "mujoco",
-}
+    papers = {}
+    for n in library_names():
+        paper = load_scenario(library_path(n))[0].scenario.paper
+        if paper is not None:
+            papers[n] = paper
+    return dict(sorted(papers.items(), key=lambda kv: paper_order(*kv)))
+
+
+def paper_scenarios() -> list[str]:
+    """The paper scenarios, in the order ``coforce reproduce`` runs them by default: the shipped
+    scenarios with a ``[scenario.paper]`` table (those whose ``extra`` is not installed are
+    skipped, see :func:`missing_extras`)."""
+    return list(_papers())
 
 
 def missing_extras(names) -> dict[str, str]:
-    """{scenario: why it is skipped} for the optional scenarios whose extra is not installed."""
+    """{scenario: why it is skipped} for the paper scenarios whose ``[scenario.paper] extra`` is
+    not installed."""
+    papers = _papers()
     out = {}
     for n in names:
-        mod = OPTIONAL_SCENARIOS.get(n)
+        mod = papers[n].extra if n in papers else None
         if mod:
             try:
                 __import__(mod)
             except ImportError:
                 out[n] = f"skipped: needs {mod} (pip install 'coforce[{mod}]')"
     return out
-
-
-_OPS = {"<": operator.lt, "<=": operator.le, ">": operator.gt, ">=": operator.ge, "==": operator.eq}
 
 
 @dataclass
@@ -191,24 +73,6 @@ class ClaimResult:
     reference: float | None
     reference_label: str
     passed: bool
-
-
-def judge(
-    claim, metrics: dict, status: str, others: dict[str, dict]
-) -> tuple[bool, float | None, float | None]:
-    """One claim of a run: (held, measured, reference). ``metrics`` is the run's, ``others`` the
-    metrics of the runs a comparison claim names. A claim holds only for a complete run whose
-    metric and reference both exist. The one place claims are judged (reproduce, the report and
-    the tests that re-read the folders all call it)."""
-    measured = metrics.get(claim.metric)
-    ref = others.get(claim.other, {}).get(claim.metric) if claim.other is not None else claim.value
-    ok = (
-        status == "complete"
-        and measured is not None
-        and ref is not None
-        and _OPS[claim.op](measured, ref)
-    )
-    return bool(ok), measured, ref
 
 
 def check_claims(run: RunResult, others: dict[str, RunResult]) -> list[ClaimResult]:
@@ -281,7 +145,7 @@ def reproduce(
     whose run folder is complete, of the same scenario as run (its hash) and coforce version, is
     not run again but read back (``fresh=True`` runs everything). ``progress(text)`` is told each
     scenario as it starts, with the reason in parentheses when it is skipped or run again."""
-    names = list(names or (*PAPER_SCENARIOS, *OPTIONAL_SCENARIOS))
+    names = list(names or paper_scenarios())
     skipped = missing_extras(names)
     if skipped and progress:
         for n, why in skipped.items():
@@ -296,7 +160,7 @@ def reproduce(
         )
     check_writable(out_dir)
     from coforce.kinds import load_scenario
-    from coforce.scenarios.build import library_path
+    from coforce.scenarios.library import library_path
 
     ordered: list[str] = []
     for n in names:  # claims comparing with another scenario need that run too: run it first

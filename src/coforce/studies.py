@@ -1,14 +1,15 @@
 """Studies that compare schemes over a parameter, written as one folder with a table and a figure.
 
-``speed_study``: the paper's conclusion (SPEC B.5) measured rather than assumed — decentralized
-squeeze control (B14 + B20) against the leader/follower baseline on the same rest-to-rest task
-at several motion speeds: force regulation error (max ‖f − f_des‖) and motion accuracy side by
-side. The baseline is run twice: with the shipped, compliant followers (admittance spring
-K_a = 200 N/m), and *best-tuned* — at each speed the follower gains of ``FOLLOWER_GRID`` with the
-smallest force deviation — so the comparison does not rest on one tuning. "Achievable speed"
-(chosen definition): the shortest move time whose force deviation stays below ``force_band_N``
-(default 25 % of the squeeze magnitude, 5.5 N) with the load within 2 cm of its goal. The study
-reports; it is not a pass/fail claim.
+``speed_study``: the rigid-grasp paper's conclusion (tighter force regulation and higher motion
+speed than leader/follower) measured rather than assumed — decentralized squeeze control
+(B14 + B20) against the leader/follower baseline on the same rest-to-rest task at several
+motion speeds: force regulation error (max ‖f − f_des‖) and motion accuracy side by side. The
+baseline is run twice: with the shipped, compliant followers (admittance spring K_a = 200 N/m),
+and *best-tuned* — at each speed the follower gains of ``FOLLOWER_GRID`` with the smallest force
+deviation — so the comparison does not rest on one tuning. "Achievable speed" (chosen
+definition): the shortest move time whose force deviation stays below ``force_band_N`` (default
+25 % of the squeeze magnitude, 5.5 N) with the load within 2 cm of its goal. The study reports;
+it is not a pass/fail claim.
 """
 
 from __future__ import annotations
@@ -20,10 +21,10 @@ from pathlib import Path
 import numpy as np
 
 from coforce.kinds.pipeline import load_and_build
-from coforce.report.grasp_plots import plot_speed_study
-from coforce.results.grasp_metrics import grasp_metrics
+from coforce.kinds.rigid_grasp.figures import plot_speed_study
+from coforce.kinds.rigid_grasp.metrics import grasp_metrics
 from coforce.results.run_folder import RunFolder
-from coforce.scenarios.build import library_path
+from coforce.scenarios.library import library_path
 from coforce.sim.grasp_simulate import simulate_grasp
 
 __all__ = ["speed_study", "MOVE_TIMES_S"]

@@ -267,7 +267,7 @@ def run_point(scenario: str, overrides: list[str], folder: str) -> dict:
     from coforce.kinds import load_scenario
     from coforce.kinds.pipeline import run_scenario
     from coforce.results.run_folder import RunFolder, scenario_hash
-    from coforce.scenarios.build import resolve_scenario
+    from coforce.scenarios.library import resolve_scenario
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -318,7 +318,7 @@ def run_sweep(
     """Run (or resume) the sweep; returns {"rows", "skipped", "ran", "wall_s", "folder"}."""
     from coforce.kinds import load_scenario
     from coforce.results.run_folder import scenario_hash
-    from coforce.scenarios.build import resolve_scenario
+    from coforce.scenarios.library import resolve_scenario
 
     root = Path(out_dir) / spec.name
     pts = grid(spec)

@@ -1,4 +1,4 @@
-"""Control laws. Each is a small class under the controller contract (DESIGN.md)."""
+"""Control laws. Each is a small class under the controller contract (coforce.control.base)."""
 
 from coforce.control.base import Controller
 from coforce.control.liu_arimoto import (

@@ -1,21 +1,24 @@
-"""Decentralized motion and squeeze-force control of an arm holding a shared load (SPEC B.5).
+"""Decentralized motion and squeeze-force control of an arm holding a shared load (the
+rigid-grasp paper, Sec. IV).
 
 The second paper's per-robot law (B14 + B20) in the task space of one arm's grasp point
-x_i ∈ R³ (the load is held at points: SPEC B.1's rigid point attachment in 3-D):
+x_i ∈ R³ (the load is held at points: the rigid point attachment (B2) in 3-D):
 
     F_m,i = −K_p (x_i − x_des,i(t_i)) − K_d (ẋ_i − ẋ_des,i(t_i))              (B14)
     F_s,i = −k_I P_i z_i + f_des,i,   ż_i = P_i (f̂_i − f_des,i)                  (B20), C(s) = k_I/s
     F_i   = F_m,i + F_s,i                                                      (B11)
 
 f̂_i is the force the arm exerts on the load, from its own wrist sensor after gravity
-compensation with its own tool estimate (coforce.sim.wrist_sensor). P_i is the projector on
+compensation with its own tool estimate (:func:`contact_force_estimate`; the sensor is
+coforce.sim.wrist_sensor). P_i is the projector on
 the arm's own squeeze direction n_i (its block of the identified squeeze basis, a datum of the
 shared plan): P_i = n_i n_iᵀ ("squeeze" integral, default), or P_i = I (B20 literally, the
 "full" integral). Why the projection (chosen, a result shown in the report): (B20) has an
-equilibrium only if f_des is exactly balanced by the load (SPEC B.4 finding 1); a real arm's
-force reading carries a bias and a tool-mass error that no arm can know, and with P_i = I the
-load then drifts without end in the direction of the net reading error (mostly vertical, the
-tool weight); with P_i = n_i n_iᵀ only the component along the contact line is integrated.
+equilibrium only if f_des is exactly balanced by the load (docs/theory.md B.7, finding 1); a
+real arm's force reading carries a bias and a tool-mass error that no arm can know, and with
+P_i = I the load then drifts without end in the direction of the net reading error (mostly
+vertical, the tool weight); with P_i = n_i n_iᵀ only the component along the contact line is
+integrated.
 
 f_des,i = σ_d n_i + w_i: the squeeze setpoint plus arm i's share of the load's weight
 (w_i = −m̂ g_W / N, the load's estimated mass from the shared plan; chosen): the load's known
@@ -45,12 +48,30 @@ import pinocchio as pin
 
 from coforce.models.robot import Robot
 from coforce.signals import NO_INFO, Command, Measurement, Step
-from coforce.sim.wrist_sensor import contact_force_estimate
 from coforce.trajectories.load import LoadPlan
 
-__all__ = ["ArmGraspGains", "DisplacedTarget", "SetpointSchedule", "ArmGraspController"]
+__all__ = [
+    "ArmGraspGains",
+    "DisplacedTarget",
+    "SetpointSchedule",
+    "ArmGraspController",
+    "contact_force_estimate",
+]
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+def contact_force_estimate(
+    reading: np.ndarray,
+    R_WS: np.ndarray,
+    tool_mass_estimate_kg: float,
+    gravity: np.ndarray,
+    bias_estimate: np.ndarray | None = None,
+) -> np.ndarray:
+    """f̂ = −(R_WS (F_S − b̂_F) − m̂_t g): the force the arm exerts on the load, from its own
+    reading, its own tool estimate and (if tared) its own bias estimate (module docstring)."""
+    F = reading[:3] if bias_estimate is None else reading[:3] - bias_estimate[:3]
+    return -(R_WS @ F - tool_mass_estimate_kg * np.asarray(gravity, float))
 
 
 @dataclass(frozen=True)

@@ -139,39 +139,49 @@ class CooperativeArmController:
             raise InvalidGain(f"K_s needs {self.robot.n} entries for arm {arm}")
         self.explicit = gains.lam is not None
         self._Kf = _diag_pd("K_f", gains.K_f, chain.m) if self.explicit else None
+        # constant over the run: built once here, not every sample
+        self._eye = np.eye(self.robot.n)
+        self._g, self._beta = float(gains.gamma), float(gains.beta)
+        self._lam = float(gains.lam or 0.0)
 
     def initial_memory(self) -> CooperationMemory:
         return CooperationMemory(P=np.zeros(self.chain.m), dF=np.zeros(self.chain.m))
 
     def _law(self, t: float, y: Measurement, m: CooperationMemory):
-        g, beta = self.gains.gamma, self.gains.beta
-        lam = self.gains.lam or 0.0
-        k = self.plan.index(t)
+        g, beta, lam, explicit = self._g, self._beta, self._lam, self.explicit
         pl = self.plan
+        k = pl.index(t)
         q, dq = y.q, y.dq
         J, Jd = self.chain.own_block(self.arm, q, dq)  # own joint state only
         Jp, Jpd = _pinv_rate(J, Jd)
-        Qm = np.eye(q.size) - Jp @ J
-        Qd = -(Jpd @ J + Jp @ Jd)
-        a = pl.dq[k] - g * (q - pl.q[k])
-        b = pl.ddq[k] - g * (dq - pl.dq[k])
+        Qm = self._eye - Jp.dot(J)
+        Qd = -(Jpd.dot(J) + Jp.dot(Jd))
+        qd_k, dqd_k, p_k = pl.q[k], pl.dq[k], pl.p[k]
+        a = dqd_k - g * (q - qd_k)
+        b = pl.ddq[k] - g * (dq - dqd_k)
         dP = m.P - pl.P[k]  # ΔP_i
-        dp = J @ dq - pl.p[k]  # Δp_i
+        Jdq = J.dot(dq)
+        dp = Jdq - p_k  # Δp_i
         df = y.f - pl.f_d  # Δf, from this arm's own force sensor
-        w = pl.p[k] - beta * dP + (lam * m.dF if self.explicit else 0.0)
-        wdot = pl.pdot[k] - beta * dp + (lam * df if self.explicit else 0.0)
-        dq_r = Qm @ a + Jp @ w
-        ddq_r = Qm @ b + Qd @ a + Jpd @ w + Jp @ wdot
+        if explicit:
+            w = p_k - beta * dP + lam * m.dF
+            wdot = pl.pdot[k] - beta * dp + lam * df
+        else:
+            w = p_k - beta * dP + 0.0
+            wdot = pl.pdot[k] - beta * dp + 0.0
+        dq_r = Qm.dot(a) + Jp.dot(w)
+        ddq_r = Qm.dot(b) + Qd.dot(a) + Jpd.dot(w) + Jp.dot(wdot)
         s = dq - dq_r
-        f_ff = pl.f_d - (self._Kf @ m.dF if self.explicit else 0.0)
+        f_ff = pl.f_d - (self._Kf.dot(m.dF) if explicit else 0.0)
         model, data = self.robot.model, self._data
         C = pin.computeCoriolisMatrix(model, data, q, dq)
         tau = (
-            pin.rnea(model, data, q, dq, ddq_r) - (C + self._Ks) @ s - J.T @ f_ff
+            pin.rnea(model, data, q, dq, ddq_r) - (C + self._Ks).dot(s) - J.T.dot(f_ff)
         )  # (A13)/(A22) per arm
+        T = self.period_s
         m_next = CooperationMemory(
-            P=m.P + self.period_s * (J @ dq),
-            dF=m.dF + self.period_s * df if self.explicit else m.dF,
+            P=m.P + T * Jdq,
+            dF=m.dF + T * df if explicit else m.dF,
         )
         return Command(tau=tau, robot=self.arm), m_next, s, dP, dp
 
@@ -184,8 +194,7 @@ class CooperativeArmController:
         if not want_info:
             return Step(cmd, m_next, NO_INFO)
         H = pin.crba(self.robot.model, self._data, y.q)
-        lam = self.gains.lam or 0.0
-        V = 0.5 * float(s @ H @ s) + (
-            0.5 * lam * float(m.dF @ m.dF) if self.explicit else 0.0
+        V = 0.5 * float(s.dot(H).dot(s)) + (
+            0.5 * self._lam * float(m.dF.dot(m.dF)) if self.explicit else 0.0
         )  # (A36)
         return Step(cmd, m_next, {"V": V, "s": s, "dP": dP, "dp": dp})

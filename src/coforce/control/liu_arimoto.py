@@ -1,6 +1,6 @@
 """Liu & Arimoto (1996): implicit and explicit force control on a moving surface.
 
-Notation (SPEC Part A): Δq = q − q_d, Δf = f − f_d, ΔF = ∫₀ᵗ Δf dt. ``½Ḣ + C`` is
+Notation (docs/theory.md Part A): Δq = q − q_d, Δf = f − f_d, ΔF = ∫₀ᵗ Δf dt. ``½Ḣ + C`` is
 Pinocchio's Coriolis matrix (``RobotTerms.C``).
 
 Implicit controller (Section 4, no force sensor)::
@@ -20,7 +20,7 @@ Explicit controller (Section 5, force sensor, integral force feedback)::
     V   = ½ sᵀ H s + (λ/2) ΔFᵀΔF,  V̇ = −sᵀK_s s − λ ΔFᵀK_fΔF             (A24, A25)
 
 Sign of λΔF in (A19): the OCR of the paper reads ``p − λΔF``; ``+λΔF`` is the sign under
-which (A24)–(A26) hold (SPEC A.4). tests/test_liu_arimoto.py keeps both facts tested.
+which (A24)–(A26) hold (Section 5). tests/test_liu_arimoto.py keeps both facts tested.
 
 Discrete time. The law is evaluated at the sample instants t_k = k·period and held
 (zero-order hold). ΔF is integrated by the rectangle rule from the measured force:

@@ -1,4 +1,5 @@
-"""Joint-space orthogonalisation (SPEC A.2, eqs. A5–A9) and its time derivatives.
+"""Joint-space orthogonalisation (Liu & Arimoto 1996, Sec. 3, eqs. A5–A9) and its time
+derivatives.
 
     J⁺ = J_φᵀ (J_φ J_φᵀ)⁻¹                                        (A7)
     P  = J⁺ J_φ                                                  (A5)

@@ -1,4 +1,4 @@
-"""Motion and squeeze-force control of robots rigidly grasping a load (SPEC Part B.2–B.3).
+"""Motion and squeeze-force control of robots rigidly grasping a load (the paper's Secs. III.A–B).
 
 Per robot i (own signals only: position x_i, velocity ẋ_i, force sensor f_i, own clock t_i,
 own desired position from the shared load plan and its own grasp point):
@@ -12,7 +12,7 @@ the velocity error (chosen: it reduces to B14 at rest). Centralized squeeze cont
 the robot's own force error by its share of the projected squeeze error (needs all forces):
 
     F_s = −k_I z + f_s,des,  ż = f_s − f_s,des,  f_s = P_N f,  P_N = I − A(AᵀA)⁻¹Aᵀ    (B18)
-    k̇_I,i = −α (k_I,i − k_I,0) + β ‖f_s,i − f_s,des,i‖²          (gain adaptation, SPEC B.3)
+    k̇_I,i = −α (k_I,i − k_I,0) + β ‖f_s,i − f_s,des,i‖²          (gain adaptation, Sec. III.B)
 
 Leader/follower baseline (the approach the paper argues against; our exact law): the leader
 (robot 0) runs (B14) plus the feedforward f_s,des,0 and servoes the load; each follower runs
@@ -334,8 +334,8 @@ class CentralizedSqueezeController:
     Setpoint (our choice, documented): ``f_des`` is the squeeze at θ = 0 and the controller turns
     it with the load, f_s,des,i(θ̂) = R(θ̂) f_s,des,i, so it stays in N(Aᵀ(θ̂)). (B18) writes
     f_s,des constant; for a rotating load a world-fixed setpoint leaves N(Aᵀ) and the integral
-    drives the load's orientation away (SPEC B.4 finding 1, and the slow mode of README finding 4).
-    The decentralized law cannot do this: no robot knows θ.
+    drives the load's orientation away (docs/theory.md B.7, finding 1, and the slow mode of
+    finding 4). The decentralized law cannot do this: no robot knows θ.
 
     Memory: (z (N, 2), k_I (N,)).
     """

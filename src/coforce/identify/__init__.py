@@ -1,4 +1,5 @@
-"""Identification: the squeeze subspace from deliberately infeasible setpoints (SPEC B.2–B.3)."""
+"""Identification: the squeeze subspace from deliberately infeasible setpoints (Proposition 2 of
+the rigid-grasp paper, Secs. III.A–III.B; docs/theory.md B.6)."""
 
 from coforce.identify.squeeze import (
     SqueezeIdentification,

@@ -1,4 +1,5 @@
-"""Squeeze-subspace identification (Proposition 2, SPEC B.2 and B.3).
+"""Squeeze-subspace identification (Proposition 2; the rigid-grasp paper, Secs. III.A–III.B;
+docs/theory.md B.6).
 
 Under decentralized PD (B14) with a constant setpoint x_des, the robots settle at the unique
 kinematically consistent x* solving Aᵀ K_p (x* − x_des) = 0 (B15, Proposition 1). For an
@@ -7,7 +8,7 @@ zero, and it lies in N(Aᵀ) (Proposition 2). So: draw random infeasible setpoin
 record g_k, stack G = [g_1 … g_k]; the singular values of G count dim N(Aᵀ) and its left
 singular vectors are a basis — with no knowledge of A.
 
-Setpoints (SPEC B.4: "noise level σ = 0.001"): x_des,k = φ(x_c,0) + δ_k, δ_k ~ N(0, σ² I) per
+Setpoints (Fig. 3: "noise level σ = 0.001"): x_des,k = φ(x_c,0) + δ_k, δ_k ~ N(0, σ² I) per
 robot coordinate, σ = 0.001 m around the current grasp configuration — our reading of the
 paper's σ as the size of the random infeasibility. Measurement noise on the recorded positions
 is a separate option (default 0).

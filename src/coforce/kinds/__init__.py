@@ -1,4 +1,4 @@
-"""Experiment kinds: one package each (schema, build, run, metrics, figures), registered in
+"""Experiment kinds: one package each (schema, build, execute, metrics, figures), registered in
 :mod:`coforce.kinds.base`. Importing this package registers the shipped kinds; a kind of your
 own is one more :func:`register` call (docs/architecture.md, "How to add a kind")."""
 
@@ -11,11 +11,21 @@ import coforce.kinds.liu_arimoto  # noqa: F401  (the default kind: registered fi
 import coforce.kinds.rigid_grasp  # noqa: F401
 import coforce.kinds.cooperation  # noqa: F401
 import coforce.kinds.arm_grasp  # noqa: F401
-from coforce.kinds.base import ExperimentKind, RunResult, get, kind_of, names, register, schemas
+from coforce.kinds.base import (
+    ExperimentKind,
+    Outcome,
+    RunResult,
+    get,
+    kind_of,
+    names,
+    register,
+    schemas,
+)
 from coforce.scenarios import files as _files
 
 __all__ = [
     "ExperimentKind",
+    "Outcome",
     "RunResult",
     "register",
     "get",

@@ -1,23 +1,28 @@
-"""Run one scenario of any registered kind into its run folder: load → the kind's build →
-the kind's run (the one loop, then store → metrics → figures)."""
+"""Run one scenario of any registered kind into its run folder, the one pipeline of every kind:
+load → the kind's build (before any folder exists) → folder → the kind's execute (the one loop)
+→ trajectory → metrics → figures → meta.json (docs/architecture.md)."""
 
 from __future__ import annotations
 
 import json
 import time
 from pathlib import Path
+from typing import Any, NamedTuple
 
 from coforce import interrupts
 from coforce.errors import ScenarioError
 from coforce.kinds import kind_of, load_scenario
-from coforce.kinds.base import RunResult
+from coforce.kinds.base import ExperimentKind, RunResult
+from coforce.kinds.crosscheck import CrossCheck
 from coforce.results.atomic import check_writable
-from coforce.results.run_folder import read_meta
-from coforce.scenarios.build import resolve_scenario
+from coforce.results.run_folder import RunFolder, read_meta
+from coforce.scenarios.library import resolve_scenario
 
 __all__ = [
     "RunResult",
+    "Prepared",
     "run_scenario",
+    "run_prepared",
     "load_run",
     "prepare",
     "load_and_build",
@@ -25,20 +30,31 @@ __all__ = [
 ]
 
 
-def prepare(name_or_file: str, overrides: list[str] | None = None):
-    """(kind, the built experiment, raw dict as run, path, source) for a library name or a
-    TOML file of any registered kind. Bad input raises ScenarioError; nothing is written."""
+class Prepared(NamedTuple):
+    """A scenario read and built, nothing written yet."""
+
+    kind: ExperimentKind
+    setup: Any  # what kind.build made
+    raw: dict  # the file as run (overrides applied)
+    path: Path
+    source: str  # the name errors give it
+    scenario: Any  # the parsed file (kind.schema)
+
+
+def prepare(name_or_file: str, overrides: list[str] | None = None) -> Prepared:
+    """A library name or a TOML file of any registered kind, read and built. Bad input raises
+    ScenarioError; nothing is written."""
     path = resolve_scenario(name_or_file)
     sc, raw = load_scenario(path, overrides)
     source = str(path) if not overrides else f"{path} (with --set)"
     kind = kind_of(sc)
-    return kind, kind.build(sc, path=path, source=source), raw, path, source
+    return Prepared(kind, kind.build(sc, path=path, source=source), raw, path, source, sc)
 
 
 def load_and_build(name_or_file: str, overrides: list[str] | None = None):
     """(the built experiment, raw dict as run): :func:`prepare` without the rest."""
-    _, setup, raw, _, _ = prepare(name_or_file, overrides)
-    return setup, raw
+    p = prepare(name_or_file, overrides)
+    return p.setup, p.raw
 
 
 def local_controllers(kind, setup, *, source: str) -> list:
@@ -73,21 +89,48 @@ def run_scenario(
     if duration_s is not None:
         overrides.append(f"scenario.duration_s={float(duration_s)!r}")
     t_build = time.perf_counter()
-    kind, setup, raw, path, source = prepare(name_or_file, overrides)
+    p = prepare(name_or_file, overrides)
     build_s = time.perf_counter() - t_build
-    if remote is not None:
-        local_controllers(
-            kind, setup, source=str(path)
-        )  # refuses what cannot be distributed, in one line
-    return kind.run(
-        setup,
-        raw,
-        out_dir=Path(out_dir),
-        figures=figures,
-        path=path,
-        source=source,
-        build_s=build_s,
-        remote=remote,
+    if remote is not None:  # refuses what cannot be distributed, in one line
+        local_controllers(p.kind, p.setup, source=str(p.path))
+    return run_prepared(p, out_dir=Path(out_dir), figures=figures, build_s=build_s, remote=remote)
+
+
+def run_prepared(
+    p: Prepared, *, out_dir: Path, figures: bool = True, build_s: float = 0.0, remote=None
+) -> RunResult:
+    """Write ``out_dir/<name>/`` for a prepared scenario: the folder, then the kind's execute,
+    the trajectory (also when the run stopped early), the kind's metrics, its figures and the
+    final meta.json. Ctrl-C, SIGTERM and errors leave the folder's meta.json truthful
+    (coforce.results.run_folder.RunFolder.guard)."""
+    sc, setup = p.scenario, p.setup
+    steps = CrossCheck if isinstance(setup, CrossCheck) else p.kind  # both plants, side by side
+    folder = RunFolder.create(out_dir, sc.name, scenario_raw=p.raw, seed=sc.scenario.seed)
+    with folder.guard():
+        out = steps.execute(setup, remote=remote)
+        tr = out.trajectory
+        tr.attrs.setdefault("scenario", sc.name)
+        folder.write_trajectory(tr)
+        for name, obj in out.files.items():
+            folder.write_json(name, obj)
+        enough = len(tr) >= out.min_samples
+        metrics = steps.metrics(setup, out) if enough else {}
+        metrics["status"] = out.status
+        folder.write_json("metrics.json", metrics)
+        if figures and enough and steps.figures is not None:
+            with folder.figures() as figdir:
+                steps.figures(setup, out, figdir)
+        extra = {"build_time_s": build_s}
+        if out.simulated:
+            extra["simulated_s"] = float(tr.t[-1]) if len(tr) else 0.0
+        folder.finish(
+            status=out.status,
+            diagnosis=out.diagnosis,
+            wall_time_s=out.wall_time_s,
+            extra={**extra, **out.meta},
+        )
+    return RunResult(
+        sc.name, folder.path, folder.meta["status"], folder.meta["diagnosis"], metrics, sc
     )
 
 

@@ -1,4 +1,4 @@
-"""Rigid grasp of a planar load by N point robots (SPEC Part B.1, eqs. B1–B8).
+"""Rigid grasp of a planar load by N point robots (the rigid-grasp paper, Sec. II, eqs. B1–B8).
 
 Load pose x_c = [θ, x, y] (rad, m, m); grasp points r_i in the load frame, (N, 2).
 
@@ -27,7 +27,7 @@ _ROT90 = np.array([[0.0, 1.0], [-1.0, 0.0]])  # row vector (x, y) ↦ (−y, x)
 
 
 def grasp_points_on_circle(radius_m: float, angles_rad) -> np.ndarray:
-    """r_i = r_c [cos a_i, sin a_i] (the paper's robots sit on the load's rim, SPEC B.4)."""
+    """r_i = r_c [cos a_i, sin a_i] (the paper's robots sit on the load's rim, Sec. III.C)."""
     a = np.asarray(angles_rad, float)
     return radius_m * np.column_stack([np.cos(a), np.sin(a)])
 
@@ -138,8 +138,8 @@ def squeeze_projector(A: np.ndarray, weight: np.ndarray | None = None) -> np.nda
     """Projector onto N(Aᵀ) along R(A): P = I − W⁻¹A (Aᵀ W⁻¹ A)⁻¹ Aᵀ (W = I: orthogonal).
 
     AᵀP = 0 for any SPD weight W; P is W-orthogonal (the split f = f_m + f_s that minimises the
-    W-norm of f_m, SPEC B.3: it depends on the units through W). With W = I this is
-    A⊥ᵀ(A⊥A⊥ᵀ)⁻¹A⊥ of (B18) for any full-row-rank A⊥ with N(A⊥) = R(A)."""
+    W-norm of f_m; as the paper's Sec. III.B notes, it depends on the units through W). With
+    W = I this is A⊥ᵀ(A⊥A⊥ᵀ)⁻¹A⊥ of (B18) for any full-row-rank A⊥ with N(A⊥) = R(A)."""
     n = A.shape[0]
     WiA = A if weight is None else np.linalg.solve(np.asarray(weight, float), A)
     return np.eye(n) - WiA @ np.linalg.solve(A.T @ WiA, A.T)

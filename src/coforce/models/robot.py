@@ -3,7 +3,7 @@
 The :class:`Robot` is immutable model data; every user (plant, each controller) makes
 its own scratch with :meth:`Robot.new_data` and passes it in. Nothing is shared.
 
-Quantities (SPEC A.1, eq. A4):
+Quantities (Liu & Arimoto 1996, Sec. 2, eq. A4):
     H(q)       joint-space inertia incl. motor inertia (``model.armature``)   (N, N)
     C(q, q̇)    Pinocchio's Coriolis matrix with Ḣ − 2C skew; it *is* the paper's ½Ḣ + C  (N, N)
     G(q)       generalized gravity                                            (N,)
@@ -13,6 +13,7 @@ Quantities (SPEC A.1, eq. A4):
 
 from __future__ import annotations
 
+import math
 import tomllib
 from dataclasses import dataclass
 from importlib import resources
@@ -23,7 +24,7 @@ import pinocchio as pin
 
 from coforce.errors import ModelError
 
-__all__ = ["Robot", "RobotTerms", "BUILTIN_ROBOTS"]
+__all__ = ["Robot", "RobotTerms", "BUILTIN_ROBOTS", "reach_m"]
 
 BUILTIN_ROBOTS = ("puma560", "planar3r")
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
@@ -244,3 +245,16 @@ class Robot:
             out.C = pin.computeCoriolisMatrix(model, data, q, dq)  # (A4) ½Ḣ + C
             out.G = pin.computeGeneralizedGravity(model, data, q)  # (A4) G(q)
         return out
+
+
+def reach_m(robot: Robot) -> float:
+    """An upper bound on the distance from the arm's base to its end-effector (the sum of its link
+    lengths, tool included); inf for an arm with a joint that is not revolute."""
+    m = robot.model
+    names = [m.joints[j].shortname() for j in range(1, m.njoints)]
+    if not all(n.startswith(("JointModelR", "JointModelRevolute")) for n in names):
+        return math.inf
+    links = sum(
+        float(np.linalg.norm(m.jointPlacements[j].translation)) for j in range(1, m.njoints)
+    )
+    return links + float(np.linalg.norm(m.frames[robot.ee_id].placement.translation))

@@ -3,7 +3,7 @@
 A surface gives, at an end-effector position x (world, m) and time t (s):
 
     φ(x, t)            (M,)    constraint value; normalise it so ∂φ/∂x has unit rows and the
-                               multiplier f is the normal force in newtons (SPEC A.1)
+                               multiplier f is the normal force in newtons (docs/theory.md A.1)
     ∂φ/∂x              (M, 3)
     ∂φ/∂t              (M,)
     d/dt ∂φ/∂x         (M, 3)  = ∂²φ/∂x² ẋ + ∂²φ/∂x∂t, along the motion ẋ
@@ -320,7 +320,8 @@ def constraint_terms(
     dq: np.ndarray,
     t: float,
 ) -> SurfaceTerms:
-    """J_φ, p, J̇_φ, ṗ from the surface and the end-effector kinematics (SPEC A.2)."""
+    """J_φ, p, J̇_φ, ṗ from the surface and the end-effector kinematics (A2, A3 and their rates;
+    docs/theory.md A.1)."""
     phi, g, pt, g_rate, pt_rate = surface.evaluate(p_WE, J_v @ dq, t)  # g: (M, 3)
     return SurfaceTerms(
         phi=phi,  # (A1)

@@ -3,7 +3,7 @@
 - rigid grasp: the load (disk and orientation mark), the robots at their grasp points and the
   contact forces as arrows, top view;
 - single arm on the moving plane: the tool point and the tilting plane's trace in the x-z plane
-  (the plane turns about y, SPEC A.6), with the desired circle's trace;
+  (the plane turns about y, Liu & Arimoto 1996, Sec. 7), with the desired circle's trace;
 - dual-arm box: top view of the two grasp points, the box between them and the forces.
 """
 

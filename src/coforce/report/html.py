@@ -2,10 +2,12 @@
 
 It reads only what the runs wrote (``meta.json``, ``metrics.json``, ``figures/*.png``, the
 claims of each scenario) and never re-simulates. The figures are embedded (base64), so the file
-opens anywhere without a network. For each run: the scenario's description and citation, every
-published claim with the measured value and pass/fail, the figures, the scenario's parameters as
-shipped (the lines marked "chosen" are values the paper does not give, highlighted), and a link
-to the run folder. Sweep folders (``sweep.json``) get their table's size and their figures.
+opens anywhere without a network. For each run: the scenario's description and citation, the
+paper figure it reproduces (the shipped file's ``[scenario.paper]``), every published claim with
+the measured value and pass/fail, the figures, the scenario's parameters as shipped (the lines
+marked "chosen" are values the paper does not give, highlighted), and a link to the run folder.
+Sweep folders (``sweep.json``) get their table's size and their figures; ``bench.json`` its
+table, in the rows the caller's ``bench_rows`` makes (the report imports nothing above it).
 """
 
 from __future__ import annotations
@@ -13,10 +15,11 @@ from __future__ import annotations
 import base64
 import html
 import json
+from collections.abc import Callable
 from datetime import UTC, datetime
 from pathlib import Path
 
-from coforce.reproduce import PAPER_FIGURES
+from coforce.scenarios.fields import paper_order
 
 __all__ = ["write_report"]
 
@@ -204,13 +207,12 @@ def _summary_table(rows: list[tuple]) -> str:
     return f"<table><tr><th>scenario</th><th>reproduces</th><th>claims held</th><th>status</th></tr>{body}</table>"
 
 
-def _benchmarks(out_dir: Path) -> list[str]:
-    """The ``coforce bench --json OUT/bench.json`` figures, if that file is there."""
+def _benchmarks(out_dir: Path, bench_rows: Callable[[dict], list[tuple]] | None) -> list[str]:
+    """The ``coforce bench --json OUT/bench.json`` figures, if that file is there, in the rows
+    ``bench_rows`` makes of them (None: left out)."""
     path = out_dir / "bench.json"
-    if not path.exists():
+    if not path.exists() or bench_rows is None:
         return []
-    from coforce.bench import bench_rows
-
     try:
         res = json.loads(path.read_text())
         rows = bench_rows(res)
@@ -241,8 +243,8 @@ def _benchmarks(out_dir: Path) -> list[str]:
 
 def _claims_rows(name: str, metrics: dict, status: str, others: dict) -> tuple[str, int, int]:
     from coforce.kinds import load_scenario
-    from coforce.reproduce import judge
-    from coforce.scenarios.build import library_names, library_path
+    from coforce.results.claims import judge
+    from coforce.scenarios.library import library_names, library_path
 
     if name not in library_names():
         return "", 0, 0
@@ -266,7 +268,7 @@ def _claims_rows(name: str, metrics: dict, status: str, others: dict) -> tuple[s
 
 
 def _params(name: str, folder: Path) -> str:
-    from coforce.scenarios.build import library_names, library_path
+    from coforce.scenarios.library import library_names, library_path
 
     text = (
         library_path(name).read_text()
@@ -290,10 +292,18 @@ def _params(name: str, folder: Path) -> str:
 DEFAULT_ANIMATIONS = ("liu-arimoto-explicit", "rigid-grasp-circle", "dual-puma-box-move")
 
 
-def write_report(out_dir: Path, *, animate: str = "default") -> Path:
+def write_report(
+    out_dir: Path,
+    *,
+    animate: str = "default",
+    bench_rows: Callable[[dict], list[tuple]] | None = None,
+) -> Path:
     """Write ``out_dir/report.html`` from the run folders there; returns its path. ``animate``:
     "default" (draw the GIFs of DEFAULT_ANIMATIONS that are missing), "all" or "none"; every run
-    with a ``figures/animation.gif`` gets a link to it."""
+    with a ``figures/animation.gif`` gets a link to it. ``bench_rows``: makes the rows (figure,
+    median, min, max, target, met) of ``out_dir/bench.json`` (``coforce bench --json``), i.e.
+    coforce.bench.bench_rows, passed in by the caller (bench is above the report); None: no
+    benchmarks section."""
     out_dir = Path(out_dir)
     if animate != "none":
         from coforce.report.animate import animate_run
@@ -321,14 +331,15 @@ def write_report(out_dir: Path, *, animate: str = "default") -> Path:
     others = {n: r[2] for n, r in runs.items()}
     parts, total_ok, total = [], 0, 0
     placed = set()
-    from coforce.reproduce import OPTIONAL_SCENARIOS, PAPER_SCENARIOS
+    from coforce.kinds import load_scenario
+    from coforce.scenarios.library import library_names, library_path
 
-    order = {n: i for i, n in enumerate((*PAPER_SCENARIOS, *OPTIONAL_SCENARIOS))}
+    shipped = {n: load_scenario(library_path(n))[0] for n in runs if n in library_names()}
     summary = []  # (name, paper figure, claims held, claims, status) for the table at the top
     for title, prefixes in _SECTIONS:
         names = sorted(
             (n for n in runs if n.startswith(prefixes) and n != "rigid-grasp-speed-study"),
-            key=lambda n: (order.get(n, len(order)), n),
+            key=lambda n: paper_order(n, shipped[n].scenario.paper if n in shipped else None),
         )  # the papers' order
         if not names:
             continue
@@ -339,12 +350,10 @@ def write_report(out_dir: Path, *, animate: str = "default") -> Path:
             table, ok, k = _claims_rows(n, metrics, meta.get("status", "?"), others)
             total_ok, total = total_ok + ok, total + k
             desc = cite = ""
-            from coforce.kinds import load_scenario
-            from coforce.scenarios.build import library_names, library_path
-
-            if n in library_names():
-                sc, _ = load_scenario(library_path(n))
-                desc, cite = sc.scenario.description, sc.scenario.citation
+            paper = None  # the paper figure it reproduces: its [scenario.paper] table
+            if n in shipped:
+                meta_ = shipped[n].scenario
+                desc, cite, paper = meta_.description, meta_.citation, meta_.paper
             status = meta.get("status", "?")
             parts.append(
                 f'<h3 id="{html.escape(n)}">{html.escape(n)}</h3><p>{html.escape(desc)}<br><span class="meta">{html.escape(cite)}</span><br>'
@@ -358,8 +367,7 @@ def write_report(out_dir: Path, *, animate: str = "default") -> Path:
                 )
                 + f" · wall time {meta.get('wall_time_s', 0):.1f} s</span></p>"
             )
-            paper = PAPER_FIGURES.get(n)
-            summary.append((n, f"{paper[0]}, {paper[1]}" if paper else "", ok, k, status))
+            summary.append((n, f"{paper.source}, {paper.figure}" if paper else "", ok, k, status))
             if meta.get("sensor_events"):
                 parts.append(
                     f'<p class="meta">force-sensor guard: {sum(meta.get("bad_force_readings", []))} bad readings replaced '
@@ -368,13 +376,13 @@ def write_report(out_dir: Path, *, animate: str = "default") -> Path:
                 )
             if paper:
                 parts.append(
-                    f'<p class="paper">Reproduces <b>{html.escape(paper[0])}, {html.escape(paper[1])}</b>: {html.escape(paper[2])}.</p>'
+                    f'<p class="paper">Reproduces <b>{html.escape(paper.source)}, {html.escape(paper.figure)}</b>: {html.escape(paper.shows)}.</p>'
                 )
             if table:
                 parts.append(f"<p>{ok}/{k} claims hold.</p>{table}")
             for fig in sorted((folder / "figures").glob("*.png")):
                 cap = f"coforce: {html.escape(n)}, {html.escape(fig.stem)}" + (
-                    f" (beside the paper's {html.escape(paper[1])})" if paper else ""
+                    f" (beside the paper's {html.escape(paper.figure)})" if paper else ""
                 )
                 parts.append(_img(fig, cap))
             parts.append(_params(n, folder))
@@ -413,7 +421,7 @@ def write_report(out_dir: Path, *, animate: str = "default") -> Path:
     if more:
         parts.append("<h2>More comparison figures</h2>")
         parts += [_img(f, html.escape(f.stem)) for f in more]
-    parts += _benchmarks(out_dir)
+    parts += _benchmarks(out_dir, bench_rows)
     from coforce import __version__
 
     head = (

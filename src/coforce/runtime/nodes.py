@@ -65,8 +65,8 @@ __all__ = [
 def local_controllers(name_or_file: str, overrides: list[str] | None = None) -> list:
     """The per-robot laws of a scenario, in robot order, as its kind builds them (module
     docstring); ScenarioError (one line) for what cannot be distributed."""
-    kind, setup, _, _, _ = prepare(name_or_file, overrides)
-    return _laws(kind, setup, name_or_file)
+    p = prepare(name_or_file, overrides)
+    return _laws(p.kind, p.setup, name_or_file)
 
 
 def _laws(kind, setup, name_or_file) -> list:
@@ -110,8 +110,8 @@ def serve_controller(
     import zenoh
 
     check_endpoint(connect, what="--connect")
-    kind, setup, raw, _, _ = prepare(name_or_file, overrides)
-    ctls = _laws(kind, setup, name_or_file)
+    p = prepare(name_or_file, overrides)
+    ctls = _laws(p.kind, p.setup, name_or_file)
     if not 0 <= robot < len(ctls):
         raise CoforceError(f"--robot must be in 0..{len(ctls) - 1} for this scenario, got {robot}")
     c = ctls[robot]
@@ -135,7 +135,7 @@ def serve_controller(
             robot,
             0,
             0.0,
-            text=json.dumps({"scenario_hash": scenario_hash(raw), "pid": os.getpid()}),
+            text=json.dumps({"scenario_hash": scenario_hash(p.raw), "pid": os.getpid()}),
         )
     )
     stats = {
@@ -238,7 +238,7 @@ def run_plant_node(
     ov = list(overrides or []) + (
         [f"scenario.duration_s={float(duration_s)!r}"] if duration_s is not None else []
     )
-    _, _, raw, _, _ = prepare(name_or_file, ov)  # validates before anything is opened
+    raw = prepare(name_or_file, ov).raw  # validates before anything is opened
     h = scenario_hash(raw)
 
     def make_link(locals_):
@@ -302,8 +302,8 @@ def launch(
     ov = list(overrides or []) + (
         [f"scenario.duration_s={float(duration_s)!r}"] if duration_s is not None else []
     )
-    kind, setup, _, _, _ = prepare(name_or_file, ov)  # bad input: one line, nothing started
-    n = len(_laws(kind, setup, name_or_file))
+    p = prepare(name_or_file, ov)  # bad input: one line, nothing started
+    n = len(_laws(p.kind, p.setup, name_or_file))
     port, run_id = free_port(), uuid.uuid4().hex
     ep = f"tcp/127.0.0.1:{port}"
     sets = [a for o in ov for a in ("--set", o)]
@@ -389,7 +389,7 @@ def launch(
     if rc is None:
         raise CoforceError(f"the plant did not finish within {timeout_s:g} s; logs in {logs}")
     from coforce.kinds import load_scenario
-    from coforce.scenarios.build import resolve_scenario
+    from coforce.scenarios.library import resolve_scenario
 
     name = load_scenario(resolve_scenario(name_or_file), ov)[0].name
     folder = Path(out_dir) / name

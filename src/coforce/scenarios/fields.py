@@ -19,6 +19,8 @@ from pydantic.fields import FieldInfo
 __all__ = [
     "Strict",
     "MetaBase",
+    "PaperFigure",
+    "paper_order",
     "Claim",
     "EngineSpec",
     "SensorSpec",
@@ -82,7 +84,7 @@ METRIC_NAMES = (
     "crosscheck_force_rms_diff_N",
     "crosscheck_max_load_diff_m",
     "contact_open_fraction",
-    # rigid grasp (coforce.results.grasp_metrics)
+    # rigid grasp (coforce.kinds.rigid_grasp.metrics)
     "final_load_error",
     "final_load_position_error_m",
     "final_load_angle_error_rad",
@@ -150,6 +152,31 @@ class Strict(BaseModel):
     )
 
 
+class PaperFigure(Strict):
+    """What a paper scenario reproduces: ``coforce reproduce`` runs the shipped scenarios that have
+    this table, the report puts it beside coforce's figures and in its summary, and the README's
+    scenario table is checked against it."""
+
+    source: str
+    """The paper, as the report names it (e.g. "Liu & Arimoto (1996)")."""
+    figure: str
+    """The figure(s) or section reproduced (e.g. "Fig. 2", "Sec. 6, Theorem 4")."""
+    shows: str
+    """What the paper shows there, in a few words."""
+    order: Annotated[int, Field(ge=0)] | None = None
+    """Where the scenario comes in ``coforce reproduce``'s run, its table and the report: ascending; left out: after the numbered ones, by name [1]."""
+    extra: Literal["mujoco"] | None = None
+    """The optional extra the scenario needs (``pip install 'coforce[mujoco]'``): ``coforce reproduce`` runs it when that package is installed and otherwise skips it, saying why; left out: none."""
+
+
+def paper_order(name: str, paper: PaperFigure | None) -> tuple:
+    """Sort key of scenarios in the papers' order (``[scenario.paper] order``): the numbered ones
+    first, then the other paper scenarios, then the rest, each by name."""
+    if paper is None:
+        return (2, 0, name)
+    return (0, paper.order, name) if paper.order is not None else (1, 0, name)
+
+
 class MetaBase(Strict):
     """The ``[scenario]`` table every kind shares (each kind adds ``controller`` and ``kind``)."""
 
@@ -165,6 +192,8 @@ class MetaBase(Strict):
     """Seed of the run's random numbers (sensor noise, identification setpoints, initial velocity error, clock jitter: whichever the kind has) [1]."""
     notes: list[str] = []
     """Free-text remarks (what was chosen and why); kept in the run folder's scenario.toml, not interpreted."""
+    paper: PaperFigure | None = None
+    """The paper figure this scenario reproduces; left out: not a paper scenario (``coforce reproduce`` does not run it by default)."""
 
 
 class EngineSpec(Strict):

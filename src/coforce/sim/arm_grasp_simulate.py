@@ -1,5 +1,5 @@
-"""Arms holding a load at points, each with a wrist F/T sensor (SPEC B.5), in the one loop
-(coforce.sim.loop).
+"""Arms holding a load at points, each with a wrist F/T sensor (the rigid-grasp paper, Sec. IV),
+in the one loop (coforce.sim.loop).
 
 Timing of one control sample k (t_k = k·T), as the loop defines it:
 

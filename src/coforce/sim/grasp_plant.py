@@ -1,4 +1,5 @@
-"""Planar load rigidly held by N point robots (SPEC B.1, eqs. B1–B8, B16), vectorised over N.
+"""Planar load rigidly held by N point robots (the rigid-grasp paper, Secs. II and III.B,
+eqs. B1–B8, B16), vectorised over N.
 
 Robot i: m_i ẍ_i = F_i − f_i; load: M_c ẍ_c = Σ A_iᵀ f_i − B_c ẋ_c (B1 with the simulation's
 viscous damping B_c = diag(b_c, b, b)); the grasp is rigid, x_i = φ_i(x_c) (B2), so the state
@@ -29,7 +30,7 @@ _ROT90 = np.array([[0.0, 1.0], [-1.0, 0.0]])  # row vector (x, y) ↦ (−y, x)
 
 @dataclass(frozen=True)
 class LoadParams:
-    """Load inertia and damping (SPEC B.4 Table I: b = 25 N·s/m, b_c = 0.5 N·m·s; the load's
+    """Load inertia and damping (the paper's Table I: b = 25 N·s/m, b_c = 0.5 N·m·s; the load's
     mass and inertia are not legible: chosen in the scenario)."""
 
     mass_kg: float

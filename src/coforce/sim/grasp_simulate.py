@@ -10,6 +10,7 @@ t + offset_i (SPEC B.4 (c): robot 1's plan runs ahead).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -44,7 +45,7 @@ GRASP_UNITS = {
 def contact_angles_deg(f: np.ndarray, normals: np.ndarray) -> np.ndarray:
     """Angle between each contact force f_i and its inward contact normal n_i [deg] (N,).
     0° is a pure squeeze along the normal; above 90° the robot pulls."""
-    dot = np.sum(f * normals, axis=-1)
+    dot = (f * normals).sum(axis=-1)
     cross = f[..., 0] * normals[..., 1] - f[..., 1] * normals[..., 0]
     return np.degrees(np.arctan2(np.abs(cross), dot))
 
@@ -90,7 +91,7 @@ class GraspLoad:
             np.zeros(n) if clock_offsets_s is None else np.asarray(clock_offsets_s, float)
         )
         self.max_force_N, self.energy = float(max_force_N), bool(energy)
-        self._sub: dict[float, tuple[int, float]] = {}
+        self._T, self._sub = None, (1, 0.0)  # the last period's (steps, step size)
 
     def initial_state(self) -> LoadState:
         self.sensor.reset()
@@ -121,17 +122,16 @@ class GraspLoad:
         return out
 
     def check(self, truth: Mapping[str, Any], t: float) -> None:
-        f = float(np.max(np.abs(truth["f"])))
+        f = float(np.abs(truth["f"]).max())
         if not f <= self.max_force_N:
             raise NumericalError(
                 f"diverged: contact force {f:.3g} N > {self.max_force_N:g} N", time_s=t
             )
 
     def advance(self, s: LoadState, commands, t: float, T: float) -> LoadState:
-        sub = self._sub.get(T)
-        if sub is None:
-            sub = self._sub[T] = substeps(T, self.plant.dt_s)
-        n_sub, h = sub
+        if T != self._T:
+            self._T, self._sub = T, substeps(T, self.plant.dt_s)
+        n_sub, h = self._sub
         F, step = np.asarray(commands, float), self.plant.step
         xc, vc, _ = step(s.xc, s.vc, F, h, start=s.start)
         for _ in range(1, n_sub):
@@ -160,6 +160,7 @@ class GraspLog:
         n = len(np.asarray(f_des).reshape(-1, 2))
         self.f_des = np.asarray(f_des, float).reshape(n, 2)
         self.T, self.Kp, self.divergence_m = float(period_s), Kp, float(divergence_m)
+        self._Kp_col = None if Kp is None else np.asarray(Kp)[:, None]
         K = int(round(duration_s / period_s)) + 1
         self.plan_des = plan.at(np.arange(K) * period_s)[0]  # (K, 3), on the loop's grid
 
@@ -169,9 +170,9 @@ class GraspLog:
     def row(self, t: float, ys, step: GroupStep, truth: Mapping[str, Any]) -> dict[str, Any]:
         x_des = step.info["x_des"]
         V = np.nan
-        if self.Kp is not None:
+        if self._Kp_col is not None:
             dx = truth["x"] - x_des
-            V = truth["kinetic_energy"] + 0.5 * float(np.sum(self.Kp[:, None] * dx * dx))  # (B13)
+            V = truth["kinetic_energy"] + 0.5 * float((self._Kp_col * dx * dx).sum())  # (B13)
         return {
             "x_c": truth["x_c"],
             "x_c_des": self.plan_des[int(round(t / self.T))],
@@ -187,8 +188,7 @@ class GraspLog:
         }
 
     def check(self, row: Mapping[str, Any], t: float) -> None:
-        d = row["x_c"][1:3] - row["x_c_des"][1:3]
-        err = float(np.hypot(*d))
+        err = math.hypot(*(row["x_c"][1:3] - row["x_c_des"][1:3]).tolist())
         if not err <= self.divergence_m:
             raise NumericalError(
                 f"diverged: load position error {err:.3g} m > {self.divergence_m} m", time_s=t

@@ -32,10 +32,10 @@ from typing import Any, Protocol, TypeVar
 import numpy as np
 
 from coforce import interrupts
-from coforce.control.base import as_group
+from coforce.control.base import StackedInfo, as_group
 from coforce.errors import CoforceError, NumericalError
 from coforce.results.trajectory import Trajectory
-from coforce.signals import ControllerGroup, GroupStep, Measurement, StackedMeasurements
+from coforce.signals import NO_INFO, ControllerGroup, GroupStep, Measurement, StackedMeasurements
 from coforce.sim import progress as _progress
 from coforce.sim.guards import ReadingGuard
 
@@ -101,10 +101,25 @@ def substeps(T: float, dt_s: float) -> tuple[int, float]:
 
 
 def check_finite_commands(commands: Sequence[np.ndarray], t: float) -> None:
-    """Stop on a NaN/Inf command (one vectorised test; the robot named when it fails)."""
+    """Stop on a NaN/Inf command: one sum per command (NaN/Inf anywhere makes it non-finite,
+    tot - tot != 0), one for all the robots when the commands are one (N, n) array; only
+    then the elementwise test, which names the robot (a finite sum may also have overflowed)."""
+    if type(commands) is tuple or type(commands) is list:
+        for u in commands:
+            if type(u) is np.ndarray and u.ndim == 1:
+                tot = sum(u.tolist())  # on a short vector, cheaper than u.sum()
+            else:
+                tot = float(np.sum(u))
+            if tot - tot != 0.0:
+                break
+        else:
+            return
+    else:
+        tot = sum(np.ravel(commands).tolist())
+        if tot - tot == 0.0:
+            return
     for i, u in enumerate(commands):
-        tot = float(np.sum(u))
-        if tot - tot != 0.0 and not np.all(np.isfinite(u)):
+        if not np.all(np.isfinite(u)):
             who = "the controller" if len(commands) == 1 else f"robot {i}'s controller"
             raise NumericalError(f"{who} returned a NaN/Inf command", time_s=t)
 
@@ -113,15 +128,41 @@ def _guarded(
     guard: ReadingGuard, t: float, ys: Sequence[Measurement], safe: Sequence
 ) -> Sequence[Measurement]:
     """The measurements with each bad force reading replaced (ReadingGuard)."""
-    if isinstance(ys, StackedMeasurements):
+    if type(ys) is not list and isinstance(ys, StackedMeasurements):
         f = guard.check_rows(t, ys.f, safe)
         return ys if f is ys.f else ys.replace_f(f)
-    out = list(ys)
+    out = None  # copied on the first replaced reading only
     for i, y in enumerate(ys):
         f = guard.check(t, y.f, safe[i], i)
         if f is not y.f:
+            if out is None:
+                out = list(ys)
             out[i] = Measurement(y.t, y.q, y.dq, f, robot=y.robot)
-    return out
+    return ys if out is None else out
+
+
+class _OneLaw:
+    """A group of one law: what :class:`~coforce.control.base.Bank` of one does (memory: a list
+    of one; info: a :class:`~coforce.control.base.StackedInfo` of one), without its loop."""
+
+    __slots__ = ("law", "period_s")
+
+    def __init__(self, law):
+        self.law, self.period_s = law, float(law.period_s)
+
+    def initial_memory(self) -> list:
+        return [self.law.initial_memory()]
+
+    def step_all(self, t: float, ys, m: list, /, *, want_info: bool = False) -> GroupStep:
+        y = ys[0]
+        cmd, mem, info = self.law.step(y.t, y, m[0], want_info=want_info)
+        return GroupStep((cmd.tau,), [mem], StackedInfo((info,)) if want_info else NO_INFO)
+
+
+def _group(controllers) -> ControllerGroup:
+    if hasattr(controllers, "step") and not hasattr(controllers, "step_all"):
+        return _OneLaw(controllers)  # the single-arm loop: one law, no bank around it
+    return as_group(controllers)
 
 
 class _Rows:
@@ -166,7 +207,7 @@ def run_loop(
         want_info: ask the laws for their diagnostics every sample (what ``log.row`` logs).
         attrs: attributes of the trajectory (``period_s`` is added).
     """
-    group: ControllerGroup = as_group(controllers)
+    group: ControllerGroup = _group(controllers)
     T = float(group.period_s)
     K = int(round(duration_s / T)) + 1
     s = plant.initial_state() if state is None else state

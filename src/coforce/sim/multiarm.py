@@ -1,4 +1,5 @@
-"""Several arms whose end-effectors rigidly hold one massless object (SPEC A.5, eq. A29).
+"""Several arms whose end-effectors rigidly hold one massless object (Liu & Arimoto 1996,
+Sec. 6, eq. A29).
 
 The closed chain φ(q₁, …, q_L) = 0 (A29) fixes the pose of every arm's end-effector relative to
 arm 0's, as it was at the reference configuration. For arm j ≥ 1, with d_j and R_0j the

@@ -59,13 +59,16 @@ ARM_UNITS = {
 
 @dataclass(slots=True)
 class ArmState:
-    """q, q̇ (N,), the torque held since the last sample, and what observe computed at t_k."""
+    """q, q̇ (N,), the torque held since the last sample, what observe computed at t_k, and
+    ``ahead``: the first integrator step of [t_k, t_k + h] that truth took under τ_k,
+    (τ_k, q, q̇) or (τ_k, the error it raised)."""
 
     q: np.ndarray
     dq: np.ndarray
     tau: np.ndarray
     terms: StateTerms | None = None
     f_read: np.ndarray | None = None
+    ahead: tuple | None = None
 
 
 class SurfaceArm:
@@ -95,7 +98,7 @@ class SurfaceArm:
         self.q0, self.dq0 = np.array(q0, float), np.array(dq0, float)
         self.tau_init = np.zeros(plant.robot.n) if tau_init is None else np.asarray(tau_init, float)
         self.max_residual, self.max_force_N = float(max_residual), float(max_force_N)
-        self._sub: dict[float, tuple[int, float]] = {}
+        self._T, self._sub = None, (1, 0.0)  # the last period's (steps, step size)
 
     def initial_state(self) -> ArmState:
         self.sensor.reset()
@@ -108,23 +111,38 @@ class SurfaceArm:
 
     def truth(self, s: ArmState, t: float, commands: Sequence[np.ndarray]) -> dict[str, Any]:
         st, tau = s.terms, commands[0]
+        if self._T is None:  # the first sample: the integrator step is not known yet
+            f = self.plant.solve(st, tau)[1]
+        else:
+            # the first integrator step now: its first stage, solve(st, τ_k), is the force after
+            # the update, computed once for both; an error it raises waits for advance, so the
+            # sample is logged and checked first, as when the step was taken there
+            try:
+                q1, dq1, f = self.plant.step(t, s.q, s.dq, tau, self._sub[1], start=st)
+                s.ahead = (tau, q1, dq1)
+            except CoforceError as exc:
+                s.ahead = (tau, exc)
+                f = self.plant.solve(st, tau)[1]
         return {
             "q": s.q,
             "dq": s.dq,
             "tau": tau,
-            "f": self.plant.solve(st, tau)[1],  # after the torque update (module docstring)
+            "f": f,  # after the torque update (module docstring)
             "f_meas": s.f_read,  # the raw reading, before the guard
             "p_WE": st.p_WE,
             "phi": st.phi,
         }
 
     def check(self, truth: Mapping[str, Any], t: float) -> None:
-        phi = float(np.max(np.abs(truth["phi"])))
+        phi, f = truth["phi"], truth["f"]
+        if phi.shape == (1,):  # M = 1: max |x| is |x[0]| (no reduction)
+            phi, f = abs(float(phi[0])), abs(float(f[0]))
+        else:
+            phi, f = float(np.abs(phi).max()), float(np.abs(f).max())
         if phi > self.max_residual:
             raise NumericalError(
                 f"constraint lost: |phi| = {phi:.3g} > {self.max_residual}", time_s=t
             )
-        f = float(np.max(np.abs(truth["f"])))
         if not f <= self.max_force_N:
             raise NumericalError(
                 f"diverged: contact force |f| = {f:.3g} N > {self.max_force_N:g} N "
@@ -133,12 +151,18 @@ class SurfaceArm:
             )
 
     def advance(self, s: ArmState, commands: Sequence[np.ndarray], t: float, T: float) -> ArmState:
-        sub = self._sub.get(T)
-        if sub is None:
-            sub = self._sub[T] = substeps(T, self.plant.options.dt_s)
-        n_sub, h = sub
+        ahead = s.ahead
+        if T != self._T:
+            self._T, self._sub = T, substeps(T, self.plant.options.dt_s)
+            ahead = None  # (taken with another step size)
+        n_sub, h = self._sub
         tau, step = commands[0], self.plant.step
-        q, dq, _ = step(t, s.q, s.dq, tau, h, start=s.terms)
+        if ahead is not None and ahead[0] is tau:  # truth took the first step
+            if len(ahead) == 2:
+                raise ahead[1]
+            q, dq = ahead[1], ahead[2]
+        else:
+            q, dq, _ = step(t, s.q, s.dq, tau, h, start=s.terms)
         for i in range(1, n_sub):
             q, dq, _ = step(t + i * h, q, dq, tau, h)
         return ArmState(q, dq, tau)
@@ -168,6 +192,13 @@ class ArmLog:
 
     def row(self, t: float, ys, step: GroupStep, truth: Mapping[str, Any]) -> dict[str, Any]:
         info = step.info
+        robots = getattr(info, "robots", None)  # a Bank's info: the law's own, not stacked
+        if robots is not None and len(robots) == 1:
+            own = robots[0]
+            V, dF = own.get("V", np.nan), own.get("dF", self._nan_m)
+        else:
+            V = info["V"][0] if "V" in info else np.nan
+            dF = info["dF"][0] if "dF" in info else self._nan_m
         if self.desired is not None:
             d = self._at(t)
             q_d, dq_d, f_d = d.q, d.dq, d.f
@@ -185,13 +216,13 @@ class ArmLog:
             "f_meas": truth["f_meas"],
             "p_WE": truth["p_WE"],
             "phi": truth["phi"],
-            "V": info["V"][0] if "V" in info else np.nan,
-            "dF": info["dF"][0] if "dF" in info else self._nan_m,
+            "V": V,
+            "dF": dF,
         }
 
     def check(self, row: Mapping[str, Any], t: float) -> None:
         if self.desired is not None:
-            e = float(np.max(np.abs(row["q"] - row["q_d"])))
+            e = float(np.abs(row["q"] - row["q_d"]).max())
             if e > self.divergence_rad:
                 raise NumericalError(
                     f"diverged: max |q - q_d| = {e:.3g} rad > {self.divergence_rad} rad", time_s=t

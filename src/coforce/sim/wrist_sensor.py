@@ -1,4 +1,5 @@
-"""A 6-axis wrist force/torque sensor with a tool between it and the grasp (SPEC B.5).
+"""A 6-axis wrist force/torque sensor with a tool between it and the grasp (the rigid-grasp
+paper's experiment, Sec. IV).
 
 Geometry (one arm): the sensor frame S is the wrist flange; a tool (gripper) of mass m_t with
 its centre of mass at c (sensor axes) holds the load at the grasp point g (the arm's
@@ -42,6 +43,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
+from coforce.control.arm_grasp import contact_force_estimate  # the arm's own estimate
 from coforce.models.robot import Robot
 from coforce.sim.multiarm import cross3
 
@@ -108,19 +110,6 @@ def sensor_wrench(
     F = F_c + w_t
     N = cross3(p_g - p_S, F_c) + cross3(p_c - p_S, w_t)
     return np.concatenate([R_WS.T @ F, R_WS.T @ N])
-
-
-def contact_force_estimate(
-    reading: np.ndarray,
-    R_WS: np.ndarray,
-    tool_mass_estimate_kg: float,
-    gravity: np.ndarray,
-    bias_estimate: np.ndarray | None = None,
-) -> np.ndarray:
-    """f̂ = −(R_WS (F_S − b̂_F) − m̂_t g): the force the arm exerts on the load, from its own
-    reading, its own tool estimate and (if tared) its own bias estimate (module docstring)."""
-    F = reading[:3] if bias_estimate is None else reading[:3] - bias_estimate[:3]
-    return -(R_WS @ F - tool_mass_estimate_kg * np.asarray(gravity, float))
 
 
 def expected_tool_wrench(R_WS: np.ndarray, tool: Tool, gravity: np.ndarray) -> np.ndarray:

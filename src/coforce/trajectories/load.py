@@ -1,4 +1,5 @@
-"""Desired load motions x_c,des(t) = [θ, x, y](t) (SPEC B.4), vectorised over time.
+"""Desired load motions x_c,des(t) = [θ, x, y](t) (the rigid-grasp paper, Sec. III.C), vectorised
+over time.
 
 Each plan's ``at(t)`` takes a scalar or an array of times and returns (pose, velocity,
 acceleration), each of shape ``t.shape + (3,)``. Before its start a plan holds its first
@@ -35,7 +36,8 @@ class Hold(LoadPlan):
 
 @dataclass(frozen=True)
 class Trapezoid(LoadPlan):
-    """Rest-to-rest straight-line motion with a trapezoidal velocity profile (SPEC B.4 (a)).
+    """Rest-to-rest straight-line motion with a trapezoidal velocity profile (the paper's
+    Sec. III.C, case (a)).
 
     The path parameter s(t) ∈ [0, 1] accelerates uniformly for ``accel_time_s``, cruises,
     and decelerates symmetrically, reaching 1 at ``start_s + move_time_s``; the pose is
@@ -99,8 +101,8 @@ class Trapezoid(LoadPlan):
 
 @dataclass(frozen=True)
 class Circle(LoadPlan):
-    """The load's centre on a circle at constant orientation (SPEC B.4 (b); radius and
-    period are not legible in the paper: chosen in the scenario).
+    """The load's centre on a circle at constant orientation (Sec. III.C, case (b);
+    radius and period are not legible in the paper: chosen in the scenario).
 
     Starts at ``start`` = (θ, x, y), the leftmost point of the circle of centre (x + R, y),
     and goes round it clockwise: p = (x + R − R cos φ, y + R sin φ). The phase rate ramps

@@ -40,8 +40,8 @@ def circle_on_tilting_plane(
     phase_rad: float = 0.0,
     orient: bool = True,
 ) -> Callable[[float], TaskSample]:
-    """The paper's task (SPEC A.6): a circle of radius r about the plane's centre, in the
-    moving plane, traced at angular velocity ω.
+    """The paper's task (Liu & Arimoto 1996, Sec. 7): a circle of radius r about the plane's
+    centre, in the moving plane, traced at angular velocity ω.
 
         x_d(t) = c + r (cos θ · u(α) + sin θ · b),  θ = ω t + θ0,
         u(α) = dn/dα (in-plane, ⟂ b),  b = n0 × b0 (the tilt axis, in-plane).

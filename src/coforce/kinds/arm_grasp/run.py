@@ -1,4 +1,4 @@
-"""Build and run the dual-arm box experiment (SPEC B.5, ``kind = "arm-grasp"``).
+"""Build and run the dual-arm box experiment (rigid-grasp paper, Sec. IV; ``kind = "arm-grasp"``).
 
 Set-up (chosen where the paper gives nothing, all in the scenario files): two arms facing each
 other hold a box at two points. Each tool is placed by inverse kinematics at its grasp point
@@ -19,7 +19,6 @@ Fig. 15. The same is done with each arm's wrist-sensor force f̂ (an independent
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,18 +34,25 @@ from coforce.control.arm_grasp import (
 from coforce.errors import CoforceError, ScenarioError
 from coforce.identify.squeeze import singular_value_history
 from coforce.kinds.arm_grasp.schema import ArmGraspScenario
-from coforce.kinds.base import RunResult
-from coforce.models.robot import Robot
-from coforce.results.run_folder import RunFolder
-from coforce.scenarios.build import reach_m
+from coforce.kinds.base import Outcome
+from coforce.models.robot import Robot, reach_m
 from coforce.sim.arm_grasp_simulate import simulate_arm_grasp
-from coforce.sim.guards import guard_meta
 from coforce.sim.multiarm import MassiveObjectPlant, Mount, ObjectParams
 from coforce.sim.wrist_sensor import Tool, WristFTSensor, WristSensorSpec
 from coforce.trajectories.ik import solve_ik
 from coforce.trajectories.load import Trapezoid
 
-__all__ = ["ArmGraspSetup", "build_arm_grasp", "identify_on_arms", "run_arm_grasp", "SENSOR_FRAME"]
+__all__ = [
+    "ArmGraspSetup",
+    "build_arm_grasp",
+    "build_arm_grasp_kind",
+    "execute_arm_grasp",
+    "arm_grasp_metrics",
+    "arm_grasp_figures",
+    "arm_grasp_controllers",
+    "identify_on_arms",
+    "SENSOR_FRAME",
+]
 
 SENSOR_FRAME = "flange"  # the wrist F/T sensor sits on the flange of the built-in arm
 
@@ -548,64 +554,62 @@ def _move_task(setup: ArmGraspSetup):
     return res, ident, metrics
 
 
-def run_arm_grasp(
-    sc: ArmGraspScenario, raw: dict, *, out_dir: Path, figures: bool, source: str
-) -> RunResult:
-    t0 = time.perf_counter()
+def build_arm_grasp_kind(sc: ArmGraspScenario, *, path: Path | None = None, source: str):
     setup = build_arm_grasp(sc, source=source)
     (
         setup.plant(),
         setup.sensors(),
     )  # built once before the run folder: what cannot be built writes nothing
-    build_s = time.perf_counter() - t0
-    folder = RunFolder.create(out_dir, sc.name, scenario_raw=raw, seed=sc.scenario.seed)
-    with folder.guard():
-        return _run(setup, folder, figures=figures, build_s=build_s)
+    return setup
 
 
-def _run(setup: ArmGraspSetup, folder: RunFolder, *, figures: bool, build_s: float) -> RunResult:
-    from coforce.report.arm_grasp_plots import plot_identification, plot_move
+def arm_grasp_controllers(setup: ArmGraspSetup, *, source: str) -> list:
+    raise ScenarioError(
+        "the dual-arm experiment runs a squeeze identification before its move (a supervisor's procedure); "
+        "run it with `coforce run`",
+        source=source,
+        field="scenario.kind",
+    )
 
+
+def execute_arm_grasp(setup: ArmGraspSetup, *, remote=None) -> Outcome:
     sc = setup.sc
     res, ident, metrics = (_identify_task if sc.scenario.task == "squeeze-id" else _move_task)(
         setup
     )
-    tr = res.trajectory
-    tr.attrs.update(
+    res.trajectory.attrs.update(
         {
             "scenario": sc.name,
             "task": sc.scenario.task,
             "stacking": "arms stacked in order along the last axis",
         }
     )
-    folder.write_trajectory(tr)
+    files = {}
     if ident is not None:
-        folder.write_json(
-            "identification.json",
-            {
-                "g_N": ident["G"].tolist(),
-                "f_N": ident["F"].tolist(),
-                "singular_values": ident["singular_values"].tolist(),
-                "dims": ident["dims"].tolist(),
-                "basis": ident["basis"].tolist(),
-                "true_line": setup.true_line.tolist(),
-                "directions": [d.tolist() for d in ident["directions"]],
-            },
-        )
-    metrics["status"] = res.status
-    folder.write_json("metrics.json", metrics)
-    if figures and len(tr) >= 2:
-        with folder.figures() as figdir:
-            if ident is not None:
-                plot_identification(ident, figdir / "fig15-singular-values.png", title=sc.name)
-            if sc.scenario.task == "move":
-                plot_move(tr, sc.force.squeeze_N, figdir / "overview.png", title=sc.name)
-    folder.finish(
-        status=res.status,
-        diagnosis=res.diagnosis,
-        wall_time_s=res.wall_time_s,
-        extra={"build_time_s": build_s, **guard_meta(res.guards)},
-    )
-    return RunResult(
-        sc.name, folder.path, folder.meta["status"], folder.meta["diagnosis"], metrics, sc
-    )
+        files["identification.json"] = {
+            "g_N": ident["G"].tolist(),
+            "f_N": ident["F"].tolist(),
+            "singular_values": ident["singular_values"].tolist(),
+            "dims": ident["dims"].tolist(),
+            "basis": ident["basis"].tolist(),
+            "true_line": setup.true_line.tolist(),
+            "directions": [d.tolist() for d in ident["directions"]],
+        }
+    # the metrics are made with the run (the identification's and the move's), also when short
+    return Outcome.of(res, files=files, min_samples=0, data=(ident, metrics))
+
+
+def arm_grasp_metrics(setup: ArmGraspSetup, out: Outcome) -> dict:
+    return dict(out.data[1])
+
+
+def arm_grasp_figures(setup: ArmGraspSetup, out: Outcome, figdir: Path) -> None:
+    from coforce.kinds.arm_grasp.figures import plot_identification, plot_move
+
+    sc, tr, ident = setup.sc, out.trajectory, out.data[0]
+    if len(tr) < 2:
+        return
+    if ident is not None:
+        plot_identification(ident, figdir / "fig15-singular-values.png", title=sc.name)
+    if sc.scenario.task == "move":
+        plot_move(tr, sc.force.squeeze_N, figdir / "overview.png", title=sc.name)

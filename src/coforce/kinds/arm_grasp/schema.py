@@ -1,5 +1,5 @@
-"""Scenario files for arms holding a load at points with wrist sensors (SPEC B.5):
-``[scenario] kind = "arm-grasp"``.
+"""Scenario files for arms holding a load at points with wrist sensors (the rigid-grasp paper,
+Sec. IV; docs/theory.md B.8): ``[scenario] kind = "arm-grasp"``.
 
 ``task = "squeeze-id"``: the run *is* the identification (Prop. 2): experiment 0 holds the
 start (the baseline), experiments 1, 2, … apply random infeasible setpoints, one every
@@ -41,7 +41,8 @@ MIN_GRASP_GAP_M = 1e-3
 
 class ArmGraspMeta(MetaBase):
     kind: Literal["arm-grasp"]
-    """Selects this schema: two arms with wrist sensors holding a box at two points (SPEC B.5)."""
+    """Selects this schema: two arms with wrist sensors holding a box at two points (the
+    rigid-grasp paper, Sec. IV)."""
     controller: Literal["decentralized"]  # B14 + B20 on every arm
     """The only law: "decentralized", B14 + B20 on every arm."""
     task: Literal["squeeze-id", "move"]
@@ -70,9 +71,9 @@ class ArmsSpec(Strict):
 class BoxSpec(Strict):
     """The load: a rigid box held at two points. Nominal grasp points: centre ∓ half_length·x̂
     (world). ``misalignment_m`` moves arm 2's grasp point off that line and ``wrist_tilt_deg``
-    (a rotation vector, degrees) tilts arm 2's tool axis: the wrists are not aligned (SPEC B.5).
-    ``damping``: viscous [translation N·s/m, rotation N·m·s] on the box (the point grasp leaves
-    its spin about the contact line free)."""
+    (a rotation vector, degrees) tilts arm 2's tool axis: the wrists are not aligned (as in
+    the rigid-grasp paper, Sec. IV). ``damping``: viscous [translation N·s/m, rotation N·m·s]
+    on the box (the point grasp leaves its spin about the contact line free)."""
 
     mass_kg: Pos
     """Box mass in the plant (the controllers assume force.box_mass_estimate_kg)."""
@@ -203,7 +204,8 @@ class IdentificationSpec(Strict):
 
 
 class ArmGraspScenario(Strict):
-    """Two arms with wrist force/torque sensors holding a box at two points (SPEC B.5)."""
+    """Two arms with wrist force/torque sensors holding a box at two points (the rigid-grasp
+    paper, Sec. IV; docs/theory.md B.8)."""
 
     scenario: ArmGraspMeta
     """Name, duration, seed, kind, the law and the task."""

@@ -1,4 +1,4 @@
-"""Build and run a cooperation scenario (SPEC A.5) into the usual run folder.
+"""Build and run a cooperation scenario (Liu & Arimoto 1996, Sec. 6) into the usual run folder.
 
 Datasets of ``trajectory.h5``: the arms' joint signals are stacked along the last axis in arm
 order (``q`` is (K, Σ N_i); arm i occupies columns sum(N_0..N_{i−1}) … + N_i), ``f``/``f_d``/
@@ -8,8 +8,9 @@ in order, ``V`` (K,) is (A36) summed over arms and ``s_norm`` (K,) is ‖(s_1, �
 
 from __future__ import annotations
 
-import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -21,18 +22,24 @@ from coforce.control.cooperation import (
 )
 from coforce.control.liu_arimoto import InvalidGain
 from coforce.errors import CoforceError, ScenarioError
-from coforce.kinds.base import RunResult
+from coforce.kinds.base import Outcome
+from coforce.kinds.cooperation.plans import cooperative_plans
 from coforce.kinds.cooperation.schema import CoopScenario
-from coforce.models.robot import Robot
+from coforce.models.robot import Robot, reach_m
 from coforce.results.metrics import decay_rate
-from coforce.results.run_folder import RunFolder
-from coforce.scenarios.build import reach_m
 from coforce.sim.cooperation_simulate import simulate_cooperation
-from coforce.sim.guards import guard_meta
 from coforce.sim.multiarm import ClosedChain, Mount, MultiArmPlant
-from coforce.trajectories.cooperative import cooperative_plans
 
-__all__ = ["build_cooperation", "run_cooperation", "coop_metrics"]
+__all__ = [
+    "CoopSetup",
+    "build_cooperation",
+    "build_coop_setup",
+    "execute_cooperation",
+    "coop_metrics",
+    "coop_run_metrics",
+    "coop_figures",
+    "coop_controllers",
+]
 
 
 def _path(sc: CoopScenario):
@@ -231,44 +238,46 @@ def _plot(tr, figdir: Path, name: str):
     plt.close(fig)
 
 
-def run_cooperation(
-    sc: CoopScenario, raw: dict, *, out_dir: Path, figures: bool, source: str, remote=None
-) -> RunResult:
-    t0 = time.perf_counter()
-    plant, ctls, q0, dq0 = build_cooperation(sc, source=source)
+@dataclass
+class CoopSetup:
+    """A cooperation scenario built: the closed-chain plant, one law per arm, the start."""
+
+    scenario: CoopScenario
+    plant: Any
+    controllers: list
+    q0: list
+    dq0: list
+
+
+def build_coop_setup(sc: CoopScenario, *, path: Path | None = None, source: str) -> CoopSetup:
+    return CoopSetup(sc, *build_cooperation(sc, source=source))
+
+
+def coop_controllers(setup: CoopSetup, *, source: str) -> list:
+    return list(setup.controllers)
+
+
+def execute_cooperation(setup: CoopSetup, *, remote=None) -> Outcome:
+    sc = setup.scenario
+    ctls = setup.controllers
     if remote is not None:  # each arm's controller in its own process (coforce.runtime)
         ctls = remote.wrap(ctls)
-    build_s = time.perf_counter() - t0
-    folder = RunFolder.create(out_dir, sc.name, scenario_raw=raw, seed=sc.scenario.seed)
-    with folder.guard():
-        return _run(sc, folder, plant, ctls, q0, dq0, figures=figures, build_s=build_s)
-
-
-def _run(
-    sc: CoopScenario, folder: RunFolder, plant, ctls, q0, dq0, *, figures: bool, build_s: float
-) -> RunResult:
-    res = simulate_cooperation(plant, ctls, q0=q0, dq0=dq0, duration_s=sc.scenario.duration_s)
-    tr = res.trajectory
-    tr.attrs.update(
+    res = simulate_cooperation(
+        setup.plant, ctls, q0=setup.q0, dq0=setup.dq0, duration_s=sc.scenario.duration_s
+    )
+    res.trajectory.attrs.update(
         {
             "scenario": sc.name,
             "controller": sc.scenario.controller,
             "stacking": "arms stacked in order along the last axis",
         }
     )
-    folder.write_trajectory(tr)
-    metrics = coop_metrics(tr, wall_time_s=res.wall_time_s) if len(tr) >= 2 else {}
-    metrics["status"] = res.status
-    folder.write_json("metrics.json", metrics)
-    if figures and len(tr) >= 2:
-        with folder.figures() as figdir:
-            _plot(tr, figdir, sc.name)
-    folder.finish(
-        status=res.status,
-        diagnosis=res.diagnosis,
-        wall_time_s=res.wall_time_s,
-        extra={"build_time_s": build_s, **guard_meta(res.guards)},
-    )
-    return RunResult(
-        sc.name, folder.path, folder.meta["status"], folder.meta["diagnosis"], metrics, sc
-    )
+    return Outcome.of(res)
+
+
+def coop_run_metrics(setup: CoopSetup, out: Outcome) -> dict:
+    return coop_metrics(out.trajectory, wall_time_s=out.wall_time_s)
+
+
+def coop_figures(setup: CoopSetup, out: Outcome, figdir: Path) -> None:
+    _plot(out.trajectory, figdir, setup.scenario.name)

@@ -1,4 +1,5 @@
-"""Scenario files for cooperating arms (SPEC A.5): ``[scenario] kind = "cooperation"``."""
+"""Scenario files for cooperating arms (Liu & Arimoto 1996, Sec. 6; docs/theory.md A.6):
+``[scenario] kind = "cooperation"``."""
 
 from __future__ import annotations
 
@@ -23,7 +24,7 @@ __all__ = ["CoopScenario"]
 
 class CoopMeta(MetaBase):
     kind: Literal["cooperation"]
-    """Selects this schema: several arms holding one object (SPEC A.5)."""
+    """Selects this schema: several arms holding one object (Liu & Arimoto 1996, Sec. 6)."""
     controller: Literal["implicit", "explicit"]
     """The cooperation law (A32, A33): "implicit" (no force sensor) or "explicit" (integral force feedback; needs gains.lam and gains.K_f, two arms only)."""
 
@@ -119,7 +120,8 @@ class CoopInitialSpec(Strict):
 
 
 class CoopScenario(Strict):
-    """Several arms holding one object, each with its own decentralized controller (SPEC A.5)."""
+    """Several arms holding one object, each with its own decentralized controller
+    (Liu & Arimoto 1996, Sec. 6; docs/theory.md A.6)."""
 
     scenario: CoopMeta
     """Name, duration, seed, kind and the law."""

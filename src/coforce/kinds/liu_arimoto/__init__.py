@@ -4,8 +4,10 @@ explicit force controller (the default kind of a scenario file)."""
 from coforce.kinds.base import ExperimentKind, register
 from coforce.kinds.liu_arimoto.run import (
     build_liu_arimoto,
+    execute_liu_arimoto,
     liu_arimoto_controllers,
-    run_liu_arimoto,
+    liu_arimoto_figures,
+    liu_arimoto_metrics,
 )
 from coforce.kinds.liu_arimoto.schema import Scenario
 
@@ -14,7 +16,9 @@ KIND = register(
         name="liu-arimoto",
         schema=Scenario,
         build=build_liu_arimoto,
-        run=run_liu_arimoto,
+        execute=execute_liu_arimoto,
+        metrics=liu_arimoto_metrics,
+        figures=liu_arimoto_figures,
         controllers=liu_arimoto_controllers,
         description="one arm on a moving surface, Liu & Arimoto's implicit or explicit law",
     )

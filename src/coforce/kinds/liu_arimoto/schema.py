@@ -1,6 +1,6 @@
-"""The single-arm scenario (SPEC Part A): ``[scenario] kind = "liu-arimoto"`` (the default when
-``kind`` is left out): one arm on a moving surface under the Liu–Arimoto implicit or explicit
-force law.
+"""The single-arm scenario (Liu & Arimoto 1996): ``[scenario] kind = "liu-arimoto"`` (the default
+when ``kind`` is left out): one arm on a moving surface under the Liu–Arimoto implicit or
+explicit force law.
 
 Every field has its unit in its name or description. Unknown keys, wrong types and
 out-of-range values are rejected. Values the paper does not give are marked ``# chosen`` in the
@@ -48,7 +48,8 @@ class RobotSpec(Strict):
     ee_frame: str | None = None
     """With urdf (required there): the end-effector frame, a link or joint name of the URDF. A built-in arm has its own (use tool_offset_m instead)."""
     armature: bool = True
-    """Built-in arm only: add the reflected motor inertia J_m·G² to H (needed at a 1 ms period, SPEC A.6); false drops it."""
+    """Built-in arm only: add the reflected motor inertia J_m·G² to H (needed at a 1 ms period:
+    without it the paper's gains diverge); false drops it."""
     armature_kgm2: list[NonNeg] | None = None
     """URDF arm only: reflected motor inertia, one per joint, added to H's diagonal (not set: none)."""
     tool_offset_m: ToolOffset | None = None
@@ -114,7 +115,8 @@ class CircleTask(Strict):
     """The paper's circle in the moving plane (needs a tilting_plane surface)."""
 
     type: Literal["circle"]
-    """Selects this task: x_d(t) = c + r (cos θ·u(α) + sin θ·b), θ = omega_rad_s·t + phase_rad, about the plane's centre (SPEC A.6)."""
+    """Selects this task: x_d(t) = c + r (cos θ·u(α) + sin θ·b), θ = omega_rad_s·t + phase_rad,
+    about the plane's centre (Liu & Arimoto 1996, Sec. 7)."""
     radius_m: Pos
     """Circle radius r."""
     omega_rad_s: Finite
@@ -182,7 +184,8 @@ class SimSpec(EngineSpec):
 
 
 class Scenario(Strict):
-    """One arm on a moving surface under the Liu–Arimoto implicit or explicit force law (SPEC Part A)."""
+    """One arm on a moving surface under the Liu–Arimoto implicit or explicit force law
+    (Liu & Arimoto 1996; docs/theory.md Part A)."""
 
     scenario: ScenarioMeta
     """Name, duration, seed and the force law."""

@@ -1,4 +1,4 @@
-"""Scenario files for the rigid-grasp paper (SPEC Part B): ``[scenario] kind = "rigid-grasp"``.
+"""Scenario files for the rigid-grasp paper: ``[scenario] kind = "rigid-grasp"``.
 
 Same conventions as the Liu–Arimoto files (coforce.kinds.liu_arimoto.schema): units in the names,
 unknown keys rejected, every value the paper does not give marked "chosen" in the file.
@@ -33,13 +33,14 @@ ScalarOrList = Pos | Annotated[list[Pos], Field(min_length=2)]
 
 class GraspMeta(MetaBase):
     kind: Literal["rigid-grasp"]
-    """Selects this schema: point robots rigidly grasping a planar load (SPEC Part B)."""
+    """Selects this schema: point robots rigidly grasping a planar load (the rigid-grasp paper)."""
     controller: Literal["decentralized", "centralized", "leader-follower", "pd", "identify"]
     """"decentralized": B14 + B20 on every robot, each with its own force only; "centralized": B18 on the projected squeeze error (optional gain adaptation); "leader-follower": robot 0 runs B14, the others an admittance (baseline); "pd": B14 with the setpoint as open-loop feedforward; "identify": the squeeze identification of Prop. 2 (needs [identify]; duration_s is then not simulated)."""
 
 
 class LoadSpec(Strict):
-    """The planar load; its pose is x_c = [θ, x, y], starting at [0, 0, 0] (SPEC B.4, Table I)."""
+    """The planar load; its pose is x_c = [θ, x, y], starting at [0, 0, 0] (the rigid-grasp
+    paper, Sec. III.C, Table I)."""
 
     mass_kg: Pos
     """Load mass."""
@@ -141,7 +142,7 @@ class ForceSpec(Strict):
     ``setpoint``: "project" (default) projects it onto N(Aᵀ) at the start pose when the
     residual ‖Aᵀ f‖ is below ``max_residual_fraction`` of ‖f‖ (rounding, as in B21), and
     rejects it otherwise; "strict" rejects any residual above 1e-9 N; "as-is" uses it
-    unchanged (then the decentralized integral law drifts: SPEC B.4 finding 1).
+    unchanged (then the decentralized integral law drifts: docs/theory.md B.7, finding 1).
     """
 
     f_d_N: list[Finite]
@@ -190,7 +191,8 @@ class GraspSimSpec(EngineSpec):
 
 
 class GraspScenario(Strict):
-    """Point robots rigidly grasping a planar load (SPEC B.4)."""
+    """Point robots rigidly grasping a planar load (the rigid-grasp paper, Sec. III.C;
+    docs/theory.md B.7)."""
 
     scenario: GraspMeta
     """Name, duration, seed, kind and the controller."""

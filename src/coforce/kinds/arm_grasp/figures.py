@@ -1,4 +1,5 @@
-"""Figures of the dual-arm box experiment (SPEC B.5): the paper's Fig. 15 and a run overview."""
+"""Figures of the dual-arm box experiment (the rigid-grasp paper, Sec. IV): the paper's Fig. 15
+and a run overview."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
-"""Shared desired motion of cooperating arms (SPEC A.5): an object path → every arm's q_di by
-inverse kinematics, with p_di = J_φi(q_d) q̇_di, ṗ_di and P_di = ∫ p_di (A33), and Σ p_di = 0
-checked (A34).
+"""Shared desired motion of cooperating arms (Liu & Arimoto 1996, Sec. 6): an object path →
+every arm's q_di by inverse kinematics, with p_di = J_φi(q_d) q̇_di, ṗ_di and P_di = ∫ p_di
+(A33), and Σ p_di = 0 checked (A34).
 
 The object frame is arm 0's end-effector frame at the reference configuration; the path moves
 it by a translation p(t) (world) at constant orientation (chosen: the scenarios so far carry

@@ -67,7 +67,8 @@ def gain_notes(
     integral: bool,
     move_m: float,
 ) -> list[str]:
-    """What the chosen gains imply (SPEC B.4 findings 2–4), so a user sees why a run behaves."""
+    """What the chosen gains imply (docs/theory.md B.7, findings 2–4), so a user sees why a run
+    behaves."""
     rr = np.linalg.norm(grasp.r, axis=1)
     s = float(
         np.sum(np.linalg.norm(f_des, axis=1) * rr)
@@ -96,7 +97,7 @@ def gain_notes(
 
 def _plan(sc: GraspScenario) -> LoadPlan:
     t = sc.task
-    start = (0.0, 0.0, 0.0)  # SPEC B.4: load centre at the origin, frames aligned
+    start = (0.0, 0.0, 0.0)  # the paper's Sec. III.C: load centre at the origin, frames aligned
     if t.type == "trapezoid":
         return Trapezoid(start, tuple(t.goal), t.move_time_s, t.accel_time_s, t.start_s)
     if t.type == "circle":
@@ -168,7 +169,8 @@ def build_grasp(sc: GraspScenario, *, source: str = "scenario") -> GraspSetup:
             f_des = f_proj
             if resid > 1e-9:
                 notes.append(
-                    f"force.f_d_N projected onto N(Aᵀ): removed |Aᵀ f_d| = {resid:.3g} N (SPEC B.4 finding 1)"
+                    f"force.f_d_N projected onto N(Aᵀ): removed |Aᵀ f_d| = {resid:.3g} N"
+                    " (docs/theory.md B.7, finding 1)"
                 )
         elif mode == "as-is":
             f_des = f_raw

@@ -1,5 +1,6 @@
-"""Metrics of a rigid-grasp run (SPEC B.4), from the Trajectory alone plus the setup's
-constants (grasp points, gains, damping) where a prediction needs them.
+"""Metrics of a rigid-grasp run (the paper's Sec. III.C; docs/theory.md B.7), from the
+Trajectory alone plus the setup's constants (grasp points, gains, damping) where a prediction
+needs them.
 
 - ``final_load_error``: ‖x_c − x_c,des‖ at the end, θ in rad and x, y in m stacked (as the issue
   asks); ``final_load_position_error_m`` and ``final_load_angle_error_rad`` separately.

@@ -1,12 +1,11 @@
-"""Scenario → the objects of a run (robot, surface, desired trajectory, plant, controller)."""
+"""A single-arm scenario (kind "liu-arimoto") → the objects of a run (robot, surface, desired
+trajectory, plant, controller)."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -19,24 +18,18 @@ from coforce.control.liu_arimoto import (
 )
 from coforce.control.projection import pinv_and_rate
 from coforce.errors import ConstraintError, ModelError, NumericalError, ScenarioError
-from coforce.models.robot import Robot
+from coforce.kinds.liu_arimoto.schema import Scenario
+from coforce.models.robot import Robot, reach_m
 from coforce.models.surfaces import MovingSphere, Surface, TiltingPlane, constraint_terms
 from coforce.sim.plant import ConstrainedPlant, PlantOptions
 from coforce.sim.sensors import ForceSensor
 from coforce.trajectories.joint import DesiredTrajectory
 from coforce.trajectories.tasks import circle_on_tilting_plane, joint_trajectory
 
-if TYPE_CHECKING:  # a module-level import would start the kinds' registration half-way (a cycle)
-    from coforce.kinds.liu_arimoto.schema import Scenario
-
 __all__ = [
     "Setup",
     "build",
-    "library_names",
-    "resolve_scenario",
-    "library_path",
     "initial_state",
-    "reach_m",
 ]
 
 
@@ -52,29 +45,6 @@ class Setup:
     q0: np.ndarray
     dq0: np.ndarray
     tau_init: np.ndarray
-
-
-def library_path(name: str) -> Path:
-    return Path(str(resources.files("coforce.scenarios") / "library" / f"{name}.toml"))
-
-
-def library_names() -> list[str]:
-    folder = resources.files("coforce.scenarios") / "library"
-    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
-
-
-def resolve_scenario(name_or_file: str) -> Path:
-    """A library name (``liu-arimoto-explicit``) or a path to a TOML file."""
-    p = Path(name_or_file)
-    if p.suffix == ".toml" or p.exists():
-        if not p.is_file():
-            raise ScenarioError("file not found", source=str(p))
-        return p
-    if name_or_file in library_names():
-        return library_path(name_or_file)
-    raise ScenarioError(
-        f"no scenario named {name_or_file!r}; scenarios are: {', '.join(library_names())} (or give a .toml path)"
-    )
 
 
 def _robot(sc: Scenario, base: Path | None, source: str) -> Robot:
@@ -131,19 +101,6 @@ def _need_len(values, n: int, field: str, source: str, what: str) -> np.ndarray:
             f"needs {n} values ({what}), got {len(values)}", source=source, field=field
         )
     return a
-
-
-def reach_m(robot: Robot) -> float:
-    """An upper bound on the distance from the arm's base to its end-effector (the sum of its link
-    lengths, tool included); inf for an arm with a joint that is not revolute."""
-    m = robot.model
-    names = [m.joints[j].shortname() for j in range(1, m.njoints)]
-    if not all(n.startswith(("JointModelR", "JointModelRevolute")) for n in names):
-        return math.inf
-    links = sum(
-        float(np.linalg.norm(m.jointPlacements[j].translation)) for j in range(1, m.njoints)
-    )
-    return links + float(np.linalg.norm(m.frames[robot.ee_id].placement.translation))
 
 
 def _check_reach(robot: Robot, task, duration_s: float, source: str) -> None:
