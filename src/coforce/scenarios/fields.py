@@ -16,6 +16,8 @@ from typing import Annotated, Any, Literal, get_args, get_origin
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, field_validator, model_validator
 from pydantic.fields import FieldInfo
 
+from coforce.sim.sensors import ForceSensor
+
 __all__ = [
     "Strict",
     "MetaBase",
@@ -236,6 +238,19 @@ class SensorSpec(Strict):
                 )
         return self
 
+    def force_sensor(self, *, period_s: float, seed: int) -> ForceSensor:
+        """The sensor model these fields describe, read every ``period_s``."""
+        return ForceSensor(
+            period_s=period_s,
+            noise_std_N=self.noise_std_N,
+            bias_N=self.bias_N,
+            delay_s=self.delay_s,
+            seed=seed,
+            range_N=self.range_N or float("inf"),
+            dropout_s=tuple(tuple(w) for w in self.dropout_s),
+            max_bad_s=self.max_bad_s,
+        )
+
 
 class Claim(Strict):
     """A published claim checked by ``coforce reproduce``: ``metric op value`` or, with
@@ -292,6 +307,24 @@ def check_sensor_delay(delay_s: float, period_s: float, duration_s: float) -> No
         raise ValueError(
             f"sensor.delay_s: must be a whole number of control periods ({period_s} s), got {delay_s}"
         )
+
+
+class ControlSpec(Strict):
+    period_s: Pos = 1e-3
+    """Controller sample period (zero-order hold); sim.dt_s must divide it."""
+
+
+#: the [control] table of the kinds whose plant steps at the control period
+PeriodTable = dict[Literal["period_s"], Pos]
+
+
+def check_period_table(control: dict) -> float:
+    """The period of a :data:`PeriodTable` (a [control] table must give it)."""
+    if "period_s" not in control:
+        raise ValueError(
+            "control.period_s: required field is missing (a [control] table must give it; without the table it is 0.001 s)"
+        )
+    return control["period_s"]
 
 
 def check_timing(duration_s: float, period_s: float, dt_s: float) -> None:

@@ -23,10 +23,12 @@ from coforce.scenarios.fields import (
     Finite,
     MetaBase,
     NonNeg,
+    PeriodTable,
     Pos,
     Strict,
     Vec3,
     check_bases,
+    check_period_table,
     check_timing,
 )
 
@@ -227,17 +229,14 @@ class ArmGraspScenario(Strict):
     """The box's desired motion (task = "move")."""
     identification: IdentificationSpec = IdentificationSpec()
     """The squeeze identification."""
-    control: dict[Literal["period_s"], Pos] = {"period_s": 1e-3}
+    control: PeriodTable = {"period_s": 1e-3}
     """period_s: the controllers' sample period, also the plant's step; a [control] table must give it [s]."""
     claims: list[Claim] = []
     """Published claims, checked by ``coforce reproduce``."""
 
     @model_validator(mode="after")
     def _consistent(self):
-        if "period_s" not in self.control:
-            raise ValueError(
-                "control.period_s: required field is missing (a [control] table must give it; without the table it is 0.001 s)"
-            )
+        check_period_table(self.control)
         check_timing(self.scenario.duration_s, self.control["period_s"], self.control["period_s"])
         check_bases(self.arms.bases, "arms.bases")
         T = self.control["period_s"]

@@ -12,10 +12,12 @@ from coforce.scenarios.fields import (
     Finite,
     MetaBase,
     NonNeg,
+    PeriodTable,
     Pos,
     Strict,
     ToolOffset,
     check_bases,
+    check_period_table,
     check_timing,
 )
 
@@ -137,7 +139,7 @@ class CoopScenario(Strict):
     """The initial velocity error."""
     object: ObjectSpec = ObjectSpec()
     """The held object's mass (massless by default)."""
-    control: dict[Literal["period_s"], Pos] = {"period_s": 1e-3}
+    control: PeriodTable = {"period_s": 1e-3}
     """period_s: the controllers' sample period, also the plant's step; a [control] table must give it [s]."""
     claims: list[Claim] = []
     """Published claims, checked by ``coforce reproduce``."""
@@ -148,10 +150,7 @@ class CoopScenario(Strict):
             raise ValueError(
                 "force.f_d: required field is missing (the [force] table gives the internal-force setpoint f_d)"
             )
-        if "period_s" not in self.control:
-            raise ValueError(
-                "control.period_s: required field is missing (a [control] table must give it; without the table it is 0.001 s)"
-            )
+        check_period_table(self.control)
         L = len(self.arms.bases)
         M = len(self.arms.rows) * (L - 1)
         if len(self.force["f_d"]) != M:

@@ -263,16 +263,7 @@ def build(
             controller = ImplicitForceController(robot, surface, desired, gains, period_s=T)
     except InvalidGain as exc:
         raise ScenarioError(str(exc), source=source, field="gains") from None
-    sensor = ForceSensor(
-        period_s=T,
-        noise_std_N=sc.sensor.noise_std_N,
-        bias_N=sc.sensor.bias_N,
-        delay_s=sc.sensor.delay_s,
-        seed=sc.scenario.seed,
-        range_N=sc.sensor.range_N or float("inf"),
-        dropout_s=tuple(tuple(w) for w in sc.sensor.dropout_s),
-        max_bad_s=sc.sensor.max_bad_s,
-    )
+    sensor = sc.sensor.force_sensor(period_s=T, seed=sc.scenario.seed)
     rt = robot.terms(robot.new_data(), q0, dq0)
     tau_init = rt.G - st.J.T @ f_d  # chosen: static hold pressing with f_d before t = 0
     return Setup(sc, robot, surface, desired, plant, controller, sensor, q0, dq0, tau_init)

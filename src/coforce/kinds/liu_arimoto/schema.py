@@ -16,6 +16,7 @@ from pydantic import Field, model_validator
 
 from coforce.scenarios.fields import (
     Claim,
+    ControlSpec,
     EngineSpec,
     Finite,
     MetaBase,
@@ -152,11 +153,6 @@ class GainsSpec(Strict):
     """Explicit law only, required there: λ, weight of the integrated force error ΔF in the reference velocity (A19); small (Remark 4) [m/(N·s²)]."""
     K_f: list[Pos] | None = None
     """Explicit law only, required there: diagonal of K_f, the integral force feedback (A22), one per constraint [1/s]."""
-
-
-class ControlSpec(Strict):
-    period_s: Pos = 1e-3
-    """Controller sample period (zero-order hold); sim.dt_s must divide it."""
 
 
 class SimSpec(EngineSpec):

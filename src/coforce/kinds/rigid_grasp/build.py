@@ -237,14 +237,5 @@ def build_grasp(sc: GraspScenario, *, source: str = "scenario") -> GraspSetup:
         )
     else:  # identify
         controller = None
-    sensor = ForceSensor(
-        period_s=T,
-        noise_std_N=sc.sensor.noise_std_N,
-        bias_N=sc.sensor.bias_N,
-        delay_s=sc.sensor.delay_s,
-        seed=sc.scenario.seed,
-        range_N=sc.sensor.range_N or float("inf"),
-        dropout_s=tuple(tuple(w) for w in sc.sensor.dropout_s),
-        max_bad_s=sc.sensor.max_bad_s,
-    )
+    sensor = sc.sensor.force_sensor(period_s=T, seed=sc.scenario.seed)
     return GraspSetup(sc, grasp, plant, plan, controller, f_des, offsets, sensor, Kp, Kd, kI, notes)

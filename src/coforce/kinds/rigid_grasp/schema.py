@@ -13,6 +13,7 @@ from pydantic import Field, model_validator
 from coforce.scenarios.fields import (
     MAX_SAMPLES,
     Claim,
+    ControlSpec,
     EngineSpec,
     Finite,
     MetaBase,
@@ -174,11 +175,6 @@ class IdentifySpec(Strict):
     """Singular values below rel_tol × the largest count as zero in the estimated dimension [1]."""
 
 
-class GraspControlSpec(Strict):
-    period_s: Pos = 1e-3
-    """Controller sample period (zero-order hold); sim.dt_s must divide it."""
-
-
 class GraspSimSpec(EngineSpec):
     dt_s: Pos = 1e-3
     """Integrator step of coforce's plant; must divide control.period_s."""
@@ -210,7 +206,7 @@ class GraspScenario(Strict):
     """The robots' clock offsets (none: synchronous clocks)."""
     identify: IdentifySpec | None = None
     """The identification's settings; required by controller = "identify", ignored otherwise."""
-    control: GraspControlSpec = GraspControlSpec()
+    control: ControlSpec = ControlSpec()
     """The controllers' sample period."""
     sim: GraspSimSpec = GraspSimSpec()
     """The plant: engine, integrator, divergence limit."""
