@@ -18,13 +18,6 @@ ROOT = Path(__file__).resolve().parents[1]
 #: a citation of an internal document
 CITATION = re.compile(r"\bSPEC\b|DESIGN\.md|DESIGN's")
 
-#: files that still cite an internal document, each to be cleaned by whoever owns it
-ALLOWED = {
-    "src/coforce/bench.py",  # TODO: remove once cleaned
-    "src/coforce/control/cooperation.py",  # TODO: remove once cleaned
-    "src/coforce/sim/grasp_simulate.py",  # TODO: remove once cleaned
-}
-
 
 def shipped_files() -> list[Path]:
     """Every file whose text ships: the package's sources and data, the docs, the README and the
@@ -52,12 +45,7 @@ def citations(path: Path) -> list[str]:
 
 
 def test_shipped_text_cites_no_internal_document():
-    found = [
-        hit
-        for p in shipped_files()
-        if p.relative_to(ROOT).as_posix() not in ALLOWED
-        for hit in citations(p)
-    ]
+    found = [hit for p in shipped_files() for hit in citations(p)]
     assert not found, (
         "shipped text cites documents that do not ship (SPEC/DESIGN); cite the paper's section "
         "and/or docs/theory.md instead:\n" + "\n".join(found)
@@ -75,7 +63,6 @@ def test_the_scan_covers_the_shipped_files():
         "examples/explicit_on_sphere.py",
     ):
         assert must in names
-    assert all((ROOT / a).exists() for a in ALLOWED), "an allowed file no longer exists"
 
 
 def test_the_check_can_fail(tmp_path):

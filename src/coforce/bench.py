@@ -49,7 +49,6 @@ def _cpu_name() -> str:
 BENCH_STAGES = (
     "controller steps",
     "closed loop, three integrators",
-    "old vs new loop",
     "planar load",
     "two-PUMA cooperation",
     "rigid-grasp laws",
@@ -141,12 +140,10 @@ def run_bench(*, quick: bool = False, progress=None) -> dict:
             "runs": len(rtf),
             "max_constraint_residual": resid,
         }
-    stage("old vs new loop")
-    out.update(_loop_comparison(quick))
     stage("planar load")
     out.update(_grasp_bench(quick))
     stage("two-PUMA cooperation")
-    # two PUMA 560 in a closed chain (SPEC A.5), explicit cooperation law
+    # two PUMA 560 in a closed chain (Liu & Arimoto 1996, Sec. 6), explicit cooperation law
     from coforce.sim.cooperation_simulate import simulate_cooperation
 
     coop, _ = load_and_build(
@@ -188,117 +185,9 @@ def run_bench(*, quick: bool = False, progress=None) -> dict:
     return out
 
 
-def _legacy_loops():
-    """The old stepping loops (benchmarks/legacy_simulate.py, legacy_grasp_simulate.py: copies
-    kept for the old-versus-new figure of issue 15), or None outside a source checkout."""
-    import importlib.util
-    import sys
-    from pathlib import Path
-
-    here = Path(__file__).resolve().parents[2] / "benchmarks"
-    mods = []
-    for name in ("legacy_simulate", "legacy_grasp_simulate"):
-        path = here / f"{name}.py"
-        if not path.is_file():
-            return None
-        spec = importlib.util.spec_from_file_location(f"coforce_bench_{name}", path)
-        mod = sys.modules[spec.name] = importlib.util.module_from_spec(spec)  # (its dataclass)
-        spec.loader.exec_module(mod)
-        mods.append(mod)
-    return mods
-
-
-def _loop_comparison(quick: bool) -> dict:
-    """Issue 15: the one loop (coforce.sim.loop) against the old loops it replaced, interleaved
-    in this process on the same setups: the single-arm closed loop (liu-arimoto-explicit, RK4
-    1 ms, 1 kHz) and the N = 3 rigid grasp (rigid-grasp-trapezoid). Each pair runs old and new
-    back to back (the order alternating); the ratio is the median of the pairs' new/old ratios,
-    wall time and CPU time of this process. The two loops' trajectories must be identical."""
-    legacy = _legacy_loops()
-    if legacy is None:
-        return {"old vs new loop": {"skipped": "benchmarks/legacy_*.py not found"}}
-    old_arm, old_grasp = legacy[0].simulate, legacy[1].simulate_grasp
-    from coforce.kinds.pipeline import load_and_build
-    from coforce.scenarios.library import library_path
-    from coforce.sim.grasp_simulate import simulate_grasp
-    from coforce.sim.simulate import simulate
-
-    dur, pairs = (0.2, 7) if quick else (0.5, 21)
-    ov = [f"scenario.duration_s={dur}"]
-    arm, _ = load_and_build(str(library_path("liu-arimoto-explicit")), ov)
-    gr, _ = load_and_build(str(library_path("rigid-grasp-trapezoid")), ov)
-
-    def run_arm(sim):
-        return sim(
-            arm.plant,
-            arm.controller,
-            q0=arm.q0,
-            dq0=arm.dq0,
-            duration_s=dur,
-            desired=arm.desired,
-            sensor=arm.sensor,
-            tau_init=arm.tau_init,
-        )
-
-    def run_grasp(sim):
-        return sim(
-            gr.plant,
-            gr.controller,
-            plan=gr.plan,
-            duration_s=dur,
-            f_des=gr.f_des,
-            clock_offsets_s=gr.offsets,
-            sensor=gr.sensor,
-            Kp=gr.Kp,
-            divergence_m=gr.scenario.sim.divergence_m,
-            max_force_N=gr.scenario.sim.max_force_N,
-        )
-
-    out = {}
-    for label, run, old, new in (
-        ("single arm, liu-arimoto-explicit, RK4 1 ms", run_arm, old_arm, simulate),
-        (
-            "rigid grasp N = 3, rigid-grasp-trapezoid, RK4 1 ms",
-            run_grasp,
-            old_grasp,
-            simulate_grasp,
-        ),
-    ):
-        a, b = run(old).trajectory, run(new).trajectory  # also the warm-up
-        if set(a.signals) != set(b.signals) or not all(
-            np.array_equal(a[k], b[k], equal_nan=True) for k in a.signals
-        ):
-            raise CoforceError(f"old vs new loop, {label}: the trajectories differ")
-        K = len(b)
-        wall = {old: [], new: []}
-        cpu = {old: [], new: []}
-        for i in range(pairs):
-            for sim in (old, new) if i % 2 == 0 else (new, old):
-                w0, c0 = time.perf_counter(), time.process_time()
-                run(sim)
-                wall[sim].append((time.perf_counter() - w0) / K * 1e6)
-                cpu[sim].append((time.process_time() - c0) / K * 1e6)
-        r_wall = [n / o for o, n in zip(wall[old], wall[new])]
-        r_cpu = [n / o for o, n in zip(cpu[old], cpu[new])]
-        out[f"new loop / old loop, {label}"] = {
-            "ratio": statistics.median(r_wall),
-            "min": min(r_wall),
-            "max": max(r_wall),
-            "cpu_ratio": statistics.median(r_cpu),
-            "old_us_per_step": statistics.median(wall[old]),
-            "new_us_per_step": statistics.median(wall[new]),
-            "old_cpu_us_per_step": statistics.median(cpu[old]),
-            "new_cpu_us_per_step": statistics.median(cpu[new]),
-            "pairs": pairs,
-            "steps": K,
-            "identical": True,
-        }
-    return out
-
-
 def _grasp_setup(n: int, integrator: str, *, k_I: float = 2.0, plan=None):
     """N robots evenly on the rim of the paper's load, inward squeeze of 21.9 N each, the
-    shipped scenario's gains, decentralized law (B14 + B20), trapezoid of SPEC B.4 (a)."""
+    shipped scenario's gains, decentralized law (B14 + B20), trapezoid of the paper's Sec. III.C, case (a)."""
     from coforce.control.rigid_grasp import (
         DecentralizedSqueezeController,
         GraspGains,
@@ -702,8 +591,6 @@ def _sweep_bench(quick: bool) -> dict:
 
 def _target(k: str, v: dict) -> tuple[str, bool | None]:
     """The issue's target for a figure, and whether this run met it (None: no target)."""
-    if "old_us_per_step" in v:
-        return "≤ 1 (no slower)", v["ratio"] <= 1.0
     if "median_us" in v and "controller step" in k:
         return "≤ 20 µs", v["median_us"] <= 20.0
     if k == "explicit step / rnea":
@@ -742,16 +629,6 @@ def bench_rows(res: dict) -> list[tuple]:
             )
         elif "median_us" in v:
             row = (k, f"{v['median_us']:.2f} µs", f"{v['min_us']:.2f}", f"{v['max_us']:.2f}")
-        elif "old_us_per_step" in v:
-            row = (
-                k
-                + f" (old {v['old_us_per_step']:.0f} µs/step, new {v['new_us_per_step']:.0f} µs/step;"
-                f" CPU time {v['old_cpu_us_per_step']:.0f} / {v['new_cpu_us_per_step']:.0f} µs,"
-                f" ratio {v['cpu_ratio']:.3f}; {v['pairs']} pairs)",
-                f"{v['ratio']:.3f}",
-                f"{v['min']:.3f}",
-                f"{v['max']:.3f}",
-            )
         elif "ratio_with_startup" in v:
             row = (
                 k

@@ -1,4 +1,4 @@
-"""Decentralized cooperation of L arms holding one object (Liu & Arimoto, Section 6; SPEC A.5).
+"""Decentralized cooperation of L arms holding one object (Liu & Arimoto, Section 6; docs/theory.md A.6).
 
 For arm i the closed chain φ(q₁, …, q_L) = 0 (A29) is *rheonomic*: the other arms' motion plays
 the role of time, J_φi q̇_i = p_i := −Σ_{j≠i} J_φj q̇_j (A30, A31). p_i is never measured (it

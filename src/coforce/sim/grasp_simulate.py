@@ -5,7 +5,7 @@ Timing per control sample k, as the loop defines it: the force sensors read f un
 forces held so far (before the update); the controllers compute F_k; the logged true ``f`` is
 the contact force under F_k (after the update), which is also the first stage of the
 integration of [t_k, t_{k+1}) with F_k held (computed once). Robot i's clock reads
-t + offset_i (SPEC B.4 (c): robot 1's plan runs ahead).
+t + offset_i (the rigid-grasp paper's Sec. III.C, case (c): robot 1's plan runs ahead).
 """
 
 from __future__ import annotations
