@@ -32,7 +32,7 @@ import pinocchio as pin
 from coforce.errors import NumericalError
 from coforce.signals import GroupStep, Measurement
 from coforce.sim.guards import ReadingGuard
-from coforce.sim.loop import SimulationResult, run_loop, substeps
+from coforce.sim.loop import HeldSteps, SimulationResult, run_loop
 from coforce.sim.multiarm import MassiveObjectPlant
 
 __all__ = ["simulate_arm_grasp", "squeeze_along_line", "HeldBox", "ArmGraspLog", "ARM_GRASP_UNITS"]
@@ -100,7 +100,7 @@ class HeldBox:
         self.max_residual_m, self.max_force_N = float(max_residual_m), float(max_force_N)
         self.Rb = [m.base.rotation for m in plant.mounts]
         self.L = len(plant.mounts)
-        self._sub: dict[float, tuple[int, float]] = {}
+        self._steps = HeldSteps(plant.dt_s)
 
     def initial_state(self) -> HeldBoxState:
         self._rng = np.random.default_rng(self.seed)
@@ -154,14 +154,8 @@ class HeldBox:
             )
 
     def advance(self, s: HeldBoxState, commands, t: float, T: float) -> HeldBoxState:
-        sub = self._sub.get(T)
-        if sub is None:
-            sub = self._sub[T] = substeps(T, self.plant.dt_s)
-        n_sub, h = sub
         taus = list(commands)
-        q, dq, _ = self.plant.step(s.q, s.dq, taus, h, start=s.start)
-        for _ in range(1, n_sub):
-            q, dq, _ = self.plant.step(q, dq, taus, h)
+        q, dq = self._steps.run(self.plant.step, s.q, s.dq, taus, T, start=s.start)
         return HeldBoxState(q, dq, taus)
 
 

@@ -22,7 +22,7 @@ import numpy as np
 from coforce.errors import NumericalError
 from coforce.signals import GroupStep, Measurement
 from coforce.sim.guards import ReadingGuard
-from coforce.sim.loop import SimulationResult, run_loop, substeps
+from coforce.sim.loop import HeldSteps, SimulationResult, run_loop
 from coforce.sim.multiarm import MultiArmPlant
 
 __all__ = ["simulate_cooperation", "CooperatingArms", "CoopLog", "COOP_UNITS"]
@@ -61,7 +61,7 @@ class CooperatingArms:
         self.tau_init = [np.zeros_like(x) for x in self.q0] if tau_init is None else tau_init
         self.massive = hasattr(plant, "readings")
         self.max_force_N = float(max_force_N)
-        self._sub: dict[float, tuple[int, float]] = {}
+        self._steps = HeldSteps(plant.dt_s)
 
     def initial_state(self) -> ArmsState:
         return ArmsState(list(self.q0), list(self.dq0), list(self.tau_init))
@@ -105,14 +105,8 @@ class CooperatingArms:
             raise NumericalError(f"diverged: force {f:.3g} > {self.max_force_N:g} N", time_s=t)
 
     def advance(self, s: ArmsState, commands, t: float, T: float) -> ArmsState:
-        sub = self._sub.get(T)
-        if sub is None:
-            sub = self._sub[T] = substeps(T, self.plant.dt_s)
-        n_sub, h = sub
         taus = list(commands)
-        q, dq, _ = self.plant.step(s.q, s.dq, taus, h, start=s.start)
-        for _ in range(1, n_sub):
-            q, dq, _ = self.plant.step(q, dq, taus, h)
+        q, dq = self._steps.run(self.plant.step, s.q, s.dq, taus, T, start=s.start)
         return ArmsState(q, dq, taus)
 
 

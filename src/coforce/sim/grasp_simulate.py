@@ -21,7 +21,7 @@ from coforce.errors import NumericalError
 from coforce.signals import GroupStep, StackedMeasurements
 from coforce.sim.grasp_plant import GraspPlant
 from coforce.sim.guards import ReadingGuard
-from coforce.sim.loop import SimulationResult, run_loop, substeps
+from coforce.sim.loop import HeldSteps, SimulationResult, run_loop, substeps
 from coforce.sim.sensors import ForceSensor
 from coforce.trajectories.load import LoadPlan
 
@@ -91,7 +91,7 @@ class GraspLoad:
             np.zeros(n) if clock_offsets_s is None else np.asarray(clock_offsets_s, float)
         )
         self.max_force_N, self.energy = float(max_force_N), bool(energy)
-        self._T, self._sub = None, (1, 0.0)  # the last period's (steps, step size)
+        self._steps = HeldSteps(plant.dt_s)
 
     def initial_state(self) -> LoadState:
         self.sensor.reset()
@@ -129,13 +129,8 @@ class GraspLoad:
             )
 
     def advance(self, s: LoadState, commands, t: float, T: float) -> LoadState:
-        if T != self._T:
-            self._T, self._sub = T, substeps(T, self.plant.dt_s)
-        n_sub, h = self._sub
-        F, step = np.asarray(commands, float), self.plant.step
-        xc, vc, _ = step(s.xc, s.vc, F, h, start=s.start)
-        for _ in range(1, n_sub):
-            xc, vc, _ = step(xc, vc, F, h)
+        F = np.asarray(commands, float)
+        xc, vc = self._steps.run(self.plant.step, s.xc, s.vc, F, T, start=s.start)
         return LoadState(xc, vc, F)
 
 

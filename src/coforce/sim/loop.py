@@ -39,7 +39,15 @@ from coforce.signals import NO_INFO, ControllerGroup, GroupStep, Measurement, St
 from coforce.sim import progress as _progress
 from coforce.sim.guards import ReadingGuard
 
-__all__ = ["Plant", "Log", "SimulationResult", "run_loop", "substeps", "check_finite_commands"]
+__all__ = [
+    "Plant",
+    "Log",
+    "SimulationResult",
+    "run_loop",
+    "substeps",
+    "HeldSteps",
+    "check_finite_commands",
+]
 
 S = TypeVar("S")
 
@@ -98,6 +106,28 @@ def substeps(T: float, dt_s: float) -> tuple[int, float]:
     if n < 1 or abs(n * dt_s - T) > 1e-12 * max(1.0, T):
         raise CoforceError(f"integrator step {dt_s} s must divide the control period {T} s")
     return n, T / n
+
+
+class HeldSteps:
+    """The integrator substeps of one control period under held commands (zero-order hold),
+    for a plant whose ``step(x, v, u, h, start=None) -> (x, v, f)`` takes one step of size h
+    (``start``: the first stage, already computed). (n, h) is computed once per period."""
+
+    def __init__(self, dt_s: float):
+        self.dt_s, self.T, self.n, self.h = dt_s, None, 1, 0.0
+
+    def of(self, T: float) -> tuple[int, float]:
+        if T != self.T:
+            self.T, (self.n, self.h) = T, substeps(T, self.dt_s)
+        return self.n, self.h
+
+    def run(self, step, x, v, u, T: float, *, start=None):
+        """(x, v) after the period T from (x, v) under the held command u."""
+        n, h = self.of(T)
+        x, v, _ = step(x, v, u, h, start=start)
+        for _ in range(1, n):
+            x, v, _ = step(x, v, u, h)
+        return x, v
 
 
 def check_finite_commands(commands: Sequence[np.ndarray], t: float) -> None:

@@ -34,7 +34,7 @@ import numpy as np
 from coforce.errors import CoforceError, NumericalError
 from coforce.signals import GroupStep, Measurement
 from coforce.sim.guards import ReadingGuard
-from coforce.sim.loop import SimulationResult, run_loop, substeps
+from coforce.sim.loop import HeldSteps, SimulationResult, run_loop, substeps
 from coforce.sim.plant import ConstrainedPlant, StateTerms
 from coforce.sim.sensors import ForceSensor
 from coforce.trajectories.joint import DesiredTrajectory
@@ -98,7 +98,7 @@ class SurfaceArm:
         self.q0, self.dq0 = np.array(q0, float), np.array(dq0, float)
         self.tau_init = np.zeros(plant.robot.n) if tau_init is None else np.asarray(tau_init, float)
         self.max_residual, self.max_force_N = float(max_residual), float(max_force_N)
-        self._T, self._sub = None, (1, 0.0)  # the last period's (steps, step size)
+        self._steps = HeldSteps(plant.options.dt_s)  # the last period's (steps, step size)
 
     def initial_state(self) -> ArmState:
         self.sensor.reset()
@@ -111,14 +111,14 @@ class SurfaceArm:
 
     def truth(self, s: ArmState, t: float, commands: Sequence[np.ndarray]) -> dict[str, Any]:
         st, tau = s.terms, commands[0]
-        if self._T is None:  # the first sample: the integrator step is not known yet
+        if self._steps.T is None:  # the first sample: the integrator step is not known yet
             f = self.plant.solve(st, tau)[1]
         else:
             # the first integrator step now: its first stage, solve(st, τ_k), is the force after
             # the update, computed once for both; an error it raises waits for advance, so the
             # sample is logged and checked first, as when the step was taken there
             try:
-                q1, dq1, f = self.plant.step(t, s.q, s.dq, tau, self._sub[1], start=st)
+                q1, dq1, f = self.plant.step(t, s.q, s.dq, tau, self._steps.h, start=st)
                 s.ahead = (tau, q1, dq1)
             except CoforceError as exc:
                 s.ahead = (tau, exc)
@@ -152,10 +152,9 @@ class SurfaceArm:
 
     def advance(self, s: ArmState, commands: Sequence[np.ndarray], t: float, T: float) -> ArmState:
         ahead = s.ahead
-        if T != self._T:
-            self._T, self._sub = T, substeps(T, self.plant.options.dt_s)
+        if T != self._steps.T:
             ahead = None  # (taken with another step size)
-        n_sub, h = self._sub
+        n_sub, h = self._steps.of(T)
         tau, step = commands[0], self.plant.step
         if ahead is not None and ahead[0] is tau:  # truth took the first step
             if len(ahead) == 2:
