@@ -15,10 +15,10 @@ from pathlib import Path
 import numpy as np
 
 from coforce.control.liu_arimoto import ExplicitForceController, ExplicitGains
+from coforce.kinds.liu_arimoto.build import initial_state
 from coforce.models.robot import Robot
 from coforce.models.surfaces import MovingSphere
 from coforce.results.metrics import compute_metrics
-from coforce.kinds.liu_arimoto.build import initial_state
 from coforce.sim.plant import ConstrainedPlant, PlantOptions
 from coforce.sim.simulate import simulate
 from coforce.trajectories.tasks import TaskSample, joint_trajectory
@@ -112,7 +112,8 @@ def main(duration_s: float = 2.0, out: Path | None = None) -> dict:
     ):
         print(f"{key:26s} {metrics[key]:.3g}")
     if out is not None:
-        from coforce.kinds.liu_arimoto.figures import plot_run  # matplotlib only when a figure is wanted
+        # matplotlib only when a figure is wanted
+        from coforce.kinds.liu_arimoto.figures import plot_run
 
         for path in plot_run(res.trajectory, Path(out), name="rrr_arm on a moving sphere"):
             print(f"figure: {path}")

@@ -76,3 +76,37 @@ def new_user(tmp_path_factory):
     finally:
         os.chdir(old)
     return SimpleNamespace(cwd=cwd, out=cwd / "coforce-out", args=args, rc=rc)
+
+
+#: session and module fixtures that do expensive work (a full reproduction, whole runs) for
+#: several tests. Under pytest-xdist (``-n 2 --dist loadgroup``, pyproject.toml) each worker
+#: process would build its own copy, so every test that uses one of them gets the same
+#: ``xdist_group``: they run in one worker and the work is done once.
+SHARED_FIXTURES = ("new_user", "reproduced_explicit", "box_move", "box_setup", "metrics")
+#: modules kept whole in one worker: the fuzz tests count the scenarios they checked per module,
+#: the interrupt tests draw their waits from one seeded generator in test order
+WHOLE_MODULES = ("test_fuzz_scenarios.py", "test_interrupt.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        names = getattr(item, "fixturenames", ())
+        group = next((f for f in SHARED_FIXTURES if f in names), None)
+        if group is None and item.path.name in WHOLE_MODULES:
+            group = item.path.stem
+        if group is not None:
+            item.add_marker(pytest.mark.xdist_group(group))
+    # the tests of the full reproduction first (a stable sort): under xdist (with
+    # --no-loadscope-reorder, work goes out in this order) one worker starts the suite's longest
+    # piece of work at once while the other takes everything else
+    items.sort(key=lambda item: "new_user" not in getattr(item, "fixturenames", ()))
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_testnodedown(node, error):
+    """Under xdist: the lines a worker left for the terminal (the fuzz tests' count) are printed
+    here, by the controller."""
+    tr = node.config.pluginmanager.get_plugin("terminalreporter")
+    for line in getattr(node, "workeroutput", {}).get("report_lines", []):
+        if tr is not None:
+            tr.write_line("\n" + line)

@@ -300,8 +300,14 @@ def _move(tmp_path, name, **edits):
     return run_scenario(name, out_dir=tmp_path / name, overrides=ov, figures=False)
 
 
-def test_move_offset_and_drift_are_the_predicted_ones(tmp_path):
-    r = _move(tmp_path, "dual-puma-box-move")
+@pytest.fixture(scope="module")
+def box_move(tmp_path_factory):
+    """The box move with the true squeeze line, 4 s: run once for the three tests that read it."""
+    return _move(tmp_path_factory.mktemp("box-move"), "dual-puma-box-move")
+
+
+def test_move_offset_and_drift_are_the_predicted_ones(box_move):
+    r = box_move
     m = r.metrics
     assert r.status == "complete"
     assert m["final_box_position_error_m"] < 0.005 and m["max_weld_gap_m"] < 1e-6
@@ -312,10 +318,10 @@ def test_move_offset_and_drift_are_the_predicted_ones(tmp_path):
     assert m["drift_prediction_rel_error"] < 0.25
 
 
-def test_tare_and_the_full_integral(tmp_path):
+def test_tare_and_the_full_integral(tmp_path, box_move):
     """Taring removes the offset and the drift; B20's full-force integral (P = I) drifts faster
     in the direction of the net reading error (the reason for the squeeze projection)."""
-    base = _move(tmp_path, "dual-puma-box-move")
+    base = box_move
     tared = _move(tmp_path / "t", "dual-puma-box-move", **{"sensor.tare": "true"})
     full = _move(tmp_path / "f", "dual-puma-box-move", **{"force.integral": '"full"'})
     assert tared.metrics["final_squeeze_error_N"] < 0.1 < base.metrics["final_squeeze_error_N"]
@@ -325,8 +331,8 @@ def test_tare_and_the_full_integral(tmp_path):
     assert full.metrics["box_drift_velocity_m_s"] > 1.5 * base.metrics["box_drift_velocity_m_s"]
 
 
-def test_asynchronous_start_grows_the_transient_but_stays_stable(tmp_path):
-    sync = _move(tmp_path, "dual-puma-box-move")
+def test_asynchronous_start_grows_the_transient_but_stays_stable(tmp_path, box_move):
+    sync = box_move
     late = _move(tmp_path / "a", "dual-puma-async")
     assert (
         late.status == "complete"

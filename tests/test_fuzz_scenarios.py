@@ -110,7 +110,10 @@ def _report_counts(request):
         f"(COFORCE_FUZZ_EXAMPLES={TOTAL}): " + ", ".join(f"{k} {v}" for k, v in CHECKED.items())
     )
     capman = request.config.pluginmanager.getplugin("capturemanager")
-    if tr is not None and capman is not None:
+    workeroutput = getattr(request.config, "workeroutput", None)
+    if workeroutput is not None:  # an xdist worker: its controller prints it (tests/conftest.py)
+        workeroutput.setdefault("report_lines", []).append(line)
+    elif tr is not None and capman is not None:
         with (
             capman.global_and_fixture_disabled()
         ):  # shown even though the test's output is captured

@@ -251,7 +251,7 @@ def test_reproduce_interrupted_keeps_finished_runs_and_resumes(tmp_path, capsys)
     # run again: the finished run is skipped and read back, the interrupted one is run
     capsys.readouterr()
     assert main([str(a) for a in args]) in (0, 1)
-    said = capsys.readouterr().out
+    said = " ".join(capsys.readouterr().out.split())  # rich wraps long lines (tmp paths) at 150
     assert "liu-arimoto-implicit (skipped: complete" in said
     if interrupted:
         assert "liu-arimoto-explicit (re-running: " in said and "is interrupted" in said
@@ -332,7 +332,7 @@ def test_serial_sweep_interrupted_then_resumed(tmp_path, capsys):
     }
     capsys.readouterr()
     assert main(args) == 0
-    said = capsys.readouterr().out
+    said = " ".join(capsys.readouterr().out.split())  # rich wraps long lines (tmp paths) at 150
     assert f"({len(done)} already done, {2 - len(done)} run" in said
     for f in folders():
         assert read_meta(f)["status"] == "complete"

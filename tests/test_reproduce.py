@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
 from coforce.cli import main
 from coforce.results.run_folder import read_trajectory
@@ -98,14 +99,27 @@ def test_new_users_report_shows_every_claim_with_its_figure(new_user):
     assert not re.search(r"(src|href)=\"(https?:)?//", html)
 
 
-def test_reproduce_cli_exit_code_and_table(tmp_path, capsys):
-    rc = main(["reproduce", "liu-arimoto-explicit", "--out", str(tmp_path)])
-    out = capsys.readouterr().out
-    assert rc == 0, out
+@pytest.fixture(scope="module")
+def reproduced_explicit(tmp_path_factory):
+    """``coforce reproduce liu-arimoto-explicit`` into a fresh folder, full length, run once for
+    the two tests that read it: its exit code, what it printed and the folder."""
+    import contextlib
+    import io
+    from types import SimpleNamespace
+
+    out, printed = tmp_path_factory.mktemp("reproduce-explicit"), io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        rc = main(["reproduce", "liu-arimoto-explicit", "--out", str(out)])
+    return SimpleNamespace(rc=rc, stdout=printed.getvalue(), out=out)
+
+
+def test_reproduce_cli_exit_code_and_table(reproduced_explicit):
+    out, folder = reproduced_explicit.stdout, reproduced_explicit.out
+    assert reproduced_explicit.rc == 0, out
     assert "claims hold" in out and "pass" in out and "FAIL" not in out
     # the implicit run was added because an explicit claim compares with it
     assert (
-        json.loads((tmp_path / "liu-arimoto-implicit" / "meta.json").read_text())["status"]
+        json.loads((folder / "liu-arimoto-implicit" / "meta.json").read_text())["status"]
         == "complete"
     )
 
@@ -148,7 +162,7 @@ def test_a_claim_holds_only_for_a_complete_run_with_both_numbers():
     ]  # the other run is missing
 
 
-def test_report_html_is_self_contained_and_shows_every_claim(tmp_path):
+def test_report_html_is_self_contained_and_shows_every_claim(tmp_path, reproduced_explicit):
     """`coforce report` reads the run folders (never re-simulates): every claim of the runs with
     its result, the figures embedded, no address to fetch anything from."""
     import re
@@ -156,8 +170,8 @@ def test_report_html_is_self_contained_and_shows_every_claim(tmp_path):
 
     from coforce.cli import main
 
-    assert main(["reproduce", "liu-arimoto-explicit", "--out", str(tmp_path)]) == 0
-    html = (tmp_path / "report.html").read_text()
+    assert reproduced_explicit.rc == 0
+    html = (reproduced_explicit.out / "report.html").read_text()
     from coforce.kinds import load_scenario
     from coforce.scenarios.library import library_path
 
@@ -177,7 +191,7 @@ def test_report_html_is_self_contained_and_shows_every_claim(tmp_path):
     assert html.count("data:image/png;base64,") >= 3
     assert not re.search(r"(src|href)=\"(https?:)?//", html)  # nothing loaded from elsewhere
     assert 'class="chosen"' in html  # the chosen values are marked
-    gif = tmp_path / "liu-arimoto-explicit" / "figures" / "animation.gif"
+    gif = reproduced_explicit.out / "liu-arimoto-explicit" / "figures" / "animation.gif"
     assert (
         gif.read_bytes()[:6] in (b"GIF87a", b"GIF89a")
         and "liu-arimoto-explicit/figures/animation.gif" in html
