@@ -368,3 +368,71 @@ def test_from_urdf_armature_and_gravity_are_applied():
     np.testing.assert_allclose(t.H - t0.H, np.diag(arm), rtol=0, atol=1e-12)
     np.testing.assert_allclose(t.G, 0.0, atol=1e-15)
     assert np.abs(t0.G).max() > 1.0  # default gravity −9.81 z does load the arm
+
+
+# ----------------------------------------------------------------------------- locked joints
+RRR = Path(__file__).resolve().parents[1] / "examples" / "assets" / "rrr_arm.urdf"
+
+
+def test_a_locked_joint_is_the_full_arm_held_at_its_value():
+    """The reduced model (shoulder held at 0.3 rad) against the full model at q = (q0, 0.3, q2),
+    q̇ = (q̇0, 0, q̇2): H is the full H without the locked row and column, G and the Coriolis
+    force C q̇ are the free rows of the full ones, and the tool point and its Jacobian agree."""
+    full = Robot.from_urdf(RRR, "tip")
+    red = Robot.from_urdf(RRR, "tip", locked_joints={"shoulder": 0.3})
+    assert (full.n, red.n) == (3, 2)
+    rng = np.random.default_rng(7)
+    free = [0, 2]
+    for _ in range(5):
+        qr, dqr = rng.uniform(-1, 1, 2), rng.uniform(-1, 1, 2)
+        q, dq = np.array([qr[0], 0.3, qr[1]]), np.array([dqr[0], 0.0, dqr[1]])
+        a = full.terms(full.new_data(), q, dq, dynamics=True)
+        b = red.terms(red.new_data(), qr, dqr, dynamics=True)
+        assert np.allclose(b.H, a.H[np.ix_(free, free)], rtol=1e-12, atol=1e-12)
+        assert np.allclose(b.G, a.G[free], rtol=1e-12, atol=1e-12)
+        assert np.allclose(b.C @ dqr, (a.C @ dq)[free], rtol=1e-12, atol=1e-12)
+        assert np.allclose(b.p_WE, a.p_WE, atol=1e-14)
+        assert np.allclose(b.J_v, a.J_v[:, free], atol=1e-13)
+
+
+@pytest.mark.parametrize(
+    "locked, message",
+    [
+        ({"wrist": 0.0}, "locked joint 'wrist' not found; joints are: base_yaw, shoulder, elbow"),
+        ({"shoulder": float("nan")}, "must be held within its limits"),
+        ({"shoulder": 3.0}, r"within its limits \[-2.5, 2.5\], got 3.0"),
+        ({"base_yaw": 0.0, "shoulder": 0.0, "elbow": 0.0}, "every joint is locked"),
+    ],
+)
+def test_bad_locked_joints_are_one_clear_error(locked, message):
+    with pytest.raises(ModelError, match=message):
+        Robot.from_urdf(RRR, "tip", locked_joints=locked)
+
+
+def test_locked_joints_in_a_scenario_file(tmp_path, capsys):
+    """``[robot] locked_joints`` reaches the model (the arm has 2 joints left: the gains must
+    then have 2 values), a bad joint name is one line naming the field, and a built-in arm
+    refuses it; exit code 2 each time, nothing written."""
+    from coforce.cli import main
+    from coforce.scenarios.library import library_path
+
+    src = library_path("liu-arimoto-explicit").read_text()
+    head, rest = src.split("[robot]", 1)
+    rest = rest[rest.index("[surface]") :]
+
+    def run(robot_table: str) -> str:
+        f = tmp_path / "s.toml"
+        f.write_text(head + "[robot]\n" + robot_table + "\n" + rest)
+        assert main(["run", str(f), "--out", str(tmp_path / "out")]) == 2
+        assert not (tmp_path / "out").exists()
+        return capsys.readouterr().err
+
+    urdf = f'urdf = "{RRR.as_posix()}"\nee_frame = "tip"\n'
+    assert "gains.K_s: needs 2 values (one per joint of rrr_arm)" in run(
+        urdf + "locked_joints = {shoulder = 0.2}"
+    )
+    err = run(urdf + "locked_joints = {wrist = 0.0}")
+    assert "robot.locked_joints:" in err and "locked joint 'wrist' not found" in err
+    assert "locked_joints can only be set with urdf" in run(
+        'builtin = "puma560"\nlocked_joints = {j1 = 0.0}'
+    )

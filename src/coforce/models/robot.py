@@ -90,6 +90,7 @@ class Robot:
         tool_offset_m: tuple[float, float, float] | None = None,
         gravity: tuple[float, float, float] = (0.0, 0.0, -9.81),
         name: str | None = None,
+        locked_joints: dict[str, float] | None = None,
     ) -> Robot:
         """Load a fixed-base arm from a URDF file.
 
@@ -100,6 +101,9 @@ class Robot:
             tool_offset_m: if given, a new frame ``tool`` at this offset (in ``ee_frame``
                 axes) becomes the end-effector.
             gravity: gravity vector in world [m/s²].
+            locked_joints: joint name → the value it is held at (rad or m), e.g. a gripper's
+                fingers: the arm is Pinocchio's reduced model without them (their links stay,
+                rigidly attached); ``armature`` then has one entry per remaining joint.
         """
         path = Path(path)
         if not path.is_file():
@@ -109,6 +113,8 @@ class Robot:
             model = pin.buildModelFromUrdf(str(path))
         except Exception as exc:  # pinocchio raises ValueError/RuntimeError with long text
             raise ModelError(f"{path}: cannot parse URDF: {str(exc).splitlines()[0]}") from None
+        if locked_joints:
+            model = _lock_joints(model, locked_joints, path)
         model.gravity = pin.Motion(np.array(gravity, float), np.zeros(3))
         if armature is not None:
             arm = np.asarray(armature, float)
@@ -258,3 +264,35 @@ def reach_m(robot: Robot) -> float:
         float(np.linalg.norm(m.jointPlacements[j].translation)) for j in range(1, m.njoints)
     )
     return links + float(np.linalg.norm(m.frames[robot.ee_id].placement.translation))
+
+
+def _lock_joints(model: pin.Model, locked: dict[str, float], path: Path) -> pin.Model:
+    """The model without the ``locked`` joints, each held at its value (Pinocchio's
+    ``buildReducedModel``); one-degree-of-freedom joints only, within their limits."""
+    movable = [model.names[j] for j in range(1, model.njoints)]
+    q_ref = pin.neutral(model)
+    ids = []
+    for name, value in locked.items():
+        if not model.existJointName(name):
+            raise ModelError(
+                f"{path}: locked joint {name!r} not found; joints are: {', '.join(movable)}"
+            )
+        j = model.getJointId(name)
+        if model.joints[j].nq != 1 or model.joints[j].nv != 1:
+            raise ModelError(
+                f"{path}: locked joint {name!r} has {model.joints[j].nq} coordinates; only "
+                "one-degree-of-freedom joints (revolute, prismatic) can be locked"
+            )
+        i = model.joints[j].idx_q
+        lo, hi = model.lowerPositionLimit[i], model.upperPositionLimit[i]
+        v = float(value)
+        if not math.isfinite(v) or (lo < hi and not lo - 1e-12 <= v <= hi + 1e-12):
+            raise ModelError(
+                f"{path}: locked joint {name!r} must be held within its limits "
+                f"[{lo:.6g}, {hi:.6g}], got {value!r}"
+            )
+        q_ref[i] = v
+        ids.append(j)
+    if len(ids) == model.njoints - 1:
+        raise ModelError(f"{path}: every joint is locked; at least one must move")
+    return pin.buildReducedModel(model, sorted(ids), q_ref)

@@ -60,7 +60,11 @@ def _robot(sc: Scenario, base: Path | None, source: str) -> Robot:
                     f"URDF file {str(path)!r} does not exist", source=source, field="robot.urdf"
                 )
             return Robot.from_urdf(
-                path, spec.ee_frame, armature=spec.armature_kgm2, tool_offset_m=tool
+                path,
+                spec.ee_frame,
+                armature=spec.armature_kgm2,
+                tool_offset_m=tool,
+                locked_joints=spec.locked_joints,
             )
         robot = Robot.from_builtin(spec.builtin, armature=spec.armature, tool_offset_m=tool)
         if spec.ee_frame is not None and spec.ee_frame != robot.ee_frame:
@@ -71,7 +75,8 @@ def _robot(sc: Scenario, base: Path | None, source: str) -> Robot:
             )
         return robot
     except ModelError as exc:
-        raise ScenarioError(str(exc), source=source, field="robot") from None
+        field = "robot.locked_joints" if "locked joint" in str(exc) else "robot"
+        raise ScenarioError(str(exc), source=source, field=field) from None
 
 
 def _surface(sc: Scenario) -> Surface:

@@ -55,11 +55,15 @@ class RobotSpec(Strict):
     """URDF arm only: reflected motor inertia, one per joint, added to H's diagonal (not set: none)."""
     tool_offset_m: ToolOffset | None = None
     """A tool point at this offset in the end-effector frame's axes becomes the end-effector (e.g. a probe); not set: the frame itself."""
+    locked_joints: dict[str, Finite] | None = None
+    """URDF arm only: joints held at a value, joint name = value (e.g. a gripper's fingers; a prismatic joint's value in m); the arm is the URDF without them (their links stay, rigidly attached), and armature_kgm2 has one entry per remaining joint [rad]."""
 
     @model_validator(mode="after")
     def _one_source(self):
         if self.urdf is not None and self.ee_frame is None:
             raise ValueError("ee_frame is required with urdf")
+        if self.locked_joints is not None and self.urdf is None:
+            raise ValueError("locked_joints can only be set with urdf")
         return self
 
 
