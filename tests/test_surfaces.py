@@ -19,7 +19,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from coforce.models.robot import Robot
-from coforce.models.surfaces import MovingSphere, Surface, TiltingPlane, constraint_terms
+from coforce.models.surfaces import (
+    MovingSphere,
+    StackedSurface,
+    Surface,
+    TiltingPlane,
+    constraint_terms,
+)
 
 H_FD = 1e-6  # central-difference step (module docstring)
 RTOL_FD = 1e-7  # trusted accuracy of a first derivative by FD with step H_FD, margin 100
@@ -354,3 +360,76 @@ def test_plane_rejects_non_orthonormal_axes(n0, b0):
 def test_sphere_rejects_bad_radius(radius):
     with pytest.raises(ValueError, match="radius"):
         MovingSphere(radius_m=radius)
+
+
+# ------------------------------------------------------------------- a user's surface, checked
+class _FloatPhi(Surface):
+    """A plane z = 0.2 whose phi returns a float instead of a 1-vector."""
+
+    def phi(self, x, t):
+        return float(x[2] - 0.2)
+
+
+class _WrongGrad(Surface):
+    def phi(self, x, t):
+        return np.array([x[2] - 0.2])
+
+    def grad_x(self, x, t):
+        return np.array([0.0, 0.0, 1.0])  # (3,), not (1, 3)
+
+
+class _NaNPhi(Surface):
+    def phi(self, x, t):
+        return np.array([np.nan if t >= 0 else 0.0])
+
+
+class _Raises(Surface):
+    def phi(self, x, t):
+        raise KeyError("no such surface")
+
+
+@pytest.mark.parametrize(
+    "surface, message",
+    [
+        (
+            _FloatPhi(),
+            r"_FloatPhi\.phi must return an array of shape \(1,\) \(m = 1 constraints\), got a scalar \(a float: return np\.array\(\[value\]\)\)",
+        ),
+        (
+            _WrongGrad(),
+            r"_WrongGrad\.grad_x must return an array of shape \(1, 3\) \(m = 1 constraints\), got shape \(3,\)",
+        ),
+        (_NaNPhi(), r"_NaNPhi\.phi is not finite at x = "),
+        (_Raises(), r"_Raises\.phi raised KeyError at x = "),
+    ],
+)
+def test_a_bad_user_surface_is_one_line_naming_its_class(surface, message):
+    from coforce.errors import ModelError
+    from coforce.models.surfaces import check_surface
+
+    with pytest.raises(ModelError, match=message):
+        check_surface(surface, np.array([0.5, 0.0, 0.2]), np.zeros(3), 0.0)
+
+
+def test_the_built_in_surfaces_pass_the_check():
+    from coforce.models.surfaces import check_surface
+
+    for s in (TiltingPlane(), MovingSphere(), StackedSurface(TiltingPlane(), MovingSphere())):
+        check_surface(s, np.array([0.5, 0.1, 0.3]), np.array([0.1, -0.2, 0.05]), 0.3)
+
+
+def test_initial_state_refuses_a_bad_surface_at_build_time():
+    """Through the Python API: the first use of the surface (initial_state) says what is wrong,
+    instead of numpy's AxisError deep in the constraint terms."""
+    from coforce.errors import ModelError
+    from coforce.kinds.liu_arimoto.build import initial_state
+    from coforce.models.robot import Robot
+    from coforce.sim.plant import ConstrainedPlant
+    from coforce.trajectories.joint import DesiredTrajectory
+
+    robot = Robot.from_builtin("puma560", tool_offset_m=(0, 0, 0.1))
+    plant = ConstrainedPlant(robot, _FloatPhi())
+    q = np.tile([0.0, -0.5, 0.5, 0.0, 0.5, 0.0], (2, 1))
+    desired = DesiredTrajectory(1.0, q, np.zeros_like(q), np.zeros_like(q), np.zeros((2, 1)))
+    with pytest.raises(ModelError, match=r"_FloatPhi\.phi must return an array of shape \(1,\)"):
+        initial_state(robot, plant, desired, np.zeros(6))

@@ -34,6 +34,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from coforce.errors import CoforceError, ModelError
+
 __all__ = [
     "Surface",
     "TiltingPlane",
@@ -41,6 +43,7 @@ __all__ = [
     "StackedSurface",
     "SurfaceTerms",
     "constraint_terms",
+    "check_surface",
     "RANK_TOL",
 ]
 
@@ -310,6 +313,60 @@ class SurfaceTerms:
     p: np.ndarray  # (M,)  −∂φ/∂t                                (A3)
     Jdot_phi: np.ndarray  # (M, N)
     pdot: np.ndarray  # (M,)
+
+
+#: the five terms of Surface.evaluate and the shape each must have, m constraints
+_TERMS = (
+    ("phi", lambda m: (m,)),
+    ("grad_x", lambda m: (m, 3)),
+    ("partial_t", lambda m: (m,)),
+    ("grad_x_rate", lambda m: (m, 3)),
+    ("partial_t_rate", lambda m: (m,)),
+)
+
+
+def check_surface(surface: Surface, x: np.ndarray, xdot: np.ndarray, t: float) -> None:
+    """Evaluate a surface once at (x, ẋ, t) and check what it returns: every term an array of
+    the shape the plant and the laws need ((m,) or (m, 3)), finite. A surface of one's own that
+    returns a float, the wrong shape or NaN is one line naming its class and what was expected
+    (ModelError), at build time rather than deep in the loop."""
+    name = type(surface).__name__
+    m = getattr(surface, "m", None)
+    if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or m < 1:
+        raise ModelError(
+            f"{name}.m must be a positive integer (its number of constraints), got {m!r}"
+        )
+    x, xdot = np.asarray(x, float), np.asarray(xdot, float)
+    where = f"at x = {np.array2string(x, precision=4)} m, t = {float(t):g} s"
+
+    def call(what, f, *args):
+        try:
+            return f(*args)
+        except CoforceError:
+            raise
+        except Exception as exc:  # a user's code: one line, what it raised
+            raise ModelError(f"{name}.{what} raised {type(exc).__name__} {where}: {exc}") from None
+
+    def check(what, v, shape):
+        a = np.asarray(v)
+        if a.shape != shape:
+            got = "a scalar" if a.ndim == 0 else f"shape {a.shape}"
+            hint = " (a float: return np.array([value]))" if a.ndim == 0 and len(shape) == 1 else ""
+            raise ModelError(
+                f"{name}.{what} must return an array of shape {shape} (m = {m} constraints), got {got}{hint}"
+            )
+        if not np.issubdtype(a.dtype, np.number) or not np.all(np.isfinite(a)):
+            raise ModelError(f"{name}.{what} is not finite {where}: {a.tolist()}")
+
+    m = int(m)
+    check("phi", call("phi", surface.phi, x, float(t)), (m,))  # first: the others derive from it
+    terms = call("evaluate", surface.evaluate, x, xdot, float(t))
+    if not isinstance(terms, tuple) or len(terms) != len(_TERMS):
+        raise ModelError(
+            f"{name}.evaluate must return the tuple of the five terms {tuple(n for n, _ in _TERMS)}"
+        )
+    for (what, shape_of), v in zip(_TERMS, terms):
+        check(what, v, shape_of(m))
 
 
 def constraint_terms(

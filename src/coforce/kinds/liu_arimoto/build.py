@@ -20,7 +20,13 @@ from coforce.control.projection import pinv_and_rate
 from coforce.errors import ConstraintError, ModelError, NumericalError, ScenarioError
 from coforce.kinds.liu_arimoto.schema import Scenario
 from coforce.models.robot import Robot, reach_m
-from coforce.models.surfaces import MovingSphere, Surface, TiltingPlane, constraint_terms
+from coforce.models.surfaces import (
+    MovingSphere,
+    Surface,
+    TiltingPlane,
+    check_surface,
+    constraint_terms,
+)
 from coforce.sim.plant import ConstrainedPlant, PlantOptions
 from coforce.sim.sensors import ForceSensor
 from coforce.trajectories.joint import DesiredTrajectory
@@ -132,6 +138,7 @@ def initial_state(
     """q(0) = q_d(0) + Q·offset corrected onto φ = 0; q̇(0) = Q q̇_d(0) + J⁺p (so J_φ q̇ = p)."""
     d0 = desired.at(0.0)
     rt = robot.terms(robot.new_data(), d0.q, d0.dq, dynamics=False)
+    check_surface(plant.surface, rt.p_WE, rt.J_v @ d0.dq, 0.0)  # a user's surface: one clear line
     st = constraint_terms(plant.surface, rt.p_WE, rt.J_v, rt.Jdot_v, d0.dq, 0.0)
     Jp, _ = pinv_and_rate(st.J_phi, st.Jdot_phi)
     tangent = offset - Jp @ (st.J_phi @ offset)  # Q·offset (A6)
