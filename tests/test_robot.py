@@ -410,8 +410,8 @@ def test_bad_locked_joints_are_one_clear_error(locked, message):
 
 
 def test_locked_joints_in_a_scenario_file(tmp_path, capsys):
-    """``[robot] locked_joints`` reaches the model (the arm has 2 joints left: the gains must
-    then have 2 values), a bad joint name is one line naming the field, and a built-in arm
+    """``[robot] locked_joints`` reaches the model (the arm has 2 joints left, which the file's
+    6-D circle task refuses in one line naming the cause), a bad joint name is one line naming the field, and a built-in arm
     refuses it; exit code 2 each time, nothing written."""
     from coforce.cli import main
     from coforce.scenarios.library import library_path
@@ -428,7 +428,7 @@ def test_locked_joints_in_a_scenario_file(tmp_path, capsys):
         return capsys.readouterr().err
 
     urdf = f'urdf = "{RRR.as_posix()}"\nee_frame = "tip"\n'
-    assert "gains.K_s: needs 2 values (one per joint of rrr_arm)" in run(
+    assert "rrr_arm has 2 joints, and the circle task with task.orient = true prescribes 6" in run(
         urdf + "locked_joints = {shoulder = 0.2}"
     )
     err = run(urdf + "locked_joints = {wrist = 0.0}")

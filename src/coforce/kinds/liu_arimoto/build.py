@@ -163,6 +163,16 @@ def build(
     model instead of the scenario's (e.g. the MuJoCo-compatible copy, coforce.sim.mujoco_plant)."""
     robot = robot if robot is not None else _robot(sc, base_dir, source)
     n = robot.n
+    dim = 6 if sc.task.orient else 3  # the circle task: tool pose, or tool position only
+    if n != dim:  # before the per-joint lists, whose lengths follow from it
+        raise ScenarioError(
+            f"{robot.name} has {n} joints, and the circle task with task.orient = "
+            f"{str(sc.task.orient).lower()} prescribes {dim} coordinates (the tool "
+            f"{'pose' if dim == 6 else 'position'}); a file's arm needs exactly {dim} joints "
+            f"(lock the others with robot.locked_joints{'' if dim == 6 else ', or set task.orient = true'})",
+            source=source,
+            field="robot",
+        )
     surface = _surface(sc)
     m = surface.m
     Ks = _need_len(sc.gains.K_s, n, "gains.K_s", source, f"one per joint of {robot.name}")
