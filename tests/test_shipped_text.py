@@ -15,8 +15,10 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 
-#: a citation of an internal document
-CITATION = re.compile(r"\bSPEC\b|DESIGN\.md|DESIGN's")
+#: a citation of an internal document (the design notes, the paper summary, the issue tracker)
+CITATION = re.compile(
+    r"\bSPEC\b|DESIGN\.md|DESIGN's|(?i:\bthe issue\b|\bissue's\b|\bissue requirement\b|\bissue \d+\b)"
+)
 
 
 def shipped_files() -> list[Path]:
@@ -70,9 +72,10 @@ def test_the_check_can_fail(tmp_path):
     bad.write_text(
         '"""Fine: INSPECT, SPECIFIC, (A12), (B20), a spec.\n'
         "Bad: SPEC A.5, see SPEC.md.\n"
-        'Bad: the contract of DESIGN.md; DESIGN\'s proposal."""\n',
+        "Bad: the contract of DESIGN.md; DESIGN's proposal.\n"
+        'Bad: as the issue asks; The issue\'s metric; issue 15."""\n',
         encoding="utf-8",
     )
     hits = citations(bad)
-    assert [h.split(": ", 1)[0].rsplit(":", 1)[1] for h in hits] == ["2", "3"]
+    assert [h.split(": ", 1)[0].rsplit(":", 1)[1] for h in hits] == ["2", "3", "4"]
     assert hits[0].startswith(f"{bad}:2: ")

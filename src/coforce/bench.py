@@ -590,7 +590,7 @@ def _sweep_bench(quick: bool) -> dict:
 
 
 def _target(k: str, v: dict) -> tuple[str, bool | None]:
-    """The issue's target for a figure, and whether this run met it (None: no target)."""
+    """The project's target for a figure (docs/performance.md), and whether this run met it (None: no target)."""
     if "median_us" in v and "controller step" in k:
         return "≤ 20 µs", v["median_us"] <= 20.0
     if k == "explicit step / rnea":

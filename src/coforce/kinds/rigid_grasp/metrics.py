@@ -2,8 +2,8 @@
 Trajectory alone plus the setup's constants (grasp points, gains, damping) where a prediction
 needs them.
 
-- ``final_load_error``: ‖x_c − x_c,des‖ at the end, θ in rad and x, y in m stacked (as the issue
-  asks); ``final_load_position_error_m`` and ``final_load_angle_error_rad`` separately.
+- ``final_load_error``: ‖x_c − x_c,des‖ at the end, θ in rad and x, y in m stacked (one
+  number for both); ``final_load_position_error_m`` and ``final_load_angle_error_rad`` separately.
 - ``final_squeeze_error_N``: ‖f_s − f_s,des‖ at the end, f_s = P_N f, P_N the orthogonal
   projector onto N(Aᵀ(θ)) at the final angle.
 - ``max_force_deviation_N``: max over the run of ‖f − f_des‖ (all robots stacked);
