@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from coforce.control.base import as_group
 from coforce.kinds.base import Outcome
 from coforce.results.trajectory import Trajectory
 from coforce.sim.loop import Log, Plant, SimulationResult, run_loop
@@ -63,7 +64,7 @@ class CrossCheck:
         ref_res = cc.reference()
         ref = ref_res.trajectory
         K = len(ref)
-        T = _period(cc.controllers)
+        T = as_group(cc.controllers).period_s
         res = run_loop(cc.mujoco, cc.controllers, duration_s=(K - 1) * T, log=cc.log((K - 1) * T))
         sig = {}
         for k, v in res.trajectory.signals.items():
@@ -87,11 +88,6 @@ class CrossCheck:
     @staticmethod
     def figures(cc: CrossCheck, out: Outcome, figdir: Path) -> None:
         plot_pairs(cc.pairs(out.trajectory), figdir / "crosscheck.png", cc.title)
-
-
-def _period(controllers) -> float:
-    c = controllers[0] if isinstance(controllers, (list, tuple)) else controllers
-    return c.period_s
 
 
 def _merge(mj: dict, ref: Trajectory, units: dict, attrs: dict) -> Trajectory:

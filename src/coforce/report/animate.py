@@ -20,6 +20,20 @@ def _frames(n: int, frames: int) -> np.ndarray:
     return np.unique(np.linspace(0, n - 1, min(frames, n)).astype(int))
 
 
+def _force_arrows(ax, x0: np.ndarray, f0: np.ndarray, scale: float):
+    """The forces on the load as arrows at the grasp points (first frame; x, y only)."""
+    return ax.quiver(
+        x0[:, 0],
+        x0[:, 1],
+        f0[:, 0],
+        f0[:, 1],
+        angles="xy",
+        scale_units="xy",
+        scale=1 / scale,
+        color="C3",
+    )
+
+
 def animate_run(folder: Path, *, frames: int = 50, fps: int = 10) -> Path | None:
     """Write ``folder/figures/animation.gif`` for a run folder; None when its kind has no view."""
     import matplotlib
@@ -53,16 +67,7 @@ def animate_run(folder: Path, *, frames: int = 50, fps: int = 10) -> Path | None
         (robots,) = ax.plot([], [], "o", color="C1", ms=8)
         (path,) = ax.plot([], [], "C0-", lw=0.8)
         scale = 0.5 * R / max(1e-9, float(np.max(np.abs(f))))
-        arrows = ax.quiver(
-            x[0, :, 0],
-            x[0, :, 1],
-            f[0, :, 0],
-            f[0, :, 1],
-            angles="xy",
-            scale_units="xy",
-            scale=1 / scale,
-            color="C3",
-        )
+        arrows = _force_arrows(ax, x[0], f[0], scale)
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
 
@@ -85,16 +90,7 @@ def animate_run(folder: Path, *, frames: int = 50, fps: int = 10) -> Path | None
         (box,) = ax.plot([], [], "-", color="#789", lw=8, solid_capstyle="butt")
         (grips,) = ax.plot([], [], "o", color="C1", ms=8)
         scale = 0.1 / max(1e-9, float(np.max(np.abs(f[..., :2]))))
-        arrows = ax.quiver(
-            x[0, :, 0],
-            x[0, :, 1],
-            f[0, :, 0],
-            f[0, :, 1],
-            angles="xy",
-            scale_units="xy",
-            scale=1 / scale,
-            color="C3",
-        )
+        arrows = _force_arrows(ax, x[0], f[0], scale)
         ax.set_xlabel("x [m]")
         ax.set_ylabel("y [m]")
 
