@@ -48,7 +48,7 @@ __all__ = [
     "MUJOCO_PIN",
 ]
 
-MUJOCO_PIN = "mujoco>=3.3,<4"  # 4.x changed qM / mj_fullM
+MUJOCO_PIN = "mujoco>=4.1,<5"  # the series franky-sim installs too ([franka])
 
 
 #: MuJoCo's warnings since the last check (MuJoCo's own handler would write MUJOCO_LOG.TXT into the
