@@ -297,6 +297,10 @@ def test_library_scenarios_validate_and_mark_chosen_values():
             if sc.force is not None:
                 assert sc.force.f_d_N == [-20.92, -6.51, 16.12, -14.93, 4.89, 21.35]
             continue
+        if sc.sim.engine == "franka":  # a robot: gains chosen for its friction, said so
+            assert "[gains]                   # chosen" in library_path(name).read_text()
+            assert sc.task.f_d_N == [10.0] and sc.task.radius_m == 0.07
+            continue
         # the paper's gains (a 7-joint arm repeats the elbow's 50 for its extra joint)
         paper_Ks = [50.0, 30.0, 50.0, 10.0, 10.0, 0.5]
         Ks = list(sc.gains.K_s)

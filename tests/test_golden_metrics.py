@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from coforce.kinds.pipeline import run_scenario
-from golden import DURATIONS, comparable
+from golden import DURATIONS, REAL_TIME, comparable
 
 GOLDEN = json.loads((Path(__file__).parent / "golden_metrics.json").read_text())
 RTOL = 1e-9
@@ -47,7 +47,7 @@ def _diff(path: str, want, got, out: list[str]) -> None:
 def test_every_shipped_scenario_is_in_the_golden_file():
     from coforce.scenarios.library import library_names
 
-    assert sorted(GOLDEN) == sorted(DURATIONS) == sorted(library_names())
+    assert sorted(GOLDEN) == sorted(DURATIONS) == sorted(set(library_names()) - set(REAL_TIME))
 
 
 @pytest.mark.parametrize("name", sorted(GOLDEN))

@@ -41,6 +41,7 @@ K_S7 = np.array([50.0, 30.0, 50.0, 50.0, 10.0, 10.0, 0.5])
 # ρ at q_rest as the docstring reports it (2 significant digits): (without, with armature)
 RHO_REST = {
     "panda": (0.37, 0.16),
+    "fr3": (3.1, 0.24),
     "ur3": (3.1, 0.28),
     "ur5": (0.14, 0.10),
     "ur10": (1.6, 0.094),

@@ -40,7 +40,7 @@ def list_cmd() -> None:
     from coforce.scenarios.library import library_names, library_path
 
     table = Table(show_header=True, header_style="bold")
-    table.add_column("scenario")
+    table.add_column("scenario", no_wrap=True)  # a name is copied from here: never broken
     table.add_column("controller")
     table.add_column("description")
     for name in library_names():

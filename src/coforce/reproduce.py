@@ -60,11 +60,17 @@ def missing_extras(names) -> dict[str, str]:
 
 
 #: the package each optional extra of a scenario stands for
-_EXTRA_PACKAGES = {"mujoco": "mujoco", "robots": "example-robot-data"}
+_EXTRA_PACKAGES = {
+    "mujoco": "mujoco",
+    "robots": "example-robot-data",
+    "franka": "pylibfranka and franky-sim",
+}
 
 
 def extra_installed(extra: str) -> bool:
-    """Whether the optional extra ``extra`` ("mujoco", "robots") is installed."""
+    """Whether the optional extra ``extra`` ("mujoco", "robots", "franka") is installed."""
+    if extra == "franka":
+        return all(_importable(m) for m in ("pylibfranka", "franky_sim"))
     if extra == "robots":
         import importlib.metadata
 
@@ -73,8 +79,12 @@ def extra_installed(extra: str) -> bool:
         except importlib.metadata.PackageNotFoundError:
             return False
         return True
+    return _importable(extra)
+
+
+def _importable(module: str) -> bool:
     try:
-        __import__(extra)
+        __import__(module)
     except ImportError:
         return False
     return True

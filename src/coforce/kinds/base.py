@@ -51,7 +51,7 @@ class Outcome:
         trajectory: written as ``trajectory.h5`` (also when the run stopped early).
         status, diagnosis, wall_time_s: the run's, as ``meta.json`` keeps them.
         meta: more entries of ``meta.json`` (the guards' counts, notes…).
-        files: more JSON files of the folder, name → object.
+        files: more files of the folder, name → object (written as JSON) or bytes (as they are).
         min_samples: metrics and figures are made when the trajectory has this many samples.
         simulated: the trajectory's ``t`` is simulated time (``meta.json``'s ``simulated_s``).
         data: whatever the kind's metrics and figures need besides the trajectory.

@@ -116,7 +116,10 @@ def run_prepared(
         tr.attrs.setdefault("scenario", sc.name)
         folder.write_trajectory(tr)
         for name, obj in out.files.items():
-            folder.write_json(name, obj)
+            if isinstance(obj, bytes):  # a file as it is (e.g. a simulator's own record)
+                folder.write_bytes(name, obj)
+            else:
+                folder.write_json(name, obj)
         enough = len(tr) >= out.min_samples
         metrics = steps.metrics(setup, out) if enough else {}
         metrics["status"] = out.status

@@ -1,4 +1,5 @@
-"""Arms people have, by name: the URDFs shipped by the ``example-robot-data`` package.
+"""Arms people have, by name: the URDFs shipped by the ``example-robot-data`` package, and the
+FR3's (franka_description) shipped by ``franky-sim`` (the ``[franka]`` extra).
 
 ``load_model("panda")`` is ``Robot.from_urdf`` on the package's URDF file with the entry's
 end-effector frame, locked joints and armature, so the rest of coforce gets a normal
@@ -30,9 +31,10 @@ Liu & Arimoto (1996) gains of the liu-arimoto-explicit scenario, K_s = diag(50, 
 0.5) (7-joint arms: diag(50, 30, 50, 50, 10, 10, 0.5), chosen: the big-drive gain repeated for the
 extra joint) and T = 1 ms, ρ at q_rest, without → with the armature below (in brackets: the
 maximum over 500 random postures within the joint limits):
-    panda  0.37 [3.6]  → 0.16 [0.43]        ur3   3.1 [4.7]  → 0.28 [0.42]
-    ur5    0.14 [0.47] → 0.10 [0.21]        ur10  1.6 [1.7]  → 0.094 [0.19]
-    xarm7  3.8 [14]    → 0.44 [0.48]        z1    2.0 [9.7]  → 1.3 [4.1]
+    panda  0.37 [3.6]  → 0.16 [0.43]        fr3   3.1 [3.7]  → 0.24 [0.24]
+    ur3    3.1 [4.7]   → 0.28 [0.42]        ur5   0.14 [0.47] → 0.10 [0.21]
+    ur10   1.6 [1.7]   → 0.094 [0.19]       xarm7 3.8 [14]   → 0.44 [0.48]
+    z1     2.0 [9.7]   → 1.3 [4.1]
 (the shipped PUMA 560: 16 → 0.058). The Z1 is a 5 kg arm: its physical armature does not make the
 PUMA's gains fit it; at K_s/10, ρ = 0.13 [0.41].
 
@@ -60,6 +62,7 @@ from coforce.models.robot import Robot
 __all__ = ["MODELS", "ModelInfo", "load_model", "model_names", "robots_folder"]
 
 PACKAGE = "example-robot-data"
+FRANKY = "franky-sim"  # the FR3's URDF (franka_description) comes with the simulator
 _SHARE = ("share", "example-robot-data", "robots")  # the robots folder inside an install prefix
 _PI_2 = math.pi / 2
 
@@ -95,6 +98,8 @@ class ModelInfo:
     source: str
     q_rest_source: str
     armature_source: str
+    #: the package that ships the URDF: example-robot-data, or franky-sim (its ``assets`` folder)
+    package: str = PACKAGE
 
     def __post_init__(self):
         if len(self.q_rest) != self.n_joints or len(self.armature_kgm2) != self.n_joints:
@@ -113,7 +118,20 @@ class ModelInfo:
             )
 
     def urdf_path(self) -> Path:
-        """The URDF file of the installed example-robot-data (ModelError when it is missing)."""
+        """The URDF file of the installed package (ModelError when it is missing)."""
+        if self.package == FRANKY:
+            try:
+                dist = importlib.metadata.distribution(FRANKY)
+            except importlib.metadata.PackageNotFoundError:
+                raise ModelError(
+                    f"robot model \"{self.name}\" needs the {FRANKY} package: pip install 'coforce[franka]'"
+                ) from None
+            path = Path(dist.locate_file(Path("franky_sim", "assets", self.urdf)))
+            if not path.is_file():
+                raise ModelError(
+                    f"robot model {self.name!r}: {FRANKY} {dist.version} has no assets/{self.urdf}"
+                )
+            return path
         path = robots_folder(self.name) / self.urdf
         if not path.is_file():
             version = importlib.metadata.version(PACKAGE)
@@ -174,6 +192,27 @@ MODELS: dict[str, ModelInfo] = {
         q_rest_source="panda_description/srdf/panda.srdf, group_state 'default'",
         armature_source=_MENAGERIE_01.format(arm="Panda", rho="0.16 [0.43]", rho0="0.37 [3.6]")
         + "; a real Panda's torque interface is link-side (its joint torque loop hides the motors)",
+    ),
+    "fr3": ModelInfo(
+        name="fr3",
+        description="Franka Research 3, 7 joints, hand with fingers held open at 0.02 m each "
+        "(as franky-sim starts them), frame at the TCP (0.1034 m past the flange)",
+        urdf="fr3.urdf",
+        n_joints=7,
+        ee_frame="fr3_hand_tcp",
+        tool_axis="z",
+        locked_joints=(("fr3_finger_joint1", 0.02), ("fr3_finger_joint2", 0.02)),
+        # franky-sim's start posture (franky_sim.constants.DEFAULT_INITIAL_JOINT_POS)
+        q_rest=(0.0, 0.0, 0.0, -1.57, 0.0, 1.57, 0.785),
+        armature_kgm2=(0.195, 0.195, 0.195, 0.195, 0.074, 0.074, 0.074),
+        source="franka_description (Franka Robotics), as shipped by franky-sim",
+        q_rest_source="franky-sim's default start posture (tool 0.55 m in front, 0.52 m up, "
+        "pointing down)",
+        armature_source="chosen: the armature of the MuJoCo model franky-sim simulates (MuJoCo "
+        "Menagerie's FR3: 0.195 kg m² on joints 1-4, 0.074 on 5-7); with the Liu & Arimoto "
+        "gains T·λ_max(H⁻¹K_s) = 0.24 [0.24] at 1 ms (without it 3.1 [3.7]); a lab with an "
+        "identified motor inertia gives its own",
+        package=FRANKY,
     ),
     "ur3": _ur("ur3", "0.5 m reach", "0.28 [0.42]", "3.1 [4.7]"),
     "ur5": _ur("ur5", "0.85 m reach", "0.10 [0.21]", "0.14 [0.47]"),

@@ -203,6 +203,9 @@ class RunFolder:
     def write_text(self, name: str, text: str) -> bool:
         return self._write(name, lambda p: p.write_text(text, encoding="utf-8"))
 
+    def write_bytes(self, name: str, data: bytes) -> bool:
+        return self._write(name, lambda p: p.write_bytes(data))
+
     def write_json(self, name: str, obj) -> bool:
         return self.write_text(
             name, json.dumps(obj, indent=2, sort_keys=False, allow_nan=False) + "\n"

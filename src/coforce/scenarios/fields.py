@@ -81,6 +81,25 @@ METRIC_NAMES = (
     "force_error_time_to_0p1N_s",
     "wall_time_s",
     "realtime_factor",
+    # a run on a Franka (coforce.kinds.liu_arimoto.franka.franka_metrics)
+    "force_error_rms_late_N",
+    "force_error_max_late_N",
+    "mean_contact_force_late_N",
+    "min_contact_force_late_N",
+    "estimate_error_rms_N",
+    "estimate_error_mean_N",
+    "path_error_rms_late_m",
+    "path_error_max_late_m",
+    "model_vs_server_tool_max_m",
+    "truth_aligned_fraction",
+    "period_median_ms",
+    "period_p99_ms",
+    "period_max_ms",
+    "late_share",
+    "missed_share",
+    "missed_cycles",
+    "compute_median_us",
+    "compute_p99_us",
     # MuJoCo cross-check (coforce.kinds.crosscheck)
     "crosscheck_max_joint_diff_rad",
     "crosscheck_force_rms_diff_N",
@@ -168,8 +187,8 @@ class PaperFigure(Strict):
     """What the paper shows there, in a few words."""
     order: Annotated[int, Field(ge=0)] | None = None
     """Where the scenario comes in ``coforce reproduce``'s run, its table and the report: ascending; left out: after the numbered ones, by name [1]."""
-    extra: Literal["mujoco", "robots"] | None = None
-    """The optional extra the scenario needs (``pip install 'coforce[mujoco]'``; "robots": the example-robot-data arms): ``coforce reproduce`` runs it when that package is installed and otherwise skips it, saying why; left out: none."""
+    extra: Literal["mujoco", "robots", "franka"] | None = None
+    """The optional extra the scenario needs (``pip install 'coforce[mujoco]'``; "robots": the example-robot-data arms; "franka": pylibfranka and franky-sim): ``coforce reproduce`` runs it when that package is installed and otherwise skips it, saying why; left out: none."""
 
 
 def paper_order(name: str, paper: PaperFigure | None) -> tuple:
@@ -212,6 +231,43 @@ class EngineSpec(Strict):
     """Time constant of MuJoCo's soft contact, solref[0] (engine = "mujoco" only): at least 2 × mujoco_timestep_s."""
     contact_dampratio: Pos = 1.0
     """Damping ratio of MuJoCo's soft contact, solref[1] (engine = "mujoco" only), between 0.001 and 1000 [1]."""
+
+
+class FrankaSpec(Strict):
+    """How a run on Franka arms (``[sim] engine = "franka"``, the franka extra) reaches its robots and keeps them safe (coforce.sim.franka; docs/franka.md). Without ``host`` the run starts franky-sim, a simulator that speaks the robot's own protocol, on loopback."""
+
+    host: str | None = None
+    """The robot's address (a real FR3; ``coforce run --host``); none: start franky-sim on 127.0.0.1 (and 127.0.0.2, … for more robots)."""
+    force_source: Literal["auto", "robot", "observer"] = "auto"
+    """The contact force the law reads: "robot" (libfranka's O_F_ext_hat_K), "observer" (coforce's momentum observer on joint signals), "auto" (the robot's when it is not all zero at the start: franky-sim leaves it zero)."""
+    observer_gain_per_s: Pos = 200.0
+    """K_O of the momentum observer: the estimate is the true external torque through a first-order low-pass of this bandwidth; K_O · control.period_s below 1 [1/s]."""
+    friction_viscous_Nms: list[NonNeg] | None = None
+    """The joint friction model the observer takes out: viscous D per joint, the arm's identified values (none: no viscous friction) [N·m·s/rad]."""
+    friction_coulomb_Nm: list[NonNeg] | None = None
+    """The joint friction model the observer takes out: Coulomb F_c per joint, smoothed below 0.01 rad/s (none: no Coulomb friction) [N·m]."""
+    preload_s: Pos = 0.5
+    """Before t = 0 the arm holds its start posture pressing with f_d(0), the surface still: the contact forms and the observer settles [s]."""
+    stop_s: Pos = 0.3
+    """The safe stop's damping-only torques last this long before the torque loop ends [s]."""
+    max_force_N: Pos = 60.0
+    """Safety: stop when the estimated contact force exceeds this [N]."""
+    max_surface_distance_m: Pos = 0.01
+    """Safety: stop when the tool is farther than this from the modelled surface (the constraint is lost) [m]."""
+    velocity_fraction: Annotated[float, Field(gt=0, le=1)] = 0.8
+    """Safety: stop when a joint moves faster than this share of its URDF velocity limit [1]."""
+    missed_in_row: Annotated[int, Field(ge=0, le=1000)] = 10
+    """Safety: stop when the robot's clock steps over more than this many missed cycles at once [cycles]."""
+    late_budget: Annotated[float, Field(ge=0, le=1)] = 0.01
+    """Timing: the share of cycles whose period exceeds 1.5 ms that a run may have before it is flagged (``timing_flagged`` in metrics.json) [1]."""
+    watchdog_ms: Annotated[int, Field(ge=2, le=1000)] = 20
+    """franky-sim only: a robot that gets no command for this long is stopped by the simulator (a real robot's communication reflex) [ms]."""
+    sphere_radius_m: Pos = 0.01
+    """franky-sim only: the tool sphere at the hand's TCP that touches the plate [m]."""
+    contact_timeconst_s: Annotated[float, Field(ge=0.002, le=1.0)] = 0.005
+    """franky-sim only: the time constant of the sphere-plate contact, MuJoCo's solref[0], at least 2 of its 1 ms steps [s]."""
+    realtime: bool = True
+    """franky-sim only: pace the simulator at 1 kHz (false: as fast as it goes; the robot's clock is the same)."""
 
 
 class SensorSpec(Strict):

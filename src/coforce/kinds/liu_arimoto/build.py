@@ -346,9 +346,12 @@ def build(
     base_dir: Path | None = None,
     source: str = "scenario",
     robot: Robot | None = None,
+    whole: bool = False,
 ) -> Setup:
     """Build every object of a run; semantic errors name the scenario field. ``robot``: use this
-    model instead of the scenario's (e.g. the MuJoCo-compatible copy, coforce.sim.mujoco_plant)."""
+    model instead of the scenario's (e.g. the MuJoCo-compatible copy, coforce.sim.mujoco_plant).
+    ``whole``: solve the whole desired motion now, in one chunk (a real-time run cannot wait
+    for a chunk to be solved: 250 samples of a redundant arm take about 0.3 s)."""
     robot = robot if robot is not None else _robot(sc, base_dir, source)
     n = robot.n
     mode = sc.task.orientation
@@ -409,6 +412,7 @@ def build(
             orientation=mode,
             q_rest=np.asarray(rest, float),
             period_s=period if sc.task.f_profile is None else None,
+            **({"chunk": 10**9} if whole else {}),
         )
     except (
         ModelError,

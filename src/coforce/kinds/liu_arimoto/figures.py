@@ -12,7 +12,7 @@ import numpy as np  # noqa: E402
 
 from coforce.results.trajectory import Trajectory  # noqa: E402
 
-__all__ = ["plot_run", "plot_comparison"]
+__all__ = ["plot_run", "plot_comparison", "plot_franka"]
 
 
 def _joint_errors(ax, tr: Trajectory, title: str):
@@ -94,3 +94,39 @@ def plot_comparison(
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
+
+
+def plot_franka(tr: Trajectory, folder: Path, *, name: str) -> list[Path]:
+    """A run on a Franka: joint errors; the simulator's contact force, the estimate the law read
+    and f_d; the tool's distance from the modelled surface; each cycle's period and compute time."""
+    folder.mkdir(parents=True, exist_ok=True)
+    fig, axes = plt.subplots(2, 2, figsize=(13, 8), constrained_layout=True)
+    _joint_errors(axes[0, 0], tr, f"{name}: joint errors")
+    ax = axes[0, 1]
+    ax.plot(tr.t, tr["f"][:, 0], lw=1.2, label="f (simulator, server side)")
+    ax.plot(tr.t, tr["f_meas"][:, 0], lw=0.8, alpha=0.7, label="f estimated (what the law read)")
+    ax.plot(tr.t, tr["f_d"][:, 0], "k--", lw=1.0, label="f_d")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("normal force [N]")
+    ax.set_title(f"{name}: contact force")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    ax = axes[1, 0]
+    ax.plot(tr.t, 1e3 * tr["phi"][:, 0], lw=1.0)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("tool to modelled surface, phi [mm]")
+    ax.set_title(f"{name}: constraint residual (coforce's model, robot time)")
+    ax.grid(alpha=0.3)
+    ax = axes[1, 1]
+    ax.plot(tr.t, tr["period_ms"], lw=0.6, label="period, readOnce to readOnce [ms]")
+    ax.plot(tr.t, 1e-3 * tr["compute_us"], lw=0.6, label="compute: estimate and law [ms]")
+    ax.axhline(1.5, color="r", ls=":", lw=1.0, label="late (1.5 ms)")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("[ms]")
+    ax.set_title(f"{name}: timing of each cycle")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    path = folder / "overview.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return [path]

@@ -12,6 +12,12 @@ from coforce.errors import ScenarioError
 from coforce.kinds.base import Outcome
 from coforce.kinds.crosscheck import CrossCheck, moving_average
 from coforce.kinds.liu_arimoto.build import Setup, _robot, build
+from coforce.kinds.liu_arimoto.franka import (
+    FrankaSetup,
+    _execute_franka,
+    _franka,
+    franka_metrics,
+)
 from coforce.results.metrics import compute_metrics
 from coforce.sim.simulate import ArmLog, simulate
 
@@ -24,18 +30,25 @@ __all__ = [
 ]
 
 
-def build_liu_arimoto(sc, *, path: Path, source: str) -> Setup | CrossCheck:
-    """The built experiment, or its MuJoCo cross-check (both plants built, the model corrected
-    for MuJoCo first)."""
+def build_liu_arimoto(sc, *, path: Path, source: str) -> Setup | CrossCheck | FrankaSetup:
+    """The built experiment, its MuJoCo cross-check (both plants built, the model corrected
+    for MuJoCo first), or its run on a Franka (the robot's processes start in execute)."""
     if sc.sim.engine == "mujoco":
         return _crosscheck(sc, base_dir=path.parent, source=source)
+    if sc.sim.engine == "franka":
+        return _franka(sc, base_dir=path.parent, source=source)
     return build(sc, base_dir=path.parent, source=source)
 
 
 def liu_arimoto_controllers(setup, *, source: str) -> list:
     if not isinstance(setup, Setup):
+        what = (
+            "a Franka run starts its own processes"
+            if isinstance(setup, FrankaSetup)
+            else ("the MuJoCo cross-check runs in one process")
+        )
         raise ScenarioError(
-            "the MuJoCo cross-check runs in one process; run it with `coforce run`",
+            f"{what}; run it with `coforce run`",
             source=source,
             field="sim.engine",
         )
@@ -57,6 +70,8 @@ def _simulate(setup: Setup, controller, **limits):
 
 
 def execute_liu_arimoto(setup: Setup, *, remote=None) -> Outcome:
+    if isinstance(setup, FrankaSetup):
+        return _execute_franka(setup)
     sc = setup.scenario
     controller = setup.controller if remote is None else remote.wrap(setup.controller)
     res = _simulate(
@@ -73,12 +88,17 @@ def execute_liu_arimoto(setup: Setup, *, remote=None) -> Outcome:
 
 
 def liu_arimoto_metrics(setup: Setup, out: Outcome) -> dict:
+    if isinstance(setup, FrankaSetup):
+        return franka_metrics(setup, out)
     return compute_metrics(out.trajectory, wall_time_s=out.wall_time_s)
 
 
 def liu_arimoto_figures(setup: Setup, out: Outcome, figdir: Path) -> None:
-    from coforce.kinds.liu_arimoto.figures import plot_run
+    from coforce.kinds.liu_arimoto.figures import plot_franka, plot_run
 
+    if isinstance(setup, FrankaSetup):
+        plot_franka(out.trajectory, figdir, name=setup.setup.scenario.name)
+        return
     plot_run(out.trajectory, figdir, name=setup.scenario.name)
 
 

@@ -20,6 +20,7 @@ from coforce.scenarios.fields import (
     ControlSpec,
     EngineSpec,
     Finite,
+    FrankaSpec,
     MetaBase,
     NonNeg,
     Pos,
@@ -350,6 +351,8 @@ class ArmControlSpec(ControlSpec):
 
 
 class SimSpec(EngineSpec):
+    engine: Literal["coforce", "mujoco", "franka"] = "coforce"
+    """"coforce": coforce's rigid-contact plant; "mujoco": the same controller also against MuJoCo, side by side, with the cross-check metrics (needs the mujoco extra); "franka": the controller drives a Franka FR3 through libfranka, franky-sim's or a real one ([franka]; needs the franka extra)."""
     dt_s: Pos = 1e-3
     """Integrator step of coforce's plant; must divide control.period_s."""
     integrator: Literal["rk4", "rk2", "euler"] = "rk4"
@@ -398,6 +401,8 @@ class Scenario(Strict):
     """The plant: engine, integrator, divergence limit and model error."""
     sensor: SensorSpec = SensorSpec()
     """The force sensor: noise, bias, delay."""
+    franka: FrankaSpec = FrankaSpec()
+    """The robot of ``sim.engine = "franka"``: its address (none: franky-sim), the force estimate, the safety limits."""
     claims: list[Claim] = []
     """Published claims, checked by ``coforce reproduce`` (none: the run is only simulated)."""
 
@@ -424,6 +429,19 @@ class Scenario(Strict):
             )
         check_timing(self.scenario.duration_s, self.control.period_s, self.sim.dt_s)
         check_engine(self.sim, self.control.period_s)
+        if self.sim.engine == "franka":
+            if abs(self.control.period_s - 1e-3) > 1e-12:
+                raise ValueError(
+                    f"control.period_s: a Franka runs its torque loop at 1 kHz, so the period must be 0.001 s, got {self.control.period_s}"
+                )
+            if self.franka.observer_gain_per_s * self.control.period_s >= 1:
+                raise ValueError(
+                    f"franka.observer_gain_per_s: K_O * control.period_s must be below 1 (the sampled observer steps without overshoot), got {self.franka.observer_gain_per_s}"
+                )
+            if self.sensor != SensorSpec():
+                raise ValueError(
+                    "sensor: a Franka run reads the robot's own force estimate or coforce's observer, not a simulated sensor; remove [sensor]"
+                )
         for name in ("baumgarte_alpha_per_s", "baumgarte_beta_per_s"):
             if getattr(self.sim, name) * self.sim.dt_s > 1:
                 raise ValueError(

@@ -1,0 +1,338 @@
+"""A run on Franka arms through libfranka: the processes, their start and stop, and the data.
+
+``coforce run`` (this process) is the orchestrator:
+
+1. Unless the scenario names a robot (``[franka] host``), it starts franky-sim
+   (:mod:`coforce.sim.franka_server`) in a process of its own on loopback, its scene built from
+   the scenario, and waits for its ``ready.json``.
+2. It starts one controller process per robot (``multiprocessing``, spawn). Each builds the
+   scenario's objects itself, opens its own libfranka connection, and runs the unchanged law in
+   the one stepping loop (:func:`coforce.sim.loop.run_loop` on a
+   :class:`~coforce.sim.franka.FrankaPlant`). Controllers share nothing with each other; each
+   sends its logged rows here every 50 ms.
+3. It collects the rows until every controller reports its end. A controller process that dies
+   is a fault: its robot is stopped by the robot itself (franky-sim's watchdog here, a real
+   robot's communication reflex), the run is ``aborted`` and the rows received are kept. Ctrl-C
+   and SIGTERM reach the controllers, which stop their robots safely and report ``interrupted``.
+4. It stops franky-sim (SIGTERM, by process id) and merges its server-side truth (contact force,
+   tool sphere, surface angle) into the rows by robot time.
+
+Nothing listens beyond 127.0.0.x unless the scenario names a robot's address.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import multiprocessing as mp
+import os
+import pickle
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from coforce import interrupts
+from coforce.errors import CoforceError
+from coforce.results.trajectory import Trajectory
+
+__all__ = ["FrankaRun", "run_franka", "controller_main", "SERVER_START_S"]
+
+#: how long franky-sim may take to build its scene and bind its ports (chosen; it takes ~3 s)
+SERVER_START_S = 60.0
+#: how long a controller may take to build, connect and finish its preload (chosen)
+CONTROLLER_START_S = 120.0
+#: how long the controllers get to stop their robots after Ctrl-C or a fault (chosen)
+STOP_GRACE_S = 10.0
+
+
+@dataclass
+class FrankaRun:
+    """What :func:`run_franka` needs from a kind.
+
+    builder: ``"module:function"``; ``function(payload, robot_index, send)`` runs in the
+        controller process and returns ``(plant, controller, log, duration_s, guard)``.
+    payload: picklable data the builder gets (the scenario's validated fields, its folder).
+    server: the franky-sim spec (:data:`coforce.sim.franka_server.SPEC_KEYS`), None with a host.
+    hosts: the robots' addresses when the scenario names them (a real robot).
+    period_s, units, attrs: the trajectory's.
+    """
+
+    builder: str
+    payload: Any
+    n_robots: int
+    period_s: float
+    units: Mapping[str, str]
+    server: dict | None = None
+    hosts: list[str] | None = None
+    attrs: dict = field(default_factory=dict)
+
+
+def _send_safely(conn, msg) -> None:
+    try:
+        conn.send(msg)
+    except (BrokenPipeError, OSError):  # the orchestrator is gone: nothing to tell
+        pass
+
+
+def controller_main(builder: str, payload, index: int, host: str, start_file, conn) -> None:
+    """The controller process of robot ``index`` (module docstring, step 2)."""
+    from coforce.sim.loop import run_loop
+
+    status, diagnosis, summary, wall = "aborted", None, {}, 0.0
+    plant = log = None
+    with interrupts.handling():
+        try:
+            mod, fn = builder.split(":")
+            build = getattr(importlib.import_module(mod), fn)
+
+            def send(rows):
+                _send_safely(conn, ("rows", index, rows))
+
+            plant, controller, log, duration_s, guard = build(payload, index, send)
+            plant.options = _with(plant.options, host=host, start_file=start_file)
+            _send_safely(conn, ("built", index))
+            plant.start()
+            _send_safely(conn, ("started", index, dict(plant.summary)))
+            res = run_loop(plant, controller, duration_s=duration_s, log=log, guard=guard)
+            status, diagnosis, wall = res.status, res.diagnosis, res.wall_time_s
+        except KeyboardInterrupt:
+            status, diagnosis = "interrupted", interrupts.describe()
+        except CoforceError as exc:
+            status, diagnosis = "aborted", str(exc)
+        except Exception as exc:  # noqa: BLE001 - reported to the orchestrator, which keeps the rows
+            status, diagnosis = "aborted", f"{type(exc).__name__}: {exc}"
+        finally:
+            if plant is not None:
+                try:
+                    plant.safe_stop()
+                except BaseException as exc:  # noqa: BLE001 - the robot's own reflex takes over
+                    summary["safe_stop_error"] = f"{type(exc).__name__}: {exc}"
+                summary.update(plant.summary)
+            if log is not None:
+                log.flush()
+            _send_safely(conn, ("done", index, status, diagnosis, summary, wall))
+            conn.close()
+
+
+def _with(options, **kw):
+    import dataclasses
+
+    return dataclasses.replace(options, **kw)
+
+
+class _Server:
+    """franky-sim in its own process (its own session: a terminal's Ctrl-C does not reach it)."""
+
+    def __init__(self, spec: dict, folder: Path):
+        self.folder = folder
+        spec = {**spec, "folder": str(folder), "parent_pid": os.getpid()}
+        path = folder / "spec.pkl"
+        path.write_bytes(pickle.dumps(spec))
+        self.log = open(folder / "server.log", "wb")
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "coforce.sim.franka_server", str(path)],
+            stdout=self.log,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
+
+    def wait_ready(self) -> dict:
+        ready = self.folder / "ready.json"
+        deadline = time.monotonic() + SERVER_START_S
+        while time.monotonic() < deadline:
+            if ready.is_file():
+                return json.loads(ready.read_text())
+            if self.proc.poll() is not None:
+                raise CoforceError(
+                    f"franky-sim exited with code {self.proc.returncode}: {self.tail()}"
+                )
+            time.sleep(0.05)
+        raise CoforceError(f"franky-sim did not start within {SERVER_START_S:g} s: {self.tail()}")
+
+    def tail(self) -> str:
+        try:
+            if not self.log.closed:
+                self.log.flush()
+            text = (self.folder / "server.log").read_text(errors="replace").strip().splitlines()
+        except OSError:
+            return "(no log)"
+        return text[-1] if text else "(no output)"
+
+    def stop(self) -> dict | None:
+        """SIGTERM by process id, then the truth it wrote (None if it wrote none)."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout=5)
+        self.log.close()
+        path = self.folder / "truth.npz"
+        if not path.is_file():
+            return None
+        with np.load(path) as z:
+            return {k: z[k] for k in z.files}
+
+
+def _collect(procs, conns, n: int, period_s: float):
+    """Rows and reports from the controllers until each is done or dead (module docstring)."""
+    rows: list[list] = [[] for _ in range(n)]  # per robot: batches {signal: (k, ...) array}
+    done: dict[int, tuple] = {}
+    summaries: dict[int, dict] = {}
+    stop_asked = None
+    deadline_stop = None
+    open_conns = dict(enumerate(conns))
+    while open_conns:
+        try:
+            for i, c in list(open_conns.items()):
+                while c.poll(0.02 if len(open_conns) == 1 else 0.005):
+                    try:
+                        msg = c.recv()
+                    except (EOFError, OSError):
+                        del open_conns[i]
+                        break
+                    kind = msg[0]
+                    if kind == "rows":
+                        rows[msg[1]].append(msg[2])
+                    elif kind == "started":
+                        summaries[msg[1]] = msg[2]
+                    elif kind == "done":
+                        done[msg[1]] = msg[2:]
+                        del open_conns[i]
+                        break
+                if i in open_conns and not procs[i].is_alive() and not c.poll(0):
+                    del open_conns[i]
+            if done and stop_asked is None:  # one robot stopped: stop the others too
+                if any(d[0] != "complete" for d in done.values()):
+                    stop_asked = "fault"
+            dead = [i for i in range(n) if i not in done and not procs[i].is_alive()]
+            if dead and stop_asked is None:
+                stop_asked = "fault"
+            if stop_asked is not None:
+                if deadline_stop is None:
+                    deadline_stop = time.monotonic() + STOP_GRACE_S
+                    for i, p in enumerate(procs):
+                        if i not in done and p.is_alive():
+                            os.kill(p.pid, signal.SIGINT)
+                elif time.monotonic() > deadline_stop:
+                    break
+        except KeyboardInterrupt:  # Ctrl-C/SIGTERM here: the controllers stop their robots
+            stop_asked = "interrupt"
+            deadline_stop = None
+    return rows, done, summaries, stop_asked
+
+
+def _merge(
+    batches: list[dict], units: Mapping[str, str], period_s: float, attrs: dict
+) -> Trajectory:
+    sig: dict[str, np.ndarray] = {}
+    if batches:
+        for name in batches[0]:
+            sig[name] = np.concatenate([b[name] for b in batches])
+    K = len(next(iter(sig.values()))) if sig else 0
+    return Trajectory(np.arange(K) * period_s, sig, dict(units), {"period_s": period_s, **attrs})
+
+
+def _add_truth(tr: Trajectory, truth: dict | None, robot: int, t0_ms: int | None) -> dict:
+    """The server-side truth of ``robot`` at each sample's robot time: f (contact force on the
+    normal), tip_server (sphere centre) and q_server; returns what it found."""
+    if truth is None or t0_ms is None or len(tr.t) == 0:
+        return {"truth": "none"}
+    ms = np.asarray(truth["time_ms"], np.int64)
+    want = np.round(tr["t_robot"] * 1000).astype(np.int64) + int(t0_ms)
+    # the state of robot time m is the one sent after the step whose row says m (ready: +0)
+    idx = np.searchsorted(ms, want)
+    ok = (idx < len(ms)) & (ms[np.minimum(idx, len(ms) - 1)] == want)
+    idx = np.minimum(idx, len(ms) - 1)
+    f = np.where(ok, truth["f_normal"][idx, robot], np.nan)
+    tr.signals["f"] = f[:, None]
+    tr.signals["q_server"] = np.where(ok[:, None], truth["q"][idx, robot], np.nan)
+    tr.signals["tip_server"] = np.where(ok[:, None], truth["tip"][idx, robot], np.nan)
+    tr.units["q_server"] = "rad (server-side, at the same robot time)"
+    tr.units["tip_server"] = "m (server-side tool sphere centre)"
+    return {"truth": "franky-sim", "aligned_fraction": float(np.mean(ok))}
+
+
+def run_franka(job: FrankaRun) -> tuple[list[Trajectory], str, str | None, dict, dict]:
+    """Run the job (module docstring); returns each robot's trajectory (the server's truth
+    merged), the run's status and diagnosis, what meta.json keeps, and the simulator's own
+    files for the run folder (``franky_truth.npz``: its truth at every step; its log)."""
+    n = job.n_robots
+    wall0 = time.perf_counter()
+    files: dict[str, bytes] = {}
+    with tempfile.TemporaryDirectory(prefix="coforce-franka-") as tmp:
+        folder = Path(tmp)
+        server = None
+        procs, conns = [], []
+        meta: dict[str, Any] = {"robots": n}
+        truth = None
+        try:
+            if job.hosts is None:
+                server = _Server(job.server, folder)
+                ready = server.wait_ready()
+                hosts, start_file = ready["hosts"], str(folder / "start.json")
+                meta["simulator"] = "franky-sim"
+            else:
+                hosts, start_file = list(job.hosts), None
+                meta["simulator"] = None
+            meta["hosts"] = hosts
+            ctx = mp.get_context("spawn")
+            for i in range(n):
+                parent, child = ctx.Pipe(duplex=False)
+                p = ctx.Process(
+                    target=controller_main,
+                    args=(job.builder, job.payload, i, hosts[i], start_file, child),
+                    daemon=True,
+                )
+                p.start()
+                child.close()
+                procs.append(p)
+                conns.append(parent)
+            rows, done, summaries, stop_asked = _collect(procs, conns, n, job.period_s)
+        finally:
+            for p in procs:
+                p.join(timeout=STOP_GRACE_S)
+                if p.is_alive():
+                    p.kill()
+                    p.join(timeout=5)
+            if server is not None:
+                truth = server.stop()
+                meta["server_log"] = server.tail()
+                for name in ("truth.npz", "server.log"):
+                    if (folder / name).is_file():
+                        files[f"franky_{name}"] = (folder / name).read_bytes()
+    status, diagnosis = "complete", None
+    for i in range(n):
+        if i not in done:
+            code = procs[i].exitcode
+            status = "aborted"
+            diagnosis = (
+                f"robot {i + 1}'s controller process died (exit code {code}); the robot was "
+                "stopped by its own watchdog, the rows received so far are kept"
+            )
+            break
+    if status == "complete":
+        for i in range(n):
+            st, diag = done[i][0], done[i][1]
+            if st != "complete":
+                status, diagnosis = st, (diag if n == 1 else f"robot {i + 1}: {diag}")
+                if st == "aborted":
+                    break
+    trs = []
+    for i in range(n):
+        s = {**summaries.get(i, {}), **(done[i][2] if i in done else {})}
+        tr = _merge(rows[i], job.units, job.period_s, dict(job.attrs))
+        s.update(_add_truth(tr, truth, i, s.get("t0_ms")))
+        meta[f"robot{i + 1}" if n > 1 else "robot"] = s
+        trs.append(tr)
+    meta["wall_time_s"] = time.perf_counter() - wall0
+    return trs, status, diagnosis, meta, files

@@ -1,0 +1,245 @@
+"""Kind "liu-arimoto" on a Franka FR3 (``[sim] engine = "franka"``): the same build, the same
+law, driven through libfranka (coforce.sim.franka) in a controller process of its own, against
+franky-sim started on loopback (coforce.sim.franka_server) or a real robot (``[franka] host``).
+
+The build here (in ``coforce run``) checks everything the simulated run checks, before any
+process starts; the controller process builds the same objects again from the validated
+scenario (the build is deterministic) and runs the loop.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from coforce.errors import ScenarioError
+from coforce.kinds.base import Outcome
+from coforce.kinds.franka import FrankaRun, run_franka
+from coforce.kinds.liu_arimoto.build import Setup, build
+from coforce.kinds.liu_arimoto.schema import Scenario
+from coforce.results.metrics import compute_metrics
+from coforce.sim.franka import (
+    FRANKA_UNITS,
+    LATE_PERIOD_MS,
+    FrankaLimits,
+    FrankaLog,
+    FrankaOptions,
+    FrankaPlant,
+)
+from coforce.sim.guards import ReadingGuard
+
+__all__ = ["FrankaSetup", "franka_arm", "franka_metrics", "SLACK_S"]
+
+#: the desired motion is solved this much past the run (chosen): the robot's clock runs ahead
+#: of the loop's sample count by the cycles it missed; past the slack the run stops
+SLACK_S = 1.0
+
+
+@dataclass
+class FrankaSetup:
+    """The simulated run's objects (for the checks, the metrics and the figures) and the job."""
+
+    setup: Setup
+    job: FrankaRun
+
+    @property
+    def scenario(self):
+        return self.setup.scenario
+
+
+def _options(sc: Scenario) -> FrankaOptions:
+    f = sc.franka
+    return FrankaOptions(
+        host=f.host or "127.0.0.1",
+        observer_gain_per_s=f.observer_gain_per_s,
+        friction_viscous=None if f.friction_viscous_Nms is None else tuple(f.friction_viscous_Nms),
+        friction_coulomb=None if f.friction_coulomb_Nm is None else tuple(f.friction_coulomb_Nm),
+        force_source=f.force_source,
+        preload_s=f.preload_s,
+        stop_s=f.stop_s,
+        limits=FrankaLimits(
+            velocity_fraction=f.velocity_fraction,
+            force_N=f.max_force_N,
+            surface_distance_m=f.max_surface_distance_m,
+            missed_in_row=f.missed_in_row,
+        ),
+    )
+
+
+def _longer(sc: Scenario) -> Scenario:
+    meta = sc.scenario.model_copy(update={"duration_s": sc.scenario.duration_s + SLACK_S})
+    return sc.model_copy(update={"scenario": meta})
+
+
+def _f0(setup: Setup) -> np.ndarray:
+    f = setup.desired.at(0.0).f
+    return np.asarray(f, float)
+
+
+def _franka(sc: Scenario, *, base_dir: Path | None, source: str) -> FrankaSetup:
+    from coforce.sim.franka import need_pylibfranka
+
+    if sc.franka.host is None:
+        if sc.robot.model != "fr3":
+            raise ScenarioError(
+                "franky-sim simulates a Franka FR3: set robot.model = 'fr3' (or give franka.host, a real robot)",
+                source=source,
+                field="robot.model",
+            )
+        if sc.surface.type != "tilting_plane":
+            raise ScenarioError(
+                "franky-sim's scene has a tilting plate: surface.type must be 'tilting_plane' "
+                "(on a real robot, franka.host, any surface coforce models)",
+                source=source,
+                field="surface.type",
+            )
+    try:
+        need_pylibfranka()
+        if sc.franka.host is None:
+            import franky_sim  # noqa: F401
+    except Exception as exc:  # noqa: BLE001 - one line: what to install
+        raise ScenarioError(
+            f"{exc}" if "pip install" in str(exc) else f"{exc}; pip install 'coforce[franka]'",
+            source=source,
+            field="sim.engine",
+        ) from None
+    setup = build(_longer(sc), base_dir=base_dir, source=source)
+    n = setup.robot.n
+    for name in ("friction_viscous_Nms", "friction_coulomb_Nm"):
+        v = getattr(sc.franka, name)
+        if v is not None and len(v) != n:
+            raise ScenarioError(
+                f"needs {n} values (one per joint of {setup.robot.name}), got {len(v)}",
+                source=source,
+                field=f"franka.{name}",
+            )
+    payload = {
+        "scenario": sc.model_dump(mode="python", exclude_unset=True),
+        "base_dir": None if base_dir is None else str(base_dir),
+        "source": source,
+    }
+    f = sc.franka
+    server = None
+    if f.host is None:
+        server = {
+            "robots": [{"q0": [float(x) for x in setup.q0], "position": [0.0, 0.0, 0.0]}],
+            "surface": setup.surface,
+            "sphere_radius_m": f.sphere_radius_m,
+            "solref": [f.contact_timeconst_s, 1.0],
+            "preload_s": f.preload_s,
+            "watchdog_ms": f.watchdog_ms,
+            "stop_damping": list(FrankaOptions().stop_damping),
+            "hosts": ["127.0.0.1"],
+            "realtime": f.realtime,
+        }
+    job = FrankaRun(
+        builder="coforce.kinds.liu_arimoto.franka:franka_arm",
+        payload=payload,
+        n_robots=1,
+        period_s=sc.control.period_s,
+        units=FRANKA_UNITS,
+        server=server,
+        hosts=None if f.host is None else [f.host],
+        attrs={
+            "scenario": sc.name,
+            "controller": sc.scenario.controller,
+            "force_logging": "f: the simulator's contact force (server side); f_meas: the estimate the law read",
+        },
+    )
+    return FrankaSetup(setup, job)
+
+
+def franka_arm(payload: dict, index: int, send):
+    """The controller process's objects (coforce.kinds.franka.FrankaRun.builder)."""
+    sc = Scenario.model_validate(payload["scenario"])
+    base = None if payload["base_dir"] is None else Path(payload["base_dir"])
+    setup = build(_longer(sc), base_dir=base, source=payload["source"], whole=True)
+    plant = FrankaPlant(
+        setup.robot, setup.surface, _options(sc), q_hold=setup.q0, f_hold=_f0(setup)
+    )
+    log = FrankaLog(
+        setup.desired,
+        m=setup.surface.m,
+        n=setup.robot.n,
+        divergence_rad=sc.sim.divergence_rad,
+        send=send,
+    )
+    return plant, setup.controller, log, sc.scenario.duration_s, ReadingGuard(1)
+
+
+def _execute_franka(fs: FrankaSetup) -> Outcome:
+    trs, status, diagnosis, meta, files = run_franka(fs.job)
+    return Outcome(
+        trs[0],
+        status,
+        diagnosis,
+        meta["wall_time_s"],
+        meta={"franka": meta},
+        files=files,
+        min_samples=20,
+    )
+
+
+def _q(x, p: float) -> float | None:
+    x = np.asarray(x, float)
+    x = x[np.isfinite(x)]
+    return float(np.percentile(x, p)) if x.size else None
+
+
+def franka_metrics(fs: FrankaSetup, out: Outcome) -> dict:
+    """The single-arm metrics on the server-side truth (``f`` is franky-sim's contact force),
+    and what a robot adds: the estimate against the truth, the tool path, the timing."""
+    tr = out.trajectory
+    sc = fs.setup.scenario
+    m = {}
+    truth = tr["f"]
+    known = np.all(np.isfinite(truth), axis=1)
+    if known.all():
+        m.update(compute_metrics(tr, wall_time_s=out.wall_time_s))
+    t = tr.t
+    late = t >= min(1.0, 0.5 * t[-1])  # chosen: after the first second (half a short run)
+    ef = np.abs(tr["f"] - tr["f_d"])[:, 0]
+    est = np.abs(tr["f_meas"] - tr["f"])[:, 0]
+    robot = fs.setup.robot
+    data = robot.new_data()
+    p_d = np.array([robot.terms(data, q, 0 * q, dynamics=False).p_WE for q in tr["q_d"]])
+    path = np.linalg.norm(tr["p_WE"] - p_d, axis=1)
+    tip = np.linalg.norm(tr["tip_server"] - tr["p_WE"], axis=1) if "tip_server" in tr else None
+    period = tr["period_ms"]
+    n_late = int(np.sum(period > LATE_PERIOD_MS))
+    cycles = int(np.sum(np.isfinite(period)))
+    late_share = n_late / cycles if cycles else None
+    m.update(
+        {
+            "samples": int(len(t)),
+            "truth_aligned_fraction": float(np.mean(known)),
+            "force_error_rms_late_N": _f(np.sqrt(np.nanmean(ef[late] ** 2))),
+            "force_error_max_late_N": _f(np.nanmax(ef[late])),
+            "mean_contact_force_late_N": _f(np.nanmean(tr["f"][late, 0])),
+            "min_contact_force_late_N": _f(np.nanmin(tr["f"][late, 0])),
+            "estimate_error_rms_N": _f(np.sqrt(np.nanmean(est[late] ** 2))),
+            "estimate_error_mean_N": _f(np.nanmean((tr["f_meas"] - tr["f"])[late, 0])),
+            "path_error_rms_late_m": _f(np.sqrt(np.mean(path[late] ** 2))),
+            "path_error_max_late_m": _f(np.max(path[late])),
+            "model_vs_server_tool_max_m": _f(np.nanmax(tip)) if tip is not None else None,
+            "period_median_ms": _q(period, 50),
+            "period_p99_ms": _q(period, 99),
+            "period_max_ms": _f(np.nanmax(period)) if cycles else None,
+            "late_cycles": n_late,
+            "late_share": late_share,
+            "missed_cycles": int(np.nansum(tr["missed"])),
+            "missed_share": float(np.nansum(tr["missed"]) / max(len(t), 1)),
+            "compute_median_us": _q(tr["compute_us"], 50),
+            "compute_p99_us": _q(tr["compute_us"], 99),
+            "timing_flagged": bool(late_share is not None and late_share > sc.franka.late_budget),
+            "late_budget": sc.franka.late_budget,
+        }
+    )
+    return m
+
+
+def _f(x) -> float | None:
+    x = float(x)
+    return x if np.isfinite(x) else None

@@ -1,0 +1,306 @@
+"""The robot side of a Franka run: franky-sim (a simulator that speaks the libfranka network
+protocol, MuJoCo inside) in a process of its own, its scene built from the scenario, recording
+the server-side truth (``pip install 'coforce[franka]'``).
+
+``python -m coforce.sim.franka_server FILE`` (FILE: a pickle written by
+:mod:`coforce.sim.franka`, the run's own file) builds the scene, binds each robot's libfranka
+server (TCP/UDP 1337, gripper 1338) on its own loopback address (127.0.0.1, 127.0.0.2, …),
+writes ``ready.json`` (the addresses, its process id) and serves until SIGTERM; then it writes
+``truth.npz`` and exits 0. Ctrl-C (SIGINT, which a terminal sends to the whole process group)
+is ignored: the controllers stop the robots first, and the run ends the server.
+
+**The scene.** Each FR3 of franky-sim (its MJCF: hand and fingers, joint damping, armature and
+dry friction of MuJoCo Menagerie) gets a sphere of radius r at its tool point (the hand's TCP),
+and the surface is a plate placed r below coforce's surface, so that the sphere's centre is on
+the surface when they touch (as coforce's own MuJoCo plant does, coforce.sim.mujoco_plant). The
+plate turns on a hinge whose angle and rate are *driven* to α(t) before every step: MuJoCo then
+knows the plate's velocity, which a teleported mocap body would not give it (the contact's damper
+would see the whole tool velocity as penetration rate). Only the spheres and the plate collide
+with each other (contype/conaffinity 2); frictionless (condim 1).
+
+**The surface's clock.** The plate is held at its pose of t = 0 until every robot is under
+torque control; then t = 0 is set ``preload_s`` later, as a robot time (libfranka's
+``RobotState.time``: the state message count in ms), and written to ``start.json`` for the
+controllers.
+
+**The watchdog** (the simulator's stand-in for a real robot's communication reflex): a robot
+under torque control that receives no command for ``watchdog_ms`` is stopped by the server with
+damping-only torques −D q̇ (the robot still adds its gravity) and then held where it is. A real
+FR3 stops itself on missing commands (libfranka's communication_constraints_violation).
+
+**The truth** (``truth.npz``), one row per simulator step: the robot time [ms], the surface's
+time and angle, per robot the contact force on its sphere along the surface normal [N] (MuJoCo's
+contact solver, ``mj_contactForce``), the sphere's centre [m], q, q̇, the applied torque, and
+whether the watchdog had stopped it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pickle
+import signal
+import sys
+import time
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["main", "serve", "SPEC_KEYS"]
+
+#: the fields of the server's spec (coforce.sim.franka.ServerSpec writes them)
+SPEC_KEYS = (
+    "robots",  # [{"q0": 7 floats, "position": 3 floats}]
+    "surface",  # a coforce Surface with alpha(t), normal(t), center, n0, b0 (or None)
+    "sphere_radius_m",
+    "solref",
+    "preload_s",
+    "watchdog_ms",
+    "stop_damping",  # D [N·m·s/rad], 7 floats
+    "folder",  # where ready.json, start.json, truth.npz go
+    "hosts",  # loopback addresses to bind, in order
+    "realtime",  # pace at 1 kHz (True) or run as fast as possible
+)
+
+
+def _write_json(path: Path, obj) -> None:
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(obj))
+    os.replace(tmp, path)
+
+
+def _add_scene(sim, spec: dict) -> None:
+    """The tool spheres and the driven plate (module docstring), as MJCF before the start."""
+    r = float(spec["sphere_radius_m"])
+    solref = " ".join(f"{x:.17g}" for x in spec["solref"])
+    for i, _ in enumerate(spec["robots"]):
+        hand = next(
+            (b for b in sim.worldbody.iter("body") if b.get("name") == f"robot{i}_hand"), None
+        )
+        if hand is None:
+            raise RuntimeError(f"franky-sim's scene has no body robot{i}_hand")
+        # the TCP: 0.1034 m along the hand's z (franka_description's fr3_hand_tcp)
+        ET.SubElement(
+            hand,
+            "geom",
+            name=f"robot{i}_tip",
+            type="sphere",
+            size=f"{r:.17g}",
+            pos="0 0 0.1034",
+            contype="2",
+            conaffinity="2",
+            condim="1",
+            solref=solref,
+            mass="0",
+            rgba="0.9 0.3 0.1 1",
+        )
+    surface = spec["surface"]
+    if surface is None:
+        return
+    n0, b0 = np.asarray(surface.n0, float), np.asarray(surface.b0, float)
+    axis = np.cross(n0, b0)  # n(α) = cos α n0 + sin α b0: n0 turned by α about n0 × b0
+    body = ET.SubElement(
+        sim.worldbody, "body", name="plate", pos=" ".join(f"{x:.17g}" for x in surface.center)
+    )
+    ET.SubElement(body, "joint", name="plate_alpha", type="hinge", axis=_v(axis))
+    ET.SubElement(body, "inertial", pos="0 0 0", mass="1000", diaginertia="1000 1000 1000")
+    z = np.array([0.0, 0.0, 1.0])
+    zt = np.cross(z, n0)
+    if np.linalg.norm(zt) < 1e-12:
+        quat = "1 0 0 0" if n0[2] > 0 else "0 1 0 0"
+    else:
+        ang = float(np.arccos(np.clip(n0[2], -1.0, 1.0)))
+        u = zt / np.linalg.norm(zt)
+        quat = _v([np.cos(ang / 2), *(np.sin(ang / 2) * u)])
+    ET.SubElement(
+        body,
+        "geom",
+        name="plate",
+        type="box",
+        size="0.3 0.3 0.01",
+        pos=_v(-(r + 0.01) * n0),
+        quat=quat,
+        contype="2",
+        conaffinity="2",
+        condim="1",
+        solref=solref,
+        mass="0",
+        rgba="0.6 0.7 0.8 1",
+    )
+
+
+def _v(x) -> str:
+    return " ".join(f"{float(a):.17g}" for a in np.ravel(x))
+
+
+class _Truth:
+    """The rows the server records (module docstring), as lists until written."""
+
+    def __init__(self, n_robots: int):
+        self.cols: dict[str, list] = {
+            k: []
+            for k in (
+                "time_ms",
+                "surface_t",
+                "alpha",
+                "f_normal",
+                "tip",
+                "q",
+                "dq",
+                "tau",
+                "stopped",
+            )
+        }
+        self.n = n_robots
+
+    def write(self, path: Path) -> None:
+        arrays = {k: np.asarray(v) for k, v in self.cols.items()}
+        tmp = path.with_name(path.stem + ".tmp.npz")
+        np.savez(tmp, **arrays)
+        os.replace(tmp, path)
+
+
+def serve(spec: dict) -> int:
+    """Build the scene, serve until SIGTERM, write the truth (module docstring)."""
+    import mujoco
+    from franky_sim import SimulationServer
+    from franky_sim.mujoco_simulator import MujocoSimulator
+
+    folder = Path(spec["folder"])
+    stop = {"now": False}
+
+    def on_term(signum, frame):
+        stop["now"] = True
+
+    signal.signal(signal.SIGTERM, on_term)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    sim = MujocoSimulator()
+    sim.init()
+    for rb in spec["robots"]:
+        sim.add_robot(initial_q=tuple(rb["q0"]), position=tuple(rb["position"]))
+    _add_scene(sim, spec)
+    server = SimulationServer(sim, hostname_candidates=list(spec["hosts"]))
+    server.init()
+    model, data = sim.model, sim.data
+    surface = spec["surface"]
+    robots, servers = sim.robots, server.robot_servers
+    n = len(robots)
+    tips = [model.geom(f"robot{i}_tip").id for i in range(n)]
+    if surface is not None:
+        ja, va = model.joint("plate_alpha").qposadr[0], model.joint("plate_alpha").dofadr[0]
+        plate = model.geom("plate").id
+    h = float(model.opt.timestep)
+    D = np.asarray(spec["stop_damping"], float)
+    watchdog = max(1, int(round(float(spec["watchdog_ms"]))))
+    preload_ms = int(round(1000 * float(spec["preload_s"])))
+    truth = _Truth(n)
+    last_cmd = [None] * n  # the tick of each robot's last command under torque control
+    stopped = [False] * n
+    t0_ms = None  # the robot time of the surface's t = 0
+    tick = 0
+    f6 = np.zeros(6)
+
+    def message_id(rs) -> int:
+        return int(rs._FrankaServer__message_id)
+
+    def torque_mode(rs) -> bool:
+        return rs._FrankaRobotServer__control_mode.value == "torque"
+
+    def surface_time(now_ms: int) -> float:
+        return 0.0 if t0_ms is None else max(0.0, (now_ms - t0_ms) * 1e-3)
+
+    def drive_plate(sim_) -> None:  # before each step: α(t) and the rate that lands on α(t+h)
+        if surface is None:
+            return
+        ts = surface_time(message_id(servers[0]))
+        a = surface.alpha(ts)[0]
+        data.qpos[ja] = a
+        moving = t0_ms is not None and message_id(servers[0]) >= t0_ms
+        data.qvel[va] = (surface.alpha(ts + h)[0] - a) / h if moving else 0.0
+
+    def watchdog_stop(sim_) -> None:  # after the robots' own pre-step: override a silent robot
+        for i, robot in enumerate(robots):
+            if stopped[i]:
+                dq = np.asarray(robot.inner_state.dq)
+                robot.torque_control(-D * dq)
+
+    sim.register_pre_step_callback(drive_plate)
+    sim.register_pre_step_callback(watchdog_stop)
+    _write_json(
+        folder / "ready.json",
+        {"pid": os.getpid(), "hosts": [rs.hostname for rs in servers], "timestep_s": h},
+    )
+    realtime = bool(spec.get("realtime", True))
+    parent = spec.get("parent_pid")
+    try:
+        while not stop["now"]:
+            start = time.perf_counter()
+            for i, rs in enumerate(servers):
+                rs.process_commands()
+                if torque_mode(rs):
+                    if rs._FrankaRobotServer__has_new_command:
+                        last_cmd[i] = tick
+                    elif last_cmd[i] is None:
+                        last_cmd[i] = tick
+                    if not stopped[i] and tick - last_cmd[i] > watchdog:
+                        stopped[i] = True
+            if t0_ms is None and all(torque_mode(rs) for rs in servers):
+                t0_ms = message_id(servers[0]) + preload_ms
+                _write_json(folder / "start.json", {"t0_ms": t0_ms})
+            now = message_id(servers[0])
+            sim.step()
+            cols = truth.cols
+            cols["time_ms"].append(now)
+            ts = surface_time(now)
+            cols["surface_t"].append(ts)
+            if surface is not None:
+                cols["alpha"].append(float(data.qpos[ja]))
+            else:
+                cols["alpha"].append(np.nan)
+            fn = np.zeros(n)
+            for c in range(data.ncon):
+                con = data.contact[c]
+                g1, g2 = int(con.geom1), int(con.geom2)
+                for i, tip in enumerate(tips):
+                    if tip in (g1, g2) and (surface is None or plate in (g1, g2)):
+                        mujoco.mj_contactForce(model, data, c, f6)
+                        fn[i] += f6[0]  # the normal part, pressing (>= 0)
+            cols["f_normal"].append(fn)
+            cols["tip"].append(np.array([data.geom_xpos[t] for t in tips]))
+            inner = [rb.inner_state for rb in robots]
+            cols["q"].append(np.array([s.q for s in inner]))
+            cols["dq"].append(np.array([s.dq for s in inner]))
+            cols["tau"].append(np.array([s.tau_j for s in inner]))
+            cols["stopped"].append(np.array(stopped))
+            for rs in servers:
+                rs.send_state()
+            tick += 1
+            if tick % 500 == 0 and parent is not None and os.getppid() != parent:
+                break  # the run that started this server is gone: stop serving
+            if realtime:
+                rest = 1e-3 - (time.perf_counter() - start)
+                if rest > 0:
+                    time.sleep(rest)
+    finally:
+        truth.write(folder / "truth.npz")
+        try:
+            server.cleanup()
+        except Exception:  # noqa: BLE001 - the truth is written; a failing cleanup changes nothing
+            pass
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if len(argv) != 1:
+        print("usage: python -m coforce.sim.franka_server FILE", file=sys.stderr)
+        return 2
+    with open(argv[0], "rb") as fh:
+        spec = pickle.load(fh)  # the run's own file, written by coforce.sim.franka
+    return serve(spec)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
