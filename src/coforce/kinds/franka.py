@@ -51,6 +51,13 @@ SERVER_START_S = 60.0
 CONTROLLER_START_S = 120.0
 #: how long the controllers get to stop their robots after Ctrl-C or a fault (chosen)
 STOP_GRACE_S = 10.0
+#: a controller under torque control that sends nothing for this long is hung (it sends its
+#: rows every 50 ms): it is killed and the run aborted (chosen; its robot's watchdog has
+#: stopped the robot long before)
+SILENT_S = 2.0
+#: franky-sim runs on this long after the controllers end, so its record shows the robots come
+#: to rest (after a safe stop, a lost connection or the watchdog's stop) (chosen)
+LINGER_S = 1.0
 
 
 @dataclass
@@ -110,6 +117,10 @@ def controller_main(builder: str, payload, index: int, host: str, start_file, co
         except Exception as exc:  # noqa: BLE001 - reported to the orchestrator, which keeps the rows
             status, diagnosis = "aborted", f"{type(exc).__name__}: {exc}"
         finally:
+            # the safe stop is not interrupted: a second Ctrl-C (or the orchestrator passing a
+            # SIGTERM on as SIGINT) must not leave the robot under the last torque
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
             if plant is not None:
                 try:
                     plant.safe_stop()
@@ -191,6 +202,8 @@ def _collect(procs, conns, n: int, period_s: float):
     stop_asked = None
     deadline_stop = None
     open_conns = dict(enumerate(conns))
+    heard: dict[int, float] = {}  # last message from each controller under torque control
+    hung: dict[int, float] = {}
     while open_conns:
         try:
             for i, c in list(open_conns.items()):
@@ -201,10 +214,18 @@ def _collect(procs, conns, n: int, period_s: float):
                         del open_conns[i]
                         break
                     kind = msg[0]
+                    if msg[1] in heard or kind == "started":
+                        heard[msg[1]] = time.monotonic()
                     if kind == "rows":
                         rows[msg[1]].append(msg[2])
                     elif kind == "started":
                         summaries[msg[1]] = msg[2]
+                        print(
+                            f"franka: robot {msg[1] + 1} under torque control "
+                            f"({msg[2].get('host', '?')})",
+                            file=sys.stderr,
+                            flush=True,
+                        )
                     elif kind == "done":
                         done[msg[1]] = msg[2:]
                         del open_conns[i]
@@ -214,6 +235,16 @@ def _collect(procs, conns, n: int, period_s: float):
             if done and stop_asked is None:  # one robot stopped: stop the others too
                 if any(d[0] != "complete" for d in done.values()):
                     stop_asked = "fault"
+            now = time.monotonic()
+            for i, last in heard.items():
+                if (
+                    i not in done
+                    and i not in hung
+                    and now - last > SILENT_S
+                    and procs[i].is_alive()
+                ):
+                    hung[i] = now - last
+                    procs[i].kill()  # the robot's own watchdog has stopped the robot
             dead = [i for i in range(n) if i not in done and not procs[i].is_alive()]
             if dead and stop_asked is None:
                 stop_asked = "fault"
@@ -228,7 +259,7 @@ def _collect(procs, conns, n: int, period_s: float):
         except KeyboardInterrupt:  # Ctrl-C/SIGTERM here: the controllers stop their robots
             stop_asked = "interrupt"
             deadline_stop = None
-    return rows, done, summaries, stop_asked
+    return rows, done, summaries, hung
 
 
 def _merge(
@@ -244,17 +275,19 @@ def _merge(
 
 def _add_truth(tr: Trajectory, truth: dict | None, robot: int, t0_ms: int | None) -> dict:
     """The server-side truth of ``robot`` at each sample's robot time: f (contact force on the
-    normal), tip_server (sphere centre) and q_server; returns what it found."""
+    normal), tip_server (sphere centre) and q_server; returns what it found. Only the steps of
+    the robot's torque-control session count (its clock restarts with each connection)."""
     if truth is None or t0_ms is None or len(tr.t) == 0:
         return {"truth": "none"}
-    ms = np.asarray(truth["time_ms"], np.int64)
+    session = np.flatnonzero(truth["torque_mode"][:, robot])
+    ms = np.asarray(truth["time_ms"][session, robot], np.int64)
+    order = np.argsort(ms, kind="stable")
+    ms, rows = ms[order], session[order]
     want = np.round(tr["t_robot"] * 1000).astype(np.int64) + int(t0_ms)
-    # the state of robot time m is the one sent after the step whose row says m (ready: +0)
-    idx = np.searchsorted(ms, want)
-    ok = (idx < len(ms)) & (ms[np.minimum(idx, len(ms) - 1)] == want)
-    idx = np.minimum(idx, len(ms) - 1)
-    f = np.where(ok, truth["f_normal"][idx, robot], np.nan)
-    tr.signals["f"] = f[:, None]
+    pos = np.minimum(np.searchsorted(ms, want), max(len(ms) - 1, 0))
+    ok = (len(ms) > 0) & (ms[pos] == want) if len(ms) else np.zeros(len(want), bool)
+    idx = rows[pos] if len(ms) else np.zeros(len(want), np.int64)
+    tr.signals["f"] = np.where(ok, truth["f_normal"][idx, robot], np.nan)[:, None]
     tr.signals["q_server"] = np.where(ok[:, None], truth["q"][idx, robot], np.nan)
     tr.signals["tip_server"] = np.where(ok[:, None], truth["tip"][idx, robot], np.nan)
     tr.units["q_server"] = "rad (server-side, at the same robot time)"
@@ -281,6 +314,7 @@ def run_franka(job: FrankaRun) -> tuple[list[Trajectory], str, str | None, dict,
                 ready = server.wait_ready()
                 hosts, start_file = ready["hosts"], str(folder / "start.json")
                 meta["simulator"] = "franky-sim"
+                meta["server_pid"] = ready["pid"]
             else:
                 hosts, start_file = list(job.hosts), None
                 meta["simulator"] = None
@@ -297,7 +331,8 @@ def run_franka(job: FrankaRun) -> tuple[list[Trajectory], str, str | None, dict,
                 child.close()
                 procs.append(p)
                 conns.append(parent)
-            rows, done, summaries, stop_asked = _collect(procs, conns, n, job.period_s)
+            meta["controller_pids"] = [p.pid for p in procs]
+            rows, done, summaries, hung = _collect(procs, conns, n, job.period_s)
         finally:
             for p in procs:
                 p.join(timeout=STOP_GRACE_S)
@@ -305,6 +340,11 @@ def run_franka(job: FrankaRun) -> tuple[list[Trajectory], str, str | None, dict,
                     p.kill()
                     p.join(timeout=5)
             if server is not None:
+                if server.proc.poll() is None:
+                    try:
+                        time.sleep(LINGER_S)
+                    except KeyboardInterrupt:  # a second Ctrl-C: stop now
+                        pass
                 truth = server.stop()
                 meta["server_log"] = server.tail()
                 for name in ("truth.npz", "server.log"):
@@ -313,12 +353,19 @@ def run_franka(job: FrankaRun) -> tuple[list[Trajectory], str, str | None, dict,
     status, diagnosis = "complete", None
     for i in range(n):
         if i not in done:
-            code = procs[i].exitcode
             status = "aborted"
-            diagnosis = (
-                f"robot {i + 1}'s controller process died (exit code {code}); the robot was "
-                "stopped by its own watchdog, the rows received so far are kept"
-            )
+            if i in hung:
+                diagnosis = (
+                    f"robot {i + 1}'s controller process stopped answering ({hung[i]:.1f} s "
+                    "without a message) and was killed; the robot's watchdog had stopped the "
+                    "robot; the rows received so far are kept"
+                )
+            else:
+                diagnosis = (
+                    f"robot {i + 1}'s controller process died (exit code {procs[i].exitcode}); "
+                    "the robot stopped itself (lost connection); the rows received so far "
+                    "are kept"
+                )
             break
     if status == "complete":
         for i in range(n):

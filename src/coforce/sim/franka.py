@@ -241,6 +241,7 @@ class FrankaPlant:
         except Exception:  # noqa: BLE001 - no model library: coforce's gravity
             self._model = None
         self.summary["gravity_model"] = "libfranka" if self._model is not None else "coforce"
+        self.summary["host"] = o.host
         self._ctrl = robot.start_torque_control()
         s = self._read()
         if self.source == "auto":

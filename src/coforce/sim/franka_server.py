@@ -4,7 +4,8 @@ the server-side truth (``pip install 'coforce[franka]'``).
 
 ``python -m coforce.sim.franka_server FILE`` (FILE: a pickle written by
 :mod:`coforce.sim.franka`, the run's own file) builds the scene, binds each robot's libfranka
-server (TCP/UDP 1337, gripper 1338) on its own loopback address (127.0.0.1, 127.0.0.2, …),
+server (TCP/UDP 1337, gripper 1338) on its own loopback address (the first free of 127.0.0.1,
+127.0.0.2, …: two runs at once get their own),
 writes ``ready.json`` (the addresses, its process id) and serves until SIGTERM; then it writes
 ``truth.npz`` and exits 0. Ctrl-C (SIGINT, which a terminal sends to the whole process group)
 is ignored: the controllers stop the robots first, and the run ends the server.
@@ -23,15 +24,22 @@ torque control; then t = 0 is set ``preload_s`` later, as a robot time (libfrank
 ``RobotState.time``: the state message count in ms), and written to ``start.json`` for the
 controllers.
 
+**The cell stops with its robots.** Once a robot leaves torque control or is stopped by the
+watchdog, the plate stops where it is (a lab's emergency stop halts the whole cell).
+
 **The watchdog** (the simulator's stand-in for a real robot's communication reflex): a robot
 under torque control that receives no command for ``watchdog_ms`` is stopped by the server with
 damping-only torques −D q̇ (the robot still adds its gravity) and then held where it is. A real
 FR3 stops itself on missing commands (libfranka's communication_constraints_violation).
 
-**The truth** (``truth.npz``), one row per simulator step: the robot time [ms], the surface's
+**The truth** (``truth.npz``), one row per simulator step: each robot's time [ms] (its state
+message count: the state sent after the step carries it), the surface's
 time and angle, per robot the contact force on its sphere along the surface normal [N] (MuJoCo's
-contact solver, ``mj_contactForce``), the sphere's centre [m], q, q̇, the applied torque, and
-whether the watchdog had stopped it.
+contact solver, ``mj_contactForce``), the sphere's centre [m], q, q̇, the applied torque, whether
+the watchdog had stopped it and whether it was under torque control. (A client whose connection
+closes, e.g. a killed controller process, is dropped by franky-sim, which then holds the robot
+where it is, as a real robot stops on a lost connection; the watchdog is for a client that is
+connected but silent.)
 """
 
 from __future__ import annotations
@@ -59,7 +67,7 @@ SPEC_KEYS = (
     "watchdog_ms",
     "stop_damping",  # D [N·m·s/rad], 7 floats
     "folder",  # where ready.json, start.json, truth.npz go
-    "hosts",  # loopback addresses to bind, in order
+    "hosts",  # loopback addresses to try, in order (None: 127.0.0.1, 127.0.0.2, … up to 127.255.255.254)
     "realtime",  # pace at 1 kHz (True) or run as fast as possible
 )
 
@@ -150,6 +158,7 @@ class _Truth:
                 "dq",
                 "tau",
                 "stopped",
+                "torque_mode",
             )
         }
         self.n = n_robots
@@ -164,7 +173,7 @@ class _Truth:
 def serve(spec: dict) -> int:
     """Build the scene, serve until SIGTERM, write the truth (module docstring)."""
     import mujoco
-    from franky_sim import SimulationServer
+    from franky_sim import LocalHostnames, SimulationServer
     from franky_sim.mujoco_simulator import MujocoSimulator
 
     folder = Path(spec["folder"])
@@ -181,7 +190,10 @@ def serve(spec: dict) -> int:
     for rb in spec["robots"]:
         sim.add_robot(initial_q=tuple(rb["q0"]), position=tuple(rb["position"]))
     _add_scene(sim, spec)
-    server = SimulationServer(sim, hostname_candidates=list(spec["hosts"]))
+    if spec.get("hosts"):
+        server = SimulationServer(sim, hostname_candidates=list(spec["hosts"]))
+    else:  # the first free loopback addresses: two runs at once get their own
+        server = SimulationServer(sim, hostname_candidates=LocalHostnames())
     server.init()
     model, data = sim.model, sim.data
     surface = spec["surface"]
@@ -208,8 +220,14 @@ def serve(spec: dict) -> int:
     def torque_mode(rs) -> bool:
         return rs._FrankaRobotServer__control_mode.value == "torque"
 
+    frozen = {"t": None}  # the surface's time when the experiment stopped (module docstring)
+    last = {"t": 0.0}  # the surface's time at the last step (a dropped client resets its clock)
+
     def surface_time(now_ms: int) -> float:
-        return 0.0 if t0_ms is None else max(0.0, (now_ms - t0_ms) * 1e-3)
+        if frozen["t"] is not None:
+            return frozen["t"]
+        last["t"] = 0.0 if t0_ms is None else max(0.0, (now_ms - t0_ms) * 1e-3)
+        return last["t"]
 
     def drive_plate(sim_) -> None:  # before each step: α(t) and the rate that lands on α(t+h)
         if surface is None:
@@ -217,7 +235,7 @@ def serve(spec: dict) -> int:
         ts = surface_time(message_id(servers[0]))
         a = surface.alpha(ts)[0]
         data.qpos[ja] = a
-        moving = t0_ms is not None and message_id(servers[0]) >= t0_ms
+        moving = t0_ms is not None and frozen["t"] is None and message_id(servers[0]) >= t0_ms
         data.qvel[va] = (surface.alpha(ts + h)[0] - a) / h if moving else 0.0
 
     def watchdog_stop(sim_) -> None:  # after the robots' own pre-step: override a silent robot
@@ -246,13 +264,20 @@ def serve(spec: dict) -> int:
                         last_cmd[i] = tick
                     if not stopped[i] and tick - last_cmd[i] > watchdog:
                         stopped[i] = True
+            if (
+                t0_ms is not None
+                and frozen["t"] is None
+                and (any(stopped) or not all(torque_mode(rs) for rs in servers))
+            ):  # a robot left torque control or was stopped: the cell stops, the plate too
+                frozen["t"] = last["t"]
             if t0_ms is None and all(torque_mode(rs) for rs in servers):
                 t0_ms = message_id(servers[0]) + preload_ms
                 _write_json(folder / "start.json", {"t0_ms": t0_ms})
             now = message_id(servers[0])
+            stamps = [message_id(rs) for rs in servers]  # each robot's own clock
             sim.step()
             cols = truth.cols
-            cols["time_ms"].append(now)
+            cols["time_ms"].append(stamps)
             ts = surface_time(now)
             cols["surface_t"].append(ts)
             if surface is not None:
@@ -274,6 +299,7 @@ def serve(spec: dict) -> int:
             cols["dq"].append(np.array([s.dq for s in inner]))
             cols["tau"].append(np.array([s.tau_j for s in inner]))
             cols["stopped"].append(np.array(stopped))
+            cols["torque_mode"].append(np.array([torque_mode(rs) for rs in servers]))
             for rs in servers:
                 rs.send_state()
             tick += 1

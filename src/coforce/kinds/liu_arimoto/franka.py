@@ -131,7 +131,7 @@ def _franka(sc: Scenario, *, base_dir: Path | None, source: str) -> FrankaSetup:
             "preload_s": f.preload_s,
             "watchdog_ms": f.watchdog_ms,
             "stop_damping": list(FrankaOptions().stop_damping),
-            "hosts": ["127.0.0.1"],
+            "hosts": None,  # the first free loopback addresses
             "realtime": f.realtime,
         }
     job = FrankaRun(

@@ -1,0 +1,202 @@
+"""The same controller on a Franka FR3 through libfranka, against franky-sim (a simulator of the
+robot's own protocol) started on loopback: a run's data against the simulator's own truth, and
+the two ways a run can be cut short (its controller process killed, Ctrl-C) ending in a safe stop
+with the data kept. Needs the franka extra (pylibfranka, franky-sim); every process a test
+starts is stopped by its process id."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+pytest.importorskip("pylibfranka", reason="needs the franka extra: pip install 'coforce[franka]'")
+pytest.importorskip("franky_sim", reason="needs the franka extra: pip install 'coforce[franka]'")
+
+# real time: these run one after the other in one worker
+pytestmark = pytest.mark.xdist_group("franka")
+
+SCENARIO = "franka-explicit-tilting-plate"
+#: a whole test's bound: start (about 8 s: two processes, the build, the preload) and the run
+BOUND_S = 120.0
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+def _at_rest(z) -> bool:
+    """The robot stands still at the end of franky-sim's record: no joint moved more than 1 mrad
+    over its last 0.3 s (positions: franky-sim's own position hold, which takes over from a
+    dropped client, chatters one joint's velocity at its torque limit without moving it)."""
+    q = z["q"][:, 0]
+    return float(np.max(np.abs(q[-1] - q[-300]))) < 1e-3
+
+
+def _read(folder: Path) -> dict:
+    with h5py.File(folder / "trajectory.h5") as h5:
+        return {k: h5[k][()] for k in h5}
+
+
+def test_a_run_matches_the_simulators_own_truth(tmp_path):
+    """One second on the tilting plate: the client's joint signals are the server's at the same
+    robot time (the data are aligned), the observer's estimate is the simulator's contact force
+    within 0.6 N RMS, the law holds the force and the circle, the simulator's process is gone."""
+    from coforce.kinds.pipeline import run_scenario
+
+    r = run_scenario(SCENARIO, out_dir=tmp_path, duration_s=1.0, figures=True)
+    assert r.status == "complete", r.diagnosis
+    meta = json.loads((r.folder / "meta.json").read_text())
+    fm = meta["franka"]
+    assert fm["simulator"] == "franky-sim" and fm["hosts"][0].startswith("127.")
+    assert fm["robot"]["force_source"] == "observer"  # franky-sim leaves O_F_ext_hat_K zero
+    assert fm["robot"]["safe_stop"] == "damping, then motion finished"
+    assert not _alive(fm["server_pid"]) and not any(_alive(p) for p in fm["controller_pids"])
+    tr = _read(r.folder)
+    assert len(tr["t"]) == 1001
+    np.testing.assert_allclose(tr["q"], tr["q_server"], atol=1e-6)  # float32 on the wire
+    m = r.metrics
+    assert m["truth_aligned_fraction"] == 1.0
+    assert m["estimate_error_rms_N"] < 0.6
+    assert m["force_error_rms_late_N"] < 1.0 and m["min_contact_force_late_N"] > 0.0
+    assert m["path_error_rms_late_m"] < 0.01 and m["model_vs_server_tool_max_m"] < 1e-3
+    assert 0.9 < m["period_median_ms"] < 1.5
+    assert m["compute_median_us"] > 0 and np.all(np.isfinite(tr["compute_us"]))
+    assert (r.folder / "franky_truth.npz").is_file() and (
+        r.folder / "figures" / "overview.png"
+    ).is_file()
+
+
+def _start(tmp_path: Path, duration: float) -> tuple[subprocess.Popen, Path]:
+    """`coforce run` in a session of its own (as a terminal's foreground job); its stderr to a
+    file the test watches for the line that says the robot is under torque control."""
+    err = tmp_path / "stderr.txt"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "from coforce.cli import entry; entry()",
+            "run",
+            SCENARIO,
+            "--duration",
+            str(duration),
+            "--out",
+            str(tmp_path / "out"),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=open(err, "wb"),
+        start_new_session=True,
+    )
+    deadline = time.monotonic() + BOUND_S
+    while "under torque control" not in err.read_text(errors="replace"):
+        if proc.poll() is not None or time.monotonic() > deadline:
+            os.killpg(proc.pid, signal.SIGKILL) if proc.poll() is None else None
+            raise AssertionError(f"the run did not start: {err.read_text()[-2000:]}")
+        time.sleep(0.1)
+    return proc, err
+
+
+def _children(pid: int) -> list[tuple[int, str]]:
+    out = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            stat = (d / "stat").read_text()
+            ppid = int(stat.rsplit(")", 1)[1].split()[1])
+            cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except (OSError, ValueError, IndexError):
+            continue
+        if ppid == pid:
+            out.append((int(d.name), cmd))
+    return out
+
+
+def _finish(proc: subprocess.Popen) -> int:
+    try:
+        return proc.wait(timeout=BOUND_S)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+        raise
+
+
+@pytest.mark.parametrize("signum", [signal.SIGKILL, signal.SIGSTOP])
+def test_a_dead_or_hung_controller_ends_in_a_stop_with_the_data_kept(tmp_path, signum):
+    """The controller process killed mid-run (its connection closes: franky-sim drops it and
+    holds the robot, as a real FR3 stops on a lost connection) or hung (connected but silent:
+    franky-sim's watchdog stops the robot with damping, as a real FR3's communication reflex
+    would, and coforce kills the hung process after 2 s). Either way the run is `aborted`
+    naming the controller, the rows it sent before are in trajectory.h5, and the robot stands
+    still at the end."""
+    proc, _ = _start(tmp_path, 6.0)
+    try:
+        time.sleep(1.5)  # the loop runs
+        ctrl = [p for p, cmd in _children(proc.pid) if "spawn_main" in cmd]
+        assert len(ctrl) == 1, _children(proc.pid)
+        os.kill(ctrl[0], signum)
+        rc = _finish(proc)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    folder = tmp_path / "out" / SCENARIO
+    meta = json.loads((folder / "meta.json").read_text())
+    assert rc == 3 and meta["status"] == "aborted", meta
+    what = "died" if signum == signal.SIGKILL else "stopped answering"
+    assert f"controller process {what}" in meta["diagnosis"], meta["diagnosis"]
+    tr = _read(folder)
+    assert 500 < len(tr["t"]) < 6001  # the rows sent every 50 ms up to the kill
+    z = np.load(folder / "franky_truth.npz")
+    torque, stopped = z["torque_mode"][:, 0], z["stopped"][:, 0]
+    on = np.flatnonzero(torque)
+    if signum == signal.SIGKILL:
+        assert not stopped.any() and not torque[-1]  # dropped: the server holds the robot
+        end = on[-1]  # the last step under torque control
+    else:
+        assert stopped[-1] and not stopped[on[0]]  # the watchdog took over
+        end = int(np.argmax(stopped))  # its first step
+    assert np.max(np.abs(z["dq"][end - 30 : end - 20, 0])) > 0.05  # it was moving
+    assert _at_rest(z)
+    assert not _alive(meta["franka"]["server_pid"])
+    assert not any(_alive(p) for p in meta["franka"]["controller_pids"])
+
+
+@pytest.mark.parametrize("how", ["SIGINT to the group", "SIGTERM to coforce"])
+def test_a_stop_request_ends_in_the_safe_stop_with_the_data_kept(tmp_path, how):
+    """Ctrl-C (SIGINT to the whole foreground group, as a terminal sends it) or SIGTERM to coforce
+    alone: the controller sends damping-only torques, then ends the torque loop; the run is
+    `interrupted` with its samples, and the robot stands still (the watchdog was not needed)."""
+    proc, _ = _start(tmp_path, 6.0)
+    try:
+        time.sleep(1.5)
+        if how.startswith("SIGINT"):
+            os.killpg(proc.pid, signal.SIGINT)
+        else:
+            os.kill(proc.pid, signal.SIGTERM)
+        rc = _finish(proc)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    folder = tmp_path / "out" / SCENARIO
+    meta = json.loads((folder / "meta.json").read_text())
+    assert meta["status"] == "interrupted", meta
+    assert rc == (130 if how.startswith("SIGINT") else 143)
+    assert meta["franka"]["robot"]["safe_stop"] == "damping, then motion finished"
+    tr = _read(folder)
+    assert 1000 < len(tr["t"]) < 6001
+    z = np.load(folder / "franky_truth.npz")
+    assert not z["stopped"][:, 0].any()  # stopped by its controller, not by the watchdog
+    assert _at_rest(z)
+    assert not _alive(meta["franka"]["server_pid"])
