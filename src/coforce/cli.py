@@ -49,6 +49,15 @@ def list_cmd() -> None:
     Console().print(table)
 
 
+def _host(host: str | None) -> list[str]:
+    """``--host`` as the override it stands for (a TOML string)."""
+    if host is None:
+        return []
+    import json
+
+    return [f"franka.host={json.dumps(host)}"]
+
+
 def _fmt(x) -> str:
     if x is None:
         return "—"
@@ -128,6 +137,11 @@ def run_cmd(
         "--force",
         help="run even gains the control period cannot hold (control.gain_check = false)",
     ),
+    host: str | None = typer.Option(
+        None,
+        "--host",
+        help="a Franka scenario on this robot instead of franky-sim (franka.host; docs/franka.md)",
+    ),
 ) -> None:
     """Run one scenario and write its run folder."""
     from rich.console import Console
@@ -142,7 +156,7 @@ def run_cmd(
             scenario,
             out_dir=out,
             duration_s=duration,
-            overrides=set_ + _force(scenario, force),
+            overrides=set_ + _force(scenario, force) + _host(host),
             before=_warn,
         )
     c.print(f"[bold]{r.name}[/]: {r.status} → {r.folder}")
@@ -173,12 +187,24 @@ def run_cmd(
         "predicted_squeeze_offset_N",
         "max_squeeze_deviation_N",
         "drift_along_line_m_s",
+        "force_error_rms_late_N",
+        "estimate_error_rms_N",
+        "path_error_rms_late_m",
+        "period_median_ms",
+        "late_share",
+        "missed_share",
         "realtime_factor",
     ):
         if k in r.metrics:
             table.add_row(k, _fmt(r.metrics[k]))
     if table.row_count:
         c.print(table)
+    if r.metrics.get("timing_flagged"):
+        c.print(
+            f"  timing: {r.metrics['late_share']:.1%} of the cycles were late (over 1.5 ms), "
+            f"beyond the budget of {r.metrics['late_budget']:.1%} (franka.late_budget)",
+            markup=False,
+        )
     if r.status != "complete":
         print(
             f"coforce: run {r.status}: {r.diagnosis} (data up to that point kept in {r.folder})",

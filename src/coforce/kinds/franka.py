@@ -22,17 +22,15 @@ Nothing listens beyond 127.0.0.x unless the scenario names a robot's address.
 
 from __future__ import annotations
 
-import importlib
 import json
 import multiprocessing as mp
 import os
-import pickle
 import signal
 import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -64,15 +62,16 @@ LINGER_S = 1.0
 class FrankaRun:
     """What :func:`run_franka` needs from a kind.
 
-    builder: ``"module:function"``; ``function(payload, robot_index, send)`` runs in the
-        controller process and returns ``(plant, controller, log, duration_s, guard)``.
+    builder: a module-level function ``builder(payload, robot_index, send)``, run in the
+        controller process (multiprocessing passes it by its qualified name); it returns
+        ``(plant, controller, log, duration_s, guard)``.
     payload: picklable data the builder gets (the scenario's validated fields, its folder).
     server: the franky-sim spec (:data:`coforce.sim.franka_server.SPEC_KEYS`), None with a host.
     hosts: the robots' addresses when the scenario names them (a real robot).
     period_s, units, attrs: the trajectory's.
     """
 
-    builder: str
+    builder: Callable
     payload: Any
     n_robots: int
     period_s: float
@@ -89,7 +88,7 @@ def _send_safely(conn, msg) -> None:
         pass
 
 
-def controller_main(builder: str, payload, index: int, host: str, start_file, conn) -> None:
+def controller_main(build: Callable, payload, index: int, host: str, start_file, conn) -> None:
     """The controller process of robot ``index`` (module docstring, step 2)."""
     from coforce.sim.loop import run_loop
 
@@ -97,8 +96,6 @@ def controller_main(builder: str, payload, index: int, host: str, start_file, co
     plant = log = None
     with interrupts.handling():
         try:
-            mod, fn = builder.split(":")
-            build = getattr(importlib.import_module(mod), fn)
 
             def send(rows):
                 _send_safely(conn, ("rows", index, rows))
@@ -144,9 +141,11 @@ class _Server:
 
     def __init__(self, spec: dict, folder: Path):
         self.folder = folder
+        from coforce.sim.franka_server import spec_json
+
         spec = {**spec, "folder": str(folder), "parent_pid": os.getpid()}
-        path = folder / "spec.pkl"
-        path.write_bytes(pickle.dumps(spec))
+        path = folder / "spec.json"
+        path.write_text(spec_json(spec))
         self.log = open(folder / "server.log", "wb")
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "coforce.sim.franka_server", str(path)],

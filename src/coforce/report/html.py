@@ -39,6 +39,10 @@ _SECTIONS = (
         "Liu & Arimoto's laws on the arms labs have (example-robot-data)",
         ("panda-", "ur5-"),
     ),
+    (
+        "Liu & Arimoto's laws on a robot's own protocol: Franka FR3 through libfranka (franky-sim)",
+        ("franka-",),
+    ),
     ("Decentralized control of robots rigidly grasping a load: simulation", ("rigid-grasp-",)),
     (
         "Decentralized control of robots rigidly grasping a load: the dual-PUMA experiment, simulated",
@@ -377,6 +381,20 @@ def write_report(
                     f'<p class="meta">force-sensor guard: {sum(meta.get("bad_force_readings", []))} bad readings replaced '
                     f"(first at t = {meta['sensor_events'][0]['t_s']:.4g} s, robot {meta['sensor_events'][0]['robot']}: "
                     f"{html.escape(meta['sensor_events'][0]['kind'])}); every event is in meta.json</p>"
+                )
+            if "period_median_ms" in metrics:  # a run on a robot: its timing, and the flag
+                flag = (
+                    f" <b>Flagged: {metrics['late_share']:.1%} of the cycles were late, over the "
+                    f"budget of {metrics['late_budget']:.1%}.</b>"
+                    if metrics.get("timing_flagged")
+                    else ""
+                )
+                parts.append(
+                    f'<p class="meta">timing of the 1 kHz loop: period median '
+                    f"{_fmt(metrics['period_median_ms'])} ms, 99th percentile "
+                    f"{_fmt(metrics.get('period_p99_ms'))} ms; late cycles (over 1.5 ms) "
+                    f"{_fmt(metrics.get('late_share'))}, missed {_fmt(metrics.get('missed_cycles'))}; "
+                    f"compute median {_fmt(metrics.get('compute_median_us'))} µs.{flag}</p>"
                 )
             if paper:
                 parts.append(

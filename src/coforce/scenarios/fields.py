@@ -268,6 +268,8 @@ class FrankaSpec(Strict):
     """franky-sim only: the time constant of the sphere-plate contact, MuJoCo's solref[0], at least 2 of its 1 ms steps [s]."""
     realtime: bool = True
     """franky-sim only: pace the simulator at 1 kHz (false: as fast as it goes; the robot's clock is the same)."""
+    enforce_realtime: bool = False
+    """libfranka's RealtimeConfig.kEnforce: refuse to run without a real-time kernel, as a lab's FR3 workstation should (false: kIgnore, what franky-sim on an ordinary machine needs)."""
 
 
 class SensorSpec(Strict):

@@ -55,6 +55,12 @@ __all__ = [
 #: a cycle whose wall-clock period exceeds this is late (the robot's cycle is 1 ms)
 LATE_PERIOD_MS = 1.5
 
+#: the robot's collision reflex thresholds set before torque control (lower = upper): those of
+#: libfranka's examples (examples_common.cpp, setDefaultBehavior), chosen: a 10 N contact task
+#: stays below them, a collision of the arm's links does not
+COLLISION_TORQUE_NM = (20.0, 20.0, 18.0, 18.0, 16.0, 14.0, 12.0)
+COLLISION_FORCE_N = (20.0, 20.0, 20.0, 25.0, 25.0, 25.0)
+
 FRANKA_UNITS = {
     **ARM_UNITS,
     "f": "N (server-side truth: the simulator's contact force on the tool sphere, on the normal)",
@@ -112,6 +118,8 @@ class FrankaOptions:
     stop_s, stop_damping: the safe stop's damping-only torques −D q̇ [N·m·s/rad] and how long.
     start_file: where the simulator writes the robot time of t = 0 (``start.json``); None: t = 0
         is the first state after ``preload_s`` under torque control (a real robot).
+    enforce_realtime: libfranka's ``RealtimeConfig.kEnforce`` (refuse to run without a real-time
+        kernel, as on a lab's FR3 workstation) instead of ``kIgnore``.
     """
 
     host: str = "127.0.0.1"
@@ -125,6 +133,7 @@ class FrankaOptions:
     stop_damping: tuple[float, ...] = (10.0, 10.0, 10.0, 10.0, 3.0, 3.0, 3.0)
     start_file: str | None = None
     limits: FrankaLimits = field(default_factory=FrankaLimits)
+    enforce_realtime: bool = False
 
 
 @dataclass(slots=True)
@@ -231,8 +240,15 @@ class FrankaPlant:
         """Connect, start torque control and hold pressing (``preload_s``) until t = 0."""
         fr = self._fr = need_pylibfranka()
         o = self.options
-        robot = connect(o.host) if connect else fr.Robot(o.host, fr.RealtimeConfig.kIgnore)
+        rt = fr.RealtimeConfig.kEnforce if o.enforce_realtime else fr.RealtimeConfig.kIgnore
+        robot = connect(o.host) if connect else fr.Robot(o.host, rt)
         self._robot = robot
+        robot.set_collision_behavior(
+            list(COLLISION_TORQUE_NM),
+            list(COLLISION_TORQUE_NM),
+            list(COLLISION_FORCE_N),
+            list(COLLISION_FORCE_N),
+        )
         try:
             model = robot.load_model()
             s0 = robot.read_once()

@@ -2,8 +2,8 @@
 protocol, MuJoCo inside) in a process of its own, its scene built from the scenario, recording
 the server-side truth (``pip install 'coforce[franka]'``).
 
-``python -m coforce.sim.franka_server FILE`` (FILE: a pickle written by
-:mod:`coforce.sim.franka`, the run's own file) builds the scene, binds each robot's libfranka
+``python -m coforce.sim.franka_server FILE`` (FILE: the JSON written by :func:`spec_json`
+for the run) builds the scene, binds each robot's libfranka
 server (TCP/UDP 1337, gripper 1338) on its own loopback address (the first free of 127.0.0.1,
 127.0.0.2, …: two runs at once get their own),
 writes ``ready.json`` (the addresses, its process id) and serves until SIGTERM; then it writes
@@ -46,7 +46,6 @@ from __future__ import annotations
 
 import json
 import os
-import pickle
 import signal
 import sys
 import time
@@ -55,12 +54,12 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["main", "serve", "SPEC_KEYS"]
+__all__ = ["main", "serve", "SPEC_KEYS", "spec_json", "SURFACES"]
 
 #: the fields of the server's spec (coforce.sim.franka.ServerSpec writes them)
 SPEC_KEYS = (
     "robots",  # [{"q0": 7 floats, "position": 3 floats}]
-    "surface",  # a coforce Surface with alpha(t), normal(t), center, n0, b0 (or None)
+    "surface",  # a coforce TiltingPlane (its fields in the JSON), or None
     "sphere_radius_m",
     "solref",
     "preload_s",
@@ -70,6 +69,39 @@ SPEC_KEYS = (
     "hosts",  # loopback addresses to try, in order (None: 127.0.0.1, 127.0.0.2, … up to 127.255.255.254)
     "realtime",  # pace at 1 kHz (True) or run as fast as possible
 )
+
+
+#: the surfaces franky-sim's scene can drive (a hinged plate), by type name
+SURFACES = ("tilting_plane",)
+
+
+def spec_json(spec: dict) -> str:
+    """The spec as JSON (data only: the surface by its type and fields)."""
+    import dataclasses
+
+    from coforce.models.surfaces import TiltingPlane
+
+    surface = spec.get("surface")
+    if surface is not None:
+        if not isinstance(surface, TiltingPlane):
+            raise TypeError(f"franky-sim drives a tilting plate only, got {type(surface).__name__}")
+        surface = {"type": "tilting_plane", **dataclasses.asdict(surface)}
+    return json.dumps({**spec, "surface": surface})
+
+
+def _spec_from_json(text: str) -> dict:
+    from coforce.models.surfaces import TiltingPlane
+
+    spec = json.loads(text)
+    s = spec.get("surface")
+    if s is not None:
+        kind = s.pop("type")
+        if kind not in SURFACES:
+            raise ValueError(f"unknown surface type {kind!r} (known: {', '.join(SURFACES)})")
+        spec["surface"] = TiltingPlane(
+            **{k: tuple(v) if isinstance(v, list) else v for k, v in s.items()}
+        )
+    return spec
 
 
 def _write_json(path: Path, obj) -> None:
@@ -323,8 +355,7 @@ def main(argv: list[str] | None = None) -> int:
     if len(argv) != 1:
         print("usage: python -m coforce.sim.franka_server FILE", file=sys.stderr)
         return 2
-    with open(argv[0], "rb") as fh:
-        spec = pickle.load(fh)  # the run's own file, written by coforce.sim.franka
+    spec = _spec_from_json(Path(argv[0]).read_text())
     return serve(spec)
 
 

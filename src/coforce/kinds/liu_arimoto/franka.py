@@ -59,6 +59,7 @@ def _options(sc: Scenario) -> FrankaOptions:
         force_source=f.force_source,
         preload_s=f.preload_s,
         stop_s=f.stop_s,
+        enforce_realtime=f.enforce_realtime,
         limits=FrankaLimits(
             velocity_fraction=f.velocity_fraction,
             force_N=f.max_force_N,
@@ -135,7 +136,7 @@ def _franka(sc: Scenario, *, base_dir: Path | None, source: str) -> FrankaSetup:
             "realtime": f.realtime,
         }
     job = FrankaRun(
-        builder="coforce.kinds.liu_arimoto.franka:franka_arm",
+        builder=franka_arm,
         payload=payload,
         n_robots=1,
         period_s=sc.control.period_s,

@@ -429,6 +429,11 @@ class Scenario(Strict):
             )
         check_timing(self.scenario.duration_s, self.control.period_s, self.sim.dt_s)
         check_engine(self.sim, self.control.period_s)
+        if self.sim.engine != "franka" and self.franka != FrankaSpec():
+            raise ValueError(
+                "franka: the [franka] table (and --host) is for sim.engine = 'franka'; this scenario runs on the "
+                f"{self.sim.engine!r} engine"
+            )
         if self.sim.engine == "franka":
             if abs(self.control.period_s - 1e-3) > 1e-12:
                 raise ValueError(
