@@ -200,3 +200,52 @@ def test_a_stop_request_ends_in_the_safe_stop_with_the_data_kept(tmp_path, how):
     assert not z["stopped"][:, 0].any()  # stopped by its controller, not by the watchdog
     assert _at_rest(z)
     assert not _alive(meta["franka"]["server_pid"])
+
+
+def test_a_robot_given_by_host_runs_without_a_simulator_of_coforces(tmp_path):
+    """`--host` (franka.host): coforce starts no simulator and t = 0 is preload_s after the
+    first state under torque control, as on a real FR3. Here the robot is a franky-sim this test
+    starts itself: the run completes on the estimate alone (no server truth in the folder), and
+    its t = 0 and the simulator's own (which moves the plate) agree to the millisecond."""
+    from coforce.kinds.pipeline import load_and_build, run_scenario
+    from coforce.sim.franka_server import spec_json
+
+    setup, _ = load_and_build(SCENARIO, ["scenario.duration_s=1.0"])
+    spec = {**setup.job.server, "folder": str(tmp_path), "parent_pid": os.getpid()}
+    (tmp_path / "spec.json").write_text(spec_json(spec))
+    server = subprocess.Popen(
+        [sys.executable, "-m", "coforce.sim.franka_server", str(tmp_path / "spec.json")],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    try:
+        deadline = time.monotonic() + BOUND_S
+        while not (tmp_path / "ready.json").is_file():
+            assert server.poll() is None and time.monotonic() < deadline, "franky-sim did not start"
+            time.sleep(0.05)
+        host = json.loads((tmp_path / "ready.json").read_text())["hosts"][0]
+        r = run_scenario(
+            SCENARIO,
+            out_dir=tmp_path / "out",
+            duration_s=1.0,
+            overrides=[f'franka.host="{host}"'],
+            figures=False,
+        )
+    finally:
+        server.send_signal(signal.SIGTERM)
+        try:
+            server.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            server.kill()
+            server.wait(timeout=5)
+    assert r.status == "complete", r.diagnosis
+    meta = json.loads((r.folder / "meta.json").read_text())
+    assert meta["franka"]["simulator"] is None and meta["franka"]["hosts"] == [host]
+    assert not (r.folder / "franky_truth.npz").exists()
+    tr = _read(r.folder)
+    assert np.all(np.isnan(tr["f"])) and r.metrics["truth_aligned_fraction"] == 0.0
+    late = tr["t"] > 0.5
+    assert abs(np.mean(tr["f_meas"][late, 0]) - 10.0) < 0.5  # the law holds its estimate at f_d
+    server_t0 = json.loads((tmp_path / "start.json").read_text())["t0_ms"]
+    assert abs(meta["franka"]["robot"]["t0_ms"] - server_t0) <= 1

@@ -37,7 +37,7 @@ import pinocchio as pin
 
 from coforce.errors import CoforceError, NumericalError
 from coforce.models.robot import Robot
-from coforce.models.surfaces import Surface, constraint_terms
+from coforce.models.surfaces import Surface
 from coforce.signals import GroupStep, Measurement
 from coforce.sim.observer import MomentumObserver, constraint_force
 from coforce.sim.simulate import ARM_UNITS, ArmLog
@@ -225,15 +225,16 @@ class FrankaPlant:
         """g, J_φ, φ, the tool point and the force estimate at this state."""
         s.g = self._gravity(s)
         rt = self.robot.terms(self._data, s.q, s.dq, dynamics=False)
-        st = constraint_terms(self.surface, rt.p_WE, rt.J_v, rt.Jdot_v, s.dq, t)
-        s.J_phi, s.phi, s.p_WE = st.J_phi, st.phi, rt.p_WE
+        phi, grad, _, _, _ = self.surface.evaluate(rt.p_WE, rt.J_v @ s.dq, t)  # grad: ∂φ/∂x
+        s.J_phi, s.phi, s.p_WE = grad @ rt.J_v, phi, rt.p_WE  # (A2) J_φ = ∂φ/∂x J_v
         r = self.observer.residual(s.q, s.dq)
         if self.source == "robot":
-            F = np.array(s.rs.O_F_ext_hat_K[:3])  # on the robot, base frame
-            grad = st.J_phi @ np.linalg.pinv(rt.J_v)  # ∂φ/∂x (M, 3)
+            # the external force on the robot (base frame) on the normal: F = ∇φ f, so
+            # f = ∇φ·F / |∇φ|², as J_φᵀ f = J_vᵀ ∇φ f (A4)
+            F = np.asarray(s.rs.O_F_ext_hat_K[:3], float)
             s.f_est = grad @ F / np.sum(grad * grad, axis=1)
         else:
-            s.f_est = constraint_force(st.J_phi, r)
+            s.f_est = constraint_force(s.J_phi, r)
 
     # ------------------------------------------------------------------ start and stop
     def start(self, *, connect: Callable[[str], Any] | None = None) -> None:

@@ -216,15 +216,15 @@ def franka_metrics(fs: FrankaSetup, out: Outcome) -> dict:
         {
             "samples": int(len(t)),
             "truth_aligned_fraction": float(np.mean(known)),
-            "force_error_rms_late_N": _f(np.sqrt(np.nanmean(ef[late] ** 2))),
-            "force_error_max_late_N": _f(np.nanmax(ef[late])),
-            "mean_contact_force_late_N": _f(np.nanmean(tr["f"][late, 0])),
-            "min_contact_force_late_N": _f(np.nanmin(tr["f"][late, 0])),
-            "estimate_error_rms_N": _f(np.sqrt(np.nanmean(est[late] ** 2))),
-            "estimate_error_mean_N": _f(np.nanmean((tr["f_meas"] - tr["f"])[late, 0])),
+            "force_error_rms_late_N": _rms(ef[late]),
+            "force_error_max_late_N": _stat(np.max, ef[late]),
+            "mean_contact_force_late_N": _stat(np.mean, tr["f"][late, 0]),
+            "min_contact_force_late_N": _stat(np.min, tr["f"][late, 0]),
+            "estimate_error_rms_N": _rms(est[late]),
+            "estimate_error_mean_N": _stat(np.mean, (tr["f_meas"] - tr["f"])[late, 0]),
             "path_error_rms_late_m": _f(np.sqrt(np.mean(path[late] ** 2))),
             "path_error_max_late_m": _f(np.max(path[late])),
-            "model_vs_server_tool_max_m": _f(np.nanmax(tip)) if tip is not None else None,
+            "model_vs_server_tool_max_m": _stat(np.max, tip) if tip is not None else None,
             "period_median_ms": _q(period, 50),
             "period_p99_ms": _q(period, 99),
             "period_max_ms": _f(np.nanmax(period)) if cycles else None,
@@ -239,6 +239,17 @@ def franka_metrics(fs: FrankaSetup, out: Outcome) -> dict:
         }
     )
     return m
+
+
+def _stat(fn, x) -> float | None:
+    """fn over the finite values of x (None when there are none: no server truth)."""
+    x = np.asarray(x, float)
+    x = x[np.isfinite(x)]
+    return _f(fn(x)) if x.size else None
+
+
+def _rms(x) -> float | None:
+    return _stat(lambda v: np.sqrt(np.mean(v * v)), x)
 
 
 def _f(x) -> float | None:
