@@ -131,3 +131,29 @@ def test_the_safe_stop_damps_then_ends_the_torque_loop(fr3):
     np.testing.assert_allclose(ctrl.written[-1], 0.0, atol=1e-6)
     p.safe_stop()
     assert len(ctrl.written) == n + 1
+
+
+def test_reproduce_skips_the_franka_scenarios_without_the_extra_and_says_why(monkeypatch):
+    import builtins
+
+    from coforce import reproduce
+
+    real_import = builtins.__import__
+
+    def no_franka(name, *a, **k):
+        if name.split(".")[0] in ("pylibfranka", "franky_sim"):
+            raise ImportError(name)
+        return real_import(name, *a, **k)
+
+    names = [
+        "franka-explicit-tilting-plate",
+        "franka-implicit-tilting-plate",
+        "liu-arimoto-explicit",
+    ]
+    assert reproduce.missing_extras(names) == {}  # installed here
+    monkeypatch.setattr(builtins, "__import__", no_franka)
+    why = reproduce.missing_extras(names)
+    assert set(why) == set(names[:2])
+    assert why[names[0]] == (
+        "skipped: needs pylibfranka and franky-sim (pip install 'coforce[franka]')"
+    )
