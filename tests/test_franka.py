@@ -133,6 +133,12 @@ def _finish(proc: subprocess.Popen) -> int:
         raise
 
 
+def _kill(proc: subprocess.Popen) -> None:
+    """What a test started and did not see end: its whole group, by process id."""
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGKILL)
+
+
 @pytest.mark.parametrize("signum", [signal.SIGKILL, signal.SIGSTOP])
 def test_a_dead_or_hung_controller_ends_in_a_stop_with_the_data_kept(tmp_path, signum):
     """The controller process killed mid-run (its connection closes: franky-sim drops it and
@@ -149,8 +155,7 @@ def test_a_dead_or_hung_controller_ends_in_a_stop_with_the_data_kept(tmp_path, s
         os.kill(ctrl[0], signum)
         rc = _finish(proc)
     finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
+        _kill(proc)
     folder = tmp_path / "out" / SCENARIO
     meta = json.loads((folder / "meta.json").read_text())
     assert rc == 3 and meta["status"] == "aborted", meta
@@ -187,8 +192,7 @@ def test_a_stop_request_ends_in_the_safe_stop_with_the_data_kept(tmp_path, how):
             os.kill(proc.pid, signal.SIGTERM)
         rc = _finish(proc)
     finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
+        _kill(proc)
     folder = tmp_path / "out" / SCENARIO
     meta = json.loads((folder / "meta.json").read_text())
     assert meta["status"] == "interrupted", meta

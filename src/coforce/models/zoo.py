@@ -120,12 +120,7 @@ class ModelInfo:
     def urdf_path(self) -> Path:
         """The URDF file of the installed package (ModelError when it is missing)."""
         if self.package == FRANKY:
-            try:
-                dist = importlib.metadata.distribution(FRANKY)
-            except importlib.metadata.PackageNotFoundError:
-                raise ModelError(
-                    f"robot model \"{self.name}\" needs the {FRANKY} package: pip install 'coforce[franka]'"
-                ) from None
+            dist = _distribution(FRANKY, self.name, "franka")
             path = Path(dist.locate_file(Path("franky_sim", "assets", self.urdf)))
             if not path.is_file():
                 raise ModelError(
@@ -262,15 +257,20 @@ def model_names() -> tuple[str, ...]:
     return tuple(MODELS)
 
 
+def _distribution(package: str, model: str, extra: str):
+    """The installed ``package`` (a ModelError naming the model and the extra when it is not)."""
+    try:
+        return importlib.metadata.distribution(package)
+    except importlib.metadata.PackageNotFoundError:
+        raise ModelError(
+            f"robot model \"{model}\" needs the {package} package: pip install 'coforce[{extra}]'"
+        ) from None
+
+
 def robots_folder(model: str = "panda") -> Path:
     """The ``robots`` folder of the installed example-robot-data; ``model`` names the robot asked
     for, in the ModelError raised when the package is not installed."""
-    try:
-        dist = importlib.metadata.distribution(PACKAGE)
-    except importlib.metadata.PackageNotFoundError:
-        raise ModelError(
-            f"robot model \"{model}\" needs the {PACKAGE} package: pip install 'coforce[robots]'"
-        ) from None
+    dist = _distribution(PACKAGE, model, "robots")
     pip_folder = Path(dist.locate_file(Path("cmeel.prefix", *_SHARE)))  # where pip puts it
     if pip_folder.is_dir():
         return pip_folder

@@ -145,14 +145,9 @@ def _add_scene(sim, spec: dict) -> None:
     )
     ET.SubElement(body, "joint", name="plate_alpha", type="hinge", axis=_v(axis))
     ET.SubElement(body, "inertial", pos="0 0 0", mass="1000", diaginertia="1000 1000 1000")
-    z = np.array([0.0, 0.0, 1.0])
-    zt = np.cross(z, n0)
-    if np.linalg.norm(zt) < 1e-12:
-        quat = "1 0 0 0" if n0[2] > 0 else "0 1 0 0"
-    else:
-        ang = float(np.arccos(np.clip(n0[2], -1.0, 1.0)))
-        u = zt / np.linalg.norm(zt)
-        quat = _v([np.cos(ang / 2), *(np.sin(ang / 2) * u)])
+    from coforce.sim.mujoco_plant import _quat, z_to
+
+    quat = _quat(z_to(n0))  # the box's z on the plate's normal
     ET.SubElement(
         body,
         "geom",

@@ -46,6 +46,7 @@ __all__ = [
     "grasp_model",
     "GraspMujoco",
     "MUJOCO_PIN",
+    "z_to",
 ]
 
 MUJOCO_PIN = "mujoco>=4.1,<5"  # the series franky-sim installs too ([franka])
@@ -118,6 +119,15 @@ def mujoco_compatible(robot: Robot) -> tuple[Robot, list[str]]:
         if changed:
             model.inertias[j] = pin.Inertia(mass, c, Ic)
     return Robot(model, robot.ee_frame, name=robot.name), notes
+
+
+def z_to(n: np.ndarray) -> np.ndarray:
+    """The rotation that turns z onto the unit vector n (about z × n): a plate's box geom, whose
+    z is its normal, laid on a surface of normal n."""
+    zt = np.cross([0.0, 0.0, 1.0], n)
+    if np.linalg.norm(zt) < 1e-12:
+        return np.eye(3) if n[2] > 0 else np.diag([1.0, -1.0, -1.0])
+    return pin.exp3(zt / np.linalg.norm(zt) * math.acos(np.clip(n[2], -1, 1)))
 
 
 def _vec(v) -> str:
@@ -194,12 +204,7 @@ def arm_model(
     motors = "".join(f'    <motor joint="j{j}" gear="1"/>\n' for j in range(1, m.njoints))
     n0, b0 = np.asarray(surface.n0, float), np.asarray(surface.b0, float)
     axis = np.cross(n0, b0)  # n(α) = cos α n0 + sin α b0 is n0 turned by α about n0 × b0
-    zt = np.cross([0.0, 0.0, 1.0], n0)
-    R_g = (
-        np.eye(3)
-        if np.linalg.norm(zt) < 1e-12
-        else pin.exp3(zt / np.linalg.norm(zt) * math.acos(np.clip(n0[2], -1, 1)))
-    )
+    R_g = z_to(n0)
     return f"""<mujoco model="{robot.name}-coforce">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{timestep_s:.17g}" gravity="{_vec(g)}" integrator="RK4"/>
