@@ -431,8 +431,8 @@ class Scenario(Strict):
         check_engine(self.sim, self.control.period_s)
         if self.sim.engine != "franka" and self.franka != FrankaSpec():
             raise ValueError(
-                "franka: the [franka] table (and --host) is for sim.engine = 'franka'; this scenario runs on the "
-                f"{self.sim.engine!r} engine"
+                "franka: the [franka] table (and --host) can only be given with sim.engine = 'franka'; this "
+                f"scenario runs on the {self.sim.engine!r} engine"
             )
         if self.sim.engine == "franka":
             if abs(self.control.period_s - 1e-3) > 1e-12:
