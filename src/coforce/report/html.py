@@ -393,7 +393,8 @@ def write_report(
                     f'<p class="meta">timing of the 1 kHz loop: period median '
                     f"{_fmt(metrics['period_median_ms'])} ms, 99th percentile "
                     f"{_fmt(metrics.get('period_p99_ms'))} ms; late cycles (over 1.5 ms) "
-                    f"{_fmt(metrics.get('late_share'))}, missed {_fmt(metrics.get('missed_cycles'))}; "
+                    f"{metrics.get('late_share') or 0.0:.2%}, missed "
+                    f"{_fmt(metrics.get('missed_cycles'))}; "
                     f"compute median {_fmt(metrics.get('compute_median_us'))} µs.{flag}</p>"
                 )
             if paper:
