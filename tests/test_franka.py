@@ -77,6 +77,10 @@ def test_a_run_matches_the_simulators_own_truth(tmp_path):
     assert (r.folder / "franky_truth.npz").is_file() and (
         r.folder / "figures" / "overview.png"
     ).is_file()
+    from coforce.report.html import write_report
+
+    page = write_report(tmp_path, animate="none").read_text()
+    assert "timing of the 1 kHz loop: period median" in page and "through libfranka" in page
 
 
 def _start(tmp_path: Path, duration: float) -> tuple[subprocess.Popen, Path]:
