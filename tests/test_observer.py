@@ -113,3 +113,17 @@ def test_constraint_force_solves_the_normal_equations():
     np.testing.assert_allclose(constraint_force(J, J.T @ f), f, atol=1e-12)
     J1 = J[:1]
     np.testing.assert_allclose(constraint_force(J1, J1.T @ f[:1]), f[:1], atol=1e-12)
+
+
+def test_terms_computed_by_the_caller_give_the_same_residual(puma):
+    """A plant that computes H, C and G for itself (coforce.sim.franka) passes them in: the
+    residual is the one the observer computes on its own, bit for bit."""
+    a, b, d = MomentumObserver(puma, 200.0), MomentumObserver(puma, 200.0), puma.new_data()
+    rng = np.random.default_rng(0)
+    q, dq = rng.uniform(-1, 1, puma.n), rng.standard_normal(puma.n)
+    for _ in range(20):
+        q, dq = q + 1e-3 * dq, dq + 1e-3 * rng.standard_normal(puma.n)
+        assert np.array_equal(a.residual(q, dq), b.residual(q, dq, puma.terms(d, q, dq)))
+        tau = rng.standard_normal(puma.n)
+        a.integrate(tau, T)
+        b.integrate(tau, T)

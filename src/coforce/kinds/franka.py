@@ -22,6 +22,7 @@ Nothing listens beyond 127.0.0.x unless the scenario names a robot's address.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import multiprocessing as mp
 import os
@@ -101,7 +102,7 @@ def controller_main(build: Callable, payload, index: int, host: str, start_file,
                 _send_safely(conn, ("rows", index, rows))
 
             plant, controller, log, duration_s, guard = build(payload, index, send)
-            plant.options = _with(plant.options, host=host, start_file=start_file)
+            plant.options = dataclasses.replace(plant.options, host=host, start_file=start_file)
             _send_safely(conn, ("built", index))
             plant.start()
             _send_safely(conn, ("started", index, dict(plant.summary)))
@@ -128,12 +129,6 @@ def controller_main(build: Callable, payload, index: int, host: str, start_file,
                 log.flush()
             _send_safely(conn, ("done", index, status, diagnosis, summary, wall))
             conn.close()
-
-
-def _with(options, **kw):
-    import dataclasses
-
-    return dataclasses.replace(options, **kw)
 
 
 class _Server:
@@ -193,7 +188,7 @@ class _Server:
             return {k: z[k] for k in z.files}
 
 
-def _collect(procs, conns, n: int, period_s: float):
+def _collect(procs, conns, n: int):
     """Rows and reports from the controllers until each is done or dead (module docstring)."""
     rows: list[list] = [[] for _ in range(n)]  # per robot: batches {signal: (k, ...) array}
     done: dict[int, tuple] = {}
@@ -279,13 +274,14 @@ def _add_truth(tr: Trajectory, truth: dict | None, robot: int, t0_ms: int | None
     if truth is None or t0_ms is None or len(tr.t) == 0:
         return {"truth": "none"}
     session = np.flatnonzero(truth["torque_mode"][:, robot])
+    if session.size == 0:
+        return {"truth": "none"}
     ms = np.asarray(truth["time_ms"][session, robot], np.int64)
     order = np.argsort(ms, kind="stable")
     ms, rows = ms[order], session[order]
     want = np.round(tr["t_robot"] * 1000).astype(np.int64) + int(t0_ms)
-    pos = np.minimum(np.searchsorted(ms, want), max(len(ms) - 1, 0))
-    ok = (len(ms) > 0) & (ms[pos] == want) if len(ms) else np.zeros(len(want), bool)
-    idx = rows[pos] if len(ms) else np.zeros(len(want), np.int64)
+    pos = np.minimum(np.searchsorted(ms, want), len(ms) - 1)
+    ok, idx = ms[pos] == want, rows[pos]
     tr.signals["f"] = np.where(ok, truth["f_normal"][idx, robot], np.nan)[:, None]
     tr.signals["q_server"] = np.where(ok[:, None], truth["q"][idx, robot], np.nan)
     tr.signals["tip_server"] = np.where(ok[:, None], truth["tip"][idx, robot], np.nan)
@@ -331,7 +327,7 @@ def run_franka(job: FrankaRun) -> tuple[list[Trajectory], str, str | None, dict,
                 procs.append(p)
                 conns.append(parent)
             meta["controller_pids"] = [p.pid for p in procs]
-            rows, done, summaries, hung = _collect(procs, conns, n, job.period_s)
+            rows, done, summaries, hung = _collect(procs, conns, n)
         finally:
             for p in procs:
                 p.join(timeout=STOP_GRACE_S)

@@ -209,7 +209,8 @@ class FrankaPlant:
         return s
 
     def _gravity(self, s: FrankaState) -> np.ndarray:
-        """What the robot adds: its own model's gravity when it has one, else coforce's."""
+        """What the robot adds: its own model's gravity when it has one, else coforce's (the
+        loop's cycles get it from :meth:`_terms`; this serves the safe stop)."""
         if self._model is not None:
             return np.array(self._model.gravity(s.rs))
         return pin.computeGeneralizedGravity(self.robot.model, self._data, s.q).copy()
@@ -222,19 +223,24 @@ class FrankaPlant:
         self._ctrl.writeOnce(cmd)
 
     def _terms(self, s: FrankaState, t: float) -> None:
-        """g, J_φ, φ, the tool point and the force estimate at this state."""
-        s.g = self._gravity(s)
-        rt = self.robot.terms(self._data, s.q, s.dq, dynamics=False)
+        """g, J_φ, φ, the tool point and the force estimate at this state: one Pinocchio pass
+        (kinematics, H, C, G) serves the surface, the gravity and the observer."""
+        rt = self.robot.terms(self._data, s.q, s.dq)
+        s.g = np.array(self._model.gravity(s.rs)) if self._model is not None else rt.G.copy()
         phi, grad, _, _, _ = self.surface.evaluate(rt.p_WE, rt.J_v @ s.dq, t)  # grad: ∂φ/∂x
         s.J_phi, s.phi, s.p_WE = grad @ rt.J_v, phi, rt.p_WE  # (A2) J_φ = ∂φ/∂x J_v
-        r = self.observer.residual(s.q, s.dq)
         if self.source == "robot":
             # the external force on the robot (base frame) on the normal: F = ∇φ f, so
             # f = ∇φ·F / |∇φ|², as J_φᵀ f = J_vᵀ ∇φ f (A4)
             F = np.asarray(s.rs.O_F_ext_hat_K[:3], float)
             s.f_est = grad @ F / np.sum(grad * grad, axis=1)
         else:
-            s.f_est = constraint_force(s.J_phi, r)
+            s.f_est = constraint_force(s.J_phi, self.observer.residual(s.q, s.dq, rt))
+
+    def _integrate(self, tau: np.ndarray, dt: float) -> None:
+        """The observer's integral over the interval τ was held (only when it is the source)."""
+        if self.source == "observer":
+            self.observer.integrate(tau, dt)
 
     # ------------------------------------------------------------------ start and stop
     def start(self, *, connect: Callable[[str], Any] | None = None) -> None:
@@ -243,7 +249,7 @@ class FrankaPlant:
         o = self.options
         rt = fr.RealtimeConfig.kEnforce if o.enforce_realtime else fr.RealtimeConfig.kIgnore
         robot = connect(o.host) if connect else fr.Robot(o.host, rt)
-        self._robot = robot
+        self._robot = robot  # kept: the control handle needs its robot alive
         robot.set_collision_behavior(
             list(COLLISION_TORQUE_NM),
             list(COLLISION_TORQUE_NM),
@@ -277,7 +283,7 @@ class FrankaPlant:
                 break
             tau = s.g - s.J_phi.T @ self.f_hold + kp * (self.q_hold - s.q) - self.D * s.dq
             self._write(tau, s)
-            self.observer.integrate(tau, 1e-3)
+            self._integrate(tau, 1e-3)
             s = self._read()
             if t0 is None and s.time_ms > 60_000:
                 raise NumericalError("the simulator never said when t = 0 is (start.json)")
@@ -381,7 +387,7 @@ class FrankaPlant:
         self._write(tau, s)
         s_new = self._read()
         # the robot held τ until this state, missed cycles included
-        self.observer.integrate(tau, 1e-3 * (1 + s_new.missed))
+        self._integrate(tau, 1e-3 * (1 + s_new.missed))
         return s_new
 
 

@@ -172,7 +172,7 @@ def _v(x) -> str:
 class _Truth:
     """The rows the server records (module docstring), as lists until written."""
 
-    def __init__(self, n_robots: int):
+    def __init__(self):
         self.cols: dict[str, list] = {
             k: []
             for k in (
@@ -188,7 +188,6 @@ class _Truth:
                 "torque_mode",
             )
         }
-        self.n = n_robots
 
     def write(self, path: Path) -> None:
         arrays = {k: np.asarray(v) for k, v in self.cols.items()}
@@ -234,7 +233,7 @@ def serve(spec: dict) -> int:
     D = np.asarray(spec["stop_damping"], float)
     watchdog = max(1, int(round(float(spec["watchdog_ms"]))))
     preload_ms = int(round(1000 * float(spec["preload_s"])))
-    truth = _Truth(n)
+    truth = _Truth()
     last_cmd = [None] * n  # the tick of each robot's last command under torque control
     stopped = [False] * n
     t0_ms = None  # the robot time of the surface's t = 0

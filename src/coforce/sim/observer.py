@@ -63,24 +63,24 @@ class MomentumObserver:
         self._started = False
 
     def reset(self, q: np.ndarray, dq: np.ndarray) -> None:
-        self._I = self._momentum(q, dq)
+        self._I = _symmetric(pin.crba(self.robot.model, self._data, q)) @ dq
         self.r = np.zeros(self.robot.n)
         self._started = True
 
-    def _momentum(self, q, dq) -> np.ndarray:
-        model, data = self.robot.model, self._data
-        H = pin.crba(model, data, q)  # upper triangle; armature included
-        H = np.triu(H) + np.triu(H, 1).T
-        return H @ dq
-
-    def residual(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
-        """r at this sample (and Cᵀq̇ − G for the next integrate)."""
+    def residual(self, q: np.ndarray, dq: np.ndarray, terms=None) -> np.ndarray:
+        """r at this sample (and Cᵀq̇ − G for the next integrate). ``terms``: H, C and G at
+        (q, q̇) already computed by the caller (coforce.models.robot.RobotTerms, e.g. a plant
+        that needs them too); None: computed here."""
         if not self._started:
             self.reset(q, dq)
-        model, data = self.robot.model, self._data
-        p = self._momentum(q, dq)
-        C = pin.computeCoriolisMatrix(model, data, q, dq)
-        G = pin.computeGeneralizedGravity(model, data, q)
+        if terms is None:
+            model, data = self.robot.model, self._data
+            H = pin.crba(model, data, q)  # upper triangle; armature included
+            C = pin.computeCoriolisMatrix(model, data, q, dq)
+            G = pin.computeGeneralizedGravity(model, data, q)
+        else:
+            H, C, G = terms.H, terms.C, terms.G
+        p = _symmetric(H) @ dq
         self._b = C.T @ dq - G
         if self._friction:  # τ_F(q̇) (module docstring)
             self._b -= self.viscous * dq + self.coulomb * np.tanh(dq / self.EPS)
@@ -90,6 +90,11 @@ class MomentumObserver:
     def integrate(self, tau: np.ndarray, dt: float) -> None:
         """∫ over [t_k, t_k + dt) with τ_k held (forward Euler, module docstring)."""
         self._I = self._I + dt * (np.asarray(tau, float) + self._b + self.r)
+
+
+def _symmetric(H: np.ndarray) -> np.ndarray:
+    """H from the upper triangle Pinocchio's crba fills."""
+    return np.triu(H) + np.triu(H, 1).T
 
 
 def constraint_force(J_phi: np.ndarray, r: np.ndarray) -> np.ndarray:

@@ -183,12 +183,6 @@ def _execute_franka(fs: FrankaSetup) -> Outcome:
     )
 
 
-def _q(x, p: float) -> float | None:
-    x = np.asarray(x, float)
-    x = x[np.isfinite(x)]
-    return float(np.percentile(x, p)) if x.size else None
-
-
 def franka_metrics(fs: FrankaSetup, out: Outcome) -> dict:
     """The single-arm metrics on the server-side truth (``f`` is franky-sim's contact force),
     and what a robot adds: the estimate against the truth, the tool path, the timing."""
@@ -205,7 +199,7 @@ def franka_metrics(fs: FrankaSetup, out: Outcome) -> dict:
     est = np.abs(tr["f_meas"] - tr["f"])[:, 0]
     robot = fs.setup.robot
     data = robot.new_data()
-    p_d = np.array([robot.terms(data, q, 0 * q, dynamics=False).p_WE for q in tr["q_d"]])
+    p_d = np.array([robot.ee_position(data, q) for q in tr["q_d"]])
     path = np.linalg.norm(tr["p_WE"] - p_d, axis=1)
     tip = np.linalg.norm(tr["tip_server"] - tr["p_WE"], axis=1) if "tip_server" in tr else None
     period = tr["period_ms"]
@@ -225,15 +219,15 @@ def franka_metrics(fs: FrankaSetup, out: Outcome) -> dict:
             "path_error_rms_late_m": _f(np.sqrt(np.mean(path[late] ** 2))),
             "path_error_max_late_m": _f(np.max(path[late])),
             "model_vs_server_tool_max_m": _stat(np.max, tip) if tip is not None else None,
-            "period_median_ms": _q(period, 50),
-            "period_p99_ms": _q(period, 99),
-            "period_max_ms": _f(np.nanmax(period)) if cycles else None,
+            "period_median_ms": _stat(np.median, period),
+            "period_p99_ms": _stat(lambda v: np.percentile(v, 99), period),
+            "period_max_ms": _stat(np.max, period),
             "late_cycles": n_late,
             "late_share": late_share,
             "missed_cycles": int(np.nansum(tr["missed"])),
             "missed_share": float(np.nansum(tr["missed"]) / max(len(t), 1)),
-            "compute_median_us": _q(tr["compute_us"], 50),
-            "compute_p99_us": _q(tr["compute_us"], 99),
+            "compute_median_us": _stat(np.median, tr["compute_us"]),
+            "compute_p99_us": _stat(lambda v: np.percentile(v, 99), tr["compute_us"]),
             "timing_flagged": bool(late_share is not None and late_share > sc.franka.late_budget),
             "late_budget": sc.franka.late_budget,
         }
