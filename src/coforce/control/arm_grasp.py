@@ -25,7 +25,9 @@ f_des,i = σ_d n_i + w_i: the squeeze setpoint plus arm i's share of the load's 
 external force, without which no equilibrium exists under gravity.
 
 The wrist orientation is held by its own PD, M_i = −K_o log(R_i R_i,0ᵀ) − D_o ω_i (the grasp
-is a point: orientation is free, chosen). The torque inner loop is task-space PD with gravity
+is a point: orientation is free, chosen). An arm with more than six joints (a Franka) has
+self-motions the task-space PD does not see; they are damped, −D_n (I − J⁺J) q̇ with J the
+6×N tool Jacobian (D_n = ``null_damping``, chosen), which does no work on the tool. The torque inner loop is task-space PD with gravity
 compensation (Takegaki & Arimoto 1981), on the arm's own model:
 
     τ_i = Ĝ_i(q_i) + J_v,iᵀ F_i + J_ω,iᵀ M_i
@@ -154,6 +156,7 @@ class ArmGraspController:
         period_s: float,
         R_hold: np.ndarray,
         bias_estimate: np.ndarray | None = None,
+        null_damping: float = 1.0,
     ):
         if not period_s > 0:
             raise ValueError("period_s must be > 0")
@@ -178,6 +181,7 @@ class ArmGraspController:
         self._data = robot.new_data()
         self._S = robot.model.getFrameId(sensor_frame)
         self._g = np.array(robot.model.gravity.linear, float)
+        self.null_damping = float(null_damping) if robot.n > 6 else 0.0
 
     def initial_memory(self) -> np.ndarray:
         return np.zeros(3)
@@ -203,6 +207,8 @@ class ArmGraspController:
         tau = (
             pin.computeGeneralizedGravity(model, data, q) + J[:3].T @ F + J[3:].T @ M
         )  # task-space PD + gravity compensation
+        if self.null_damping:  # self-motions of a redundant arm (module docstring)
+            tau = tau - self.null_damping * (dq - np.linalg.pinv(J) @ (J @ dq))
         z_new = z + self.period_s * (
             self.P @ (f_hat - self.f_des)
         )  # (B20) integrator, rectangle rule

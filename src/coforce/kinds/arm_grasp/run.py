@@ -31,11 +31,12 @@ from coforce.control.arm_grasp import (
     DisplacedTarget,
     SetpointSchedule,
 )
-from coforce.errors import CoforceError, ScenarioError
+from coforce.errors import CoforceError, ModelError, ScenarioError
 from coforce.identify.squeeze import singular_value_history
 from coforce.kinds.arm_grasp.schema import ArmGraspScenario
 from coforce.kinds.base import Outcome
 from coforce.models.robot import Robot, reach_m
+from coforce.models.zoo import load_model
 from coforce.sim.arm_grasp_simulate import simulate_arm_grasp
 from coforce.sim.multiarm import MassiveObjectPlant, Mount, ObjectParams
 from coforce.sim.wrist_sensor import Tool, WristFTSensor, WristSensorSpec
@@ -55,6 +56,8 @@ __all__ = [
 ]
 
 SENSOR_FRAME = "flange"  # the wrist F/T sensor sits on the flange of the built-in arm
+#: the flange (the wrist sensor's frame) of each zoo arm the kind takes
+FLANGES = {"fr3": "fr3_link8", "panda": "panda_link8"}
 
 
 @dataclass
@@ -66,6 +69,7 @@ class ArmGraspSetup:
     true_line: np.ndarray  # (3,) unit, grasp point 1 → 2, world
     tool_axes: list[np.ndarray]  # each arm's tool axis at the start, world
     x0_world: list[np.ndarray]
+    sensor_frame: str = SENSOR_FRAME  # the wrist sensor's frame: the arm's flange
 
     @property
     def period_s(self) -> float:
@@ -90,7 +94,7 @@ class ArmGraspSetup:
         return [
             WristFTSensor(
                 m.robot,
-                SENSOR_FRAME,
+                self.sensor_frame,
                 Tool(t.mass_kg[i], tuple(t.com_m)),
                 WristSensorSpec(
                     s.sample_rate_hz,
@@ -137,7 +141,7 @@ class ArmGraspSetup:
                 ArmGraspController(
                     i,
                     robot,
-                    sensor_frame=SENSOR_FRAME,
+                    sensor_frame=self.sensor_frame,
                     tool_mass_estimate_kg=self.sc.tool.mass_estimate_kg[i],
                     target=targets[i],
                     gains=gains,
@@ -172,13 +176,23 @@ def _tool_orientation(axis: np.ndarray) -> np.ndarray:
 
 def build_arm_grasp(sc: ArmGraspScenario, *, source: str = "scenario") -> ArmGraspSetup:
     a, b, t = sc.arms, sc.box, sc.tool
-    base_robot = Robot.from_builtin(a.builtin, tool_offset_m=tuple(a.flange_to_grasp_m))
+    if a.model is not None:
+        try:
+            base_robot = load_model(
+                a.model, ee_frame=FLANGES[a.model], tool_offset_m=tuple(a.flange_to_grasp_m)
+            )
+        except ModelError as exc:
+            raise ScenarioError(str(exc), source=source, field="arms.model") from None
+        sensor_frame = FLANGES[a.model]
+    else:
+        base_robot = Robot.from_builtin(a.builtin, tool_offset_m=tuple(a.flange_to_grasp_m))
+        sensor_frame = SENSOR_FRAME
     if (
         base_robot.model.frames[base_robot.model.frames[base_robot.ee_id].parentFrame].name
-        != SENSOR_FRAME
+        != sensor_frame
     ):
         raise ScenarioError(
-            f"the built-in arm {a.builtin!r} has no {SENSOR_FRAME!r} frame for the wrist sensor",
+            f"the arm {a.model or a.builtin!r} has no {sensor_frame!r} frame for the wrist sensor",
             source=source,
             field="arms.builtin",
         )
@@ -241,7 +255,7 @@ def build_arm_grasp(sc: ArmGraspScenario, *, source: str = "scenario") -> ArmGra
     u = (points[1] - points[0]) / np.linalg.norm(points[1] - points[0])
     mounts = [Mount(true_robots[i], bases[i]) for i in range(2)]
     return ArmGraspSetup(
-        sc, mounts, q0, ctl_robots, u, [R_tools[0][:, 2], R_tools[1][:, 2]], points
+        sc, mounts, q0, ctl_robots, u, [R_tools[0][:, 2], R_tools[1][:, 2]], points, sensor_frame
     )
 
 
@@ -400,7 +414,9 @@ def reading_errors(
         pin.forwardKinematics(rob.model, data, qi)
         R_WS = (
             setup.base_R(i)
-            @ pin.updateFramePlacement(rob.model, data, rob.model.getFrameId(SENSOR_FRAME)).rotation
+            @ pin.updateFramePlacement(
+                rob.model, data, rob.model.getFrameId(setup.sensor_frame)
+            ).rotation
         )
         b = np.asarray(sc.sensor.bias[i][:3], float) - (
             0.0 if c.bias_estimate is None else c.bias_estimate[:3]

@@ -57,8 +57,10 @@ class ArmsSpec(Strict):
     starting guess of each arm's inverse kinematics (which places each tool at its grasp point,
     tool axis towards the other arm)."""
 
-    builtin: Literal["puma560"]
+    builtin: Literal["puma560"] | None = "puma560"
     """The arm model, both arms; its flange carries the wrist sensor."""
+    model: Literal["fr3", "panda"] | None = None
+    """Instead of builtin: an arm of coforce.models.zoo (fr3 needs the franka extra, panda the robots extra), fingers locked; its flange carries the wrist sensor."""
     bases: Annotated[
         list[Annotated[list[Finite], Field(min_length=4, max_length=4)]],
         Field(min_length=2, max_length=2),
@@ -239,6 +241,8 @@ class ArmGraspScenario(Strict):
         check_period_table(self.control)
         check_timing(self.scenario.duration_s, self.control["period_s"], self.control["period_s"])
         check_bases(self.arms.bases, "arms.bases")
+        if self.arms.model is not None and "builtin" in self.arms.model_fields_set:
+            raise ValueError("arms.builtin: give either builtin or model, not both")
         T = self.control["period_s"]
         if self.sensor.sample_rate_hz * T > MAX_SUBSTEPS:
             raise ValueError(
