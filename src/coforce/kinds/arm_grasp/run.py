@@ -233,16 +233,29 @@ def build_arm_grasp(sc: ArmGraspScenario, *, source: str = "scenario") -> ArmGra
                 field="box.centre_m",
             )
         try:
-            q0.append(
-                solve_ik(
-                    base_robot,
-                    base_robot.new_data(),
-                    seed,
-                    Rb.T @ (points[i] - tb),
-                    Rb.T @ R_tools[i],
-                    max_iter=200,
+            if base_robot.n > 6:  # a redundant arm: the pose near the seed, within its limits
+                from types import SimpleNamespace
+
+                from coforce.trajectories.redundancy import posture_ik
+
+                z3 = np.zeros(3)
+                target = SimpleNamespace(
+                    p=Rb.T @ (points[i] - tb), R=Rb.T @ R_tools[i], v=z3, a=z3, w=z3, dw=z3
                 )
-            )
+                q0.append(
+                    posture_ik(base_robot, target, "full", q_guess=seed, q_rest=seed)
+                )
+            else:
+                q0.append(
+                    solve_ik(
+                        base_robot,
+                        base_robot.new_data(),
+                        seed,
+                        Rb.T @ (points[i] - tb),
+                        Rb.T @ R_tools[i],
+                        max_iter=200,
+                    )
+                )
         except (
             CoforceError,
             np.linalg.LinAlgError,
