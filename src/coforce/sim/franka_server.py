@@ -58,7 +58,8 @@ __all__ = ["main", "serve", "SPEC_KEYS", "spec_json", "SURFACES"]
 
 #: the fields of the server's spec (coforce.sim.franka.ServerSpec writes them)
 SPEC_KEYS = (
-    "robots",  # [{"q0": 7 floats, "position": 3 floats}]
+    "robots",  # [{"q0": 7 floats, "position": 3 floats, "yaw": rad (optional)}]
+    "box",  # optional: {"mass_kg", "inertia_kgm2" (3), "centre_m" (3), "size_m" (3), "grasp_m"}
     "surface",  # a coforce TiltingPlane (its fields in the JSON), or None
     "sphere_radius_m",
     "solref",
@@ -135,6 +136,45 @@ def _add_scene(sim, spec: dict) -> None:
             mass="0",
             rgba="0.9 0.3 0.1 1",
         )
+    bases = [b for b in sim.worldbody.findall("body") if b.get("name", "").endswith("_base")]
+    for i, rb in enumerate(spec["robots"]):
+        yaw = float(rb.get("yaw", 0.0))
+        if yaw:
+            bases[i].set("quat", _v([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]))
+    box = spec.get("box")
+    if box is not None:  # a free box held by every robot at its grasp point (_attach_box)
+        body = ET.SubElement(sim.worldbody, "body", name="box", pos=_v(box["centre_m"]))
+        ET.SubElement(body, "freejoint", name="box_free")
+        ET.SubElement(
+            body,
+            "inertial",
+            pos="0 0 0",
+            mass=f"{box['mass_kg']:.17g}",
+            diaginertia=_v(box["inertia_kgm2"]),
+        )
+        ET.SubElement(
+            body,
+            "geom",
+            type="box",
+            size=_v(0.5 * np.asarray(box["size_m"])),
+            contype="0",
+            conaffinity="0",
+            mass="0",
+            rgba="0.8 0.6 0.3 1",
+        )
+        eq = sim.scene.find("equality")
+        for i, _ in enumerate(spec["robots"]):
+            # inactive until the start posture is set (_attach_box): franky-sim's warm-up runs
+            # every active equality, and one computed at qpos0 (all zeros) pulls the arms
+            ET.SubElement(
+                eq,
+                "connect",
+                name=f"grasp{i}",
+                body1=f"robot{i}_hand",
+                body2="box",
+                anchor=f"0 0 {float(box['grasp_m']):.17g}",
+                active="false",
+            )
     surface = spec["surface"]
     if surface is None:
         return
@@ -163,6 +203,26 @@ def _add_scene(sim, spec: dict) -> None:
         mass="0",
         rgba="0.6 0.7 0.8 1",
     )
+
+
+def _attach_box(sim, spec: dict) -> None:
+    """After the start: each robot's grasp point, where it is now, becomes the box's point of
+    its grasp (the connect's second anchor), and the grasps are switched on."""
+    import mujoco
+
+    box = spec.get("box")
+    if box is None:
+        return
+    m, d = sim.model, sim.data
+    b = m.body("box").id
+    R_b, p_b = d.xmat[b].reshape(3, 3), d.xpos[b]
+    for i, _ in enumerate(spec["robots"]):
+        h = m.body(f"robot{i}_hand").id
+        p = d.xpos[h] + d.xmat[h].reshape(3, 3) @ np.array([0.0, 0.0, float(box["grasp_m"])])
+        e = m.equality(f"grasp{i}").id
+        m.eq_data[e, 3:6] = R_b.T @ (p - p_b)
+        d.eq_active[e] = 1
+    mujoco.mj_forward(m, d)
 
 
 def _v(x) -> str:
@@ -221,6 +281,7 @@ def serve(spec: dict) -> int:
     else:  # the first free loopback addresses: two runs at once get their own
         server = SimulationServer(sim, hostname_candidates=LocalHostnames())
     server.init()
+    _attach_box(sim, spec)
     model, data = sim.model, sim.data
     surface = spec["surface"]
     robots, servers = sim.robots, server.robot_servers
