@@ -10,7 +10,9 @@ x_i ∈ R³ (the load is held at points: the rigid point attachment (B2) in 3-D)
 
 f̂_i is the force the arm exerts on the load, from its own wrist sensor after gravity
 compensation with its own tool estimate (:func:`contact_force_estimate`; the sensor is
-coforce.sim.wrist_sensor). P_i is the projector on
+coforce.sim.wrist_sensor; ``force_input = "wrist"``), or as the robot side estimated it
+(``"estimate"``: a Franka's momentum observer, the grasp point's share of the external joint
+torque, f̂ = −(J_v J_vᵀ)⁻¹ J_v r, in the arm's base axes). P_i is the projector on
 the arm's own squeeze direction n_i (its block of the identified squeeze basis, a datum of the
 shared plan): P_i = n_i n_iᵀ ("squeeze" integral, default), or P_i = I (B20 literally, the
 "full" integral). Why the projection (chosen, a result shown in the report): (B20) has an
@@ -157,6 +159,7 @@ class ArmGraspController:
         R_hold: np.ndarray,
         bias_estimate: np.ndarray | None = None,
         null_damping: float = 1.0,
+        force_input: str = "wrist",
     ):
         if not period_s > 0:
             raise ValueError("period_s must be > 0")
@@ -182,6 +185,9 @@ class ArmGraspController:
         self._S = robot.model.getFrameId(sensor_frame)
         self._g = np.array(robot.model.gravity.linear, float)
         self.null_damping = float(null_damping) if robot.n > 6 else 0.0
+        if force_input not in ("wrist", "estimate"):
+            raise ValueError(f"force_input must be 'wrist' or 'estimate', got {force_input!r}")
+        self.force_input = force_input
 
     def initial_memory(self) -> np.ndarray:
         return np.zeros(3)
@@ -198,9 +204,12 @@ class ArmGraspController:
         x, v, w = E.translation, J[:3] @ dq, J[3:] @ dq
         x_des, v_des = self.target.at(t)
         F_m = -g.K_p * (x - x_des) - g.K_d * (v - v_des)  # (B14)
-        f_hat = contact_force_estimate(
-            meas.f, S.rotation, self.m_tool, self._g, self.bias_estimate
-        )  # own sensor, own tool estimate
+        if self.force_input == "estimate":  # already the force on the load, base axes
+            f_hat = np.asarray(meas.f, float)  # (a robot's observer, coforce.sim.franka)
+        else:
+            f_hat = contact_force_estimate(
+                meas.f, S.rotation, self.m_tool, self._g, self.bias_estimate
+            )  # own sensor, own tool estimate
         F_s = -g.k_I * (self.P @ z) + self.f_des  # (B20)
         F = F_m + F_s  # (B11)
         M = -g.K_o * pin.log3(E.rotation @ self.R_hold.T) - g.D_o * w

@@ -242,9 +242,7 @@ def build_arm_grasp(sc: ArmGraspScenario, *, source: str = "scenario") -> ArmGra
                 target = SimpleNamespace(
                     p=Rb.T @ (points[i] - tb), R=Rb.T @ R_tools[i], v=z3, a=z3, w=z3, dw=z3
                 )
-                q0.append(
-                    posture_ik(base_robot, target, "full", q_guess=seed, q_rest=seed)
-                )
+                q0.append(posture_ik(base_robot, target, "full", q_guess=seed, q_rest=seed))
             else:
                 q0.append(
                     solve_ik(
