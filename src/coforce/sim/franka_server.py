@@ -225,6 +225,24 @@ def _attach_box(sim, spec: dict) -> None:
     mujoco.mj_forward(m, d)
 
 
+def _grasp_forces(model, data, grasp_ids: list[int]) -> np.ndarray:
+    """Each grasp's force on the box (3,), world axes, from MuJoCo's solver: a connect's three
+    rows of ``efc_force`` are the force on body1 (the hand) along the world axes, so the box
+    gets their negative. Checked by hand: two FR3s holding the 1 kg box give a sum of
+    (0, 0.14, 9.84) N against m g = 9.81 N."""
+    import mujoco
+
+    out = np.full((len(grasp_ids), 3), np.nan)
+    rows = [
+        j for j in range(data.nefc) if data.efc_type[j] == mujoco.mjtConstraint.mjCNSTR_EQUALITY
+    ]
+    for k, e in enumerate(grasp_ids):
+        mine = [j for j in rows if data.efc_id[j] == e]
+        if len(mine) == 3:
+            out[k] = -data.efc_force[mine]
+    return out
+
+
 def _v(x) -> str:
     return " ".join(f"{float(a):.17g}" for a in np.ravel(x))
 
@@ -246,6 +264,9 @@ class _Truth:
                 "tau",
                 "stopped",
                 "torque_mode",
+                "box_p",
+                "box_quat",
+                "grasp_force",
             )
         }
 
@@ -283,6 +304,12 @@ def serve(spec: dict) -> int:
     server.init()
     _attach_box(sim, spec)
     model, data = sim.model, sim.data
+    box_id = model.body("box").id if spec.get("box") is not None else None
+    grasp_ids = (
+        [model.equality(f"grasp{i}").id for i in range(len(spec["robots"]))]
+        if box_id is not None
+        else []
+    )
     surface = spec["surface"]
     robots, servers = sim.robots, server.robot_servers
     n = len(robots)
@@ -387,6 +414,10 @@ def serve(spec: dict) -> int:
             cols["tau"].append(np.array([s.tau_j for s in inner]))
             cols["stopped"].append(np.array(stopped))
             cols["torque_mode"].append(np.array([torque_mode(rs) for rs in servers]))
+            if box_id is not None:  # the box's pose and each grasp's force on the box (world)
+                cols["box_p"].append(data.xpos[box_id].copy())
+                cols["box_quat"].append(data.xquat[box_id].copy())
+                cols["grasp_force"].append(_grasp_forces(model, data, grasp_ids))
             for rs in servers:
                 rs.send_state()
             tick += 1
