@@ -46,6 +46,7 @@ __all__ = [
     "FrankaLimits",
     "FrankaOptions",
     "FrankaPlant",
+    "FrankaGraspPlant",
     "FrankaLog",
     "FRANKA_UNITS",
     "need_pylibfranka",
@@ -417,3 +418,26 @@ class FrankaLog(ArmLog):
         if self._rows:
             rows, self._rows = self._rows, []
             self.send({k: np.array([r[k] for r in rows], float) for k in rows[0]})
+
+
+class FrankaGraspPlant(FrankaPlant):
+    """A Franka holding a load at its tool point (the rigid-grasp experiment): the contact force
+    is the force the arm exerts on the load, base axes, f̂ = −(J_v J_vᵀ)⁻¹ J_v r from the momentum
+    observer (J_v: the tool point's translational Jacobian; a point grasp passes no torque), or
+    the negated force of the robot's own O_F_ext_hat_K. There is no surface: φ is 0 and the
+    preload holds the start posture pushing with ``f_hold`` (give −f_des: the base class presses
+    with −J_φᵀ f_hold)."""
+
+    def __init__(self, robot: Robot, options: FrankaOptions, *, q_hold, f_hold):
+        super().__init__(robot, None, options, q_hold=q_hold, f_hold=f_hold)
+
+    def _terms(self, s: FrankaState, t: float) -> None:
+        s.g = self._gravity(s)
+        rt = self.robot.terms(self._data, s.q, s.dq, dynamics=False)
+        Jv = rt.J_v
+        s.J_phi, s.phi, s.p_WE = Jv, np.zeros(1), rt.p_WE
+        r = self.observer.residual(s.q, s.dq)
+        if self.source == "robot":
+            s.f_est = -np.asarray(s.rs.O_F_ext_hat_K[:3], float)
+        else:
+            s.f_est = -np.linalg.solve(Jv @ Jv.T, Jv @ r)
