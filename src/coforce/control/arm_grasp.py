@@ -119,14 +119,39 @@ class DisplacedTarget:
 class SetpointSchedule:
     """Infeasible setpoints for squeeze identification (Prop. 2): experiment k occupies
     [k·T_e, (k+1)·T_e); its setpoint x_i,0 + δ_k is reached from the previous one by a
-    half-cosine blend over ``ramp_s`` and then held. δ_0 = 0 (the baseline)."""
+    half-cosine blend over ``ramp_s`` and then held. δ_0 = 0 (the baseline).
+
+    ``dither_m`` > 0 adds a feasible motion shared by the arms, a translation of the load along
+    a circle, d(t) = a (sin ωt, sin(ωt + 2π/3), sin(ωt + 4π/3)) in world axes (``R_base``: the
+    arm's base orientation; its amplitude blended in over the first ``ramp_s``): every joint
+    keeps moving, so dry joint friction changes sign each half period and cancels in an
+    average over whole periods, which an arm at rest would hold as an unknown force (chosen,
+    for arms with joint friction such as the FR3)."""
 
     x0: np.ndarray
     offsets: np.ndarray  # (K, 3), offsets[0] = 0
     experiment_s: float
     ramp_s: float
+    dither_m: float = 0.0
+    dither_hz: float = 0.0
+    R_base: np.ndarray | None = None
 
     def at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        x, v = self._schedule(t)
+        if self.dither_m > 0 and t > 0:
+            w = 2 * np.pi * self.dither_hz
+            ph = w * t + np.array([0.0, 2 * np.pi / 3, 4 * np.pi / 3])
+            r = min(1.0, t / self.ramp_s)
+            a = self.dither_m * (0.5 - 0.5 * np.cos(np.pi * r))
+            da = (
+                self.dither_m * 0.5 * np.pi / self.ramp_s * np.sin(np.pi * r) if r < 1 else 0.0
+            )
+            d, dd = a * np.sin(ph), da * np.sin(ph) + a * w * np.cos(ph)
+            Rt = np.eye(3) if self.R_base is None else self.R_base.T
+            x, v = x + Rt @ d, v + Rt @ dd
+        return x, v
+
+    def _schedule(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         K = len(self.offsets)
         k = min(int(np.floor(t / self.experiment_s + 1e-12)), K - 1) if t >= 0 else 0
         tau = t - k * self.experiment_s
@@ -217,7 +242,8 @@ class ArmGraspController:
             pin.computeGeneralizedGravity(model, data, q) + J[:3].T @ F + J[3:].T @ M
         )  # task-space PD + gravity compensation
         if self.null_damping:  # self-motions of a redundant arm (module docstring)
-            tau = tau - self.null_damping * (dq - np.linalg.pinv(J) @ (J @ dq))
+            # J⁺ = Jᵀ(J Jᵀ)⁻¹ (J has full row rank away from singularities)
+            tau = tau - self.null_damping * (dq - J.T @ np.linalg.solve(J @ J.T, J @ dq))
         z_new = z + self.period_s * (
             self.P @ (f_hat - self.f_des)
         )  # (B20) integrator, rectangle rule

@@ -42,7 +42,16 @@ from coforce import interrupts
 from coforce.errors import CoforceError
 from coforce.results.trajectory import Trajectory
 
-__all__ = ["FrankaRun", "run_franka", "controller_main", "SERVER_START_S"]
+__all__ = [
+    "FrankaRun",
+    "run_franka",
+    "controller_main",
+    "franka_options",
+    "server_spec",
+    "timing_metrics",
+    "finite_stat",
+    "SERVER_START_S",
+]
 
 #: how long franky-sim may take to build its scene and bind its ports (chosen; it takes ~3 s)
 SERVER_START_S = 60.0
@@ -57,6 +66,82 @@ SILENT_S = 2.0
 #: franky-sim runs on this long after the controllers end, so its record shows the robots come
 #: to rest (after a safe stop, a lost connection or the watchdog's stop) (chosen)
 LINGER_S = 1.0
+
+
+def franka_options(f, *, host: str | None = None, robot_index: int = 0):
+    """The plant's options from a scenario's ``[franka]`` table (coforce.scenarios.fields.FrankaSpec)."""
+    from coforce.sim.franka import FrankaLimits, FrankaOptions
+
+    return FrankaOptions(
+        host=host or "127.0.0.1",
+        observer_gain_per_s=f.observer_gain_per_s,
+        friction_viscous=None if f.friction_viscous_Nms is None else tuple(f.friction_viscous_Nms),
+        friction_coulomb=None if f.friction_coulomb_Nm is None else tuple(f.friction_coulomb_Nm),
+        force_source=f.force_source,
+        preload_s=f.preload_s,
+        stop_s=f.stop_s,
+        enforce_realtime=f.enforce_realtime,
+        robot_index=robot_index,
+        limits=FrankaLimits(
+            velocity_fraction=f.velocity_fraction,
+            force_N=f.max_force_N,
+            surface_distance_m=f.max_surface_distance_m,
+            missed_in_row=f.missed_in_row,
+        ),
+    )
+
+
+def server_spec(f, robots: list[dict], *, surface=None, box: dict | None = None) -> dict:
+    """franky-sim's spec (coforce.sim.franka_server.SPEC_KEYS) from a ``[franka]`` table."""
+    from coforce.sim.franka import FrankaOptions
+
+    return {
+        "robots": robots,
+        "box": box,
+        "surface": surface,
+        "sphere_radius_m": f.sphere_radius_m,
+        "solref": [f.contact_timeconst_s, 1.0],
+        "preload_s": f.preload_s,
+        "watchdog_ms": f.watchdog_ms,
+        "stop_damping": list(FrankaOptions().stop_damping),
+        "hosts": None,  # the first free loopback addresses
+        "realtime": f.realtime,
+    }
+
+
+def finite_stat(fn, x) -> float | None:
+    """fn over the finite values of x (None when there are none, or fn gives no finite value)."""
+    x = np.asarray(x, float)
+    x = x[np.isfinite(x)]
+    if not x.size:
+        return None
+    v = float(fn(x))
+    return v if np.isfinite(v) else None
+
+
+def timing_metrics(period_ms, missed, compute_us, *, late_budget: float) -> dict:
+    """The timing of a Franka run's cycles (every robot's together): the period from readOnce to
+    readOnce, late cycles (period > LATE_PERIOD_MS), missed cycles, the controller's compute time."""
+    from coforce.sim.franka import LATE_PERIOD_MS
+
+    period = np.asarray(period_ms, float).ravel()
+    n_late = int(np.sum(period > LATE_PERIOD_MS))
+    cycles = int(np.sum(np.isfinite(period)))
+    late_share = n_late / cycles if cycles else None
+    missed = np.asarray(missed, float)
+    return {
+        "period_median_ms": finite_stat(lambda v: np.percentile(v, 50), period),
+        "period_p99_ms": finite_stat(lambda v: np.percentile(v, 99), period),
+        "period_max_ms": finite_stat(np.max, period),
+        "late_cycles": n_late,
+        "late_share": late_share,
+        "missed_cycles": int(np.nansum(missed)),
+        "missed_share": float(np.nansum(missed) / max(missed.size, 1)),
+        "compute_median_us": finite_stat(lambda v: np.percentile(v, 50), compute_us),
+        "compute_p99_us": finite_stat(lambda v: np.percentile(v, 99), compute_us),
+        "timing_flagged": bool(late_share is not None and late_share > late_budget),
+        "late_budget": late_budget,
+    }
 
 
 @dataclass

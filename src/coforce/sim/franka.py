@@ -119,6 +119,7 @@ class FrankaOptions:
     stop_s, stop_damping: the safe stop's damping-only torques −D q̇ [N·m·s/rad] and how long.
     start_file: where the simulator writes the robot time of t = 0 (``start.json``); None: t = 0
         is the first state after ``preload_s`` under torque control (a real robot).
+    robot_index: which of the simulator's robots this is (its own t = 0 in ``start.json``).
     enforce_realtime: libfranka's ``RealtimeConfig.kEnforce`` (refuse to run without a real-time
         kernel, as on a lab's FR3 workstation) instead of ``kIgnore``.
     """
@@ -135,6 +136,14 @@ class FrankaOptions:
     start_file: str | None = None
     limits: FrankaLimits = field(default_factory=FrankaLimits)
     enforce_realtime: bool = False
+    robot_index: int = 0
+
+
+def _t0(start: dict, robot: int) -> int:
+    """The robot time of t = 0 on this robot's own clock (start.json; each robot's clock counts
+    from its own connection)."""
+    per_robot = start.get("t0_ms_robots")
+    return int(per_robot[robot] if per_robot is not None else start["t0_ms"])
 
 
 @dataclass(slots=True)
@@ -278,7 +287,7 @@ class FrankaPlant:
         self.observer.reset(s.q, s.dq)
         while True:
             if t0 is None and start_file.is_file():
-                t0 = int(json.loads(start_file.read_text())["t0_ms"])
+                t0 = _t0(json.loads(start_file.read_text()), o.robot_index)
             self._terms(s, 0.0)
             if t0 is not None and s.time_ms >= t0:
                 break
@@ -432,12 +441,11 @@ class FrankaGraspPlant(FrankaPlant):
         super().__init__(robot, None, options, q_hold=q_hold, f_hold=f_hold)
 
     def _terms(self, s: FrankaState, t: float) -> None:
-        s.g = self._gravity(s)
-        rt = self.robot.terms(self._data, s.q, s.dq, dynamics=False)
+        rt = self.robot.terms(self._data, s.q, s.dq)
+        s.g = np.array(self._model.gravity(s.rs)) if self._model is not None else rt.G.copy()
         Jv = rt.J_v
         s.J_phi, s.phi, s.p_WE = Jv, np.zeros(1), rt.p_WE
-        r = self.observer.residual(s.q, s.dq)
         if self.source == "robot":
             s.f_est = -np.asarray(s.rs.O_F_ext_hat_K[:3], float)
-        else:
-            s.f_est = -np.linalg.solve(Jv @ Jv.T, Jv @ r)
+        else:  # the force on the load: −(J_v J_vᵀ)⁻¹ J_v r (class docstring)
+            s.f_est = -np.linalg.solve(Jv @ Jv.T, Jv @ self.observer.residual(s.q, s.dq, rt))

@@ -59,7 +59,7 @@ __all__ = ["main", "serve", "SPEC_KEYS", "spec_json", "SURFACES"]
 #: the fields of the server's spec (coforce.sim.franka.ServerSpec writes them)
 SPEC_KEYS = (
     "robots",  # [{"q0": 7 floats, "position": 3 floats, "yaw": rad (optional)}]
-    "box",  # optional: {"mass_kg", "inertia_kgm2" (3), "centre_m" (3), "size_m" (3), "grasp_m"}
+    "box",  # optional: {"mass_kg", "inertia_kgm2" (3), "centre_m" (3), "size_m" (3), "grasp_m", "damping" (2)}
     "surface",  # a coforce TiltingPlane (its fields in the JSON), or None
     "sphere_radius_m",
     "solref",
@@ -214,6 +214,11 @@ def _attach_box(sim, spec: dict) -> None:
     if box is None:
         return
     m, d = sim.model, sim.data
+    j = m.joint("box_free")
+    # franky-sim's warm-up let the free box fall: back to its pose, at rest
+    d.qpos[j.qposadr[0] : j.qposadr[0] + 7] = [*box["centre_m"], 1.0, 0.0, 0.0, 0.0]
+    d.qvel[j.dofadr[0] : j.dofadr[0] + 6] = 0.0
+    mujoco.mj_forward(m, d)
     b = m.body("box").id
     R_b, p_b = d.xmat[b].reshape(3, 3), d.xpos[b]
     for i, _ in enumerate(spec["robots"]):
@@ -225,22 +230,27 @@ def _attach_box(sim, spec: dict) -> None:
     mujoco.mj_forward(m, d)
 
 
-def _grasp_forces(model, data, grasp_ids: list[int]) -> np.ndarray:
-    """Each grasp's force on the box (3,), world axes, from MuJoCo's solver: a connect's three
-    rows of ``efc_force`` are the force on body1 (the hand) along the world axes, so the box
-    gets their negative. Checked by hand: two FR3s holding the 1 kg box give a sum of
-    (0, 0.14, 9.84) N against m g = 9.81 N."""
+def _grasps(model, data, grasp_ids: list[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each grasp's force on the box (3,), world axes, from MuJoCo's solver, the grasp point on
+    the hand (world) and the gap between it and the box's point (the connect's violation). A
+    connect's three rows of ``efc_force`` are the force on body1 (the hand) along the world
+    axes, so the box gets their negative, and its ``efc_pos`` rows are the anchors' separation.
+    Checked by hand: two FR3s holding the 1 kg box give a sum of (0, 0.14, 9.84) N against
+    m g = 9.81 N."""
     import mujoco
 
-    out = np.full((len(grasp_ids), 3), np.nan)
-    rows = [
-        j for j in range(data.nefc) if data.efc_type[j] == mujoco.mjtConstraint.mjCNSTR_EQUALITY
-    ]
+    n = len(grasp_ids)
+    force, point, gap = np.full((n, 3), np.nan), np.full((n, 3), np.nan), np.full(n, np.nan)
+    nefc = data.nefc
+    equality = data.efc_type[:nefc] == mujoco.mjtConstraint.mjCNSTR_EQUALITY
     for k, e in enumerate(grasp_ids):
-        mine = [j for j in rows if data.efc_id[j] == e]
+        h = model.eq_obj1id[e]
+        point[k] = data.xpos[h] + data.xmat[h].reshape(3, 3) @ model.eq_data[e, 0:3]
+        mine = np.flatnonzero(equality & (data.efc_id[:nefc] == e))
         if len(mine) == 3:
-            out[k] = -data.efc_force[mine]
-    return out
+            force[k] = -data.efc_force[mine]
+            gap[k] = float(np.linalg.norm(data.efc_pos[mine]))
+    return force, point, gap
 
 
 def _v(x) -> str:
@@ -267,6 +277,8 @@ class _Truth:
                 "box_p",
                 "box_quat",
                 "grasp_force",
+                "grasp_p",
+                "grasp_gap",
             )
         }
 
@@ -304,6 +316,11 @@ def serve(spec: dict) -> int:
     server.init()
     _attach_box(sim, spec)
     model, data = sim.model, sim.data
+    if spec.get("box") is not None:  # the box's own damping (linear, angular), as coforce's
+        adr = model.joint("box_free").dofadr[0]
+        lin, ang = spec["box"].get("damping", (0.0, 0.0))
+        model.dof_damping[adr : adr + 3] = lin
+        model.dof_damping[adr + 3 : adr + 6] = ang
     box_id = model.body("box").id if spec.get("box") is not None else None
     grasp_ids = (
         [model.equality(f"grasp{i}").id for i in range(len(spec["robots"]))]
@@ -385,8 +402,10 @@ def serve(spec: dict) -> int:
             ):  # a robot left torque control or was stopped: the cell stops, the plate too
                 frozen["t"] = last["t"]
             if t0_ms is None and all(torque_mode(rs) for rs in servers):
-                t0_ms = message_id(servers[0]) + preload_ms
-                _write_json(folder / "start.json", {"t0_ms": t0_ms})
+                # the same instant on each robot's own clock (each counts from its connection)
+                t0_robots = [message_id(rs) + preload_ms for rs in servers]
+                t0_ms = t0_robots[0]
+                _write_json(folder / "start.json", {"t0_ms": t0_ms, "t0_ms_robots": t0_robots})
             now = message_id(servers[0])
             stamps = [message_id(rs) for rs in servers]  # each robot's own clock
             sim.step()
@@ -417,7 +436,10 @@ def serve(spec: dict) -> int:
             if box_id is not None:  # the box's pose and each grasp's force on the box (world)
                 cols["box_p"].append(data.xpos[box_id].copy())
                 cols["box_quat"].append(data.xquat[box_id].copy())
-                cols["grasp_force"].append(_grasp_forces(model, data, grasp_ids))
+                f_g, p_g, gap = _grasps(model, data, grasp_ids)
+                cols["grasp_force"].append(f_g)
+                cols["grasp_p"].append(p_g)
+                cols["grasp_gap"].append(gap)
             for rs in servers:
                 rs.send_state()
             tick += 1

@@ -128,6 +128,7 @@ class ArmGraspSetup:
         *,
         k_I: float | None = None,
         bias_estimates=None,
+        force_input: str = "wrist",
     ) -> list[ArmGraspController]:
         g = self.sc.gains
         gains = ArmGraspGains(g.K_p, g.K_d, g.k_I if k_I is None else k_I, g.K_o, g.D_o)
@@ -150,6 +151,7 @@ class ArmGraspSetup:
                     period_s=self.period_s,
                     R_hold=R_hold,
                     bias_estimate=None if bias_estimates is None else bias_estimates[i],
+                    force_input=force_input,
                 )
             )
         return out
@@ -207,7 +209,8 @@ def build_arm_grasp(sc: ArmGraspScenario, *, source: str = "scenario") -> ArmGra
         c + b.half_length_m * ex + np.asarray(b.misalignment_m, float),
     ]
     tilt = pin.exp3(np.radians(np.asarray(b.wrist_tilt_deg, float)))
-    R_tools = [_tool_orientation(ex), tilt @ _tool_orientation(-ex)]
+    roll = pin.utils.rpyToMatrix(0.0, 0.0, math.radians(a.tool_roll_deg))  # about the tool axis
+    R_tools = [_tool_orientation(ex) @ roll, tilt @ _tool_orientation(-ex) @ roll]
     q0 = []
     for i in range(2):
         seed = np.asarray(a.q_seed_rad[i], float)
@@ -282,14 +285,31 @@ def _offsets(setup: ArmGraspSetup, experiments: int) -> list[np.ndarray]:
     return out
 
 
-def identification_run(setup: ArmGraspSetup, experiments: int):
-    """Simulate the identification experiments (PD only); returns (result, offsets per arm)."""
+def identification_targets(
+    setup: ArmGraspSetup, experiments: int
+) -> tuple[list[SetpointSchedule], list[np.ndarray]]:
+    """Each arm's schedule of setpoints for the identification, and the offsets (per arm)."""
     idn = setup.sc.identification
     offs = _offsets(setup, experiments)
     targets = [
-        SetpointSchedule(setup.own_position(i), offs[i], idn.experiment_s, idn.ramp_s)
+        SetpointSchedule(
+            setup.own_position(i),
+            offs[i],
+            idn.experiment_s,
+            idn.ramp_s,
+            dither_m=idn.dither_m,
+            dither_hz=idn.dither_hz,
+            R_base=setup.base_R(i),
+        )
         for i in range(2)
     ]
+    return targets, offs
+
+
+def identification_run(setup: ArmGraspSetup, experiments: int):
+    """Simulate the identification experiments (PD only); returns (result, offsets per arm)."""
+    idn = setup.sc.identification
+    targets, offs = identification_targets(setup, experiments)
     sensors = setup.sensors()
     ctls = setup.controllers(
         targets, [setup.weight_share()] * 2, None, k_I=0.0, bias_estimates=setup.tares(sensors)
@@ -382,9 +402,9 @@ def identify_on_arms(setup: ArmGraspSetup, tr, offs: list[np.ndarray]) -> dict:
 
 
 # ----------------------------------------------------------------------------- the move
-def move_controllers(
-    setup: ArmGraspSetup, directions_world: list[np.ndarray], sensors: list[WristFTSensor]
-):
+def move_targets(setup: ArmGraspSetup) -> tuple[list[DisplacedTarget], list[float]]:
+    """Each arm's own target for the move (its plan, in its base frame, on its own clock) and
+    the clock lags."""
     sc = setup.sc
     m = sc.motion
     rng = np.random.default_rng(sc.scenario.seed)
@@ -403,8 +423,21 @@ def move_controllers(
             start_s=m.start_s,
         )
         targets.append(DisplacedTarget(setup.own_position(i), plan, clock_offset_s=lags[i]))
+    return targets, lags
+
+
+def move_f_des(setup: ArmGraspSetup, directions_world: list[np.ndarray]) -> list[np.ndarray]:
+    """Each arm's force setpoint (world): its squeeze along its direction and its weight share."""
     w = setup.weight_share()
-    f_des = [sc.force.squeeze_N * directions_world[i] + w for i in range(2)]
+    return [setup.sc.force.squeeze_N * directions_world[i] + w for i in range(2)]
+
+
+def move_controllers(
+    setup: ArmGraspSetup, directions_world: list[np.ndarray], sensors: list[WristFTSensor]
+):
+    sc = setup.sc
+    targets, lags = move_targets(setup)
+    f_des = move_f_des(setup, directions_world)
     dirs = directions_world if sc.force.integral == "squeeze" else None
     return setup.controllers(targets, f_des, dirs, bias_estimates=setup.tares(sensors)), lags, f_des
 
@@ -474,9 +507,12 @@ def move_metrics(
     late = tr.t >= tr.t[-1] - 0.5
     sq = tr["squeeze_N"]
     offset = float(np.mean(sq[late]) - sc.force.squeeze_N)
-    pred, drift_pred = offset_predictions(
-        setup, reading_errors(setup, np.asarray(tr["q"][-1]), controllers), directions_world
-    )
+    if controllers is None:  # no wrist sensors (a Franka run): nothing to predict from
+        pred = drift_pred = math.nan
+    else:
+        pred, drift_pred = offset_predictions(
+            setup, reading_errors(setup, np.asarray(tr["q"][-1]), controllers), directions_world
+        )
     # drift: a straight-line fit of the box position from 0.5 s after the last arm's plan ends (chosen)
     settled = tr.t >= m.start_s + m.move_time_s + max(lags) + 0.5
     vel = (
@@ -520,7 +556,8 @@ def move_metrics(
 
 
 # ----------------------------------------------------------------------------- run
-def _directions(setup: ArmGraspSetup, ident: dict | None) -> list[np.ndarray]:
+def directions_for(setup: ArmGraspSetup, ident: dict | None) -> list[np.ndarray]:
+    """Each arm's squeeze direction (world): the identified one, the tool axis or the true line."""
     how = setup.sc.force.direction
     if how == "true":
         return [setup.true_line, -setup.true_line]
@@ -550,13 +587,8 @@ def _move_task(setup: ArmGraspSetup):
             )
             return res_id, None, metrics
         ident = identify_on_arms(setup, res_id.trajectory, offs)
-        metrics.update(
-            {
-                k if k.startswith(("squeeze", "identification")) else f"identification_{k}": v
-                for k, v in ident["metrics"].items()
-            }
-        )
-    dirs = _directions(setup, ident)
+        metrics.update(identification_metrics(ident))
+    dirs = directions_for(setup, ident)
     sensors = setup.sensors()
     ctls, lags, _ = move_controllers(setup, dirs, sensors)
     res = simulate_arm_grasp(
@@ -582,6 +614,10 @@ def _move_task(setup: ArmGraspSetup):
 
 
 def build_arm_grasp_kind(sc: ArmGraspScenario, *, path: Path | None = None, source: str):
+    if sc.sim.engine == "franka":  # two Franka arms (coforce.kinds.arm_grasp.franka)
+        from coforce.kinds.arm_grasp.franka import franka_grasp
+
+        return franka_grasp(sc, source=source)
     setup = build_arm_grasp(sc, source=source)
     (
         setup.plant(),
@@ -600,6 +636,10 @@ def arm_grasp_controllers(setup: ArmGraspSetup, *, source: str) -> list:
 
 
 def execute_arm_grasp(setup: ArmGraspSetup, *, remote=None) -> Outcome:
+    from coforce.kinds.arm_grasp.franka import FrankaGraspSetup, execute_franka_grasp
+
+    if isinstance(setup, FrankaGraspSetup):
+        return execute_franka_grasp(setup)
     sc = setup.sc
     res, ident, metrics = (_identify_task if sc.scenario.task == "squeeze-id" else _move_task)(
         setup
@@ -613,17 +653,30 @@ def execute_arm_grasp(setup: ArmGraspSetup, *, remote=None) -> Outcome:
     )
     files = {}
     if ident is not None:
-        files["identification.json"] = {
-            "g_N": ident["G"].tolist(),
-            "f_N": ident["F"].tolist(),
-            "singular_values": ident["singular_values"].tolist(),
-            "dims": ident["dims"].tolist(),
-            "basis": ident["basis"].tolist(),
-            "true_line": setup.true_line.tolist(),
-            "directions": [d.tolist() for d in ident["directions"]],
-        }
+        files["identification.json"] = identification_file(setup, ident)
     # the metrics are made with the run (the identification's and the move's), also when short
     return Outcome.of(res, files=files, min_samples=0, data=(ident, metrics))
+
+
+def identification_file(setup: ArmGraspSetup, ident: dict) -> dict:
+    """identification.json: the experiments' g and f, the singular values, the basis found."""
+    return {
+        "g_N": ident["G"].tolist(),
+        "f_N": ident["F"].tolist(),
+        "singular_values": ident["singular_values"].tolist(),
+        "dims": ident["dims"].tolist(),
+        "basis": ident["basis"].tolist(),
+        "true_line": setup.true_line.tolist(),
+        "directions": [d.tolist() for d in ident["directions"]],
+    }
+
+
+def identification_metrics(ident: dict) -> dict:
+    """The identification's metrics as a move's run names them."""
+    return {
+        k if k.startswith(("squeeze", "identification")) else f"identification_{k}": v
+        for k, v in ident["metrics"].items()
+    }
 
 
 def arm_grasp_metrics(setup: ArmGraspSetup, out: Outcome) -> dict:

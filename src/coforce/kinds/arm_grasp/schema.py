@@ -21,6 +21,7 @@ from coforce.scenarios.fields import (
     MAX_SUBSTEPS,
     Claim,
     Finite,
+    FrankaSpec,
     MetaBase,
     NonNeg,
     PeriodTable,
@@ -70,6 +71,8 @@ class ArmsSpec(Strict):
     """The grasp point in the flange (sensor) frame."""
     q_seed_rad: Annotated[list[list[Finite]], Field(min_length=2, max_length=2)]
     """Starting guess of each arm's inverse kinematics, one list of joint angles per arm."""
+    tool_roll_deg: Annotated[float, Field(ge=-180.0, le=180.0)] = 0.0
+    """Each tool frame turned about its axis from x pointing down (a point grasp leaves the turn free; a redundant arm's wrist may need it to stay within its joint limits) [deg]."""
 
 
 class BoxSpec(Strict):
@@ -203,8 +206,19 @@ class IdentificationSpec(Strict):
     """The measured grasp position (and force) is averaged over the last average_s of each experiment; ramp_s + average_s ≤ experiment_s."""
     setpoint_std_m: Pos = 0.004
     """Standard deviation of each arm's random setpoint offset, per axis."""
+    dither_m: NonNeg = 0.0
+    """A feasible dither shared by the arms during the identification: the load translated along a circle of this amplitude per axis (coforce.control.arm_grasp.SetpointSchedule), so that dry joint friction cancels in the averages; 0: none [m]."""
+    dither_hz: NonNeg = 2.0
+    """The dither's frequency; average_s must span whole periods of it [Hz]."""
     rel_tol: Annotated[float, Field(gt=0, lt=1)] = 0.1
     """Singular values below rel_tol × the largest count as zero in the estimated dimension [1]."""
+
+
+class ArmGraspSimSpec(Strict):
+    """Where the two arms run."""
+
+    engine: Literal["coforce", "franka"] = "coforce"
+    """"coforce": coforce's plant (the arms held at points on the box, wrist F/T sensors); "franka": two Franka FR3 through libfranka, franky-sim's or real ones ([franka]; needs arms.model = "fr3" and the franka extra): each controller in a process of its own with its own connection, its force the robot's estimate or coforce's momentum observer."""
 
 
 class ArmGraspScenario(Strict):
@@ -233,6 +247,10 @@ class ArmGraspScenario(Strict):
     """The squeeze identification."""
     control: PeriodTable = {"period_s": 1e-3}
     """period_s: the controllers' sample period, also the plant's step; a [control] table must give it [s]."""
+    sim: ArmGraspSimSpec = ArmGraspSimSpec()
+    """The plant: coforce's, or Franka arms through libfranka."""
+    franka: FrankaSpec = FrankaSpec()
+    """The robots of ``sim.engine = "franka"``: their addresses (none: franky-sim; two robots: comma-separated, in arm order), the force estimate, the safety limits."""
     claims: list[Claim] = []
     """Published claims, checked by ``coforce reproduce``."""
 
@@ -278,10 +296,17 @@ class ArmGraspScenario(Strict):
             raise ValueError(
                 "identification.average_s: ramp_s + average_s must fit in experiment_s"
             )
+        if idn.dither_m > 0:
+            periods = idn.average_s * idn.dither_hz
+            if not (idn.dither_hz > 0 and abs(periods - round(periods)) < 1e-6 and round(periods) >= 1):
+                raise ValueError(
+                    f"identification.dither_hz: average_s must span whole periods of the dither (average_s * dither_hz a whole number, at least 1), got {periods:.4g}"
+                )
         if self.scenario.task == "squeeze-id" and self.scenario.duration_s < 3 * idn.experiment_s:
             raise ValueError(
                 f"scenario.duration_s: the identification needs at least 3 experiments of {idn.experiment_s} s"
             )
+        self._check_franka()
         if self.motion.accel_time_s > self.motion.move_time_s / 2:
             raise ValueError("motion.accel_time_s: must be at most half of move_time_s")
         if (
@@ -292,6 +317,41 @@ class ArmGraspScenario(Strict):
                 "sensor.cutoff_hz: must be below the Nyquist frequency (sample_rate_hz / 2)"
             )
         return self
+
+    def _check_franka(self) -> None:
+        if self.sim.engine != "franka":
+            if self.franka != FrankaSpec():
+                raise ValueError(
+                    "franka: the [franka] table (and --host) can only be given with sim.engine = 'franka'; this "
+                    f"scenario runs on the {self.sim.engine!r} engine"
+                )
+            return
+        if self.arms.model not in ("fr3", "panda"):
+            raise ValueError(
+                "arms.model: a Franka run needs the arms' model: 'fr3' (franky-sim's) or 'panda' (a real Panda, franka.host)"
+            )
+        if self.arms.model != "fr3" and self.franka.host is None:
+            raise ValueError("arms.model: franky-sim simulates the FR3: arms.model must be 'fr3' (or give franka.host)")
+        if abs(self.control["period_s"] - 1e-3) > 1e-12:
+            raise ValueError(
+                f"control.period_s: a Franka runs its torque loop at 1 kHz, so the period must be 0.001 s, got {self.control['period_s']}"
+            )
+        if self.franka.observer_gain_per_s * self.control["period_s"] >= 1:
+            raise ValueError(
+                f"franka.observer_gain_per_s: K_O * control.period_s must be below 1 (the sampled observer steps without overshoot), got {self.franka.observer_gain_per_s}"
+            )
+        if self.sensor != WristSensorSpecTOML():
+            raise ValueError(
+                "sensor: a Franka run reads the robot's own force estimate or coforce's observer, not a simulated wrist sensor; remove [sensor]"
+            )
+        if any(self.tool.mass_kg) or any(self.tool.mass_estimate_kg):
+            raise ValueError(
+                "tool.mass_kg: a Franka's hand is in its model (fingers locked); the tool masses must be 0 on a Franka run"
+            )
+        if self.franka.host is not None and len(self.franka.host.split(",")) != 2:
+            raise ValueError(
+                "franka.host: two robots need two addresses, comma-separated in arm order (e.g. '172.16.0.2,172.16.0.3')"
+            )
 
     @property
     def name(self) -> str:

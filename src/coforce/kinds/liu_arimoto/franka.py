@@ -16,18 +16,18 @@ import numpy as np
 
 from coforce.errors import ScenarioError
 from coforce.kinds.base import Outcome
-from coforce.kinds.franka import FrankaRun, run_franka
+from coforce.kinds.franka import (
+    FrankaRun,
+    finite_stat,
+    franka_options,
+    run_franka,
+    server_spec,
+    timing_metrics,
+)
 from coforce.kinds.liu_arimoto.build import Setup, build
 from coforce.kinds.liu_arimoto.schema import Scenario
 from coforce.results.metrics import compute_metrics
-from coforce.sim.franka import (
-    FRANKA_UNITS,
-    LATE_PERIOD_MS,
-    FrankaLimits,
-    FrankaLog,
-    FrankaOptions,
-    FrankaPlant,
-)
+from coforce.sim.franka import FRANKA_UNITS, FrankaLog, FrankaOptions, FrankaPlant
 from coforce.sim.guards import ReadingGuard
 
 __all__ = ["FrankaSetup", "franka_arm", "franka_metrics", "SLACK_S"]
@@ -50,23 +50,7 @@ class FrankaSetup:
 
 
 def _options(sc: Scenario) -> FrankaOptions:
-    f = sc.franka
-    return FrankaOptions(
-        host=f.host or "127.0.0.1",
-        observer_gain_per_s=f.observer_gain_per_s,
-        friction_viscous=None if f.friction_viscous_Nms is None else tuple(f.friction_viscous_Nms),
-        friction_coulomb=None if f.friction_coulomb_Nm is None else tuple(f.friction_coulomb_Nm),
-        force_source=f.force_source,
-        preload_s=f.preload_s,
-        stop_s=f.stop_s,
-        enforce_realtime=f.enforce_realtime,
-        limits=FrankaLimits(
-            velocity_fraction=f.velocity_fraction,
-            force_N=f.max_force_N,
-            surface_distance_m=f.max_surface_distance_m,
-            missed_in_row=f.missed_in_row,
-        ),
-    )
+    return franka_options(sc.franka, host=sc.franka.host)
 
 
 def _longer(sc: Scenario) -> Scenario:
@@ -124,17 +108,8 @@ def _franka(sc: Scenario, *, base_dir: Path | None, source: str) -> FrankaSetup:
     f = sc.franka
     server = None
     if f.host is None:
-        server = {
-            "robots": [{"q0": [float(x) for x in setup.q0], "position": [0.0, 0.0, 0.0]}],
-            "surface": setup.surface,
-            "sphere_radius_m": f.sphere_radius_m,
-            "solref": [f.contact_timeconst_s, 1.0],
-            "preload_s": f.preload_s,
-            "watchdog_ms": f.watchdog_ms,
-            "stop_damping": list(FrankaOptions().stop_damping),
-            "hosts": None,  # the first free loopback addresses
-            "realtime": f.realtime,
-        }
+        robots = [{"q0": [float(x) for x in setup.q0], "position": [0.0, 0.0, 0.0]}]
+        server = server_spec(f, robots, surface=setup.surface)
     job = FrankaRun(
         builder=franka_arm,
         payload=payload,
@@ -202,10 +177,6 @@ def franka_metrics(fs: FrankaSetup, out: Outcome) -> dict:
     p_d = np.array([robot.ee_position(data, q) for q in tr["q_d"]])
     path = np.linalg.norm(tr["p_WE"] - p_d, axis=1)
     tip = np.linalg.norm(tr["tip_server"] - tr["p_WE"], axis=1) if "tip_server" in tr else None
-    period = tr["period_ms"]
-    n_late = int(np.sum(period > LATE_PERIOD_MS))
-    cycles = int(np.sum(np.isfinite(period)))
-    late_share = n_late / cycles if cycles else None
     m.update(
         {
             "samples": int(len(t)),
@@ -219,31 +190,25 @@ def franka_metrics(fs: FrankaSetup, out: Outcome) -> dict:
             "path_error_rms_late_m": _f(np.sqrt(np.mean(path[late] ** 2))),
             "path_error_max_late_m": _f(np.max(path[late])),
             "model_vs_server_tool_max_m": _stat(np.max, tip) if tip is not None else None,
-            "period_median_ms": _stat(np.median, period),
-            "period_p99_ms": _stat(lambda v: np.percentile(v, 99), period),
-            "period_max_ms": _stat(np.max, period),
-            "late_cycles": n_late,
-            "late_share": late_share,
-            "missed_cycles": int(np.nansum(tr["missed"])),
-            "missed_share": float(np.nansum(tr["missed"]) / max(len(t), 1)),
-            "compute_median_us": _stat(np.median, tr["compute_us"]),
-            "compute_p99_us": _stat(lambda v: np.percentile(v, 99), tr["compute_us"]),
-            "timing_flagged": bool(late_share is not None and late_share > sc.franka.late_budget),
-            "late_budget": sc.franka.late_budget,
         }
+    )
+    m.update(
+        timing_metrics(
+            tr["period_ms"],
+            tr["missed"],
+            tr["compute_us"],
+            late_budget=sc.franka.late_budget,
+        )
     )
     return m
 
 
 def _stat(fn, x) -> float | None:
-    """fn over the finite values of x (None when there are none: no server truth)."""
-    x = np.asarray(x, float)
-    x = x[np.isfinite(x)]
-    return _f(fn(x)) if x.size else None
+    return finite_stat(fn, x)
 
 
 def _rms(x) -> float | None:
-    return _stat(lambda v: np.sqrt(np.mean(v * v)), x)
+    return finite_stat(lambda v: np.sqrt(np.mean(v * v)), x)
 
 
 def _f(x) -> float | None:
