@@ -37,7 +37,7 @@ DURATIONS = {
 
 #: shipped scenarios left out: they run in real time against a robot's protocol (franky-sim),
 #: so their numbers depend on the machine's timing; their claims are checked instead
-REAL_TIME = ("franka-implicit-tilting-plate", "franka-explicit-tilting-plate")
+REAL_TIME = ("franka-implicit-tilting-plate", "franka-explicit-tilting-plate", "franka-dual-box")
 
 #: metrics that measure the machine, not the result
 TIMING = ("wall_time_s", "realtime_factor", "build_time_s")

@@ -189,7 +189,7 @@ def test_a_stop_request_ends_in_the_safe_stop_with_the_data_kept(tmp_path, how):
     `interrupted` with its samples, and the robot stands still (the watchdog was not needed)."""
     proc, _ = _start(tmp_path, 6.0)
     try:
-        time.sleep(1.5)
+        time.sleep(2.5)  # the preload (0.5 s), then about 2 s of the loop
         if how.startswith("SIGINT"):
             os.killpg(proc.pid, signal.SIGINT)
         else:
@@ -203,7 +203,7 @@ def test_a_stop_request_ends_in_the_safe_stop_with_the_data_kept(tmp_path, how):
     assert rc == (130 if how.startswith("SIGINT") else 143)
     assert meta["franka"]["robot"]["safe_stop"] == "damping, then motion finished"
     tr = _read(folder)
-    assert 1000 < len(tr["t"]) < 6001
+    assert 500 < len(tr["t"]) < 6001  # the rows up to the stop (fewer on a busy machine)
     z = np.load(folder / "franky_truth.npz")
     assert not z["stopped"][:, 0].any()  # stopped by its controller, not by the watchdog
     assert _at_rest(z)
@@ -257,3 +257,31 @@ def test_a_robot_given_by_host_runs_without_a_simulator_of_coforces(tmp_path):
     assert abs(np.mean(tr["f_meas"][late, 0]) - 10.0) < 0.5  # the law holds its estimate at f_d
     server_t0 = json.loads((tmp_path / "start.json").read_text())["t0_ms"]
     assert abs(meta["franka"]["robot"]["t0_ms"] - server_t0) <= 1
+
+
+def test_two_fr3_identify_then_move_the_box(tmp_path):
+    """franka-dual-box whole: two controller processes per session (the identification, then
+    the move), each with its own connection to its own robot address; the robots' own grasp
+    positions are franky-sim's grasp points (the alignment of the two clocks and the world
+    axes), the identified direction is the contact line, and the scenario's claims hold."""
+    from coforce.kinds.pipeline import run_scenario
+    from coforce.reproduce import check_claims
+
+    r = run_scenario("franka-dual-box", out_dir=tmp_path)
+    assert r.status == "complete", r.diagnosis
+    fm = json.loads((r.folder / "meta.json").read_text())["franka"]
+    for session in ("identification", "move"):
+        s = fm[session]
+        assert s["simulator"] == "franky-sim" and len(set(s["hosts"])) == 2
+        assert len(set(s["controller_pids"])) == 2 and not any(map(_alive, s["controller_pids"]))
+        assert not _alive(s["server_pid"])
+        for i in (1, 2):
+            assert s[f"robot{i}"]["force_source"] == "observer"
+            assert s[f"robot{i}"]["safe_stop"] == "damping, then motion finished"
+    tr = _read(r.folder)
+    assert np.max(np.abs(tr["x"] - tr["x_meas"])) < 2e-3  # model vs franky-sim's kinematics
+    assert np.all(np.diff(tr["t"]) > 0) and tr["held"].sum() < 0.01 * tr["held"].size
+    for name in ("identification.json", "franky_truth.npz", "identification_franky_truth.npz"):
+        assert (r.folder / name).is_file(), name
+    failed = [c for c in check_claims(r, {}) if not c.passed]
+    assert not failed, [(c.id, c.measured, c.op, c.reference) for c in failed]

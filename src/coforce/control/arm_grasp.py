@@ -143,9 +143,7 @@ class SetpointSchedule:
             ph = w * t + np.array([0.0, 2 * np.pi / 3, 4 * np.pi / 3])
             r = min(1.0, t / self.ramp_s)
             a = self.dither_m * (0.5 - 0.5 * np.cos(np.pi * r))
-            da = (
-                self.dither_m * 0.5 * np.pi / self.ramp_s * np.sin(np.pi * r) if r < 1 else 0.0
-            )
+            da = self.dither_m * 0.5 * np.pi / self.ramp_s * np.sin(np.pi * r) if r < 1 else 0.0
             d, dd = a * np.sin(ph), da * np.sin(ph) + a * w * np.cos(ph)
             Rt = np.eye(3) if self.R_base is None else self.R_base.T
             x, v = x + Rt @ d, v + Rt @ dd

@@ -40,7 +40,7 @@ _SECTIONS = (
         ("panda-", "ur5-"),
     ),
     (
-        "Liu & Arimoto's laws on a robot's own protocol: Franka FR3 through libfranka (franky-sim)",
+        "On a robot's own protocol: Franka FR3 through libfranka (franky-sim): Liu & Arimoto's laws, and the rigid-grasp experiment on two arms",
         ("franka-",),
     ),
     ("Decentralized control of robots rigidly grasping a load: simulation", ("rigid-grasp-",)),

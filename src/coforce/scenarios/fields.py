@@ -150,6 +150,8 @@ METRIC_NAMES = (
     "max_box_rotation_deg",
     "rms_box_tracking_error_m",
     "max_weld_gap_m",
+    # two arms holding a box on Franka FR3 (coforce.kinds.arm_grasp.franka)
+    "force_estimate_error_rms_N",
 )
 
 

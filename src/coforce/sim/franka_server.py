@@ -19,10 +19,15 @@ knows the plate's velocity, which a teleported mocap body would not give it (the
 would see the whole tool velocity as penetration rate). Only the spheres and the plate collide
 with each other (contype/conaffinity 2); frictionless (condim 1).
 
+**A held box** (instead of a plate): a free body held at each robot's grasp point by a MuJoCo
+``connect`` constraint, switched on once the robots are at their start posture (franky-sim's
+warm-up runs every active constraint from qpos0); its damping is coforce's (linear, angular).
+
 **The surface's clock.** The plate is held at its pose of t = 0 until every robot is under
 torque control; then t = 0 is set ``preload_s`` later, as a robot time (libfranka's
 ``RobotState.time``: the state message count in ms), and written to ``start.json`` for the
-controllers.
+controllers: ``t0_ms`` on robot 1's clock and ``t0_ms_robots``, the same instant on each
+robot's own clock (each counts from its own connection).
 
 **The cell stops with its robots.** Once a robot leaves torque control or is stopped by the
 watchdog, the plate stops where it is (a lab's emergency stop halts the whole cell).
@@ -36,7 +41,9 @@ FR3 stops itself on missing commands (libfranka's communication_constraints_viol
 message count: the state sent after the step carries it), the surface's
 time and angle, per robot the contact force on its sphere along the surface normal [N] (MuJoCo's
 contact solver, ``mj_contactForce``), the sphere's centre [m], q, q̇, the applied torque, whether
-the watchdog had stopped it and whether it was under torque control. (A client whose connection
+the watchdog had stopped it and whether it was under torque control; with a box, its pose and,
+per grasp, the force on the box (MuJoCo's constraint force), the grasp point on the hand and the
+grasp's gap. (A client whose connection
 closes, e.g. a killed controller process, is dropped by franky-sim, which then holds the robot
 where it is, as a real robot stops on a lost connection; the watchdog is for a client that is
 connected but silent.)

@@ -267,9 +267,7 @@ def franka_grasp_arm(payload: dict, index: int, send):
     hosts = _hosts(sc)
     plant = FrankaGraspPlant(
         setup.ctl_robots[index],
-        franka_options(
-            sc.franka, host=None if hosts is None else hosts[index], robot_index=index
-        ),
+        franka_options(sc.franka, host=None if hosts is None else hosts[index], robot_index=index),
         q_hold=setup.q0[index],
         f_hold=-(Rb.T @ f_des[index]),
     )
@@ -381,8 +379,13 @@ def execute_franka_grasp(fs: FrankaGraspSetup) -> Outcome:
         meta["identification"] = m_id
         files.update({f"identification_{k}": v for k, v in f_id.items()})
         K = _experiments(sc)
-        if status == "complete" and len(tr.t) < int(round(K * sc.identification.experiment_s / setup.period_s)):
-            status, diagnosis = "aborted", "the identification's record is shorter than its experiments"
+        if status == "complete" and len(tr.t) < int(
+            round(K * sc.identification.experiment_s / setup.period_s)
+        ):
+            status, diagnosis = (
+                "aborted",
+                "the identification's record is shorter than its experiments",
+            )
         if status == "complete":
             _, offs = identification_targets(setup, K)
             ident = identify_on_arms(setup, tr, offs)
@@ -402,22 +405,22 @@ def execute_franka_grasp(fs: FrankaGraspSetup) -> Outcome:
     files.update(f_mv)
     if len(tr.t) >= 2 and status == "complete":
         _, lags = move_targets(setup)
-        mm = move_metrics(setup, tr, dirs, None, lags=lags, wall_time_s=wall)
-        for k in PREDICTIONS:  # they predict a wrist sensor's reading errors: none here
-            mm.pop(k, None)
-        metrics.update(mm)
+        metrics.update(
+            move_metrics(setup, tr, dirs, estimate_errors(tr), lags=lags, wall_time_s=wall)
+        )
     metrics.update(_robot_metrics(sc, tr, prefix=""))
     return _outcome(tr, status, diagnosis, wall, meta, files, ident, metrics)
 
 
-#: move_metrics' predictions from the wrist sensors' reading errors (no wrist sensor on a Franka)
-PREDICTIONS = (
-    "predicted_squeeze_offset_N",
-    "offset_prediction_error_N",
-    "predicted_drift_along_line_m_s",
-    "drift_prediction_error_m_s",
-    "drift_prediction_rel_error",
-)
+def estimate_errors(tr: Trajectory, window_s: float = 0.5) -> list[np.ndarray]:
+    """ε_i (world): each arm's force-estimate error against franky-sim's grasp force, the mean
+    over the last ``window_s`` (the window of the squeeze offset, move_metrics). On coforce's
+    plant ε comes from the wrist sensors' known errors before the run; on a Franka the
+    observer's error (model, dry friction) is known only against the simulator's truth, so the
+    offset and drift predictions here are made from the errors measured in the same window."""
+    late = tr.t >= tr.t[-1] - window_s
+    e = np.mean(tr["f_hat"][late] - tr["f"][late], axis=0)
+    return [e[:3], e[3:]]
 
 
 def _robot_metrics(sc: ArmGraspScenario, tr: Trajectory, *, prefix: str) -> dict:

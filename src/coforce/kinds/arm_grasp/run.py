@@ -496,7 +496,7 @@ def move_metrics(
     setup: ArmGraspSetup,
     tr,
     directions_world,
-    controllers,
+    reading_errors_world,
     *,
     lags: list[float],
     wall_time_s: float,
@@ -507,12 +507,7 @@ def move_metrics(
     late = tr.t >= tr.t[-1] - 0.5
     sq = tr["squeeze_N"]
     offset = float(np.mean(sq[late]) - sc.force.squeeze_N)
-    if controllers is None:  # no wrist sensors (a Franka run): nothing to predict from
-        pred = drift_pred = math.nan
-    else:
-        pred, drift_pred = offset_predictions(
-            setup, reading_errors(setup, np.asarray(tr["q"][-1]), controllers), directions_world
-        )
+    pred, drift_pred = offset_predictions(setup, reading_errors_world, directions_world)
     # drift: a straight-line fit of the box position from 0.5 s after the last arm's plan ends (chosen)
     settled = tr.t >= m.start_s + m.move_time_s + max(lags) + 0.5
     vel = (
@@ -606,18 +601,15 @@ def _move_task(setup: ArmGraspSetup):
         int(x.saturated) for x in sensors
     ]  # readings clipped at the sensor's range
     if res.status == "complete":
+        eps = reading_errors(setup, np.asarray(res.trajectory["q"][-1]), ctls)
         metrics.update(
-            move_metrics(setup, res.trajectory, dirs, ctls, lags=lags, wall_time_s=res.wall_time_s)
+            move_metrics(setup, res.trajectory, dirs, eps, lags=lags, wall_time_s=res.wall_time_s)
         )
         metrics["clock_lags_s"] = [float(x) for x in lags]
     return res, ident, metrics
 
 
 def build_arm_grasp_kind(sc: ArmGraspScenario, *, path: Path | None = None, source: str):
-    if sc.sim.engine == "franka":  # two Franka arms (coforce.kinds.arm_grasp.franka)
-        from coforce.kinds.arm_grasp.franka import franka_grasp
-
-        return franka_grasp(sc, source=source)
     setup = build_arm_grasp(sc, source=source)
     (
         setup.plant(),
@@ -636,10 +628,6 @@ def arm_grasp_controllers(setup: ArmGraspSetup, *, source: str) -> list:
 
 
 def execute_arm_grasp(setup: ArmGraspSetup, *, remote=None) -> Outcome:
-    from coforce.kinds.arm_grasp.franka import FrankaGraspSetup, execute_franka_grasp
-
-    if isinstance(setup, FrankaGraspSetup):
-        return execute_franka_grasp(setup)
     sc = setup.sc
     res, ident, metrics = (_identify_task if sc.scenario.task == "squeeze-id" else _move_task)(
         setup

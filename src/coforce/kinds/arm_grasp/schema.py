@@ -298,7 +298,9 @@ class ArmGraspScenario(Strict):
             )
         if idn.dither_m > 0:
             periods = idn.average_s * idn.dither_hz
-            if not (idn.dither_hz > 0 and abs(periods - round(periods)) < 1e-6 and round(periods) >= 1):
+            if not (
+                idn.dither_hz > 0 and abs(periods - round(periods)) < 1e-6 and round(periods) >= 1
+            ):
                 raise ValueError(
                     f"identification.dither_hz: average_s must span whole periods of the dither (average_s * dither_hz a whole number, at least 1), got {periods:.4g}"
                 )
@@ -331,7 +333,9 @@ class ArmGraspScenario(Strict):
                 "arms.model: a Franka run needs the arms' model: 'fr3' (franky-sim's) or 'panda' (a real Panda, franka.host)"
             )
         if self.arms.model != "fr3" and self.franka.host is None:
-            raise ValueError("arms.model: franky-sim simulates the FR3: arms.model must be 'fr3' (or give franka.host)")
+            raise ValueError(
+                "arms.model: franky-sim simulates the FR3: arms.model must be 'fr3' (or give franka.host)"
+            )
         if abs(self.control["period_s"] - 1e-3) > 1e-12:
             raise ValueError(
                 f"control.period_s: a Franka runs its torque loop at 1 kHz, so the period must be 0.001 s, got {self.control['period_s']}"
