@@ -83,9 +83,11 @@ def test_a_run_matches_the_simulators_own_truth(tmp_path):
     assert "timing of the 1 kHz loop: period median" in page and "through libfranka" in page
 
 
-def _start(tmp_path: Path, duration: float) -> tuple[subprocess.Popen, Path]:
+def _start(
+    tmp_path: Path, duration: float | None, scenario: str = SCENARIO, robots: int = 1
+) -> tuple[subprocess.Popen, Path]:
     """`coforce run` in a session of its own (as a terminal's foreground job); its stderr to a
-    file the test watches for the line that says the robot is under torque control."""
+    file the test watches for the lines that say the robots are under torque control."""
     err = tmp_path / "stderr.txt"
     proc = subprocess.Popen(
         [
@@ -93,9 +95,8 @@ def _start(tmp_path: Path, duration: float) -> tuple[subprocess.Popen, Path]:
             "-c",
             "from coforce.cli import entry; entry()",
             "run",
-            SCENARIO,
-            "--duration",
-            str(duration),
+            scenario,
+            *([] if duration is None else ["--duration", str(duration)]),
             "--out",
             str(tmp_path / "out"),
         ],
@@ -104,7 +105,7 @@ def _start(tmp_path: Path, duration: float) -> tuple[subprocess.Popen, Path]:
         start_new_session=True,
     )
     deadline = time.monotonic() + BOUND_S
-    while "under torque control" not in err.read_text(errors="replace"):
+    while err.read_text(errors="replace").count("under torque control") < robots:
         if proc.poll() is not None or time.monotonic() > deadline:
             os.killpg(proc.pid, signal.SIGKILL) if proc.poll() is None else None
             raise AssertionError(f"the run did not start: {err.read_text()[-2000:]}")
@@ -285,3 +286,33 @@ def test_two_fr3_identify_then_move_the_box(tmp_path):
         assert (r.folder / name).is_file(), name
     failed = [c for c in check_claims(r, {}) if not c.passed]
     assert not failed, [(c.id, c.measured, c.op, c.reference) for c in failed]
+
+
+def test_a_dead_controller_of_two_stops_both_arms_with_the_data_kept(tmp_path):
+    """franka-dual-box, one controller process killed during the identification: the run is
+    `aborted` naming that robot and the identification, the other arm's controller was told to
+    stop and ended in its safe stop, the rows of both sent before are in trajectory.h5, no
+    move session was started, and every process is gone."""
+    proc, _ = _start(tmp_path, None, "franka-dual-box", robots=2)
+    try:
+        time.sleep(2.0)
+        ctrl = sorted(p for p, cmd in _children(proc.pid) if "spawn_main" in cmd)
+        assert len(ctrl) == 2, _children(proc.pid)
+        os.kill(ctrl[1], signal.SIGKILL)
+        rc = _finish(proc)
+    finally:
+        _kill(proc)
+    folder = tmp_path / "out" / "franka-dual-box"
+    meta = json.loads((folder / "meta.json").read_text())
+    assert meta["status"] == "aborted" and rc == 3, meta
+    assert "identification" in meta["diagnosis"] and "controller process died" in meta["diagnosis"]
+    fm = meta["franka"]
+    assert "move" not in fm
+    ident = fm["identification"]
+    dead = ident["controller_pids"].index(ctrl[1]) + 1
+    other = 3 - dead
+    assert f"robot {dead}'s controller" in meta["diagnosis"]
+    assert ident[f"robot{other}"]["safe_stop"] == "damping, then motion finished"
+    tr = _read(folder)
+    assert len(tr["t"]) > 500 and np.all(np.isfinite(tr["f"]))
+    assert not _alive(ident["server_pid"]) and not any(map(_alive, ident["controller_pids"]))

@@ -140,7 +140,7 @@ def run_cmd(
     host: str | None = typer.Option(
         None,
         "--host",
-        help="a Franka scenario on this robot instead of franky-sim (franka.host; docs/franka.md)",
+        help="a Franka scenario on this robot instead of franky-sim, two arms: ADDR1,ADDR2 (franka.host; docs/franka.md)",
     ),
 ) -> None:
     """Run one scenario and write its run folder."""

@@ -239,7 +239,7 @@ class FrankaSpec(Strict):
     """How a run on Franka arms (``[sim] engine = "franka"``, the franka extra) reaches its robots and keeps them safe (coforce.sim.franka; docs/franka.md). Without ``host`` the run starts franky-sim, a simulator that speaks the robot's own protocol, on loopback."""
 
     host: str | None = None
-    """The robot's address (a real FR3; ``coforce run --host``); none: start franky-sim on 127.0.0.1 (and 127.0.0.2, … for more robots)."""
+    """The robot's address (a real FR3; ``coforce run --host``), two robots' addresses comma-separated in arm order; none: start franky-sim on 127.0.0.1 (and 127.0.0.2, … for more robots)."""
     force_source: Literal["auto", "robot", "observer"] = "auto"
     """The contact force the law reads: "robot" (libfranka's O_F_ext_hat_K), "observer" (coforce's momentum observer on joint signals), "auto" (the robot's when it is not all zero at the start: franky-sim leaves it zero)."""
     observer_gain_per_s: Pos = 200.0

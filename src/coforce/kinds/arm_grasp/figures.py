@@ -50,7 +50,14 @@ def plot_identification(ident: dict, path: Path, *, title: str) -> None:
     plt.close(fig)
 
 
-def plot_move(tr, squeeze_des_N: float, path: Path, *, title: str) -> None:
+def plot_move(
+    tr,
+    squeeze_des_N: float,
+    path: Path,
+    *,
+    title: str,
+    estimate: str = "noise, filter lag, bias, tool-mass error",
+) -> None:
     """Box position, squeeze force (true and each arm's estimate along the line) and weld gap."""
     plt = _plt()
     fig, ax = plt.subplots(1, 3, figsize=(15, 4), constrained_layout=True)
@@ -76,7 +83,7 @@ def plot_move(tr, squeeze_des_N: float, path: Path, *, title: str) -> None:
         tr.t, np.linalg.norm((tr["f_hat"] - tr["f"]).reshape(len(tr), -1, 3), axis=2), lw=0.7
     )
     ax[2].set_title(
-        "|f̂_i − f_i|: each arm's force-estimate error [N]\n(noise, filter lag, bias, tool-mass error)",
+        f"|f̂_i − f_i|: each arm's force-estimate error [N]\n({estimate})",
         fontsize=9,
     )
     for a in ax:

@@ -680,4 +680,9 @@ def arm_grasp_figures(setup: ArmGraspSetup, out: Outcome, figdir: Path) -> None:
     if ident is not None:
         plot_identification(ident, figdir / "fig15-singular-values.png", title=sc.name)
     if sc.scenario.task == "move":
-        plot_move(tr, sc.force.squeeze_N, figdir / "overview.png", title=sc.name)
+        what = (
+            "momentum observer against franky-sim's grasp force"
+            if sc.sim.engine == "franka"
+            else "noise, filter lag, bias, tool-mass error"
+        )
+        plot_move(tr, sc.force.squeeze_N, figdir / "overview.png", title=sc.name, estimate=what)
