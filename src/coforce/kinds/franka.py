@@ -44,6 +44,8 @@ from coforce.results.trajectory import Trajectory
 
 __all__ = [
     "FrankaRun",
+    "need_franka",
+    "check_friction",
     "run_franka",
     "controller_main",
     "franka_options",
@@ -66,6 +68,38 @@ SILENT_S = 2.0
 #: franky-sim runs on this long after the controllers end, so its record shows the robots come
 #: to rest (after a safe stop, a lost connection or the watchdog's stop) (chosen)
 LINGER_S = 1.0
+
+
+def need_franka(f, *, source: str) -> None:
+    """Before the build: pylibfranka (and franky-sim without a host) installed; a ScenarioError
+    (one line: what to install) otherwise."""
+    from coforce.errors import ScenarioError
+    from coforce.sim.franka import need_pylibfranka
+
+    try:
+        need_pylibfranka()
+        if f.host is None:
+            import franky_sim  # noqa: F401
+    except Exception as exc:  # noqa: BLE001 - one line: what to install
+        raise ScenarioError(
+            f"{exc}" if "pip install" in str(exc) else f"{exc}; pip install 'coforce[franka]'",
+            source=source,
+            field="sim.engine",
+        ) from None
+
+
+def check_friction(f, *, n_joints: int, arm: str, source: str) -> None:
+    """The observer's friction model has one value per joint of the arm (ScenarioError if not)."""
+    from coforce.errors import ScenarioError
+
+    for name in ("friction_viscous_Nms", "friction_coulomb_Nm"):
+        v = getattr(f, name)
+        if v is not None and len(v) != n_joints:
+            raise ScenarioError(
+                f"needs {n_joints} values (one per joint of {arm}), got {len(v)}",
+                source=source,
+                field=f"franka.{name}",
+            )
 
 
 def franka_options(f, *, host: str | None = None, robot_index: int = 0):

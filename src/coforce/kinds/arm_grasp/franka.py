@@ -34,7 +34,6 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from coforce.errors import ScenarioError
 from coforce.kinds.arm_grasp.run import (
     ArmGraspSetup,
     build_arm_grasp,
@@ -51,8 +50,10 @@ from coforce.kinds.arm_grasp.schema import ArmGraspScenario
 from coforce.kinds.base import Outcome
 from coforce.kinds.franka import (
     FrankaRun,
+    check_friction,
     finite_stat,
     franka_options,
+    need_franka,
     run_franka,
     server_spec,
     timing_metrics,
@@ -125,28 +126,9 @@ def _hosts(sc: ArmGraspScenario) -> list[str] | None:
 
 def franka_grasp(sc: ArmGraspScenario, *, source: str) -> FrankaGraspSetup:
     """Check and build (in ``coforce run``): the set-up as on coforce's plant, the jobs."""
-    from coforce.sim.franka import need_pylibfranka
-
-    try:
-        need_pylibfranka()
-        if sc.franka.host is None:
-            import franky_sim  # noqa: F401
-    except Exception as exc:  # noqa: BLE001 - one line: what to install
-        raise ScenarioError(
-            f"{exc}" if "pip install" in str(exc) else f"{exc}; pip install 'coforce[franka]'",
-            source=source,
-            field="sim.engine",
-        ) from None
+    need_franka(sc.franka, source=source)
     setup = build_arm_grasp(sc, source=source)
-    n = setup.ctl_robots[0].n
-    for name in ("friction_viscous_Nms", "friction_coulomb_Nm"):
-        v = getattr(sc.franka, name)
-        if v is not None and len(v) != n:
-            raise ScenarioError(
-                f"needs {n} values (one per joint of the arm), got {len(v)}",
-                source=source,
-                field=f"franka.{name}",
-            )
+    check_friction(sc.franka, n_joints=setup.ctl_robots[0].n, arm="the arm", source=source)
     payload = {"scenario": sc.model_dump(mode="python", exclude_unset=True), "source": source}
     identify = None
     if sc.scenario.task == "squeeze-id" or sc.force.direction == "identify":

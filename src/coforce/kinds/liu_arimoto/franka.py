@@ -18,8 +18,10 @@ from coforce.errors import ScenarioError
 from coforce.kinds.base import Outcome
 from coforce.kinds.franka import (
     FrankaRun,
+    check_friction,
     finite_stat,
     franka_options,
+    need_franka,
     run_franka,
     server_spec,
     timing_metrics,
@@ -64,8 +66,6 @@ def _f0(setup: Setup) -> np.ndarray:
 
 
 def _franka(sc: Scenario, *, base_dir: Path | None, source: str) -> FrankaSetup:
-    from coforce.sim.franka import need_pylibfranka
-
     if sc.franka.host is None:
         if sc.robot.model != "fr3":
             raise ScenarioError(
@@ -80,26 +80,9 @@ def _franka(sc: Scenario, *, base_dir: Path | None, source: str) -> FrankaSetup:
                 source=source,
                 field="surface.type",
             )
-    try:
-        need_pylibfranka()
-        if sc.franka.host is None:
-            import franky_sim  # noqa: F401
-    except Exception as exc:  # noqa: BLE001 - one line: what to install
-        raise ScenarioError(
-            f"{exc}" if "pip install" in str(exc) else f"{exc}; pip install 'coforce[franka]'",
-            source=source,
-            field="sim.engine",
-        ) from None
+    need_franka(sc.franka, source=source)
     setup = build(_longer(sc), base_dir=base_dir, source=source)
-    n = setup.robot.n
-    for name in ("friction_viscous_Nms", "friction_coulomb_Nm"):
-        v = getattr(sc.franka, name)
-        if v is not None and len(v) != n:
-            raise ScenarioError(
-                f"needs {n} values (one per joint of {setup.robot.name}), got {len(v)}",
-                source=source,
-                field=f"franka.{name}",
-            )
+    check_friction(sc.franka, n_joints=setup.robot.n, arm=setup.robot.name, source=source)
     payload = {
         "scenario": sc.model_dump(mode="python", exclude_unset=True),
         "base_dir": None if base_dir is None else str(base_dir),
