@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import importlib.util
 import json
 import math
 import os
@@ -1116,6 +1117,18 @@ def test_an_empty_table_names_its_missing_key(tmp_path, capfd, name, table, key)
     case.data[table] = {}
     line = check_rejected(case, capfd, "regressions")
     assert f"{table}.{key}: required field is missing" in line
+
+
+@pytest.mark.skipif(
+    importlib.util.find_spec("franky_sim") is None, reason="the FR3 comes with the franka extra"
+)
+def test_a_redundant_arms_seed_out_of_all_reach_is_one_line(tmp_path, capfd):
+    """A 7-joint arm's IK seed of 1e300 rad: pink's QP finds no step within the joint limits
+    (it used to be a raw pink.exceptions.NoSolutionFound from the build)."""
+    case = Case("franka-dual-box", "q_seed_rad huge", "box.centre_m", True, base("franka-dual-box"))
+    case.data["arms"]["q_seed_rad"][0][3] = 1e300
+    line = check_rejected(case, capfd, "regressions")
+    assert "found no step towards the task's start" in line
 
 
 def test_a_built_in_task_on_a_user_surface_is_refused(tmp_path, capfd):

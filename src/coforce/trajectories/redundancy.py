@@ -170,8 +170,17 @@ def posture_ik(
     data = robot.new_data()
     zero = np.zeros(robot.n)
     err = np.inf
+    from pink.exceptions import NoSolutionFound
+
     for _ in range(max_iter):
-        v = pink.solve_ik(conf, [frame, posture], 1.0, solver=_qp_solver(), limits=qp_limits)
+        try:
+            v = pink.solve_ik(conf, [frame, posture], 1.0, solver=_qp_solver(), limits=qp_limits)
+        except NoSolutionFound:  # the limits leave no step: out of reach within them
+            raise ModelError(
+                f"inverse kinematics of {robot.name} found no step towards the task's start at "
+                f"position {np.round(np.asarray(sample.p), 4).tolist()} m within the joint "
+                "limits: unreachable"
+            ) from None
         conf.integrate_inplace(v, 1.0)
         e = task_terms(robot, data, conf.q, zero, sample, mode)[0]
         err_new = float(np.max(np.abs(e)))
