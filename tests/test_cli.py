@@ -41,6 +41,26 @@ def test_list_shows_every_library_scenario(capsys):
         assert name in out
 
 
+def test_version_and_short_help(capsys):
+    """--version prints the installed version; -h is --help on every command; help text is
+    plain: units such as "[s]" are kept (rich markup took "[s]" for strike-through), flags show
+    no "<bool>", repeatable overrides show what they take."""
+    from importlib.metadata import version
+
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out.strip() == f"coforce {version('coforce')}"
+    for args in (["-h"], ["run", "-h"], ["sweep", "-h"], ["node", "-h"], ["reproduce", "-h"]):
+        assert main(args) == 0, args
+        out = capsys.readouterr().out
+        assert out.startswith("Usage: coforce"), (args, out[:200])
+        assert "<bool>" not in out and "[/" not in out, (args, out)
+    main(["run", "--help"])
+    out = capsys.readouterr().out
+    assert "override scenario.duration_s [s]" in out and "--set KEY=VALUE" in out
+    main(["sweep", "--help"])
+    assert "--duration" in capsys.readouterr().out  # as on run, reproduce and launch
+
+
 def test_run_writes_the_run_folder(tmp_path):
     rc = main(
         [

@@ -30,7 +30,7 @@ DURATION_S = 0.6  # chosen: the force error settles in ~0.2 s, s in ~0.1 s
 
 needs_data = pytest.mark.skipif(
     not extra_installed("robots"),
-    reason="example-robot-data is not installed (pip install 'coforce[robots]')",
+    reason="example-robot-data is not installed (pip install '.[robots]')",
 )
 # the module fixtures below build and run the scenario once: keep their tests in one worker
 pytestmark = pytest.mark.xdist_group("cooperation_pandas")

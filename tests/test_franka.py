@@ -18,8 +18,8 @@ import h5py
 import numpy as np
 import pytest
 
-pytest.importorskip("pylibfranka", reason="needs the franka extra: pip install 'coforce[franka]'")
-pytest.importorskip("franky_sim", reason="needs the franka extra: pip install 'coforce[franka]'")
+pytest.importorskip("pylibfranka", reason="needs the franka extra: pip install '.[franka]'")
+pytest.importorskip("franky_sim", reason="needs the franka extra: pip install '.[franka]'")
 
 # real time: these run one after the other in one worker
 pytestmark = pytest.mark.xdist_group("franka")

@@ -154,6 +154,45 @@ def test_reproduce_skips_the_franka_scenarios_without_the_extra_and_says_why(mon
     monkeypatch.setattr(builtins, "__import__", no_franka)
     why = reproduce.missing_extras(names)
     assert set(why) == set(names[:2])
-    assert why[names[0]] == (
-        "skipped: needs pylibfranka and franky-sim (pip install 'coforce[franka]')"
-    )
+    assert why[names[0]] == ("skipped: needs pylibfranka and franky-sim (pip install '.[franka]')")
+
+
+def test_the_claims_a_reproduction_skips_are_counted(monkeypatch):
+    """Without the franka extra, the Franka scenarios' claims are the ones not checked: counted
+    from their files, named with the install line the README uses."""
+    import tomllib
+
+    from coforce import reproduce
+    from coforce.scenarios.library import library_path
+
+    monkeypatch.setattr(reproduce, "extra_installed", lambda extra: extra != "franka")
+    names = reproduce.paper_scenarios()
+    franka = [
+        n
+        for n in names
+        if tomllib.loads(library_path(n).read_text())["scenario"]["paper"].get("extra") == "franka"
+    ]
+    want = sum(len(tomllib.loads(library_path(n).read_text())["claims"]) for n in franka)
+    assert len(franka) == 3 and want > 0
+    assert reproduce.unchecked_claims(names) == [("franka", want, franka)]
+    monkeypatch.setattr(reproduce, "extra_installed", lambda extra: True)
+    assert reproduce.unchecked_claims(names) == []
+
+
+def test_the_report_says_which_claims_were_not_checked(tmp_path, monkeypatch):
+    """`coforce report` on a folder without the Franka runs, the franka extra missing: the top
+    of report.html says how many claims were not checked and the install line; with the runs
+    there (or the extra installed) it says nothing of the kind."""
+    from coforce import reproduce
+    from coforce.cli import main
+
+    monkeypatch.setattr(reproduce, "extra_installed", lambda extra: extra != "franka")
+    (tmp_path / "out").mkdir()
+    assert main(["report", str(tmp_path / "out"), "--animate", "none"]) == 0
+    page = (tmp_path / "out" / "report.html").read_text()
+    ((_, count, names),) = reproduce.unchecked_claims(reproduce.paper_scenarios())
+    assert f"{count} claims not checked ({len(names)} scenarios skipped" in page
+    assert "pip install '.[franka]'" in page
+    monkeypatch.setattr(reproduce, "extra_installed", lambda extra: True)
+    assert main(["report", str(tmp_path / "out"), "--animate", "none"]) == 0
+    assert "claims not checked" not in (tmp_path / "out" / "report.html").read_text()

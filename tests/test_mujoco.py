@@ -143,12 +143,12 @@ def test_without_mujoco_it_is_skipped_with_a_reason(tmp_path, monkeypatch, capsy
 
     monkeypatch.setitem(sys.modules, "mujoco", None)  # import mujoco now raises ImportError
     assert (
-        "pip install 'coforce[mujoco]'"
+        "pip install '.[mujoco]'"
         in missing_extras(["mujoco-rigid-grasp-trapezoid"])["mujoco-rigid-grasp-trapezoid"]
     )
     rc = main(["run", "mujoco-rigid-grasp-trapezoid", "--out", str(tmp_path), "--duration", "0.1"])
     err = capsys.readouterr().err
-    assert rc == 2 and "pip install 'coforce[mujoco]'" in err and len(err.strip().splitlines()) == 1
+    assert rc == 2 and "pip install '.[mujoco]'" in err and len(err.strip().splitlines()) == 1
 
 
 @pytest.mark.parametrize(

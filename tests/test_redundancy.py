@@ -40,7 +40,7 @@ from coforce.trajectories.tasks import TaskSample, circle_on_tilting_plane, join
 
 pytestmark = pytest.mark.skipif(
     not extra_installed("robots"),
-    reason="example-robot-data is not installed (pip install 'coforce[robots]')",
+    reason="example-robot-data is not installed (pip install '.[robots]')",
 )
 # the module fixtures below are built once, in one xdist worker
 shared = pytest.mark.xdist_group("test_redundancy")

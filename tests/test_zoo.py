@@ -30,7 +30,7 @@ def _installed() -> bool:
 
 # example-robot-data ships data only (no Python module to importorskip): look for its files.
 needs_data = pytest.mark.skipif(
-    not _installed(), reason="example-robot-data is not installed (pip install 'coforce[robots]')"
+    not _installed(), reason="example-robot-data is not installed (pip install '.[robots]')"
 )
 
 NAMES = zoo.model_names()
@@ -114,7 +114,7 @@ def test_missing_package_is_one_line(monkeypatch):
     with pytest.raises(ModelError) as e:
         zoo.load_model("panda")
     assert str(e.value) == (
-        "robot model \"panda\" needs the example-robot-data package: pip install 'coforce[robots]'"
+        "robot model \"panda\" needs the example-robot-data package: pip install '.[robots]'"
     )
     with pytest.raises(ModelError, match='robot model "z1" needs'):
         zoo.load_model("z1")

@@ -14,16 +14,43 @@ import sys
 from pathlib import Path
 
 import typer
+from rich.markup import escape
 
 from coforce import interrupts
 from coforce.errors import CoforceError
+
+#: help as plain text: rich markup would eat a unit such as "[s]" (strike-through) and print
+#: "<bool>" for flags; -h as well as --help
+_HELP = {
+    "rich_markup_mode": None,
+    "context_settings": {"help_option_names": ["-h", "--help"]},
+}
 
 app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     help="Model-based motion and force control of constrained robots (Liu & Arimoto 1996, ...).",
+    **_HELP,
 )
+
+
+def _version(value: bool) -> None:
+    if value:
+        from importlib.metadata import version
+
+        print(f"coforce {version('coforce')}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(
+        False, "--version", callback=_version, is_eager=True, help="print the version and exit"
+    ),
+) -> None:
+    """Model-based motion and force control of constrained robots (Liu & Arimoto 1996, ...)."""
+
 
 OutOpt = typer.Option(
     Path("coforce-out"), "--out", help="output folder; each run writes OUT/<scenario>/"
@@ -130,7 +157,10 @@ def run_cmd(
         None, "--duration", help="override scenario.duration_s [s]"
     ),
     set_: list[str] = typer.Option(
-        [], "--set", help="override a field: dotted.key=value (TOML syntax), repeatable"
+        [],
+        "--set",
+        metavar="KEY=VALUE",
+        help="override a field: dotted.key=value (TOML syntax), repeatable",
     ),
     force: bool = typer.Option(
         False,
@@ -159,7 +189,7 @@ def run_cmd(
             overrides=set_ + _force(scenario, force) + _host(host),
             before=_warn,
         )
-    c.print(f"[bold]{r.name}[/]: {r.status} → {r.folder}")
+    c.print(f"[bold]{escape(r.name)}[/]: {r.status} → {escape(str(r.folder))}")
     import json
 
     for note in json.loads((r.folder / "meta.json").read_text()).get("notes") or []:
@@ -238,7 +268,9 @@ def _force(scenario: str, force: bool) -> list[str]:
 
 @app.command("reproduce")
 def reproduce_cmd(
-    names: list[str] = typer.Argument(None, help="paper scenarios to run (default: all)"),
+    names: list[str] = typer.Argument(
+        None, metavar="NAME", help="paper scenarios to run (default: all)"
+    ),
     out: Path = OutOpt,
     duration: float | None = typer.Option(
         None,
@@ -263,13 +295,16 @@ def reproduce_cmd(
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
     from rich.table import Table
 
-    from coforce.reproduce import paper_scenarios, reproduce
+    from coforce.reproduce import paper_scenarios, reproduce, unchecked_claims
 
     _check_animate(animate)
     if duration is not None and not duration > 0:
         raise CoforceError(f"--duration must be > 0, got {duration}")
     c = Console() if sys.stdout.isatty() else Console(width=150)
-    expected = len(names) if names else len(paper_scenarios())
+    from coforce.reproduce import missing_extras
+
+    wanted = names or paper_scenarios()
+    expected = len(wanted) - len(missing_extras(wanted))  # the bar counts the runs only
     with Progress(
         TextColumn("[bold]reproduce[/] {task.description}"),
         BarColumn(),
@@ -281,11 +316,14 @@ def reproduce_cmd(
         seen: list[str] = []
 
         def step(n: str) -> None:
+            if "(skipped:" in n:  # not a step of the bar: said, and counted at the end
+                prog.console.print(f"  {n}", markup=False)
+                return
             if seen:
                 prog.advance(task)
             seen.append(n)
             if "(" in n:  # a skipped scenario and why
-                prog.console.print(f"  {n}")
+                prog.console.print(f"  {n}", markup=False)  # "pip install '.[mujoco]'"
             prog.update(task, description=n.split(" (")[0], total=max(expected, len(seen)))
 
         runs, claims = reproduce(
@@ -312,12 +350,10 @@ def reproduce_cmd(
     c.print(table)
     for r in runs.values():
         if r.status != "complete":
-            c.print(f"[red]{r.name}: {r.status}: {r.diagnosis}[/]")
+            c.print(f"[red]{escape(f'{r.name}: {r.status}: {r.diagnosis}')}[/]")
     study = out / "rigid-grasp-speed-study" / "study.json"
     if study.exists():
         import json
-
-        from rich.markup import escape
 
         d = json.loads(study.read_text())
         st = Table(
@@ -344,10 +380,18 @@ def reproduce_cmd(
     from coforce.bench import bench_rows
     from coforce.report.html import write_report
 
-    report = write_report(out, animate=animate, bench_rows=bench_rows)
+    unchecked = unchecked_claims(names or paper_scenarios())
+    report = write_report(out, animate=animate, bench_rows=bench_rows, unchecked=unchecked)
     c.print(
         f"{len(claims) - n_fail}/{len(claims)} claims hold; run folders in {out}/; report: {report}"
     )
+    for extra, count, skipped in unchecked:
+        c.print(
+            f"{count} claims not checked ({len(skipped)} scenarios skipped: "
+            f"{', '.join(skipped)}): pip install '.[{extra}]'",
+            markup=False,
+            style="yellow",
+        )
     if n_fail or any(r.status != "complete" for r in runs.values()):
         raise typer.Exit(1)
 
@@ -375,7 +419,12 @@ def report_cmd(
         raise CoforceError(
             f"{out}: no such folder (run `coforce reproduce` first, or name its --out folder)"
         )
-    print(f"report: {write_report(out, animate=animate, bench_rows=bench_rows)}")
+    from coforce.reproduce import paper_scenarios, unchecked_claims
+
+    unchecked = unchecked_claims(paper_scenarios())
+    print(
+        f"report: {write_report(out, animate=animate, bench_rows=bench_rows, unchecked=unchecked)}"
+    )
 
 
 @app.command("bench")
@@ -423,12 +472,20 @@ def sweep_cmd(
         ..., help="a scenario (name or .toml) with --param, or a sweep file / shipped sweep name"
     ),
     param: list[str] = typer.Option(
-        [], "--param", help="dotted.key=v1,v2,... (TOML values), repeatable: the grid"
+        [],
+        "--param",
+        metavar="KEY=V1,V2,...",
+        help="dotted.key=v1,v2,... (TOML values), repeatable: the grid",
     ),
     seeds: int | None = typer.Option(
         None, "--seeds", help="also run scenario.seed = 0 … N−1 at every point"
     ),
-    set_: list[str] = typer.Option([], "--set", help="a fixed override of every point, repeatable"),
+    set_: list[str] = typer.Option(
+        [], "--set", metavar="KEY=VALUE", help="a fixed override of every point, repeatable"
+    ),
+    duration: float | None = typer.Option(
+        None, "--duration", help="override every point's scenario.duration_s [s]"
+    ),
     out: Path = OutOpt,
     scheduler: str | None = typer.Option(
         None,
@@ -459,6 +516,8 @@ def sweep_cmd(
             spec.seeds = seeds
     else:
         spec = SweepSpec(target, [parse_param(p) for p in param], seeds=seeds, fixed=list(set_))
+    if duration is not None:
+        spec.fixed.append(f"scenario.duration_s={duration!r}")
     if workers < 1:
         raise CoforceError(f"--workers must be >= 1, got {workers}")
     from coforce.results.atomic import check_writable
@@ -494,6 +553,7 @@ def sweep_cmd(
 node_app = typer.Typer(
     no_args_is_help=True,
     help="Start one node of a distributed run (the plant, or one robot's controller).",
+    **_HELP,
 )
 app.add_typer(node_app, name="node")
 
@@ -503,7 +563,7 @@ def _need_zenoh() -> None:
         import zenoh  # noqa: F401
     except ImportError:
         raise CoforceError(
-            "the distributed runtime needs eclipse-zenoh: pip install 'coforce[runtime]'"
+            "the distributed runtime needs eclipse-zenoh: pip install '.[runtime]'"
         ) from None
 
 
@@ -535,8 +595,15 @@ def _net(delay: list[str], loss: list[str], seed: int):
 ModeOpt = typer.Option(
     "lockstep", "--mode", help="lockstep (simulated time, exact) or realtime (wall-clock pacing)"
 )
-DelayOpt = typer.Option([], "--delay", help="inject a measurement delay: ROBOT=SAMPLES, repeatable")
-LossOpt = typer.Option([], "--loss", help="inject measurement loss: ROBOT=PROBABILITY, repeatable")
+DelayOpt = typer.Option(
+    [],
+    "--delay",
+    metavar="ROBOT=SAMPLES",
+    help="inject a measurement delay: ROBOT=SAMPLES, repeatable",
+)
+LossOpt = typer.Option(
+    [], "--loss", metavar="ROBOT=P", help="inject measurement loss: ROBOT=PROBABILITY, repeatable"
+)
 NetSeedOpt = typer.Option(0, "--net-seed", help="seed of the injected loss")
 LockTimeoutOpt = typer.Option(
     1.0, "--lockstep-timeout", help="lock-step watchdog: wall time to wait for a command [s]"
@@ -552,7 +619,7 @@ def launch_cmd(
         None, "--duration", help="override scenario.duration_s [s]"
     ),
     set_: list[str] = typer.Option(
-        [], "--set", help="override a field: dotted.key=value, repeatable"
+        [], "--set", metavar="KEY=VALUE", help="override a field: dotted.key=value, repeatable"
     ),
     timeout: float = typer.Option(
         600.0, "--timeout", help="stop everything after this wall time [s]"
@@ -605,7 +672,9 @@ def launch_cmd(
             f"the plant node stopped without finishing the run ({tail[0] if tail else 'no output'}); "
             f"its log and the controllers' are in {logs}"
         )
-    c.print(f"[bold]{meta['scenario']}[/]: {meta['status']} ({mode}) → {folder}")
+    c.print(
+        f"[bold]{escape(meta['scenario'])}[/]: {meta['status']} ({mode}) → {escape(str(folder))}"
+    )
     rt = folder / "runtime.json"
     if rt.exists():
         for i, r in enumerate(json.loads(rt.read_text())["robots"]):
@@ -643,7 +712,10 @@ def node_plant_cmd(
         None, "--duration", help="override scenario.duration_s [s]"
     ),
     set_: list[str] = typer.Option(
-        [], "--set", help="override a field, repeatable (the same on every node)"
+        [],
+        "--set",
+        metavar="KEY=VALUE",
+        help="override a field, repeatable (the same on every node)",
     ),
     delay: list[str] = DelayOpt,
     loss: list[str] = LossOpt,
@@ -702,7 +774,10 @@ def node_controller_cmd(
         help="the plant's run id (default: from the scenario's hash, as on the plant)",
     ),
     set_: list[str] = typer.Option(
-        [], "--set", help="override a field, repeatable (the same on every node)"
+        [],
+        "--set",
+        metavar="KEY=VALUE",
+        help="override a field, repeatable (the same on every node)",
     ),
     duration: float | None = typer.Option(
         None, "--duration", help="override scenario.duration_s [s] (as on the plant)"

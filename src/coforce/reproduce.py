@@ -55,7 +55,24 @@ def missing_extras(names) -> dict[str, str]:
         extra = papers[n].extra if n in papers else None
         if extra and not extra_installed(extra):
             what = _EXTRA_PACKAGES.get(extra, extra)
-            out[n] = f"skipped: needs {what} (pip install 'coforce[{extra}]')"
+            out[n] = f"skipped: needs {what} (pip install '.[{extra}]')"
+    return out
+
+
+def unchecked_claims(names) -> list[tuple[str, int, list[str]]]:
+    """(extra, claims not checked, scenarios) for each optional extra that is not installed,
+    among the paper scenarios ``names``: what a reproduction skipped."""
+    from coforce.kinds import load_scenario
+    from coforce.scenarios.library import library_path
+
+    papers = _papers()
+    by_extra: dict[str, list[str]] = {}
+    for n in missing_extras(names):
+        by_extra.setdefault(papers[n].extra, []).append(n)
+    out = []
+    for extra, scenarios in by_extra.items():
+        count = sum(len(load_scenario(library_path(n))[0].claims) for n in scenarios)
+        out.append((extra, count, scenarios))
     return out
 
 

@@ -349,7 +349,7 @@ def run_sweep(
             from dask.distributed import Client, LocalCluster, as_completed
         except ImportError:
             raise CoforceError(
-                "sweeps on dask need the sweep extra: pip install 'coforce[sweep]' (or run with --serial)"
+                "sweeps on dask need the sweep extra: pip install '.[sweep]' (or run with --serial)"
             ) from None
         cluster = None
         if scheduler:

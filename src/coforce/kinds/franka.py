@@ -82,7 +82,7 @@ def need_franka(f, *, source: str) -> None:
             import franky_sim  # noqa: F401
     except Exception as exc:  # noqa: BLE001 - one line: what to install
         raise ScenarioError(
-            f"{exc}" if "pip install" in str(exc) else f"{exc}; pip install 'coforce[franka]'",
+            f"{exc}" if "pip install" in str(exc) else f"{exc}; pip install '.[franka]'",
             source=source,
             field="sim.engine",
         ) from None

@@ -263,7 +263,7 @@ def _distribution(package: str, model: str, extra: str):
         return importlib.metadata.distribution(package)
     except importlib.metadata.PackageNotFoundError:
         raise ModelError(
-            f"robot model \"{model}\" needs the {package} package: pip install 'coforce[{extra}]'"
+            f"robot model \"{model}\" needs the {package} package: pip install '.[{extra}]'"
         ) from None
 
 

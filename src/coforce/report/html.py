@@ -305,13 +305,15 @@ def write_report(
     *,
     animate: str = "default",
     bench_rows: Callable[[dict], list[tuple]] | None = None,
+    unchecked: list[tuple[str, int, list[str]]] | None = None,
 ) -> Path:
     """Write ``out_dir/report.html`` from the run folders there; returns its path. ``animate``:
     "default" (draw the GIFs of DEFAULT_ANIMATIONS that are missing), "all" or "none"; every run
     with a ``figures/animation.gif`` gets a link to it. ``bench_rows``: makes the rows (figure,
     median, min, max, target, met) of ``out_dir/bench.json`` (``coforce bench --json``), i.e.
     coforce.bench.bench_rows, passed in by the caller (bench is above the report); None: no
-    benchmarks section."""
+    benchmarks section. ``unchecked``: (extra, claims, scenarios) of the scenarios skipped for
+    an extra that is not installed (coforce.reproduce.unchecked_claims), said at the top."""
     out_dir = Path(out_dir)
     if animate != "none":
         from coforce.report.animate import animate_run
@@ -452,7 +454,14 @@ def write_report(
         f"<style>{_CSS}</style><script>{_SELF_CHECK}</script></head><body><h1>coforce reproduction report</h1>"
         f'<p class="meta">coforce {__version__} · written {datetime.now(UTC).isoformat(timespec="seconds")} · '
         f"{len(runs)} runs in {html.escape(str(out_dir))}</p>"
-        f"<p><b>{total_ok}/{total} published claims hold.</b></p>" + _summary_table(summary)
+        f"<p><b>{total_ok}/{total} published claims hold.</b></p>"
+        + "".join(
+            f'<p class="notheld">{count} claims not checked ({len(names)} scenarios skipped: '
+            f"{html.escape(', '.join(names))}): <code>pip install '.[{html.escape(extra)}]'</code></p>"
+            for extra, count, names in (unchecked or [])
+            if not all(n in runs for n in names)
+        )
+        + _summary_table(summary)
     )
     path = out_dir / "report.html"
     from coforce.results.atomic import atomic_write

@@ -190,7 +190,7 @@ class PaperFigure(Strict):
     order: Annotated[int, Field(ge=0)] | None = None
     """Where the scenario comes in ``coforce reproduce``'s run, its table and the report: ascending; left out: after the numbered ones, by name [1]."""
     extra: Literal["mujoco", "robots", "franka"] | None = None
-    """The optional extra the scenario needs (``pip install 'coforce[mujoco]'``; "robots": the example-robot-data arms; "franka": pylibfranka and franky-sim): ``coforce reproduce`` runs it when that package is installed and otherwise skips it, saying why; left out: none."""
+    """The optional extra the scenario needs (``pip install '.[mujoco]'``; "robots": the example-robot-data arms; "franka": pylibfranka and franky-sim): ``coforce reproduce`` runs it when that package is installed and otherwise skips it, saying why; left out: none."""
 
 
 def paper_order(name: str, paper: PaperFigure | None) -> tuple:

@@ -1,5 +1,5 @@
 """The plant side of the one stepping loop on a Franka (FR3/Panda) through libfranka
-(``pip install 'coforce[franka]'``: pylibfranka, and franky-sim for the simulated robot).
+(``pip install '.[franka]'``: pylibfranka, and franky-sim for the simulated robot).
 
 :class:`FrankaPlant` is a :class:`~coforce.sim.loop.Plant` whose ``advance`` is the robot's
 1 kHz cycle: ``writeOnce(τ − g(q))`` (the robot adds its own gravity compensation, as a real
@@ -80,7 +80,7 @@ def need_pylibfranka():
     except ImportError:
         raise CoforceError(
             "a Franka run needs pylibfranka (and franky-sim for the simulated robot): "
-            "pip install 'coforce[franka]'"
+            "pip install '.[franka]'"
         ) from None
     return pylibfranka
 

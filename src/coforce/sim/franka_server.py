@@ -1,6 +1,6 @@
 """The robot side of a Franka run: franky-sim (a simulator that speaks the libfranka network
 protocol, MuJoCo inside) in a process of its own, its scene built from the scenario, recording
-the server-side truth (``pip install 'coforce[franka]'``).
+the server-side truth (``pip install '.[franka]'``).
 
 ``python -m coforce.sim.franka_server FILE`` (FILE: the JSON written by :func:`spec_json`
 for the run) builds the scene, binds each robot's libfranka

@@ -69,7 +69,7 @@ def _need_mujoco():
         from coforce.errors import CoforceError
 
         raise CoforceError(
-            "the MuJoCo plant needs the mujoco package: pip install 'coforce[mujoco]'"
+            "the MuJoCo plant needs the mujoco package: pip install '.[mujoco]'"
         ) from None
     if mujoco.get_mju_user_warning() is None:  # a handler the user installed is left alone
         mujoco.set_mju_user_warning(_on_warning)

@@ -46,7 +46,7 @@ class ArmsSpec(Strict):
     builtin: Literal["puma560", "planar3r"] | None = None
     """A shipped arm model, the same for every arm (its motor inertia and end-effector frame included); leave it out when giving model."""
     model: Literal[MODEL_NAMES] | None = None  # type: ignore[valid-type]
-    """An arm people have, the same for every arm, from the example-robot-data package (pip install 'coforce[robots]'): its URDF, tool frame and a chosen motor inertia (coforce.models.zoo); grippers locked. Leave it out when giving builtin."""
+    """An arm people have, the same for every arm, from the example-robot-data package (pip install '.[robots]'): its URDF, tool frame and a chosen motor inertia (coforce.models.zoo); grippers locked. Leave it out when giving builtin."""
     armature: bool = True
     """Add the arm's reflected motor inertia J_m·G² to H (the built-in arm's published one, a model arm's chosen one; needed at a 1 ms period); false drops it."""
     tool_offset_m: ToolOffset | None = None

@@ -51,7 +51,7 @@ class RobotSpec(Strict):
     builtin: Literal["puma560"] | None = "puma560"
     """A shipped arm model (its joint limits, motor inertia and end-effector frame included); leave it out when giving model or urdf."""
     model: Literal[MODEL_NAMES] | None = None  # type: ignore[valid-type]
-    """An arm people have, from the example-robot-data package (pip install 'coforce[robots]'): its URDF, tool frame, rest posture and a chosen motor inertia (coforce.models.zoo); grippers locked."""
+    """An arm people have, from the example-robot-data package (pip install '.[robots]'): its URDF, tool frame, rest posture and a chosen motor inertia (coforce.models.zoo); grippers locked."""
     urdf: str | None = None
     """A URDF file of a fixed-base arm, relative to the scenario file (or absolute); needs ee_frame."""
     ee_frame: str | None = None
