@@ -88,10 +88,9 @@ def test_new_users_report_shows_every_claim_with_its_figure(new_user):
         paper, fig = sc.scenario.paper.source, sc.scenario.paper.figure
         assert f"Reproduces <b>{escape(paper)}, {escape(fig)}</b>" in sec, name
         assert sec.count("data:image/png;base64,") >= 1, name  # its figure is there
-        assert (
-            f"beside the paper&#x27;s {escape(fig)}" in sec
-            or f"beside the paper's {escape(fig)}" in sec
-        ), name
+        # the caption says what the paper's figure shows, not that it is beside ours
+        assert f"to compare with {escape(paper)}, {escape(fig)}, which shows" in sec, name
+        assert "beside the paper" not in sec, name
     assert "<h2>Comparisons</h2>" in html and "Speed study" in html
     for name in DEFAULT_ANIMATIONS:
         assert (new_user.out / name / "figures" / "animation.gif").exists()

@@ -406,8 +406,11 @@ def write_report(
             if table:
                 parts.append(f"<p>{ok}/{k} claims hold.</p>{table}")
             for fig in sorted((folder / "figures").glob("*.png")):
-                cap = f"coforce: {html.escape(n)}, {html.escape(fig.stem)}" + (
-                    f" (beside the paper's {html.escape(paper.figure)})" if paper else ""
+                cap = f"coforce's run {html.escape(n)}: {html.escape(fig.stem)}" + (
+                    f"; to compare with {html.escape(paper.source)}, {html.escape(paper.figure)}, "
+                    f"which shows {html.escape(paper.shows)} (the paper's figure is not reproduced here)"
+                    if paper
+                    else ""
                 )
                 parts.append(_img(fig, cap))
             parts.append(_params(n, folder))

@@ -40,8 +40,11 @@ def plot_identification(ident: dict, path: Path, *, title: str) -> None:
         f"line within {m['force_squeeze_line_angle_deg']:.2f}°; tool axes {m['tool_axis_angle_deg']:.2f}° off",
         fontsize=9,
     )
+    from matplotlib.ticker import MaxNLocator
+
     for a in ax:
         a.set_xlabel("number of experiments k")
+        a.xaxis.set_major_locator(MaxNLocator(integer=True))  # a count
         a.grid(alpha=0.3, which="both")
         a.legend(fontsize=7)
     ax[0].set_ylabel("singular value [N]")

@@ -9,6 +9,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 from coforce.results.trajectory import Trajectory  # noqa: E402
 
@@ -89,6 +90,7 @@ def plot_singular_values(
             k[s > 0], s[s > 0], "o-" if j < true_dim else "x--", ms=3, lw=1, label=f"σ{j + 1}"
         )
     ax.set_xlabel("number of infeasible-setpoint experiments")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))  # a count
     ax.set_ylabel("singular values of [K_p Δx_1 … K_p Δx_k] [N]")
     ax.set_title(title)
     ax.grid(alpha=0.3, which="both")
