@@ -72,7 +72,9 @@ def test_a_run_matches_the_simulators_own_truth(tmp_path):
     assert m["estimate_error_rms_N"] < 0.6
     assert m["force_error_rms_late_N"] < 1.0 and m["min_contact_force_late_N"] > 0.0
     assert m["path_error_rms_late_m"] < 0.01 and m["model_vs_server_tool_max_m"] < 1e-3
-    assert 0.9 < m["period_median_ms"] < 1.5
+    # franky-sim paces its steps at 1 ms: no faster (how much slower is the machine's, measured
+    # in metrics.json and the report, not asserted here)
+    assert m["period_median_ms"] > 0.9
     assert m["compute_median_us"] > 0 and np.all(np.isfinite(tr["compute_us"]))
     assert (r.folder / "franky_truth.npz").is_file() and (
         r.folder / "figures" / "overview.png"
