@@ -408,6 +408,30 @@ def check_timing(duration_s: float, period_s: float, dt_s: float) -> None:
         )
 
 
+def check_franka(franka: FrankaSpec, period_s: float, *, engine: str, sensor_given: bool) -> None:
+    """The ``[franka]`` table only with ``sim.engine = "franka"``; then the robot's 1 kHz torque
+    loop, an observer that steps without overshoot, and no simulated force sensor."""
+    if engine != "franka":
+        if franka != FrankaSpec():
+            raise ValueError(
+                "franka: the [franka] table (and --host) can only be given with sim.engine = 'franka'; this "
+                f"scenario runs on the {engine!r} engine"
+            )
+        return
+    if abs(period_s - 1e-3) > 1e-12:
+        raise ValueError(
+            f"control.period_s: a Franka runs its torque loop at 1 kHz, so the period must be 0.001 s, got {period_s}"
+        )
+    if franka.observer_gain_per_s * period_s >= 1:
+        raise ValueError(
+            f"franka.observer_gain_per_s: K_O * control.period_s must be below 1 (the sampled observer steps without overshoot), got {franka.observer_gain_per_s}"
+        )
+    if sensor_given:
+        raise ValueError(
+            "sensor: a Franka run reads the robot's own force estimate or coforce's observer, not a simulated sensor; remove [sensor]"
+        )
+
+
 def check_engine(sim: EngineSpec, period_s: float) -> None:
     """Shared checks of the MuJoCo [sim] fields, when ``engine = "mujoco"`` (else they are unused)."""
     if sim.engine != "mujoco":

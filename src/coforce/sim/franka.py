@@ -48,6 +48,8 @@ __all__ = [
     "FrankaPlant",
     "FrankaGraspPlant",
     "FrankaLog",
+    "RowBatches",
+    "TIMING_SIGNALS",
     "FRANKA_UNITS",
     "need_pylibfranka",
     "LATE_PERIOD_MS",
@@ -67,7 +69,7 @@ FRANKA_UNITS = {
     "f": "N (server-side truth: the simulator's contact force on the tool sphere, on the normal)",
     "f_meas": "N (the estimate the law used: the robot's O_F_ext_hat_K or the momentum observer)",
     "tau_sent": "N*m (written to the robot: the law's torque minus gravity)",
-    "t_robot": "s (RobotState.time minus the surface's t = 0)",
+    "t_robot": "s (RobotState.time minus the run's t = 0)",
     "period_ms": "ms (wall clock, readOnce to readOnce)",
     "compute_us": "us (readOnce returned to the command known: the estimate and the law)",
     "missed": "cycles missed before this sample (robot time step / 1 ms - 1)",
@@ -401,6 +403,30 @@ class FrankaPlant:
         return s_new
 
 
+#: what the plant adds to every logged row: the torque sent and the robot's timing
+TIMING_SIGNALS = ("tau_sent", "t_robot", "period_ms", "missed", "compute_us")
+
+
+class RowBatches:
+    """A controller process's logged rows, sent every ``batch`` rows to ``send`` as one array per
+    signal (another process keeps them: a killed controller loses at most one batch)."""
+
+    def __init__(self, send, batch: int = 50):
+        self.send, self.batch, self._rows = send, int(batch), []
+
+    def add(self, row: dict) -> None:
+        self._rows.append(row)
+        if len(self._rows) >= self.batch:
+            self.flush()
+
+    def flush(self) -> None:
+        """Send the rows kept since the last flush, stacked: one array per signal (pickling 20
+        arrays costs a tenth of pickling 50 dicts of small arrays, and the loop waits for it)."""
+        if self._rows:
+            rows, self._rows = self._rows, []
+            self.send({k: np.array([r[k] for r in rows], float) for k in rows[0]})
+
+
 class FrankaLog(ArmLog):
     """The single-arm log (:class:`~coforce.sim.simulate.ArmLog`) plus the robot's timing and
     the torque sent; every ``batch`` rows go to ``send`` as one array per signal (another
@@ -410,23 +436,17 @@ class FrankaLog(ArmLog):
 
     def __init__(self, desired, *, m: int, n: int, divergence_rad: float, send, batch: int = 50):
         super().__init__(desired, m=m, n=n, divergence_rad=divergence_rad)
-        self.send, self.batch, self._rows = send, int(batch), []
+        self._batches = RowBatches(send, batch)
 
     def row(self, t: float, ys, step: GroupStep, truth: Mapping[str, Any]) -> dict[str, Any]:
         out = super().row(t, ys, step, truth)
-        for k in ("tau_sent", "t_robot", "period_ms", "missed", "compute_us"):
+        for k in TIMING_SIGNALS:
             out[k] = truth[k]
-        self._rows.append(out)
-        if len(self._rows) >= self.batch:
-            self.flush()
+        self._batches.add(out)
         return out
 
     def flush(self) -> None:
-        """Send the rows kept since the last flush, stacked: one array per signal (pickling 20
-        arrays costs a tenth of pickling 50 dicts of small arrays, and the loop waits for it)."""
-        if self._rows:
-            rows, self._rows = self._rows, []
-            self.send({k: np.array([r[k] for r in rows], float) for k in rows[0]})
+        self._batches.flush()
 
 
 class FrankaGraspPlant(FrankaPlant):

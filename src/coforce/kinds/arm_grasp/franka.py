@@ -60,6 +60,7 @@ from coforce.kinds.franka import (
 )
 from coforce.results.trajectory import Trajectory
 from coforce.sim.arm_grasp_simulate import ARM_GRASP_UNITS, squeeze_along_line
+from coforce.sim.franka import FRANKA_UNITS, TIMING_SIGNALS, RowBatches
 from coforce.sim.guards import ReadingGuard
 
 __all__ = [
@@ -67,7 +68,6 @@ __all__ = [
     "franka_grasp",
     "franka_grasp_arm",
     "execute_franka_grasp",
-    "franka_grasp_metrics",
     "FRANKA_GRASP_UNITS",
     "stack_robots",
 ]
@@ -77,15 +77,11 @@ ROBOT_UNITS = {
     "q": "rad",
     "dq": "rad/s",
     "tau": "N*m (the law's torque, gravity included)",
-    "tau_sent": "N*m (written to the robot: the law's torque minus gravity)",
     "x": "m (base axes, the arm's own grasp position)",
     "x_des": "m (base axes)",
     "f_hat": "N (base axes, the force on the load the law read)",
     "z": "N*s (base axes)",
-    "t_robot": "s (RobotState.time minus the robot's t = 0)",
-    "period_ms": "ms (wall clock, readOnce to readOnce)",
-    "compute_us": "us (readOnce returned to the command known)",
-    "missed": "cycles missed before this sample",
+    **{k: FRANKA_UNITS[k] for k in TIMING_SIGNALS},
 }
 
 #: the two robots on one time axis (world axes unless said; arms stacked along the last axis)
@@ -191,36 +187,23 @@ class FrankaGraspLog:
     units = ROBOT_UNITS
 
     def __init__(self, send, batch: int = 50):
-        self.send, self.batch, self._rows = send, int(batch), []
+        self._batches = RowBatches(send, batch)
 
     def setpoints(self, t: float) -> list:
         return [None]
 
     def row(self, t: float, ys, step, truth) -> dict[str, Any]:
         info = step.info.robots[0]
-        out = {k: truth[k] for k in ("q", "dq", "tau", "tau_sent", "t_robot", "period_ms")}
-        out.update(
-            {
-                "x": info["x"],
-                "x_des": info["x_des"],
-                "f_hat": info["f_hat"],
-                "z": info["z"],
-                "compute_us": truth["compute_us"],
-                "missed": truth["missed"],
-            }
-        )
-        self._rows.append(out)
-        if len(self._rows) >= self.batch:
-            self.flush()
+        out = {k: truth[k] for k in ("q", "dq", "tau", *TIMING_SIGNALS)}
+        out.update({k: info[k] for k in ("x", "x_des", "f_hat", "z")})
+        self._batches.add(out)
         return out
 
     def check(self, row, t: float) -> None:
         pass
 
     def flush(self) -> None:
-        if self._rows:
-            rows, self._rows = self._rows, []
-            self.send({k: np.array([r[k] for r in rows], float) for k in rows[0]})
+        self._batches.flush()
 
 
 def franka_grasp_arm(payload: dict, index: int, send):
@@ -434,7 +417,3 @@ def _outcome(tr, status, diagnosis, wall, meta, files, ident, metrics) -> Outcom
         min_samples=0,
         data=(ident, metrics),
     )
-
-
-def franka_grasp_metrics(fs: FrankaGraspSetup, out: Outcome) -> dict:
-    return dict(out.data[1])

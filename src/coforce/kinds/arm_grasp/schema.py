@@ -29,6 +29,7 @@ from coforce.scenarios.fields import (
     Strict,
     Vec3,
     check_bases,
+    check_franka,
     check_period_table,
     check_timing,
 )
@@ -321,12 +322,13 @@ class ArmGraspScenario(Strict):
         return self
 
     def _check_franka(self) -> None:
+        check_franka(
+            self.franka,
+            self.control["period_s"],
+            engine=self.sim.engine,
+            sensor_given=self.sensor != WristSensorSpecTOML(),
+        )
         if self.sim.engine != "franka":
-            if self.franka != FrankaSpec():
-                raise ValueError(
-                    "franka: the [franka] table (and --host) can only be given with sim.engine = 'franka'; this "
-                    f"scenario runs on the {self.sim.engine!r} engine"
-                )
             return
         if self.arms.model not in ("fr3", "panda"):
             raise ValueError(
@@ -335,18 +337,6 @@ class ArmGraspScenario(Strict):
         if self.arms.model != "fr3" and self.franka.host is None:
             raise ValueError(
                 "arms.model: franky-sim simulates the FR3: arms.model must be 'fr3' (or give franka.host)"
-            )
-        if abs(self.control["period_s"] - 1e-3) > 1e-12:
-            raise ValueError(
-                f"control.period_s: a Franka runs its torque loop at 1 kHz, so the period must be 0.001 s, got {self.control['period_s']}"
-            )
-        if self.franka.observer_gain_per_s * self.control["period_s"] >= 1:
-            raise ValueError(
-                f"franka.observer_gain_per_s: K_O * control.period_s must be below 1 (the sampled observer steps without overshoot), got {self.franka.observer_gain_per_s}"
-            )
-        if self.sensor != WristSensorSpecTOML():
-            raise ValueError(
-                "sensor: a Franka run reads the robot's own force estimate or coforce's observer, not a simulated wrist sensor; remove [sensor]"
             )
         if any(self.tool.mass_kg) or any(self.tool.mass_estimate_kg):
             raise ValueError(

@@ -165,14 +165,14 @@ def franka_metrics(fs: FrankaSetup, out: Outcome) -> dict:
             "samples": int(len(t)),
             "truth_aligned_fraction": float(np.mean(known)),
             "force_error_rms_late_N": _rms(ef[late]),
-            "force_error_max_late_N": _stat(np.max, ef[late]),
-            "mean_contact_force_late_N": _stat(np.mean, tr["f"][late, 0]),
-            "min_contact_force_late_N": _stat(np.min, tr["f"][late, 0]),
+            "force_error_max_late_N": finite_stat(np.max, ef[late]),
+            "mean_contact_force_late_N": finite_stat(np.mean, tr["f"][late, 0]),
+            "min_contact_force_late_N": finite_stat(np.min, tr["f"][late, 0]),
             "estimate_error_rms_N": _rms(est[late]),
-            "estimate_error_mean_N": _stat(np.mean, (tr["f_meas"] - tr["f"])[late, 0]),
+            "estimate_error_mean_N": finite_stat(np.mean, (tr["f_meas"] - tr["f"])[late, 0]),
             "path_error_rms_late_m": _f(np.sqrt(np.mean(path[late] ** 2))),
             "path_error_max_late_m": _f(np.max(path[late])),
-            "model_vs_server_tool_max_m": _stat(np.max, tip) if tip is not None else None,
+            "model_vs_server_tool_max_m": finite_stat(np.max, tip) if tip is not None else None,
         }
     )
     m.update(
@@ -184,10 +184,6 @@ def franka_metrics(fs: FrankaSetup, out: Outcome) -> dict:
         )
     )
     return m
-
-
-def _stat(fn, x) -> float | None:
-    return finite_stat(fn, x)
 
 
 def _rms(x) -> float | None:

@@ -29,6 +29,7 @@ from coforce.scenarios.fields import (
     ToolOffset,
     Vec3,
     check_engine,
+    check_franka,
     check_sensor_delay,
     check_timing,
 )
@@ -429,24 +430,12 @@ class Scenario(Strict):
             )
         check_timing(self.scenario.duration_s, self.control.period_s, self.sim.dt_s)
         check_engine(self.sim, self.control.period_s)
-        if self.sim.engine != "franka" and self.franka != FrankaSpec():
-            raise ValueError(
-                "franka: the [franka] table (and --host) can only be given with sim.engine = 'franka'; this "
-                f"scenario runs on the {self.sim.engine!r} engine"
-            )
-        if self.sim.engine == "franka":
-            if abs(self.control.period_s - 1e-3) > 1e-12:
-                raise ValueError(
-                    f"control.period_s: a Franka runs its torque loop at 1 kHz, so the period must be 0.001 s, got {self.control.period_s}"
-                )
-            if self.franka.observer_gain_per_s * self.control.period_s >= 1:
-                raise ValueError(
-                    f"franka.observer_gain_per_s: K_O * control.period_s must be below 1 (the sampled observer steps without overshoot), got {self.franka.observer_gain_per_s}"
-                )
-            if self.sensor != SensorSpec():
-                raise ValueError(
-                    "sensor: a Franka run reads the robot's own force estimate or coforce's observer, not a simulated sensor; remove [sensor]"
-                )
+        check_franka(
+            self.franka,
+            self.control.period_s,
+            engine=self.sim.engine,
+            sensor_given=self.sensor != SensorSpec(),
+        )
         for name in ("baumgarte_alpha_per_s", "baumgarte_beta_per_s"):
             if getattr(self.sim, name) * self.sim.dt_s > 1:
                 raise ValueError(
