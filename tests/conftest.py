@@ -78,11 +78,41 @@ def new_user(tmp_path_factory):
     return SimpleNamespace(cwd=cwd, out=cwd / "coforce-out", args=args, rc=rc)
 
 
+#: one short run of each kind (a shipped scenario, 0.3 s), for the scene, the viewer and the export
+SHORT_RUNS = (
+    "liu-arimoto-explicit",
+    "cooperation-puma-explicit",
+    "rigid-grasp-trapezoid",
+    "dual-puma-box-move",
+)
+
+
+@pytest.fixture(scope="session")
+def short_runs(tmp_path_factory) -> dict:
+    """Scenario name → its run folder (``coforce run NAME --duration 0.3``), one per kind."""
+    from coforce.kinds.pipeline import run_scenario
+
+    out = tmp_path_factory.mktemp("short-runs")
+    folders = {}
+    for name in SHORT_RUNS:
+        res = run_scenario(name, out_dir=out, duration_s=0.3, figures=False)
+        assert res.status == "complete", (name, res.diagnosis)
+        folders[name] = res.folder
+    return folders
+
+
 #: session and module fixtures that do expensive work (a full reproduction, whole runs) for
 #: several tests. Under pytest-xdist (``-n 2 --dist loadgroup``, pyproject.toml) each worker
 #: process would build its own copy, so every test that uses one of them gets the same
 #: ``xdist_group``: they run in one worker and the work is done once.
-SHARED_FIXTURES = ("new_user", "reproduced_explicit", "box_move", "box_setup", "metrics")
+SHARED_FIXTURES = (
+    "new_user",
+    "reproduced_explicit",
+    "box_move",
+    "box_setup",
+    "metrics",
+    "short_runs",
+)
 #: modules kept whole in one worker: the fuzz tests count the scenarios they checked per module,
 #: the interrupt tests draw their waits from one seeded generator in test order
 WHOLE_MODULES = ("test_fuzz_scenarios.py", "test_interrupt.py")

@@ -95,6 +95,8 @@ class ExperimentKind:
         controllers: ``controllers(setup, *, source) -> list`` of the per-robot laws the
             distributed runtime runs, one process each; raises ScenarioError (one line, why)
             for what cannot be distributed. None: the kind cannot be distributed.
+        scene: ``scene(setup, trajectory) -> coforce.results.scene.Scene``: the run in 3-D
+            (``coforce view``, ``coforce export``), or None.
         description: one line for ``coforce list`` and the docs.
         metric_names: the metrics its runs write (claims may name them).
     """
@@ -106,6 +108,7 @@ class ExperimentKind:
     metrics: Callable[[Any, Outcome], dict]
     figures: Callable[[Any, Outcome, Path], None] | None = None
     controllers: Callable[..., list] | None = None
+    scene: Callable[..., Any] | None = None
     description: str = ""
     metric_names: tuple[str, ...] = ()
 

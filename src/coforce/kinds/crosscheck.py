@@ -44,6 +44,7 @@ class CrossCheck:
         units: the MuJoCo signals' units (None: the reference run's).
         attrs: the trajectory's attributes.
         meta: more entries of meta.json.
+        setup: the reference run's setup (its kind's scene draws the folder in 3-D).
     """
 
     reference: Callable[[], SimulationResult]
@@ -56,6 +57,7 @@ class CrossCheck:
     units: dict | None = None
     attrs: dict = field(default_factory=dict)
     meta: dict = field(default_factory=dict)
+    setup: Any = None
 
     # -- the pipeline's three steps (coforce.kinds.base.ExperimentKind) --------------------
     @staticmethod

@@ -9,6 +9,7 @@ from coforce.kinds.arm_grasp.run import (
     build_arm_grasp_kind,
     execute_arm_grasp,
 )
+from coforce.kinds.arm_grasp.scene import arm_grasp_scene
 from coforce.kinds.arm_grasp.schema import ArmGraspScenario
 from coforce.kinds.base import ExperimentKind, register
 
@@ -35,6 +36,7 @@ KIND = register(
         metrics=arm_grasp_metrics,
         figures=arm_grasp_figures,
         controllers=arm_grasp_controllers,
+        scene=arm_grasp_scene,
         description="two arms with wrist F/T sensors holding a box: identification, then the move",
     )
 )

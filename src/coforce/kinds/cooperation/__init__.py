@@ -9,6 +9,7 @@ from coforce.kinds.cooperation.run import (
     coop_run_metrics,
     execute_cooperation,
 )
+from coforce.kinds.cooperation.scene import coop_scene
 from coforce.kinds.cooperation.schema import CoopScenario
 
 KIND = register(
@@ -20,6 +21,7 @@ KIND = register(
         metrics=coop_run_metrics,
         figures=coop_figures,
         controllers=coop_controllers,
+        scene=coop_scene,
         description="arms holding one object, Liu & Arimoto's cooperative law per arm",
     )
 )

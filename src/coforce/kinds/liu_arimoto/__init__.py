@@ -9,6 +9,7 @@ from coforce.kinds.liu_arimoto.run import (
     liu_arimoto_figures,
     liu_arimoto_metrics,
 )
+from coforce.kinds.liu_arimoto.scene import liu_arimoto_scene
 from coforce.kinds.liu_arimoto.schema import Scenario
 
 KIND = register(
@@ -20,6 +21,7 @@ KIND = register(
         metrics=liu_arimoto_metrics,
         figures=liu_arimoto_figures,
         controllers=liu_arimoto_controllers,
+        scene=liu_arimoto_scene,
         description="one arm on a moving surface, Liu & Arimoto's implicit or explicit law",
     )
 )

@@ -174,6 +174,7 @@ def _crosscheck(sc, *, base_dir: Path | None, source: str) -> CrossCheck:
         ]
 
     return CrossCheck(
+        setup=setup,
         reference=lambda: _simulate(setup, setup.controller),
         mujoco=MujocoArmPlant(
             arm, robot, setup.sensor, q0=setup.q0, dq0=setup.dq0, tau_init=setup.tau_init

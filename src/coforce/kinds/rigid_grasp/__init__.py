@@ -9,6 +9,7 @@ from coforce.kinds.rigid_grasp.run import (
     grasp_figures,
     grasp_run_metrics,
 )
+from coforce.kinds.rigid_grasp.scene import grasp_scene
 from coforce.kinds.rigid_grasp.schema import GraspScenario
 
 KIND = register(
@@ -20,6 +21,7 @@ KIND = register(
         metrics=grasp_run_metrics,
         figures=grasp_figures,
         controllers=grasp_controllers,
+        scene=grasp_scene,
         description="robots rigidly grasping a planar load: PD motion and integral squeeze force",
     )
 )

@@ -272,6 +272,7 @@ def _crosscheck(setup: GraspSetup, *, source: str) -> CrossCheck:
         ]
 
     return CrossCheck(
+        setup=setup,
         reference=lambda: _simulate(
             setup, setup.controller, max_rotation_rad=sc.sim.max_rotation_rad
         ),
