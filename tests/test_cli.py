@@ -53,7 +53,7 @@ def test_version_and_short_help(capsys):
         assert main(args) == 0, args
         out = capsys.readouterr().out
         assert out.startswith("Usage: coforce"), (args, out[:200])
-        assert "<bool>" not in out and "[/" not in out, (args, out)
+        assert "<bool>" not in out and "<list" not in out and "[/" not in out, (args, out)
     main(["run", "--help"])
     out = capsys.readouterr().out
     assert "override scenario.duration_s [s]" in out and "--set KEY=VALUE" in out

@@ -7,6 +7,7 @@ the default suite: CI reproduces each controller completely.
 from __future__ import annotations
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -112,10 +113,36 @@ def reproduced_explicit(tmp_path_factory):
     return SimpleNamespace(rc=rc, stdout=printed.getvalue(), out=out)
 
 
+def test_reproduce_verbose_table_keeps_names_whole(reproduced_explicit):
+    """--verbose prints every claim, its metric's name on one line, never broken or cut (read
+    back: the folder is complete and current)."""
+    import contextlib
+    import io
+
+    from coforce.kinds import load_scenario
+    from coforce.scenarios.library import library_path
+
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        rc = main(
+            ["reproduce", "liu-arimoto-explicit", "--out", str(reproduced_explicit.out), "-v"]
+        )
+    out = printed.getvalue()
+    assert rc == 0, out
+    claims = load_scenario(library_path("liu-arimoto-explicit"))[0].claims
+    rows = [ln for ln in out.splitlines() if ln.startswith("│ liu-arimoto-explicit ")]
+    assert len(rows) == len(claims)
+    for c, row in zip(claims, rows):
+        assert f"│ {c.metric} " in row and "pass" in row
+
+
 def test_reproduce_cli_exit_code_and_table(reproduced_explicit):
     out, folder = reproduced_explicit.stdout, reproduced_explicit.out
     assert reproduced_explicit.rc == 0, out
-    assert "claims hold" in out and "pass" in out and "FAIL" not in out
+    # one line per scenario, claims held / total, and no failed claim
+    assert re.search(r"^  liu-arimoto-explicit +(\d+)/\1 claims hold$", out, re.M), out
+    assert re.search(r"^  liu-arimoto-implicit +(\d+)/\1 claims hold$", out, re.M), out
+    assert "do not hold" not in out and "FAIL" not in out
     # the implicit run was added because an explicit claim compares with it
     assert (
         json.loads((folder / "liu-arimoto-implicit" / "meta.json").read_text())["status"]

@@ -26,6 +26,24 @@ _HELP = {
     "context_settings": {"help_option_names": ["-h", "--help"]},
 }
 
+
+def _readable_argument_types() -> None:
+    """A variadic argument's help shows its metavar, e.g. ``NAME...``, not ``NAME <list[str]>``
+    (typer prints the annotation's type after the metavar of an argument, but not of an option)."""
+    from typer.core import TyperArgument
+
+    plain = TyperArgument.display_type_rich
+
+    def display(self, ctx):
+        return None if self.nargs == -1 else plain(self, ctx)
+
+    if not getattr(plain, "_coforce", False):
+        display._coforce = True
+        TyperArgument.display_type_rich = display
+
+
+_readable_argument_types()
+
 app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
@@ -287,73 +305,48 @@ def reproduce_cmd(
         "--animate",
         help="the report's animations: default (one per paper), all, or none",
     ),
+    verbose: bool = typer.Option(
+        False, "--verbose", "-v", help="print every claim's measured value (the full table)"
+    ),
 ) -> None:
-    """Run the paper scenarios, check every published claim, print the table (exit 0 only if all hold).
-    Resumes: a scenario whose run folder is complete, of the same scenario and coforce version, is
-    read back instead of run again (each one skipped is printed with the reason; --fresh runs all)."""
+    """Run the paper scenarios, check every published claim, print one line per scenario and any
+    failed claim (exit 0 only if all hold; --verbose: the full table). Resumes: a scenario whose
+    run folder is complete, of the same scenario and coforce version, is read back instead of
+    run again (each one skipped is printed with the reason; --fresh runs all)."""
     from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-    from rich.table import Table
 
-    from coforce.reproduce import paper_scenarios, reproduce, unchecked_claims
+    from coforce.reproduce import missing_extras, paper_scenarios, reproduce, unchecked_claims
 
     _check_animate(animate)
     if duration is not None and not duration > 0:
         raise CoforceError(f"--duration must be > 0, got {duration}")
-    c = Console() if sys.stdout.isatty() else Console(width=150)
-    from coforce.reproduce import missing_extras
-
+    c = Console() if sys.stdout.isatty() else Console(width=220 if verbose else 150)
     wanted = names or paper_scenarios()
     expected = len(wanted) - len(missing_extras(wanted))  # the bar counts the runs only
-    with Progress(
-        TextColumn("[bold]reproduce[/] {task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        console=c,
-    ) as prog:
-        task = prog.add_task("", total=expected)
-        seen: list[str] = []
-
-        def step(n: str) -> None:
-            if "(skipped:" in n:  # not a step of the bar: said, and counted at the end
-                prog.console.print(f"  {n}", markup=False)
-                return
-            if seen:
-                prog.advance(task)
-            seen.append(n)
-            if "(" in n:  # a skipped scenario and why
-                prog.console.print(f"  {n}", markup=False)  # "pip install '.[mujoco]'"
-            prog.update(task, description=n.split(" (")[0], total=max(expected, len(seen)))
-
+    with _ReproduceProgress(c, expected) as bar:
         runs, claims = reproduce(
-            names or None, out_dir=out, duration_s=duration, progress=step, fresh=fresh
+            names or None, out_dir=out, duration_s=duration, progress=bar.scenario, fresh=fresh
         )
-        prog.update(task, completed=max(expected, len(seen)), description="done")
-    table = Table(title="Published claims: measured values", show_lines=False)
-    for col in ("scenario", "claim", "metric", "measured", "needed", "result"):
-        table.add_column(col, overflow="fold")
-    for cl in claims:
-        needed = (
-            f"{cl.op} {cl.reference_label}"
-            if cl.reference_label == _fmt(cl.reference) or cl.reference is None
-            else f"{cl.op} {_fmt(cl.reference)} ({cl.reference_label})"
+        bar.done()
+        from coforce.bench import bench_rows
+        from coforce.report.html import write_report
+
+        unchecked = unchecked_claims(names or paper_scenarios())
+        report = write_report(
+            out, animate=animate, bench_rows=bench_rows, unchecked=unchecked, progress=bar.frame
         )
-        table.add_row(
-            cl.scenario,
-            cl.text,
-            cl.metric,
-            _fmt(cl.measured),
-            needed,
-            "[green]pass[/]" if cl.passed else "[red]FAIL[/]",
-        )
-    c.print(table)
+    if verbose:
+        _claims_table(c, claims)
+    else:
+        _claims_summary(c, claims)
     for r in runs.values():
         if r.status != "complete":
             c.print(f"[red]{escape(f'{r.name}: {r.status}: {r.diagnosis}')}[/]")
     study = out / "rigid-grasp-speed-study" / "study.json"
     if study.exists():
         import json
+
+        from rich.table import Table
 
         d = json.loads(study.read_text())
         st = Table(
@@ -377,11 +370,6 @@ def reproduce_cmd(
             )
         c.print(st)
     n_fail = sum(not cl.passed for cl in claims)
-    from coforce.bench import bench_rows
-    from coforce.report.html import write_report
-
-    unchecked = unchecked_claims(names or paper_scenarios())
-    report = write_report(out, animate=animate, bench_rows=bench_rows, unchecked=unchecked)
     c.print(
         f"{len(claims) - n_fail}/{len(claims)} claims hold; run folders in {out}/; report: {report}"
     )
@@ -394,6 +382,142 @@ def reproduce_cmd(
         )
     if n_fail or any(r.status != "complete" for r in runs.values()):
         raise typer.Exit(1)
+
+
+def _needed(cl) -> str:
+    if cl.reference_label == _fmt(cl.reference) or cl.reference is None:
+        return f"{cl.op} {cl.reference_label}"
+    return f"{cl.op} {_fmt(cl.reference)} ({cl.reference_label})"
+
+
+def _claims_table(c, claims) -> None:
+    """Every claim, one row each; names (scenario, metric) are never broken or cut."""
+    from rich.table import Table
+
+    table = Table(title="Published claims: measured values", show_lines=False)
+    width = {
+        "scenario": max([len("scenario")] + [len(cl.scenario) for cl in claims]),
+        "metric": max([len("metric")] + [len(cl.metric) for cl in claims]),
+    }
+    table.add_column("scenario", no_wrap=True, min_width=width["scenario"])
+    table.add_column("claim", overflow="fold", ratio=1)
+    table.add_column("metric", no_wrap=True, min_width=width["metric"])
+    for col in ("measured", "needed", "result"):
+        table.add_column(col, no_wrap=True)
+    for cl in claims:
+        table.add_row(
+            escape(cl.scenario),
+            escape(cl.text),
+            escape(cl.metric),
+            _fmt(cl.measured),
+            escape(_needed(cl)),
+            "[green]pass[/]" if cl.passed else "[red]FAIL[/]",
+        )
+    c.print(table)
+
+
+def _claims_summary(c, claims) -> None:
+    """One line per scenario (claims held / total), then each failed claim with its numbers."""
+    by: dict[str, list] = {}
+    for cl in claims:
+        by.setdefault(cl.scenario, []).append(cl)
+    w = max((len(n) for n in by), default=0)
+    for n, cls in by.items():
+        held = sum(cl.passed for cl in cls)
+        style = "green" if held == len(cls) else "red"
+        c.print(
+            f"  {n:<{w}}  {held}/{len(cls)} claims hold", style=style, markup=False, highlight=False
+        )
+    failed = [cl for cl in claims if not cl.passed]
+    if failed:
+        c.print(f"{len(failed)} claims do not hold:", style="red", markup=False, highlight=False)
+        for cl in failed:
+            c.print(
+                f"  {cl.scenario}: {cl.text} ({cl.metric} = {_fmt(cl.measured)}, needed {_needed(cl)})",
+                style="red",
+                markup=False,
+                highlight=False,
+            )
+    c.print(
+        "(coforce reproduce --verbose: every claim's measured value)", style="dim", markup=False
+    )
+
+
+class _ReproduceProgress:
+    """reproduce's progress: a bar over the scenarios that run (a skipped one is said, not
+    counted), a second one inside the running scenario (its simulation loops' samples, i.e.
+    simulated time; the speed study's runs too), then the report's animations frame by frame."""
+
+    def __init__(self, console, expected: int):
+        from rich.progress import (
+            BarColumn,
+            MofNCompleteColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+        )
+
+        self.expected, self.seen = expected, []
+        self.prog = Progress(
+            TextColumn("{task.fields[label]}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeElapsedColumn(),
+            console=console,
+        )
+        self.task = self.prog.add_task("", total=expected, label="reproduce")
+        self.inner = self.prog.add_task("", total=1, label="", visible=False)
+
+    def __enter__(self):
+        from coforce.sim.progress import reporting
+
+        self.prog.start()
+        self._ctx = reporting(self.samples)
+        self._ctx.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        self._ctx.__exit__(*exc)
+        self.prog.stop()
+        return False
+
+    def scenario(self, n: str) -> None:
+        if "(skipped:" in n:  # not a step of the bar: said, and counted at the end
+            self.prog.console.print(f"  {n}", markup=False)
+            return
+        if self.seen:
+            self.prog.advance(self.task)
+        self.seen.append(n)
+        if "(" in n:  # read back, or run again, and why
+            self.prog.console.print(f"  {n}", markup=False)  # "pip install '.[mujoco]'"
+        name = n.split(" (")[0]
+        self.prog.update(
+            self.task,
+            label=f"reproduce {escape(name)}",
+            total=max(self.expected, len(self.seen)),
+        )
+        self.prog.update(self.inner, visible=False, completed=0)
+
+    def samples(self, k: int, K: int) -> None:
+        interrupts.check()  # after a stop, the next loop stops at once (coforce.interrupts)
+        self.prog.update(
+            self.inner, completed=k, total=K, visible=True, label="  simulated samples"
+        )
+
+    def done(self) -> None:
+        self.prog.update(
+            self.task, completed=max(self.expected, len(self.seen)), label="reproduce done"
+        )
+        self.prog.update(self.inner, visible=False)
+
+    def frame(self, run: str, i: int, n: int) -> None:
+        self.prog.update(
+            self.inner,
+            completed=i + 1,
+            total=n,
+            visible=True,
+            label=f"  animating {escape(run)}",
+        )
 
 
 def _check_animate(animate: str) -> None:

@@ -34,8 +34,9 @@ def _force_arrows(ax, x0: np.ndarray, f0: np.ndarray, scale: float):
     )
 
 
-def animate_run(folder: Path, *, frames: int = 50, fps: int = 10) -> Path | None:
-    """Write ``folder/figures/animation.gif`` for a run folder; None when its kind has no view."""
+def animate_run(folder: Path, *, frames: int = 50, fps: int = 10, progress=None) -> Path | None:
+    """Write ``folder/figures/animation.gif`` for a run folder; None when its kind has no view.
+    ``progress(i, n)``: told each frame as it is drawn (i of n)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -149,7 +150,7 @@ def animate_run(folder: Path, *, frames: int = 50, fps: int = 10) -> Path | None
     out.parent.mkdir(exist_ok=True)
     anim = FuncAnimation(fig, draw, frames=list(idx), interval=1000 / fps)
     tmp = out.with_suffix(".tmp.gif")
-    anim.save(tmp, writer=PillowWriter(fps=fps))
+    anim.save(tmp, writer=PillowWriter(fps=fps), progress_callback=progress)
     plt.close(fig)
     tmp.replace(out)
     return out

@@ -17,6 +17,7 @@ import html
 import json
 from collections.abc import Callable
 from datetime import UTC, datetime
+from functools import partial
 from pathlib import Path
 
 from coforce.scenarios.fields import paper_order
@@ -306,6 +307,7 @@ def write_report(
     animate: str = "default",
     bench_rows: Callable[[dict], list[tuple]] | None = None,
     unchecked: list[tuple[str, int, list[str]]] | None = None,
+    progress: Callable[[str, int, int], None] | None = None,
 ) -> Path:
     """Write ``out_dir/report.html`` from the run folders there; returns its path. ``animate``:
     "default" (draw the GIFs of DEFAULT_ANIMATIONS that are missing), "all" or "none"; every run
@@ -313,7 +315,8 @@ def write_report(
     median, min, max, target, met) of ``out_dir/bench.json`` (``coforce bench --json``), i.e.
     coforce.bench.bench_rows, passed in by the caller (bench is above the report); None: no
     benchmarks section. ``unchecked``: (extra, claims, scenarios) of the scenarios skipped for
-    an extra that is not installed (coforce.reproduce.unchecked_claims), said at the top."""
+    an extra that is not installed (coforce.reproduce.unchecked_claims), said at the top.
+    ``progress(run, i, n)``: told each frame of an animation as it is drawn."""
     out_dir = Path(out_dir)
     if animate != "none":
         from coforce.report.animate import animate_run
@@ -322,7 +325,8 @@ def write_report(
             if (animate == "all" or folder.name in DEFAULT_ANIMATIONS) and not (
                 folder / "figures" / "animation.gif"
             ).exists():
-                animate_run(folder)
+                tell = None if progress is None else partial(progress, folder.name)
+                animate_run(folder, progress=tell)
     from coforce.results.run_folder import read_meta
 
     runs = {}
