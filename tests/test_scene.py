@@ -13,7 +13,7 @@ from coforce.kinds.scene import load_scene
 from coforce.models.scene import surface_patch, thin
 from coforce.models.surfaces import TiltingPlane
 from coforce.results.run_folder import read_trajectory
-from coforce.results.scene import Poses, quat_from_matrix
+from coforce.results.scene import Poses, quat_from_matrix, quats_from_matrices
 
 
 def _unit_quats(scene):
@@ -31,6 +31,17 @@ def test_quaternion_of_random_rotations():
         w, x, y, z = quat_from_matrix(R)
         np.testing.assert_allclose(pin.Quaternion(w, x, y, z).matrix(), R, atol=1e-12)
         assert w >= 0
+
+
+def test_vectorised_quaternions_agree():
+    """Every branch of Shepperd's method (half-turns about x, y, z, identity, random)."""
+    rng = np.random.default_rng(4)
+    R = [pin.Quaternion(rng.standard_normal(4)).normalized().matrix() for _ in range(500)]
+    R += [np.diag([1.0, -1, -1]), np.diag([-1.0, 1, -1]), np.diag([-1.0, -1, 1]), np.eye(3)]
+    Q = quats_from_matrices(np.array(R))
+    for q, r in zip(Q, R):
+        np.testing.assert_allclose(pin.Quaternion(*q).matrix(), r, atol=1e-12)
+        np.testing.assert_allclose(abs(q @ quat_from_matrix(r)), 1.0, atol=1e-12)
 
 
 def test_surface_patch_lies_on_the_surface():

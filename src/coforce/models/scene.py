@@ -13,8 +13,9 @@ from coforce.results.scene import Poses, SceneRobot, SceneSurface
 __all__ = ["arm_robot", "frame_poses", "surface_patch", "thin", "joint_names"]
 
 #: at most this many surface meshes per second of run time (chosen: smooth enough to see a
-#: surface tilt at 0.5 Hz, small enough for a browser and a bag)
-SURFACE_RATE_HZ = 25.0
+#: surface tilt at 0.5 Hz, small enough for a browser and a bag, and a 20 s run's meshes in
+#: well under a second)
+SURFACE_RATE_HZ = 10.0
 
 
 def joint_names(robot: Robot) -> tuple[str, ...]:
@@ -83,43 +84,61 @@ def surface_patch(
     centre: np.ndarray,
     half_m: float,
     *,
-    grid: int = 13,
+    grid: int = 11,
     row: int = 0,
     name: str = "surface",
 ) -> SceneSurface:
     """Constraint ``row`` of a surface φ(x, t) = 0 near ``centre`` as a triangle mesh at each
     of ``times``: a square grid of side 2·half_m in the tangent plane at the point of the
-    surface nearest ``centre``, each vertex moved onto φ = 0 along the gradient (Newton steps,
-    x ← x − φ ∇φ/|∇φ|²). Any user surface works; a vertex that does not land (|φ| > 1e-6 m
-    after 20 steps: the grid left the surface, e.g. beyond a sphere's rim) is put at the
-    patch's centre, so its triangles collapse and are not drawn."""
+    surface nearest ``centre`` at the first time, each vertex moved onto φ = 0 along the
+    gradient (Newton steps, x ← x − φ ∇φ/|∇φ|², until |φ| < 1e-9 m or a step below 0.1 mm,
+    after which the error is of the order of the curvature times the step squared); at each
+    later time every vertex starts from where it was (one step, mostly). Any user surface
+    works; a vertex that does not land (20 steps: the grid left the surface, e.g. beyond a
+    sphere's rim) is put at the patch's centre, so its triangles collapse and are not drawn."""
     times = np.asarray(times, float).reshape(-1)
     s = np.linspace(-half_m, half_m, grid)
     verts = np.empty((len(times), grid * grid, 3))
     frames_p, frames_R = np.empty((len(times), 3)), np.empty((len(times), 3, 3))
+    zero = np.zeros(3)
+    fused = type(surface).evaluate is not Surface.evaluate  # one call for φ and ∇φ
+
+    def terms(x: np.ndarray, t: float) -> tuple[float, np.ndarray]:
+        if fused:
+            phi, g = surface.evaluate(x, zero, t)[:2]
+        else:
+            phi, g = surface.phi(x, t), surface.grad_x(x, t)
+        return float(np.atleast_1d(phi)[row]), np.atleast_2d(g)[row]
 
     def land(x: np.ndarray, t: float) -> tuple[np.ndarray, bool]:
         for _ in range(20):
-            phi = float(np.atleast_1d(surface.phi(x, t))[row])
-            g = np.atleast_2d(surface.grad_x(x, t))[row]
+            phi, g = terms(x, t)
             gg = float(g @ g)
             if not np.isfinite(phi) or gg < 1e-24:
                 return x, False
             if abs(phi) < 1e-9:
                 return x, True
-            x = x - phi * g / gg
-        return x, abs(float(np.atleast_1d(surface.phi(x, t))[row])) < 1e-6
+            step = phi * g / gg
+            x = x - step
+            if float(step @ step) < 1e-8:
+                return x, True
+        return x, False
 
+    start = None
     for k, t in enumerate(times):
-        c, _ = land(np.asarray(centre, float), t)
-        g = np.atleast_2d(surface.grad_x(c, t))[row]
+        c, _ = land(np.asarray(centre, float) if k == 0 else frames_p[k - 1], t)
+        g = terms(c, t)[1]
         n = g / np.linalg.norm(g)
         u, v = _tangents(n)
         frames_p[k], frames_R[k] = c, np.column_stack([u, v, n])
-        for i, a in enumerate(s):
-            for j, b in enumerate(s):
-                x, ok = land(c + a * u + b * v, t)
-                verts[k, i * grid + j] = x if ok else c
+        if start is None:
+            start = [c + a * u + b * v for a in s for b in s]
+        landed = []
+        for i, x0 in enumerate(start):
+            x, ok = land(x0, t)
+            verts[k, i] = x if ok else c
+            landed.append(x if ok else x0)
+        start = landed
     faces = []
     for i in range(grid - 1):
         for j in range(grid - 1):

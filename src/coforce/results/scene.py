@@ -26,6 +26,7 @@ __all__ = [
     "ScenePath",
     "Scene",
     "quat_from_matrix",
+    "quats_from_matrices",
 ]
 
 
@@ -51,8 +52,7 @@ class Poses:
     @classmethod
     def from_matrices(cls, p, R) -> Poses:
         """From positions (K, 3) and rotation matrices (K, 3, 3)."""
-        R = np.asarray(R, float).reshape(-1, 3, 3)
-        return cls(np.asarray(p, float).reshape(-1, 3), np.array([quat_from_matrix(r) for r in R]))
+        return cls(np.asarray(p, float).reshape(-1, 3), quats_from_matrices(R))
 
     def __len__(self) -> int:
         return len(self.p)
@@ -179,3 +179,37 @@ def quat_from_matrix(R: np.ndarray) -> np.ndarray:
         )
     q /= np.linalg.norm(q)
     return -q if q[0] < 0 else q
+
+
+def quats_from_matrices(R: np.ndarray) -> np.ndarray:
+    """:func:`quat_from_matrix` of each of (K, 3, 3) rotation matrices, (K, 4), vectorised
+    (each row takes the branch of Shepperd's method of its largest diagonal term)."""
+    R = np.asarray(R, float).reshape(-1, 3, 3)
+    d0, d1, d2 = R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]
+    tr = d0 + d1 + d2
+    q = np.empty((len(R), 4))
+    choice = np.argmax(np.column_stack([tr, d0, d1, d2]), axis=1)
+    r21, r12, r02, r20, r10, r01 = (
+        R[:, 2, 1],
+        R[:, 1, 2],
+        R[:, 0, 2],
+        R[:, 2, 0],
+        R[:, 1, 0],
+        R[:, 0, 1],
+    )
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s = 2.0 * np.sqrt(np.maximum(1.0 + tr, 0.0))
+        b = choice == 0
+        q[b] = np.column_stack([0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s])[b]
+        s = 2.0 * np.sqrt(np.maximum(1.0 + d0 - d1 - d2, 0.0))
+        b = choice == 1
+        q[b] = np.column_stack([(r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s])[b]
+        s = 2.0 * np.sqrt(np.maximum(1.0 + d1 - d0 - d2, 0.0))
+        b = choice == 2
+        q[b] = np.column_stack([(r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s])[b]
+        s = 2.0 * np.sqrt(np.maximum(1.0 + d2 - d0 - d1, 0.0))
+        b = choice == 3
+        q[b] = np.column_stack([(r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s])[b]
+    q /= np.linalg.norm(q, axis=1, keepdims=True)
+    q[q[:, 0] < 0] *= -1
+    return q
