@@ -1,4 +1,4 @@
-"""Command-line interface: ``coforce list | run | reproduce | report | bench | sweep | launch | node``.
+"""Command-line interface: ``coforce list | run | reproduce | report | export | bench | sweep | launch | node``.
 
 Exit codes: 0 success; 1 a claim failed (reproduce); 2 bad input or a file that cannot be
 written (one line per error naming the file and field, up to five errors of a file at once; no
@@ -425,6 +425,46 @@ def report_cmd(
     print(
         f"report: {write_report(out, animate=animate, bench_rows=bench_rows, unchecked=unchecked)}"
     )
+
+
+@app.command("export")
+def export_cmd(
+    run_folder: Path = typer.Argument(..., help="a run folder (what `coforce run` wrote)"),
+    fmt: str = typer.Option(
+        ..., "--format", metavar="mcap|rosbag2", help="mcap: one .mcap file; rosbag2: a folder"
+    ),
+    out: Path | None = typer.Option(
+        None,
+        "--out",
+        help="where to write (default RUN_FOLDER/run.mcap, or the folder RUN_FOLDER/rosbag2)",
+    ),
+    rate: float | None = typer.Option(
+        None,
+        "--rate",
+        metavar="HZ",
+        help="keep about HZ samples per second of joints, forces and tf (default: every sample)",
+    ),
+) -> None:
+    """Write a run as ROS 2 messages (joint states, wrenches, tf, surface markers) for Foxglove
+    or `ros2 bag`: one .mcap file, or a rosbag2 folder."""
+    from coforce.export import FORMATS, default_out, export_scene, need_export, topics
+
+    if fmt not in FORMATS:
+        raise CoforceError(f"--format must be mcap or rosbag2, got {fmt!r}")
+    if rate is not None and not rate > 0:
+        raise CoforceError(f"--rate must be a positive number of Hz, got {rate}")
+    if not run_folder.is_dir():
+        raise CoforceError(f"{run_folder}: no such run folder")
+    if not (run_folder / "trajectory.h5").is_file():
+        raise CoforceError(
+            f"{run_folder}: no trajectory.h5 (not a run folder, or the run wrote none)"
+        )
+    need_export()
+    from coforce.kinds.scene import load_scene
+
+    scene = load_scene(run_folder)
+    path = export_scene(scene, out or default_out(run_folder, fmt), fmt, rate_hz=rate)
+    print(f"export: {path} ({len(topics(scene))} topics, {len(scene.t)} samples)")
 
 
 @app.command("bench")
