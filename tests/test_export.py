@@ -183,11 +183,12 @@ def check_scene(scene: Scene, msgs, keep=None):
         assert np.allclose([stamp(m.header) for _, _, m in js], tk, atol=TOL, rtol=0)
         assert all(list(m.name) == list(r.joint_names) for _, _, m in js)
         assert np.allclose([m.position for _, _, m in js], r.q[keep], atol=TOL, rtol=0)
-        assert np.allclose([m.velocity for _, _, m in js], r.dq[keep], atol=TOL, rtol=0)
-        if r.tau is None:
-            assert all(len(m.effort) == 0 for _, _, m in js)
-        else:
-            assert np.allclose([m.effort for _, _, m in js], r.tau[keep], atol=TOL, rtol=0)
+        for field, a in (("velocity", r.dq), ("effort", r.tau)):
+            vals = [getattr(m, field) for _, _, m in js]
+            if a is None:
+                assert all(len(v) == 0 for v in vals)
+            else:
+                assert np.allclose(vals, a[keep], atol=TOL, rtol=0)
 
     for f in scene.forces:
         owner = scene.robots[f.robot].name if f.robot is not None else f.name
@@ -248,9 +249,12 @@ def check_scene(scene: Scene, msgs, keep=None):
             assert np.allclose([[p.x, p.y, p.z] for p in mk.points], path.points, atol=TOL)
     if scene.bodies:
         ((_, _, bm),) = got["/bodies"]
-        box = next(mk for mk in bm.markers if mk.header.frame_id == scene.bodies[0].name)
-        assert box.type == 1 and box.frame_locked  # CUBE, drawn in the box's tf frame
-        assert np.allclose([box.scale.x, box.scale.y, box.scale.z], scene.bodies[0].size)
+        for b in scene.bodies:  # drawn in the body's own tf frame
+            mk = next(mk for mk in bm.markers if mk.header.frame_id == b.name)
+            assert mk.type == {"box": 1, "sphere": 2, "cylinder": 3}[b.shape] and mk.frame_locked
+            r = b.size[0]
+            size = {"box": b.size, "sphere": (2 * r,) * 3, "cylinder": (2 * r, 2 * r, b.size[-1])}
+            assert np.allclose([mk.scale.x, mk.scale.y, mk.scale.z], size[b.shape])
 
 
 def tr_quats(trs):
@@ -358,3 +362,91 @@ def test_cli_says_which_extra_is_missing(tmp_path, capsys, monkeypatch):
     assert main(["export", str(tmp_path), "--format", "rosbag2"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["coforce: error: coforce export needs rosbags and mcap: pip install '.[export]'"]
+
+
+# ------------------------------------------------------------ one real run of each kind
+
+
+def _cols(a, i, w):
+    return None if a is None else a[:, w * i : w * (i + 1)]
+
+
+#: per kind: the columns of robot i's joints in trajectory.h5 (name, width), its forces
+#: (topic kind → h5 signal, width; "norm": the h5 signal is the force's magnitude) and the
+#: tf frames whose translations h5 holds (frame → signal, width)
+REAL = {
+    "liu-arimoto-explicit": dict(
+        joints=("q", "dq", "tau", 6),
+        forces={"true": ("f", "norm"), "measured": ("f_meas", "norm"), "desired": ("f_d", "norm")},
+        frames={"robot1/tool": ("p_WE", 3)},
+    ),
+    "cooperation-puma-explicit": dict(joints=("q", "dq", "tau", 6), forces={}, frames={}),
+    "rigid-grasp-trapezoid": dict(
+        joints=("x", None, None, 2),
+        forces={"true": ("f", 2), "measured": ("f_meas", 2), "desired": ("f_des", 2)},
+        frames={"robot{i}/tool": ("x", 2)},
+    ),
+    "dual-puma-box-move": dict(
+        joints=("q", "dq", "tau", 6),
+        forces={"true": ("f", 3), "measured": ("f_hat", 3)},
+        frames={"box": ("box_p", 3)},
+    ),
+}
+
+
+@pytest.mark.parametrize("fmt", ["mcap", "rosbag2"])
+@pytest.mark.parametrize("name", list(REAL))
+def test_real_run_against_its_trajectory(short_runs, tmp_path, fmt, name, capsys):
+    import h5py
+
+    from coforce.kinds.scene import load_scene
+
+    folder = short_runs[name]
+    out = tmp_path / READERS[fmt][0]
+    assert main(["export", str(folder), "--format", fmt, "--out", str(out)]) == 0
+    assert f"export: {out}" in capsys.readouterr().out
+    msgs = READERS[fmt][1](out)
+    scene = load_scene(folder)
+    check_scene(scene, msgs)  # every message against the scene
+
+    got = by_topic(msgs)  # and against trajectory.h5 itself
+    spec = REAL[name]
+    with h5py.File(folder / "trajectory.h5", "r") as h5:
+        t = h5["t"][()]
+        sig = {k: h5[k][()] for k in h5.keys()}
+    K = len(t)
+    n_robots = len(scene.robots)
+    assert n_robots == (3 if name.startswith("rigid") else 1 if name.startswith("liu") else 2)
+    qn, dqn, taun, w = spec["joints"]
+    for i in range(n_robots):
+        js = [m for _, _, m in got[f"/robot{i + 1}/joint_states"]]
+        assert len(js) == K
+        assert np.allclose([stamp(m.header) for m in js], t, atol=TOL, rtol=0)
+        assert np.allclose([m.position for m in js], _cols(sig[qn], i, w), atol=TOL, rtol=0)
+        for field, sname in (("velocity", dqn), ("effort", taun)):
+            vals = [getattr(m, field) for m in js]
+            if sname is None:
+                assert all(len(v) == 0 for v in vals)
+            else:
+                assert np.allclose(vals, _cols(sig[sname], i, w), atol=TOL, rtol=0)
+        for kind, (sname, width) in spec["forces"].items():
+            ws = [m for _, _, m in got[f"/robot{i + 1}/wrench/{kind}"]]
+            assert len(ws) == K
+            assert np.allclose([stamp(m.header) for m in ws], t, atol=TOL, rtol=0)
+            F = np.array([[m.wrench.force.x, m.wrench.force.y, m.wrench.force.z] for m in ws])
+            if width == "norm":
+                assert np.allclose(np.linalg.norm(F, axis=1), np.abs(sig[sname][:, 0]), atol=1e-9)
+            else:
+                assert np.allclose(F[:, :width], _cols(sig[sname], i, width), atol=TOL, rtol=0)
+                assert np.all(F[:, width:] == 0.0)
+    frames: dict[str, list] = {}
+    for _, _, m in got["/tf"]:
+        for tr in m.transforms:
+            frames.setdefault(tr.child_frame_id, []).append(tr)
+    for frame, (sname, width) in spec["frames"].items():
+        for i in range(n_robots if "{i}" in frame else 1):
+            trs = frames[frame.format(i=i + 1)]
+            assert len(trs) == K
+            p = np.array([[tr.transform.translation.x, tr.transform.translation.y,
+                           tr.transform.translation.z] for tr in trs])  # fmt: skip
+            assert np.allclose(p[:, :width], _cols(sig[sname], i, width), atol=TOL, rtol=0)
