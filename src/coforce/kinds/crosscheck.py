@@ -95,10 +95,14 @@ class CrossCheck:
 def _merge(mj: dict, ref: Trajectory, units: dict, attrs: dict) -> Trajectory:
     sig = dict(mj)
     un = dict(units)
+    # the columns' names: coforce's under ref_<name>, and MuJoCo's signal of the same width
+    names = {k: c for k, c in ref.names.items() if k in mj and np.shape(mj[k])[-1:] == (len(c),)}
     for k, v in ref.signals.items():
         sig[f"ref_{k}"] = v
         un[f"ref_{k}"] = ref.units.get(k, "") + " (coforce's plant)"
-    return Trajectory(ref.t, sig, un, attrs)
+        if k in ref.names:
+            names[f"ref_{k}"] = ref.names[k]
+    return Trajectory(ref.t, sig, un, attrs, names)
 
 
 def moving_average(x: np.ndarray, w: int) -> np.ndarray:

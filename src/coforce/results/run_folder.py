@@ -225,6 +225,8 @@ class RunFolder:
                         name, data=arr, compression="gzip", compression_opts=4, shuffle=True
                     )
                     ds.attrs["units"] = tr.units.get(name, "")
+                    if name in tr.names:  # the columns' names (robots stacked)
+                        ds.attrs["names"] = [str(c) for c in tr.names[name]]
                 for k, v in tr.attrs.items():
                     h5.attrs[k] = v
 
@@ -351,11 +353,16 @@ def read_trajectory(path: Path) -> Trajectory:
         t = h5["t"][()]
         sig = {k: h5[k][()] for k in h5.keys() if k != "t"}
         units = {k: str(h5[k].attrs.get("units", "")) for k in h5.keys() if k != "t"}
+        names = {
+            k: [c.decode() if isinstance(c, bytes) else str(c) for c in h5[k].attrs["names"]]
+            for k in h5.keys()
+            if k != "t" and "names" in h5[k].attrs
+        }
         attrs = {
             k: (v.tolist() if getattr(v, "size", 1) != 1 else v.item() if hasattr(v, "item") else v)
             for k, v in h5.attrs.items()
         }
-    return Trajectory(t, sig, units, attrs)
+    return Trajectory(t, sig, units, attrs, names)
 
 
 def read_meta(folder: Path) -> dict:

@@ -36,6 +36,7 @@ import pinocchio as pin
 
 from coforce.kinds.arm_grasp.run import (
     ArmGraspSetup,
+    arm_grasp_columns,
     build_arm_grasp,
     directions_for,
     identification_file,
@@ -301,7 +302,8 @@ def stack_robots(setup: ArmGraspSetup, trs: list[Trajectory], truth: dict, t0s: 
     sig["squeeze_N"] = np.array([squeeze_along_line(p, g) for p, g in zip(pts, f)])
     sig["residual"] = np.max(truth["grasp_gap"][steps], axis=1)
     t = (steps - first) * setup.period_s
-    return Trajectory(t, sig, dict(FRANKA_GRASP_UNITS), attrs)
+    tr = Trajectory(t, sig, dict(FRANKA_GRASP_UNITS), attrs)
+    return tr.name_stacked(arm_grasp_columns(setup))
 
 
 def _rot(wxyz) -> np.ndarray:

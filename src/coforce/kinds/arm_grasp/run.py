@@ -36,6 +36,7 @@ from coforce.identify.squeeze import singular_value_history
 from coforce.kinds.arm_grasp.schema import ArmGraspScenario
 from coforce.kinds.base import Outcome
 from coforce.models.robot import Robot, reach_m
+from coforce.models.scene import joint_names
 from coforce.models.zoo import load_model
 from coforce.sim.arm_grasp_simulate import simulate_arm_grasp
 from coforce.sim.multiarm import MassiveObjectPlant, Mount, ObjectParams
@@ -627,6 +628,20 @@ def arm_grasp_controllers(setup: ArmGraspSetup, *, source: str) -> list:
     )
 
 
+def arm_grasp_columns(setup: ArmGraspSetup) -> dict[str, list]:
+    """Signal → each arm's column names, for the signals with the arms stacked along the last
+    axis (coforce's plant's and a Franka run's: Trajectory.name_stacked)."""
+    joints = [joint_names(m.robot) for m in setup.mounts]
+    xyz = [("x", "y", "z")] * len(joints)
+    cols: dict[str, list] = {k: joints for k in ("q", "dq", "tau", "tau_sent")}
+    cols.update({k: xyz for k in ("x", "x_des", "x_meas", "f", "f_hat", "z")})
+    wrench = [("fx", "fy", "fz", "tx", "ty", "tz")] * len(joints)
+    cols.update({k: wrench for k in ("wrench_true", "wrench_meas")})
+    timing = ("t_robot", "period_ms", "compute_us", "missed", "held")  # a Franka's: one per arm
+    cols.update({k: [(k,)] * len(joints) for k in timing})
+    return cols
+
+
 def execute_arm_grasp(setup: ArmGraspSetup, *, remote=None) -> Outcome:
     sc = setup.sc
     res, ident, metrics = (_identify_task if sc.scenario.task == "squeeze-id" else _move_task)(
@@ -639,6 +654,7 @@ def execute_arm_grasp(setup: ArmGraspSetup, *, remote=None) -> Outcome:
             "stacking": "arms stacked in order along the last axis",
         }
     )
+    res.trajectory.name_stacked(arm_grasp_columns(setup))
     files = {}
     if ident is not None:
         files["identification.json"] = identification_file(setup, ident)

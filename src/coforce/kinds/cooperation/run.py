@@ -26,6 +26,7 @@ from coforce.kinds.base import Outcome
 from coforce.kinds.cooperation.plans import cooperative_plans
 from coforce.kinds.cooperation.schema import CoopScenario
 from coforce.models.robot import Robot, reach_m
+from coforce.models.scene import joint_names
 from coforce.models.zoo import load_model
 from coforce.results.metrics import decay_rate
 from coforce.sim.cooperation_simulate import simulate_cooperation
@@ -279,6 +280,8 @@ def execute_cooperation(setup: CoopSetup, *, remote=None) -> Outcome:
             "stacking": "arms stacked in order along the last axis",
         }
     )
+    joints = [joint_names(m.robot) for m in setup.plant.chain.mounts]
+    res.trajectory.name_stacked({k: joints for k in ("q", "dq", "q_d", "tau")})
     return Outcome.of(res)
 
 

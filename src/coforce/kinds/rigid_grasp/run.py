@@ -74,8 +74,17 @@ def _remote(setup: GraspSetup, remote):
     return remote.wrap(bank, local_info=local_info)
 
 
+#: the signals with the robots stacked along the last axis, and each robot's columns
+_PLANAR = ("x", "y")
+GRASP_COLUMNS = {
+    **{k: _PLANAR for k in ("x", "x_des", "F", "f", "f_meas", "f_des")},
+    "contact_angle_deg": ("contact_angle_deg",),
+}
+IDENTIFICATION_COLUMNS = {k: _PLANAR for k in ("g", "x_des", "x_star")}
+
+
 def _simulate(setup: GraspSetup, controller, **limits):
-    return simulate_grasp(
+    res = simulate_grasp(
         setup.plant,
         controller,
         plan=setup.plan,
@@ -86,6 +95,8 @@ def _simulate(setup: GraspSetup, controller, **limits):
         Kp=setup.Kp,
         **limits,
     )
+    res.trajectory.name_stacked({k: [c] * setup.grasp.n for k, c in GRASP_COLUMNS.items()})
+    return res
 
 
 def execute_grasp(setup: GraspSetup, *, remote=None) -> Outcome:
@@ -196,7 +207,7 @@ def _identification(setup: GraspSetup) -> Outcome:
         sig,
         units,
         {"scenario": sc.name, "t_is": "experiment number (1..K)"},
-    )
+    ).name_stacked({k: [c] * setup.grasp.n for k, c in IDENTIFICATION_COLUMNS.items()})
     return Outcome(
         tr,  # the experiments done, also when stopped early
         ident.status,
