@@ -429,7 +429,9 @@ def report_cmd(
 
 @app.command("export")
 def export_cmd(
-    run_folder: Path = typer.Argument(..., help="a run folder (what `coforce run` wrote)"),
+    run_folder: Path = typer.Argument(
+        ..., metavar="RUN_FOLDER", help="a run folder (what `coforce run` wrote)"
+    ),
     fmt: str = typer.Option(
         ..., "--format", metavar="mcap|rosbag2", help="mcap: one .mcap file; rosbag2: a folder"
     ),
