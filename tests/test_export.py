@@ -450,3 +450,16 @@ def test_real_run_against_its_trajectory(short_runs, tmp_path, fmt, name, capsys
             p = np.array([[tr.transform.translation.x, tr.transform.translation.y,
                            tr.transform.translation.z] for tr in trs])  # fmt: skip
             assert np.allclose(p[:, :width], _cols(sig[sname], i, width), atol=TOL, rtol=0)
+
+
+def test_a_new_run_removes_the_old_runs_exports(tmp_path, capsys):
+    """A run again in the same folder does not keep the exports of the run it replaces."""
+    args = ["run", "liu-arimoto-explicit", "--duration", "0.05", "--out", str(tmp_path)]
+    assert main(args) == 0
+    folder = tmp_path / "liu-arimoto-explicit"
+    for fmt in ("mcap", "rosbag2"):
+        assert main(["export", str(folder), "--format", fmt]) == 0
+    assert (folder / "run.mcap").is_file() and (folder / "rosbag2" / "metadata.yaml").is_file()
+    assert main(args) == 0
+    assert not (folder / "run.mcap").exists() and not (folder / "rosbag2").exists()
+    capsys.readouterr()

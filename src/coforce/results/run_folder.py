@@ -67,6 +67,7 @@ _STALE = (
     "study.csv",
     "identification.json",
     "runtime.json",
+    "run.mcap",  # coforce export's, of the old run
 )
 
 
@@ -162,6 +163,8 @@ class RunFolder:
                 old.unlink(missing_ok=True)
             for old in path.glob(".figures-*"):
                 shutil.rmtree(old, ignore_errors=True)
+            if (path / "rosbag2" / "metadata.yaml").is_file():  # coforce export's, of the old run
+                shutil.rmtree(path / "rosbag2")
             (path / "figures").mkdir(exist_ok=True)
             for pattern in ("*.png", "*.gif"):
                 for old in (path / "figures").glob(pattern):
