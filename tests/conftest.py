@@ -78,11 +78,63 @@ def new_user(tmp_path_factory):
     return SimpleNamespace(cwd=cwd, out=cwd / "coforce-out", args=args, rc=rc)
 
 
+class FigureLog:
+    """Every figure saved through coforce.results.figures.save_figure while it is installed:
+    (file name, what figure_problems found), checked while the Figure is still open."""
+
+    def __init__(self):
+        self.seen: list[tuple[str, list[str]]] = []
+
+    def __call__(self, fig, path):
+        from coforce.results.figures import figure_problems
+
+        self.seen.append((path.name, figure_problems(fig)))
+
+    def __enter__(self):
+        from coforce.results.figures import HOOKS
+
+        HOOKS.append(self)
+        return self
+
+    def __exit__(self, *exc):
+        from coforce.results.figures import HOOKS
+
+        HOOKS.remove(self)
+
+
+@pytest.fixture(scope="session")
+def short_reproduction(tmp_path_factory):
+    """``coforce reproduce liu-arimoto-explicit --duration 0.3`` (the implicit run comes along;
+    the claims need longer runs, so it exits 1), a speed study on two move times in the same
+    folder, and ``coforce report`` of it all: a cheap report with both comparisons. ``figures``
+    holds what every figure it made looked like (FigureLog)."""
+    import contextlib
+    import io
+    from types import SimpleNamespace
+
+    from coforce.cli import main
+    from coforce.studies import speed_study
+
+    out = tmp_path_factory.mktemp("short-reproduction")
+    with FigureLog() as log, contextlib.redirect_stdout(io.StringIO()):
+        rc = main(["reproduce", "liu-arimoto-explicit", "--duration", "0.3", "--out", str(out)])
+        study = speed_study(out, move_times_s=(1.0, 0.5))
+        rc_report = main(["report", str(out), "--animate", "none"])
+    return SimpleNamespace(out=out, rc=rc, rc_report=rc_report, study=study, figures=log.seen)
+
+
 #: session and module fixtures that do expensive work (a full reproduction, whole runs) for
 #: several tests. Under pytest-xdist (``-n 2 --dist loadgroup``, pyproject.toml) each worker
 #: process would build its own copy, so every test that uses one of them gets the same
 #: ``xdist_group``: they run in one worker and the work is done once.
-SHARED_FIXTURES = ("new_user", "reproduced_explicit", "box_move", "box_setup", "metrics")
+SHARED_FIXTURES = (
+    "new_user",
+    "reproduced_explicit",
+    "box_move",
+    "box_setup",
+    "metrics",
+    "short_reproduction",
+)
 #: modules kept whole in one worker: the fuzz tests count the scenarios they checked per module,
 #: the interrupt tests draw their waits from one seeded generator in test order
 WHOLE_MODULES = ("test_fuzz_scenarios.py", "test_interrupt.py")

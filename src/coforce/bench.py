@@ -13,6 +13,7 @@ import time
 import numpy as np
 
 from coforce.errors import CoforceError
+from coforce.results.figures import save_figure
 
 __all__ = ["run_bench", "print_bench"]
 
@@ -519,8 +520,7 @@ def plot_scaling(sc: dict, path) -> None:
     ax.set_title("planar rigid-grasp load, RK4 1 ms, 1 kHz control", fontsize=9)
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=7)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    save_figure(fig, path, dpi=100)
 
 
 def _profile_puma_loop() -> list[str]:

@@ -476,6 +476,7 @@ def _figures(spec: SweepSpec, root: Path, table: list[dict]) -> None:
     import matplotlib
 
     from coforce.results.atomic import atomic_write
+    from coforce.results.figures import save_figure
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -566,5 +567,10 @@ def _figures(spec: SweepSpec, root: Path, table: list[dict]) -> None:
             + (" (× = aborted)" if any(r["status"] != "complete" for r in table) else ""),
             fontsize=9,
         )
-        atomic_write(root / "figures" / f"{m}.png", lambda p: fig.savefig(p, dpi=100, format="png"))
-        plt.close(fig)
+        save_figure(
+            fig,
+            root / "figures" / f"{m}.png",
+            save=lambda p, fig=fig: atomic_write(
+                p, lambda q: fig.savefig(q, dpi=100, format="png")
+            ),
+        )

@@ -22,6 +22,7 @@ import numpy as np
 
 from coforce.control.base import as_group
 from coforce.kinds.base import Outcome
+from coforce.results.figures import save_figure
 from coforce.results.trajectory import Trajectory
 from coforce.sim.loop import Log, Plant, SimulationResult, run_loop
 
@@ -118,9 +119,9 @@ def plot_pairs(pairs, path: Path, title: str) -> None:
         a.plot(t, y_mj, lw=0.8, label="MuJoCo (soft)")
         a.set_title(name, fontsize=9)
         a.set_xlabel("t [s]")
+        a.set_ylabel(name, fontsize=8)
         a.grid(alpha=0.3)
         a.legend(fontsize=7)
     fig.suptitle(title, fontsize=10)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    save_figure(fig, path, dpi=100)

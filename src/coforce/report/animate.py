@@ -42,6 +42,7 @@ def animate_run(folder: Path, *, frames: int = 50, fps: int = 10) -> Path | None
     import matplotlib.pyplot as plt
     from matplotlib.animation import FuncAnimation, PillowWriter
 
+    from coforce.results.figures import save_figure
     from coforce.results.run_folder import read_trajectory
 
     folder = Path(folder)
@@ -148,8 +149,10 @@ def animate_run(folder: Path, *, frames: int = 50, fps: int = 10) -> Path | None
     out = folder / "figures" / "animation.gif"
     out.parent.mkdir(exist_ok=True)
     anim = FuncAnimation(fig, draw, frames=list(idx), interval=1000 / fps)
-    tmp = out.with_suffix(".tmp.gif")
-    anim.save(tmp, writer=PillowWriter(fps=fps))
-    plt.close(fig)
-    tmp.replace(out)
-    return out
+
+    def save(path: Path) -> None:
+        tmp = path.with_suffix(".tmp.gif")
+        anim.save(tmp, writer=PillowWriter(fps=fps))
+        tmp.replace(path)
+
+    return save_figure(fig, out, save=save)

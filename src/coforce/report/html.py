@@ -21,7 +21,7 @@ from pathlib import Path
 
 from coforce.scenarios.fields import paper_order
 
-__all__ = ["write_report"]
+__all__ = ["write_report", "implicit_vs_explicit", "speed_verdict"]
 
 _CSS = """
 body{font-family:system-ui,sans-serif;margin:2em auto;max-width:1100px;color:#222;line-height:1.45}
@@ -31,6 +31,7 @@ th{background:#f4f4f4}.pass,.allheld{color:#0a0;font-weight:bold}.fail,.notheld{
 img{max-width:100%;border:1px solid #eee;margin:.3em 0}pre{background:#f8f8f8;padding:.6em;overflow:auto;font-size:.8em}
 .chosen{background:#fff3c4}.meta{color:#666;font-size:.85em}details{margin:.4em 0}
 figure{margin:.6em 0}figcaption{color:#555;font-size:.85em}.paper{background:#eef4ff;padding:.3em .6em;border-left:3px solid #47c}
+.verdict{background:#f3f8ee;padding:.3em .6em;border-left:3px solid #6a4}
 """
 
 _SECTIONS = (
@@ -147,12 +148,115 @@ _COMPARISONS = (
 )
 
 
+def _secs(x) -> str:
+    return "does not settle within the run" if x is None else f"settles after {_fmt(x)} s"
+
+
+def _tail_force_error(m: dict) -> float | None:
+    """max |Δf| over the last 10 % of the run (the sampling floor), from metrics.json:
+    ``initial_force_error_N / force_error_reduction`` (coforce.results.metrics)."""
+    e0, red = m.get("initial_force_error_N"), m.get("force_error_reduction")
+    return e0 / red if isinstance(e0, (int, float)) and isinstance(red, (int, float)) else None
+
+
+def implicit_vs_explicit(runs: dict) -> str:
+    """The implicit and explicit runs' settling times and force-error floors, from their
+    metrics.json, and why one settles faster and the other ends lower; "" without both runs."""
+    if not {"liu-arimoto-implicit", "liu-arimoto-explicit"} <= set(runs):
+        return ""
+    mi, me = runs["liu-arimoto-implicit"][2], runs["liu-arimoto-explicit"][2]
+    ti, te = mi.get("force_settling_time_s"), me.get("force_settling_time_s")
+    fi, fe = mi.get("final_force_error_N"), me.get("final_force_error_N")
+    li, le = _tail_force_error(mi), _tail_force_error(me)
+    if None in (fi, fe, li, le):
+        return ""
+    text = (
+        f"In these runs the explicit law's force error {_secs(te)} and the implicit one's "
+        f"{_secs(ti)} (|Δf| within 2 % of f_d from then on, force_settling_time_s); at the end "
+        f"|Δf| is {_fmt(fi)} N for the implicit law and {_fmt(fe)} N for the explicit one "
+        f"(final_force_error_N), at most {_fmt(li)} N and {_fmt(le)} N over the last 10 % of "
+        "the run (the sampling floor)."
+    )
+    faster = te is not None and (ti is None or te < ti)
+    lower = li < le
+    why = []
+    if faster:
+        why.append(
+            "the explicit law settles faster because its integral force feedback (λΔF in the "
+            "reference velocity, K_f ΔF in the torque) drives the force error at a rate of its "
+            "own, while the implicit law has no force sensor and its force error only follows "
+            "the motion error s (A18)"
+        )
+    if lower:
+        why.append(
+            "the implicit law ends lower because it feeds no force measurement back: the "
+            "explicit law integrates the sensor's reading, taken once per control period and "
+            "before the torque update, and its integral feedback amplifies that sampling "
+            "error into a higher floor"
+        )
+    if why:
+        why_text = "; ".join(why)
+        text += " " + why_text[0].upper() + why_text[1:] + "."
+    if not (faster and lower):
+        text += (
+            " (The full 4 s runs show the explicit law settling faster and the implicit one "
+            "ending lower; this run does not show "
+            + ("either." if not (faster or lower) else ("the first." if lower else "the second."))
+            + ")"
+        )
+    return f'<p class="verdict">{html.escape(text)}</p>'
+
+
+def speed_verdict(summary: dict) -> str:
+    """The speed study's verdict on the paper's "higher speed" conclusion, from study.json's
+    summary (the achievable move times and the force-deviation ratios)."""
+    ach = summary.get("achievable_move_time_s", {})
+    dec = ach.get("decentralized")
+    said = []
+    for other, what in (
+        ("leader-follower", "the shipped, compliant leader/follower"),
+        ("leader-follower (best-tuned)", "the best-tuned leader/follower"),
+    ):
+        if other not in ach:
+            continue
+        lf = ach[other]
+        ratio = summary.get(f"force_deviation_ratio_decentralized_over_{other}") or {}
+        if dec is not None and (lf is None or dec < lf):
+            verdict = "holds"
+        elif dec is not None and dec == lf:
+            verdict = "is not shown (the same shortest move time)"
+        else:
+            verdict = "does not hold"
+        one = (
+            f"against {what} it {verdict}: the shortest move time within the force band is "
+            + (f"{_fmt(dec)} s" if dec is not None else "none")
+            + " decentralized against "
+            + (f"{_fmt(lf)} s" if lf is not None else "none")
+        )
+        lo, hi = ratio.get("min"), ratio.get("max")
+        if isinstance(lo, (int, float)) and isinstance(hi, (int, float)):
+            if hi < 1:
+                band = f"{_fmt(100 * (1 - hi))}–{_fmt(100 * (1 - lo))} % smaller"
+            elif lo > 1:
+                band = f"{_fmt(100 * (lo - 1))}–{_fmt(100 * (hi - 1))} % larger"
+            else:
+                band = f"between {_fmt(lo)} and {_fmt(hi)} times the baseline's"
+            one += f", and the decentralized law's max force deviation is {band} at every speed"
+        said.append(one)
+    if not said:
+        return ""
+    text = 'Verdict on the paper\'s "higher speed" conclusion: ' + "; ".join(said) + "."
+    return f'<p class="verdict">{html.escape(text)}</p>'
+
+
 def _comparisons(out_dir: Path, runs: dict) -> list[str]:
     parts = []
     for title, text, names, metrics in _COMPARISONS:
         table = _metric_table(runs, list(names), metrics)
         if table:
             parts.append(f"<h3>{html.escape(title)}</h3><p>{html.escape(text)}</p>{table}")
+            if names[0] == "liu-arimoto-implicit":
+                parts.append(implicit_vs_explicit(runs))
         if (
             names[0] == "liu-arimoto-implicit"
             and (out_dir / "figures" / "liu-arimoto-figs2-3.png").exists()
@@ -160,8 +264,8 @@ def _comparisons(out_dir: Path, runs: dict) -> list[str]:
             parts.append(
                 _img(
                     out_dir / "figures" / "liu-arimoto-figs2-3.png",
-                    "coforce: implicit (left) and explicit (right) side by side, "
-                    "beside Liu &amp; Arimoto's Figs. 2 and 3",
+                    "coforce: implicit (left) and explicit (right) side by side, to compare "
+                    "with Liu &amp; Arimoto's Figs. 2 and 3",
                 )
             )
     study = out_dir / "rigid-grasp-speed-study" / "study.json"
@@ -192,7 +296,7 @@ def _comparisons(out_dir: Path, runs: dict) -> list[str]:
             f"max ‖f − f_des‖ [N] on the 0.32 m move, by move time; achievable = the shortest move time whose force deviation "
             f"stays below {_fmt(d['summary'].get('force_band_N'))} N with the load within 2 cm of its goal. "
             '<a href="rigid-grasp-speed-study/study.csv">study.csv</a></p>'
-            f"<table>{head}{''.join(rows)}</table>"
+            f"<table>{head}{''.join(rows)}</table>" + speed_verdict(d["summary"])
         )
         for fig in sorted((study.parent / "figures").glob("*.png")):
             parts.append(

@@ -671,18 +671,45 @@ def arm_grasp_metrics(setup: ArmGraspSetup, out: Outcome) -> dict:
     return dict(out.data[1])
 
 
+#: what the identification's forces were, by the source the robots' sessions used
+FORCE_SOURCES = {
+    "observer": "the momentum observers' force estimates",
+    "robot": "the robots' own force estimates (O_F_ext_hat_K)",
+}
+
+
+def identification_force_source(sc, meta: dict | None) -> str:
+    """What the identification's forces came from: the wrist sensors on coforce's plant; on
+    Franka arms the source each robot's session used (meta.json), else the file's choice."""
+    if sc.sim.engine != "franka":
+        return "the wrist sensors' forces"
+    session = ((meta or {}).get("franka") or {}).get("identification") or {}
+    used = {session.get(f"robot{i + 1}", {}).get("force_source") for i in range(2)} - {None}
+    if not used and sc.franka.force_source != "auto":
+        used = {sc.franka.force_source}
+    if len(used) == 1 and (src := used.pop()) in FORCE_SOURCES:
+        return FORCE_SOURCES[src]
+    return "the arms' force estimates (a robot's own or the momentum observer's)"
+
+
 def arm_grasp_figures(setup: ArmGraspSetup, out: Outcome, figdir: Path) -> None:
     from coforce.kinds.arm_grasp.figures import plot_identification, plot_move
 
     sc, tr, ident = setup.sc, out.trajectory, out.data[0]
     if len(tr) < 2:
         return
+    franka = sc.sim.engine == "franka"
     if ident is not None:
-        plot_identification(ident, figdir / "fig15-singular-values.png", title=sc.name)
+        plot_identification(
+            ident,
+            figdir / "fig15-singular-values.png",
+            title=sc.name,
+            forces=identification_force_source(sc, getattr(out, "meta", None)),
+        )
     if sc.scenario.task == "move":
         what = (
             "momentum observer against franky-sim's grasp force"
-            if sc.sim.engine == "franka"
+            if franka
             else "noise, filter lag, bias, tool-mass error"
         )
         plot_move(tr, sc.force.squeeze_N, figdir / "overview.png", title=sc.name, estimate=what)

@@ -27,6 +27,7 @@ from coforce.kinds.cooperation.plans import cooperative_plans
 from coforce.kinds.cooperation.schema import CoopScenario
 from coforce.models.robot import Robot, reach_m
 from coforce.models.zoo import load_model
+from coforce.results.figures import save_figure
 from coforce.results.metrics import decay_rate
 from coforce.sim.cooperation_simulate import simulate_cooperation
 from coforce.sim.multiarm import ClosedChain, Mount, MultiArmPlant
@@ -228,6 +229,7 @@ def _plot(tr, figdir: Path, name: str):
         ax[1].plot(tr.t, df[:, c], lw=0.8, label=f"Δf{c + 1}")
     ax[1].set_title("internal-force error (shared multiplier)")
     ax[1].set_xlabel("t [s]")
+    ax[1].set_ylabel("Δf [N]")
     ax[1].legend(fontsize=6, ncol=3)
     floor = 1e-16  # chosen: below double precision's relative epsilon (Σ ΔP_i starts at exactly 0)
     ax[2].semilogy(tr.t, np.maximum(tr["s_norm"], floor), label="|s| (all arms)")
@@ -237,12 +239,13 @@ def _plot(tr, figdir: Path, name: str):
         tr.t, np.maximum(np.linalg.norm(tr["sum_dP"], axis=1), floor), label="|Σ ΔP_i| (A35)"
     )
     ax[2].set_xlabel("t [s]")
+    ax[2].set_ylabel("error norms and V (log)")
+    ax[2].set_title("errors and Lyapunov function (A36)")
     ax[2].legend(fontsize=7)
     for a in ax:
         a.grid(alpha=0.3, which="both")
     figdir.mkdir(parents=True, exist_ok=True)
-    fig.savefig(figdir / "overview.png", dpi=100)
-    plt.close(fig)
+    save_figure(fig, figdir / "overview.png", dpi=100)
 
 
 @dataclass

@@ -10,6 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from coforce.results.figures import save_figure  # noqa: E402
 from coforce.results.trajectory import Trajectory  # noqa: E402
 
 __all__ = ["plot_run", "plot_comparison", "plot_franka"]
@@ -46,6 +47,7 @@ def _log_errors(ax, tr: Trajectory, title: str):
     if np.all(np.isfinite(tr["V"])):
         ax.semilogy(tr.t, np.maximum(tr["V"], 1e-300), label="V [J]")
     ax.set_xlabel("t [s]")
+    ax.set_ylabel("errors [rad], [N] and V [J] (log)")
     ax.set_title(title)
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=7)
@@ -59,8 +61,7 @@ def plot_run(tr: Trajectory, folder: Path, *, name: str) -> list[Path]:
     _force(axes[1], tr, f"{name}: contact force")
     _log_errors(axes[2], tr, f"{name}: errors and Lyapunov function (log)")
     path = folder / "overview.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
     return [path]
 
 
@@ -91,8 +92,7 @@ def plot_comparison(
     if title:
         fig.suptitle(title)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    save_figure(fig, path, dpi=100)
     return path
 
 
@@ -127,6 +127,5 @@ def plot_franka(tr: Trajectory, folder: Path, *, name: str) -> list[Path]:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
     path = folder / "overview.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
     return [path]

@@ -11,6 +11,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
+from coforce.results.figures import save_figure, singular_value_lines  # noqa: E402
 from coforce.results.trajectory import Trajectory  # noqa: E402
 
 __all__ = ["plot_grasp_run", "plot_singular_values", "plot_speed_study"]
@@ -25,8 +26,8 @@ def plot_grasp_run(tr: Trajectory, folder: Path, *, name: str, load_radius_m: fl
     a = ax[0]
     a.plot(xd[:, 1], xd[:, 2], "k--", lw=1, label="load centre, desired")
     a.plot(xc[:, 1], xc[:, 2], "C0", lw=1.5, label="load centre")
-    for i in range(n):
-        a.plot(x[:, i, 0], x[:, i, 1], lw=0.8, alpha=0.7, label=f"robot {i + 1}")
+    for i in range(n):  # C0 is the load centre's
+        a.plot(x[:, i, 0], x[:, i, 1], color=f"C{i + 1}", lw=0.8, alpha=0.7, label=f"robot {i + 1}")
     for k in np.linspace(0, len(tr) - 1, 5).astype(int):
         a.add_patch(
             plt.Circle((xc[k, 1], xc[k, 2]), load_radius_m, fill=False, color="0.6", lw=0.8)
@@ -67,13 +68,13 @@ def plot_grasp_run(tr: Trajectory, folder: Path, *, name: str, load_radius_m: fl
     ax[3].plot(tr.t, err * 1000, label="load position error [mm]")
     ax[3].plot(tr.t, np.degrees(xc[:, 0] - xd[:, 0]), label="load angle error [deg]")
     ax[3].set_xlabel("t [s]")
+    ax[3].set_ylabel("error [mm] (position), [deg] (angle)")
     ax[3].set_title("load tracking error")
     ax[3].legend(fontsize=7)
     for a in ax[1:]:
         a.grid(alpha=0.3)
     path = folder / "overview.png"
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    save_figure(fig, path, dpi=100)
     return [path]
 
 
@@ -84,11 +85,11 @@ def plot_singular_values(
     K, m = singular_values.shape
     fig, ax = plt.subplots(figsize=(6.5, 4.2), constrained_layout=True)
     k = np.arange(1, K + 1)
-    for j in range(m):
-        s = singular_values[:, j]
-        ax.semilogy(
-            k[s > 0], s[s > 0], "o-" if j < true_dim else "x--", ms=3, lw=1, label=f"σ{j + 1}"
-        )
+    # below 1e-12 of the largest: zero up to rounding (the first experiments have fewer σ too)
+    floor = 1e-12 * max(float(np.max(singular_values)), 1e-300)
+    singular_value_lines(
+        ax, k, singular_values, floor=floor, style=lambda j: "o-" if j < true_dim else "s--"
+    )
     ax.set_xlabel("number of infeasible-setpoint experiments")
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))  # a count
     ax.set_ylabel("singular values of [K_p Δx_1 … K_p Δx_k] [N]")
@@ -96,8 +97,7 @@ def plot_singular_values(
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=7, ncol=2)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
     return path
 
 
@@ -129,6 +129,5 @@ def plot_speed_study(rows: list[dict], path: Path) -> Path:
     ax[0].set_title("force regulation vs motion speed")
     ax[1].set_title("motion accuracy vs motion speed")
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path, dpi=110)
     return path
