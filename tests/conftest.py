@@ -104,21 +104,32 @@ class FigureLog:
 
 @pytest.fixture(scope="session")
 def short_reproduction(tmp_path_factory):
-    """``coforce reproduce liu-arimoto-explicit --duration 0.3`` (the implicit run comes along;
-    the claims need longer runs, so it exits 1), a speed study on two move times in the same
-    folder, and ``coforce report`` of it all: a cheap report with both comparisons. ``figures``
-    holds what every figure it made looked like (FigureLog)."""
+    """``coforce reproduce liu-arimoto-explicit --duration 0.3 --animate none`` (the implicit run
+    comes along; the claims need longer runs, so it exits 1), the explicit run's animation (3
+    frames), a speed study at one move time (0.5 s) with the stiffest follower gains only, in
+    the same folder, and ``coforce report`` of it all: a cheap report with both comparisons.
+    ``figures`` holds what every figure it made looked like (FigureLog)."""
     import contextlib
     import io
     from types import SimpleNamespace
 
+    import coforce.studies
     from coforce.cli import main
-    from coforce.studies import speed_study
+    from coforce.report.animate import animate_run
 
     out = tmp_path_factory.mktemp("short-reproduction")
-    with FigureLog() as log, contextlib.redirect_stdout(io.StringIO()):
-        rc = main(["reproduce", "liu-arimoto-explicit", "--duration", "0.3", "--out", str(out)])
-        study = speed_study(out, move_times_s=(1.0, 0.5))
+    with (
+        FigureLog() as log,
+        contextlib.redirect_stdout(io.StringIO()),
+        pytest.MonkeyPatch.context() as mp,
+    ):
+        rc = main(
+            ["reproduce", "liu-arimoto-explicit", "--duration", "0.3", "--out", str(out)]
+            + ["--animate", "none"]
+        )
+        animate_run(out / "liu-arimoto-explicit", frames=3)
+        mp.setattr(coforce.studies, "FOLLOWER_GRID", coforce.studies.FOLLOWER_GRID[-1:])
+        study = coforce.studies.speed_study(out, move_times_s=(0.5,))
         rc_report = main(["report", str(out), "--animate", "none"])
     return SimpleNamespace(out=out, rc=rc, rc_report=rc_report, study=study, figures=log.seen)
 
@@ -134,6 +145,7 @@ SHARED_FIXTURES = (
     "box_setup",
     "metrics",
     "short_reproduction",
+    "kinds_figures",
 )
 #: modules kept whole in one worker: the fuzz tests count the scenarios they checked per module,
 #: the interrupt tests draw their waits from one seeded generator in test order

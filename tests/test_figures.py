@@ -103,11 +103,14 @@ def test_save_figure_runs_the_hooks_on_the_open_figure_then_closes_it(tmp_path):
 # ----------------------------------------------------------------------------- every figure
 def test_the_short_reproductions_figures_are_readable(short_reproduction):
     """The two Liu & Arimoto runs, the figure of Figs. 2–3, the speed study, the animation."""
+    seen = [  # the comparison is drawn to a staged file, then moved into place
+        ("liu-arimoto-figs2-3.png" if "liu-arimoto-figs2-3" in n else n, p)
+        for n, p in short_reproduction.figures
+    ]
     _assert_readable(
-        short_reproduction.figures,
-        {"overview.png", "liu-arimoto-figs2-3.png", "speed_study.png", "animation.gif"},
+        seen, {"overview.png", "liu-arimoto-figs2-3.png", "speed_study.png", "animation.gif"}
     )
-    assert sum(n == "overview.png" for n, _ in short_reproduction.figures) == 2
+    assert sum(n == "overview.png" for n, _ in seen) == 2
 
 
 @pytest.fixture(scope="module")
@@ -215,7 +218,7 @@ def _ident(folder) -> dict:
         "metrics": {
             "squeeze_dim_estimated": m["squeeze_dim_estimated"],
             "squeeze_line_angle_deg": m["squeeze_line_angle_deg"],
-            "force_squeeze_line_angle_deg": m["force_squeeze_line_angle_deg"],
+            "force_squeeze_line_angle_deg": m["identification_force_squeeze_line_angle_deg"],
             "tool_axis_angle_deg": m["identification_tool_axis_angle_deg"],
         },
     }

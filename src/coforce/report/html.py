@@ -171,8 +171,8 @@ def implicit_vs_explicit(runs: dict) -> str:
     if None in (fi, fe, li, le):
         return ""
     text = (
-        f"In these runs the explicit law's force error {_secs(te)} and the implicit one's "
-        f"{_secs(ti)} (|Δf| within 2 % of f_d from then on, force_settling_time_s); at the end "
+        f"In these runs the explicit law's force error {_secs(te)}, the implicit law's force "
+        f"error {_secs(ti)} (|Δf| within 2 % of f_d from then on, force_settling_time_s); at the end "
         f"|Δf| is {_fmt(fi)} N for the implicit law and {_fmt(fe)} N for the explicit one "
         f"(final_force_error_N), at most {_fmt(li)} N and {_fmt(le)} N over the last 10 % of "
         "the run (the sampling floor)."
@@ -207,6 +207,10 @@ def implicit_vs_explicit(runs: dict) -> str:
     return f'<p class="verdict">{html.escape(text)}</p>'
 
 
+def _span(a: float, b: float) -> str:
+    return _fmt(a) if _fmt(a) == _fmt(b) else f"{_fmt(a)}–{_fmt(b)}"
+
+
 def speed_verdict(summary: dict) -> str:
     """The speed study's verdict on the paper's "higher speed" conclusion, from study.json's
     summary (the achievable move times and the force-deviation ratios)."""
@@ -223,8 +227,12 @@ def speed_verdict(summary: dict) -> str:
         ratio = summary.get(f"force_deviation_ratio_decentralized_over_{other}") or {}
         if dec is not None and (lf is None or dec < lf):
             verdict = "holds"
-        elif dec is not None and dec == lf:
-            verdict = "is not shown (the same shortest move time)"
+        elif dec == lf:
+            verdict = (
+                "is not shown (the same shortest move time)"
+                if dec is not None
+                else "is not shown (neither stays within the force band at these speeds)"
+            )
         else:
             verdict = "does not hold"
         one = (
@@ -236,9 +244,9 @@ def speed_verdict(summary: dict) -> str:
         lo, hi = ratio.get("min"), ratio.get("max")
         if isinstance(lo, (int, float)) and isinstance(hi, (int, float)):
             if hi < 1:
-                band = f"{_fmt(100 * (1 - hi))}–{_fmt(100 * (1 - lo))} % smaller"
+                band = f"{_span(100 * (1 - hi), 100 * (1 - lo))} % smaller"
             elif lo > 1:
-                band = f"{_fmt(100 * (lo - 1))}–{_fmt(100 * (hi - 1))} % larger"
+                band = f"{_span(100 * (lo - 1), 100 * (hi - 1))} % larger"
             else:
                 band = f"between {_fmt(lo)} and {_fmt(hi)} times the baseline's"
             one += f", and the decentralized law's max force deviation is {band} at every speed"

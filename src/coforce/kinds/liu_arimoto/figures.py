@@ -59,7 +59,7 @@ def plot_run(tr: Trajectory, folder: Path, *, name: str) -> list[Path]:
     fig, axes = plt.subplots(1, 3, figsize=(15, 4), constrained_layout=True)
     _joint_errors(axes[0], tr, f"{name}: joint errors")
     _force(axes[1], tr, f"{name}: contact force")
-    _log_errors(axes[2], tr, f"{name}: errors and Lyapunov function (log)")
+    _log_errors(axes[2], tr, f"{name}: errors and V (log)")
     path = folder / "overview.png"
     save_figure(fig, path, dpi=110)
     return [path]

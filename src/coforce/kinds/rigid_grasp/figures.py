@@ -101,9 +101,20 @@ def plot_singular_values(
     return path
 
 
+def _plain_log_ticks(axis, *, at=None) -> None:
+    """Plain numbers on a log axis (0.5, 1, 2, 5 rather than 5×10⁻¹): ticks at ``at`` or at
+    1, 2 and 5 per decade, no minor labels."""
+    from matplotlib.ticker import FixedLocator, FuncFormatter, LogLocator, NullFormatter
+
+    axis.set_major_locator(FixedLocator(at) if at is not None else LogLocator(subs=(1, 2, 5)))
+    axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+    axis.set_minor_formatter(NullFormatter())
+
+
 def plot_speed_study(rows: list[dict], path: Path) -> Path:
     """Force regulation error and final error against move time, both control schemes."""
-    fig, ax = plt.subplots(1, 2, figsize=(11, 4.2), constrained_layout=True)
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4.4), constrained_layout=True)
+    floor_mm = 0.01  # the log scale needs a floor: a load exactly on its goal is drawn here
     for scheme, mark in (
         ("decentralized", "o-"),
         ("leader-follower", "s--"),
@@ -114,20 +125,26 @@ def plot_speed_study(rows: list[dict], path: Path) -> Path:
         ax[0].loglog(t, [r["max_force_deviation_N"] or np.nan for r in rr], mark, label=scheme)
         ax[1].loglog(
             t,
-            [max(r["final_load_position_error_m"] or np.nan, 1e-5) for r in rr],
+            [
+                max(1e3 * r["final_load_position_error_m"], floor_mm)
+                if r["final_load_position_error_m"] is not None
+                else np.nan
+                for r in rr
+            ],
             mark,
             label=scheme,
         )
+    times = sorted({r["move_time_s"] for r in rows})
     ax[0].set_xlabel("move time of the 0.32 m trapezoid [s] (shorter = faster)")
     ax[0].set_ylabel("max ‖f − f_des‖ during the move [N]")
-    ax[1].set_xlabel("move time [s]")
-    ax[1].set_ylabel("final load position error [m] (floored at 1e-5 for the log scale)")
+    ax[1].set_xlabel("move time [s] (shorter = faster)")
+    ax[1].set_ylabel("final load position error [mm]")
     for a in ax:
         a.grid(alpha=0.3, which="both")
-        a.legend()
+        a.legend(fontsize=8)
+        _plain_log_ticks(a.xaxis, at=times)
+        _plain_log_ticks(a.yaxis)
         a.invert_xaxis()
     ax[0].set_title("force regulation vs motion speed")
-    ax[1].set_title("motion accuracy vs motion speed")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    save_figure(fig, path, dpi=110)
-    return path
+    ax[1].set_title(f"motion accuracy vs motion speed (floored at {floor_mm:g} mm)")
+    return save_figure(fig, path, dpi=110)
