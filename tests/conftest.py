@@ -101,6 +101,62 @@ def short_runs(tmp_path_factory) -> dict:
     return folders
 
 
+class FigureLog:
+    """Every figure saved through coforce.results.figures.save_figure while it is installed:
+    (file name, what figure_problems found), checked while the Figure is still open."""
+
+    def __init__(self):
+        self.seen: list[tuple[str, list[str]]] = []
+
+    def __call__(self, fig, path):
+        from coforce.results.figures import figure_problems
+
+        self.seen.append((path.name, figure_problems(fig)))
+
+    def __enter__(self):
+        from coforce.results.figures import HOOKS
+
+        HOOKS.append(self)
+        return self
+
+    def __exit__(self, *exc):
+        from coforce.results.figures import HOOKS
+
+        HOOKS.remove(self)
+
+
+@pytest.fixture(scope="session")
+def short_reproduction(tmp_path_factory):
+    """``coforce reproduce liu-arimoto-explicit --duration 0.3 --animate none`` (the implicit run
+    comes along; the claims need longer runs, so it exits 1), the explicit run's animation (3
+    frames), a speed study at one move time (0.5 s) with the stiffest follower gains only, in
+    the same folder, and ``coforce report`` of it all: a cheap report with both comparisons.
+    ``figures`` holds what every figure it made looked like (FigureLog)."""
+    import contextlib
+    import io
+    from types import SimpleNamespace
+
+    import coforce.studies
+    from coforce.cli import main
+    from coforce.report.animate import animate_run
+
+    out = tmp_path_factory.mktemp("short-reproduction")
+    with (
+        FigureLog() as log,
+        contextlib.redirect_stdout(io.StringIO()),
+        pytest.MonkeyPatch.context() as mp,
+    ):
+        rc = main(
+            ["reproduce", "liu-arimoto-explicit", "--duration", "0.3", "--out", str(out)]
+            + ["--animate", "none"]
+        )
+        animate_run(out / "liu-arimoto-explicit", frames=3)
+        mp.setattr(coforce.studies, "FOLLOWER_GRID", coforce.studies.FOLLOWER_GRID[-1:])
+        study = coforce.studies.speed_study(out, move_times_s=(0.5,))
+        rc_report = main(["report", str(out), "--animate", "none"])
+    return SimpleNamespace(out=out, rc=rc, rc_report=rc_report, study=study, figures=log.seen)
+
+
 #: session and module fixtures that do expensive work (a full reproduction, whole runs) for
 #: several tests. Under pytest-xdist (``-n 2 --dist loadgroup``, pyproject.toml) each worker
 #: process would build its own copy, so every test that uses one of them gets the same
@@ -112,6 +168,8 @@ SHARED_FIXTURES = (
     "box_setup",
     "metrics",
     "short_runs",
+    "short_reproduction",
+    "kinds_figures",
 )
 #: modules kept whole in one worker: the fuzz tests count the scenarios they checked per module,
 #: the interrupt tests draw their waits from one seeded generator in test order
