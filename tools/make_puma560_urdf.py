@@ -48,6 +48,18 @@ INERTIA_KGM2 = [  # (Ixx, Iyy, Izz) about the COM, F_i axes; products are zero i
     (0.15e-3, 0.15e-3, 0.04e-3),
 ]
 QLIM_DEG = [(-160, 160), (-45, 225), (-225, 45), (-110, 170), (-100, 100), (-266, 266)]
+# Look only (<visual>, no effect on the dynamics): the radius [m] of each link's cylinders,
+# chosen to resemble the arm (shoulder and upper arm thick, wrist thin).
+RADIUS_M = [0.09, 0.07, 0.055, 0.045, 0.035, 0.03]
+_LIGHT, _DARK, _PLATE = (
+    ("puma_light", "0.85 0.85 0.82 1"),
+    ("puma_dark", "0.3 0.3 0.32 1"),
+    (
+        "puma_plate",
+        "0.2 0.2 0.2 1",
+    ),
+)
+COLOR = [_LIGHT, _LIGHT, _LIGHT, _LIGHT, _DARK, _DARK]
 
 
 def _rx(alpha: float) -> np.ndarray:
@@ -59,6 +71,32 @@ def _f(x: float) -> str:
     s = repr(float(x))
     s = s[:-2] if s.endswith(".0") else s
     return "0" if s in ("-0", "0") else s
+
+
+def _cylinder(xyz, rpy, radius: float, length: float, color: tuple[str, str]) -> list[str]:
+    xyz, radius, length = [round(x, 5) for x in xyz], round(radius, 5), round(length, 5)
+    return [
+        "    <visual>",
+        f'      <origin xyz="{" ".join(map(_f, xyz))}" rpy="{" ".join(map(_f, rpy))}"/>',
+        f'      <geometry><cylinder radius="{_f(radius)}" length="{_f(length)}"/></geometry>',
+        f'      <material name="{color[0]}"><color rgba="{color[1]}"/></material>',
+        "    </visual>",
+    ]
+
+
+def _visuals(i: int) -> list[str]:
+    """Link i+1's look: a cylinder on its joint axis (the motor), then the DH row's offset
+    drawn as a cylinder along z (d) and one along x (a), ending at the next joint."""
+    d, a, _ = DH[i]
+    r, rgba = RADIUS_M[i], COLOR[i]
+    out = _cylinder((0, 0, 0), (0, 0, 0), r, 2.2 * r, rgba)
+    if abs(d) > 1e-9:
+        out += _cylinder((0, 0, d / 2), (0, 0, 0), 0.8 * r, abs(d), rgba)
+    if abs(a) > 1e-9:
+        out += _cylinder((a / 2, 0, d), (0, math.pi / 2, 0), 0.8 * r, abs(a), rgba)
+    if i == 5:  # the tool plate at the flange
+        out += _cylinder((0, 0, 0.01), (0, 0, 0), 0.04, 0.02, _PLATE)
+    return out
 
 
 def urdf_text() -> str:
@@ -96,6 +134,7 @@ def urdf_text() -> str:
             f'      <mass value="{_f(MASS_KG[i])}"/>',
             f'      <inertia ixx="{_f(ixx)}" ixy="0" ixz="0" iyy="{_f(iyy)}" iyz="0" izz="{_f(izz)}"/>',
             "    </inertial>",
+            *_visuals(i),
             "  </link>",
         ]
         parent = link

@@ -1,4 +1,5 @@
-"""Command-line interface: ``coforce list | run | reproduce | report | bench | sweep | launch | node``.
+"""Command-line interface: ``coforce list | run | reproduce | report | view | bench | sweep | launch |
+node``.
 
 Exit codes: 0 success; 1 a claim failed (reproduce); 2 bad input or a file that cannot be
 written (one line per error naming the file and field, up to five errors of a file at once; no
@@ -425,6 +426,51 @@ def report_cmd(
     print(
         f"report: {write_report(out, animate=animate, bench_rows=bench_rows, unchecked=unchecked)}"
     )
+
+
+@app.command("view")
+def view_cmd(
+    run_folder: Path = typer.Argument(..., help="a run folder (coforce run writes one)"),
+    port: int = typer.Option(
+        8080, "--port", help="the port to serve on (the next free one if taken)"
+    ),
+    host: str = typer.Option(
+        "127.0.0.1", "--host", help="the address to serve on (127.0.0.1: this computer only)"
+    ),
+    save: Path | None = typer.Option(
+        None,
+        "--save",
+        help="write the playback as one self-contained HTML file instead of serving it",
+    ),
+) -> None:
+    """See a run in 3-D in the browser: the arms, the surface, the load, the forces and the
+    desired path, with a timeline, play/pause and speed. Serves until Ctrl-C."""
+    from coforce.view import need_viser
+
+    if not 0 <= port <= 65535:
+        raise CoforceError(f"--port must be 0..65535, got {port}")
+    need_viser()
+    if not run_folder.is_dir():
+        raise CoforceError(f"{run_folder}: no such folder (a run folder that coforce run wrote)")
+    from coforce.kinds.scene import load_scene
+
+    scene = load_scene(run_folder)
+    if save is not None:
+        from coforce.view import save_html
+
+        print(f"coforce view: wrote {save_html(scene, save)} (open it in a browser)")
+        return
+    from coforce.view import serve
+
+    def ready(viewer) -> None:
+        print(f"coforce view: {viewer.url} (Ctrl-C to stop)", flush=True)
+
+    try:
+        serve(scene, host=host, port=port, on_ready=ready)
+    except (KeyboardInterrupt, interrupts.Terminated):
+        _SAID.append("view")
+        print("coforce view: stopped", file=sys.stderr)
+        raise typer.Exit(interrupts.exit_code()) from None
 
 
 @app.command("bench")

@@ -78,6 +78,11 @@ class Robot:
         self.ee_frame = ee_frame
         self.ee_id = model.getFrameId(ee_frame)
         self.n = model.nv
+        #: where the model came from (set by :meth:`from_urdf`; None for a model built in code):
+        #: what :meth:`visual_model` reloads the geometry from
+        self.urdf_path: Path | None = None
+        self.locked_joints: dict[str, float] = {}
+        self.package_dirs: tuple[Path, ...] = ()
 
     # ----------------------------------------------------------------- construction
     @classmethod
@@ -91,6 +96,7 @@ class Robot:
         gravity: tuple[float, float, float] = (0.0, 0.0, -9.81),
         name: str | None = None,
         locked_joints: dict[str, float] | None = None,
+        package_dirs: list[str | Path] | tuple[str | Path, ...] = (),
     ) -> Robot:
         """Load a fixed-base arm from a URDF file.
 
@@ -104,6 +110,8 @@ class Robot:
             locked_joints: joint name → the value it is held at (rad or m), e.g. a gripper's
                 fingers: the arm is Pinocchio's reduced model without them (their links stay,
                 rigidly attached); ``armature`` then has one entry per remaining joint.
+            package_dirs: folders that hold the packages a ``package://NAME/...`` mesh of the
+                URDF names (for :meth:`visual_model`); the URDF's own ancestors are tried too.
         """
         path = Path(path)
         if not path.is_file():
@@ -142,7 +150,11 @@ class Robot:
                 )
             )
             ee_frame = "tool"
-        return cls(model, ee_frame, name=robot_name)
+        robot = cls(model, ee_frame, name=robot_name)
+        robot.urdf_path = path.resolve()
+        robot.locked_joints = {k: float(v) for k, v in (locked_joints or {}).items()}
+        robot.package_dirs = tuple(Path(d) for d in package_dirs)
+        return robot
 
     @classmethod
     def from_builtin(
@@ -200,7 +212,42 @@ class Robot:
         model.addFrame(
             pin.Frame("payload_com", parent.parentJoint, ref, placement, pin.FrameType.OP_FRAME)
         )
-        return Robot(model, self.ee_frame, name=self.name)
+        out = Robot(model, self.ee_frame, name=self.name)
+        out.urdf_path, out.locked_joints = self.urdf_path, dict(self.locked_joints)
+        out.package_dirs = self.package_dirs
+        return out
+
+    def visual_model(self) -> tuple[pin.Model, pin.GeometryModel]:
+        """The arm's look: a kinematic ``pin.Model`` with the same moving joints as ``model`` (in
+        the same order, so ``q`` drives it as is; locked joints held at their values) and the
+        URDF's ``<visual>`` geometry (``pin.GeometryModel``; meshes keep their file paths, with
+        ``package://`` resolved through ``package_dirs`` and the URDF's own folders). Pose the
+        geometry with ``pin.forwardKinematics`` + ``pin.updateGeometryPlacements``. The tool
+        and payload frames of ``model`` do not change it. A robot not loaded from a URDF file
+        raises ModelError."""
+        if self.urdf_path is None:
+            raise ModelError(f"robot {self.name!r} was not loaded from a URDF file: no visuals")
+        path = self.urdf_path
+        dirs = [str(d) for d in self.package_dirs] + [str(p) for p in path.parents]
+        try:
+            full = pin.buildModelFromUrdf(str(path))
+            geom = pin.buildGeomFromUrdf(
+                full, str(path), pin.GeometryType.VISUAL, package_dirs=dirs
+            )
+        except Exception as exc:
+            raise ModelError(
+                f"{path}: cannot load the visual geometry: {str(exc).splitlines()[0]}"
+            ) from None
+        if not self.locked_joints:
+            return full, geom
+        q_ref = pin.neutral(full)
+        ids = []
+        for name, value in self.locked_joints.items():
+            j = full.getJointId(name)
+            q_ref[full.joints[j].idx_q] = value
+            ids.append(j)
+        model, (geom,) = pin.buildReducedModel(full, [geom], sorted(ids), q_ref)
+        return model, geom
 
     # ----------------------------------------------------------------- evaluation
     def new_data(self) -> pin.Data:

@@ -15,6 +15,11 @@
       <mass value="0"/>
       <inertia ixx="0" ixy="0" ixz="0" iyy="0.35" iyz="0" izz="0"/>
     </inertial>
+    <visual>
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.09" length="0.198"/></geometry>
+      <material name="puma_light"><color rgba="0.85 0.85 0.82 1"/></material>
+    </visual>
   </link>
   <joint name="joint2" type="revolute">
     <parent link="link1"/>
@@ -29,6 +34,16 @@
       <mass value="17.4"/>
       <inertia ixx="0.13" ixy="0" ixz="0" iyy="0.524" iyz="0" izz="0.539"/>
     </inertial>
+    <visual>
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.07" length="0.154"/></geometry>
+      <material name="puma_light"><color rgba="0.85 0.85 0.82 1"/></material>
+    </visual>
+    <visual>
+      <origin xyz="0.2159 0 0" rpy="0 1.5707963267948966 0"/>
+      <geometry><cylinder radius="0.056" length="0.4318"/></geometry>
+      <material name="puma_light"><color rgba="0.85 0.85 0.82 1"/></material>
+    </visual>
   </link>
   <joint name="joint3" type="revolute">
     <parent link="link2"/>
@@ -43,6 +58,21 @@
       <mass value="4.8"/>
       <inertia ixx="0.066" ixy="0" ixz="0" iyy="0.086" iyz="0" izz="0.0125"/>
     </inertial>
+    <visual>
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.055" length="0.121"/></geometry>
+      <material name="puma_light"><color rgba="0.85 0.85 0.82 1"/></material>
+    </visual>
+    <visual>
+      <origin xyz="0 0 0.07502" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.044" length="0.15005"/></geometry>
+      <material name="puma_light"><color rgba="0.85 0.85 0.82 1"/></material>
+    </visual>
+    <visual>
+      <origin xyz="0.01015 0 0.15005" rpy="0 1.5707963267948966 0"/>
+      <geometry><cylinder radius="0.044" length="0.0203"/></geometry>
+      <material name="puma_light"><color rgba="0.85 0.85 0.82 1"/></material>
+    </visual>
   </link>
   <joint name="joint4" type="revolute">
     <parent link="link3"/>
@@ -57,6 +87,16 @@
       <mass value="0.82"/>
       <inertia ixx="0.0018" ixy="0" ixz="0" iyy="0.0013" iyz="0" izz="0.0018"/>
     </inertial>
+    <visual>
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.045" length="0.099"/></geometry>
+      <material name="puma_light"><color rgba="0.85 0.85 0.82 1"/></material>
+    </visual>
+    <visual>
+      <origin xyz="0 0 0.2159" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.036" length="0.4318"/></geometry>
+      <material name="puma_light"><color rgba="0.85 0.85 0.82 1"/></material>
+    </visual>
   </link>
   <joint name="joint5" type="revolute">
     <parent link="link4"/>
@@ -71,6 +111,11 @@
       <mass value="0.34"/>
       <inertia ixx="0.0003" ixy="0" ixz="0" iyy="0.0004" iyz="0" izz="0.0003"/>
     </inertial>
+    <visual>
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.035" length="0.077"/></geometry>
+      <material name="puma_dark"><color rgba="0.3 0.3 0.32 1"/></material>
+    </visual>
   </link>
   <joint name="joint6" type="revolute">
     <parent link="link5"/>
@@ -85,6 +130,16 @@
       <mass value="0.09"/>
       <inertia ixx="0.00015" ixy="0" ixz="0" iyy="0.00015" iyz="0" izz="4e-05"/>
     </inertial>
+    <visual>
+      <origin xyz="0 0 0" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.03" length="0.066"/></geometry>
+      <material name="puma_dark"><color rgba="0.3 0.3 0.32 1"/></material>
+    </visual>
+    <visual>
+      <origin xyz="0 0 0.01" rpy="0 0 0"/>
+      <geometry><cylinder radius="0.04" length="0.02"/></geometry>
+      <material name="puma_plate"><color rgba="0.2 0.2 0.2 1"/></material>
+    </visual>
   </link>
   <joint name="flange_joint" type="fixed">
     <parent link="link6"/>
