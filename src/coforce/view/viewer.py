@@ -163,6 +163,22 @@ class SceneView:
         self.nodes.append(name)
         return name
 
+    def groups(self) -> dict[str, list[str]]:
+        """The top-level groups of nodes (``robot1``, ``surfaces``, ``forces``…) → their nodes."""
+        out: dict[str, list[str]] = {}
+        for n in self.nodes:
+            out.setdefault(n.split("/")[1], []).append(n)
+        return out
+
+    def set_visible(self, group: str, visible: bool) -> None:
+        """Show or hide a group of nodes (see :meth:`groups`)."""
+        handles = self.server.scene._handle_from_node_name  # viser's name → handle table
+        with self.server.atomic():
+            for n in self.groups().get(group, []):
+                h = handles.get(n)
+                if h is not None:
+                    h.visible = visible
+
     def _poses(self, poses: Poses) -> tuple[np.ndarray, np.ndarray]:
         """A Poses (K samples, or one for all) at the frames."""
         if len(poses) == 1:
@@ -354,7 +370,7 @@ class SceneView:
             return
         segs = np.stack([pts[:-1], pts[1:]], axis=1)
         self.server.scene.add_line_segments(
-            self._node(f"/paths/{p.name}"), segs, p.color, line_width=2.5
+            self._node(f"/paths/{p.name}"), segs, p.color, thickness=2.5, thickness_units="screen"
         )
         self._points.append(pts)
 
@@ -441,6 +457,15 @@ class Player:
         self.speed = gui.add_dropdown("speed", SPEEDS, initial_value="1x")
         self.playing = autoplay
         self._stop = threading.Event()
+        with gui.add_folder("show"):
+            for group in view.groups():
+                if group == "grid":
+                    continue
+                box = gui.add_checkbox(group, initial_value=True)
+
+                @box.on_update
+                def _(_event, box=box, group=group) -> None:
+                    view.set_visible(group, bool(box.value))
 
         @self.slider.on_update
         def _(_event) -> None:
@@ -516,7 +541,9 @@ def _server(host: str, port: int):
         raise CoforceError(
             f"--host {host} --port {port}: cannot serve there: {exc.strerror or exc}"
         ) from None
-    server.gui.configure_theme(control_layout="collapsible", show_logo=False)
+    server.gui.configure_theme(show_logo=False)
+    with contextlib.suppress(AttributeError):  # viser >= 1.1: the panel docked right
+        server.gui.main_panel.dock_right()
     return server
 
 
