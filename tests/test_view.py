@@ -321,3 +321,24 @@ def test_view_command_save_and_bad_input(short_runs, tmp_path):
         p = _coforce("view", *args)
         _, err = p.communicate(timeout=60)
         assert p.returncode == 2 and len(err.strip().splitlines()) == 1 and needle in err, err
+
+
+def test_report_links_a_3d_playback(short_runs, tmp_path, capsys):
+    """`coforce report` writes the 3-D playback of the runs it animates (figures/view.html, one
+    self-contained file) and links it; a run without one says how to open the viewer."""
+    import shutil
+
+    from coforce.cli import main
+
+    out = tmp_path / "out"
+    for name in ("liu-arimoto-explicit", "rigid-grasp-trapezoid"):
+        shutil.copytree(short_runs[name], out / name)
+    assert main(["report", str(out), "--animate", "default"]) == 0
+    capsys.readouterr()
+    view = out / "liu-arimoto-explicit" / "figures" / "view.html"
+    assert view.is_file() and view.stat().st_size > 100_000
+    assert "<html" in view.read_text(encoding="utf-8")[:2000].lower()
+    report = (out / "report.html").read_text(encoding="utf-8")
+    assert 'href="liu-arimoto-explicit/figures/view.html">3-D playback</a>' in report
+    assert f"coforce view {out / 'rigid-grasp-trapezoid'}" in report
+    assert not (out / "rigid-grasp-trapezoid" / "figures" / "view.html").exists()

@@ -333,6 +333,7 @@ def reproduce_cmd(
         from coforce.report.html import write_report
 
         unchecked = unchecked_claims(names or paper_scenarios())
+        _save_views(out, animate, progress=bar.label)
         report = write_report(
             out, animate=animate, bench_rows=bench_rows, unchecked=unchecked, progress=bar.frame
         )
@@ -511,6 +512,9 @@ class _ReproduceProgress:
         )
         self.prog.update(self.inner, visible=False)
 
+    def label(self, text: str) -> None:
+        self.prog.update(self.inner, visible=True, completed=0, total=None, label=escape(text))
+
     def frame(self, run: str, i: int, n: int) -> None:
         self.prog.update(
             self.inner,
@@ -519,6 +523,35 @@ class _ReproduceProgress:
             visible=True,
             label=f"  animating {escape(run)}",
         )
+
+
+def _save_views(out: Path, animate: str, progress=None) -> None:
+    """The 3-D playback ``figures/view.html`` (coforce view --save) of the runs the report
+    animates (one per paper by default, every run with ``all``), when the [view] extra is
+    installed and the file is missing; the report links it. A run it cannot draw is said in
+    one line and left without one."""
+    if animate == "none":
+        return
+    from coforce.report.html import DEFAULT_ANIMATIONS
+
+    try:
+        from coforce.view import save_html
+    except ImportError:
+        return
+    from coforce.kinds.scene import load_scene
+    from coforce.results.atomic import staged_file
+
+    for folder in sorted(p.parent for p in out.glob("*/trajectory.h5")):
+        target = folder / "figures" / "view.html"
+        if target.exists() or (animate != "all" and folder.name not in DEFAULT_ANIMATIONS):
+            continue
+        if progress is not None:
+            progress(f"  3-D playback {folder.name}")
+        try:
+            with staged_file(target) as tmp:
+                save_html(load_scene(folder), tmp)
+        except (CoforceError, OSError) as exc:
+            print(f"{folder.name}: no 3-D playback: {str(exc).splitlines()[0]}", file=sys.stderr)
 
 
 def _check_animate(animate: str) -> None:
@@ -547,6 +580,7 @@ def report_cmd(
     from coforce.reproduce import paper_scenarios, unchecked_claims
 
     unchecked = unchecked_claims(paper_scenarios())
+    _save_views(out, animate)
     print(
         f"report: {write_report(out, animate=animate, bench_rows=bench_rows, unchecked=unchecked)}"
     )

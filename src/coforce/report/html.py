@@ -491,6 +491,11 @@ def write_report(
                     if (folder / "figures" / "animation.gif").exists()
                     else ""
                 )
+                + (
+                    f' · <a href="{html.escape(folder.name)}/figures/view.html">3-D playback</a>'
+                    if (folder / "figures" / "view.html").exists()
+                    else f" · in 3-D: <code>coforce view {html.escape(str(folder))}</code>"
+                )
                 + f" · wall time {meta.get('wall_time_s', 0):.1f} s</span></p>"
             )
             summary.append((n, f"{paper.source}, {paper.figure}" if paper else "", ok, k, status))

@@ -166,7 +166,7 @@ class RunFolder:
             if (path / "rosbag2" / "metadata.yaml").is_file():  # coforce export's, of the old run
                 shutil.rmtree(path / "rosbag2")
             (path / "figures").mkdir(exist_ok=True)
-            for pattern in ("*.png", "*.gif"):
+            for pattern in ("*.png", "*.gif", "*.html"):
                 for old in (path / "figures").glob(pattern):
                     old.unlink()
             rf.write_text("scenario.toml", write_toml(scenario_raw))
