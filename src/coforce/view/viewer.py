@@ -245,17 +245,9 @@ class SceneView:
             sv.add_box(
                 f"{name}/box", color=color, dimensions=2 * np.asarray(g.halfSide), opacity=opacity
             )
-        elif kind == "Cylinder":
-            sv.add_cylinder(
-                f"{name}/cylinder",
-                radius=g.radius,
-                height=2 * g.halfLength,
-                color=color,
-                opacity=opacity,
-            )
         elif kind == "Sphere":
             sv.add_icosphere(f"{name}/sphere", radius=g.radius, color=color, opacity=opacity)
-        elif kind == "Capsule":
+        elif kind in ("Cylinder", "Capsule"):
             sv.add_cylinder(
                 f"{name}/cylinder",
                 radius=g.radius,
@@ -263,7 +255,7 @@ class SceneView:
                 color=color,
                 opacity=opacity,
             )
-            for s, z in (("a", g.halfLength), ("b", -g.halfLength)):
+            for s, z in (("a", g.halfLength), ("b", -g.halfLength)) if kind == "Capsule" else ():
                 sv.add_icosphere(f"{name}/{s}", radius=g.radius, color=color, position=(0, 0, z))
         elif obj.meshPath:
             try:
