@@ -340,7 +340,7 @@ def reproduce_cmd(
     if verbose:
         _claims_table(c, claims)
     else:
-        _claims_summary(c, claims)
+        _claims_summary(c, claims, runs)
     for r in runs.values():
         if r.status != "complete":
             c.print(f"[red]{escape(f'{r.name}: {r.status}: {r.diagnosis}')}[/]")
@@ -418,8 +418,9 @@ def _claims_table(c, claims) -> None:
     c.print(table)
 
 
-def _claims_summary(c, claims) -> None:
-    """One line per scenario (claims held / total), then each failed claim with its numbers."""
+def _claims_summary(c, claims, runs) -> None:
+    """One line per scenario (claims held / total; a run that did not complete fails its claims
+    and says how it ended), then each failed claim with its numbers."""
     by: dict[str, list] = {}
     for cl in claims:
         by.setdefault(cl.scenario, []).append(cl)
@@ -427,8 +428,13 @@ def _claims_summary(c, claims) -> None:
     for n, cls in by.items():
         held = sum(cl.passed for cl in cls)
         style = "green" if held == len(cls) else "red"
+        r = runs.get(n)
+        ended = f" (the run ended {r.status})" if r is not None and r.status != "complete" else ""
         c.print(
-            f"  {n:<{w}}  {held}/{len(cls)} claims hold", style=style, markup=False, highlight=False
+            f"  {n:<{w}}  {held}/{len(cls)} claims hold{ended}",
+            style=style,
+            markup=False,
+            highlight=False,
         )
     failed = [cl for cl in claims if not cl.passed]
     if failed:
