@@ -151,10 +151,13 @@ def test_reproduce_cli_exit_code_and_table(reproduced_explicit):
 
 
 def test_reproduce_fails_when_a_claim_fails(tmp_path, capsys):
-    """A too-short run cannot show the settling claims: reproduce must say FAIL and exit 1."""
+    """A too-short run cannot show the settling claims: reproduce must list them and exit 1."""
     rc = main(["reproduce", "liu-arimoto-implicit", "--out", str(tmp_path), "--duration", "0.05"])
-    out = capsys.readouterr().out
-    assert rc == 1 and "FAIL" in out
+    out = " ".join(capsys.readouterr().out.split())
+    m = re.search(r"liu-arimoto-implicit (\d+)/(\d+) claims hold", out)
+    assert rc == 1 and m and int(m.group(1)) < int(m.group(2)), out
+    failed = int(m.group(2)) - int(m.group(1))
+    assert f"{failed} claims do not hold:" in out and "needed" in out
 
 
 def test_a_claim_holds_only_for_a_complete_run_with_both_numbers():
