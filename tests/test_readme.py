@@ -98,6 +98,10 @@ def test_every_readme_code_block_runs(new_user, capsys):
                     assert new_user.rc == 0
                     first = False
                 elif args[0] == "coforce":
+                    if args[1] == "view" and "--save" not in args:
+                        # serving waits for Ctrl-C (tests/test_view.py serves and stops it): here
+                        # the same folder is drawn into one file
+                        args = [*args, "--save", str(cwd / "readme-view.html")]
                     old = os.getcwd()
                     os.chdir(cwd)
                     try:

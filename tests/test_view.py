@@ -333,7 +333,10 @@ def test_report_links_a_3d_playback(short_runs, tmp_path, capsys):
     out = tmp_path / "out"
     for name in ("liu-arimoto-explicit", "rigid-grasp-trapezoid"):
         shutil.copytree(short_runs[name], out / name)
-    assert main(["report", str(out), "--animate", "default"]) == 0
+    from coforce.cli import _save_views
+
+    _save_views(out, "default")  # what report and reproduce do before the report (no GIFs here)
+    assert main(["report", str(out), "--animate", "none"]) == 0
     capsys.readouterr()
     view = out / "liu-arimoto-explicit" / "figures" / "view.html"
     assert view.is_file() and view.stat().st_size > 100_000
