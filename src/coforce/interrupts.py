@@ -16,14 +16,22 @@ import signal
 import threading
 from contextlib import contextmanager
 
-__all__ = ["Terminated", "handling", "requested", "check", "exit_code", "describe"]
+__all__ = [
+    "Terminated",
+    "handling",
+    "deferred",
+    "requested",
+    "check",
+    "exit_code",
+    "describe",
+]
 
 
 class Terminated(KeyboardInterrupt):
     """SIGTERM, raised where Ctrl-C's KeyboardInterrupt would be."""
 
 
-_state: dict = {"signal": None}
+_state: dict = {"signal": None, "defer": 0}
 
 
 def requested() -> str | None:
@@ -54,6 +62,19 @@ def describe() -> str:
 
 
 @contextmanager
+def deferred():
+    """Inside the block a SIGINT or SIGTERM is recorded (:func:`requested`, :func:`check`) but
+    raises nothing, so the write in progress (a run's final files) finishes instead of being
+    cut, or of the exception landing inside a library's callback where it is only printed;
+    after the block the caller asks :func:`requested` and ends the run "interrupted"."""
+    _state["defer"] += 1
+    try:
+        yield
+    finally:
+        _state["defer"] -= 1
+
+
+@contextmanager
 def handling():
     """Inside the block, SIGINT and SIGTERM stop the command as described in the module
     docstring; the previous handlers and state are restored on leaving. A signal this process
@@ -67,6 +88,8 @@ def handling():
         name = "SIGTERM" if signum == signal.SIGTERM else "SIGINT"
         if _state["signal"] is None:
             _state["signal"] = name
+        if _state["defer"]:
+            return  # inside deferred(): recorded; the block's write finishes first
         raise Terminated() if name == "SIGTERM" else KeyboardInterrupt()
 
     sigs = (signal.SIGINT, signal.SIGTERM)

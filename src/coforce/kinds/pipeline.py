@@ -100,6 +100,13 @@ def run_scenario(
     return run_prepared(p, out_dir=Path(out_dir), figures=figures, build_s=build_s, remote=remote)
 
 
+def _stopped_meanwhile(out) -> None:
+    """A run whose loop finished but that a Ctrl-C or SIGTERM reached during its final writes
+    (taken after them: coforce.interrupts.deferred) ends "interrupted", with its samples."""
+    if interrupts.requested() and out.status == "complete":
+        out.status, out.diagnosis = "interrupted", interrupts.describe()
+
+
 def run_prepared(
     p: Prepared, *, out_dir: Path, figures: bool = True, build_s: float = 0.0, remote=None
 ) -> RunResult:
@@ -114,29 +121,35 @@ def run_prepared(
         out = steps.execute(setup, remote=remote)
         tr = out.trajectory
         tr.attrs.setdefault("scenario", sc.name)
-        folder.write_trajectory(tr)
-        for name, obj in out.files.items():
-            if isinstance(obj, bytes):  # a file as it is (e.g. a simulator's own record)
-                folder.write_bytes(name, obj)
-            else:
-                folder.write_json(name, obj)
-        enough = len(tr) >= out.min_samples
-        metrics = steps.metrics(setup, out) if enough else {}
-        metrics["status"] = out.status
-        folder.write_json("metrics.json", metrics)
+        # the samples and their metrics are written whole: a Ctrl-C or SIGTERM meanwhile is
+        # taken after them (the run ends "interrupted" with its samples), never inside a write
+        with interrupts.deferred():
+            folder.write_trajectory(tr)
+            for name, obj in out.files.items():
+                if isinstance(obj, bytes):  # a file as it is (e.g. a simulator's own record)
+                    folder.write_bytes(name, obj)
+                else:
+                    folder.write_json(name, obj)
+            enough = len(tr) >= out.min_samples
+            metrics = steps.metrics(setup, out) if enough else {}
+            _stopped_meanwhile(out)
+            metrics["status"] = out.status
+            folder.write_json("metrics.json", metrics)
         # an interrupted run stops now: its figures (seconds for a long run) are left out
+        _stopped_meanwhile(out)
         if figures and enough and steps.figures is not None and out.status != "interrupted":
             with folder.figures() as figdir:
                 steps.figures(setup, out, figdir)
         extra = {"build_time_s": build_s}
         if out.simulated:
             extra["simulated_s"] = float(tr.t[-1]) if len(tr) else 0.0
-        folder.finish(
-            status=out.status,
-            diagnosis=out.diagnosis,
-            wall_time_s=out.wall_time_s,
-            extra={**extra, **out.meta},
-        )
+        with interrupts.deferred():
+            folder.finish(
+                status=out.status,
+                diagnosis=out.diagnosis,
+                wall_time_s=out.wall_time_s,
+                extra={**extra, **out.meta},
+            )
     return RunResult(
         sc.name, folder.path, folder.meta["status"], folder.meta["diagnosis"], metrics, sc
     )

@@ -50,6 +50,7 @@ __all__ = [
     "RunFolder",
     "read_trajectory",
     "read_meta",
+    "hdf5_image",
     "scenario_hash",
 ]
 
@@ -216,19 +217,11 @@ class RunFolder:
         atomic_write(self.path / "meta.json", lambda p: p.write_text(text, encoding="utf-8"))
 
     def write_trajectory(self, tr: Trajectory) -> bool:
-        def write(p: Path):
-            with h5py.File(p, "w") as h5:
-                ds = h5.create_dataset("t", data=tr.t)
-                ds.attrs["units"] = "s"
-                for name, arr in tr.signals.items():
-                    ds = h5.create_dataset(
-                        name, data=arr, compression="gzip", compression_opts=4, shuffle=True
-                    )
-                    ds.attrs["units"] = tr.units.get(name, "")
-                for k, v in tr.attrs.items():
-                    h5.attrs[k] = v
-
-        return self._write("trajectory.h5", write)
+        """``trajectory.h5``: the HDF5 file is made in memory (h5py's core driver, no backing
+        file) and written as bytes, so a full disk is an OSError of an ordinary write (named,
+        exit 2), never an error inside the HDF5 library while it closes a half-written file
+        (h5py raised RuntimeError there, and the process then crashed)."""
+        return self._write("trajectory.h5", lambda p: p.write_bytes(hdf5_image(tr)))
 
     @contextmanager
     def figures(self):
@@ -343,6 +336,24 @@ class RunFolder:
             raise StoreError(
                 f'{self.path / name}: cannot write: {describe_os_error(exc)}; meta.json says "aborted"; {self._kept()}'
             )
+
+
+def hdf5_image(tr: Trajectory) -> bytes:
+    """The bytes of ``trajectory.h5`` for ``tr`` (gzip-compressed datasets with ``units``)."""
+    import uuid
+
+    with h5py.File(f"coforce-{uuid.uuid4().hex}.h5", "w", driver="core", backing_store=False) as h5:
+        ds = h5.create_dataset("t", data=tr.t)
+        ds.attrs["units"] = "s"
+        for name, arr in tr.signals.items():
+            ds = h5.create_dataset(
+                name, data=arr, compression="gzip", compression_opts=4, shuffle=True
+            )
+            ds.attrs["units"] = tr.units.get(name, "")
+        for k, v in tr.attrs.items():
+            h5.attrs[k] = v
+        h5.flush()
+        return h5.id.get_file_image()
 
 
 def read_trajectory(path: Path) -> Trajectory:
