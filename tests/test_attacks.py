@@ -161,3 +161,413 @@ def test_deferred_signal_is_taken_after_the_block():
         with pytest.raises(interrupts.Terminated):
             interrupts.check()
     assert interrupts.requested() is None  # restored on leaving handling()
+
+
+# -- two runs racing for one folder ------------------------------------------------------------
+
+
+def test_two_runs_racing_for_one_folder(tmp_path):
+    """Two `coforce run`s of one scenario with different durations, started together into one
+    --out, again and again: each folder left is one run's (scenario.toml, meta.json, the
+    samples agree); a run that found the folder taken was refused in one line (exit 2)."""
+    import tomllib
+
+    from coforce.results.run_folder import scenario_hash
+
+    rounds = int(os.environ.get("COFORCE_ATTACK_ROUNDS", "3"))
+    for k in range(rounds):
+        out = tmp_path / f"round{k}"
+        procs = [
+            _start(["run", SCENARIO, "--duration", d, "--out", out], tmp_path / f"err{k}-{i}.log")
+            for i, d in enumerate(("0.3", "0.6"))
+        ]
+        try:
+            rcs = [p.wait(timeout=120) for p in procs]
+        finally:
+            for p in procs:
+                _stop(p)
+        errs = [(tmp_path / f"err{k}-{i}.log").read_text() for i in range(2)]
+        assert 0 in rcs and set(rcs) <= {0, 2}, (rcs, errs)
+        for rc, err in zip(rcs, errs):
+            if rc == 2:
+                assert len(err.strip().splitlines()) == 1, err
+                assert "another coforce process is writing this run now" in err, err
+        folder = out / SCENARIO
+        raw = tomllib.loads((folder / "scenario.toml").read_text())
+        meta = read_meta(folder)
+        assert meta["status"] == "complete" and meta["scenario_hash"] == scenario_hash(raw)
+        with h5py.File(folder / "trajectory.h5", "r") as h5:
+            t_end = float(h5["t"][-1])
+        assert abs(t_end - raw["scenario"]["duration_s"]) < 1e-9
+        assert abs(meta["simulated_s"] - t_end) < 1e-9
+
+
+# -- folders that are not coforce's ------------------------------------------------------------
+
+
+def _one_line(capsys) -> str:
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    return err
+
+
+def _sweep_file(tmp_path: Path, name: str) -> Path:
+    f = tmp_path / "s.toml"
+    f.write_text(
+        f'[sweep]\nname = {json.dumps(name)}\nscenario = "{SCENARIO}"\n'
+        'set = ["scenario.duration_s=0.05"]\n\n[[param]]\nkey = "gains.gamma"\nvalues = [2.0]\n'
+    )
+    return f
+
+
+@pytest.mark.parametrize("name", ["../../x", "/tmp/coforce-attack-abs", "a/b", "..", "X"])
+def test_sweep_name_cannot_leave_out(tmp_path, capsys, name):
+    """A sweep's name is its folder under --out: one that would leave it (or is not a folder
+    name) is refused in one line naming the field, and nothing is written anywhere."""
+    from coforce.cli import main
+
+    out = tmp_path / "a" / "b" / "out"
+    before = set(tmp_path.rglob("*"))
+    assert main(["sweep", str(_sweep_file(tmp_path, name)), "--out", str(out), "--serial"]) == 2
+    assert "sweep.name" in _one_line(capsys)
+    assert set(tmp_path.rglob("*")) == before
+    assert not Path("/tmp/coforce-attack-abs").exists()
+
+
+def test_sweep_never_writes_into_a_foreign_folder(tmp_path, capsys):
+    """An existing <out>/<sweep>/ with a user's sweep.json and a PNG: refused, left as it was."""
+    from coforce.cli import main
+
+    mine = tmp_path / "out" / "mine"
+    (mine / "figures").mkdir(parents=True)
+    (mine / "sweep.json").write_text('{"my": "data"}')
+    (mine / "figures" / "plot.png").write_bytes(b"png")
+    f = _sweep_file(tmp_path, "mine")
+    assert main(["sweep", str(f), "--out", str(tmp_path / "out"), "--serial"]) == 2
+    assert "not a coforce sweep" in _one_line(capsys)
+    assert (mine / "sweep.json").read_text() == '{"my": "data"}'
+    assert (mine / "figures" / "plot.png").read_bytes() == b"png"
+    assert sorted(p.name for p in mine.rglob("*")) == ["figures", "plot.png", "sweep.json"]
+
+
+@pytest.mark.parametrize("where", ["figures", "run folder"])
+def test_symlinks_in_a_run_folder_are_never_followed(tmp_path, capsys, where):
+    """A `figures` link inside a run folder (or the run folder itself a link) to a user's folder:
+    the next run refuses in one line; the user's PNGs and GIFs are untouched."""
+    from coforce.cli import main
+
+    out = tmp_path / "out"
+    args = ["run", SCENARIO, "--duration", "0.05", "--out", str(out)]
+    assert main(args) == 0
+    capsys.readouterr()
+    user = tmp_path / "user-pictures"
+    user.mkdir()
+    (user / "holiday.png").write_bytes(b"png")
+    (user / "cat.gif").write_bytes(b"gif")
+    folder = out / SCENARIO
+    if where == "figures":
+        import shutil
+
+        shutil.rmtree(folder / "figures")
+        (folder / "figures").symlink_to(user, target_is_directory=True)
+    else:
+        import shutil
+
+        shutil.rmtree(folder)
+        folder.symlink_to(user, target_is_directory=True)
+    assert main(args) == 2
+    assert "symbolic link" in _one_line(capsys)
+    assert sorted(p.name for p in user.iterdir()) == ["cat.gif", "holiday.png"]
+    assert (user / "holiday.png").read_bytes() == b"png"
+
+
+# -- what is written reads back ------------------------------------------------------------------
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_scalars = st.text() | st.integers(-(2**63), 2**63 - 1) | st.floats(allow_nan=False) | st.booleans()
+_values = (
+    _scalars
+    | st.lists(_scalars, max_size=4)
+    | st.dictionaries(st.text(min_size=1), _scalars, max_size=3)
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    top=st.dictionaries(st.text(min_size=1), _scalars, max_size=3),
+    table=st.dictionaries(st.text(min_size=1), _values, max_size=6),
+    rows=st.lists(
+        st.dictionaries(st.text(min_size=1), _scalars, min_size=1, max_size=3), max_size=2
+    ),
+)
+def test_written_toml_reads_back(top, table, rows):
+    """scenario.toml as written parses back to the same dict: every string (control characters,
+    DEL, quotes, backslashes, any key) is escaped as TOML needs (a DEL was written raw)."""
+    import tomllib
+
+    from coforce.results.toml_writer import write_toml
+
+    data = {**{k: v for k, v in top.items() if k not in ("t", "rows")}, "t": table}
+    if rows:
+        data["rows"] = rows
+    assert tomllib.loads(write_toml(data)) == data
+
+
+def test_set_with_del_writes_a_valid_scenario_file(tmp_path, capsys):
+    """`--set 'scenario.description="a\\u007fb"'`: the folder's scenario.toml runs again."""
+    from coforce.cli import main
+
+    args = ["--duration", "0.05", "--out", str(tmp_path)]
+    assert main(["run", SCENARIO, *args, "--set", 'scenario.description="a\\u007fb\\u0001c"']) == 0
+    written = tmp_path / SCENARIO / "scenario.toml"
+    assert main(["run", str(written), *args[:2], "--out", str(tmp_path / "again")]) == 0
+    capsys.readouterr()
+
+
+# -- corrupt content read back -------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("content", ["not json {", "[]", '"a string"'])
+def test_report_with_a_broken_sweep_json(tmp_path, capsys, content):
+    """A sweep folder whose sweep.json is not JSON, or not an object: the report is written and
+    says the sweep cannot be read (it was a traceback, exit 1)."""
+    from coforce.cli import main
+
+    (tmp_path / "my-sweep").mkdir()
+    (tmp_path / "my-sweep" / "sweep.json").write_text(content)
+    assert main(["report", str(tmp_path), "--animate", "none"]) == 0
+    capsys.readouterr()
+    html = (tmp_path / "report.html").read_text()
+    assert "my-sweep" in html and "its sweep.json cannot be read" in html
+
+
+def test_reproduce_reruns_a_folder_with_broken_metrics(tmp_path, capsys):
+    """A complete, current run folder whose metrics.json is ``[]``: reproduce runs it again
+    (it raised AttributeError)."""
+    from coforce.cli import main
+
+    args = ["reproduce", "liu-arimoto-implicit", "--out", str(tmp_path), "--duration", "0.2"]
+    args += ["--animate", "none"]
+    assert main(args) in (0, 1)  # the claims need the full run
+    folder = tmp_path / "liu-arimoto-implicit"
+    (folder / "metrics.json").write_text("[]")
+    capsys.readouterr()
+    assert main(args) in (0, 1)
+    out = " ".join(capsys.readouterr().out.split())
+    assert "liu-arimoto-implicit (re-running: " in out and "unreadable" in out
+    assert isinstance(json.loads((folder / "metrics.json").read_text()), dict)
+
+
+@pytest.mark.parametrize(
+    "value", ["2.0\n[sim]\ndt_s=1", "2.0\nmore = 3", "2.0\r\nx=1", '"""a\nb"""']
+)
+def test_set_takes_one_value(value):
+    """`--set 'gains.gamma=2.0\\n[sim]\\ndt_s=1'` dropped what followed the first value: refused."""
+    from coforce.errors import ScenarioError
+    from coforce.scenarios.files import apply_overrides
+
+    with pytest.raises(ScenarioError, match="one value expected"):
+        apply_overrides({"gains": {"gamma": 1.0}}, [f"gains.gamma={value}"])
+
+
+def test_a_too_long_name_writes_nothing(tmp_path, capsys):
+    """A 300-character scenario name: refused in one line naming the field, before --out is
+    made (it left an empty --out)."""
+    from coforce.cli import main
+
+    out = tmp_path / "out"
+    rc = main(["run", SCENARIO, "--out", str(out), "--set", f"scenario.name={'a' * 300}"])
+    assert rc == 2 and "scenario.name" in _one_line(capsys)
+    assert not out.exists()
+
+
+# -- the distributed runtime: messages with the right run id --------------------------------------
+
+zenoh = pytest.importorskip("zenoh")
+
+
+def _inject(messages_of, *, after: int = 100):
+    """``on_started`` for coforce.runtime.nodes.launch: once the plant has sent ``after``
+    measurements to robot 0, publish ``messages_of(run_id)`` ((key, bytes) pairs) from a peer
+    of this test on 127.0.0.1."""
+    import threading
+
+    from coforce.runtime.wire import measurement_key, zenoh_config
+
+    def on_started(procs, ep, run_id):
+        def go():
+            seen = threading.Semaphore(0)
+            s = zenoh.open(zenoh_config(listen=[], connect=[ep]))
+            sub = s.declare_subscriber(measurement_key(run_id, 0), lambda _: seen.release())
+            try:
+                for _ in range(after):
+                    if not seen.acquire(timeout=60):
+                        return
+                for key, payload in messages_of(run_id):
+                    s.put(key, payload)
+                time.sleep(0.3)
+            finally:
+                sub.undeclare()
+                s.close()
+
+        threading.Thread(target=go, daemon=True).start()
+
+    return on_started
+
+
+def _launch(tmp_path, duration_s: float = 2.0, **kw):
+    from coforce.runtime.nodes import launch
+
+    out = tmp_path / "dist"
+    return launch(
+        "rigid-grasp-trapezoid", out_dir=out, timeout_s=120.0, duration_s=duration_s, **kw
+    )
+
+
+def test_malformed_messages_with_the_right_run_id_are_counted(tmp_path):
+    """Commands without τ or with τ of another shape, HELLOs that are not JSON objects, a BYE
+    that is not JSON, all with the run's id and robot 0's index: ignored and counted as
+    malformed; the run completes with every sample (they stopped or crashed it)."""
+    import numpy as np
+
+    from coforce.runtime.wire import BYE, CMD, HELLO, Message, command_key, encode
+
+    def messages(run_id):
+        rid, key = bytes.fromhex(run_id), command_key(run_id, 0)
+        bad = [
+            Message(CMD, rid, 0, 150, 0.0, {"x": np.zeros(2)}),  # no tau
+            Message(CMD, rid, 0, 150, 0.0, {"tau": np.zeros((2, 2))}),  # tau of another shape
+            Message(HELLO, rid, 0, 0, 0.0, text="not json {"),
+            Message(HELLO, rid, 0, 0, 0.0, text="[1, 2]"),
+            Message(BYE, rid, 0, 0, 0.0, text="]["),
+        ]
+        return [(key, encode(m)) for m in bad]
+
+    rc, folder, logs = _launch(tmp_path, on_started=_inject(messages))
+    assert rc == 0 and folder is not None, (logs / "plant.log").read_text()[-2000:]
+    rt = json.loads((folder / "runtime.json").read_text())
+    assert rt["robots"][0]["malformed"] == 4 and rt["robots"][1]["malformed"] == 0, rt["robots"][0]
+    assert read_meta(folder)["status"] == "complete"
+    with h5py.File(folder / "trajectory.h5", "r") as h5:
+        assert h5["t"].shape == (2001,)
+    assert (folder / "logs" / "plant.log").is_file()  # the nodes' logs are kept with the run
+
+
+def test_a_rogue_command_ends_the_run_aborted(tmp_path):
+    """A peer that sends well-formed commands for robot 0 one step ahead (the right run id, a
+    node id of its own): a fault of the run, which ends "aborted" naming the unexpected source
+    (it drove the contact force to 148 N and the run ended "complete")."""
+    import numpy as np
+
+    from coforce.runtime.wire import CMD, Message, command_key, encode
+
+    def messages(run_id):
+        rid = bytes.fromhex(run_id)
+        node = np.array([12345.0])
+        return [
+            (
+                command_key(run_id, 0),
+                encode(Message(CMD, rid, 0, k, 0.0, {"tau": np.full(2, 50.0), "node": node})),
+            )
+            for k in range(101, 400)
+        ]
+
+    rc, folder, logs = _launch(tmp_path, on_started=_inject(messages))
+    assert folder is not None, (logs / "plant.log").read_text()[-2000:]
+    meta = read_meta(folder)
+    assert rc != 0 and meta["status"] == "aborted", (rc, meta)
+    assert "unexpected source" in meta["diagnosis"] and "node 12345" in meta["diagnosis"]
+
+
+def test_a_second_controller_for_one_robot_is_refused(tmp_path):
+    """A second `coforce node controller --robot 0` with the right run id, started mid-run: its
+    HELLO is refused and logged (runtime.json), and its first command makes the run a fault
+    ("aborted", never "complete")."""
+    import subprocess
+
+    def on_started(procs, ep, run_id):
+        import threading
+
+        def go():
+            time.sleep(1.5)
+            extra = subprocess.Popen(
+                [sys.executable, "-m", "coforce.cli", "node", "controller", "--robot", "0",
+                 "--connect", ep, "--run-id", run_id, "--set", "scenario.duration_s=20.0",
+                 "rigid-grasp-trapezoid"],
+                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+            )  # fmt: skip
+            procs["extra"] = extra
+
+        threading.Thread(target=go, daemon=True).start()
+
+    rc, folder, logs = _launch(tmp_path, duration_s=20.0, on_started=on_started)
+    assert folder is not None, (logs / "plant.log").read_text()[-2000:]
+    meta = read_meta(folder)
+    if meta["status"] == "complete":  # the run ended before the second controller said hello
+        pytest.skip("the run finished before the second controller connected (machine too fast)")
+    assert meta["status"] == "aborted" and "unexpected source" in meta["diagnosis"], meta
+    rt = json.loads((folder / "runtime.json").read_text())
+    assert rt["robots"][0]["refused"] >= 1 and rt["robots"][0]["refused_controllers"]
+
+
+def test_nodes_stop_when_their_launcher_is_killed(tmp_path):
+    """SIGKILL of `coforce launch`: its plant and controllers stop within seconds (they ran on
+    to the end in their own sessions)."""
+    out, log = tmp_path / "out", tmp_path / "launch.log"
+    proc = _start(
+        ["launch", "rigid-grasp-trapezoid", "--duration", "60", "--mode", "realtime", "--out", out],
+        log,
+    )
+    try:
+        folder = out / "rigid-grasp-trapezoid"
+        end = time.monotonic() + 60
+        while time.monotonic() < end and not (folder / "meta.json").exists():
+            time.sleep(0.1)
+        assert (folder / "meta.json").exists(), log.read_text()[-2000:]
+        nodes = _children(proc.pid)
+        assert len(nodes) >= 2, nodes
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+        end = time.monotonic() + 15
+        while time.monotonic() < end and any(_alive(p) for p in nodes):
+            time.sleep(0.1)
+        left = [p for p in nodes if _alive(p)]
+        assert not left, f"nodes still running after their launcher died: {left}"
+    finally:
+        _stop(proc)
+        for p in _children_by_cmd(str(out)):
+            os.kill(p, signal.SIGKILL)
+
+
+def _children(pid: int) -> list[int]:
+    kids = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                if int((d / "stat").read_text().rsplit(")", 1)[1].split()[1]) == pid:
+                    kids.append(int(d.name))
+            except (OSError, ValueError, IndexError):
+                pass
+    return kids
+
+
+def _children_by_cmd(needle: str) -> list[int]:
+    out = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                if needle in (d / "cmdline").read_bytes().decode(errors="replace"):
+                    out.append(int(d.name))
+            except OSError:
+                pass
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = (Path("/proc") / str(pid) / "stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"

@@ -149,6 +149,8 @@ def reusable(
         return False, None
     try:
         meta = read_meta(folder)
+        if not isinstance(meta, dict):
+            raise ValueError("not a JSON object")
     except (OSError, ValueError):
         return False, "re-running: its meta.json cannot be read"
     status = meta.get("status")
@@ -169,8 +171,8 @@ def reusable(
             if name.endswith(".h5"):
                 with h5py.File(folder / name, "r"):
                     pass
-            else:
-                json.loads((folder / name).read_text())
+            elif not isinstance(json.loads((folder / name).read_text()), dict):
+                raise ValueError("not a JSON object")
         except (OSError, ValueError):
             return False, f"re-running: {folder / name} is missing or unreadable"
     return (

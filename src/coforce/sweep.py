@@ -36,6 +36,7 @@ import csv
 import hashlib
 import itertools
 import json
+import re
 import time
 import tomllib
 from dataclasses import dataclass, field
@@ -67,6 +68,52 @@ __all__ = [
     "run_point",
     "library_sweeps",
 ]
+
+
+#: a sweep's name, its folder under --out: a scenario name's rule (no '/', no '..')
+_NAME = re.compile(r"[a-z0-9][a-z0-9._-]{0,99}")
+#: what a sweep folder holds (beside the debris of a killed write)
+_SWEEP_ENTRIES = {"sweep.json", "sweep.csv", "sweep.h5", "runs", "figures"}
+
+
+def _folder_name(text: str) -> str:
+    """A folder name by the sweep name's rule from any text (a file's stem)."""
+    return re.sub(r"[^a-z0-9._-]+", "-", text.lower()).strip("-._")[:100] or "sweep"
+
+
+def _check_sweep_folder(root: Path) -> None:
+    """Refuse (StoreError, one line) a sweep folder that is not coforce's: a symbolic link, a
+    file, or a folder with other entries or a ``sweep.json`` coforce did not write; a killed
+    sweep's folder (its ``runs/`` only) is resumed."""
+    from coforce.results.atomic import StoreError
+
+    for p in (root, root / "runs", root / "figures"):
+        if p.is_symlink():
+            raise StoreError(
+                f"{p}: is a symbolic link; coforce never writes through one; "
+                "give another --out or remove the link"
+            )
+    if not root.exists():
+        return
+    if not root.is_dir():
+        raise StoreError(f"{root}: exists and is not a folder; give another --out or move it away")
+    entries = {e.name for e in root.iterdir() if not e.name.startswith(".")}
+    ours = False
+    if (root / "sweep.json").is_file():
+        try:
+            d = json.loads((root / "sweep.json").read_text())
+            ours = isinstance(d, dict) and {"scenario", "params", "points"} <= set(d)
+        except (OSError, ValueError):
+            ours = False
+    if (
+        entries - _SWEEP_ENTRIES
+        or ("sweep.json" in entries and not ours)
+        or (entries - {"runs"} and not ours)
+    ):
+        raise StoreError(
+            f"{root}: exists with files that are not a coforce sweep's, so it is not written "
+            "into; give another --out or another sweep name"
+        )
 
 
 class SweepTable(Strict):
@@ -122,11 +169,18 @@ class SweepSpec:
                 "a sweep needs at least one --param dotted.key=v1,v2,...", field="param"
             )
         if not self.name:
-            self.name = (
+            self.name = _folder_name(
                 "sweep-"
                 + Path(self.scenario).stem
                 + "-"
                 + "-".join(k.split(".")[-1] for k, _ in self.params)
+            )
+        if not _NAME.fullmatch(self.name) or ".." in self.name:
+            raise ScenarioError(
+                f"sweep name {self.name[:60]!r} is not a folder name: lowercase letters, digits, "
+                "'.', '_' and '-', starting with a letter or digit, at most 100 characters "
+                "(the sweep's folder is <out>/<name>/)",
+                field="sweep.name",
             )
 
 
@@ -211,7 +265,7 @@ def load_sweep_file(path: Path) -> SweepSpec:
     return SweepSpec(
         scen,
         [(p["key"], list(p["values"])) for p in params],
-        name=sw.get("name", path.stem),
+        name=sw["name"] if "name" in sw else _folder_name(path.stem),
         seeds=sw.get("seeds"),
         metrics=list(sw.get("metrics", [])),
         fixed=list(sw.get("set", [])),
@@ -321,6 +375,7 @@ def run_sweep(
     from coforce.scenarios.library import resolve_scenario
 
     root = Path(out_dir) / spec.name
+    _check_sweep_folder(root)
     pts = grid(spec)
     hashes = {}
     for p in pts:  # every point validates before anything runs (one line for a bad value)

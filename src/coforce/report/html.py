@@ -339,6 +339,10 @@ def write_report(
                 if (folder / "metrics.json").exists()
                 else {}
             )
+            if not isinstance(m, dict):
+                continue
+            if not isinstance(metrics, dict):  # unreadable metrics: its claims show unchecked
+                metrics = {}
         except (OSError, json.JSONDecodeError):
             continue
         runs[folder.name] = (folder, m, metrics)
@@ -437,7 +441,17 @@ def write_report(
     if sweeps:
         parts.append("<h2>Sweeps</h2>")
         for sj in sweeps:
-            d = json.loads(sj.read_text())
+            try:
+                d = json.loads(sj.read_text())
+                if not isinstance(d, dict):
+                    raise ValueError("not a JSON object")
+            except (OSError, ValueError) as exc:  # a broken sweep: said, the report goes on
+                parts.append(
+                    f'<h3>{html.escape(sj.parent.name)}</h3><p class="notheld">its sweep.json '
+                    f"cannot be read ({html.escape(str(exc).splitlines()[0][:120])}); run the "
+                    "sweep again to write it</p>"
+                )
+                continue
             parts.append(
                 f"<h3>{html.escape(sj.parent.name)}</h3><p>{html.escape(str(d.get('text', '')))} "
                 f'<span class="meta">{d.get("points")} points of {html.escape(str(d.get("scenario")))} · '

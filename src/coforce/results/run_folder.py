@@ -71,16 +71,50 @@ _STALE = (
 )
 
 
+#: the lock file a run holds (``fcntl.flock``) from its folder's creation to its final meta.json
+LOCK_FILE = ".coforce.lock"
+
+
 def _is_debris(entry: Path) -> bool:
     """A temporary file or figures folder of a coforce write that was killed before its rename
-    (``staged_file`` names them ``.NAME.XXXX.SUFFIX``; figures stage in ``.figures-*``)."""
-    return entry.name.startswith(".") and (
-        entry.name.endswith(".tmp") or entry.name.startswith(".figures-")
+    (``staged_file`` names them ``.NAME.XXXX.SUFFIX``; figures stage in ``.figures-*``), or the
+    lock file of a run."""
+    return entry.name == LOCK_FILE or (
+        entry.name.startswith(".")
+        and (entry.name.endswith(".tmp") or entry.name.startswith(".figures-"))
     )
+
+
+def _lock(path: Path) -> int:
+    """Take the run folder's lock (an exclusive ``flock`` on ``LOCK_FILE``, without waiting):
+    its file descriptor. StoreError (one line) when another process holds it."""
+    import fcntl
+
+    try:
+        fd = os.open(path / LOCK_FILE, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
+    except OSError as exc:
+        raise StoreError(
+            f"{path / LOCK_FILE}: cannot take the run folder's lock: {describe_os_error(exc)}"
+        ) from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        raise StoreError(
+            f"{path}: another coforce process is writing this run now (it holds {LOCK_FILE}); "
+            "wait for it, stop it, or give another --out"
+        ) from None
+    return fd
 
 
 def _foreign_or_busy(path: Path) -> None:
     """Refuse a folder coforce did not make, or one another live coforce process is writing."""
+    if path.is_symlink() or (path / "figures").is_symlink():
+        link = path if path.is_symlink() else path / "figures"
+        raise StoreError(
+            f"{link}: is a symbolic link; coforce never writes or cleans through one "
+            "(it would reach another folder); give another --out or remove the link"
+        )
     if not path.exists():
         return
     if not path.is_dir():
@@ -119,6 +153,13 @@ class RunFolder:
             tuple[str, OSError]
         ] = []  # (file, error) of writes that failed inside guard()
         self._deferring = False
+        self._lock_fd: int | None = None
+
+    def _release(self) -> None:
+        """Let the run folder's lock go (after the final meta.json)."""
+        if self._lock_fd is not None:
+            os.close(self._lock_fd)  # closing the descriptor releases the flock
+            self._lock_fd = None
 
     @classmethod
     def create(cls, out_dir: Path, name: str, *, scenario_raw: dict, seed: int) -> RunFolder:
@@ -139,6 +180,12 @@ class RunFolder:
                 f"{exc.filename or path}: cannot make the run folder: {describe_os_error(exc)}"
             ) from None
         rf = cls(path)
+        rf._lock_fd = _lock(path)  # held until the final meta.json: a second run is refused
+        try:
+            _foreign_or_busy(path)  # again, under the lock: another run may have started since
+        except StoreError:
+            rf._release()
+            raise
         pid = os.getpid()
         rf.meta = {
             "coforce_version": __version__,
@@ -163,6 +210,8 @@ class RunFolder:
                 old.unlink(missing_ok=True)
             for old in path.glob(".figures-*"):
                 shutil.rmtree(old, ignore_errors=True)
+            if (path / "logs").is_dir() and not (path / "logs").is_symlink():
+                shutil.rmtree(path / "logs")  # coforce launch's node logs of the old run
             (path / "figures").mkdir(exist_ok=True)
             for pattern in ("*.png", "*.gif"):
                 for old in (path / "figures").glob(pattern):
@@ -175,11 +224,13 @@ class RunFolder:
                 else f"{exc.filename or path}: cannot write the run folder: {describe_os_error(exc)}"
             )
             rf._end_early("aborted", f"could not start: {msg}")
+            rf._release()
             raise StoreError(msg) from None
         except KeyboardInterrupt:
             rf._end_early(
                 "interrupted", f"{interrupts.describe()} while the run folder was being made"
             )
+            rf._release()
             raise
         return rf
 
@@ -277,6 +328,7 @@ class RunFolder:
             raise
         finally:
             self._deferring = False
+            self._release()
 
     def _kept(self) -> str:
         files = ["meta.json", *self.written]
@@ -326,11 +378,13 @@ class RunFolder:
         try:
             self._write_meta()
         except OSError as exc:
+            self._release()
             first = self.errors[0] if self.errors else ("meta.json", exc)
             raise StoreError(
                 f"{self.path / first[0]}: cannot write: {describe_os_error(first[1])}; meta.json could not be updated either, "
                 f"so the folder will show as incomplete; {self._kept()}"
             ) from None
+        self._release()
         if self.errors:
             name, exc = self.errors[0]
             raise StoreError(

@@ -81,6 +81,8 @@ class RobotStats:
     deadline_misses: int = 0
     late: int = 0
     ignored: int = 0
+    malformed: int = 0  # ours (run id, robot) but not a well-formed message of its kind
+    refused: int = 0  # a second controller's HELLO for this robot (only the first is accepted)
     held: int = 0
     rtt_s: list = field(default_factory=list)
     fault: dict | None = None
@@ -97,6 +99,8 @@ class RobotStats:
                 "deadline_misses",
                 "late",
                 "ignored",
+                "malformed",
+                "refused",
                 "held",
             )
         }

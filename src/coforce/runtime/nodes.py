@@ -13,9 +13,11 @@ procedure: both are refused with a one-line reason.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import queue
+import secrets
 import signal
 import socket
 import subprocess
@@ -117,6 +119,10 @@ def serve_controller(
     c = ctls[robot]
     mem = c.initial_memory()
     rid = bytes.fromhex(run_id)
+    # this controller's identity: in its HELLO and every command; the plant accepts one per
+    # robot (the first) and takes a command from any other node as a fault of the run
+    node = secrets.randbelow(2**52)
+    node_arr = np.array([float(node)])
     inbox: queue.SimpleQueue = queue.SimpleQueue()
     keys_seen: dict[str, int] = {}
 
@@ -135,7 +141,9 @@ def serve_controller(
             robot,
             0,
             0.0,
-            text=json.dumps({"scenario_hash": scenario_hash(p.raw), "pid": os.getpid()}),
+            text=json.dumps(
+                {"scenario_hash": scenario_hash(p.raw), "pid": os.getpid(), "node": node}
+            ),
         )
     )
     stats = {
@@ -176,6 +184,9 @@ def serve_controller(
                 elif m.kind == STOP:
                     stop = True
                 elif m.kind == MEAS:
+                    if not all(a in m.arrays and m.arrays[a].ndim == 1 for a in ("q", "dq", "f")):
+                        stats["ignored"] += 1  # not a measurement this controller can use
+                        continue
                     if meas is not None:
                         stats["skipped_stale"] += 1
                     meas = m
@@ -188,7 +199,7 @@ def serve_controller(
                     meas.t, meas.arrays["q"], meas.arrays["dq"], meas.arrays["f"], robot=robot
                 )
                 cmd, mem, info = c.step(meas.t, y, mem, want_info=True)
-                arrays = {"tau": np.asarray(cmd.tau, float)}
+                arrays = {"tau": np.asarray(cmd.tau, float), "node": node_arr}
                 arrays.update(
                     {
                         f"i:{k}": np.asarray(v, float)
@@ -314,7 +325,11 @@ def launch(
     def start(key, args):
         f = open(logs / f"{key}.log", "w")
         procs[key] = subprocess.Popen(
-            exe + args, stdout=f, stderr=subprocess.STDOUT, start_new_session=True
+            exe + args,
+            stdout=f,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+            preexec_fn=functools.partial(_die_with_parent, os.getpid()),
         )
 
     try:
@@ -393,4 +408,38 @@ def launch(
 
     name = load_scenario(resolve_scenario(name_or_file), ov)[0].name
     folder = Path(out_dir) / name
-    return rc, (folder if (folder / "meta.json").exists() else None), logs
+    if not (folder / "meta.json").exists():
+        return rc, None, logs  # the plant made no run folder: the logs stay where they are
+    return rc, folder, _keep_logs(logs, folder)
+
+
+def _keep_logs(logs: Path, folder: Path) -> Path:
+    """Move the nodes' logs into the run folder (``logs/``, replacing an older run's); where
+    that fails they stay in the temporary folder, whose path is returned."""
+    import shutil
+
+    dest = folder / "logs"
+    try:
+        if dest.is_symlink() or dest.is_file():
+            return logs  # not coforce's: never written through or replaced
+        if dest.is_dir():
+            shutil.rmtree(dest)
+        shutil.move(str(logs), str(dest))
+        return dest
+    except OSError:
+        return logs
+
+
+def _die_with_parent(launcher_pid: int) -> None:
+    """In a node process just started by ``launch``: ask Linux to send it SIGTERM when the
+    launcher dies (even by SIGKILL), so no node runs on for its own; if the launcher is already
+    gone, stop now. Elsewhere (no prctl) the nodes end by their own timeouts."""
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGTERM, 0, 0, 0)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != launcher_pid:
+        os._exit(143)

@@ -70,7 +70,10 @@ class ZenohPlantLink(Link):
         )
         self._cv = threading.Condition()
         self._inbox: list[dict[int, tuple]] = [{} for _ in range(self.n)]
-        self._hello: list[str | None] = [None] * self.n
+        self._hello: list[dict | None] = [None] * self.n
+        self._node: list[int | None] = [None] * self.n  # the accepted controller's node id
+        self._refused: list[list[dict]] = [[] for _ in range(self.n)]
+        self._intruder: list[str | None] = [None] * self.n
         self._bye: list[dict | None] = [None] * self.n
         self._sent_at: list[dict[int, float]] = [{} for _ in range(self.n)]
         self._session = zenoh.open(zenoh_config(listen=[listen], connect=[]))
@@ -98,26 +101,53 @@ class ZenohPlantLink(Link):
                 if m.run_id != self._rid or m.robot != i:
                     self.stats[i].ignored += 1  # another run or another robot: never acted on
                 elif m.kind == HELLO:
-                    self._hello[i] = m.text
+                    self._on_hello(i, m.text)
                 elif m.kind == BYE:
-                    self._bye[i] = json.loads(m.text) if m.text else {}
+                    self._bye[i] = _json_object(m.text) or {}
                 elif m.kind == CMD:
-                    sent = self._sent_at[i].pop(m.k, None)
-                    if sent is None:
-                        self.stats[i].late += 1  # a command for a sample already given up on
-                    else:
-                        info = {
-                            k[2:]: (v if v.ndim else float(v))
-                            for k, v in m.arrays.items()
-                            if k.startswith("i:")
-                        }
-                        self._inbox[i][m.k] = (m.arrays["tau"], info)
-                        self.stats[i].rtt_s.append(now - sent)
+                    self._on_cmd(i, m, now)
                 else:
                     self.stats[i].ignored += 1
                 self._cv.notify_all()
 
         return cb
+
+    def _on_hello(self, i: int, text: str) -> None:
+        """The first well-formed HELLO for robot i is its controller (its node id); a later one
+        from another node is refused and counted; a malformed one is counted."""
+        h = _json_object(text)
+        if h is None or not isinstance(h.get("node"), int) or "scenario_hash" not in h:
+            self.stats[i].malformed += 1
+        elif self._hello[i] is None:
+            self._hello[i], self._node[i] = h, h["node"]
+        elif h["node"] != self._node[i]:
+            self.stats[i].refused += 1  # exactly one controller per robot: the first
+            if len(self._refused[i]) < 10:
+                self._refused[i].append({"node": h["node"], "pid": h.get("pid")})
+
+    def _on_cmd(self, i: int, m, now: float) -> None:
+        node = m.arrays.get("node")
+        tau = m.arrays.get("tau")
+        if node is None or node.shape != (1,) or tau is None or tau.ndim != 1:
+            self.stats[i].malformed += 1
+            return
+        if self._node[i] is None or int(node[0]) != self._node[i]:
+            # not the controller this robot accepted: an intruder, a fault of the run
+            if self._intruder[i] is None:
+                self._intruder[i] = (
+                    f"received a command from an unexpected source (node {int(node[0])}; "
+                    f"robot {i}'s controller is node {self._node[i]})"
+                )
+            return
+        sent = self._sent_at[i].pop(m.k, None)
+        if sent is None:
+            self.stats[i].late += 1  # a command for a sample already given up on
+            return
+        info = {
+            k[2:]: (v if v.ndim else float(v)) for k, v in m.arrays.items() if k.startswith("i:")
+        }
+        self._inbox[i][m.k] = (tau, info)
+        self.stats[i].rtt_s.append(now - sent)
 
     # ------------------------------------------------------------------ the run
     def wait_for_controllers(self) -> None:
@@ -133,7 +163,7 @@ class ZenohPlantLink(Link):
                     )
                 self._cv.wait(timeout=min(left, 0.1))
         for i, h in enumerate(self._hello):
-            theirs = json.loads(h).get("scenario_hash")
+            theirs = h.get("scenario_hash")
             if theirs != self.scenario_hash:
                 raise CoforceError(
                     f"robot {i}'s controller runs a different scenario (hash {str(theirs)[:12]}…, the plant's "
@@ -173,8 +203,14 @@ class ZenohPlantLink(Link):
         with self._cv:
             while True:
                 for i in sends:
+                    if self._intruder[i] is not None and self._fault_t[i] is None:
+                        self._declare_fault(i, t, self._intruder[i])
                     if i not in out and k in self._inbox[i]:
-                        out[i] = self._inbox[i].pop(k)
+                        tau, info = self._inbox[i].pop(k)
+                        if tau.shape != np.shape(sends[i].q):  # not a command for this robot
+                            self.stats[i].malformed += 1
+                            continue
+                        out[i] = (tau, info)
                         self.stats[i].answered += 1
                 if len(out) == len(sends):
                     break
@@ -214,6 +250,17 @@ class ZenohPlantLink(Link):
                 },
             }
         )
+        for rb, refused in zip(r["robots"], self._refused):
+            rb["refused_controllers"] = refused  # HELLOs of a second controller (node, pid)
         if self.mode == "lockstep":
             r["lockstep_timeout_s"] = self.lockstep_timeout_s
         return r
+
+
+def _json_object(text: str) -> dict | None:
+    """``text`` as a JSON object, or None (not JSON, or not an object)."""
+    try:
+        d = json.loads(text) if text else None
+    except ValueError:
+        return None
+    return d if isinstance(d, dict) else None

@@ -204,8 +204,8 @@ def paper_order(name: str, paper: PaperFigure | None) -> tuple:
 class MetaBase(Strict):
     """The ``[scenario]`` table every kind shares (each kind adds ``controller`` and ``kind``)."""
 
-    name: Annotated[str, Field(pattern=r"^[a-z0-9][a-z0-9._-]*$")]
-    """Run name, and the run folder ``<out>/<name>/``: lowercase letters, digits, ``.``, ``_`` and ``-``, starting with a letter or digit."""
+    name: Annotated[str, Field(pattern=r"^[a-z0-9][a-z0-9._-]{0,99}$")]
+    """Run name, and the run folder ``<out>/<name>/``: lowercase letters, digits, ``.``, ``_`` and ``-``, starting with a letter or digit, at most 100 characters."""
     description: str = ""
     """One-line summary, shown by ``coforce list`` and in the report."""
     citation: str = ""

@@ -210,9 +210,10 @@ def apply_overrides(data: dict, overrides: list[str], *, source: str = "--set") 
             )
         _check_text(raw, source=source, field=key)
         try:
-            value = tomllib.loads(f"v = {raw}")["v"]
+            doc = tomllib.loads(f"v = {raw}")
+            value = doc["v"]
         except tomllib.TOMLDecodeError:
-            value = raw
+            doc, value = {"v": raw}, raw
         except RecursionError:
             raise ScenarioError(
                 f"--set value nested too deeply (at most {MAX_DEPTH} levels)",
@@ -225,6 +226,13 @@ def apply_overrides(data: dict, overrides: list[str], *, source: str = "--set") 
                 source=source,
                 field=key,
             ) from None
+        if len(doc) != 1 or "\n" in raw.strip() or "\r" in raw:
+            raise ScenarioError(
+                f"--set {key}: one value expected, got {raw!r:.80} (a value spans one line; give "
+                "each field its own --set)",
+                source=source,
+                field=key,
+            )
         check_depth(value, source=source, where=key, depth=len(parts))
         node = data
         for i, p in enumerate(parts[:-1]):
