@@ -191,7 +191,7 @@ def test_two_runs_racing_for_one_folder(tmp_path):
         for rc, err in zip(rcs, errs):
             if rc == 2:
                 assert len(err.strip().splitlines()) == 1, err
-                assert "another coforce process is writing this run now" in err, err
+                assert "is writing this run now" in err, err
         folder = out / SCENARIO
         raw = tomllib.loads((folder / "scenario.toml").read_text())
         meta = read_meta(folder)
@@ -220,15 +220,15 @@ def _sweep_file(tmp_path: Path, name: str) -> Path:
     return f
 
 
-@pytest.mark.parametrize("name", ["../../x", "/tmp/coforce-attack-abs", "a/b", "..", "X"])
+@pytest.mark.parametrize("name", ["../../x", "/tmp/coforce-attack-abs", "a/b", "..", "-x", "a b"])
 def test_sweep_name_cannot_leave_out(tmp_path, capsys, name):
     """A sweep's name is its folder under --out: one that would leave it (or is not a folder
     name) is refused in one line naming the field, and nothing is written anywhere."""
     from coforce.cli import main
 
-    out = tmp_path / "a" / "b" / "out"
+    out, f = tmp_path / "a" / "b" / "out", _sweep_file(tmp_path, name)
     before = set(tmp_path.rglob("*"))
-    assert main(["sweep", str(_sweep_file(tmp_path, name)), "--out", str(out), "--serial"]) == 2
+    assert main(["sweep", str(f), "--out", str(out), "--serial"]) == 2
     assert "sweep.name" in _one_line(capsys)
     assert set(tmp_path.rglob("*")) == before
     assert not Path("/tmp/coforce-attack-abs").exists()

@@ -71,14 +71,14 @@ __all__ = [
 
 
 #: a sweep's name, its folder under --out: a scenario name's rule (no '/', no '..')
-_NAME = re.compile(r"[a-z0-9][a-z0-9._-]{0,99}")
+_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,99}")
 #: what a sweep folder holds (beside the debris of a killed write)
 _SWEEP_ENTRIES = {"sweep.json", "sweep.csv", "sweep.h5", "runs", "figures"}
 
 
 def _folder_name(text: str) -> str:
     """A folder name by the sweep name's rule from any text (a file's stem)."""
-    return re.sub(r"[^a-z0-9._-]+", "-", text.lower()).strip("-._")[:100] or "sweep"
+    return re.sub(r"[^A-Za-z0-9._-]+", "-", text).strip("-._")[:100] or "sweep"
 
 
 def _check_sweep_folder(root: Path) -> None:
@@ -177,7 +177,7 @@ class SweepSpec:
             )
         if not _NAME.fullmatch(self.name) or ".." in self.name:
             raise ScenarioError(
-                f"sweep name {self.name[:60]!r} is not a folder name: lowercase letters, digits, "
+                f"sweep name {self.name[:60]!r} is not a folder name: letters, digits, "
                 "'.', '_' and '-', starting with a letter or digit, at most 100 characters "
                 "(the sweep's folder is <out>/<name>/)",
                 field="sweep.name",
