@@ -87,24 +87,35 @@ def _is_debris(entry: Path) -> bool:
 
 def _lock(path: Path) -> int:
     """Take the run folder's lock (an exclusive ``flock`` on ``LOCK_FILE``, without waiting):
-    its file descriptor. StoreError (one line) when another process holds it."""
+    its file descriptor. StoreError (one line) when another process holds it. The file is
+    removed when the lock is let go (:meth:`RunFolder._release`), so a finished folder holds
+    only the run's files; a lock taken on a file another process has just removed is taken
+    again on the new one (the inode is compared after the flock)."""
     import fcntl
 
-    try:
-        fd = os.open(path / LOCK_FILE, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
-    except OSError as exc:
-        raise StoreError(
-            f"{path / LOCK_FILE}: cannot take the run folder's lock: {describe_os_error(exc)}"
-        ) from None
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        os.close(fd)
-        raise StoreError(
-            f"{path}: another coforce process is writing this run now (it holds {LOCK_FILE}); "
-            "wait for it, stop it, or give another --out"
-        ) from None
-    return fd
+    for _ in range(20):
+        try:
+            fd = os.open(path / LOCK_FILE, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
+        except OSError as exc:
+            raise StoreError(
+                f"{path / LOCK_FILE}: cannot take the run folder's lock: {describe_os_error(exc)}"
+            ) from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            raise StoreError(
+                f"{path}: another coforce process is writing this run now (it holds {LOCK_FILE}); "
+                "wait for it, stop it, or give another --out"
+            ) from None
+        try:
+            same = os.stat(path / LOCK_FILE).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            return fd
+        os.close(fd)  # its holder removed it as we opened it: take the new one
+    raise StoreError(f"{path}: cannot take the run folder's lock (it keeps changing)")
 
 
 def _foreign_or_busy(path: Path) -> None:
@@ -156,9 +167,14 @@ class RunFolder:
         self._lock_fd: int | None = None
 
     def _release(self) -> None:
-        """Let the run folder's lock go (after the final meta.json)."""
+        """Let the run folder's lock go (after the final meta.json): its file is removed while
+        still held, then the descriptor closed (which releases the flock)."""
         if self._lock_fd is not None:
-            os.close(self._lock_fd)  # closing the descriptor releases the flock
+            try:
+                (self.path / LOCK_FILE).unlink(missing_ok=True)
+            except OSError:
+                pass  # left behind: the next run takes it (debris)
+            os.close(self._lock_fd)
             self._lock_fd = None
 
     @classmethod
