@@ -50,6 +50,7 @@ __all__ = [
     "RunFolder",
     "read_trajectory",
     "read_meta",
+    "hdf5_image",
     "scenario_hash",
 ]
 
@@ -71,16 +72,61 @@ _STALE = (
 )
 
 
+#: the lock file a run holds (``fcntl.flock``) from its folder's creation to its final meta.json
+LOCK_FILE = ".coforce.lock"
+
+
 def _is_debris(entry: Path) -> bool:
     """A temporary file or figures folder of a coforce write that was killed before its rename
-    (``staged_file`` names them ``.NAME.XXXX.SUFFIX``; figures stage in ``.figures-*``)."""
-    return entry.name.startswith(".") and (
-        entry.name.endswith(".tmp") or entry.name.startswith(".figures-")
+    (``staged_file`` names them ``.NAME.XXXX.SUFFIX``; figures stage in ``.figures-*``), or the
+    lock file of a run."""
+    return entry.name == LOCK_FILE or (
+        entry.name.startswith(".")
+        and (entry.name.endswith(".tmp") or entry.name.startswith(".figures-"))
     )
+
+
+def _lock(path: Path) -> int:
+    """Take the run folder's lock (an exclusive ``flock`` on ``LOCK_FILE``, without waiting):
+    its file descriptor. StoreError (one line) when another process holds it. The file is
+    removed when the lock is let go (:meth:`RunFolder._release`), so a finished folder holds
+    only the run's files; a lock taken on a file another process has just removed is taken
+    again on the new one (the inode is compared after the flock)."""
+    import fcntl
+
+    for _ in range(20):
+        try:
+            fd = os.open(path / LOCK_FILE, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
+        except OSError as exc:
+            raise StoreError(
+                f"{path / LOCK_FILE}: cannot take the run folder's lock: {describe_os_error(exc)}"
+            ) from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            raise StoreError(
+                f"{path}: another coforce process is writing this run now (it holds {LOCK_FILE}); "
+                "wait for it, stop it, or give another --out"
+            ) from None
+        try:
+            same = os.stat(path / LOCK_FILE).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            return fd
+        os.close(fd)  # its holder removed it as we opened it: take the new one
+    raise StoreError(f"{path}: cannot take the run folder's lock (it keeps changing)")
 
 
 def _foreign_or_busy(path: Path) -> None:
     """Refuse a folder coforce did not make, or one another live coforce process is writing."""
+    if path.is_symlink() or (path / "figures").is_symlink():
+        link = path if path.is_symlink() else path / "figures"
+        raise StoreError(
+            f"{link}: is a symbolic link; coforce never writes or cleans through one "
+            "(it would reach another folder); give another --out or remove the link"
+        )
     if not path.exists():
         return
     if not path.is_dir():
@@ -119,6 +165,18 @@ class RunFolder:
             tuple[str, OSError]
         ] = []  # (file, error) of writes that failed inside guard()
         self._deferring = False
+        self._lock_fd: int | None = None
+
+    def _release(self) -> None:
+        """Let the run folder's lock go (after the final meta.json): its file is removed while
+        still held, then the descriptor closed (which releases the flock)."""
+        if self._lock_fd is not None:
+            try:
+                (self.path / LOCK_FILE).unlink(missing_ok=True)
+            except OSError:
+                pass  # left behind: the next run takes it (debris)
+            os.close(self._lock_fd)
+            self._lock_fd = None
 
     @classmethod
     def create(cls, out_dir: Path, name: str, *, scenario_raw: dict, seed: int) -> RunFolder:
@@ -139,6 +197,12 @@ class RunFolder:
                 f"{exc.filename or path}: cannot make the run folder: {describe_os_error(exc)}"
             ) from None
         rf = cls(path)
+        rf._lock_fd = _lock(path)  # held until the final meta.json: a second run is refused
+        try:
+            _foreign_or_busy(path)  # again, under the lock: another run may have started since
+        except StoreError:
+            rf._release()
+            raise
         pid = os.getpid()
         rf.meta = {
             "coforce_version": __version__,
@@ -165,6 +229,8 @@ class RunFolder:
                 shutil.rmtree(old, ignore_errors=True)
             if (path / "rosbag2" / "metadata.yaml").is_file():  # coforce export's, of the old run
                 shutil.rmtree(path / "rosbag2")
+            if (path / "logs").is_dir() and not (path / "logs").is_symlink():
+                shutil.rmtree(path / "logs")  # coforce launch's node logs of the old run
             (path / "figures").mkdir(exist_ok=True)
             for pattern in ("*.png", "*.gif", "*.html"):
                 for old in (path / "figures").glob(pattern):
@@ -177,11 +243,13 @@ class RunFolder:
                 else f"{exc.filename or path}: cannot write the run folder: {describe_os_error(exc)}"
             )
             rf._end_early("aborted", f"could not start: {msg}")
+            rf._release()
             raise StoreError(msg) from None
         except KeyboardInterrupt:
             rf._end_early(
                 "interrupted", f"{interrupts.describe()} while the run folder was being made"
             )
+            rf._release()
             raise
         return rf
 
@@ -219,21 +287,11 @@ class RunFolder:
         atomic_write(self.path / "meta.json", lambda p: p.write_text(text, encoding="utf-8"))
 
     def write_trajectory(self, tr: Trajectory) -> bool:
-        def write(p: Path):
-            with h5py.File(p, "w") as h5:
-                ds = h5.create_dataset("t", data=tr.t)
-                ds.attrs["units"] = "s"
-                for name, arr in tr.signals.items():
-                    ds = h5.create_dataset(
-                        name, data=arr, compression="gzip", compression_opts=4, shuffle=True
-                    )
-                    ds.attrs["units"] = tr.units.get(name, "")
-                    if name in tr.names:  # the columns' names (robots stacked)
-                        ds.attrs["names"] = [str(c) for c in tr.names[name]]
-                for k, v in tr.attrs.items():
-                    h5.attrs[k] = v
-
-        return self._write("trajectory.h5", write)
+        """``trajectory.h5``: the HDF5 file is made in memory (h5py's core driver, no backing
+        file) and written as bytes, so a full disk is an OSError of an ordinary write (named,
+        exit 2), never an error inside the HDF5 library while it closes a half-written file
+        (h5py raised RuntimeError there, and the process then crashed)."""
+        return self._write("trajectory.h5", lambda p: p.write_bytes(hdf5_image(tr)))
 
     @contextmanager
     def figures(self):
@@ -289,6 +347,7 @@ class RunFolder:
             raise
         finally:
             self._deferring = False
+            self._release()
 
     def _kept(self) -> str:
         files = ["meta.json", *self.written]
@@ -338,16 +397,38 @@ class RunFolder:
         try:
             self._write_meta()
         except OSError as exc:
+            self._release()
             first = self.errors[0] if self.errors else ("meta.json", exc)
             raise StoreError(
                 f"{self.path / first[0]}: cannot write: {describe_os_error(first[1])}; meta.json could not be updated either, "
                 f"so the folder will show as incomplete; {self._kept()}"
             ) from None
+        self._release()
         if self.errors:
             name, exc = self.errors[0]
             raise StoreError(
                 f'{self.path / name}: cannot write: {describe_os_error(exc)}; meta.json says "aborted"; {self._kept()}'
             )
+
+
+def hdf5_image(tr: Trajectory) -> bytes:
+    """The bytes of ``trajectory.h5`` for ``tr`` (gzip-compressed datasets with ``units``)."""
+    import uuid
+
+    with h5py.File(f"coforce-{uuid.uuid4().hex}.h5", "w", driver="core", backing_store=False) as h5:
+        ds = h5.create_dataset("t", data=tr.t)
+        ds.attrs["units"] = "s"
+        for name, arr in tr.signals.items():
+            ds = h5.create_dataset(
+                name, data=arr, compression="gzip", compression_opts=4, shuffle=True
+            )
+            ds.attrs["units"] = tr.units.get(name, "")
+            if name in tr.names:  # the columns' names (robots stacked)
+                ds.attrs["names"] = [str(c) for c in tr.names[name]]
+        for k, v in tr.attrs.items():
+            h5.attrs[k] = v
+        h5.flush()
+        return h5.id.get_file_image()
 
 
 def read_trajectory(path: Path) -> Trajectory:
