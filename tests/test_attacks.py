@@ -571,3 +571,89 @@ def _alive(pid: int) -> bool:
     except OSError:
         return False
     return state != "Z"
+
+
+def test_a_stop_while_animating_leaves_no_partial_gif(tmp_path, capsys, monkeypatch):
+    """Ctrl-C while the report draws a run's GIF: no truncated GIF is left in the folder (an
+    ``animation.tmp.gif`` was), the folder's files are as they were."""
+    from matplotlib.animation import PillowWriter
+
+    from coforce.cli import main
+    from coforce.report.animate import animate_run
+
+    assert main(["run", SCENARIO, "--duration", "0.2", "--out", str(tmp_path)]) == 0
+    folder = tmp_path / SCENARIO
+    before = sorted(p.name for p in (folder / "figures").iterdir())
+    real = PillowWriter.grab_frame
+    calls = {"n": 0}
+
+    def stop_midway(self, **kw):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise KeyboardInterrupt
+        return real(self, **kw)
+
+    monkeypatch.setattr(PillowWriter, "grab_frame", stop_midway)
+    with pytest.raises(KeyboardInterrupt):
+        animate_run(folder, frames=10)
+    assert sorted(p.name for p in (folder / "figures").iterdir()) == before
+    capsys.readouterr()
+
+
+# -- bad URDFs -----------------------------------------------------------------------------------
+
+_RRR = Path(__file__).resolve().parents[1] / "examples" / "assets" / "rrr_arm.urdf"
+
+
+def _edited_urdf(tmp_path: Path, pattern: str, repl: str) -> Path:
+    import re
+
+    text, n = re.subn(pattern, repl, _RRR.read_text(), count=1)
+    assert n == 1, pattern
+    f = tmp_path / "arm.urdf"
+    f.write_text(text)
+    return f
+
+
+@pytest.mark.parametrize(
+    "pattern,repl,says",
+    [
+        (r'<mass value="[^"]*"', '<mass value="nan"', "mass value must be a finite number"),
+        (r'<mass value="[^"]*"', '<mass value="abc"', "mass value must be a finite number"),
+        (r'<mass value="[^"]*"', '<mass value="-2"', "mass value must be >= 0"),
+        (r'ixx="[^"]*"', 'ixx="nan"', "ixx must be a finite number"),
+        (r'ixx="[^"]*"', 'ixx="-5"', "not positive semi-definite"),
+        (r'lower="[^"]*" upper="[^"]*"', 'lower="1" upper="-1"', "is above upper"),
+    ],
+)
+def test_a_bad_urdf_is_one_line_naming_the_link(tmp_path, capfd, pattern, repl, says):
+    """A URDF whose inertia or limits are not physical: one error naming the link (or joint)
+    and the field, and nothing printed by urdfdom (it dropped a 17 kg link's inertia and the run
+    ended "complete")."""
+    from coforce.errors import ModelError
+    from coforce.models.robot import Robot
+
+    f = _edited_urdf(tmp_path, pattern, repl)
+    with pytest.raises(ModelError, match=says) as e:
+        Robot.from_urdf(f, "tip")
+    assert str(f) in str(e.value) and ("link '" in str(e.value) or "joint '" in str(e.value))
+    out, err = capfd.readouterr()
+    assert not out.strip() and not err.strip(), (out, err)
+
+
+def test_a_cyclic_urdf_is_one_line_and_quiet(tmp_path, capfd):
+    """A URDF whose joints make a cycle: one error; urdfdom's own lines are not printed."""
+    from coforce.errors import ModelError
+    from coforce.models.robot import Robot
+
+    text = _RRR.read_text().replace(
+        "</robot>",
+        '<joint name="loop" type="fixed"><parent link="tip"/><child link="column"/></joint>'
+        "</robot>",
+    )
+    f = tmp_path / "cyclic.urdf"
+    f.write_text(text)
+    with pytest.raises(ModelError):
+        Robot.from_urdf(f, "tip")
+    out, err = capfd.readouterr()
+    assert not err.strip() and not out.strip(), err

@@ -14,7 +14,9 @@ Quantities (Liu & Arimoto 1996, Sec. 2, eq. A4):
 from __future__ import annotations
 
 import math
+import os
 import tomllib
+from contextlib import contextmanager
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -53,6 +55,90 @@ def _check_urdf_xml(path: Path) -> None:
         raise ModelError(
             f"{path}: not a URDF file: the root element is <{root.tag}>, expected <robot>"
         )
+    for link in root.iter("link"):  # urdfdom drops an inertia it cannot read (17 kg became 0)
+        inertial = link.find("inertial")
+        if inertial is None:
+            continue
+        name = link.get("name", "?")
+        mass = inertial.find("mass")
+        m = _number(path, name, "inertial/mass value", None if mass is None else mass.get("value"))
+        if m < 0:
+            raise ModelError(f"{path}: link {name!r}: inertial/mass value must be >= 0, got {m:g}")
+        inertia = inertial.find("inertia")
+        if inertia is not None:
+            I = {
+                k: _number(path, name, f"inertial/inertia {k}", inertia.get(k, "0"))
+                for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+            }
+            M = np.array(
+                [
+                    [I["ixx"], I["ixy"], I["ixz"]],
+                    [I["ixy"], I["iyy"], I["iyz"]],
+                    [I["ixz"], I["iyz"], I["izz"]],
+                ]
+            )
+            lam = np.linalg.eigvalsh(M)
+            if lam[0] < -1e-9 * max(1.0, abs(lam[-1])):
+                raise ModelError(
+                    f"{path}: link {name!r}: inertial/inertia is not positive semi-definite "
+                    f"(eigenvalues {', '.join(f'{v:.3g}' for v in lam)} kg m²); a rigid body's "
+                    "inertia has eigenvalues >= 0"
+                )
+        for tag in ("origin",):
+            o = inertial.find(tag)
+            if o is not None:
+                for attr in ("xyz", "rpy"):
+                    for v in (o.get(attr) or "0 0 0").split():
+                        _number(path, name, f"inertial/origin {attr}", v)
+    for joint in root.iter("joint"):
+        limit = joint.find("limit")
+        if limit is None:
+            continue
+        name = joint.get("name", "?")
+        lo = _number(path, name, "limit lower", limit.get("lower", "0"), what="joint")
+        hi = _number(path, name, "limit upper", limit.get("upper", "0"), what="joint")
+        if lo > hi:
+            raise ModelError(
+                f"{path}: joint {name!r}: limit lower ({lo:g}) is above upper ({hi:g}); "
+                "give lower <= upper"
+            )
+
+
+@contextmanager
+def _quiet_stderr():
+    """File descriptor 2 (where urdfdom, a C++ library, prints) into a temporary file for the
+    block; yields a list that holds, after the block, the first line printed (if any)."""
+    import tempfile
+
+    said: list[str] = []
+    with tempfile.TemporaryFile(mode="w+b") as tmp:
+        try:
+            saved = os.dup(2)
+        except OSError:  # no stderr to redirect
+            yield said
+            return
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield said
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            text = tmp.read().decode(errors="replace")
+            said += [ln.strip()[:200] for ln in text.splitlines() if ln.strip()][:1]
+
+
+def _number(path: Path, owner: str, field: str, text, *, what: str = "link") -> float:
+    """A URDF attribute as a finite number, or ModelError naming the link (joint) and field."""
+    try:
+        v = float(text)
+    except (TypeError, ValueError):
+        v = math.nan
+    if not math.isfinite(v):
+        raise ModelError(
+            f"{path}: {what} {owner!r}: {field} must be a finite number, got {text!r:.40}"
+        )
+    return v
 
 
 class Robot:
@@ -118,9 +204,11 @@ class Robot:
             raise ModelError(f"URDF file {str(path)!r} does not exist")
         _check_urdf_xml(path)  # before urdfdom, which prints its own errors to stderr
         try:
-            model = pin.buildModelFromUrdf(str(path))
+            with _quiet_stderr() as said:  # urdfdom prints its own errors: one line is ours
+                model = pin.buildModelFromUrdf(str(path))
         except Exception as exc:  # pinocchio raises ValueError/RuntimeError with long text
-            raise ModelError(f"{path}: cannot parse URDF: {str(exc).splitlines()[0]}") from None
+            why = str(exc).splitlines()[0] if str(exc).strip() else (said or ["no reason"])[0]
+            raise ModelError(f"{path}: cannot parse URDF: {why}") from None
         if locked_joints:
             model = _lock_joints(model, locked_joints, path)
         model.gravity = pin.Motion(np.array(gravity, float), np.zeros(3))

@@ -152,8 +152,10 @@ def animate_run(folder: Path, *, frames: int = 50, fps: int = 10, progress=None)
     anim = FuncAnimation(fig, draw, frames=list(idx), interval=1000 / fps)
 
     def save(path: Path) -> None:
-        tmp = path.with_suffix(".tmp.gif")
-        anim.save(tmp, writer=PillowWriter(fps=fps), progress_callback=progress)
-        tmp.replace(path)
+        from coforce.results.atomic import staged_file
+
+        # staged as every file of a run folder: a stop while drawing leaves no part of a GIF
+        with staged_file(path) as tmp:
+            anim.save(tmp, writer=PillowWriter(fps=fps), progress_callback=progress)
 
     return save_figure(fig, out, save=save)
