@@ -13,6 +13,7 @@ import signal
 import subprocess
 import sys
 import time
+import uuid
 from pathlib import Path
 
 import h5py
@@ -388,7 +389,10 @@ def test_a_too_long_name_writes_nothing(tmp_path, capsys):
 zenoh = pytest.importorskip("zenoh")
 
 
-def _inject(messages_of, *, after: int = 100):
+INSIDER = "fedcba9876543210fedcba9876543210"  # the run's secret, known to the injecting peer
+
+
+def _inject(messages_of, *, after: int = 100, secret: str | None = INSIDER):
     """``on_started`` for coforce.runtime.nodes.launch: once the plant has sent ``after``
     measurements to robot 0, publish ``messages_of(run_id)`` ((key, bytes) pairs) from a peer
     of this test on 127.0.0.1."""
@@ -399,12 +403,14 @@ def _inject(messages_of, *, after: int = 100):
     def on_started(procs, ep, run_id):
         def go():
             seen = threading.Semaphore(0)
-            s = zenoh.open(zenoh_config(listen=[], connect=[ep]))
+            s = zenoh.open(zenoh_config(listen=[], connect=[ep], secret=secret))
             sub = s.declare_subscriber(measurement_key(run_id, 0), lambda _: seen.release())
             try:
                 for _ in range(after):
-                    if not seen.acquire(timeout=60):
-                        return
+                    if not seen.acquire(timeout=5 if secret is None else 60):
+                        break  # without the secret it is never connected: it sends anyway
+                if not after:
+                    time.sleep(1.0)
                 for key, payload in messages_of(run_id):
                     s.put(key, payload)
                 time.sleep(0.3)
@@ -421,6 +427,7 @@ def _launch(tmp_path, duration_s: float = 2.0, **kw):
     from coforce.runtime.nodes import launch
 
     out = tmp_path / "dist"
+    kw.setdefault("secret", INSIDER)  # the injecting peer is an insider unless a test says not
     return launch(
         "rigid-grasp-trapezoid", out_dir=out, timeout_s=120.0, duration_s=duration_s, **kw
     )
@@ -445,13 +452,15 @@ def test_malformed_messages_with_the_right_run_id_are_counted(tmp_path):
         ]
         return [(key, encode(m)) for m in bad]
 
-    rc, folder, logs = _launch(tmp_path, on_started=_inject(messages))
+    rc, folder, logs = _launch(tmp_path, duration_s=6.0, on_started=_inject(messages))
     assert rc == 0 and folder is not None, (logs / "plant.log").read_text()[-2000:]
     rt = json.loads((folder / "runtime.json").read_text())
-    assert rt["robots"][0]["malformed"] == 4 and rt["robots"][1]["malformed"] == 0, rt["robots"][0]
+    assert rt["robots"][0]["malformed"] == 4 and rt["robots"][1]["malformed"] == 0, json.dumps(
+        rt["robots"][0]
+    )[:600]
     assert read_meta(folder)["status"] == "complete"
     with h5py.File(folder / "trajectory.h5", "r") as h5:
-        assert h5["t"].shape == (2001,)
+        assert h5["t"].shape == (6001,)
     assert (folder / "logs" / "plant.log").is_file()  # the nodes' logs are kept with the run
 
 
@@ -474,11 +483,41 @@ def test_a_rogue_command_ends_the_run_aborted(tmp_path):
             for k in range(101, 400)
         ]
 
-    rc, folder, logs = _launch(tmp_path, on_started=_inject(messages))
+    # a long run: the injecting peer may connect late on a busy machine (Zenoh's retry backoff)
+    rc, folder, logs = _launch(tmp_path, duration_s=8.0, on_started=_inject(messages))
     assert folder is not None, (logs / "plant.log").read_text()[-2000:]
     meta = read_meta(folder)
     assert rc != 0 and meta["status"] == "aborted", (rc, meta)
     assert "unexpected source" in meta["diagnosis"] and "node 12345" in meta["diagnosis"]
+
+
+def test_a_peer_without_the_runs_secret_is_never_heard(tmp_path):
+    """The 148 N attack from outside: a peer on the plant's port with the right run id but not
+    the run's secret (coforce launch hands its nodes one; Zenoh's user/password authentication)
+    sends commands one step ahead: none arrives, the run completes as if it were not there."""
+    import numpy as np
+
+    from coforce.runtime.wire import CMD, Message, command_key, encode
+
+    def messages(run_id):
+        rid = bytes.fromhex(run_id)
+        return [
+            (
+                command_key(run_id, 0),
+                encode(Message(CMD, rid, 0, k, 0.0, {"tau": np.full(2, 50.0)})),
+            )
+            for k in range(1, 2000)
+        ]
+
+    rc, folder, logs = _launch(
+        tmp_path, on_started=_inject(messages, secret=None), secret=uuid.uuid4().hex
+    )
+    assert rc == 0 and folder is not None, (logs / "plant.log").read_text()[-2000:]
+    rt = json.loads((folder / "runtime.json").read_text())
+    assert rt["authenticated"] is True
+    r0 = rt["robots"][0]
+    assert r0["ignored"] == r0["malformed"] == 0 and r0["late"] == 0 and r0["fault"] is None, r0
+    assert read_meta(folder)["status"] == "complete"
 
 
 def test_a_second_controller_for_one_robot_is_refused(tmp_path):
@@ -497,6 +536,7 @@ def test_a_second_controller_for_one_robot_is_refused(tmp_path):
                  "--connect", ep, "--run-id", run_id, "--set", "scenario.duration_s=20.0",
                  "rigid-grasp-trapezoid"],
                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+                env={**os.environ, "COFORCE_RUNTIME_SECRET": INSIDER},
             )  # fmt: skip
             procs["extra"] = extra
 

@@ -107,6 +107,11 @@ def test_local_link_equals_the_plain_run_and_models_delay_and_loss(tmp_path):
 
 
 # ----------------------------------------------------------------------------- processes
+#: a run's secret the test knows: its forger is an insider (a peer without it never connects,
+#: tests/test_attacks.py)
+INSIDER = "0123456789abcdef0123456789abcdef"
+
+
 def _launch(tmp_path, name, **kw):
     from coforce.runtime.nodes import launch
 
@@ -152,7 +157,7 @@ def test_killed_controller_watchdog_fallback_and_kept_data(tmp_path):
     def kill_later(procs, ep, run_id):
         def go():  # listen to robot 1's measurements too; kill its controller 300 samples in
             seen = threading.Semaphore(0)
-            s = zenoh.open(zenoh_config(listen=[], connect=[ep]))
+            s = zenoh.open(zenoh_config(listen=[], connect=[ep], secret=INSIDER))
             sub = s.declare_subscriber(measurement_key(run_id, 1), lambda _: seen.release())
             try:
                 for _ in range(300):
@@ -171,6 +176,7 @@ def test_killed_controller_watchdog_fallback_and_kept_data(tmp_path):
         duration_s=30.0,
         lockstep_timeout_s=0.5,
         on_started=kill_later,
+        secret=INSIDER,
     )
     assert rc == 3 and folder is not None, (logs / "plant.log").read_text()[-2000:]
     meta = json.loads((folder / "meta.json").read_text())
@@ -233,7 +239,7 @@ def test_messages_of_another_run_or_robot_are_ignored_and_counted(tmp_path):
     def forge(procs, ep, run_id):
         def go():  # once the run is going (100 samples seen), publish forged messages on the run's keys
             seen = threading.Semaphore(0)
-            s = zenoh.open(zenoh_config(listen=[], connect=[ep]))
+            s = zenoh.open(zenoh_config(listen=[], connect=[ep], secret=INSIDER))
             sub = s.declare_subscriber(measurement_key(run_id, 0), lambda _: seen.release())
             try:
                 for _ in range(100):
@@ -254,7 +260,9 @@ def test_messages_of_another_run_or_robot_are_ignored_and_counted(tmp_path):
 
         threading.Thread(target=go, daemon=True).start()
 
-    rc, folder, logs = _launch(tmp_path, "rigid-grasp-trapezoid", duration_s=3.0, on_started=forge)
+    rc, folder, logs = _launch(
+        tmp_path, "rigid-grasp-trapezoid", duration_s=3.0, on_started=forge, secret=INSIDER
+    )
     assert rc == 0, (logs / "plant.log").read_text()[-2000:]
     rt = json.loads((folder / "runtime.json").read_text())
     assert rt["robots"][0]["ignored"] == 3 and rt["robots"][1]["ignored"] == 0

@@ -945,6 +945,16 @@ def launch_cmd(
         raise typer.Exit(rc)
 
 
+#: the run's secret for nodes started by hand (coforce launch hands its nodes one itself)
+SecretOpt = typer.Option(
+    None,
+    "--secret-file",
+    metavar="FILE",
+    help="a file whose first line is the run's secret, the same for every node: the plant then "
+    "accepts only the controllers that hold it (default: $COFORCE_RUNTIME_SECRET, else none)",
+)
+
+
 @node_app.command("plant")
 def node_plant_cmd(
     scenario: str = typer.Argument(..., help="a scenario name or a .toml file"),
@@ -979,10 +989,12 @@ def node_plant_cmd(
     hello_timeout: float = typer.Option(
         30.0, "--hello-timeout", help="wait this long for every controller to connect [s]"
     ),
+    secret_file: str | None = SecretOpt,
 ) -> None:
     """The plant: simulates, sends each robot its own measurement, applies the commands."""
     _need_zenoh()
     from coforce.runtime.nodes import run_plant_node
+    from coforce.runtime.wire import read_secret
 
     run_id = _run_id(
         run_id,
@@ -1003,6 +1015,7 @@ def node_plant_cmd(
         lockstep_timeout_s=lockstep_timeout,
         watchdog_periods=watchdog_periods,
         hello_timeout_s=hello_timeout,
+        secret=read_secret(secret_file),
     )
     print(f"{r.name}: {r.status} -> {r.folder}")
     if r.status != "complete":
@@ -1037,10 +1050,12 @@ def node_controller_cmd(
     idle_timeout: float = typer.Option(
         30.0, "--idle-timeout", help="leave when the plant is silent this long [s]"
     ),
+    secret_file: str | None = SecretOpt,
 ) -> None:
     """One robot's controller: answers its own measurements with its own commands."""
     _need_zenoh()
     from coforce.runtime.nodes import serve_controller
+    from coforce.runtime.wire import read_secret
 
     ov = list(set_) + ([f"scenario.duration_s={float(duration)!r}"] if duration is not None else [])
     run_id = _run_id(run_id, scenario, ov)
@@ -1051,6 +1066,7 @@ def node_controller_cmd(
         run_id=run_id,
         overrides=ov,
         idle_timeout_s=idle_timeout,
+        secret=read_secret(secret_file),
     )
     print(f"robot {robot}: {st['measurements']} measurements, ended: {st.get('ended')}")
 

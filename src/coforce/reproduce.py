@@ -247,12 +247,18 @@ def reproduce(
     ]
     if len(pair) == 2:
         trs = {n: read_trajectory(runs[n].folder / "trajectory.h5") for n in pair}
-        with staged_file(Path(out_dir) / "figures" / "liu-arimoto-figs2-3.png") as tmp:
-            plot_comparison(
-                trs,
-                tmp,
-                title="Liu & Arimoto (1996) Figs. 2-3 on the PUMA 560 stand-in: implicit (left) vs explicit (right)",
-            )
+        target = Path(out_dir) / "figures" / "liu-arimoto-figs2-3.png"
+        try:
+            with staged_file(target) as tmp:
+                plot_comparison(
+                    trs,
+                    tmp,
+                    title="Liu & Arimoto (1996) Figs. 2-3 on the PUMA 560 stand-in: implicit (left) vs explicit (right)",
+                )
+        except OSError as exc:  # a full disk: the file it could not write, in one line
+            from coforce.results.atomic import StoreError, describe_os_error
+
+            raise StoreError(f"{target}: cannot write: {describe_os_error(exc)}") from None
     study_runs = {"rigid-grasp-trapezoid", "rigid-grasp-leader-follower"}
     if study_runs <= set(runs):
         from coforce.studies import speed_study

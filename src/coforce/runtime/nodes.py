@@ -41,6 +41,7 @@ from coforce.runtime.wire import (
     CMD,
     HELLO,
     MEAS,
+    SECRET_ENV,
     STOP,
     Message,
     WireError,
@@ -106,6 +107,7 @@ def serve_controller(
     overrides: list[str] | None = None,
     idle_timeout_s: float = 30.0,
     hello_period_s: float = 0.2,
+    secret: str | None = None,
 ) -> dict:
     """Run robot ``robot``'s controller until the plant says stop (or is silent for
     ``idle_timeout_s``). Returns the statistics it also sends to the plant (BYE)."""
@@ -131,7 +133,7 @@ def serve_controller(
         keys_seen[key] = keys_seen.get(key, 0) + 1
         inbox.put(sample.payload.to_bytes())
 
-    session = zenoh.open(zenoh_config(listen=[], connect=[connect]))
+    session = zenoh.open(zenoh_config(listen=[], connect=[connect], secret=secret))
     sub = session.declare_subscriber(measurement_key(run_id, robot), on_sample)  # its own key only
     pub = session.declare_publisher(command_key(run_id, robot))
     hello = encode(
@@ -193,6 +195,8 @@ def serve_controller(
                 else:
                     stats["ignored"] += 1
             if meas is not None:
+                if not started:  # connected now: its HELLO goes before its first command
+                    pub.put(hello)
                 started = True
                 t0 = time.perf_counter()
                 y = Measurement(
@@ -238,6 +242,7 @@ def run_plant_node(
     watchdog_periods: int | None = None,
     hello_timeout_s: float = 30.0,
     figures: bool = True,
+    secret: str | None = None,
 ):
     """Run the scenario's plant with every controller remote; writes the run folder and
     ``runtime.json`` (per robot: messages, round trips, misses, faults, what the controller saw)."""
@@ -263,6 +268,7 @@ def run_plant_node(
             hello_timeout_s=hello_timeout_s,
             net=net,
             watchdog_periods=watchdog_periods,
+            secret=secret,
         )
         try:
             link.wait_for_controllers()
@@ -304,12 +310,14 @@ def launch(
     lockstep_timeout_s: float = 1.0,
     watchdog_periods: int | None = None,
     on_started=None,
+    secret: str | None = None,
 ):
     """Start the plant and one controller per robot as processes on this machine, wait for the
     plant, stop everything by process id. Returns (plant exit code, run folder or None, logs).
 
     ``on_started(procs, endpoint, run_id)`` (tests) is called with {"plant": Popen, 0: Popen, …}
-    once every process is started."""
+    once every process is started. ``secret``: the run's secret (default: a new random one,
+    handed to the nodes in their environment; tests give their own to act as an insider)."""
     ov = list(overrides or []) + (
         [f"scenario.duration_s={float(duration_s)!r}"] if duration_s is not None else []
     )
@@ -321,6 +329,9 @@ def launch(
     exe = [sys.executable, "-m", "coforce.cli", "node"]
     logs = Path(tempfile.mkdtemp(prefix="coforce-launch-"))
     procs: dict = {}
+    # the run's secret: the plant accepts only the peers that hold it (Zenoh's user/password
+    # authentication); handed to the nodes in their environment, never on a command line
+    env = {**os.environ, SECRET_ENV: secret or secrets.token_hex(16)}
 
     def start(key, args):
         f = open(logs / f"{key}.log", "w")
@@ -330,6 +341,7 @@ def launch(
             stderr=subprocess.STDOUT,
             start_new_session=True,
             preexec_fn=functools.partial(_die_with_parent, os.getpid()),
+            env=env,
         )
 
     try:

@@ -41,6 +41,9 @@ __all__ = [
     "measurement_key",
     "command_key",
     "zenoh_config",
+    "read_secret",
+    "SECRET_ENV",
+    "CONTROLLER_USER",
     "check_endpoint",
     "WireError",
 ]
@@ -133,11 +136,53 @@ def check_endpoint(endpoint: str, *, what: str) -> str:
     return endpoint
 
 
-def zenoh_config(*, listen: list[str], connect: list[str]):
-    """A Zenoh config: peer mode, explicit endpoints, no scouting, low-latency transport."""
+#: the environment variable that hands a node its run's secret (not in its command line, which
+#: ``ps`` shows to every user); ``--secret-file`` names a file holding it instead
+SECRET_ENV = "COFORCE_RUNTIME_SECRET"
+#: the user name the controllers authenticate with (Zenoh's user/password authentication)
+CONTROLLER_USER = "coforce-controller"
+
+
+def read_secret(secret_file: str | None = None) -> str | None:
+    """The run's secret: the first line of ``secret_file``, else ``$COFORCE_RUNTIME_SECRET``,
+    else None (no authentication: a node started by hand without one)."""
+    import os
+
+    if secret_file is not None:
+        try:
+            with open(secret_file, encoding="utf-8") as f:
+                secret = f.readline().strip()
+        except OSError as exc:
+            raise CoforceError(
+                f"--secret-file {secret_file}: cannot read it: {exc.strerror}"
+            ) from None
+        if not secret:
+            raise CoforceError(f"--secret-file {secret_file}: its first line is empty")
+        return secret
+    return os.environ.get(SECRET_ENV) or None
+
+
+def zenoh_config(
+    *,
+    listen: list[str],
+    connect: list[str],
+    secret: str | None = None,
+    dictionary_file: str | None = None,
+):
+    """A Zenoh config: peer mode, explicit endpoints, no scouting, low-latency transport.
+
+    With ``secret``, Zenoh's user/password authentication: a connecting node (a controller)
+    presents ``CONTROLLER_USER`` and the secret; a listening node (the plant) gives
+    ``dictionary_file`` (``user:password`` lines) and accepts only the peers it lists, so a
+    peer without the run's secret is never connected and none of its messages arrive."""
     import zenoh
 
     c = zenoh.Config()
+    if secret is not None:
+        c.insert_json5("transport/auth/usrpwd/user", json.dumps(CONTROLLER_USER))
+        c.insert_json5("transport/auth/usrpwd/password", json.dumps(secret))
+    if dictionary_file is not None:
+        c.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(dictionary_file))
     c.insert_json5("mode", '"peer"')
     c.insert_json5("listen/endpoints", json.dumps(listen))
     c.insert_json5("connect/endpoints", json.dumps(connect))

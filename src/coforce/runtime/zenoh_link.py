@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import os
+import tempfile
 import threading
 import time
 
@@ -13,6 +15,7 @@ from coforce.runtime.link import Fallback, Link
 from coforce.runtime.wire import (
     BYE,
     CMD,
+    CONTROLLER_USER,
     HELLO,
     MEAS,
     STOP,
@@ -45,6 +48,7 @@ class ZenohPlantLink(Link):
         mode: str = "lockstep",
         lockstep_timeout_s: float = 1.0,
         hello_timeout_s: float = 30.0,
+        secret: str | None = None,
         **kw,
     ):
         import zenoh
@@ -76,7 +80,22 @@ class ZenohPlantLink(Link):
         self._intruder: list[str | None] = [None] * self.n
         self._bye: list[dict | None] = [None] * self.n
         self._sent_at: list[dict[int, float]] = [{} for _ in range(self.n)]
-        self._session = zenoh.open(zenoh_config(listen=[listen], connect=[]))
+        self._auth_dir = None
+        dictionary = None
+        if secret is not None:  # only the controllers that hold the run's secret connect
+            self._auth_dir = tempfile.TemporaryDirectory(prefix="coforce-auth-")
+            dictionary = os.path.join(self._auth_dir.name, "peers")
+            fd = os.open(dictionary, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+            with os.fdopen(fd, "w") as f:
+                f.write(f"{CONTROLLER_USER}:{secret}\n")
+        self.authenticated = secret is not None
+        try:
+            self._session = zenoh.open(
+                zenoh_config(listen=[listen], connect=[], secret=secret, dictionary_file=dictionary)
+            )
+        finally:
+            if self._auth_dir is not None:  # read when the session opened: not kept on disk
+                self._auth_dir.cleanup()
         self._pubs = [
             self._session.declare_publisher(measurement_key(run_id, i)) for i in range(self.n)
         ]
@@ -244,6 +263,7 @@ class ZenohPlantLink(Link):
                 "run_id": self.run_id,
                 "listen": self.listen,
                 "plant_overruns": self.plant_overruns,
+                "authenticated": self.authenticated,
                 "keys": {
                     "measurement": measurement_key(self.run_id, 0).replace("robot0", "robot<i>"),
                     "command": command_key(self.run_id, 0).replace("robot0", "robot<i>"),
