@@ -436,7 +436,7 @@ def _launch(tmp_path, duration_s: float = 2.0, **kw):
 def test_malformed_messages_with_the_right_run_id_are_counted(tmp_path):
     """Commands without τ or with τ of another shape, HELLOs that are not JSON objects, a BYE
     that is not JSON, all with the run's id and robot 0's index: ignored and counted as
-    malformed; the run completes with every sample (they stopped or crashed it)."""
+    malformed by the plant; the run completes with every sample (they stopped or crashed it)."""
     import numpy as np
 
     from coforce.runtime.wire import BYE, CMD, HELLO, Message, command_key, encode
@@ -455,9 +455,12 @@ def test_malformed_messages_with_the_right_run_id_are_counted(tmp_path):
     rc, folder, logs = _launch(tmp_path, duration_s=6.0, on_started=_inject(messages))
     assert rc == 0 and folder is not None, (logs / "plant.log").read_text()[-2000:]
     rt = json.loads((folder / "runtime.json").read_text())
-    assert rt["robots"][0]["malformed"] == 4 and rt["robots"][1]["malformed"] == 0, json.dumps(
+    assert rt["robots"][0]["malformed"] == 5 and rt["robots"][1]["malformed"] == 0, json.dumps(
         rt["robots"][0]
     )[:600]
+    # the controllers listen on nothing and Zenoh peers do not forward for others: a peer on the
+    # plant's port cannot reach a controller at all
+    assert all(r["controller"]["ignored"] == 0 for r in rt["robots"])
     assert read_meta(folder)["status"] == "complete"
     with h5py.File(folder / "trajectory.h5", "r") as h5:
         assert h5["t"].shape == (6001,)
@@ -697,3 +700,20 @@ def test_a_cyclic_urdf_is_one_line_and_quiet(tmp_path, capfd):
         Robot.from_urdf(f, "tip")
     out, err = capfd.readouterr()
     assert not err.strip() and not out.strip(), err
+
+
+@pytest.mark.parametrize(
+    "override,field",
+    [
+        ("gains.gamma=1e308", "gains.gamma"),
+        ("gains.K_s=[1e308, 1, 1, 1, 1, 1]", "gains.K_s"),
+        ("task.f_d_N=[1e308]", "task.f_d_N"),
+    ],
+)
+def test_huge_gains_and_forces_are_refused(tmp_path, capsys, override, field):
+    """γ = 1e308 or f_d = 1e308 passed validation and aborted at t = 0: refused in one line."""
+    from coforce.cli import main
+
+    rc = main(["run", SCENARIO, "--out", str(tmp_path), "--set", override])
+    assert rc == 2 and field in _one_line(capsys)
+    assert not (tmp_path / SCENARIO).exists()

@@ -122,7 +122,11 @@ class ZenohPlantLink(Link):
                 elif m.kind == HELLO:
                     self._on_hello(i, m.text)
                 elif m.kind == BYE:
-                    self._bye[i] = _json_object(m.text) or {}
+                    bye = _json_object(m.text) if m.text else {}
+                    if bye is None:  # not the controller's report: it does not end its part
+                        self.stats[i].malformed += 1
+                    else:
+                        self._bye[i] = bye
                 elif m.kind == CMD:
                     self._on_cmd(i, m, now)
                 else:

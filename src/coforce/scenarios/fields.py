@@ -37,6 +37,8 @@ __all__ = [
     "MAX_SUBSTEPS",
     "MIN_BASE_SEPARATION_M",
     "unwrap_annotated",
+    "Gain",
+    "Force",
     "check_sensor_delay",
     "check_timing",
     "check_engine",
@@ -55,6 +57,11 @@ def _not_subnormal(x: float) -> float:
 
 
 Pos = Annotated[float, Field(gt=0, allow_inf_nan=False), AfterValidator(_not_subnormal)]
+#: a gain (chosen bound: 1e9 in any unit is no setting a robot runs with, and 1e308 overflowed at
+#: t = 0 instead of being refused)
+Gain = Annotated[float, Field(gt=0, le=1e9, allow_inf_nan=False), AfterValidator(_not_subnormal)]
+#: a desired force (chosen bound: 1 MN, far above any manipulator's)
+Force = Annotated[float, Field(gt=0, le=1e6, allow_inf_nan=False)]
 NonNeg = Annotated[float, Field(ge=0, allow_inf_nan=False), AfterValidator(_not_subnormal)]
 Finite = Annotated[float, Field(allow_inf_nan=False), AfterValidator(_not_subnormal)]
 Vec3 = Annotated[list[Finite], Field(min_length=3, max_length=3)]

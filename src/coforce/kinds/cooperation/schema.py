@@ -11,6 +11,7 @@ from coforce.models.zoo import MODELS
 from coforce.scenarios.fields import (
     Claim,
     Finite,
+    Gain,
     MetaBase,
     NonNeg,
     PeriodTable,
@@ -101,10 +102,10 @@ class PathSpec(Strict):
 class CoopGainsSpec(Strict):
     """Every arm's gains (coforce.control.cooperation); Theorem 4 needs beta and K_f equal on every arm."""
 
-    gamma: Pos
-    """γ, the same on every arm [1/s]."""
-    K_s: Annotated[list[Pos], Field(min_length=1)]
-    """Diagonal of K_s, one per joint, the same on every arm [N·m·s/rad]."""
+    gamma: Gain
+    """γ, the same on every arm, at most 1e9 [1/s]."""
+    K_s: Annotated[list[Gain], Field(min_length=1)]
+    """Diagonal of K_s, one per joint, the same on every arm, each at most 1e9 [N·m·s/rad]."""
     beta: Pos | Annotated[list[Pos], Field(min_length=2)]
     """β of the integral correction of p_i (A32): one value, or one per arm (equal unless experimental_unequal_gains) [1/s]."""
     lam: Pos | None = None

@@ -20,7 +20,9 @@ from coforce.scenarios.fields import (
     ControlSpec,
     EngineSpec,
     Finite,
+    Force,
     FrankaSpec,
+    Gain,
     MetaBase,
     NonNeg,
     Pos,
@@ -242,10 +244,8 @@ class TaskBase(Strict):
     """What every task gives besides its path: the force, the arm's branch and posture, and what
     is prescribed of the tool's orientation."""
 
-    f_d_N: Annotated[
-        list[Annotated[float, Field(gt=0, allow_inf_nan=False)]], Field(min_length=1)
-    ]  # pressing (unilateral contact)
-    """Desired contact force, one per constraint (1 for a surface); > 0 presses on the surface."""
+    f_d_N: Annotated[list[Force], Field(min_length=1)]  # pressing (unilateral contact)
+    """Desired contact force, one per constraint (1 for a surface); > 0 presses on the surface, at most 1e6 N."""
     f_profile: ForceProfile | None = None
     """A force profile over time (f_d = f_d_N × factor(t)); not set: f_d_N throughout."""
     ik_guess_rad: list[Finite] | None = None
@@ -336,13 +336,13 @@ class InitialSpec(Strict):
 class GainsSpec(Strict):
     """Gains of the Liu–Arimoto laws (coforce.control.liu_arimoto)."""
 
-    gamma: Pos
-    """γ: position-error feedback in the reference velocity (A10, A19) [1/s]."""
-    K_s: Annotated[list[Pos], Field(min_length=1)]
-    """Diagonal of K_s, one per joint (A13, A22) [N·m·s/rad]."""
-    lam: Pos | None = None
+    gamma: Gain
+    """γ: position-error feedback in the reference velocity (A10, A19), at most 1e9 [1/s]."""
+    K_s: Annotated[list[Gain], Field(min_length=1)]
+    """Diagonal of K_s, one per joint (A13, A22), each at most 1e9 [N·m·s/rad]."""
+    lam: Gain | None = None
     """Explicit law only, required there: λ, weight of the integrated force error ΔF in the reference velocity (A19); small (Remark 4) [m/(N·s²)]."""
-    K_f: list[Pos] | None = None
+    K_f: list[Gain] | None = None
     """Explicit law only, required there: diagonal of K_f, the integral force feedback (A22), one per constraint [1/s]."""
 
 
