@@ -56,18 +56,22 @@ def arm_robot(
 
 
 def thin(t: np.ndarray, rate_hz: float = SURFACE_RATE_HZ) -> np.ndarray:
-    """Indices of t at most ``rate_hz`` apart in time, the first and the last included."""
+    """Indices into ``t`` (ascending) at least ``1/rate_hz`` s apart, the first and the last
+    sample included (the last takes the place of a kept sample less than half a step before
+    it): the surface meshes' times, and the viewer's frames."""
     t = np.asarray(t, float)
     if len(t) == 0:
         return np.zeros(0, int)
     step = 1.0 / rate_hz
-    keep, last = [0], t[0]
+    keep = [0]
     for k in range(1, len(t)):
-        if t[k] - last >= step - 1e-12:
+        if t[k] - t[keep[-1]] >= step - 1e-12:
             keep.append(k)
-            last = t[k]
     if keep[-1] != len(t) - 1:
-        keep.append(len(t) - 1)
+        if len(keep) > 1 and t[-1] - t[keep[-1]] < 0.5 * step:
+            keep[-1] = len(t) - 1
+        else:
+            keep.append(len(t) - 1)
     return np.asarray(keep, int)
 
 

@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from coforce.errors import CoforceError
+from coforce.models.scene import thin
 from coforce.results.scene import Poses, Scene, quat_from_matrix
 
 __all__ = ["SceneView", "frame_indices", "force_scale", "need_viser", "open_view", "save_html"]
@@ -43,22 +44,9 @@ def need_viser():
 
 
 def frame_indices(t: np.ndarray, max_fps: float = MAX_FPS) -> np.ndarray:
-    """Indices into ``t`` (ascending) at least ``1/max_fps`` s apart, the first and the last
-    sample included: the frames of the playback."""
-    t = np.asarray(t, float)
-    if len(t) == 0:
-        return np.zeros(0, int)
-    dt = 1.0 / max_fps
-    keep = [0]
-    for k in range(1, len(t)):
-        if t[k] - t[keep[-1]] >= dt - 1e-12:
-            keep.append(k)
-    if keep[-1] != len(t) - 1:
-        if len(keep) > 1 and t[-1] - t[keep[-1]] < 0.5 * dt:
-            keep[-1] = len(t) - 1
-        else:
-            keep.append(len(t) - 1)
-    return np.asarray(keep, int)
+    """The frames of the playback: indices into ``t`` at least ``1/max_fps`` s apart, the first
+    and the last sample included (coforce.models.scene.thin at the playback's rate)."""
+    return thin(t, max_fps)
 
 
 def force_scale(forces, target_m: float = 0.3) -> float:
