@@ -1,7 +1,12 @@
 """A refactor changes no result: every shipped scenario, run at the short duration of
 tests/golden.py, gives the metrics recorded in tests/golden_metrics.json before the one-engine
 redesign (by tools/record_golden.py on the main of 2026-12-16), every number equal to 1e-9
-relative (timings excluded)."""
+relative (timings excluded), on the Python path (coforce.kernels).
+
+One exception: a constraint residual (a metric named ``*residual*``) is round-off, |φ| ≈ 1e-12
+m, so it keeps no relative digits under a reordering of the arithmetic (the compiled inner
+loop's, coforce.kernels); it is compared absolutely, to RESIDUAL_ATOL, a millionth of a
+micrometre and nine orders below the plant's own limit (max_residual = 1e-3)."""
 
 from __future__ import annotations
 
@@ -16,6 +21,7 @@ from golden import DURATIONS, REAL_TIME, comparable
 
 GOLDEN = json.loads((Path(__file__).parent / "golden_metrics.json").read_text())
 RTOL = 1e-9
+RESIDUAL_ATOL = 1e-14  # [m] (module docstring)
 
 
 def _diff(path: str, want, got, out: list[str]) -> None:
@@ -33,8 +39,9 @@ def _diff(path: str, want, got, out: list[str]) -> None:
         for i, (a, b) in enumerate(zip(want, got)):
             _diff(f"{path}[{i}]", a, b, out)
     elif isinstance(want, float) and isinstance(got, (int, float)) and not isinstance(got, bool):
+        atol = RESIDUAL_ATOL if "residual" in path.rsplit(".", 1)[-1] else 0.0
         if not (
-            math.isclose(want, got, rel_tol=RTOL, abs_tol=0.0)
+            math.isclose(want, got, rel_tol=RTOL, abs_tol=atol)
             or (math.isnan(want) and math.isnan(got))
         ):
             out.append(
@@ -51,7 +58,10 @@ def test_every_shipped_scenario_is_in_the_golden_file():
 
 
 @pytest.mark.parametrize("name", sorted(GOLDEN))
-def test_metrics_equal_the_golden_file(name, tmp_path):
+def test_metrics_equal_the_golden_file(name, tmp_path, monkeypatch):
+    # the reference path (Pinocchio's algorithms, the kernels run as Python); the compiled
+    # path is held equal to it by tests/test_compiled.py
+    monkeypatch.setenv("COFORCE_INNER_LOOP", "python")
     want = GOLDEN[name]
     r = run_scenario(name, out_dir=tmp_path, duration_s=want["duration_s"], figures=False)
     assert r.status == want["status"], r.diagnosis

@@ -34,10 +34,12 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from coforce.control.projection import pinv_and_rate
+from coforce import kernels
+from coforce.control import liu_arimoto_kernels as _py_kernels
 from coforce.errors import CoforceError, ConstraintError
+from coforce.models.rbd import arm_backend
 from coforce.models.robot import Robot
-from coforce.models.surfaces import RANK_TOL, Surface
+from coforce.models.surfaces import Surface
 from coforce.signals import NO_INFO, Command, Measurement, Step
 from coforce.trajectories.joint import DesiredTrajectory
 
@@ -48,8 +50,6 @@ __all__ = [
     "ExplicitForceController",
     "ExplicitMemory",
 ]
-
-_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
 
 class InvalidGain(CoforceError, ValueError):
@@ -143,6 +143,7 @@ class _LiuArimoto:
         gains: ImplicitGains,
         *,
         period_s: float,
+        inner_loop: str = "auto",
     ):
         if not period_s > 0:
             raise InvalidGain(f"period_s must be > 0, got {period_s}")
@@ -158,90 +159,62 @@ class _LiuArimoto:
                 f"K_s needs {n} entries for robot {robot.name!r}, got shape {self._Ks.shape}"
             )
         self._data = robot.new_data()  # this controller's own scratch, shared with nobody
-        self._model, self._fid, self._gamma = (
-            robot.model,
-            robot.ee_id,
-            float(gains.gamma),
-        )  # hot-path locals
+        self._gamma = float(gains.gamma)
+        # the arithmetic: liu_arimoto_kernels.law, compiled or not (coforce.kernels)
+        self.compiled, self._A, self._S, self.why_python = arm_backend(robot, surface, inner_loop)
+        self._k = (
+            kernels.compiled("coforce.control.liu_arimoto_kernels")
+            if self.compiled
+            else _py_kernels
+        )
+        m = self._m = int(surface.m)
+        self._n = int(robot.n)
+        self._lam, self._Kf_law, self._zero = 0.0, np.zeros((m, m)), np.zeros(m)
 
-    def _law(
-        self, t: float, y: Measurement, lam: float, dF: np.ndarray, Kf: np.ndarray | None
-    ) -> tuple:
-        """One evaluation of (A10)–(A13) (lam = 0, Kf = None) or (A19)–(A22).
-
-        With a = q̇_d − γΔq and b = q̈_d − γΔq̇, Q = I − J⁺J and Q̇ = −(J̇⁺J + J⁺J̇), the
-        references are evaluated in the algebraically identical compact form
-
-            q̇_r = a + J⁺(w − J a),                         w = p + λΔF        (A10)/(A19)
-            q̈_r = b + J⁺(ṗ + λΔf − J b − J̇ a) + J̇⁺(w − J a)                 (A11)/(A20)
-
-        (expand Q b + Q̇ a + J̇⁺w + J⁺(ṗ + λΔf) to see it), which needs no N×N matrix
-        (``A.dot(x)`` is used for ``A @ x`` in this hot path: half the dispatch cost). The
-        torque (A13)/(A22) is evaluated as
-
-            τ = rnea(q, q̇, q̈_r) − (C + K_s) s − J_φᵀ f_ff,     f_ff = f_d (− K_f ΔF),
-
-        because RNEA gives H q̈_r + C q̇ + G and C q̇ = C q̇_r + C s: the same law, without
-        forming H or G. ``tests/test_liu_arimoto.py`` checks it against the textbook form.
-        The kinematics are written flat (as in the plant) for speed.
-        """
-        model, data, fid = self._model, self._data, self._fid
-        q, dq = y.q, y.dq
-        g = self._gamma
+    def _law(self, t: float, y: Measurement, dF: np.ndarray) -> tuple:
+        """One evaluation of (A10)–(A13) (λ = 0, K_f = 0) or (A19)–(A22): the kernel
+        :func:`coforce.control.liu_arimoto_kernels.law`, which documents the compact form
+        evaluated; returns (τ, s, q̇_r, q̈_r, J_φ, Δf, V)."""
         d = self.desired.at(t)
-        pin.computeJointJacobiansTimeVariation(model, data, q, dq)  # FK, J, J̇
-        p_WE = pin.updateFramePlacement(model, data, fid).translation
-        J_v = pin.getFrameJacobian(model, data, fid, _LWA)[:3]  # (3, N)
-        Jdot_v = pin.getFrameJacobianTimeVariation(model, data, fid, _LWA)[:3]
-        _, gx, pt, gx_rate, pt_rate = self.surface.evaluate(p_WE, J_v.dot(dq), t)
-        J = gx.dot(J_v)  # (A2) J_φ = ∂φ/∂x J_v                                   (M, N)
-        Jd = gx_rate.dot(J_v) + gx.dot(Jdot_v)  # J̇_φ = (d/dt ∂φ/∂x) J_v + ∂φ/∂x J̇_v   (M, N)
-        C = pin.computeCoriolisMatrix(model, data, q, dq)  # (A4) ½Ḣ + C
-        a = d.dq - g * (q - d.q)  # q̇_d − γΔq
-        b = d.ddq - g * (dq - d.dq)  # q̈_d − γΔq̇
-        df = y.f - d.f  # Δf (measured force)
-        if J.shape[0] == 1:
-            # M = 1 (the paper's case): J⁺ = jᵀ/|j|² (A7) and J̇⁺ = (j̇ − 2(j̇·j) J⁺)/|j|², so
-            # every J⁺x and J̇⁺x collapses to scalar multiples of the rows j and j̇:
-            #   q̇_r = a + k j,                            k = (p + λΔF − j·a)/|j|²   (A10)/(A19)
-            #   q̈_r = b + ((c − 2k (j̇·j))/|j|²) j + k j̇,  c = ṗ + λΔf − j·b − j̇·a    (A11)/(A20)
-            j, jd = J[0], Jd[0]
-            jj = float(j.dot(j))
-            if not jj > RANK_TOL:
+        N, M = self._n, self._m
+        out = np.empty(4 * N + M * N + M + 2)
+        status = self._k.law(
+            self._A,
+            self._S,
+            t,
+            y.q,
+            y.dq,
+            y.f,
+            d.q,
+            d.dq,
+            d.ddq,
+            d.f,
+            self._gamma,
+            self._lam,
+            dF,
+            self._Kf_law,
+            self._Ks,
+            out,
+        )
+        o = 4 * N + M * N
+        if status:
+            a = float(out[o + M + 1])
+            if M == 1:
                 raise ConstraintError(
-                    f"constraint Jacobian J_phi is singular (J_phi J_phiᵀ = {jj:.3g})"
+                    f"constraint Jacobian J_phi is singular (J_phi J_phiᵀ = {a:.3g})"
                 )
-            k = (lam * float(dF[0]) - float(pt[0]) - float(j.dot(a))) / jj  # p = −∂φ/∂t (A3)
-            c = (
-                lam * float(df[0]) - float(pt_rate[0]) - float(j.dot(b)) - float(jd.dot(a))
-            )  # ṗ = −d/dt ∂φ/∂t
-            dq_r = a + k * j  # (A10)/(A19)
-            ddq_r = b + ((c - 2.0 * k * float(jd.dot(j))) / jj) * j + k * jd  # (A11)/(A20)
-            s = dq - dq_r  # (A12)/(A21)
-            f_ff = (
-                float(d.f[0]) if Kf is None else float(d.f[0]) - float(Kf[0, 0]) * float(dF[0])
-            )  # f_d (− K_f ΔF)
-            tau = (
-                pin.rnea(model, data, q, dq, ddq_r) - (C + self._Ks).dot(s) - f_ff * j
-            )  # (A13)/(A22)
-        else:
-            Jp, Jpd = pinv_and_rate(J, Jd)  # (N, M) J⁺ (A7) and J̇⁺
-            w_Ja = lam * dF - pt - J @ a  # p + λΔF − J a
-            dq_r = a + Jp @ w_Ja  # (A10)/(A19): Q a + J⁺(p + λΔF)
-            ddq_r = b + Jp @ (lam * df - pt_rate - J @ b - Jd @ a) + Jpd @ w_Ja  # (A11)/(A20)
-            s = dq - dq_r  # (A12)/(A21)
-            f_ff = d.f if Kf is None else d.f - Kf @ dF  # f_d  or  f_d − K_f ΔF
-            tau = (
-                pin.rnea(model, data, q, dq, ddq_r) - (C + self._Ks) @ s - J.T @ f_ff
-            )  # (A13)/(A22)
+            raise ConstraintError(
+                f"constraint Jacobian J_phi has rank < {M} (smallest eigenvalue of J_phi J_phiᵀ = {a:.3g})"
+            )
         return (
-            tau,
-            s,
-            dq_r,
-            ddq_r,
-            J,
-            df,
-        )  # the fields of _Reference (a tuple: this runs every period)
+            out[:N],
+            out[N : 2 * N],
+            out[2 * N : 3 * N],
+            out[3 * N : 4 * N],
+            out[4 * N : o].reshape(M, N),
+            out[o : o + M],
+            float(out[o + M]),
+        )
 
     def _V(self, q: np.ndarray, s: np.ndarray) -> float:
         """½ sᵀ H(q) s (the first term of A15/A24), with this controller's model."""
@@ -263,8 +236,9 @@ class ImplicitForceController(_LiuArimoto):
         gains: ImplicitGains,
         *,
         period_s: float,
+        inner_loop: str = "auto",
     ):
-        super().__init__(robot, surface, desired, gains, period_s=period_s)
+        super().__init__(robot, surface, desired, gains, period_s=period_s, inner_loop=inner_loop)
         self._zero = np.zeros(surface.m)
 
     def initial_memory(self) -> None:
@@ -272,15 +246,14 @@ class ImplicitForceController(_LiuArimoto):
 
     def reference(self, t: float, y: Measurement, m: None = None) -> _Reference:
         """All intermediate quantities of one sample (for analysis and tests)."""
-        return _Reference(*self._law(t, y, 0.0, self._zero, None))
+        return _Reference(*self._law(t, y, self._zero)[:6])
 
     def step(self, t: float, y: Measurement, m: None, /, *, want_info: bool = False) -> Step:
         """One sample (A10–A13); with ``want_info`` the diagnostics ``{"V": (A15), "s": (A12)}``."""
-        tau, s, *_ = self._law(t, y, 0.0, self._zero, None)
+        tau, s, _, _, _, _, V = self._law(t, y, self._zero)
         if not want_info:
             return Step(Command(tau=tau, robot=y.robot), None, NO_INFO)
-        V = self._V(y.q, s)  # (A15) V = ½ sᵀHs
-        return Step(Command(tau=tau, robot=y.robot), None, {"V": V, "s": s})
+        return Step(Command(tau=tau, robot=y.robot), None, {"V": V, "s": s})  # (A15) V = ½ sᵀHs
 
 
 class ExplicitForceController(_LiuArimoto):
@@ -297,31 +270,32 @@ class ExplicitForceController(_LiuArimoto):
         gains: ExplicitGains,
         *,
         period_s: float,
+        inner_loop: str = "auto",
     ):
         if not isinstance(gains, ExplicitGains):
             raise InvalidGain("the explicit controller needs ExplicitGains (gamma, K_s, lam, K_f)")
-        super().__init__(robot, surface, desired, gains, period_s=period_s)
+        super().__init__(robot, surface, desired, gains, period_s=period_s, inner_loop=inner_loop)
         self._Kf = _diag_pd("K_f", gains.K_f, surface.m)
         if self._Kf.shape != (surface.m, surface.m):
             raise InvalidGain(
                 f"K_f needs {surface.m} entries (one per constraint), got shape {self._Kf.shape}"
             )
+        self._lam, self._Kf_law = float(gains.lam), self._Kf
 
     def initial_memory(self) -> ExplicitMemory:
         return ExplicitMemory(dF=np.zeros(self.surface.m))
 
     def reference(self, t: float, y: Measurement, m: ExplicitMemory) -> _Reference:
         """All intermediate quantities of one sample (for analysis and tests)."""
-        return _Reference(*self._law(t, y, self.gains.lam, m.dF, self._Kf))
+        return _Reference(*self._law(t, y, m.dF)[:6])
 
     def step(
         self, t: float, y: Measurement, m: ExplicitMemory, /, *, want_info: bool = False
     ) -> Step:
         """One sample (A19–A22); with ``want_info`` the diagnostics ``{"V": (A24), "s": (A21),
         "dF": ΔF}``."""
-        tau, s, _, _, _, df = self._law(t, y, self.gains.lam, m.dF, self._Kf)
+        tau, s, _, _, _, df, V = self._law(t, y, m.dF)
         m_next = ExplicitMemory(dF=m.dF + self.period_s * df)  # ΔF(t_{k+1}) = ΔF(t_k) + T·Δf(t_k)
         if not want_info:
             return Step(Command(tau=tau, robot=y.robot), m_next, NO_INFO)
-        V = self._V(y.q, s) + 0.5 * self.gains.lam * float(m.dF @ m.dF)  # (A24)
         return Step(Command(tau=tau, robot=y.robot), m_next, {"V": V, "s": s, "dF": m.dF})

@@ -39,6 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from coforce.errors import CoforceError, ModelError
+from coforce.models import surface_kernels as _sk
 
 __all__ = [
     "Surface",
@@ -101,6 +102,11 @@ class Surface:
         h = self._rate_step("partial_t")
         return (self.partial_t(x + h * xdot, t + h) - self.partial_t(x - h * xdot, t - h)) / (2 * h)
 
+    def kernel_parts(self) -> list[tuple[int, tuple[float, ...]]] | None:
+        """The surface as parts of :mod:`coforce.models.surface_kernels` (kind, parameters),
+        or None: a surface of one's own runs the Python path (its ``evaluate``)."""
+        return None
+
     def evaluate(self, x: np.ndarray, xdot: np.ndarray, t: float) -> tuple[np.ndarray, ...]:
         """All five terms at once: (φ, ∂φ/∂x, ∂φ/∂t, d/dt ∂φ/∂x, d/dt ∂φ/∂t).
 
@@ -138,6 +144,7 @@ class TiltingPlane(Surface):
         object.__setattr__(self, "_n0", n0)
         object.__setattr__(self, "_b0", b0)
         object.__setattr__(self, "_c", np.asarray(self.center, float))
+        object.__setattr__(self, "_P", _sk.pack(self.kernel_parts()))
 
     # α and its derivatives (A39)
     def alpha(self, t: float) -> tuple[float, float, float]:
@@ -154,32 +161,24 @@ class TiltingPlane(Surface):
         dn = ca * self._b0 - sa * self._n0  # dn/dα
         return n, ald * dn, aldd * dn - ald * ald * n
 
+    def kernel_parts(self):
+        return [
+            (
+                _sk.TILTING_PLANE,
+                (
+                    self.alpha0_rad,
+                    self.amplitude_rad,
+                    self.omega_rad_s,
+                    self.phase_rad,
+                    *self.n0,
+                    *self.b0,
+                    *self.center,
+                ),
+            )
+        ]
+
     def evaluate(self, x, xdot, t):
-        # Plain floats: for 3-vectors they are several times faster than numpy calls.
-        w, A = self.omega_rad_s, self.amplitude_rad
-        arg = w * t + self.phase_rad
-        sn, cs = math.sin(arg), math.cos(arg)
-        al, ald, aldd = self.alpha0_rad + A * sn, A * w * cs, -A * w * w * sn  # (A39)
-        ca, sa = math.cos(al), math.sin(al)
-        (n0x, n0y, n0z), (b0x, b0y, b0z) = self.n0, self.b0
-        nx, ny, nz = ca * n0x + sa * b0x, ca * n0y + sa * b0y, ca * n0z + sa * b0z
-        ux, uy, uz = ca * b0x - sa * n0x, ca * b0y - sa * n0y, ca * b0z - sa * n0z  # dn/dα
-        dnx, dny, dnz = ald * ux, ald * uy, ald * uz
-        k = ald * ald
-        ddnx, ddny, ddnz = aldd * ux - k * nx, aldd * uy - k * ny, aldd * uz - k * nz
-        cx, cy, cz = self.center
-        x0, x1, x2 = x.tolist()
-        vx, vy, vz = xdot.tolist()
-        rx, ry, rz = x0 - cx, x1 - cy, x2 - cz
-        return (
-            np.array([nx * rx + ny * ry + nz * rz]),  # (A38) φ = nᵀ(x − c)
-            np.array([[nx, ny, nz]]),  # ∂φ/∂x = nᵀ
-            np.array([dnx * rx + dny * ry + dnz * rz]),  # ∂φ/∂t = ṅᵀ(x − c)
-            np.array([[dnx, dny, dnz]]),  # d/dt ∂φ/∂x = ṅᵀ
-            np.array(
-                [ddnx * rx + ddny * ry + ddnz * rz + dnx * vx + dny * vy + dnz * vz]
-            ),  # n̈ᵀ(x − c) + ṅᵀẋ
-        )
+        return _sk.surface_terms(self._P, x, xdot, t)  # (A38), (A39) and their derivatives
 
     def phi(self, x, t):
         n, _, _ = self.normal(t)
@@ -259,6 +258,7 @@ class MovingSphere(Surface):
         object.__setattr__(self, "_a", _vec3("MovingSphere", "amplitude_m", self.amplitude_m))
         object.__setattr__(self, "_pole", pole)
         object.__setattr__(self, "_b0", b0)
+        object.__setattr__(self, "_P", _sk.pack(self.kernel_parts()))
 
     def _c(self, t):
         a, w = self._a, self.omega_rad_s
@@ -305,21 +305,22 @@ class MovingSphere(Surface):
         du = (v - u * (u @ v)) / rho
         return np.array([-(du @ dc) - u @ ddc - self._r(t)[2]])  # −u̇ᵀċ − uᵀc̈ − R̈
 
+    def kernel_parts(self):
+        return [
+            (
+                _sk.SPHERE,
+                (
+                    *self._c0.tolist(),
+                    *self._a.tolist(),
+                    self.omega_rad_s,
+                    self.radius_m,
+                    self.radius_amplitude_m,
+                ),
+            )
+        ]
+
     def evaluate(self, x, xdot, t):
-        c, dc, ddc = self._c(t)
-        r, dr, ddr = self._r(t)
-        d = x - c
-        rho = math.sqrt(d @ d)
-        u = d / rho
-        v = xdot - dc
-        du = (v - u * (u @ v)) / rho
-        return (
-            np.array([rho - r]),
-            u[None, :],
-            np.array([-(u @ dc) - dr]),
-            du[None, :],
-            np.array([-(du @ dc) - u @ ddc - ddr]),
-        )
+        return _sk.surface_terms(self._P, x, xdot, t)
 
 
 @dataclass(frozen=True)
@@ -354,6 +355,7 @@ class Plane(Surface):
         object.__setattr__(self, "_nf", tuple(n0.tolist()))  # plain floats for evaluate
         object.__setattr__(self, "_n_c0", float(n0 @ c0))  # n0ᵀc0
         object.__setattr__(self, "_n_a", float(n0 @ a))  # n0ᵀa
+        object.__setattr__(self, "_P", _sk.pack(self.kernel_parts()))
 
     def phi(self, x, t):
         c = self._c0 + self._a * math.sin(self.omega_rad_s * t)
@@ -373,19 +375,11 @@ class Plane(Surface):
         w = self.omega_rad_s
         return np.array([(self._n0 @ self._a) * w * w * math.sin(w * t)])  # −n0ᵀc̈
 
+    def kernel_parts(self):
+        return [(_sk.PLANE, (*self._nf, self._n_c0, self._n_a, self.omega_rad_s))]
+
     def evaluate(self, x, xdot, t):
-        w = self.omega_rad_s
-        sn, cs = math.sin(w * t), math.cos(w * t)
-        nx, ny, nz = self._nf
-        x0, x1, x2 = x.tolist()
-        na = self._n_a
-        return (
-            np.array([nx * x0 + ny * x1 + nz * x2 - self._n_c0 - na * sn]),  # n0ᵀx − n0ᵀc(t)
-            np.array([[nx, ny, nz]]),
-            np.array([-na * w * cs]),  # −n0ᵀċ
-            np.zeros((1, 3)),
-            np.array([na * w * w * sn]),  # −n0ᵀc̈
-        )
+        return _sk.surface_terms(self._P, x, xdot, t)
 
 
 @dataclass(frozen=True)
@@ -421,6 +415,7 @@ class Cylinder(Surface):
         for name, v in (("_k", k), ("_b0", b0), ("_c0", c0), ("_a", a)):
             object.__setattr__(self, name, v)
         object.__setattr__(self, "_f", (tuple(c0.tolist()), tuple(a.tolist()), tuple(k.tolist())))
+        object.__setattr__(self, "_P", _sk.pack(self.kernel_parts()))
 
     def _c(self, t):
         """c, ċ, c̈ = c0 + a sin ωt, a ω cos ωt, −a ω² sin ωt."""
@@ -468,40 +463,17 @@ class Cylinder(Surface):
         du = self._u_rate(x, xdot, t)
         return np.array([-(du @ dc) - u @ ddc - self._r(t)[2]])  # −u̇ᵀċ − uᵀc̈ − R̈
 
+    def kernel_parts(self):
+        (c0, a, k) = self._f
+        return [
+            (
+                _sk.CYLINDER,
+                (*c0, *a, *k, self.omega_rad_s, self.radius_m, self.radius_amplitude_m),
+            )
+        ]
+
     def evaluate(self, x, xdot, t):
-        # Plain floats, as TiltingPlane.evaluate.
-        w, ra = self.omega_rad_s, self.radius_amplitude_m
-        sn, cs = math.sin(w * t), math.cos(w * t)
-        (c0x, c0y, c0z), (ax, ay, az), (kx, ky, kz) = self._f
-        dcx, dcy, dcz = ax * w * cs, ay * w * cs, az * w * cs  # ċ
-        k2 = -w * w * sn
-        ddcx, ddcy, ddcz = ax * k2, ay * k2, az * k2  # c̈
-        x0, x1, x2 = x.tolist()
-        v0, v1, v2 = xdot.tolist()
-        rx, ry, rz = x0 - c0x - ax * sn, x1 - c0y - ay * sn, x2 - c0z - az * sn  # r = x − c
-        kr = kx * rx + ky * ry + kz * rz
-        px, py, pz = rx - kr * kx, ry - kr * ky, rz - kr * kz  # r⊥
-        rho = math.sqrt(px * px + py * py + pz * pz)
-        ux, uy, uz = px / rho, py / rho, pz / rho
-        vx, vy, vz = v0 - dcx, v1 - dcy, v2 - dcz  # ṙ
-        kv = kx * vx + ky * vy + kz * vz
-        uv = ux * vx + uy * vy + uz * vz
-        dux = (vx - kv * kx - ux * uv) / rho  # u̇
-        duy = (vy - kv * ky - uy * uv) / rho
-        duz = (vz - kv * kz - uz * uv) / rho
-        return (
-            np.array([rho - (self.radius_m + ra * sn)]),  # ‖r⊥‖ − R
-            np.array([[ux, uy, uz]]),
-            np.array([-(ux * dcx + uy * dcy + uz * dcz) - ra * w * cs]),  # −uᵀċ − Ṙ
-            np.array([[dux, duy, duz]]),
-            np.array(
-                [
-                    -(dux * dcx + duy * dcy + duz * dcz)
-                    - (ux * ddcx + uy * ddcy + uz * ddcz)
-                    - ra * k2
-                ]
-            ),  # −u̇ᵀċ − uᵀc̈ − R̈
-        )
+        return _sk.surface_terms(self._P, x, xdot, t)
 
 
 class StackedSurface(Surface):
@@ -513,6 +485,12 @@ class StackedSurface(Surface):
             raise ValueError("StackedSurface needs at least two surfaces")
         self.surfaces = tuple(surfaces)
         self.m = sum(sf.m for sf in surfaces)
+
+    def kernel_parts(self):
+        parts = [sf.kernel_parts() for sf in self.surfaces]
+        if any(p is None for p in parts):
+            return None
+        return [part for p in parts for part in p]
 
     def phi(self, x, t):
         return np.concatenate([sf.phi(x, t) for sf in self.surfaces])

@@ -23,17 +23,18 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import pinocchio as pin
 
+from coforce import kernels
 from coforce.errors import ConstraintError, NumericalError
+from coforce.models.rbd import arm_backend
 from coforce.models.robot import Robot
 from coforce.models.surfaces import RANK_TOL, Surface, constraint_terms
+from coforce.sim import arm_kernels as _py_kernels
 
 __all__ = ["PlantOptions", "ConstrainedPlant", "StateTerms", "INTEGRATORS"]
 
-_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-
 INTEGRATORS = ("rk4", "rk2", "euler")
+_METHOD = {"rk4": _py_kernels.RK4, "rk2": _py_kernels.RK2, "euler": _py_kernels.EULER}
 
 
 @dataclass(frozen=True)
@@ -45,6 +46,8 @@ class PlantOptions:
     baumgarte_alpha_per_s, baumgarte_beta_per_s: drift stabilisation φ̈ + 2αφ̇ + β²φ = 0.
     project: project (q, q̇) onto φ = 0, J_φ q̇ = p after every step (off by default: RK4 at
         1 ms with the default Baumgarte gains keeps |φ| ≈ 1e-12 on the paper's run).
+    inner_loop: "auto" (the compiled kernels when the arm and the surface allow, else the
+        Python path), "compiled" or "python" (:mod:`coforce.kernels`; the same source).
     """
 
     dt_s: float = 1e-3
@@ -52,6 +55,7 @@ class PlantOptions:
     baumgarte_alpha_per_s: float = 20.0
     baumgarte_beta_per_s: float = 20.0
     project: bool = False
+    inner_loop: str = "auto"
 
     def __post_init__(self):
         if not self.dt_s > 0:
@@ -64,24 +68,33 @@ class PlantOptions:
             raise ValueError("Baumgarte gains must be >= 0")
 
 
-@dataclass(slots=True)
 class StateTerms:
     """Everything of the KKT solve that depends on (t, q, q̇) but not on τ.
 
     The constrained dynamics is affine in τ, so one factorisation serves every torque:
-    ``ddq, f = plant.solve(terms, tau)`` costs a few matrix-vector products.
+    ``ddq, f = plant.solve(terms, tau)`` costs a few matrix-vector products. ``raw`` is the
+    kernels' flat buffer (:func:`coforce.sim.arm_kernels.terms_view`); the fields are views.
     """
 
-    t: float
-    phi: np.ndarray  # (M,)
-    J: np.ndarray  # (M, N) J_φ
-    p: np.ndarray  # (M,)
-    p_WE: np.ndarray  # (3,)
-    Minv: np.ndarray  # (N, N) H⁻¹
-    a0: np.ndarray  # (N,) −H⁻¹((½Ḣ + C) q̇ + G)
-    HiJT: np.ndarray  # (N, M) H⁻¹ J_φᵀ
-    Dinv: np.ndarray  # (M, M) (J_φ H⁻¹ J_φᵀ)⁻¹
-    rhs: np.ndarray  # (M,) ṗ − J̇_φ q̇ − 2α(J_φ q̇ − p) − β²φ
+    __slots__ = ("t", "raw", "_views")
+
+    def __init__(self, t: float, raw: np.ndarray):
+        self.t, self.raw, self._views = t, raw, None
+
+    def _v(self, i: int) -> np.ndarray:
+        if self._views is None:
+            self._views = _py_kernels.terms_view(self.raw)
+        return self._views[i]
+
+    phi = property(lambda self: self._v(0), doc="(M,) φ")
+    J = property(lambda self: self._v(1), doc="(M, N) J_φ")
+    p = property(lambda self: self._v(2), doc="(M,) p = −∂φ/∂t")
+    p_WE = property(lambda self: self._v(3), doc="(3,) the tool point")
+    Minv = property(lambda self: self._v(4), doc="(N, N) H⁻¹")
+    a0 = property(lambda self: self._v(5), doc="(N,) −H⁻¹((½Ḣ + C) q̇ + G)")
+    HiJT = property(lambda self: self._v(6), doc="(N, M) H⁻¹ J_φᵀ")
+    Dinv = property(lambda self: self._v(7), doc="(M, M) (J_φ H⁻¹ J_φᵀ)⁻¹")
+    rhs = property(lambda self: self._v(8), doc="(M,) ṗ − J̇_φ q̇ − 2α(J_φ q̇ − p) − β²φ")
 
 
 def _singular_diagnosis(
@@ -106,66 +119,71 @@ def _singular_diagnosis(
 
 
 class ConstrainedPlant:
-    """Arm + moving surface; :meth:`dynamics` solves the KKT system, :meth:`step` integrates."""
+    """Arm + moving surface; :meth:`dynamics` solves the KKT system, :meth:`step` integrates.
+
+    The arithmetic is :mod:`coforce.sim.arm_kernels`, compiled or not (``options.inner_loop``;
+    ``compiled`` says which path runs, ``why_python`` why not the compiled one)."""
 
     def __init__(self, robot: Robot, surface: Surface, options: PlantOptions = PlantOptions()):
         self.robot = robot
         self.surface = surface
         self.options = options
         self._data = robot.new_data()  # the plant's own scratch
+        self.compiled, self._A, self._S, self.why_python = arm_backend(
+            robot, surface, options.inner_loop
+        )
+        self._k = kernels.compiled("coforce.sim.arm_kernels") if self.compiled else _py_kernels
+        self._ab = (float(options.baumgarte_alpha_per_s), float(options.baumgarte_beta_per_s))
+        self._method = _METHOD[options.integrator]
+        self._m, self._n = int(surface.m), int(robot.n)
+        self._size = _py_kernels.terms_size(self._m, self._n)
+
+    def _raise(self, status: int, t: float, q: np.ndarray, dq: np.ndarray) -> None:
+        if status == _py_kernels.SINGULAR:
+            st = np.empty(self._size)
+            _py_kernels.prepare(self._python_arm(), self.surface, t, q, dq, *self._ab, st)
+            _, J, _, _, _, _, HiJT, _, _ = _py_kernels.terms_view(st)
+            J_v = self.robot.terms(self._data, q, dq, dynamics=False).J_v
+            raise ConstraintError(_singular_diagnosis(t, q, J, J_v, J @ HiJT))
+        if status == _py_kernels.DIVERGED:
+            raise NumericalError(
+                "the state became NaN/Inf during integration (torque or step too large?)", time_s=t
+            )
+        raise NumericalError("NaN/Inf in the dynamics (the state or the torque blew up)", time_s=t)
+
+    def _python_arm(self):
+        from coforce.models.rbd import PinocchioArm
+
+        return self._A if not self.compiled else PinocchioArm(self.robot)
 
     def prepare(self, t: float, q: np.ndarray, dq: np.ndarray) -> StateTerms:
-        """The τ-independent part of the KKT solve at (t, q, q̇).
+        """The τ-independent part of the KKT solve at (t, q, q̇) (A2)–(A4): the kernel
+        :func:`coforce.sim.arm_kernels.prepare`, the formulas of the module docstring."""
+        st = np.empty(self._size)
+        status = self._k.prepare(self._A, self._S, t, q, dq, *self._ab, st)
+        if status:
+            self._raise(status, t, q, dq)
+        return StateTerms(t, st)
 
-        Written flat (no intermediate RobotTerms/SurfaceTerms objects): it runs five times
-        per control sample. The same formulas as ``constraint_terms`` (A2)–(A3).
-        """
-        model, data, fid = self.robot.model, self._data, self.robot.ee_id
-        pin.computeJointJacobiansTimeVariation(model, data, q, dq)  # forward kinematics, J, J̇
-        p_WE = pin.updateFramePlacement(model, data, fid).translation.copy()
-        J_v = pin.getFrameJacobian(model, data, fid, _LWA)[:3]
-        Jdot_v = pin.getFrameJacobianTimeVariation(model, data, fid, _LWA)[:3]
-        phi, g, pt, g_rate, pt_rate = self.surface.evaluate(p_WE, J_v.dot(dq), t)
-        J = g.dot(J_v)  # (A2) J_φ = ∂φ/∂x J_v                      (M, N)
-        Jdot = g_rate.dot(J_v) + g.dot(Jdot_v)  # J̇_φ                   (M, N)
-        Minv = pin.computeMinverse(model, data, q)  # H⁻¹, armature included
-        h = pin.nonLinearEffects(model, data, q, dq)  # (½Ḣ + C) q̇ + G
-        al, be = self.options.baumgarte_alpha_per_s, self.options.baumgarte_beta_per_s
-        # p = −∂φ/∂t (A3), ṗ = −d/dt ∂φ/∂t, so J_φq̇ − p = J_φq̇ + ∂φ/∂t
-        rhs = -pt_rate - Jdot.dot(dq) - (2 * al) * (J.dot(dq) + pt) - (be * be) * phi
-        HiJT = Minv.dot(J.T)
-        D = J.dot(HiJT)  # (M, M) J_φ H⁻¹ J_φᵀ
-        if not (np.all(np.isfinite(D)) and np.all(np.isfinite(rhs)) and np.all(np.isfinite(h))):
-            raise NumericalError(
-                "NaN/Inf in the dynamics (the state or the torque blew up)", time_s=t
-            )
-        if D.shape == (1, 1):
-            if not D[0, 0] > RANK_TOL:
-                raise ConstraintError(_singular_diagnosis(t, q, J, J_v, D))
-            Dinv = 1.0 / D
-        else:
-            if not np.linalg.eigvalsh(D)[0] > RANK_TOL:
-                raise ConstraintError(_singular_diagnosis(t, q, J, J_v, D))
-            Dinv = np.linalg.inv(D)
-        return StateTerms(
-            t=t,
-            phi=phi,
-            J=J,
-            p=-pt,
-            p_WE=p_WE,
-            Minv=Minv,
-            a0=-Minv.dot(h),
-            HiJT=HiJT,
-            Dinv=Dinv,
-            rhs=rhs,
-        )
+    def prepare_force(
+        self, t: float, q: np.ndarray, dq: np.ndarray, tau: np.ndarray
+    ) -> tuple[StateTerms, np.ndarray]:
+        """:meth:`prepare` and the contact force under τ, in one call of the kernels."""
+        st, f = np.empty(self._size), np.empty(self._m)
+        status = self._k.prepare_force(self._A, self._S, t, q, dq, *self._ab, tau, st, f)
+        if status:
+            self._raise(status, t, q, dq)
+        return StateTerms(t, st), f
 
-    @staticmethod
-    def solve(st: StateTerms, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def solve(self, st: StateTerms, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(q̈, f) under torque τ (module docstring): f = D⁻¹(rhs − J_φ H⁻¹(τ − Cq̇ − G))."""
-        a_free = st.Minv.dot(tau) + st.a0  # H⁻¹(τ − (½Ḣ + C)q̇ − G)
-        f = st.Dinv.dot(st.rhs - st.J.dot(a_free))
-        return a_free + st.HiJT.dot(f), f  # (A4): H q̈ = τ − Cq̇ − G + J_φᵀ f
+        return self._k.solve(st.raw, tau)
+
+    def force(self, st: StateTerms, tau: np.ndarray) -> np.ndarray:
+        """The contact force f under torque τ from prepared terms (one call, one array)."""
+        f = np.empty(self._m)
+        self._k.force(st.raw, tau, f)
+        return f
 
     def dynamics(
         self, t: float, q: np.ndarray, dq: np.ndarray, tau: np.ndarray
@@ -217,30 +235,21 @@ class ConstrainedPlant:
         """Advance (q, q̇) by h under constant τ. Returns (q, q̇, f(t)) — f at the step's start.
 
         ``start`` may pass the already prepared terms at (t, q, q̇) to save one evaluation.
+        The integrators (the kernel :func:`coforce.sim.arm_kernels.step`): semi-implicit
+        Euler, Heun (RK2) or the classical RK4, each stage a KKT solve.
         """
-        method = self.options.integrator
-        a1, f1 = self.solve(start if start is not None else self.prepare(t, q, dq), tau)
-        if method == "euler":  # semi-implicit (symplectic) Euler
-            dq_n = dq + h * a1
-            q_n = q + h * dq_n
-        elif method == "rk2":  # Heun
-            a2, _ = self.dynamics(t + h, q + h * dq, dq + h * a1, tau)
-            q_n = q + 0.5 * h * (dq + dq + h * a1)
-            dq_n = dq + 0.5 * h * (a1 + a2)
-        else:  # classical RK4
-            h2 = 0.5 * h
-            v2 = dq + h2 * a1
-            a2, _ = self.dynamics(t + h2, q + h2 * dq, v2, tau)
-            v3 = dq + h2 * a2
-            a3, _ = self.dynamics(t + h2, q + h2 * v2, v3, tau)
-            v4 = dq + h * a3
-            a4, _ = self.dynamics(t + h, q + h * v3, v4, tau)
-            q_n = q + (h / 6) * (dq + 2 * v2 + 2 * v3 + v4)
-            dq_n = dq + (h / 6) * (a1 + 2 * a2 + 2 * a3 + a4)
-        if not (np.all(np.isfinite(q_n)) and np.all(np.isfinite(dq_n))):
-            raise NumericalError(
-                "the state became NaN/Inf during integration (torque or step too large?)", time_s=t
+        st = start if start is not None else self.prepare(t, q, dq)
+        n, m = self._n, self._m
+        out = np.empty(4 * n + m + 1)
+        status = self._k.step(
+            self._A, self._S, st.raw, t, q, dq, tau, h, *self._ab, self._method, out
+        )
+        if status:
+            o = 2 * n + m
+            self._raise(
+                status, float(out[o]), out[o + 1 : o + 1 + n], out[o + 1 + n : o + 1 + 2 * n]
             )
+        q_n, dq_n, f1 = out[:n], out[n : 2 * n], out[2 * n : 2 * n + m]
         if self.options.project:
             q_n, dq_n = self.project(t + h, q_n, dq_n, iterations=1)
         return q_n, dq_n, f1

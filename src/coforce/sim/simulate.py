@@ -105,14 +105,15 @@ class SurfaceArm:
         return ArmState(self.q0.copy(), self.dq0.copy(), self.tau_init)
 
     def observe(self, s: ArmState, t: float) -> list[Measurement]:
-        st = s.terms = self.plant.prepare(t, s.q, s.dq)  # τ-independent KKT terms at t_k, shared
-        s.f_read = self.sensor.measure(self.plant.solve(st, s.tau)[1])  # under the held torque
+        # the τ-independent KKT terms at t_k (shared) and the force under the held torque
+        s.terms, f = self.plant.prepare_force(t, s.q, s.dq, s.tau)
+        s.f_read = self.sensor.measure(f)
         return [Measurement(t=t, q=s.q.copy(), dq=s.dq.copy(), f=s.f_read)]
 
     def truth(self, s: ArmState, t: float, commands: Sequence[np.ndarray]) -> dict[str, Any]:
         st, tau = s.terms, commands[0]
         if self._steps.T is None:  # the first sample: the integrator step is not known yet
-            f = self.plant.solve(st, tau)[1]
+            f = self.plant.force(st, tau)
         else:
             # the first integrator step now: its first stage, solve(st, τ_k), is the force after
             # the update, computed once for both; an error it raises waits for advance, so the
@@ -122,7 +123,7 @@ class SurfaceArm:
                 s.ahead = (tau, q1, dq1)
             except CoforceError as exc:
                 s.ahead = (tau, exc)
-                f = self.plant.solve(st, tau)[1]
+                f = self.plant.force(st, tau)
         return {
             "q": s.q,
             "dq": s.dq,

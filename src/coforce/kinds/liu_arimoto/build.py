@@ -20,6 +20,7 @@ from coforce.control.margins import HORIZON_S, SAMPLES, GainMarginError, check_g
 from coforce.control.projection import pinv_and_rate
 from coforce.errors import ConstraintError, ModelError, NumericalError, ScenarioError
 from coforce.kinds.liu_arimoto.schema import Scenario
+from coforce.models.rbd import arm_backend
 from coforce.models.robot import Robot, reach_m
 from coforce.models.surfaces import (
     Cylinder,
@@ -444,6 +445,12 @@ def build(
         plant_surface = dataclasses.replace(
             surface, amplitude_rad=surface.amplitude_rad * sc.sim.plant_amplitude_scale
         )
+    if sc.sim.inner_loop == "compiled":
+        for arm, surf in ((plant_robot, plant_surface), (robot, surface)):
+            try:
+                arm_backend(arm, surf, "compiled")
+            except ModelError as exc:
+                raise ScenarioError(str(exc), source=source, field="sim.inner_loop") from None
     try:
         plant = ConstrainedPlant(
             plant_robot,
@@ -454,6 +461,7 @@ def build(
                 baumgarte_alpha_per_s=sc.sim.baumgarte_alpha_per_s,
                 baumgarte_beta_per_s=sc.sim.baumgarte_beta_per_s,
                 project=sc.sim.project,
+                inner_loop=sc.sim.inner_loop,
             ),
         )
         q0, dq0 = initial_state(robot, plant, desired, offset)
@@ -470,10 +478,14 @@ def build(
             gains = ExplicitGains(
                 gamma=sc.gains.gamma, K_s=tuple(Ks), lam=sc.gains.lam, K_f=tuple(Kf)
             )
-            controller = ExplicitForceController(robot, surface, desired, gains, period_s=T)
+            controller = ExplicitForceController(
+                robot, surface, desired, gains, period_s=T, inner_loop=sc.sim.inner_loop
+            )
         else:
             gains = ImplicitGains(gamma=sc.gains.gamma, K_s=tuple(Ks))
-            controller = ImplicitForceController(robot, surface, desired, gains, period_s=T)
+            controller = ImplicitForceController(
+                robot, surface, desired, gains, period_s=T, inner_loop=sc.sim.inner_loop
+            )
     except InvalidGain as exc:
         raise ScenarioError(str(exc), source=source, field="gains") from None
     if sc.control.gain_check:

@@ -84,7 +84,20 @@ def execute_liu_arimoto(setup: Setup, *, remote=None) -> Outcome:
             "force_logging": "f: true force after the torque update of the sample; f_meas: sensor, before it",
         }
     )
-    return Outcome.of(res)
+    out = Outcome.of(res)
+    out.meta["inner_loop"] = inner_loop_of(setup.plant, setup.controller)
+    return out
+
+
+def inner_loop_of(plant, controller) -> dict:
+    """Which path the plant and the law ran (coforce.kernels) and why not the compiled one."""
+    out = {}
+    for who, obj in (("plant", plant), ("controller", controller)):
+        if hasattr(obj, "compiled"):
+            out[who] = "compiled" if obj.compiled else "python"
+            if not obj.compiled:
+                out[f"{who}_why_python"] = obj.why_python
+    return out
 
 
 def liu_arimoto_metrics(setup: Setup, out: Outcome) -> dict:
@@ -188,5 +201,5 @@ def _crosscheck(sc, *, base_dir: Path | None, source: str) -> CrossCheck:
         title=f"{sc.name}: coforce's rigid plant and MuJoCo's soft contact, same controller",
         units=_MJ_UNITS,
         attrs={"scenario": sc.name, "inertia_notes": "; ".join(notes)},
-        meta={"notes": notes},
+        meta={"notes": notes, "inner_loop": inner_loop_of(setup.plant, setup.controller)},
     )

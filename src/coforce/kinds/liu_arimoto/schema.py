@@ -364,6 +364,8 @@ class SimSpec(EngineSpec):
     """Constraint drift stabilisation: β of φ̈ + 2αφ̇ + β²φ = 0; at most 1 / dt_s."""
     project: bool = False
     """Project (q, q̇) onto φ = 0, J_φ q̇ = p after every step (off: RK4 at 1 ms with Baumgarte keeps |φ| ≈ 1e-12)."""
+    inner_loop: Literal["auto", "compiled", "python"] = "auto"
+    """How coforce's plant and the law are evaluated (coforce.kernels; one source, two paths): "compiled" (numba; the rigid-body terms from coforce's compiled algorithms), "python" (the same code run by the interpreter, the rigid-body terms from Pinocchio), "auto" (compiled when the arm has revolute or prismatic joints only and the surface is a built-in one, else python). Both paths give the same run to 1e-9."""
     divergence_rad: Pos = 1.0
     """Abort the run when max |q − q_d| exceeds this; also the bound on initial.joint_offset_rad."""
     max_force_N: Pos = 1e4
