@@ -22,7 +22,10 @@ if COMPILED:
 
     rb_law_terms = _compiled("coforce.models.rbd").packed_law_terms
     surface_terms = _compiled("coforce.models.surface_kernels").surface_terms
+    _r = _compiled("coforce.models.rbd")
+    mm, mv, vv = _r._mm, _r._mv, _r._vv  # small products by loops (BLAS calls cost more)
 else:
+    mm = mv = vv = np.dot
 
     def rb_law_terms(A, q, dq):
         return A.law_terms(q, dq)
@@ -41,17 +44,17 @@ def pinv_and_rate(J, Jdot):
     it is at or below RANK_TOL (J⁺ and J̇⁺ then are not to be used)."""
     if J.shape[0] == 1:  # M = 1: A = |j|² is a scalar
         j, jd = J[0], Jdot[0]
-        a = j.dot(j)
+        a = vv(j, j)
         status = OK if a > RANK_TOL else SINGULAR
         Jp = J.T / a  # (A7)
-        return status, a, Jp, Jdot.T / a - Jp * (2.0 * jd.dot(j) / a)
-    A = J.dot(J.T)  # (M, M)
+        return status, a, Jp, Jdot.T / a - Jp * (2.0 * vv(jd, j) / a)
+    A = mm(J, J.T)  # (M, M)
     a = np.linalg.eigvalsh(A)[0]
     if not a > RANK_TOL:
         return SINGULAR, a, J.T.copy(), Jdot.T.copy()
     Ainv = np.linalg.inv(A)
-    Jp = J.T.dot(Ainv)  # (A7)
-    Jp_dot = Jdot.T.dot(Ainv) - Jp.dot((Jdot.dot(J.T) + J.dot(Jdot.T)).dot(Ainv))
+    Jp = mm(J.T, Ainv)  # (A7)
+    Jp_dot = mm(Jdot.T, Ainv) - mm(Jp, mm(mm(Jdot, J.T) + mm(J, Jdot.T), Ainv))
     return OK, a, Jp, Jp_dot
 
 
@@ -75,9 +78,9 @@ def law(A, S, t, q, dq, f, q_d, dq_d, ddq_d, f_d, gamma, lam, dF, K_f, K_s, out)
     (A15)/(A24). ``a``: J_φJ_φᵀ's smallest eigenvalue when status is SINGULAR.
     """
     p_WE, J_v, Jdot_v, H, C, h = rb_law_terms(A, q, dq)
-    _, gx, pt, gx_rate, pt_rate = surface_terms(S, p_WE, J_v.dot(dq), t)
-    J = gx.dot(J_v)  # (A2) J_φ = ∂φ/∂x J_v                                   (M, N)
-    Jd = gx_rate.dot(J_v) + gx.dot(Jdot_v)  # J̇_φ = (d/dt ∂φ/∂x) J_v + ∂φ/∂x J̇_v   (M, N)
+    _, gx, pt, gx_rate, pt_rate = surface_terms(S, p_WE, mv(J_v, dq), t)
+    J = mm(gx, J_v)  # (A2) J_φ = ∂φ/∂x J_v                                   (M, N)
+    Jd = mm(gx_rate, J_v) + mm(gx, Jdot_v)  # J̇_φ = (d/dt ∂φ/∂x) J_v + ∂φ/∂x J̇_v   (M, N)
     a = dq_d - gamma * (q - q_d)  # q̇_d − γΔq
     b = ddq_d - gamma * (dq - dq_d)  # q̈_d − γΔq̇
     df = f - f_d  # Δf (measured force)
@@ -87,25 +90,25 @@ def law(A, S, t, q, dq, f, q_d, dq_d, ddq_d, f_d, gamma, lam, dF, K_f, K_s, out)
         #   q̇_r = a + k j,                            k = (p + λΔF − j·a)/|j|²   (A10)/(A19)
         #   q̈_r = b + ((c − 2k (j̇·j))/|j|²) j + k j̇,  c = ṗ + λΔf − j·b − j̇·a    (A11)/(A20)
         j, jd = J[0], Jd[0]
-        jj = j.dot(j)
+        jj = vv(j, j)
         status = OK if jj > RANK_TOL else SINGULAR
-        k = (lam * dF[0] - pt[0] - j.dot(a)) / jj  # p = −∂φ/∂t (A3)
-        c = lam * df[0] - pt_rate[0] - j.dot(b) - jd.dot(a)  # ṗ = −d/dt ∂φ/∂t
+        k = (lam * dF[0] - pt[0] - vv(j, a)) / jj  # p = −∂φ/∂t (A3)
+        c = lam * df[0] - pt_rate[0] - vv(j, b) - vv(jd, a)  # ṗ = −d/dt ∂φ/∂t
         dq_r = a + k * j  # (A10)/(A19)
-        ddq_r = b + ((c - 2.0 * k * jd.dot(j)) / jj) * j + k * jd  # (A11)/(A20)
+        ddq_r = b + ((c - 2.0 * k * vv(jd, j)) / jj) * j + k * jd  # (A11)/(A20)
         s = dq - dq_r  # (A12)/(A21)
         f_1 = f_d[0] - K_f[0, 0] * dF[0]  # f_d (− K_f ΔF)
-        tau = H.dot(ddq_r) + h - (C + K_s).dot(s) - f_1 * j  # (A13)/(A22)
+        tau = mv(H, ddq_r) + h - mv(C + K_s, s) - f_1 * j  # (A13)/(A22)
         a_min = jj
     else:
         status, a_min, Jp, Jpd = pinv_and_rate(J, Jd)  # (N, M) J⁺ (A7) and J̇⁺
-        w_Ja = lam * dF - pt - J.dot(a)  # p + λΔF − J a
-        dq_r = a + Jp.dot(w_Ja)  # (A10)/(A19): Q a + J⁺(p + λΔF)
-        ddq_r = b + Jp.dot(lam * df - pt_rate - J.dot(b) - Jd.dot(a)) + Jpd.dot(w_Ja)  # (A11)/(A20)
+        w_Ja = lam * dF - pt - mv(J, a)  # p + λΔF − J a
+        dq_r = a + mv(Jp, w_Ja)  # (A10)/(A19): Q a + J⁺(p + λΔF)
+        ddq_r = b + mv(Jp, lam * df - pt_rate - mv(J, b) - mv(Jd, a)) + mv(Jpd, w_Ja)  # (A11)/(A20)
         s = dq - dq_r  # (A12)/(A21)
-        f_ff = f_d - K_f.dot(dF)  # f_d − K_f ΔF
-        tau = H.dot(ddq_r) + h - (C + K_s).dot(s) - J.T.dot(f_ff)  # (A13)/(A22)
-    V = 0.5 * s.dot(H.dot(s)) + 0.5 * lam * dF.dot(dF)  # (A15)/(A24)
+        f_ff = f_d - mv(K_f, dF)  # f_d − K_f ΔF
+        tau = mv(H, ddq_r) + h - mv(C + K_s, s) - mv(J.T, f_ff)  # (A13)/(A22)
+    V = 0.5 * vv(s, mv(H, s)) + 0.5 * lam * vv(dF, dF)  # (A15)/(A24)
     N, M = q.shape[0], J.shape[0]
     out[:N] = tau
     out[N : 2 * N] = s

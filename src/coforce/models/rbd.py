@@ -253,6 +253,15 @@ def _mv(A, x):
 
 
 @kernel
+def _vv(a, b):
+    """aᵀ b by a loop."""
+    s = 0.0
+    for i in range(a.shape[0]):
+        s += a[i] * b[i]
+    return s
+
+
+@kernel
 def _mtv(A, x):
     """Aᵀ x by loops."""
     m, n = A.shape
@@ -262,21 +271,6 @@ def _mtv(A, x):
         for i in range(n):
             out[i] += A[k, i] * a
     return out
-
-
-@kernel
-def _axis_rotation(u, angle):
-    """Rodrigues: the rotation by ``angle`` about the unit vector u."""
-    c, s = np.cos(angle), np.sin(angle)
-    x, y, z = u[0], u[1], u[2]
-    C = 1.0 - c
-    return np.array(
-        [
-            [c + x * x * C, x * y * C - z * s, x * z * C + y * s],
-            [y * x * C + z * s, c + y * y * C, y * z * C - x * s],
-            [z * x * C - y * s, z * y * C + x * s, c + z * z * C],
-        ]
-    )
 
 
 @kernel
@@ -318,11 +312,18 @@ def _forward(A, q, dq):
             for r in range(3):
                 o[k, r] += z[k, r] * q[k]
                 v[k, r] += z[k, r] * dq[k]
-        else:
-            Q = _axis_rotation(ax, q[k])
+        else:  # R_k = R_X Rot(axis, q_k) (Rodrigues), written out
+            c, sn = np.cos(q[k]), np.sin(q[k])
+            x, y, zz = ax[0], ax[1], ax[2]
+            C1 = 1.0 - c
+            q00, q01, q02 = c + x * x * C1, x * y * C1 - zz * sn, x * zz * C1 + y * sn
+            q10, q11, q12 = y * x * C1 + zz * sn, c + y * y * C1, y * zz * C1 - x * sn
+            q20, q21, q22 = zz * x * C1 - y * sn, zz * y * C1 + x * sn, c + zz * zz * C1
             for r in range(3):
-                for s in range(3):
-                    R[k, r, s] = RX[r, 0] * Q[0, s] + RX[r, 1] * Q[1, s] + RX[r, 2] * Q[2, s]
+                a0, a1, a2 = RX[r, 0], RX[r, 1], RX[r, 2]
+                R[k, r, 0] = a0 * q00 + a1 * q10 + a2 * q20
+                R[k, r, 1] = a0 * q01 + a1 * q11 + a2 * q21
+                R[k, r, 2] = a0 * q02 + a1 * q12 + a2 * q22
                 w[k, r] += z[k, r] * dq[k]
     return R, o, z, w, v
 

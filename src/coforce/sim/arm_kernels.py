@@ -27,7 +27,10 @@ if COMPILED:
 
     rb_plant_terms = _compiled("coforce.models.rbd").packed_plant_terms
     surface_terms = _compiled("coforce.models.surface_kernels").surface_terms
+    _r = _compiled("coforce.models.rbd")
+    mm, mv, vv = _r._mm, _r._mv, _r._vv  # small products by loops (BLAS calls cost more)
 else:
+    mm = mv = vv = np.dot
 
     def rb_plant_terms(A, q, dq):
         return A.plant_terms(q, dq)
@@ -77,13 +80,13 @@ def prepare(A, S, t, q, dq, al, be, st):
     """The τ-independent part of the KKT solve at (t, q, q̇) into the flat buffer ``st``
     (:func:`terms_view`); returns the status (ConstrainedPlant has the equations)."""
     p_WE, J_v, Jdot_v, Minv, h = rb_plant_terms(A, q, dq)
-    phi, g, pt, g_rate, pt_rate = surface_terms(S, p_WE, J_v.dot(dq), t)
-    J = g.dot(J_v)  # (A2) J_φ = ∂φ/∂x J_v                      (M, N)
-    Jdot = g_rate.dot(J_v) + g.dot(Jdot_v)  # J̇_φ                   (M, N)
+    phi, g, pt, g_rate, pt_rate = surface_terms(S, p_WE, mv(J_v, dq), t)
+    J = mm(g, J_v)  # (A2) J_φ = ∂φ/∂x J_v                      (M, N)
+    Jdot = mm(g_rate, J_v) + mm(g, Jdot_v)  # J̇_φ                   (M, N)
     # p = −∂φ/∂t (A3), ṗ = −d/dt ∂φ/∂t, so J_φq̇ − p = J_φq̇ + ∂φ/∂t
-    rhs = -pt_rate - Jdot.dot(dq) - (2 * al) * (J.dot(dq) + pt) - (be * be) * phi
-    HiJT = Minv.dot(np.ascontiguousarray(J.T))
-    D = J.dot(HiJT)  # (M, M) J_φ H⁻¹ J_φᵀ
+    rhs = -pt_rate - mv(Jdot, dq) - (2 * al) * (mv(J, dq) + pt) - (be * be) * phi
+    HiJT = mm(Minv, J.T)
+    D = mm(J, HiJT)  # (M, M) J_φ H⁻¹ J_φᵀ
     st[0], st[1] = J.shape[0], J.shape[1]
     v_phi, v_J, v_p, v_x, v_Minv, v_a0, v_HiJT, v_Dinv, v_rhs = terms_view(st)
     v_phi[:] = phi
@@ -91,7 +94,7 @@ def prepare(A, S, t, q, dq, al, be, st):
     v_p[:] = -pt
     v_x[:] = p_WE
     v_Minv[:, :] = Minv
-    v_a0[:] = -Minv.dot(h)
+    v_a0[:] = -mv(Minv, h)
     v_HiJT[:, :] = HiJT
     v_rhs[:] = rhs
     if not (_finite(D) and _finite(rhs) and _finite(h)):
@@ -111,9 +114,9 @@ def prepare(A, S, t, q, dq, al, be, st):
 def solve(st, tau):
     """(q̈, f) under torque τ: f = D⁻¹(rhs − J_φ H⁻¹(τ − Cq̇ − G)) (ConstrainedPlant)."""
     _, J, _, _, Minv, a0, HiJT, Dinv, rhs = terms_view(st)
-    a_free = Minv.dot(tau) + a0  # H⁻¹(τ − (½Ḣ + C)q̇ − G)
-    f = Dinv.dot(rhs - J.dot(a_free))
-    return a_free + HiJT.dot(f), f  # (A4): H q̈ = τ − Cq̇ − G + J_φᵀ f
+    a_free = mv(Minv, tau) + a0  # H⁻¹(τ − (½Ḣ + C)q̇ − G)
+    f = mv(Dinv, rhs - mv(J, a_free))
+    return a_free + mv(HiJT, f), f  # (A4): H q̈ = τ − Cq̇ − G + J_φᵀ f
 
 
 @kernel

@@ -70,6 +70,13 @@ class ReadingGuard:
             return "saturated"
         return None
 
+    def good(self, robot: int, f: np.ndarray) -> None:
+        """Record a good reading that :meth:`check` did not see (the compiled inner loop
+        checks its readings itself and hands over the last one)."""
+        self._last[robot] = f
+        if self._bad_since:
+            self._bad_since.pop(robot, None)
+
     def check(self, t: float, f: np.ndarray, safe: np.ndarray | None, robot: int = 0) -> np.ndarray:
         """The reading to hand to robot ``robot``'s controller at time ``t``: ``f`` if it is good,
         else ``safe`` (its force setpoint; None, or a setpoint of another shape than the reading:

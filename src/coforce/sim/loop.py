@@ -248,9 +248,23 @@ def run_loop(
     guard = guard or ReadingGuard(1)
     row_of, setpoints, log_check = log.row, log.setpoints, log.check
     observe, truth_of, plant_check, advance = plant.observe, plant.truth, plant.check, plant.advance
+    # the plant's compiled inner loop, if it has one for this group and log: it runs runs of
+    # ordinary samples (at most EVERY at a time, so progress and Ctrl-C are seen as often as
+    # here) and stops before any sample that needs more; this loop runs that one itself
+    fast = getattr(plant, "fast_samples", None)
+    fast = fast(group, log, guard, want_info, T) if fast is not None else None
     wall0 = time.perf_counter()
     try:
-        for k in _progress.samples(K):
+        k, next_tick, every = 0, 0, _progress.EVERY
+        while True:
+            if k >= next_tick:
+                _progress.tick(k, K)
+                next_tick = (k // every + 1) * every
+            if fast is not None and rows.sig is not None and k < K - 1 and on_sample is None:
+                k2, s, mem = fast(k, min(next_tick, K - 1), s, mem, rows.sig)
+                if k2 > k:
+                    k = logged = k2
+                    continue
             t = k * T
             ys = _guarded(guard, t, observe(s, t), setpoints(t))
             gs = group.step_all(t, ys, mem, want_info=want_info)
@@ -267,6 +281,7 @@ def run_loop(
             if k == K - 1:
                 break
             s = advance(s, gs.commands, t, T)
+            k += 1
     except CoforceError as exc:
         status, diagnosis = "aborted", str(exc)
     except KeyboardInterrupt:

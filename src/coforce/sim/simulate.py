@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from coforce.control.liu_arimoto import ExplicitMemory
 from coforce.errors import CoforceError, NumericalError
 from coforce.signals import GroupStep, Measurement
 from coforce.sim.guards import ReadingGuard
@@ -150,6 +151,100 @@ class SurfaceArm:
                 f"(q = {np.array2string(truth['q'], precision=4)})",
                 time_s=t,
             )
+
+    def fast_samples(self, group, log, guard: ReadingGuard, want_info: bool, T: float):
+        """The compiled inner loop for this plant, or None (the loop runs every sample itself):
+        a callable ``run(k, k_end, s, m, sig) -> (k', s', m')`` that runs the ordinary samples
+        k … k' − 1 (coforce.sim.arm_block). Only for a compiled plant and law of the kind's own
+        (a Liu-Arimoto law, not a remote one), an ideal sensor, one integrator step per period,
+        no projection, the diagnostics logged, and the :class:`ArmLog`."""
+        from coforce.control.liu_arimoto import ExplicitForceController, _LiuArimoto
+
+        law = getattr(group, "law", None)
+        plant = self.plant
+        if not (
+            want_info
+            and plant.compiled
+            and isinstance(law, _LiuArimoto)
+            and type(group).__name__ == "_OneLaw"
+            and law.compiled
+            and isinstance(log, ArmLog)
+            and log.desired is not None
+            and self.sensor.ideal
+            and not plant.options.project
+            and self._steps.of(T)[0] == 1
+            and np.isinf(guard.range_N)
+        ):
+            return None
+        from coforce import kernels
+
+        run_samples = kernels.compiled("coforce.sim.arm_block").run_samples
+        explicit = isinstance(law, ExplicitForceController)
+        h = self._steps.of(T)[1]
+        consts = (law._gamma, law._lam)
+        gains = (law._Kf_law, law._Ks)
+        limits = (np.inf, self.max_residual, self.max_force_N, log.divergence_rad)
+
+        def rows(desired, k, k_end):
+            ds = [desired.at(j * T) for j in range(k, k_end)]
+            return tuple(np.array([getattr(d, a) for d in ds]) for a in ("q", "dq", "ddq", "f"))
+
+        def run(k, k_end, s, m, sig):
+            Q, DQ, DDQ, F = rows(law.desired, k, k_end)
+            if log.desired is law.desired:
+                QL, DQL, FL = Q, DQ, F
+            else:
+                QL, DQL, _, FL = rows(log.desired, k, k_end)
+            q, dq, tau = s.q.copy(), s.dq.copy(), np.array(s.tau, float)
+            dF = m[0].dF.copy() if explicit else np.zeros(plant.surface.m)
+            st = np.empty(plant._size)
+            k2 = run_samples(
+                plant._A,
+                plant._S,
+                law._A,
+                law._S,
+                k,
+                k_end,
+                T,
+                h,
+                *plant._ab,
+                plant._method,
+                q,
+                dq,
+                tau,
+                *consts,
+                dF,
+                *gains,
+                explicit,
+                Q,
+                DQ,
+                DDQ,
+                F,
+                QL,
+                DQL,
+                FL,
+                *limits,
+                st,
+                sig["q"],
+                sig["dq"],
+                sig["tau"],
+                sig["q_d"],
+                sig["dq_d"],
+                sig["f"],
+                sig["f_d"],
+                sig["f_meas"],
+                sig["p_WE"],
+                sig["phi"],
+                sig["V"],
+                sig["dF"],
+            )
+            if k2 == k:
+                return k, s, m
+            guard.good(0, sig["f_meas"][k2 - 1].copy())  # the last reading the guard saw
+            mem = [ExplicitMemory(dF=dF)] if explicit else [None]
+            return k2, ArmState(q, dq, tau), mem
+
+        return run
 
     def advance(self, s: ArmState, commands: Sequence[np.ndarray], t: float, T: float) -> ArmState:
         ahead = s.ahead
