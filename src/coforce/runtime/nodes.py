@@ -36,6 +36,7 @@ from coforce.results.run_folder import (
     scenario_hash,  # moved to the run folder's module; re-exported here
 )
 from coforce.runtime.link import NetworkModel, RemoteGroup
+from coforce.runtime.realtime import apply_scheduling, quiet_gc, set_timer_slack, warm_up
 from coforce.runtime.wire import (
     BYE,
     CMD,
@@ -97,6 +98,19 @@ class Remote:
         return RemoteGroup(laws, self._open(laws), local_info=local_info)
 
 
+def _warm_up(laws, raw: dict) -> dict:
+    """coforce.runtime.realtime.warm_up over the scenario's run; a failure it meets (a gain
+    check along the motion) is left to the run, which reports it at its time."""
+    try:
+        return warm_up(
+            laws,
+            period_s=float(laws[0].period_s),
+            duration_s=float(raw["scenario"]["duration_s"]),
+        )
+    except CoforceError as exc:
+        return {"stopped": str(exc)}
+
+
 # ----------------------------------------------------------------------------- controller node
 def serve_controller(
     name_or_file: str,
@@ -119,6 +133,9 @@ def serve_controller(
     if not 0 <= robot < len(ctls):
         raise CoforceError(f"--robot must be in 0..{len(ctls) - 1} for this scenario, got {robot}")
     c = ctls[robot]
+    sched = apply_scheduling(robot + 1, who=f"robot {robot}'s controller")
+    set_timer_slack()
+    warm = _warm_up([c], p.raw)  # before its hello: the plant starts only once it is ready
     mem = c.initial_memory()
     rid = bytes.fromhex(run_id)
     # this controller's identity: in its HELLO and every command; the plant accepts one per
@@ -154,69 +171,74 @@ def serve_controller(
         "skipped_stale": 0,
         "compute_us": [],
         "keys_seen": keys_seen,
+        "warm_up": warm,
+        "scheduling": sched,
     }
     started, last = False, time.monotonic()
     try:
-        while True:
-            try:
-                b = inbox.get(timeout=hello_period_s if not started else 0.5)
-            except queue.Empty:
-                if not started:
-                    pub.put(hello)  # until the plant's first measurement
-                if time.monotonic() - last > idle_timeout_s:
-                    stats["ended"] = f"no message from the plant for {idle_timeout_s:g} s"
-                    break
-                continue
-            last = time.monotonic()
-            msgs = [b]
-            while True:  # take the newest measurement (real time: a stale one is worth nothing)
+        with quiet_gc():  # no collection pause between a measurement and its command
+            while True:
                 try:
-                    msgs.append(inbox.get_nowait())
+                    b = inbox.get(timeout=hello_period_s if not started else 0.5)
                 except queue.Empty:
-                    break
-            stop, meas = False, None
-            for raw_b in msgs:
-                try:
-                    m = decode(raw_b)
-                except WireError:
-                    stats["ignored"] += 1
+                    if not started:
+                        pub.put(hello)  # until the plant's first measurement
+                    if time.monotonic() - last > idle_timeout_s:
+                        stats["ended"] = f"no message from the plant for {idle_timeout_s:g} s"
+                        break
                     continue
-                if m.run_id != rid or m.robot != robot:
-                    stats["ignored"] += 1  # another run or robot: never acted on
-                elif m.kind == STOP:
-                    stop = True
-                elif m.kind == MEAS:
-                    if not all(a in m.arrays and m.arrays[a].ndim == 1 for a in ("q", "dq", "f")):
-                        stats["ignored"] += 1  # not a measurement this controller can use
+                last = time.monotonic()
+                msgs = [b]
+                while True:  # take the newest measurement (real time: a stale one is worth nothing)
+                    try:
+                        msgs.append(inbox.get_nowait())
+                    except queue.Empty:
+                        break
+                stop, meas = False, None
+                for raw_b in msgs:
+                    try:
+                        m = decode(raw_b)
+                    except WireError:
+                        stats["ignored"] += 1
                         continue
-                    if meas is not None:
-                        stats["skipped_stale"] += 1
-                    meas = m
-                else:
-                    stats["ignored"] += 1
-            if meas is not None:
-                if not started:  # connected now: its HELLO goes before its first command
-                    pub.put(hello)
-                started = True
-                t0 = time.perf_counter()
-                y = Measurement(
-                    meas.t, meas.arrays["q"], meas.arrays["dq"], meas.arrays["f"], robot=robot
-                )
-                cmd, mem, info = c.step(meas.t, y, mem, want_info=True)
-                arrays = {"tau": np.asarray(cmd.tau, float), "node": node_arr}
-                arrays.update(
-                    {
-                        f"i:{k}": np.asarray(v, float)
-                        for k, v in info.items()
-                        if np.asarray(v).dtype.kind in "fiub"
-                    }
-                )
-                pub.put(encode(Message(CMD, rid, robot, meas.k, meas.t, arrays)))
-                stats["measurements"] += 1
-                stats["compute_us"].append((time.perf_counter() - t0) * 1e6)
-            if stop:
-                stats["ended"] = "the plant said stop"
-                break
+                    if m.run_id != rid or m.robot != robot:
+                        stats["ignored"] += 1  # another run or robot: never acted on
+                    elif m.kind == STOP:
+                        stop = True
+                    elif m.kind == MEAS:
+                        if not all(
+                            a in m.arrays and m.arrays[a].ndim == 1 for a in ("q", "dq", "f")
+                        ):
+                            stats["ignored"] += 1  # not a measurement this controller can use
+                            continue
+                        if meas is not None:
+                            stats["skipped_stale"] += 1
+                        meas = m
+                    else:
+                        stats["ignored"] += 1
+                if meas is not None:
+                    if not started:  # connected now: its HELLO goes before its first command
+                        pub.put(hello)
+                    started = True
+                    t0 = time.perf_counter()
+                    y = Measurement(
+                        meas.t, meas.arrays["q"], meas.arrays["dq"], meas.arrays["f"], robot=robot
+                    )
+                    cmd, mem, info = c.step(meas.t, y, mem, want_info=True)
+                    arrays = {"tau": np.asarray(cmd.tau, float), "node": node_arr}
+                    arrays.update(
+                        {
+                            f"i:{k}": np.asarray(v, float)
+                            for k, v in info.items()
+                            if np.asarray(v).dtype.kind in "fiub"
+                        }
+                    )
+                    pub.put(encode(Message(CMD, rid, robot, meas.k, meas.t, arrays)))
+                    stats["measurements"] += 1
+                    stats["compute_us"].append((time.perf_counter() - t0) * 1e6)
+                if stop:
+                    stats["ended"] = "the plant said stop"
+                    break
         us = np.asarray(stats.pop("compute_us"))
         stats["compute_median_us"] = float(np.median(us)) if us.size else None
         pub.put(encode(Message(BYE, rid, robot, 0, 0.0, text=json.dumps(stats))))
@@ -256,8 +278,11 @@ def run_plant_node(
     )
     raw = prepare(name_or_file, ov).raw  # validates before anything is opened
     h = scenario_hash(raw)
+    sched = apply_scheduling(0, who="plant")  # before the session: its threads inherit it
+    set_timer_slack()
 
     def make_link(locals_):
+        warm = _warm_up(locals_, raw)  # the desired motion the plant logs, solved ahead
         link = ZenohPlantLink(
             locals_,
             listen=listen,
@@ -269,7 +294,9 @@ def run_plant_node(
             net=net,
             watchdog_periods=watchdog_periods,
             secret=secret,
+            run_steps=int(round(float(raw["scenario"]["duration_s"]) / locals_[0].period_s)) + 1,
         )
+        link.warm_up, link.scheduling = warm, sched
         try:
             link.wait_for_controllers()
         except BaseException:

@@ -22,6 +22,7 @@ Zenoh: peer mode, multicast and gossip scouting off, explicit endpoints only. A 
 from __future__ import annotations
 
 import json
+import math
 import struct
 from dataclasses import dataclass, field
 
@@ -69,18 +70,25 @@ class Message:
     text: str = ""  # JSON side data (HELLO: scenario hash; BYE: the controller's statistics)
 
 
+_U8 = struct.Struct("<B")
+_F64 = np.dtype("<f8")
+_DIMS = [struct.Struct(f"<{nd}I") for nd in range(256)]  # the shape of an nd-array
+
+
 def encode(m: Message) -> bytes:
     parts = [_HEAD.pack(MAGIC, VERSION, m.kind, m.run_id, m.robot, m.k, m.t)]
-    arrays = dict(m.arrays)
+    arrays = m.arrays
     if m.text:
+        arrays = dict(arrays)
         arrays["__text__"] = np.frombuffer(m.text.encode(), dtype=np.uint8).astype(np.float64)
-    parts.append(struct.pack("<B", len(arrays)))
+    parts.append(_U8.pack(len(arrays)))
     for name, a in arrays.items():
-        a = np.asarray(
-            a, dtype=np.float64, order="C"
-        )  # (ascontiguousarray would make a 0-d array 1-d)
+        a = np.asarray(a, dtype=_F64, order="C")  # (ascontiguousarray would make a 0-d array 1-d)
         nb = name.encode()
-        parts.append(struct.pack(f"<B{len(nb)}sB{a.ndim}I", len(nb), nb, a.ndim, *a.shape))
+        parts.append(_U8.pack(len(nb)))
+        parts.append(nb)
+        parts.append(_U8.pack(a.ndim))
+        parts.append(_DIMS[a.ndim].pack(*a.shape))
         parts.append(a.tobytes())
     return b"".join(parts)
 
@@ -92,27 +100,29 @@ def decode(b: bytes) -> Message:
     if magic != MAGIC or ver != VERSION:
         raise WireError("not a coforce message (magic or version)")
     off = _HEAD.size
-    (n,) = struct.unpack_from("<B", b, off)
+    n = b[off]
     off += 1
     arrays, text = {}, ""
     try:
         for _ in range(n):
-            (ln,) = struct.unpack_from("<B", b, off)
+            ln = b[off]
             off += 1
             name = b[off : off + ln].decode()
             off += ln
-            (nd,) = struct.unpack_from("<B", b, off)
+            nd = b[off]
             off += 1
-            shape = struct.unpack_from(f"<{nd}I", b, off)
+            shape = _DIMS[nd].unpack_from(b, off)
             off += 4 * nd
-            size = int(np.prod(shape)) if nd else 1
-            a = np.frombuffer(b, dtype=np.float64, count=size, offset=off).reshape(shape).copy()
+            size = math.prod(shape)
+            a = np.frombuffer(b, dtype=_F64, count=size, offset=off).copy()
+            if nd != 1:
+                a = a.reshape(shape)
             off += 8 * size
             if name == "__text__":
                 text = a.astype(np.uint8).tobytes().decode()
             else:
                 arrays[name] = a
-    except (struct.error, ValueError, UnicodeDecodeError) as exc:
+    except (struct.error, ValueError, IndexError, UnicodeDecodeError) as exc:
         raise WireError(f"malformed message: {exc}") from None
     return Message(kind, run_id, robot, k, t, arrays, text)
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import json
 import os
 import tempfile
@@ -12,6 +13,7 @@ import numpy as np
 
 from coforce.errors import CoforceError
 from coforce.runtime.link import Fallback, Link
+from coforce.runtime.realtime import sleep_until
 from coforce.runtime.wire import (
     BYE,
     CMD,
@@ -49,6 +51,7 @@ class ZenohPlantLink(Link):
         lockstep_timeout_s: float = 1.0,
         hello_timeout_s: float = 30.0,
         secret: str | None = None,
+        run_steps: int | None = None,
         **kw,
     ):
         import zenoh
@@ -105,6 +108,12 @@ class ZenohPlantLink(Link):
         ]
         self._t0: float | None = None
         self.plant_overruns = 0
+        self.run_steps = run_steps  # samples of the run: automatic GC returns after the last
+        self.warm_up: dict | None = None  # what the plant node solved ahead (realtime.warm_up)
+        self.scheduling: dict | None = None  # what realtime.apply_scheduling set
+        self._gc_off = False
+        self._returned: float | None = None  # when the last exchange handed its commands back
+        self._plant_s: list[float] = []  # the plant's own time between two exchanges
 
     # ------------------------------------------------------------------ receiving (Zenoh's threads)
     def _on_command(self, i: int):
@@ -194,13 +203,16 @@ class ZenohPlantLink(Link):
                 )
 
     def _round(self, k, t, sends):
+        if self._returned is not None:
+            self._plant_s.append(time.perf_counter() - self._returned)
         if self.mode == "realtime":
             if self._t0 is None:
+                self._quiet_gc(True)  # no collection pause in the run (realtime.quiet_gc)
                 self._t0 = time.perf_counter() - k * self.period_s
             due = self._t0 + k * self.period_s
             now = time.perf_counter()
             if now < due:
-                time.sleep(due - now)  # pace the plant on the wall clock
+                sleep_until(due)  # pace the plant on the wall clock (sleep, then poll the clock)
             elif now > due + self.period_s:
                 self.plant_overruns += 1  # the plant itself is slower than real time here
         for i, y in sends.items():
@@ -243,10 +255,25 @@ class ZenohPlantLink(Link):
                 self._cv.wait(timeout=left)
             for i in sends:  # given up on: a command that still comes is late
                 self._sent_at[i].pop(k, None)
+        if self.run_steps is not None and k + 1 >= self.run_steps:
+            self._quiet_gc(False)  # the run's last sample: figures and files follow
+        self._returned = time.perf_counter()
         return out
+
+    def _quiet_gc(self, on: bool) -> None:
+        if on and not self._gc_off and gc.isenabled():
+            gc.collect()
+            gc.freeze()
+            gc.disable()
+            self._gc_off = True
+        elif not on and self._gc_off:
+            gc.enable()
+            gc.unfreeze()
+            self._gc_off = False
 
     def close(self) -> None:
         """Tell every controller the run is over and collect what it reports (2 s at most)."""
+        self._quiet_gc(False)
         for i in range(self.n):
             self._pubs[i].put(encode(Message(STOP, self._rid, i, 0, 0.0)))
         end = time.monotonic() + 2.0
@@ -267,6 +294,9 @@ class ZenohPlantLink(Link):
                 "run_id": self.run_id,
                 "listen": self.listen,
                 "plant_overruns": self.plant_overruns,
+                "plant_step_us": _quantiles(self._plant_s),
+                "warm_up": self.warm_up,
+                "scheduling": self.scheduling,
                 "authenticated": self.authenticated,
                 "keys": {
                     "measurement": measurement_key(self.run_id, 0).replace("robot0", "robot<i>"),
@@ -279,6 +309,18 @@ class ZenohPlantLink(Link):
         if self.mode == "lockstep":
             r["lockstep_timeout_s"] = self.lockstep_timeout_s
         return r
+
+
+def _quantiles(seconds: list[float]) -> dict | None:
+    """Median, p99 and max of durations [s], in µs (None without any)."""
+    if not seconds:
+        return None
+    us = np.asarray(seconds) * 1e6
+    return {
+        "median": float(np.median(us)),
+        "p99": float(np.percentile(us, 99)),
+        "max": float(us.max()),
+    }
 
 
 def _json_object(text: str) -> dict | None:
