@@ -279,10 +279,21 @@ def _grasp_bench(quick: bool) -> dict:
     return out
 
 
-def _runtime_bench(quick: bool) -> dict:
+#: seconds of each real-time figure of the distributed runtime (``coforce bench
+#: --runtime-seconds``); None: 2 s with ``quick``, 10 s otherwise
+RUNTIME_SECONDS: float | None = None
+
+
+def _runtime_bench(quick: bool, seconds: float | None = None) -> dict:
     """The distributed runtime (coforce.runtime), processes on this machine over loopback:
-    lock-step throughput for 2 and 3 robots; real-time round trips and deadline misses at
-    1 kHz and 250 Hz (3 robots). Skipped without eclipse-zenoh."""
+    lock-step throughput for 2 and 3 robots; in real time, beside the middleware's floor (a
+    bare Zenoh ping-pong at 1 kHz, the same pacing and settings), one arm at 1 kHz
+    (liu-arimoto-explicit) and two arms at 500 Hz (cooperation-planar-explicit): deadline miss
+    rate, plant overruns, round trips. Each real-time figure runs ``seconds`` (default
+    :data:`RUNTIME_SECONDS`, else 2 s with ``quick`` and 10 s without); without ``quick`` they
+    are measured again with one core kept busy by another process. The load average and the
+    opt-in scheduling (coforce.runtime.realtime) are recorded with them. Skipped without
+    eclipse-zenoh."""
     try:
         import zenoh  # noqa: F401
     except ImportError:
@@ -297,6 +308,7 @@ def _runtime_bench(quick: bool) -> dict:
 
     from coforce.runtime.nodes import launch
 
+    seconds = float(seconds or RUNTIME_SECONDS or (2.0 if quick else 10.0))
     out = {}
     dur = 0.5 if quick else 2.0
     with tempfile.TemporaryDirectory() as tmp:
@@ -310,30 +322,95 @@ def _runtime_bench(quick: bool) -> dict:
                 "steps_per_s": steps / meta["wall_time_s"],
                 "status": meta["status"],
             }
-        for period, label in ((1e-3, "1 kHz"), (4e-3, "250 Hz")):
-            rc, folder, _ = launch(
-                "rigid-grasp-trapezoid",
-                out_dir=Path(tmp) / "rt",
-                mode="realtime",
-                duration_s=dur,
-                overrides=[f"control.period_s={period}"],
-                watchdog_periods=10**6,
-                timeout_s=300,
-            )
-            if folder is None:
-                continue
-            rt = json.loads((folder / "runtime.json").read_text())
-            rob = rt["robots"]
-            out[f"distributed real-time {label}, 3 robots"] = {
-                "rtt_median_us": float(
-                    np.median([r["rtt_median_us"] for r in rob if r["rtt_median_us"]])
-                ),
-                "rtt_p99_us": float(np.max([r["rtt_p99_us"] for r in rob if r["rtt_p99_us"]])),
-                "miss_rate": sum(r["deadline_misses"] for r in rob)
-                / max(1, sum(r["sent"] for r in rob)),
-                "plant_overruns": rt["plant_overruns"],
-            }
+        for busy in (False,) if quick else (False, True):
+            with _busy_core(busy):
+                out.update(_realtime_figures(Path(tmp), seconds, busy=busy))
     return out
+
+
+def _realtime_figures(tmp, seconds: float, *, busy: bool) -> dict:
+    """The floor and the two real-time runs of :func:`_runtime_bench`, ``seconds`` each."""
+    import json
+    from pathlib import Path
+
+    from coforce.runtime.nodes import launch
+    from coforce.runtime.pingpong import floor
+
+    tag = ", one core busy" if busy else ""
+    out = {}
+    fl = floor(seconds, rate_hz=1000.0, size=200)
+    out[f"Zenoh ping-pong floor, 1 kHz, 200 B{tag} (overruns: the pinger's late starts)"] = {
+        "miss_rate": fl["miss_rate"],
+        "rtt_median_us": fl["rtt_median_us"],
+        "rtt_p99_us": fl["rtt_p99_us"],
+        "plant_overruns": fl["late_start"],
+        "seconds": seconds,
+        "load_average": os.getloadavg(),
+        "scheduling": fl["scheduling"],
+    }
+    for name, period, label in (
+        ("liu-arimoto-explicit", 1e-3, "1 kHz, 1 arm"),
+        ("cooperation-planar-explicit", 2e-3, "500 Hz, 2 arms"),
+    ):
+        rc, folder, _ = launch(
+            name,
+            out_dir=Path(tmp) / "rt",
+            mode="realtime",
+            duration_s=seconds,
+            overrides=[f"control.period_s={period}"],
+            watchdog_periods=10**6,  # count the misses, never stop the run
+            timeout_s=300 + 3 * seconds,
+        )
+        if folder is None:
+            continue
+        rt = json.loads((folder / "runtime.json").read_text())
+        meta = json.loads((folder / "meta.json").read_text())
+        rob = rt["robots"]
+        sent = max(1, sum(r["sent"] for r in rob))
+        out[f"distributed real-time {label} ({name}){tag}"] = {
+            "rtt_median_us": float(
+                np.median([r["rtt_median_us"] for r in rob if r["rtt_median_us"]] or [np.nan])
+            ),
+            "rtt_p99_us": float(
+                np.max([r["rtt_p99_us"] for r in rob if r["rtt_p99_us"]] or [np.nan])
+            ),
+            "miss_rate": sum(r["deadline_misses"] for r in rob) / sent,
+            "plant_overruns": rt["plant_overruns"],
+            "plant_overrun_rate": rt["plant_overruns"] / max(1, rob[0]["sent"]),
+            "plant_step_us": rt.get("plant_step_us"),
+            "controller_compute_median_us": [
+                (r.get("controller") or {}).get("compute_median_us") for r in rob
+            ],
+            "wall_per_simulated_s": meta["wall_time_s"] / seconds,
+            "status": meta["status"],
+            "seconds": seconds,
+            "load_average": os.getloadavg(),
+            "scheduling": rt.get("scheduling"),
+        }
+    return out
+
+
+class _busy_core:
+    """With ``on``: one core kept busy by another process (a Python busy loop) inside, stopped
+    by its id after."""
+
+    def __init__(self, on: bool):
+        self.on, self.proc = on, None
+
+    def __enter__(self):
+        if self.on:
+            import subprocess
+            import sys
+
+            self.proc = subprocess.Popen([sys.executable, "-c", "while 1: pass"])
+            time.sleep(0.5)
+        return self
+
+    def __exit__(self, *exc):
+        if self.proc is not None:
+            self.proc.kill()
+            self.proc.wait(timeout=10)
+        return False
 
 
 def _law_bench(quick: bool) -> dict:

@@ -688,8 +688,16 @@ def bench_cmd(
     figure: Path | None = typer.Option(
         None, "--figure", help="also draw the scaling figure (cost against N) to this PNG"
     ),
+    runtime_seconds: float | None = typer.Option(
+        None,
+        "--runtime-seconds",
+        help="seconds of each distributed real-time figure (default 2 with --quick, else 10)",
+    ),
 ) -> None:
     """Every speed figure with its target, measured in one run (medians, min and max, the machine)."""
+    import coforce.bench
+
+    coforce.bench.RUNTIME_SECONDS = runtime_seconds
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 

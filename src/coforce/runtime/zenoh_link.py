@@ -114,6 +114,7 @@ class ZenohPlantLink(Link):
         self._gc_off = False
         self._returned: float | None = None  # when the last exchange handed its commands back
         self._plant_s: list[float] = []  # the plant's own time between two exchanges
+        self._put_s: list[float] = []  # how long Zenoh's put of a measurement took
 
     # ------------------------------------------------------------------ receiving (Zenoh's threads)
     def _on_command(self, i: int):
@@ -205,10 +206,12 @@ class ZenohPlantLink(Link):
     def _round(self, k, t, sends):
         if self._returned is not None:
             self._plant_s.append(time.perf_counter() - self._returned)
-        if self.mode == "realtime":
-            if self._t0 is None:
-                self._quiet_gc(True)  # no collection pause in the run (realtime.quiet_gc)
-                self._t0 = time.perf_counter() - k * self.period_s
+        first = self.mode == "realtime" and self._t0 is None
+        if first:
+            # the clock starts once every controller has answered once (this first sample is
+            # awaited as in lock-step): no robot starts on the fallback of a slow first answer
+            self._quiet_gc(True)  # no collection pause in the run (realtime.quiet_gc)
+        elif self.mode == "realtime":
             due = self._t0 + k * self.period_s
             now = time.perf_counter()
             if now < due:
@@ -228,11 +231,13 @@ class ZenohPlantLink(Link):
                     "f": np.asarray(y.f, float),
                 },
             )
+            b = encode(msg)
             with self._cv:
-                self._sent_at[i][k] = time.perf_counter()
-            self._pubs[i].put(encode(msg))
+                self._sent_at[i][k] = ts = time.perf_counter()
+            self._pubs[i].put(b)
+            self._put_s.append(time.perf_counter() - ts)
             self.stats[i].sent += 1
-        wait = self.lockstep_timeout_s if self.mode == "lockstep" else self.period_s
+        wait = self.lockstep_timeout_s if self.mode == "lockstep" or first else self.period_s
         end = time.perf_counter() + wait
         out = {}
         with self._cv:
@@ -255,6 +260,8 @@ class ZenohPlantLink(Link):
                 self._cv.wait(timeout=left)
             for i in sends:  # given up on: a command that still comes is late
                 self._sent_at[i].pop(k, None)
+        if first:
+            self._t0 = time.perf_counter() - k * self.period_s  # sample k + 1 is due in T
         if self.run_steps is not None and k + 1 >= self.run_steps:
             self._quiet_gc(False)  # the run's last sample: figures and files follow
         self._returned = time.perf_counter()
@@ -295,6 +302,7 @@ class ZenohPlantLink(Link):
                 "listen": self.listen,
                 "plant_overruns": self.plant_overruns,
                 "plant_step_us": _quantiles(self._plant_s),
+                "put_us": _quantiles(self._put_s),
                 "warm_up": self.warm_up,
                 "scheduling": self.scheduling,
                 "authenticated": self.authenticated,
