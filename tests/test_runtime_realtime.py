@@ -1,0 +1,130 @@
+"""What keeps the distributed runtime's period (coforce.runtime.realtime, .pingpong, the codec):
+pacing, the opt-in scheduling and its refusal, the desired motion solved ahead, GC, the floor.
+No timing threshold is asserted: speed is the benchmark's (coforce bench)."""
+
+from __future__ import annotations
+
+import errno
+import gc
+import time
+
+import numpy as np
+import pytest
+
+from coforce.runtime import realtime
+from coforce.runtime.wire import CMD, Message, WireError, decode, encode
+from coforce.trajectories.joint import ChunkedTrajectory
+
+
+def test_sleep_until_never_returns_early():
+    for dt in (0.0, 20e-6, 300e-6, 2e-3):
+        deadline = time.perf_counter() + dt
+        realtime.sleep_until(deadline)
+        assert time.perf_counter() >= deadline
+    realtime.sleep_until(time.perf_counter() - 1.0)  # already past: returns at once
+
+
+def test_fifo_refused_is_one_line_and_the_node_runs_on(monkeypatch, capsys):
+    def refuse(*a):
+        raise PermissionError(errno.EPERM, "Operation not permitted")
+
+    monkeypatch.setattr(realtime.os, "sched_setscheduler", refuse)
+    monkeypatch.setenv(realtime.FIFO_ENV, "50")
+    monkeypatch.delenv(realtime.CPUS_ENV, raising=False)
+    out = realtime.apply_scheduling(0, who="plant")
+    err = capsys.readouterr().err.strip().splitlines()
+    assert out == {"fifo_priority": None, "cpu": None}
+    assert len(err) == 1 and "SCHED_FIFO refused" in err[0] and "normal scheduler" in err[0]
+    monkeypatch.setenv(realtime.FIFO_ENV, "high")
+    realtime.apply_scheduling(0, who="plant")
+    assert "not a priority 1-99" in capsys.readouterr().err
+
+
+def test_fifo_and_cores_from_the_environment(monkeypatch, capsys):
+    calls = []
+    monkeypatch.setattr(realtime.os, "sched_setscheduler", lambda pid, pol, p: calls.append(pol))
+    monkeypatch.setattr(realtime.os, "sched_setaffinity", lambda pid, cpus: calls.append(cpus))
+    monkeypatch.setenv(realtime.FIFO_ENV, "20")
+    monkeypatch.setenv(realtime.CPUS_ENV, "1,0")
+    # the plant on the first core, robot i's controller on entry i + 1, cycled
+    got = [realtime.apply_scheduling(r, who="x")["cpu"] for r in (0, 1, 2)]
+    assert got == [1, 0, 1] and calls.count(realtime.os.SCHED_FIFO) == 3
+    assert {1} in calls and {0} in calls
+    monkeypatch.setattr(
+        realtime.os,
+        "sched_setaffinity",
+        lambda *a: (_ for _ in ()).throw(OSError(errno.EINVAL, "Invalid argument")),
+    )
+    assert realtime.apply_scheduling(0, who="plant")["cpu"] is None
+    assert "cannot pin to core 1" in capsys.readouterr().err
+
+
+def _rows(count, calls):
+    """A deterministic 'solver' counting its solves: rows of a 2-joint motion of period 40."""
+
+    def source():
+        for k in range(count):
+            calls[0] += 1
+            a = 2 * np.pi * (k % 40) / 40
+            yield np.array([np.sin(a), np.cos(a)]), np.array([a, 0.0]), np.zeros(2)
+
+    return source
+
+
+class _Law:
+    """What warm_up reads of a law: its period and the trajectories it holds."""
+
+    def __init__(self, desired, period_s):
+        self.desired, self.period_s = desired, period_s
+
+
+@pytest.mark.parametrize("period", [40, None])
+def test_warm_up_solves_ahead_what_the_run_looks_up_and_the_numbers_are_the_same(period):
+    dt, count = 0.01, 400
+    calls, fresh_calls = [0], [0]
+    traj = ChunkedTrajectory(dt, count, _rows(count, calls), f=np.ones(1), chunk=25, period=period)
+    fresh = ChunkedTrajectory(dt, count, _rows(count, fresh_calls), f=np.ones(1), chunk=25)
+
+    done = realtime.warm_up([_Law(traj, dt)], period_s=dt, duration_s=(count - 1) * dt)
+    assert done["samples_looked_up"] > 0
+    solved = calls[0]
+    keep = 4 * 25  # the chunks a non-periodic trajectory keeps
+    for k in range(count if period else keep):  # what the run looks up: nothing left to solve
+        d, e = traj.at(k * dt), fresh.at(k * dt)
+        assert all(np.array_equal(x, y) for x, y in zip((d.q, d.dq, d.ddq), (e.q, e.dq, e.ddq)))
+    assert calls[0] == solved
+    assert solved <= (period + 25 if period else keep)  # not the whole run solved ahead
+
+
+def test_warm_up_never_solves_past_the_run():
+    calls = [0]
+    traj = ChunkedTrajectory(0.01, 1000, _rows(1000, calls), f=np.ones(1), chunk=25)
+
+    realtime.warm_up([_Law(traj, 0.01)], period_s=0.01, duration_s=0.2)  # 21 samples: the first chunk
+    assert calls[0] == 25
+
+
+def test_quiet_gc_freezes_and_restores():
+    assert gc.isenabled()
+    with realtime.quiet_gc():
+        assert not gc.isenabled() and gc.get_freeze_count() > 0
+    assert gc.isenabled() and gc.get_freeze_count() == 0
+
+
+def test_every_cut_message_is_a_wire_error():
+    b = encode(
+        Message(CMD, bytes(16), 1, 7, 0.5, {"tau": np.arange(6.0), "i:V": np.asarray(1.0)}, "{}")
+    )
+    assert decode(b).arrays["tau"].tolist() == list(range(6))
+    for cut in range(len(b)):
+        with pytest.raises(WireError):
+            decode(b[:cut])
+
+
+def test_zenoh_floor_pings_every_period():
+    pytest.importorskip("zenoh", reason="the floor needs eclipse-zenoh")
+    from coforce.runtime.pingpong import floor
+
+    r = floor(0.3, rate_hz=1000.0, size=200)  # two processes on 127.0.0.1; the child is waited
+    assert r["sent"] == 300 and 0.0 <= r["miss_rate"] <= 1.0
+    assert r["rtt_median_us"] is not None and r["rtt_median_us"] > 0
