@@ -100,7 +100,9 @@ def test_warm_up_never_solves_past_the_run():
     calls = [0]
     traj = ChunkedTrajectory(0.01, 1000, _rows(1000, calls), f=np.ones(1), chunk=25)
 
-    realtime.warm_up([_Law(traj, 0.01)], period_s=0.01, duration_s=0.2)  # 21 samples: the first chunk
+    realtime.warm_up(
+        [_Law(traj, 0.01)], period_s=0.01, duration_s=0.2
+    )  # 21 samples: the first chunk
     assert calls[0] == 25
 
 
