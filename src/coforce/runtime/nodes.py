@@ -148,7 +148,7 @@ def serve_controller(
     def on_sample(sample):
         key = str(sample.key_expr)
         keys_seen[key] = keys_seen.get(key, 0) + 1
-        inbox.put(sample.payload.to_bytes())
+        inbox.put((time.perf_counter(), sample.payload.to_bytes()))
 
     session = zenoh.open(zenoh_config(listen=[], connect=[connect], secret=secret))
     sub = session.declare_subscriber(measurement_key(run_id, robot), on_sample)  # its own key only
@@ -170,6 +170,7 @@ def serve_controller(
         "ignored": 0,
         "skipped_stale": 0,
         "compute_us": [],
+        "handoff_us": [],  # from Zenoh's thread to this one
         "keys_seen": keys_seen,
         "warm_up": warm,
         "scheduling": sched,
@@ -188,10 +189,11 @@ def serve_controller(
                         break
                     continue
                 last = time.monotonic()
-                msgs = [b]
+                stats["handoff_us"].append((time.perf_counter() - b[0]) * 1e6)
+                msgs = [b[1]]
                 while True:  # take the newest measurement (real time: a stale one is worth nothing)
                     try:
-                        msgs.append(inbox.get_nowait())
+                        msgs.append(inbox.get_nowait()[1])
                     except queue.Empty:
                         break
                 stop, meas = False, None
@@ -241,6 +243,8 @@ def serve_controller(
                     break
         us = np.asarray(stats.pop("compute_us"))
         stats["compute_median_us"] = float(np.median(us)) if us.size else None
+        us = np.asarray(stats.pop("handoff_us"))
+        stats["handoff_median_us"] = float(np.median(us)) if us.size else None
         pub.put(encode(Message(BYE, rid, robot, 0, 0.0, text=json.dumps(stats))))
         time.sleep(0.05)
     finally:
