@@ -50,6 +50,7 @@ def _cpu_name() -> str:
 BENCH_STAGES = (
     "controller steps",
     "closed loop, three integrators",
+    "compiled inner loop",
     "set-up of a run",
     "planar load",
     "two-PUMA cooperation",
@@ -142,6 +143,8 @@ def run_bench(*, quick: bool = False, progress=None) -> dict:
             "runs": len(rtf),
             "max_constraint_residual": resid,
         }
+    stage("compiled inner loop")
+    out.update(_inner_loop_bench(quick))
     stage("set-up of a run")
     out.update(_setup_bench(quick))
     stage("planar load")
@@ -187,6 +190,94 @@ def run_bench(*, quick: bool = False, progress=None) -> dict:
         "rigid grasp realtime_factor N=3/100/1000": [200.0, 20.0, 2.0],
     }
     return out
+
+
+def _tabulated(setup, T: float, duration_s: float):
+    """The setup with its desired motion solved before (a table): the loop's cost alone."""
+    import dataclasses
+
+    from coforce.trajectories.joint import DesiredTrajectory
+
+    rows = [setup.desired.at(k * T) for k in range(int(round(duration_s / T)) + 2)]
+    table = DesiredTrajectory(
+        T, *(np.array([getattr(r, a) for r in rows]) for a in ("q", "dq", "ddq", "f"))
+    )
+    setup.controller.desired = table
+    return dataclasses.replace(setup, desired=table)
+
+
+def _pinocchio_floor(robot, q, v, *, calls: int, repeats: int) -> dict:
+    """The Pinocchio calls one RK4 sample of the arm on a surface needs, from Python: four
+    computeAllTerms (one per stage), the joint Jacobians and their rate, the tool's frame
+    Jacobian and its rate, and H⁻¹."""
+    import pinocchio as pin
+
+    model, data, fid = robot.model, robot.new_data(), robot.ee_id
+    lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+    def floor():
+        for _ in range(4):
+            pin.computeAllTerms(model, data, q, v)
+        pin.computeJointJacobiansTimeVariation(model, data, q, v)
+        pin.getFrameJacobian(model, data, fid, lwa)
+        pin.getFrameJacobianTimeVariation(model, data, fid, lwa)
+        pin.computeMinverse(model, data, q)
+
+    return _time_calls(floor, calls=calls, repeats=repeats)
+
+
+def _inner_loop_bench(quick: bool) -> dict:
+    """One 1 ms sample of the PUMA on the moving plane (RK4 1 ms, explicit law, the desired
+    motion tabulated before) on the compiled inner loop and on the Python path, beside the
+    Pinocchio-call floor of that sample, measured interleaved in this run."""
+    from coforce.kinds.pipeline import load_and_build
+    from coforce.scenarios.library import library_path
+    from coforce.sim.simulate import simulate
+
+    dur, reps = (0.25, 3) if quick else (1.0, 7)
+    T = 1e-3
+    per = {"compiled": [], "python": [], "floor": []}
+    setups = {}
+    for mode in ("compiled", "python"):
+        setup, _ = load_and_build(
+            str(library_path("liu-arimoto-explicit")),
+            [f"scenario.duration_s={dur}", f"sim.inner_loop={mode!r}"],
+        )
+        setups[mode] = _tabulated(setup, T, dur)
+    K = int(round(dur / T))
+    for _ in range(reps):
+        for mode, setup in setups.items():
+            res = simulate(
+                setup.plant,
+                setup.controller,
+                q0=setup.q0,
+                dq0=setup.dq0,
+                duration_s=dur,
+                desired=setup.desired,
+                sensor=setup.sensor,
+                tau_init=setup.tau_init,
+            )
+            per[mode].append(res.wall_time_s / K * 1e6)
+        setup = setups["compiled"]
+        fl = _pinocchio_floor(setup.robot, setup.q0, setup.dq0, calls=200, repeats=1)
+        per["floor"].append(fl["median_us"])
+    c, p, f = (statistics.median(per[k]) for k in ("compiled", "python", "floor"))
+    ratios = [a / b for a, b in zip(per["compiled"], per["floor"])]
+    return {
+        "one arm, 1 ms sample (RK4 1 ms), compiled inner loop / Pinocchio-call floor": {
+            "ratio": statistics.median(ratios),
+            "ratio_max": 1.5,
+            "compiled_us": c,
+            "python_us": p,
+            "floor_us": f,
+            "realtime_factor": 1e6 * T / c,
+            "min": min(ratios),
+            "max": max(ratios),
+        },
+        "one arm, the Python path / the compiled inner loop (same run)": {
+            "ratio": p / c,
+        },
+    }
 
 
 def _setup_bench(quick: bool) -> dict:
@@ -703,7 +794,9 @@ def _target(k: str, v: dict) -> tuple[str, bool | None]:
     if "median_us" in v and "controller step" in k:
         return "≤ 20 µs", v["median_us"] <= 20.0
     if k == "explicit step / rnea":
-        return "≤ 22×", v["ratio"] <= 22.0
+        return "≤ 15×", v["ratio"] <= 15.0
+    if "ratio_max" in v:
+        return f"≤ {v['ratio_max']:g}×", v["ratio"] <= v["ratio_max"]
     if "ratio_with_startup" in v:
         return "≥ 1.8×", v["ratio"] >= 1.8
     if "target" in v:
@@ -742,6 +835,14 @@ def bench_rows(res: dict) -> list[tuple]:
             )
         elif "median_us" in v:
             row = (k, f"{v['median_us']:.2f} µs", f"{v['min_us']:.2f}", f"{v['max_us']:.2f}")
+        elif "ratio_max" in v:
+            row = (
+                k + f" (compiled {v['compiled_us']:.0f} µs, Python path {v['python_us']:.0f} µs, "
+                f"floor {v['floor_us']:.0f} µs per sample; {v['realtime_factor']:.0f}× real time)",
+                f"{v['ratio']:.2f}×",
+                f"{v['min']:.2f}",
+                f"{v['max']:.2f}",
+            )
         elif "ratio_with_startup" in v:
             row = (
                 k

@@ -170,6 +170,26 @@ class _LiuArimoto:
         m = self._m = int(surface.m)
         self._n = int(robot.n)
         self._lam, self._Kf_law, self._zero = 0.0, np.zeros((m, m)), np.zeros(m)
+        if self.compiled:  # compile (or load from the cache) now, not in the first sample
+            z, zm, n = np.zeros(self._n), np.zeros(m), self._n
+            self._k.law(
+                self._A,
+                self._S,
+                0.0,
+                z,
+                z,
+                zm,
+                z,
+                z,
+                z,
+                zm,
+                1.0,
+                0.0,
+                zm,
+                self._Kf_law,
+                self._Ks,
+                np.empty(4 * n + m * n + m + 2),
+            )
 
     def _law(self, t: float, y: Measurement, dF: np.ndarray) -> tuple:
         """One evaluation of (A10)–(A13) (λ = 0, K_f = 0) or (A19)–(A22): the kernel

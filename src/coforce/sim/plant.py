@@ -137,6 +137,31 @@ class ConstrainedPlant:
         self._method = _METHOD[options.integrator]
         self._m, self._n = int(surface.m), int(robot.n)
         self._size = _py_kernels.terms_size(self._m, self._n)
+        if self.compiled:
+            self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Compile (or load from numba's cache) every kernel now, at build time, rather than
+        in the first sample of a run (a real-time run would miss its first deadlines)."""
+        k, n, m = self._k, self._n, self._m
+        z, st, f = np.zeros(n), np.empty(self._size), np.empty(m)
+        k.prepare(self._A, self._S, 0.0, z, z, *self._ab, st)
+        k.prepare_force(self._A, self._S, 0.0, z, z, *self._ab, z, st, f)
+        k.force(st, z, f)
+        k.solve(st, z)
+        k.step(
+            self._A,
+            self._S,
+            st,
+            0.0,
+            z,
+            z,
+            z,
+            1e-3,
+            *self._ab,
+            self._method,
+            np.empty(4 * n + m + 1),
+        )
 
     def _raise(self, status: int, t: float, q: np.ndarray, dq: np.ndarray) -> None:
         if status == _py_kernels.SINGULAR:
