@@ -162,6 +162,7 @@ class ConstrainedPlant:
             self._method,
             np.empty(4 * n + m + 1),
         )
+        _warm_block(self)
 
     def _raise(self, status: int, t: float, q: np.ndarray, dq: np.ndarray) -> None:
         if status == _py_kernels.SINGULAR:
@@ -278,3 +279,59 @@ class ConstrainedPlant:
         if self.options.project:
             q_n, dq_n = self.project(t + h, q_n, dq_n, iterations=1)
         return q_n, dq_n, f1
+
+
+def _warm_block(plant: ConstrainedPlant) -> None:
+    """Compile (or load from the cache) the inner loop of :meth:`coforce.sim.simulate.SurfaceArm.fast_samples` at
+    build time: a call with the types of a real one that runs no sample."""
+    from coforce import kernels
+
+    run_samples = kernels.compiled("coforce.sim.arm_block").run_samples
+    n, m = plant.robot.n, plant.surface.m
+    v, mv, nn, mm = np.zeros(n), np.zeros(m), np.zeros((n, n)), np.zeros((m, m))
+    rows_n, rows_m = np.zeros((1, n)), np.zeros((1, m))
+    run_samples(
+        plant._A,
+        plant._S,
+        plant._A,
+        plant._S,
+        0,
+        0,
+        1e-3,
+        1e-3,
+        *plant._ab,
+        plant._method,
+        v.copy(),
+        v.copy(),
+        v.copy(),
+        1.0,
+        0.0,
+        mv.copy(),
+        mm,
+        nn,
+        False,
+        rows_n,
+        rows_n,
+        rows_n,
+        rows_m,
+        rows_n,
+        rows_n,
+        rows_m,
+        np.inf,
+        1.0,
+        1.0,
+        1.0,
+        np.empty(plant._size),
+        rows_n,
+        rows_n,
+        rows_n,
+        rows_n,
+        rows_n,
+        rows_m,
+        rows_m,
+        rows_m,
+        np.zeros((1, 3)),
+        rows_m,
+        np.zeros(1),
+        rows_m,
+    )
