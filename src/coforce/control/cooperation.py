@@ -27,10 +27,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import pinocchio as pin
 
+from coforce import kernels
+from coforce.control import cooperation_kernels as _py_kernels
 from coforce.control.liu_arimoto import InvalidGain, _diag_pd
-from coforce.control.projection import pinv_and_rate
+from coforce.errors import ConstraintError, ModelError
+from coforce.models.rbd import PinocchioFrameArm, arm_arrays, pack_arm, unsupported
 from coforce.signals import NO_INFO, Command, Measurement, Step
 
 __all__ = [
@@ -39,6 +41,7 @@ __all__ = [
     "CooperativeArmController",
     "ArmPlan",
     "check_equal_gains",
+    "chain_backend",
 ]
 
 
@@ -111,20 +114,40 @@ class CooperationMemory:
     dF: np.ndarray  # (M,) ΔF = ∫ Δf dt (explicit law; zeros otherwise)
 
 
-def _pinv_rate(J: np.ndarray, Jd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """J⁺ and J̇⁺: right inverse for full row rank (M ≤ N), left inverse for full column rank."""
-    if J.shape[0] <= J.shape[1]:
-        return pinv_and_rate(J, Jd)
-    A = J.T @ J
-    Ai = np.linalg.inv(A)
-    Jp = Ai @ J.T
-    return Jp, Ai @ Jd.T - Ai @ (Jd.T @ J + J.T @ Jd) @ Jp
+def chain_backend(robots, inner_loop: str = "auto") -> tuple[bool, str | None]:
+    """(compiled, why not) for a closed chain of these arms (coforce.kernels): "compiled" (an
+    error, naming why, when an arm or the machine can not), "python", or "auto"."""
+    from coforce.kernels import BACKENDS, why_unavailable
+
+    if inner_loop not in BACKENDS:
+        raise ModelError(f"inner_loop must be one of {', '.join(BACKENDS)}, got {inner_loop!r}")
+    if inner_loop == "python":
+        return False, "inner_loop = 'python'"
+    why = why_unavailable()
+    for r in robots:
+        why = why or (None if unsupported(r) is None else f"robot {r.name!r}: {unsupported(r)}")
+    if why is not None and inner_loop == "compiled":
+        raise ModelError(f"inner_loop = 'compiled' is not possible: {why}")
+    return why is None, why
 
 
 class CooperativeArmController:
-    """Arm i's implicit or explicit cooperation law (module docstring); the controller contract."""
+    """Arm i's implicit or explicit cooperation law (module docstring); the controller contract.
 
-    def __init__(self, arm: int, chain, plan: ArmPlan, gains: CooperationGains, *, period_s: float):
+    The arithmetic is :func:`coforce.control.cooperation_kernels.law`, compiled or not
+    (``inner_loop``: "auto", "compiled" or "python", :mod:`coforce.kernels`; ``compiled`` says
+    which path runs, ``why_python`` why not the compiled one)."""
+
+    def __init__(
+        self,
+        arm: int,
+        chain,
+        plan: ArmPlan,
+        gains: CooperationGains,
+        *,
+        period_s: float,
+        inner_loop: str = "auto",
+    ):
         self.arm, self.chain, self.plan, self.gains, self.period_s = (
             int(arm),
             chain,
@@ -133,68 +156,85 @@ class CooperativeArmController:
             float(period_s),
         )
         self.robot = chain.mounts[arm].robot
-        self._data = self.robot.new_data()
         self._Ks = _diag_pd("K_s", gains.K_s, self.robot.n)
         if self._Ks.shape != (self.robot.n, self.robot.n):
             raise InvalidGain(f"K_s needs {self.robot.n} entries for arm {arm}")
         self.explicit = gains.lam is not None
         self._Kf = _diag_pd("K_f", gains.K_f, chain.m) if self.explicit else None
         # constant over the run: built once here, not every sample
-        self._eye = np.eye(self.robot.n)
+        self._Kf_law = self._Kf if self.explicit else np.zeros((chain.m, chain.m))
         self._g, self._beta = float(gains.gamma), float(gains.beta)
         self._lam = float(gains.lam or 0.0)
+        self.compiled, self.why_python = chain_backend([self.robot], inner_loop)
+        if self.compiled:
+            self._A = pack_arm(arm_arrays(self.robot))
+            self._k = kernels.compiled("coforce.control.cooperation_kernels")
+        else:  # its own Data
+            self._A, self._k = PinocchioFrameArm(self.robot), _py_kernels
+        self._out = 2 * self.robot.n + 4 * chain.m + 1
+        if self.compiled:  # compile (or load from numba's cache) at build time
+            self._law(0.0, Measurement(0.0, plan.q[0], plan.dq[0], plan.f_d), self.initial_memory())
 
     def initial_memory(self) -> CooperationMemory:
         return CooperationMemory(P=np.zeros(self.chain.m), dF=np.zeros(self.chain.m))
 
     def _law(self, t: float, y: Measurement, m: CooperationMemory):
-        g, beta, lam, explicit = self._g, self._beta, self._lam, self.explicit
         pl = self.plan
         k = pl.index(t)
-        q, dq = y.q, y.dq
-        J, Jd = self.chain.own_block(self.arm, q, dq)  # own joint state only
-        Jp, Jpd = _pinv_rate(J, Jd)
-        Qm = self._eye - Jp.dot(J)
-        Qd = -(Jpd.dot(J) + Jp.dot(Jd))
-        qd_k, dqd_k, p_k = pl.q[k], pl.dq[k], pl.p[k]
-        a = dqd_k - g * (q - qd_k)
-        b = pl.ddq[k] - g * (dq - dqd_k)
-        dP = m.P - pl.P[k]  # ΔP_i
-        Jdq = J.dot(dq)
-        dp = Jdq - p_k  # Δp_i
-        df = y.f - pl.f_d  # Δf, from this arm's own force sensor
-        if explicit:
-            w = p_k - beta * dP + lam * m.dF
-            wdot = pl.pdot[k] - beta * dp + lam * df
-        else:
-            w = p_k - beta * dP + 0.0
-            wdot = pl.pdot[k] - beta * dp + 0.0
-        dq_r = Qm.dot(a) + Jp.dot(w)
-        ddq_r = Qm.dot(b) + Qd.dot(a) + Jpd.dot(w) + Jp.dot(wdot)
-        s = dq - dq_r
-        f_ff = pl.f_d - (self._Kf.dot(m.dF) if explicit else 0.0)
-        model, data = self.robot.model, self._data
-        C = pin.computeCoriolisMatrix(model, data, q, dq)
-        tau = (
-            pin.rnea(model, data, q, dq, ddq_r) - (C + self._Ks).dot(s) - J.T.dot(f_ff)
-        )  # (A13)/(A22) per arm
-        T = self.period_s
-        m_next = CooperationMemory(
-            P=m.P + T * Jdq,
-            dF=m.dF + T * df if explicit else m.dF,
+        out = np.empty(self._out)
+        status = self._k.law(
+            self._A,
+            self.chain.G,
+            self.arm,
+            y.q,
+            y.dq,
+            y.f,
+            pl.q[k],
+            pl.dq[k],
+            pl.ddq[k],
+            pl.p[k],
+            pl.pdot[k],
+            pl.P[k],
+            pl.f_d,
+            m.P,
+            m.dF,
+            self._g,
+            self._beta,
+            self._lam,
+            self._Ks,
+            self._Kf_law,
+            self.explicit,
+            self.period_s,
+            out,
         )
-        return Command(tau=tau, robot=self.arm), m_next, s, dP, dp
+        if status:
+            raise ConstraintError(
+                f"t = {t:.6g} s: arm {self.arm}'s constraint Jacobian J_phi_i is rank-deficient"
+            )
+        n, M = self.robot.n, self.chain.m
+        o = 2 * n
+        m_next = CooperationMemory(
+            P=out[o + 2 * M + 1 : o + 3 * M + 1], dF=out[o + 3 * M + 1 : o + 4 * M + 1]
+        )
+        return Command(tau=out[:n], robot=self.arm), m_next, out
 
     def step(
         self, t: float, y: Measurement, m: CooperationMemory, /, *, want_info: bool = False
     ) -> Step:
         """One sample; with ``want_info`` the diagnostics: V (arm i's share of A36), s_i, ΔP_i,
         Δp_i."""
-        cmd, m_next, s, dP, dp = self._law(t, y, m)
+        cmd, m_next, out = self._law(t, y, m)
         if not want_info:
             return Step(cmd, m_next, NO_INFO)
-        H = pin.crba(self.robot.model, self._data, y.q)
-        V = 0.5 * float(s.dot(H).dot(s)) + (
-            0.5 * self._lam * float(m.dF.dot(m.dF)) if self.explicit else 0.0
-        )  # (A36)
-        return Step(cmd, m_next, {"V": V, "s": s, "dP": dP, "dp": dp})
+        n, M = self.robot.n, self.chain.m
+        o = 2 * n
+        return Step(
+            cmd,
+            m_next,
+            {
+                "V": float(out[o + 2 * M]),
+                "s": out[n:o],
+                "dP": out[o : o + M],
+                "dp": out[o + M : o + 2 * M],
+            },
+        )

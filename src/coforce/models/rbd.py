@@ -619,3 +619,108 @@ def arm_backend(robot, surface, inner_loop: str = "auto"):
         if inner_loop == "compiled":
             raise ModelError(f"inner_loop = 'compiled' is not possible: {why}")
     return False, PinocchioArm(robot), surface, why or "inner_loop = 'python'"
+
+
+# -- the full tool frame: pose, 6-D Jacobian and its rate (the closed chain of cooperating arms) --
+
+
+@kernel
+def _tool_frame(A, q, dq, R, o, z, w, v):
+    """x_E, R_E and the 6-D frame Jacobian J = [J_v; J_ω] (6, n) with its rate J̇, world axes
+    (LOCAL_WORLD_ALIGNED, as Pinocchio's): a revolute joint k that moves the tool contributes
+    J_ω[:, k] = z_k with rate ż_k = ω_k × z_k, a prismatic one nothing."""
+    n = q.shape[0]
+    p, Jv, Jdv = _tool(A, q, dq, R, o, z, w, v)
+    J = np.zeros((6, n))
+    Jd = np.zeros((6, n))
+    Rt = np.zeros((3, 3))
+    for r in range(3):
+        for k in range(n):
+            J[r, k] = Jv[r, k]
+            Jd[r, k] = Jdv[r, k]
+    e = A.ee_joint
+    if e < 0:
+        Rt[:, :] = A.ee_R
+        return p, Rt, J, Jd
+    for r in range(3):
+        for s in range(3):
+            Rt[r, s] = (
+                R[e, r, 0] * A.ee_R[0, s] + R[e, r, 1] * A.ee_R[1, s] + R[e, r, 2] * A.ee_R[2, s]
+            )
+    for k in range(n):
+        if A.above[e, k] == 1 and A.prismatic[k] == 0:
+            zx, zy, zz = z[k, 0], z[k, 1], z[k, 2]
+            wx, wy, wz = w[k, 0], w[k, 1], w[k, 2]
+            J[3, k], J[4, k], J[5, k] = zx, zy, zz
+            Jd[3, k] = wy * zz - wz * zy
+            Jd[4, k] = wz * zx - wx * zz
+            Jd[5, k] = wx * zy - wy * zx
+    return p, Rt, J, Jd
+
+
+@kernel
+def frame_plant_terms(A, q, dq):
+    """(x_E, R_E, J, J̇, H⁻¹, h = C q̇ + G) with the 6-D frame Jacobian J (:func:`_tool_frame`):
+    what the closed-chain plant needs of one arm (A4, A29)."""
+    R, o, z, w, v = _forward(A, q, dq)
+    p, Rt, J, Jd = _tool_frame(A, q, dq, R, o, z, w, v)
+    H, C, G = _bodies(A, q, dq, R, o, z, w, v, False)
+    return p, Rt, J, Jd, spd_inverse(H), C[:, 0] + G
+
+
+@kernel
+def frame_law_terms(A, q, dq):
+    """(x_E, R_E, J, J̇, H, C, h = C q̇ + G) with the 6-D frame Jacobian: what the cooperation
+    laws need of one arm (A13, A22 per arm)."""
+    R, o, z, w, v = _forward(A, q, dq)
+    p, Rt, J, Jd = _tool_frame(A, q, dq, R, o, z, w, v)
+    H, C, G = _bodies(A, q, dq, R, o, z, w, v, True)
+    return p, Rt, J, Jd, H, C, _mv(C, dq) + G
+
+
+@kernel
+def packed_frame_plant_terms(A, q, dq):
+    """:func:`frame_plant_terms` of the packed arm ``A`` = (floats, integers)."""
+    return frame_plant_terms(arm_view(A[0], A[1]), q, dq)
+
+
+@kernel
+def packed_frame_law_terms(A, q, dq):
+    """:func:`frame_law_terms` of the packed arm ``A`` = (floats, integers)."""
+    return frame_law_terms(arm_view(A[0], A[1]), q, dq)
+
+
+class PinocchioFrameArm(PinocchioArm):
+    """The Python path's :func:`frame_plant_terms` and :func:`frame_law_terms`, from Pinocchio
+    (its own Data). Not a kernel: the Python path only."""
+
+    def frame(self, q, dq):
+        """(x_E, R_E, J, J̇): the tool frame's kinematics alone (:func:`packed_frame`)."""
+        pin, model, data, fid = self._pin, self._model, self._data, self._fid
+        pin.computeJointJacobiansTimeVariation(model, data, q, dq)  # forward kinematics, J, J̇
+        M = pin.updateFramePlacement(model, data, fid)
+        J = pin.getFrameJacobian(model, data, fid, self._lwa)
+        Jd = pin.getFrameJacobianTimeVariation(model, data, fid, self._lwa)
+        return M.translation.copy(), M.rotation.copy(), J, Jd
+
+    def frame_plant_terms(self, q, dq):
+        p, Rt, J, Jd = self.frame(q, dq)
+        pin, model, data = self._pin, self._model, self._data
+        Minv = pin.computeMinverse(model, data, q)  # H⁻¹, armature included
+        return p, Rt, J, Jd, Minv, pin.nonLinearEffects(model, data, q, dq).copy()
+
+    def frame_law_terms(self, q, dq):
+        p, Rt, J, Jd = self.frame(q, dq)
+        pin, model, data = self._pin, self._model, self._data
+        C = pin.computeCoriolisMatrix(model, data, q, dq).copy()  # ½Ḣ + C (A4)
+        H = pin.crba(model, data, q)
+        H = np.triu(H) + np.triu(H, 1).T  # crba fills the upper triangle
+        return p, Rt, J, Jd, H, C, pin.nonLinearEffects(model, data, q, dq).copy()
+
+
+@kernel
+def packed_frame(A, q, dq):
+    """(x_E, R_E, J, J̇) of the packed arm ``A``: the tool frame's kinematics alone."""
+    Av = arm_view(A[0], A[1])
+    R, o, z, w, v = _forward(Av, q, dq)
+    return _tool_frame(Av, q, dq, R, o, z, w, v)

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from coforce.control.cooperation import CooperationMemory
 from coforce.errors import NumericalError
 from coforce.signals import GroupStep, Measurement
 from coforce.sim.guards import ReadingGuard
@@ -67,20 +68,18 @@ class CooperatingArms:
         return ArmsState(list(self.q0), list(self.dq0), list(self.tau_init))
 
     def _dynamics(self, q, dq, tau) -> tuple[tuple, np.ndarray]:
-        """(the first RK stage, the multiplier / wrist wrenches λ) under tau."""
-        if self.massive:
-            st = self.plant.first_stage(q, dq, tau)
-            return st, st[2]
-        st = self.plant.dynamics(q, dq, tau)
-        return st, st[1]
+        """(the first RK stage, the wrist wrenches λ) under tau (the object with mass)."""
+        st = self.plant.first_stage(q, dq, tau)
+        return st, st[2]
 
     def observe(self, s: ArmsState, t: float) -> list[Measurement]:
-        _, f_before = self._dynamics(s.q, s.dq, s.tau)
         L = len(s.q)
         if self.massive:  # each arm reads its own wrist wrench (MassiveObjectPlant.readings)
+            _, f_before = self._dynamics(s.q, s.dq, s.tau)
             reads, _ = self.plant.readings(s.q, f_before)
-        else:
-            reads = [f_before] * L
+        else:  # the terms of (q, q̇) at t_k, shared by the reading, the truth and the step
+            s.start = self.plant.prepare(np.concatenate(s.q), np.concatenate(s.dq))
+            reads = [self.plant.force(s.start, np.concatenate(s.tau))] * L
         return [
             Measurement(t, s.q[i].copy(), s.dq[i].copy(), reads[i].copy(), robot=i)
             for i in range(L)
@@ -88,21 +87,134 @@ class CooperatingArms:
 
     def truth(self, s: ArmsState, t: float, commands) -> dict[str, Any]:
         taus = list(commands)
-        s.start, f_after = self._dynamics(s.q, s.dq, taus)
         if self.massive:
+            s.start, f_after = self._dynamics(s.q, s.dq, taus)
             f_after = self.plant.readings(s.q, f_after)[1]
+            phi = self.plant.chain.terms(s.q, s.dq).phi
+        else:
+            f_after = self.plant.force(s.start, np.concatenate(taus))
+            phi = s.start.phi.copy()
         return {
             "q": np.concatenate(s.q),
             "dq": np.concatenate(s.dq),
             "tau": np.concatenate(taus),
             "f": f_after,
-            "phi": self.plant.chain.terms(s.q, s.dq).phi,
+            "phi": phi,
         }
 
     def check(self, truth: Mapping[str, Any], t: float) -> None:
         f = float(np.max(np.abs(truth["f"])))
         if not f <= self.max_force_N:
             raise NumericalError(f"diverged: force {f:.3g} > {self.max_force_N:g} N", time_s=t)
+
+    def fast_samples(self, group, log, guard: ReadingGuard, want_info: bool, T: float):
+        """The compiled inner loop for this plant, or None (the loop runs every sample itself):
+        a callable ``run(k, k_end, s, m, sig) -> (k', s', m')`` that runs the ordinary samples
+        k … k' − 1 (coforce.sim.coop_block). Only for the compiled massless chain, every arm's
+        law a compiled cooperation law (not a remote one) on plans of one grid, one integrator
+        step per period, the diagnostics logged, and the :class:`CoopLog`."""
+        from coforce.control.cooperation import CooperativeArmController
+
+        laws = getattr(group, "controllers", None)
+        plant = self.plant
+        if not (
+            want_info
+            and not self.massive
+            and getattr(plant, "compiled", False)
+            and type(group).__name__ == "Bank"
+            and isinstance(log, CoopLog)
+            and laws is not None
+            and len(laws) == len(self.q0)
+            and all(type(c) is CooperativeArmController and c.compiled for c in laws)
+            and len({(c.plan.dt_s, len(c.plan.q)) for c in laws}) == 1
+            and [c.plan for c in laws] == log.plans
+            and self._steps.of(T)[0] == 1
+            and all(float(c.period_s) == T for c in laws)
+        ):
+            return None
+        from coforce import kernels
+        from coforce.sim.multiarm_kernels import pack_arms
+
+        run_samples = kernels.compiled("coforce.sim.coop_block").run_samples
+        L, M = len(laws), plant.chain.m
+        nmax = max(c.robot.n for c in laws)
+        explicit = laws[0].explicit
+        if any(c.explicit != explicit for c in laws):
+            return None
+        law_arms = pack_arms([c._A for c in laws])
+        G_law = laws[0].chain.G
+        gamma = np.array([c._g for c in laws])
+        beta = np.array([c._beta for c in laws])
+        lam = np.array([c._lam for c in laws])
+        K_s = np.zeros((L, nmax, nmax))
+        for i, c in enumerate(laws):
+            K_s[i, : c.robot.n, : c.robot.n] = c._Ks
+        K_f = np.array([c._Kf_law for c in laws])
+        plans = [c.plan for c in laws]
+        Q_d, DQ_d, DDQ_d = (np.hstack([getattr(p, a) for p in plans]) for a in ("q", "dq", "ddq"))
+        p_d, pdot_d, P_d = (np.array([getattr(p, a) for p in plans]) for a in ("p", "pdot", "P"))
+        f_d = np.array([p.f_d for p in plans])
+        h = self._steps.of(T)[1]
+        st = np.empty(plant._size)
+
+        def run(k, k_end, s, m, sig):
+            q, dq, tau = np.concatenate(s.q), np.concatenate(s.dq), np.concatenate(s.tau)
+            P = np.array([mi.P for mi in m])
+            dF = np.array([mi.dF for mi in m])
+            f_last = np.empty(M)
+            k2 = run_samples(
+                plant._arms,
+                plant._G,
+                law_arms,
+                G_law,
+                k,
+                k_end,
+                T,
+                h,
+                *plant._ab,
+                q,
+                dq,
+                tau,
+                P,
+                dF,
+                gamma,
+                beta,
+                lam,
+                K_s,
+                K_f,
+                explicit,
+                plans[0].dt_s,
+                Q_d,
+                DQ_d,
+                DDQ_d,
+                p_d,
+                pdot_d,
+                P_d,
+                f_d,
+                guard.range_N,
+                self.max_force_N,
+                st,
+                f_last,
+                sig["q"],
+                sig["dq"],
+                sig["q_d"],
+                sig["tau"],
+                sig["f"],
+                sig["f_d"],
+                sig["phi"],
+                sig["V"],
+                sig["s_norm"],
+                sig["sum_dP"],
+            )
+            if k2 == k:
+                return k, s, m
+            for i in range(L):  # the last reading the guard saw
+                guard.good(i, f_last.copy())
+            split = plant._split
+            mem = [CooperationMemory(P=P[i].copy(), dF=dF[i].copy()) for i in range(L)]
+            return k2, ArmsState(split(q), split(dq), split(tau)), mem
+
+        return run
 
     def advance(self, s: ArmsState, commands, t: float, T: float) -> ArmsState:
         taus = list(commands)

@@ -30,12 +30,15 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from coforce import kernels
+from coforce.control.cooperation import chain_backend
 from coforce.errors import ConstraintError, NumericalError
+from coforce.models.rbd import PinocchioFrameArm, arm_arrays, pack_arm
 from coforce.models.robot import Robot
-from coforce.models.surfaces import RANK_TOL
 from coforce.models.vec3 import cross3, skew
+from coforce.sim import multiarm_kernels as _py
 
-__all__ = ["Mount", "ClosedChain", "MultiArmPlant", "ChainTerms"]
+__all__ = ["Mount", "ClosedChain", "MultiArmPlant", "ChainTerms", "ChainState"]
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
@@ -85,6 +88,16 @@ class ClosedChain:
         self.d = [R0.T @ (e.p - ee[0].p) for e in ee]  # d_j in arm 0's end-effector frame
         self.R0j = [R0.T @ e.R for e in ee]
         self.m = self.rows.size * (len(mounts) - 1)
+        #: the chain's geometry as the kernels take it (coforce.sim.multiarm_kernels)
+        self.G = (
+            np.array([m.base.rotation for m in mounts], float),
+            np.array([m.base.translation for m in mounts], float),
+            np.cumsum([0] + [m.robot.n for m in mounts]).astype(np.int64),
+            self.rows.astype(np.int64),
+            np.array(self.d, float),
+            np.array(self.R0j, float),
+        )
+        self._arms = [PinocchioFrameArm(m.robot) for m in mounts]  # the Python path's terms
 
     def ee(self, i: int, q: np.ndarray, dq: np.ndarray) -> _EE:
         """Arm i's end-effector pose, Jacobian and J̇q̇ in the world (base pose applied)."""
@@ -107,52 +120,21 @@ class ClosedChain:
         )
 
     def terms(self, q: list[np.ndarray], dq: list[np.ndarray]) -> ChainTerms:
-        ee = [self.ee(i, qi, dqi) for i, (qi, dqi) in enumerate(zip(q, dq))]
-        e0 = ee[0]
-        L, k = len(ee), self.rows.size
-        blocks = [np.zeros((self.m, m.robot.n)) for m in self.mounts]
-        phi, drift = np.zeros(self.m), np.zeros(self.m)
-        for j in range(1, L):
-            ej = ee[j]
-            rj = e0.R @ self.d[j]
-            sl = slice((j - 1) * k, j * k)
-            full_phi = np.concatenate(
-                [ej.p - e0.p - rj, pin.log3(ej.R @ (e0.R @ self.R0j[j]).T)]
-            )  # (A29)
-            B0 = np.vstack([-e0.J[:3] + skew(rj) @ e0.J[3:], -e0.J[3:]])
-            dr = np.concatenate(
-                [
-                    ej.Jdot_dq[:3]
-                    - e0.Jdot_dq[:3]
-                    + cross3(rj, e0.Jdot_dq[3:])
-                    - cross3(e0.w, cross3(e0.w, rj)),
-                    ej.Jdot_dq[3:] - e0.Jdot_dq[3:],
-                ]
-            )
-            phi[sl], drift[sl] = full_phi[self.rows], dr[self.rows]
-            blocks[j][sl] = ej.J[self.rows]
-            blocks[0][sl] = B0[self.rows]
+        """φ (A29), the blocks J_φi and the drift at (q, q̇): the kernel
+        :func:`coforce.sim.multiarm_kernels.chain_terms` (module docstring), run as Python."""
+        phi, B, drift = _py.chain_terms(self._arms, self.G, np.concatenate(q), np.concatenate(dq))
+        noff = self.G[2]
+        blocks = [B[:, noff[i] : noff[i + 1]].copy() for i in range(len(self.mounts))]
         return ChainTerms(phi=phi, blocks=blocks, drift=drift)
 
     def own_block(self, i: int, q_i: np.ndarray, dq_i: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(J_φi, J̇_φi), each (M, N_i), from arm i's *own* joint state only (module docstring):
         what a decentralized controller of arm i can compute. For arm 0,
-        d/dt([r_j]× J_0,ω) = [ω_0 × r_j]× J_0,ω + [r_j]× J̇_0,ω."""
-        e = self.ee(i, q_i, dq_i)
-        Jv, Jw, Jdv, Jdw = e.J[:3], e.J[3:], e.Jd[:3], e.Jd[3:]
-        k, n = self.rows.size, self.mounts[i].robot.n
-        B, Bd = np.zeros((self.m, n)), np.zeros((self.m, n))
-        for j in range(1, len(self.mounts)):
-            sl = slice((j - 1) * k, j * k)
-            if i == j:
-                B[sl], Bd[sl] = e.J[self.rows], e.Jd[self.rows]
-            elif i == 0:
-                rj = e.R @ self.d[j]
-                B[sl] = np.vstack([-Jv + skew(rj) @ Jw, -Jw])[self.rows]
-                Bd[sl] = np.vstack([-Jdv + skew(cross3(e.w, rj)) @ Jw + skew(rj) @ Jdw, -Jdw])[
-                    self.rows
-                ]
-        return B, Bd
+        d/dt([r_j]× J_0,ω) = [ω_0 × r_j]× J_0,ω + [r_j]× J̇_0,ω (the kernel
+        :func:`coforce.sim.multiarm_kernels.own_block`)."""
+        bR, bt, _, rows, d, _ = self.G
+        p, R, J, Jd = _py.to_world(bR[i], bt[i], *self._arms[i].frame(q_i, dq_i))
+        return _py.own_block(i, len(self.mounts), rows, d, R, J, Jd, dq_i)
 
     def wrenches(
         self, blocks_f_unused=None, *, q: list[np.ndarray], f: np.ndarray
@@ -172,8 +154,27 @@ class ClosedChain:
         return out
 
 
+class ChainState:
+    """Everything of the one KKT solve of all arms that depends on (q, q̇) but not on τ: the
+    kernels' flat buffer ``raw`` (:func:`coforce.sim.multiarm_kernels.terms_view`)."""
+
+    __slots__ = ("raw",)
+
+    def __init__(self, raw: np.ndarray):
+        self.raw = raw
+
+    @property
+    def phi(self) -> np.ndarray:
+        """(M,) φ (A29) at this state."""
+        return _py.terms_view(self.raw)[1]
+
+
 class MultiArmPlant:
-    """L arms in one closed chain (module docstring). State: lists q_i, q̇_i."""
+    """L arms in one closed chain (module docstring). State: lists q_i, q̇_i.
+
+    The arithmetic is :mod:`coforce.sim.multiarm_kernels`, compiled or not (``inner_loop``:
+    "auto", "compiled" or "python", :mod:`coforce.kernels`; ``compiled`` says which path runs,
+    ``why_python`` why not the compiled one)."""
 
     def __init__(
         self,
@@ -182,68 +183,88 @@ class MultiArmPlant:
         dt_s: float = 1e-3,
         baumgarte_alpha_per_s: float = 20.0,
         baumgarte_beta_per_s: float = 20.0,
+        inner_loop: str = "auto",
     ):
         self.chain = chain
         self.dt_s = dt_s
         self.alpha, self.beta = baumgarte_alpha_per_s, baumgarte_beta_per_s
-        self._data = [m.robot.new_data() for m in chain.mounts]  # the plant's own scratch
+        self._ab = (float(baumgarte_alpha_per_s), float(baumgarte_beta_per_s))
         self.sizes = [m.robot.n for m in chain.mounts]
+        robots = [m.robot for m in chain.mounts]
+        self.compiled, self.why_python = chain_backend(robots, inner_loop)
+        if self.compiled:
+            self._arms = _py.pack_arms([pack_arm(arm_arrays(r)) for r in robots])
+            self._k = kernels.compiled("coforce.sim.multiarm_kernels")
+        else:  # the plant's own Data
+            self._arms, self._k = [PinocchioFrameArm(r) for r in robots], _py
+        self._G = chain.G
+        L, self._nt = len(robots), int(sum(self.sizes))
+        self._size = _py.terms_size(L, chain.m, self._nt, max(self.sizes))
+        if self.compiled:
+            self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Compile (or load from numba's cache) every kernel now, at build time."""
+        z, st = np.zeros(self._nt), np.empty(self._size)
+        self._k.prepare(self._arms, self._G, z, z, *self._ab, st)
+        self._k.force(st, z, np.empty(self.chain.m))
+        self._k.solve(st, z)
+        self._k.step(
+            self._arms, self._G, st, z, z, z, 1e-3, *self._ab, np.empty(2 * self._nt + self.chain.m)
+        )
+
+    def _raise(self, status: int) -> None:
+        if status == _py.SINGULAR:
+            raise ConstraintError(
+                "the closed chain's constraint Jacobian is rank-deficient (singular arms or redundant rows)"
+            )
+        if status == _py.DIVERGED:
+            raise NumericalError("the arms' state became NaN/Inf")
+        raise NumericalError(
+            "NaN/Inf in the closed chain's dynamics (the state or the torque blew up)"
+        )
+
+    def prepare(self, q: np.ndarray, dq: np.ndarray) -> ChainState:
+        """The τ-independent part of the KKT solve at the stacked (q, q̇) (module docstring)."""
+        st = np.empty(self._size)
+        status = self._k.prepare(self._arms, self._G, q, dq, *self._ab, st)
+        if status:
+            self._raise(status)
+        return ChainState(st)
+
+    def force(self, st: ChainState, tau: np.ndarray) -> np.ndarray:
+        """The multiplier f under the stacked torques τ from prepared terms."""
+        f = np.empty(self.chain.m)
+        self._k.force(st.raw, tau, f)
+        return f
+
+    def _split(self, x: np.ndarray) -> list[np.ndarray]:
+        noff = self._G[2]
+        return [x[noff[i] : noff[i + 1]] for i in range(len(self.sizes))]
 
     def dynamics(
         self, q: list[np.ndarray], dq: list[np.ndarray], tau: list[np.ndarray]
     ) -> tuple[list[np.ndarray], np.ndarray]:
-        """(q̈_i per arm, f (M,)) from the one KKT system (Schur complement)."""
-        ct = self.chain.terms(q, dq)
-        a_free, HiJT = [], []
-        D = np.zeros((self.chain.m, self.chain.m))
-        Jdq = np.zeros(self.chain.m)
-        Ja = np.zeros(self.chain.m)
-        for i, mount in enumerate(self.chain.mounts):
-            model, data = mount.robot.model, self._data[i]
-            Minv = pin.computeMinverse(model, data, q[i])
-            af = pin.aba(model, data, q[i], dq[i], tau[i])  # H⁻¹(τ − Cq̇ − G), armature included
-            B = ct.blocks[i]
-            HB = Minv @ B.T
-            a_free.append(af)
-            HiJT.append(HB)
-            D += B @ HB
-            Jdq += B @ dq[i]
-            Ja += B @ af
-        rhs = -ct.drift - 2 * self.alpha * Jdq - self.beta**2 * ct.phi
-        w = np.linalg.eigvalsh(D)
-        if not w[0] > RANK_TOL * max(1.0, w[-1]):
-            raise ConstraintError(
-                "the closed chain's constraint Jacobian is rank-deficient (singular arms or redundant rows)"
-            )
-        f = np.linalg.solve(D, rhs - Ja)
-        return [af + HB @ f for af, HB in zip(a_free, HiJT)], f
+        """(q̈_i per arm, f (M,)) from the one KKT system (Schur complement): the kernels
+        :func:`coforce.sim.multiarm_kernels.prepare` and :func:`~coforce.sim.multiarm_kernels.solve`."""
+        st = self.prepare(np.concatenate(q), np.concatenate(dq))
+        ddq, f = self._k.solve(st.raw, np.concatenate(tau))
+        return self._split(ddq), f
 
-    def step(self, q, dq, tau, h, *, start=None):
-        """RK4 step of all arms with τ held; returns (q, q̇, f at the start). ``start``:
-        ``dynamics(q, dq, tau)`` if already computed (the first stage)."""
-
-        def acc(qq, vv):
-            return self.dynamics(qq, vv, tau)
-
-        add = lambda xs, ys, c: [x + c * y for x, y in zip(xs, ys)]  # noqa: E731
-        a1, f1 = acc(q, dq) if start is None else start
-        v2 = add(dq, a1, h / 2)
-        a2, _ = acc(add(q, dq, h / 2), v2)
-        v3 = add(dq, a2, h / 2)
-        a3, _ = acc(add(q, v2, h / 2), v3)
-        v4 = add(dq, a3, h)
-        a4, _ = acc(add(q, v3, h), v4)
-        qn = [
-            qi + (h / 6) * (d1 + 2 * d2 + 2 * d3 + d4)
-            for qi, d1, d2, d3, d4 in zip(q, dq, v2, v3, v4)
-        ]
-        vn = [
-            vi + (h / 6) * (b1 + 2 * b2 + 2 * b3 + b4)
-            for vi, b1, b2, b3, b4 in zip(dq, a1, a2, a3, a4)
-        ]
-        if not all(np.all(np.isfinite(x)) for x in qn + vn):
-            raise NumericalError("the arms' state became NaN/Inf")
-        return qn, vn, f1
+    def step(self, q, dq, tau, h, *, start: ChainState | None = None):
+        """RK4 step of all arms with τ held; returns (q, q̇, f at the start) (the kernel
+        :func:`coforce.sim.multiarm_kernels.step`). ``start``: :meth:`prepare` of (q, dq) if
+        already computed."""
+        qc, vc = np.concatenate(q), np.concatenate(dq)
+        st = start if start is not None else self.prepare(qc, vc)
+        out = np.empty(2 * self._nt + self.chain.m)
+        status = self._k.step(
+            self._arms, self._G, st.raw, qc, vc, np.concatenate(tau), h, *self._ab, out
+        )
+        if status:
+            self._raise(status)
+        n = self._nt
+        return self._split(out[:n]), self._split(out[n : 2 * n]), out[2 * n :]
 
 
 @dataclass(frozen=True)

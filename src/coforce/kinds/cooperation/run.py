@@ -18,10 +18,11 @@ import pinocchio as pin
 from coforce.control.cooperation import (
     CooperationGains,
     CooperativeArmController,
+    chain_backend,
     check_equal_gains,
 )
 from coforce.control.liu_arimoto import InvalidGain
-from coforce.errors import CoforceError, ScenarioError
+from coforce.errors import CoforceError, ModelError, ScenarioError
 from coforce.kinds.base import Outcome
 from coforce.kinds.cooperation.plans import cooperative_plans
 from coforce.kinds.cooperation.schema import CoopScenario
@@ -150,8 +151,20 @@ def build_cooperation(sc: CoopScenario, *, source: str = "scenario"):
             for i in range(L)
         ]
         check_equal_gains(gains, experimental=sc.gains.experimental_unequal_gains)
+    except InvalidGain as exc:
+        raise ScenarioError(str(exc), source=source, field="gains") from None
+    inner_loop = sc.sim.inner_loop
+    if inner_loop == "compiled":
+        try:
+            chain_backend([m.robot for m in mounts], "compiled")
+        except ModelError as exc:
+            raise ScenarioError(str(exc), source=source, field="sim.inner_loop") from None
+    try:
         ctls = [
-            CooperativeArmController(i, chain, plans[i], gains[i], period_s=T) for i in range(L)
+            CooperativeArmController(
+                i, chain, plans[i], gains[i], period_s=T, inner_loop=inner_loop
+            )
+            for i in range(L)
         ]
     except InvalidGain as exc:
         raise ScenarioError(str(exc), source=source, field="gains") from None
@@ -167,7 +180,7 @@ def build_cooperation(sc: CoopScenario, *, source: str = "scenario"):
         )
     else:
         plant = MultiArmPlant(
-            ClosedChain(mounts, q_ref, rows=tuple(a.rows))
+            ClosedChain(mounts, q_ref, rows=tuple(a.rows)), inner_loop=inner_loop
         )  # its own chain and Data
     J = np.hstack(chain.terms([p.q[0] for p in plans], [np.zeros(robot.n)] * L).blocks)
     rng = np.random.default_rng(sc.scenario.seed)
@@ -285,7 +298,29 @@ def execute_cooperation(setup: CoopSetup, *, remote=None) -> Outcome:
     )
     joints = [joint_names(m.robot) for m in setup.plant.chain.mounts]
     res.trajectory.name_stacked({k: joints for k in ("q", "dq", "q_d", "tau")})
-    return Outcome.of(res)
+    out = Outcome.of(res)
+    out.meta["inner_loop"] = coop_inner_loop(setup.plant, setup.controllers)
+    return out
+
+
+def coop_inner_loop(plant, controllers) -> dict:
+    """Which path the plant and the arms' laws ran (coforce.kernels) and why not the compiled
+    one."""
+    out = {}
+    if hasattr(plant, "compiled"):
+        out["plant"] = "compiled" if plant.compiled else "python"
+        if not plant.compiled:
+            out["plant_why_python"] = plant.why_python
+    else:
+        out["plant"] = "python"
+        out["plant_why_python"] = "the object has mass (its plant runs as Python)"
+    laws = [c for c in controllers if hasattr(c, "compiled")]
+    if laws:
+        out["controller"] = "compiled" if all(c.compiled for c in laws) else "python"
+        why = next((c.why_python for c in laws if not c.compiled), None)
+        if why is not None:
+            out["controller_why_python"] = why
+    return out
 
 
 def coop_run_metrics(setup: CoopSetup, out: Outcome) -> dict:

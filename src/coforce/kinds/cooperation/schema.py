@@ -139,6 +139,13 @@ class CoopInitialSpec(Strict):
     """Standard deviation per joint of the random initial joint-velocity error (seeded by scenario.seed), before its projection."""
 
 
+class CoopSimSpec(Strict):
+    """How the simulation is evaluated."""
+
+    inner_loop: Literal["auto", "compiled", "python"] = "auto"
+    """How the closed-chain plant and the arms' laws are evaluated (coforce.kernels; one source, two paths): "compiled" (numba; the rigid-body terms from coforce's compiled algorithms), "python" (the same code run by the interpreter, the rigid-body terms from Pinocchio), "auto" (compiled when the arms have revolute or prismatic joints only, else python). An object with mass runs its plant as Python. Both paths give the same run to 1e-9."""
+
+
 class CoopScenario(Strict):
     """Several arms holding one object, each with its own decentralized controller
     (Liu & Arimoto 1996, Sec. 6; docs/theory.md A.6)."""
@@ -157,6 +164,8 @@ class CoopScenario(Strict):
     """The initial velocity error."""
     object: ObjectSpec = ObjectSpec()
     """The held object's mass (massless by default)."""
+    sim: CoopSimSpec = CoopSimSpec()
+    """How the simulation is evaluated (the compiled inner loop or the Python path)."""
     control: PeriodTable = {"period_s": 1e-3}
     """period_s: the controllers' sample period, also the plant's step; a [control] table must give it [s]."""
     claims: list[Claim] = []
