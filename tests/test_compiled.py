@@ -165,3 +165,63 @@ def test_both_paths_give_the_same_run(name, tmp_path):
         scale = max(1.0, float(np.nanmax(np.abs(x), initial=0.0)))
         same_nan = np.array_equal(np.isnan(x), np.isnan(y))
         assert same_nan and float(np.nanmax(np.abs(x - y), initial=0.0)) <= TOL * scale, k
+
+
+# -- the cooperation kind (several arms in one closed chain) ---------------------------------
+
+
+@pytest.mark.parametrize("robot", _arms(), ids=lambda r: r.name)
+def test_tool_frame_terms_equal_pinocchio(robot):
+    """The full tool frame of the closed chain's arms (rbd.frame_*): R_E and the 6-D frame
+    Jacobian with its rate, against Pinocchio's LOCAL_WORLD_ALIGNED ones."""
+    R = kernels.compiled("coforce.models.rbd")
+    A = rbd.pack_arm(rbd.arm_arrays(robot))
+    P = rbd.PinocchioFrameArm(robot)
+    rng = np.random.default_rng(11)
+    for _ in range(5):
+        q = rng.uniform(-2, 2, robot.n)
+        dq = rng.uniform(-2, 2, robot.n)
+        for got, want in (
+            (R.packed_frame_law_terms(A, q, dq), P.frame_law_terms(q, dq)),
+            (R.packed_frame_plant_terms(A, q, dq), P.frame_plant_terms(q, dq)),
+            (R.packed_frame(A, q, dq), P.frame(q, dq)),
+        ):
+            assert len(got) == len(want)
+            for i, (x, y) in enumerate(zip(got, want)):
+                scale = max(1.0, float(np.abs(y).max()))
+                assert np.abs(x - y).max() < 1e-10 * scale, i
+
+
+#: the shipped cooperation scenarios (all of them have a compiled path)
+COOPERATION_SCENARIOS = [n for n in DURATIONS if n.startswith("cooperation")]
+
+
+@pytest.mark.parametrize("name", sorted(COOPERATION_SCENARIOS))
+def test_both_paths_give_the_same_cooperation_run(name, tmp_path):
+    if "pandas" in name:
+        from coforce.models import zoo
+
+        try:
+            zoo.robots_folder()
+        except Exception:
+            pytest.skip("example-robot-data (the robots extra) is not installed")
+    test_both_paths_give_the_same_run(name, tmp_path)
+
+
+@pytest.mark.parametrize("name", ["cooperation-puma-explicit", "cooperation-three-arms"])
+def test_the_cooperation_runs_take_the_compiled_inner_loop(name):
+    """The shipped chains run their ordinary samples in compiled code (coforce.sim.coop_block),
+    not sample by sample in Python."""
+    from coforce.control.base import as_group
+    from coforce.kinds.pipeline import load_and_build
+    from coforce.scenarios.library import library_path
+    from coforce.sim.cooperation_simulate import CooperatingArms, CoopLog
+    from coforce.sim.guards import ReadingGuard
+
+    setup, _ = load_and_build(str(library_path(name)), ["sim.inner_loop='compiled'"])
+    arms = CooperatingArms(setup.plant, q0=setup.q0, dq0=setup.dq0)
+    laws = setup.controllers
+    group = as_group(laws)
+    log = CoopLog([c.plan for c in laws])
+    assert arms.fast_samples(group, log, ReadingGuard(len(laws)), True, group.period_s)
+    assert arms.fast_samples(group, log, ReadingGuard(len(laws)), False, group.period_s) is None

@@ -150,25 +150,7 @@ def run_bench(*, quick: bool = False, progress=None) -> dict:
     stage("planar load")
     out.update(_grasp_bench(quick))
     stage("two-PUMA cooperation")
-    # two PUMA 560 in a closed chain (Liu & Arimoto 1996, Sec. 6), explicit cooperation law
-    from coforce.sim.cooperation_simulate import simulate_cooperation
-
-    coop, _ = load_and_build(
-        str(library_path("cooperation-puma-explicit")),
-        [f"scenario.duration_s={0.5 if quick else 1.0}"],
-    )
-    sc = coop.scenario
-    res = simulate_cooperation(
-        coop.plant, coop.controllers, q0=coop.q0, dq0=coop.dq0, duration_s=sc.scenario.duration_s
-    )
-    out["two-PUMA cooperation, explicit, 1 kHz, RK4 1 ms"] = {
-        "median": sc.scenario.duration_s / res.wall_time_s,
-        "min": sc.scenario.duration_s / res.wall_time_s,
-        "max": sc.scenario.duration_s / res.wall_time_s,
-        "simulated_s": sc.scenario.duration_s,
-        "runs": 1,
-        "max_constraint_residual": float(np.max(np.abs(res.trajectory["phi"]))),
-    }
+    out.update(_cooperation_bench(quick))
     stage("rigid-grasp laws")
     out.update(_law_bench(quick))
     stage("batched scenarios")
@@ -276,6 +258,47 @@ def _inner_loop_bench(quick: bool) -> dict:
         },
         "one arm, the Python path / the compiled inner loop (same run)": {
             "ratio": p / c,
+        },
+    }
+
+
+def _cooperation_bench(quick: bool) -> dict:
+    """Two PUMA 560 in a closed chain (Liu & Arimoto 1996, Sec. 6), explicit cooperation law,
+    1 kHz, RK4 1 ms: the compiled inner loop and the Python path, interleaved in this run
+    (target: the compiled loop at 10x real time or more)."""
+    from coforce.kinds.pipeline import load_and_build
+    from coforce.scenarios.library import library_path
+    from coforce.sim.cooperation_simulate import simulate_cooperation
+
+    dur, reps = (0.5, 3) if quick else (1.0, 5)
+    setups = {
+        mode: load_and_build(
+            str(library_path("cooperation-puma-explicit")),
+            [f"scenario.duration_s={dur}", f"sim.inner_loop={mode!r}"],
+        )[0]
+        for mode in ("compiled", "python")
+    }
+    rtf = {"compiled": [], "python": []}
+    resid = 0.0
+    for _ in range(reps):
+        for mode, coop in setups.items():
+            res = simulate_cooperation(
+                coop.plant, coop.controllers, q0=coop.q0, dq0=coop.dq0, duration_s=dur
+            )
+            rtf[mode].append(dur / res.wall_time_s)
+            resid = max(resid, float(np.max(np.abs(res.trajectory["phi"]))))
+    c, p = statistics.median(rtf["compiled"]), statistics.median(rtf["python"])
+    return {
+        "two-PUMA cooperation, explicit, 1 kHz, RK4 1 ms": {
+            "median": c,
+            "min": min(rtf["compiled"]),
+            "max": max(rtf["compiled"]),
+            "target": 10.0,
+            "python_median": p,
+            "compiled_over_python": c / p,
+            "simulated_s": dur,
+            "runs": reps,
+            "max_constraint_residual": resid,
         },
     }
 

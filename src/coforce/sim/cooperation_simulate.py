@@ -159,8 +159,8 @@ class CooperatingArms:
 
         def run(k, k_end, s, m, sig):
             q, dq, tau = np.concatenate(s.q), np.concatenate(s.dq), np.concatenate(s.tau)
-            P = np.array([mi.P for mi in m])
-            dF = np.array([mi.dF for mi in m])
+            P = np.array([mi.P for mi in m], float).reshape(L, M)
+            dF = np.array([mi.dF for mi in m], float).reshape(L, M)
             f_last = np.empty(M)
             k2 = run_samples(
                 plant._arms,
@@ -214,6 +214,13 @@ class CooperatingArms:
             mem = [CooperationMemory(P=P[i].copy(), dF=dF[i].copy()) for i in range(L)]
             return k2, ArmsState(split(q), split(dq), split(tau)), mem
 
+        # compile (or load from numba's cache) now, before the run's clock starts: no samples
+        Nt = sum(self.plant.sizes)
+        vec = {n: np.empty((1, Nt)) for n in ("q", "dq", "q_d", "tau")}
+        vec.update({n: np.empty((1, M)) for n in ("f", "f_d", "phi", "sum_dP")})
+        vec.update({n: np.empty(1) for n in ("V", "s_norm")})
+        s0 = ArmsState(list(self.q0), list(self.dq0), list(self.tau_init))
+        run(0, 0, s0, [c.initial_memory() for c in laws], vec)
         return run
 
     def advance(self, s: ArmsState, commands, t: float, T: float) -> ArmsState:
