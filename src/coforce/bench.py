@@ -270,7 +270,7 @@ def _cooperation_bench(quick: bool) -> dict:
     from coforce.scenarios.library import library_path
     from coforce.sim.cooperation_simulate import simulate_cooperation
 
-    dur, reps = (0.5, 3) if quick else (1.0, 5)
+    dur, reps = (0.5, 1) if quick else (1.0, 5)
     setups = {
         mode: load_and_build(
             str(library_path("cooperation-puma-explicit")),

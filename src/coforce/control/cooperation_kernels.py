@@ -17,6 +17,52 @@ from coforce.models.surfaces import RANK_TOL
 
 OK, SINGULAR = 0, 2
 
+
+@kernel
+def jacobi_extremes(D):
+    """(λ_min, λ_max) of a small symmetric D by cyclic Jacobi rotations (to round-off): the
+    compiled twin's eigenvalue test, where LAPACK's call costs ten times the arithmetic of a
+    6 × 6 matrix."""
+    A = D.copy()
+    n = A.shape[0]
+    fro = 0.0
+    for i in range(n):
+        for j in range(n):
+            fro += A[i, j] * A[i, j]
+    for _ in range(30):
+        off = 0.0
+        for i in range(n):
+            for j in range(i + 1, n):
+                off += A[i, j] * A[i, j]
+        if not off > 1e-30 * fro:  # |off-diagonal| below 1e-15 |D| (also stops on NaN)
+            break
+        for p in range(n - 1):
+            for q in range(p + 1, n):
+                apq = A[p, q]
+                if apq == 0.0:
+                    continue
+                theta = (A[q, q] - A[p, p]) / (2.0 * apq)
+                t = 1.0 / (abs(theta) + np.sqrt(theta * theta + 1.0))
+                if theta < 0.0:
+                    t = -t
+                c = 1.0 / np.sqrt(t * t + 1.0)
+                s = t * c
+                for k in range(n):
+                    akp, akq = A[k, p], A[k, q]
+                    A[k, p] = c * akp - s * akq
+                    A[k, q] = s * akp + c * akq
+                for k in range(n):
+                    apk, aqk = A[p, k], A[q, k]
+                    A[p, k] = c * apk - s * aqk
+                    A[q, k] = s * apk + c * aqk
+    lo, hi = A[0, 0], A[0, 0]
+    for i in range(1, n):
+        lo, hi = min(lo, A[i, i]), max(hi, A[i, i])
+    if not np.isfinite(fro):
+        return np.nan, np.nan
+    return lo, hi
+
+
 COMPILED = globals().get("__coforce_compiled__", False)
 if COMPILED:
     from coforce.kernels import compiled as _compiled
@@ -24,11 +70,38 @@ if COMPILED:
     rb_law_terms = _compiled("coforce.models.rbd").packed_frame_law_terms
     _r = _compiled("coforce.models.rbd")
     mm, mv, vv = _r._mm, _r._mv, _r._vv  # small products by loops (BLAS calls cost more)
+    _spd_inverse = _r.spd_inverse
+
+    @kernel
+    def checked_inverse(D, tol, relative):
+        """(λ_min(D) > tol · (max(1, λ_max(D)) if relative else 1), D⁻¹) for a small symmetric
+        D, without LAPACK (its calls cost ten times the arithmetic of a 6 × 6 matrix): D⁻¹ by
+        Cholesky, and the test decided by the bounds λ_min ≥ 1/‖D⁻¹‖_∞, λ_max ≤ ‖D‖_∞ where
+        they suffice, by Jacobi's eigenvalues where they do not."""
+        Di = _spd_inverse(D)
+        n = D.shape[0]
+        a, b = 0.0, 0.0
+        for i in range(n):
+            ra, rb = 0.0, 0.0
+            for j in range(n):
+                ra += abs(Di[i, j])
+                rb += abs(D[i, j])
+            a, b = max(a, ra), max(b, rb)
+        if a == a and a > 0.0 and 1.0 / a > tol * (max(1.0, b) if relative else 1.0):
+            return True, Di
+        lo, hi = jacobi_extremes(D)
+        return lo > tol * (max(1.0, hi) if relative else 1.0), Di
+
 else:
     mm = mv = vv = np.dot
 
     def rb_law_terms(A, q, dq):
         return A.frame_law_terms(q, dq)
+
+    def checked_inverse(D, tol, relative):
+        w = np.linalg.eigvalsh(D)
+        ok = w[0] > tol * (max(1.0, w[-1]) if relative else 1.0)
+        return ok, (np.linalg.inv(D) if ok else D)
 
 
 @kernel
@@ -91,15 +164,15 @@ def pinv_rate(J, Jd):
     M, N = J.shape
     if M <= N:
         A = mm(J, J.T)
-        if not np.linalg.eigvalsh(A)[0] > RANK_TOL:
+        ok, Ai = checked_inverse(A, RANK_TOL, False)
+        if not ok:
             return SINGULAR, J.T.copy(), Jd.T.copy()
-        Ai = np.linalg.inv(A)
         Jp = mm(J.T, Ai)  # (A7)
         return OK, Jp, mm(Jd.T, Ai) - mm(Jp, mm(mm(Jd, J.T) + mm(J, Jd.T), Ai))
     A = mm(J.T, J)
-    if not np.linalg.eigvalsh(A)[0] > RANK_TOL:
+    ok, Ai = checked_inverse(A, RANK_TOL, False)
+    if not ok:
         return SINGULAR, J.T.copy(), Jd.T.copy()
-    Ai = np.linalg.inv(A)
     Jp = mm(Ai, J.T)
     return OK, Jp, mm(Ai, Jd.T) - mm(Ai, mm(mm(Jd.T, J) + mm(J.T, Jd), Jp))
 

@@ -56,6 +56,7 @@ else:
 
 
 to_world, own_block = _own.to_world, _own.own_block  # the arms' own blocks, as the laws see them
+checked_inverse = _own.checked_inverse
 
 
 def pack_arms(packed: list) -> tuple:
@@ -197,10 +198,10 @@ def prepare(arms, G, q, dq, al, be, st):
     rhs[:] = -drift - (2 * al) * Jdq - (be * be) * phi
     if not (finite and _finite(D) and _finite(rhs)):
         return NONFINITE
-    w = np.linalg.eigvalsh(D)
-    if not w[0] > RANK_TOL * max(1.0, w[-1]):
+    ok, Di = checked_inverse(D, RANK_TOL, True)
+    if not ok:
         return SINGULAR
-    Dinv[:, :] = np.linalg.inv(D)
+    Dinv[:, :] = Di
     return OK
 
 
