@@ -279,12 +279,15 @@ def _cooperation_bench(quick: bool) -> dict:
         for mode in ("compiled", "python")
     }
     rtf = {"compiled": [], "python": []}
+    cpu = {"compiled": [], "python": []}  # in this process's CPU time: less sensitive to load
     resid = 0.0
     for _ in range(reps):
         for mode, coop in setups.items():
+            c0 = time.process_time()
             res = simulate_cooperation(
                 coop.plant, coop.controllers, q0=coop.q0, dq0=coop.dq0, duration_s=dur
             )
+            cpu[mode].append(dur / max(time.process_time() - c0, 1e-9))
             rtf[mode].append(dur / res.wall_time_s)
             resid = max(resid, float(np.max(np.abs(res.trajectory["phi"]))))
     c, p = statistics.median(rtf["compiled"]), statistics.median(rtf["python"])
@@ -296,6 +299,8 @@ def _cooperation_bench(quick: bool) -> dict:
             "target": 10.0,
             "python_median": p,
             "compiled_over_python": c / p,
+            "cpu_time_median": statistics.median(cpu["compiled"]),
+            "python_cpu_time_median": statistics.median(cpu["python"]),
             "simulated_s": dur,
             "runs": reps,
             "max_constraint_residual": resid,
