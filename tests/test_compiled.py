@@ -225,3 +225,18 @@ def test_the_cooperation_runs_take_the_compiled_inner_loop(name):
     log = CoopLog([c.plan for c in laws])
     assert arms.fast_samples(group, log, ReadingGuard(len(laws)), True, group.period_s)
     assert arms.fast_samples(group, log, ReadingGuard(len(laws)), False, group.period_s) is None
+
+
+def test_a_cooperation_file_asking_for_the_compiled_path_where_it_can_not_run_is_refused(
+    monkeypatch,
+):
+    from coforce.errors import ScenarioError
+    from coforce.kinds.pipeline import load_and_build
+    from coforce.scenarios.library import library_path
+
+    monkeypatch.setenv("COFORCE_INNER_LOOP", "python")  # the machine can not
+    path = str(library_path("cooperation-planar-implicit"))
+    with pytest.raises(ScenarioError, match="sim.inner_loop.*COFORCE_INNER_LOOP=python"):
+        load_and_build(path, ["sim.inner_loop='compiled'"])
+    setup, _ = load_and_build(path, [])  # auto: Python
+    assert not setup.plant.compiled and not any(c.compiled for c in setup.controllers)
