@@ -3,10 +3,11 @@ tests/golden.py, gives the metrics recorded in tests/golden_metrics.json before 
 redesign (by tools/record_golden.py on the main of 2026-12-16), every number equal to 1e-9
 relative (timings excluded), on the Python path (coforce.kernels).
 
-One exception: a constraint residual (a metric named ``*residual*``) is round-off, |φ| ≈ 1e-12
-m, so it keeps no relative digits under a reordering of the arithmetic (the compiled inner
-loop's, coforce.kernels); it is compared absolutely, to RESIDUAL_ATOL, a millionth of a
-micrometre and nine orders below the plant's own limit (max_residual = 1e-3)."""
+One exception: a metric that is round-off by construction — a constraint residual (named
+``*residual*``, |φ| ≈ 1e-12 m) and the cooperation's ``sum_dP_max`` (the sum over the arms of
+the internal-force integrals, zero in exact arithmetic, ≈ 1e-11) — keeps no relative digits
+under a reordering of the arithmetic (the kernels of coforce.kernels); it is compared
+absolutely, to ROUNDOFF_ATOL, many orders below what its claims require (1e-9)."""
 
 from __future__ import annotations
 
@@ -21,7 +22,8 @@ from golden import DURATIONS, REAL_TIME, comparable
 
 GOLDEN = json.loads((Path(__file__).parent / "golden_metrics.json").read_text())
 RTOL = 1e-9
-RESIDUAL_ATOL = 1e-14  # [m] (module docstring)
+ROUNDOFF_ATOL = 1e-14  # (module docstring)
+ROUNDOFF = ("residual", "sum_dP_max")
 
 
 def _diff(path: str, want, got, out: list[str]) -> None:
@@ -39,7 +41,8 @@ def _diff(path: str, want, got, out: list[str]) -> None:
         for i, (a, b) in enumerate(zip(want, got)):
             _diff(f"{path}[{i}]", a, b, out)
     elif isinstance(want, float) and isinstance(got, (int, float)) and not isinstance(got, bool):
-        atol = RESIDUAL_ATOL if "residual" in path.rsplit(".", 1)[-1] else 0.0
+        leaf = path.rsplit(".", 1)[-1]
+        atol = ROUNDOFF_ATOL if any(r in leaf for r in ROUNDOFF) else 0.0
         if not (
             math.isclose(want, got, rel_tol=RTOL, abs_tol=atol)
             or (math.isnan(want) and math.isnan(got))
