@@ -37,16 +37,20 @@ Implementation: every per-robot law is a row-wise function on stacked arrays (a 
 robot axis, no operation mixes rows). A per-robot controller calls it with one row; a
 :class:`RobotBank` calls it with all rows at once (the same function, so it is the same law),
 which is how N = 1000 robots stay fast. Integrators use the rectangle rule at the period.
+The arithmetic of every law is :mod:`coforce.control.rigid_grasp_kernels`, run by the
+interpreter or compiled (a bank's ``inner_loop``; :mod:`coforce.kernels`).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from coforce.models.grasp import _ROT90, Grasp
+from coforce import kernels
+from coforce.control import rigid_grasp_kernels as _py_kernels
+from coforce.control.rigid_grasp_kernels import grasp_backend
+from coforce.models.grasp import Grasp
 from coforce.signals import NO_INFO, Command, GroupStep, Measurement, StackedMeasurements, Step
 from coforce.trajectories.load import LoadPlan
 
@@ -91,23 +95,23 @@ def desired_robot_states(
     return x_des, v_des
 
 
-def _desired(plan: LoadPlan, r: np.ndarray, clocks) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _desired(
+    plan: LoadPlan, r: np.ndarray, clocks, k=_py_kernels
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`desired_robot_states` and θ_des(t_i), the planned load angle at each robot's own
-    clock, shape (n,)."""
+    clock, shape (n,) (the kernel :func:`coforce.control.rigid_grasp_kernels.desired`)."""
     clocks = np.asarray(clocks, float)
     if clocks.size == 1 or np.all(
         clocks == clocks.flat[0]
     ):  # one robot, or synchronous clocks: one scalar plan lookup
         p, v, _ = plan.at(float(clocks.flat[0]))
-        c, s = math.cos(p[0]), math.sin(p[0])
-        rho = r.dot(np.array([[c, s], [-s, c]]))  # R(θ) r_i for every robot (row-wise)
-        return p[1:3] + rho, v[1:3] + v[0] * rho.dot(_ROT90), np.full(len(r), p[0])
-    p, v, _ = plan.at(clocks)  # (n, 3): each robot at its own clock
-    c, s = np.cos(p[:, 0]), np.sin(p[:, 0])
-    rho = np.column_stack([c * r[:, 0] - s * r[:, 1], s * r[:, 0] + c * r[:, 1]])
-    x_des = p[:, 1:3] + rho
-    v_des = v[:, 1:3] + v[:, 0:1] * np.column_stack([-rho[:, 1], rho[:, 0]])
-    return x_des, v_des, p[:, 0]
+        p, v = p.reshape(1, 3), v.reshape(1, 3)
+    else:
+        p, v, _ = plan.at(clocks.ravel())  # (n, 3): each robot at its own clock
+    n = len(r)
+    x_des, v_des, th = np.empty((n, 2)), np.empty((n, 2)), np.empty(n)
+    k.desired(r, np.ascontiguousarray(p), np.ascontiguousarray(v), x_des, v_des, th)
+    return x_des, v_des, th
 
 
 @dataclass(frozen=True)
@@ -130,41 +134,50 @@ class RobotPlan:
 # ----------------------------------------------------------------------------- row-wise laws
 # Every law: (P, x, v, f, x_des, v_des, th_des, memory, T) -> (F, memory); th_des (n,) is the
 # planned load angle at each robot's own clock (only the plan-frame squeeze uses it).
-def _pd(x, v, x_des, v_des, Kp, Kd):
-    return -Kp[:, None] * (x - x_des) - Kd[:, None] * (v - v_des)  # (B14)
+# The row-wise laws are the kernels of coforce.control.rigid_grasp_kernels; ``k`` is that module
+# or its compiled twin (the same source).
+def _pd(x, v, x_des, v_des, Kp, Kd, k=_py_kernels):
+    return k.pd(Kp, Kd, x, v, x_des, v_des)  # (B14)
 
 
-def _law_pd(P, x, v, f, x_des, v_des, th_des, mem, T):
+def _law_pd(P, x, v, f, x_des, v_des, th_des, mem, T, k=_py_kernels):
     """(B14) plus an optional constant feedforward (f_ff = 0 for identification)."""
-    return _pd(x, v, x_des, v_des, P["K_p"], P["K_d"]) + P["f_ff"], mem
+    return k.pd_ff(P["K_p"], P["K_d"], P["f_ff"], x, v, x_des, v_des), mem
 
 
-def _law_squeeze(P, x, v, f, x_des, v_des, th_des, z, T):
+def _law_squeeze(P, x, v, f, x_des, v_des, th_des, z, T, k=_py_kernels):
     """(B14) + (B20): F = F_m − k_I z + f_s,des, z ← z + T (f − f_s,des)."""
-    F = (
-        _pd(x, v, x_des, v_des, P["K_p"], P["K_d"]) - P["k_I"][:, None] * z + P["f_des"]
-    )  # (B11), (B20)
-    return F, z + T * (f - P["f_des"])
+    return k.squeeze(P["K_p"], P["K_d"], P["k_I"], P["f_des"], x, v, f, x_des, v_des, z, T)
 
 
-def _law_squeeze_plan(P, x, v, f, x_des, v_des, th_des, z, T):
+def _law_squeeze_plan(P, x, v, f, x_des, v_des, th_des, z, T, k=_py_kernels):
     """(B14) + (B20) with the setpoint turned by the robot's own planned load angle:
     f_set,i = R(θ_des(t_i)) f_s,des,i, F = F_m − k_I z + f_set, z ← z + T (f − f_set)."""
-    fd = P["f_des"]
-    f_set = np.cos(th_des)[:, None] * fd + np.sin(th_des)[:, None] * fd.dot(_ROT90)  # R(θ_des) f
-    F = _pd(x, v, x_des, v_des, P["K_p"], P["K_d"]) - P["k_I"][:, None] * z + f_set  # (B11), (B20)
-    return F, z + T * (f - f_set)
+    return k.squeeze_plan(
+        P["K_p"], P["K_d"], P["k_I"], P["f_des"], x, v, f, x_des, v_des, th_des, z, T
+    )
 
 
-def _law_admittance(P, x, v, f, x_des, v_des, th_des, mem, T):
+def _law_admittance(P, x, v, f, x_des, v_des, th_des, mem, T, k=_py_kernels):
     """Follower admittance (module docstring); F = f_s,des + PD to the reference (x_r, ẋ_r)."""
     xr, vr = mem
-    F = P["f_des"] - P["K_p"][:, None] * (x - xr) - P["K_d"][:, None] * (v - vr)
-    ar = (
-        -(f - P["f_des"]) - P["D_a"][:, None] * (vr - v_des) - P["K_a"][:, None] * (xr - x_des)
-    ) / P["M_a"][:, None]
-    vr_n = vr + T * ar
-    return F, (xr + T * vr_n, vr_n)
+    F, xr_n, vr_n = k.admittance(
+        P["K_p"],
+        P["K_d"],
+        P["f_des"],
+        P["M_a"],
+        P["D_a"],
+        P["K_a"],
+        x,
+        v,
+        f,
+        x_des,
+        v_des,
+        xr,
+        vr,
+        T,
+    )
+    return F, (xr_n, vr_n)
 
 
 class _PerRobot:
@@ -323,7 +336,14 @@ class RobotBank:
     (tests/test_rigid_grasp.py checks the bank against the per-robot controllers one by one).
     """
 
-    def __init__(self, controllers: list[_PerRobot], plan: LoadPlan, r: np.ndarray):
+    def __init__(
+        self,
+        controllers: list[_PerRobot],
+        plan: LoadPlan,
+        r: np.ndarray,
+        *,
+        inner_loop: str = "auto",
+    ):
         self.controllers = list(controllers)
         self.period_s = self.controllers[0].period_s
         if any(c.period_s != self.period_s for c in self.controllers):
@@ -339,6 +359,13 @@ class RobotBank:
             idx = np.array([i for i, c in enumerate(self.controllers) if type(c) is cls])
             ps = [self.controllers[i].params() for i in idx]
             self.groups.append((cls, idx, {k: np.concatenate([p[k] for p in ps]) for k in ps[0]}))
+        self.compiled, self.why_python = grasp_backend(inner_loop)
+        self._k = (
+            kernels.compiled("coforce.control.rigid_grasp_kernels")
+            if self.compiled
+            else _py_kernels
+        )
+        self._r = np.ascontiguousarray(self.r)
 
     def initial_memory(self):
         mems = []
@@ -357,12 +384,27 @@ class RobotBank:
         velocity, force); the commands are the rows of F (N, 2)."""
         ys = StackedMeasurements.stack(ys)
         clocks, x, v, f = ys.t, ys.q, ys.dq, ys.f
-        x_des, v_des, th_des = _desired(self.plan, self.r, clocks)
+        k = self._k
+        x_des, v_des, th_des = _desired(self.plan, self._r, clocks, k)
+        if len(self.groups) == 1:  # every robot under one law: no row selection
+            (cls, _, P), mem = self.groups[0], memory[0]
+            F, mg = cls.law(P, x, v, f, x_des, v_des, th_des, mem, self.period_s, k)
+            info = {"x_des": x_des, "v_des": v_des} if want_info else NO_INFO
+            return GroupStep(F, [mg], info)
         F = np.empty_like(x)
         out = []
         for (cls, idx, P), mem in zip(self.groups, memory):
             Fg, mg = cls.law(
-                P, x[idx], v[idx], f[idx], x_des[idx], v_des[idx], th_des[idx], mem, self.period_s
+                P,
+                x[idx],
+                v[idx],
+                f[idx],
+                x_des[idx],
+                v_des[idx],
+                th_des[idx],
+                mem,
+                self.period_s,
+                k,
             )
             F[idx] = Fg
             out.append(mg)

@@ -15,17 +15,17 @@ no 2N×2N matrix is formed, so the cost grows linearly with N (tests compare bot
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from coforce import kernels
+from coforce.control.rigid_grasp_kernels import grasp_backend
 from coforce.errors import NumericalError
 from coforce.models.grasp import Grasp
+from coforce.sim import grasp_kernels as _py_kernels
 
-__all__ = ["LoadParams", "GraspPlant"]
-
-_ROT90 = np.array([[0.0, 1.0], [-1.0, 0.0]])  # row vector (x, y) ↦ (−y, x)
+__all__ = ["LoadParams", "GraspPlant", "grasp_backend"]
 
 
 @dataclass(frozen=True)
@@ -49,7 +49,11 @@ class LoadParams:
 
 
 class GraspPlant:
-    """Integrates the rigid-grasp dynamics; ``accel`` gives (ẍ_c, f) for applied forces F (N, 2)."""
+    """Integrates the rigid-grasp dynamics; ``accel`` gives (ẍ_c, f) for applied forces F (N, 2).
+
+    The arithmetic is :mod:`coforce.sim.grasp_kernels`, compiled or not (``inner_loop``:
+    "auto" compiled when numba is available, "compiled" or "python"; :mod:`coforce.kernels`);
+    ``compiled`` says which path runs, ``why_python`` why not the compiled one."""
 
     def __init__(
         self,
@@ -59,6 +63,7 @@ class GraspPlant:
         *,
         dt_s: float = 1e-3,
         integrator: str = "rk4",
+        inner_loop: str = "auto",
     ):
         self.grasp = grasp
         self.m = np.broadcast_to(np.asarray(robot_mass_kg, float), (grasp.n,)).copy()  # (N,)
@@ -69,66 +74,75 @@ class GraspPlant:
         if integrator not in ("rk4", "euler"):
             raise ValueError("integrator must be 'rk4' or 'euler'")
         self.integrator = integrator
+        self._method = _py_kernels.RK4 if integrator == "rk4" else _py_kernels.EULER
         self._mcol = self.m[:, None]
         self._mr = self._mcol * grasp.r  # m_i r_i (load frame)
         self._mr_sum = self._mr.sum(axis=0)
-        self._ones = np.ones(grasp.n)
-        self._bc, self._bt = float(load.rot_damping_N_m_s), float(load.damping_N_s_m)
-        self._mtot = load.mass_kg + float(self.m.sum())
-        self._a = load.inertia_kgm2 + float(
-            np.sum(self.m * np.sum(grasp.r**2, axis=1))
-        )  # I_c + Σ m_i |r_i|²
+        self._r = np.ascontiguousarray(grasp.r, float)
+        a = load.inertia_kgm2 + float(np.sum(self.m * np.sum(grasp.r**2, axis=1)))
+        # the kernels' constants: b_c, b, m_c + Σm_i, I_c + Σm_i|r_i|², Σ m_i r_i
+        self._c = np.array(
+            [
+                load.rot_damping_N_m_s,
+                load.damping_N_s_m,
+                load.mass_kg + float(self.m.sum()),
+                a,
+                *self._mr_sum,
+            ]
+        )
+        self._bc, self._bt, self._mtot, self._a = (float(x) for x in self._c[:4])  # (the batch's)
         self._Bc = np.array([load.rot_damping_N_m_s, load.damping_N_s_m, load.damping_N_s_m])
+        self.compiled, self.why_python = grasp_backend(inner_loop)
+        self._k = kernels.compiled("coforce.sim.grasp_kernels") if self.compiled else _py_kernels
+        if self.compiled:
+            self._warm_up()
+
+    def _warm_up(self) -> None:
+        """Compile (or load from numba's cache) the kernels now, at build time."""
+        n, k = self.grasp.n, self._k
+        z3, F, a = np.zeros(3), np.zeros((n, 2)), np.empty(3)
+        k.accel(self._r, self.m, self._c, z3, z3, F, a, np.empty((n, 2)))
+        k.step(self._r, self.m, self._c, z3, z3, F, 1e-3, self._method, a, np.empty(6))
+        k.robot_states(self._r, z3, z3, np.empty((n, 2)), np.empty((n, 2)))
+        k.contact_angles(self._r, 0.0, F, np.empty(n))
+        k.kinetic_energy(self._r, self.m, 1.0, 1.0, z3, z3)
 
     def accel(self, xc: np.ndarray, vc: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(ẍ_c (3,), f (N, 2)) under applied forces F (N, 2): the 3×3 solve of the module docstring.
-
-        M_c + AᵀMA = [[a, b, c], [b, m, 0], [c, 0, m]] with a = I_c + Σm_i|r_i|², (c, −b) = Σ m_i ρ_i,
-        m = m_c + Σm_i, so the solve is closed-form: θ̈ = (r₀ − (b r₁ + c r₂)/m) / (a − (b² + c²)/m).
-        """
-        th, w, vx, vy = xc[0], vc[0], vc[1], vc[2]
-        th, w, vx, vy = float(th), float(w), float(vx), float(vy)
-        cs, sn = math.cos(th), math.sin(th)
-        Rt = np.array([[cs, sn], [-sn, cs]])  # row vectors: r ↦ R(θ) r
-        rho = self.grasp.r.dot(Rt)  # ρ_i = R(θ) r_i, (N, 2)
-        mrho = self._mr.dot(Rt)  # m_i ρ_i
-        perp, mperp = rho.dot(_ROT90), mrho.dot(_ROT90)  # ρ_i^⊥ = (−ρʸ, ρˣ): A_i's first column
-        cx, cy = self._mr_sum.dot(Rt).tolist()  # Σ m_i ρ_i
-        b, c = -cy, cx
-        g = F + (w * w) * mrho  # F − M Ȧ ẋ_c   (Ȧ_i ẋ_c = −θ̇² ρ_i, B6)
-        bc, bt = self._bc, self._bt
-        r0 = float(np.vdot(perp, g)) - bc * w  # rows of Aᵀ(F − MȦẋ_c) − B_c ẋ_c
-        r1, r2 = self._ones.dot(g).tolist()
-        r1, r2 = r1 - bt * vx, r2 - bt * vy
-        mt = self._mtot
-        tdd = (r0 - (b * r1 + c * r2) / mt) / (self._a - (b * b + c * c) / mt)
-        xdd, ydd = (r1 - b * tdd) / mt, (r2 - c * tdd) / mt
-        f = g - self._mcol * np.array([xdd, ydd]) - tdd * mperp  # f = F − M(Aẍ_c + Ȧẋ_c) (B1, B5)
-        return np.array([tdd, xdd, ydd]), f
+        """(ẍ_c (3,), f (N, 2)) under applied forces F (N, 2): the closed-form 3×3 solve of the
+        module docstring (the kernel :func:`coforce.sim.grasp_kernels.accel`, B16)."""
+        a, f = np.empty(3), np.empty((self.grasp.n, 2))
+        self._k.accel(self._r, self.m, self._c, xc, vc, F, a, f)
+        return a, f
 
     def step(
         self, xc: np.ndarray, vc: np.ndarray, F: np.ndarray, h: float, *, start=None
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Advance the load state by h with F held; returns (x_c, ẋ_c, f at the start).
-        ``start``: ``accel(xc, vc, F)`` if already computed (the first stage)."""
+        ``start``: ``accel(xc, vc, F)`` if already computed (the first stage). The integrators
+        (the kernel :func:`coforce.sim.grasp_kernels.step`): semi-implicit Euler or RK4."""
         a1, f1 = self.accel(xc, vc, F) if start is None else start
-        if self.integrator == "euler":  # semi-implicit Euler
-            vn = vc + h * a1
-            xn = xc + h * vn
-        else:
-            h2 = 0.5 * h
-            a2, _ = self.accel(xc + h2 * vc, vc + h2 * a1, F)
-            a3, _ = self.accel(xc + h2 * (vc + h2 * a1), vc + h2 * a2, F)
-            a4, _ = self.accel(xc + h * (vc + h2 * a2), vc + h * a3, F)
-            xn = xc + h * vc + (h * h / 6.0) * (a1 + a2 + a3)  # RK4 for q' = v (q-update collapsed)
-            vn = vc + (h / 6.0) * (a1 + 2.0 * (a2 + a3) + a4)
-        if not (np.all(np.isfinite(xn)) and np.all(np.isfinite(vn))):
+        out = np.empty(6)
+        if self._k.step(self._r, self.m, self._c, xc, vc, F, h, self._method, a1, out):
             raise NumericalError("the load state became NaN/Inf (forces or step too large?)")
-        return xn, vn, f1
+        return out[:3], out[3:], f1
+
+    def states(self, xc: np.ndarray, vc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The robots' positions (B2) and velocities (B3), each (N, 2)."""
+        n = self.grasp.n
+        x, v = np.empty((n, 2)), np.empty((n, 2))
+        self._k.robot_states(self._r, xc, vc, x, v)
+        return x, v
+
+    def contact_angles_deg(self, theta: float, f: np.ndarray) -> np.ndarray:
+        """The angle between each f_i and its inward contact normal [deg] (N,)."""
+        out = np.empty(self.grasp.n)
+        self._k.contact_angles(self._r, float(theta), f, out)
+        return out
 
     def energy(self, xc: np.ndarray, vc: np.ndarray) -> float:
         """Kinetic energy of load and robots, ½ẋ_cᵀM_cẋ_c + ½ẋᵀMẋ (the first terms of B13)."""
-        v = self.grasp.velocities(xc, vc)
-        return 0.5 * (
-            self.load.inertia_kgm2 * vc[0] ** 2 + self.load.mass_kg * (vc[1] ** 2 + vc[2] ** 2)
-        ) + 0.5 * float(np.sum(self.m[:, None] * v * v))
+        return float(
+            self._k.kinetic_energy(
+                self._r, self.m, self.load.inertia_kgm2, self.load.mass_kg, xc, vc
+            )
+        )

@@ -98,11 +98,10 @@ class GraspLoad:
         return LoadState(self.xc0.copy(), self.vc0.copy(), self.F_init)
 
     def observe(self, s: LoadState, t: float) -> StackedMeasurements:
-        g = self.grasp
         _, f_before = self.plant.accel(s.xc, s.vc, s.F)  # under the forces held so far
         s.f_meas = self.sensor.measure(f_before)
-        s.x = g.positions(s.xc)
-        return StackedMeasurements(t + self.offsets, s.x, g.velocities(s.xc, s.vc), s.f_meas)
+        s.x, v = self.plant.states(s.xc, s.vc)  # (B2), (B3)
+        return StackedMeasurements(t + self.offsets, s.x, v, s.f_meas)
 
     def truth(self, s: LoadState, t: float, commands) -> dict[str, Any]:
         F = np.asarray(commands, float)
@@ -115,7 +114,7 @@ class GraspLoad:
             "F": F,
             "f": f_after,
             "f_meas": s.f_meas,
-            "contact_angle_deg": contact_angles_deg(f_after, self.grasp.inward_normals(s.xc[0])),
+            "contact_angle_deg": self.plant.contact_angles_deg(s.xc[0], f_after),
         }
         if self.energy:
             out["kinetic_energy"] = self.plant.energy(s.xc, s.vc)
@@ -127,6 +126,126 @@ class GraspLoad:
             raise NumericalError(
                 f"diverged: contact force {f:.3g} N > {self.max_force_N:g} N", time_s=t
             )
+
+    def fast_samples(self, group, log, guard: ReadingGuard, want_info: bool, T: float):
+        """The compiled inner loop for this plant, or None (the loop runs every sample itself):
+        a callable ``run(k, k_end, s, m, sig) -> (k', s', m')`` that runs the ordinary samples
+        k … k' − 1 (coforce.sim.grasp_block). Only for a compiled plant and a compiled
+        :class:`~coforce.control.rigid_grasp.RobotBank` of the kind's own per-robot laws,
+        ideal sensors with no range, and the :class:`GraspLog`."""
+        from coforce.control import rigid_grasp as rg
+
+        codes_of = {
+            rg.PDMotionController: 0,
+            rg.DecentralizedSqueezeController: 1,
+            rg.PlanFrameSqueezeController: 2,
+            rg.AdmittanceFollower: 3,
+        }
+        plant = self.plant
+        if not (
+            plant.compiled
+            and type(group) is rg.RobotBank
+            and group.compiled
+            and all(cls in codes_of for cls, _, _ in group.groups)
+            and type(log) is GraspLog
+            and self.sensor.ideal
+            and np.isinf(guard.range_N)
+            and (log.Kp is None or self.energy)
+        ):
+            return None
+        from coforce import kernels
+
+        run_samples = kernels.compiled("coforce.sim.grasp_block").run_samples
+        n = self.grasp.n
+        n_sub, h = self._steps.of(T)
+        codes = np.array([codes_of[cls] for cls, _, _ in group.groups], np.int64)
+        order = np.concatenate([idx for _, idx, _ in group.groups]).astype(np.int64)
+        starts = np.cumsum([0] + [len(idx) for _, idx, _ in group.groups]).astype(np.int64)
+        Pm = np.zeros((n, 8))
+        Pm[:, 5] = 1.0
+        for (cls, idx, P), s0 in zip(group.groups, starts):
+            rows = slice(s0, s0 + len(idx))
+            Pm[rows, 0], Pm[rows, 1], Pm[rows, 2] = P["K_p"], P["K_d"], P["k_I"]
+            Pm[rows, 3:5] = P["f_ff"] if "f_ff" in P else P["f_des"]
+            if "M_a" in P:
+                Pm[rows, 5], Pm[rows, 6], Pm[rows, 7] = P["M_a"], P["D_a"], P["K_a"]
+        offs = self.offsets
+        sync = bool(np.all(offs == offs[0]))
+        Kp_log = np.zeros(n) if log.Kp is None else np.asarray(log.Kp, float)
+        limits = (self.max_force_N, log.divergence_m, log.max_rotation_rad)
+        load = plant.load
+
+        def run(k, k_end, s, mem, sig):
+            times = np.arange(k, k_end) * T
+            if sync:
+                p, v, _ = group.plan.at(times + offs[0])
+                Pp, Pv = p.reshape(-1, 1, 3), v.reshape(-1, 1, 3)
+            else:
+                p, v, _ = group.plan.at((times[:, None] + offs[None, :]).ravel())
+                Pp, Pv = p.reshape(-1, n, 3), v.reshape(-1, n, 3)
+            M = np.zeros((n, 4))
+            for (cls, idx, _), s0, m in zip(group.groups, starts, mem):
+                if codes_of[cls] == 3:
+                    M[s0 : s0 + len(idx), 0:2], M[s0 : s0 + len(idx), 2:4] = m
+                elif codes_of[cls] != 0:
+                    M[s0 : s0 + len(idx), 0:2] = m
+            xc, vc, F = s.xc.copy(), s.vc.copy(), np.array(s.F, float).reshape(n, 2)
+            k2 = run_samples(
+                plant._r,
+                plant.m,
+                group._r,
+                plant._c,
+                h,
+                n_sub,
+                plant._method,
+                k,
+                k_end,
+                T,
+                xc,
+                vc,
+                F,
+                codes,
+                starts,
+                order,
+                Pm,
+                M,
+                np.ascontiguousarray(Pp),
+                np.ascontiguousarray(Pv),
+                log.plan_des[k:k_end],
+                log.f_des,
+                Kp_log,
+                log.Kp is not None,
+                load.inertia_kgm2,
+                load.mass_kg,
+                *limits,
+                sig["x_c"],
+                sig["x_c_des"],
+                sig["x"],
+                sig["x_des"],
+                sig["F"],
+                sig["f"],
+                sig["f_meas"],
+                sig["f_des"],
+                sig["contact_angle_deg"],
+                sig["v_c"],
+                sig["V"],
+            )
+            if k2 == k:
+                return k, s, mem
+            last = sig["f_meas"][k2 - 1].reshape(n, 2)
+            for i in range(n):  # the last readings the guard saw
+                guard.good(i, last[i].copy())
+            out = []
+            for (cls, idx, _), s0, m in zip(group.groups, starts, mem):
+                rows = slice(s0, s0 + len(idx))
+                code = codes_of[cls]
+                if code == 3:
+                    out.append((M[rows, 0:2].copy(), M[rows, 2:4].copy()))
+                else:
+                    out.append(m if code == 0 else M[rows, 0:2].copy())
+            return k2, LoadState(xc, vc, F), out
+
+        return run
 
     def advance(self, s: LoadState, commands, t: float, T: float) -> LoadState:
         F = np.asarray(commands, float)

@@ -16,6 +16,7 @@ from coforce.control.rigid_grasp import (
     RobotBank,
     RobotPlan,
 )
+from coforce.control.rigid_grasp_kernels import grasp_backend
 from coforce.errors import ModelError, ScenarioError
 from coforce.kinds.rigid_grasp.rotation import RotationMode, rotation_mode
 from coforce.kinds.rigid_grasp.schema import GraspScenario
@@ -164,8 +165,18 @@ def build_grasp(sc: GraspScenario, *, source: str = "scenario") -> GraspSetup:
     load = LoadParams(
         sc.load.mass_kg, sc.load.inertia_kgm2, sc.load.damping_N_s_m, sc.load.rot_damping_N_m_s
     )
+    inner_loop = sc.sim.inner_loop
+    try:
+        grasp_backend(inner_loop)
+    except ModelError as exc:
+        raise ScenarioError(str(exc), source=source, field="sim.inner_loop") from None
     plant = GraspPlant(
-        grasp, _per_robot(rb.mass_kg, n), load, dt_s=sc.sim.dt_s, integrator=sc.sim.integrator
+        grasp,
+        _per_robot(rb.mass_kg, n),
+        load,
+        dt_s=sc.sim.dt_s,
+        integrator=sc.sim.integrator,
+        inner_loop=inner_loop,
     )
     plan = _plan(sc)
     T = sc.control.period_s
@@ -243,12 +254,12 @@ def build_grasp(sc: GraspScenario, *, source: str = "scenario") -> GraspSetup:
     if ctl_kind == "decentralized":
         law = PlanFrameSqueezeController if plan_frame else DecentralizedSqueezeController
         ctls = [law(i, plans[i], gains[i], period_s=T, f_des=f_des[i]) for i in range(n)]
-        controller = RobotBank(ctls, plan, grasp.r)
+        controller = RobotBank(ctls, plan, grasp.r, inner_loop=inner_loop)
     elif ctl_kind == "pd":
         ctls = [
             PDMotionController(i, plans[i], gains[i], period_s=T, f_ff=f_des[i]) for i in range(n)
         ]
-        controller = RobotBank(ctls, plan, grasp.r)
+        controller = RobotBank(ctls, plan, grasp.r, inner_loop=inner_loop)
     elif ctl_kind == "leader-follower":
         x0 = grasp.positions(plan.at(0.0)[0])
         ctls = [PDMotionController(0, plans[0], gains[0], period_s=T, f_ff=f_des[0])]
@@ -266,7 +277,7 @@ def build_grasp(sc: GraspScenario, *, source: str = "scenario") -> GraspSetup:
             )
             for i in range(1, n)
         ]
-        controller = RobotBank(ctls, plan, grasp.r)
+        controller = RobotBank(ctls, plan, grasp.r, inner_loop=inner_loop)
     elif ctl_kind == "centralized":
         controller = CentralizedSqueezeController(
             grasp,

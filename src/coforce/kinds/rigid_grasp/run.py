@@ -119,12 +119,23 @@ def execute_grasp(setup: GraspSetup, *, remote=None) -> Outcome:
             "squeeze_sign": "f_i · n_i > 0 squeezes; n_i is the inward normal from the grasp point to the load centre",
         }
     )
-    meta = {"notes": setup.notes}
+    meta = {"notes": setup.notes, "inner_loop": inner_loop_of(setup.plant, setup.controller)}
     if (
         setup.goal_setpoint_outside_N is not None
     ):  # finding 5: a turned goal, a world-fixed setpoint
         meta["goal_setpoint_outside_squeeze_N"] = setup.goal_setpoint_outside_N
     return Outcome.of(res, meta=meta)
+
+
+def inner_loop_of(plant, controller) -> dict:
+    """Which path the plant and the laws ran (coforce.kernels) and why not the compiled one."""
+    out = {}
+    for who, obj in (("plant", plant), ("controller", controller)):
+        if hasattr(obj, "compiled"):
+            out[who] = "compiled" if obj.compiled else "python"
+            if not obj.compiled:
+                out[f"{who}_why_python"] = obj.why_python
+    return out
 
 
 def _motion_metrics(setup: GraspSetup, tr: Trajectory, wall_time_s: float) -> dict:

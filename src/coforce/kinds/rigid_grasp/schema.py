@@ -183,6 +183,8 @@ class GraspSimSpec(EngineSpec):
     """Integrator step of coforce's plant; must divide control.period_s."""
     integrator: Literal["rk4", "euler"] = "rk4"
     """"rk4" or "euler" (semi-implicit Euler)."""
+    inner_loop: Literal["auto", "compiled", "python"] = "auto"
+    """How coforce's plant and the laws are evaluated (coforce.kernels; one source, two paths): "compiled" (numba), "python" (the same code run by the interpreter), "auto" (compiled when numba is available, else python). Both paths give the same run to 1e-9."""
     divergence_m: Pos = 1.0
     """Abort the run when the load's position error exceeds this (coforce's plant)."""
     max_force_N: Pos = 1e5

@@ -1,0 +1,93 @@
+"""The rigid-grasp laws' numerical core (a kernel module, :mod:`coforce.kernels`): each
+per-robot law of :mod:`coforce.control.rigid_grasp` as a row-wise function on stacked arrays
+(a leading robot axis; no operation mixes rows), and the robots' desired states, written once
+for both paths; that module documents the laws.
+
+Arguments: the gains as (n,) vectors, the signals as (n, 2) arrays (x, ẋ, f, x_des, ẋ_des),
+the memory as (n, 2) arrays; T the period. The centralized law (B18) is
+:func:`centralized`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from coforce.kernels import kernel
+
+
+@kernel
+def desired(r, p, v, x_des, v_des, th_des):
+    """x_des,i = φ_i(x_c,des(t_i)) (B2) and ẋ_des,i = A_i ẋ_c,des (B3) into (n, 2) buffers, and
+    θ_des(t_i) into ``th_des`` (n,): ``p``, ``v`` (n, 3) are the planned load pose and velocity
+    at each robot's own clock, or (1, 3) for all robots at one clock."""
+    th = p[:, 0]
+    cs, sn = np.cos(th), np.sin(th)
+    rhx = cs * r[:, 0] - sn * r[:, 1]  # ρ_i = R(θ_des) r_i
+    rhy = sn * r[:, 0] + cs * r[:, 1]
+    x_des[:, 0] = p[:, 1] + rhx
+    x_des[:, 1] = p[:, 2] + rhy
+    v_des[:, 0] = v[:, 1] - v[:, 0] * rhy  # ρ_i^⊥ = (−ρʸ, ρˣ)
+    v_des[:, 1] = v[:, 2] + v[:, 0] * rhx
+    th_des[:] = th
+
+
+@kernel
+def pd(Kp, Kd, x, v, x_des, v_des):
+    """F_m = −K_p (x − x_des) − K_d (ẋ − ẋ_des) (B14)."""
+    return -Kp[:, None] * (x - x_des) - Kd[:, None] * (v - v_des)
+
+
+@kernel
+def pd_ff(Kp, Kd, f_ff, x, v, x_des, v_des):
+    """(B14) plus a constant feedforward f_ff."""
+    return pd(Kp, Kd, x, v, x_des, v_des) + f_ff
+
+
+@kernel
+def squeeze(Kp, Kd, kI, fd, x, v, f, x_des, v_des, z, T):
+    """(B14) + (B20): (F = F_m − k_I z + f_s,des (B11), z ← z + T (f − f_s,des))."""
+    F = pd(Kp, Kd, x, v, x_des, v_des) - kI[:, None] * z + fd  # (B11), (B20)
+    return F, z + T * (f - fd)
+
+
+@kernel
+def squeeze_plan(Kp, Kd, kI, fd, x, v, f, x_des, v_des, th_des, z, T):
+    """(B14) + (B20) with the setpoint turned by the robot's own planned load angle:
+    f_set,i = R(θ_des(t_i)) f_s,des,i, F = F_m − k_I z + f_set, z ← z + T (f − f_set)."""
+    cs, sn = np.cos(th_des), np.sin(th_des)
+    f_set = np.empty_like(fd)
+    f_set[:, 0] = cs * fd[:, 0] - sn * fd[:, 1]  # R(θ_des) f
+    f_set[:, 1] = sn * fd[:, 0] + cs * fd[:, 1]
+    F = pd(Kp, Kd, x, v, x_des, v_des) - kI[:, None] * z + f_set  # (B11), (B20)
+    return F, z + T * (f - f_set)
+
+
+@kernel
+def admittance(Kp, Kd, fd, Ma, Da, Ka, x, v, f, x_des, v_des, xr, vr, T):
+    """Follower admittance: F = f_s,des − K_p (x − x_r) − K_d (ẋ − ẋ_r),
+    M_a ẍ_r = −(f − f_s,des) − D_a (ẋ_r − ẋ_des) − K_a (x_r − x_des); returns (F, x_r, ẋ_r)
+    of the next sample (rectangle rule)."""
+    F = fd - Kp[:, None] * (x - xr) - Kd[:, None] * (v - vr)
+    ar = (-(f - fd) - Da[:, None] * (vr - v_des) - Ka[:, None] * (xr - x_des)) / Ma[:, None]
+    vr_n = vr + T * ar
+    return F, xr + T * vr_n, vr_n
+
+
+def grasp_backend(inner_loop: str) -> tuple[bool, str | None]:
+    """(compiled, why not) of the rigid-grasp plant and laws: their kernels need numba only (no
+    model restriction).
+    ``inner_loop``: "compiled" (an error, naming why, when the machine can not), "python", or
+    "auto" (compiled when it can)."""
+    from coforce.errors import ModelError
+    from coforce.kernels import BACKENDS, why_unavailable
+
+    if inner_loop not in BACKENDS:
+        raise ModelError(f"inner_loop must be one of {', '.join(BACKENDS)}, got {inner_loop!r}")
+    if inner_loop == "python":
+        return False, "inner_loop = 'python'"
+    why = why_unavailable()
+    if why is None:
+        return True, None
+    if inner_loop == "compiled":
+        raise ModelError(f"inner_loop = 'compiled' is not possible: {why}")
+    return False, why
