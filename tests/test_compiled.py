@@ -129,6 +129,12 @@ def test_a_file_asking_for_the_compiled_path_where_it_can_not_run_is_refused(mon
 COMPILED_SCENARIOS = [
     n for n in DURATIONS if n.startswith(("liu-arimoto", "panda-", "ur5-", "mujoco-liu"))
 ]
+#: and the rigid-grasp kind (its motion scenarios and its MuJoCo cross-check's coforce run)
+COMPILED_SCENARIOS += [
+    n
+    for n in DURATIONS
+    if n.startswith(("rigid-grasp", "mujoco-rigid-grasp")) and n != "rigid-grasp-squeeze-id"
+]
 
 
 @pytest.mark.parametrize("name", sorted(COMPILED_SCENARIOS))

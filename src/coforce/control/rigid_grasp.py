@@ -366,6 +366,16 @@ class RobotBank:
             else _py_kernels
         )
         self._r = np.ascontiguousarray(self.r)
+        if self.compiled:  # compile (or load from numba's cache) now, at build time
+            _desired(self.plan, self._r, np.zeros(len(self.r)), self._k)
+            for cls, idx, P in self.groups:
+                m = self.controllers[idx[0]].initial_memory()
+                z = np.zeros((len(idx), 2))
+                if isinstance(m, tuple):
+                    mem = (z, z)
+                else:
+                    mem = None if m is None else z
+                cls.law(P, z, z, z, z, z, np.zeros(len(idx)), mem, self.period_s, self._k)
 
     def initial_memory(self):
         mems = []
@@ -437,6 +447,7 @@ class CentralizedSqueezeController:
         f_des: np.ndarray,
         adapt_alpha_per_s: float = 0.0,
         adapt_beta: float = 0.0,
+        inner_loop: str = "auto",
     ):
         self.grasp, self.plan, self.period_s = grasp, plan, float(period_s)
         self.Kp = np.array([g.K_p for g in gains])
@@ -444,36 +455,47 @@ class CentralizedSqueezeController:
         self.kI0 = np.array([g.k_I for g in gains])
         self.f_des = np.asarray(f_des, float).reshape(grasp.n, 2)
         self.alpha, self.beta = float(adapt_alpha_per_s), float(adapt_beta)
+        self.compiled, self.why_python = grasp_backend(inner_loop)
+        self._k = (
+            kernels.compiled("coforce.control.rigid_grasp_kernels")
+            if self.compiled
+            else _py_kernels
+        )
+        self._r = np.ascontiguousarray(grasp.r, float)
+        if self.compiled:  # compile (or load from numba's cache) now, at build time
+            z = np.zeros((grasp.n, 2))
+            self.step_all(
+                0.0, StackedMeasurements(np.zeros(grasp.n), z, z, z), self.initial_memory()
+            )
 
     def initial_memory(self):
         return (np.zeros((self.grasp.n, 2)), self.kI0.copy())
-
-    def _theta(self, x):
-        r, xc = self.grasp.r, x - x.mean(axis=0)
-        rc = r - r.mean(axis=0)
-        return float(np.arctan2(np.sum(rc[:, 0] * xc[:, 1] - rc[:, 1] * xc[:, 0]), np.sum(rc * xc)))
 
     def step_all(self, t: float, ys, memory, /, *, want_info: bool = False) -> GroupStep:
         """All robots at once: it needs every robot's force (that is what makes it central)."""
         ys = StackedMeasurements.stack(ys)
         clocks, x, v, f = ys.t, ys.q, ys.dq, ys.f
         z, kI = memory
-        x_des, v_des = desired_robot_states(self.plan, self.grasp.r, clocks)
-        th = self._theta(x)
-        fs = self.grasp.project_squeeze(f.ravel(), th).reshape(
-            -1, 2
-        )  # f_s = A⊥ᵀ(A⊥A⊥ᵀ)⁻¹A⊥ f  (B18), O(N)
-        c, s_ = np.cos(th), np.sin(th)
-        f_des = self.f_des @ np.array(
-            [[c, s_], [-s_, c]]
-        )  # R(θ̂) f_s,des,i: the squeeze turns with the load
-        err = fs - f_des
-        # F_s = −C(s)(f_s − f_s,des) + f_s,des (B18), kept in N(Aᵀ) (B12): with unequal adapted gains
-        # −diag(k_I) z would otherwise leave it and move the load
-        Fs = self.grasp.project_squeeze((-kI[:, None] * z).ravel(), th).reshape(-1, 2) + f_des
-        F = _pd(x, v, x_des, v_des, self.Kp, self.Kd) + Fs  # (B11): F = F_m + F_s
-        kI_n = kI + self.period_s * (
-            -self.alpha * (kI - self.kI0) + self.beta * np.sum(err * err, axis=1)
-        )  # adaptation
+        k = self._k
+        x_des, v_des, _ = _desired(self.plan, self._r, clocks, k)
+        fs = np.empty((self.grasp.n, 2))
+        F, z_n, kI_n = k.centralized(
+            self._r,
+            self.Kp,
+            self.Kd,
+            self.kI0,
+            self.f_des,
+            self.alpha,
+            self.beta,
+            x,
+            v,
+            f,
+            x_des,
+            v_des,
+            z,
+            kI,
+            self.period_s,
+            fs,
+        )  # (B14), (B18), (B11) and the adaptation
         info = {"x_des": x_des, "v_des": v_des, "f_s": fs} if want_info else NO_INFO
-        return GroupStep(F, (z + self.period_s * err, kI_n), info)
+        return GroupStep(F, (z_n, kI_n), info)

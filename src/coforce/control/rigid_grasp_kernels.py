@@ -91,3 +91,52 @@ def grasp_backend(inner_loop: str) -> tuple[bool, str | None]:
     if inner_loop == "compiled":
         raise ModelError(f"inner_loop = 'compiled' is not possible: {why}")
     return False, why
+
+
+@kernel
+def project_squeeze(rhx, rhy, fx, fy, out):
+    """The orthogonal projection of the stacked forces (f_x, f_y) onto N(Aᵀ(θ)),
+    f − A(AᵀA)⁻¹Aᵀf, into ``out`` (n, 2), with ρ_i = R(θ) r_i and A_i = [ρ_i^⊥ I] (B4, B8):
+    a 3×3 solve only (O(n))."""
+    n = rhx.shape[0]
+    AtA = np.empty((3, 3))
+    AtA[0, 0] = np.sum(rhx * rhx + rhy * rhy)
+    AtA[0, 1] = AtA[1, 0] = -np.sum(rhy)  # ρ_i^⊥ = (−ρʸ, ρˣ)
+    AtA[0, 2] = AtA[2, 0] = np.sum(rhx)
+    AtA[1, 1] = AtA[2, 2] = float(n)
+    AtA[1, 2] = AtA[2, 1] = 0.0
+    Atf = np.empty(3)
+    Atf[0] = np.sum(rhx * fy - rhy * fx)
+    Atf[1] = np.sum(fx)
+    Atf[2] = np.sum(fy)
+    y = np.linalg.solve(AtA, Atf)
+    out[:, 0] = fx - (y[1] - rhy * y[0])
+    out[:, 1] = fy - (y[2] + rhx * y[0])
+
+
+@kernel
+def centralized(r, Kp, Kd, kI0, fd, alpha, beta, x, v, f, x_des, v_des, z, kI, T, fs):
+    """(B14) for every robot + the centralized squeeze control (B18) with the gain adaptation;
+    returns (F, z, k_I) of the next sample and f_s into ``fs`` (n, 2).
+
+    θ̂ from the robot positions (2-D Procrustes on the known grasp points); f_s = P_N f (B18);
+    the setpoint turned with the load, R(θ̂) f_s,des; F_s = P_N(−k_I z) + R(θ̂) f_s,des (kept in
+    N(Aᵀ), B12); F = F_m + F_s (B11); z ← z + T (f_s − R(θ̂) f_s,des);
+    k_I ← k_I + T (−α (k_I − k_I,0) + β ‖f_s,i − R(θ̂) f_s,des,i‖²)."""
+    rcx, rcy = r[:, 0] - np.mean(r[:, 0]), r[:, 1] - np.mean(r[:, 1])
+    xcx, xcy = x[:, 0] - np.mean(x[:, 0]), x[:, 1] - np.mean(x[:, 1])
+    th = np.arctan2(np.sum(rcx * xcy - rcy * xcx), np.sum(rcx * xcx + rcy * xcy))
+    cs, sn = np.cos(th), np.sin(th)
+    rhx = cs * r[:, 0] - sn * r[:, 1]  # ρ_i = R(θ̂) r_i
+    rhy = sn * r[:, 0] + cs * r[:, 1]
+    project_squeeze(rhx, rhy, f[:, 0], f[:, 1], fs)  # f_s = P_N f (B18), O(n)
+    f_set = np.empty_like(fd)
+    f_set[:, 0] = cs * fd[:, 0] - sn * fd[:, 1]  # R(θ̂) f_s,des,i: the squeeze turns with the load
+    f_set[:, 1] = sn * fd[:, 0] + cs * fd[:, 1]
+    err = fs - f_set
+    Fs = np.empty_like(fd)
+    project_squeeze(rhx, rhy, -kI * z[:, 0], -kI * z[:, 1], Fs)
+    F = pd(Kp, Kd, x, v, x_des, v_des) + Fs + f_set  # (B11): F = F_m + F_s
+    e2 = err[:, 0] * err[:, 0] + err[:, 1] * err[:, 1]
+    kI_n = kI + T * (-alpha * (kI - kI0) + beta * e2)  # adaptation
+    return F, z + T * err, kI_n

@@ -106,6 +106,17 @@ class GraspPlant:
         k.robot_states(self._r, z3, z3, np.empty((n, 2)), np.empty((n, 2)))
         k.contact_angles(self._r, 0.0, F, np.empty(n))
         k.kinetic_energy(self._r, self.m, 1.0, 1.0, z3, z3)
+        # the compiled inner loop of GraspLoad.fast_samples (no sample run: k_end = k), with
+        # arguments of the types of the real call
+        B = kernels.compiled("coforce.sim.grasp_block")
+        ints, K = np.zeros(1, np.int64), 2
+        sig = [np.zeros((K, w)) for w in (3, 3, 2 * n, 2 * n, 2 * n, 2 * n, 2 * n, 2 * n, n, 3)]
+        B.run_samples(
+            self._r, self.m, self._r, self._c, 1e-3, 1, self._method, 0, 0, 1e-3,
+            z3.copy(), z3.copy(), F.copy(), ints, np.zeros(2, np.int64), np.zeros(n, np.int64),
+            np.zeros((n, 8)), np.zeros((n, 4)), np.zeros((1, 1, 3)), np.zeros((1, 1, 3)),
+            np.zeros((1, 3)), F, np.zeros(n), False, 1.0, 1.0, 1.0, 1.0, 1.0, *sig, np.zeros(K),
+        )  # fmt: skip
 
     def accel(self, xc: np.ndarray, vc: np.ndarray, F: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(ẍ_c (3,), f (N, 2)) under applied forces F (N, 2): the closed-form 3×3 solve of the

@@ -287,6 +287,7 @@ def build_grasp(sc: GraspScenario, *, source: str = "scenario") -> GraspSetup:
             f_des=f_des,
             adapt_alpha_per_s=sc.gains.adapt_alpha_per_s,
             adapt_beta=sc.gains.adapt_beta,
+            inner_loop=inner_loop,
         )
     else:  # identify
         controller = None
