@@ -137,31 +137,40 @@ class RobotPlan:
 # The row-wise laws are the kernels of coforce.control.rigid_grasp_kernels; ``k`` is that module
 # or its compiled twin (the same source).
 def _pd(x, v, x_des, v_des, Kp, Kd, k=_py_kernels):
-    return k.pd(Kp, Kd, x, v, x_des, v_des)  # (B14)
+    F = np.empty(np.shape(x))
+    k.pd(Kp, Kd, x, v, x_des, v_des, F)  # (B14)
+    return F
 
 
 def _law_pd(P, x, v, f, x_des, v_des, th_des, mem, T, k=_py_kernels):
     """(B14) plus an optional constant feedforward (f_ff = 0 for identification)."""
-    return k.pd_ff(P["K_p"], P["K_d"], P["f_ff"], x, v, x_des, v_des), mem
+    F = np.empty(np.shape(x))
+    k.pd_ff(P["K_p"], P["K_d"], P["f_ff"], x, v, x_des, v_des, F)
+    return F, mem
 
 
 def _law_squeeze(P, x, v, f, x_des, v_des, th_des, z, T, k=_py_kernels):
     """(B14) + (B20): F = F_m − k_I z + f_s,des, z ← z + T (f − f_s,des)."""
-    return k.squeeze(P["K_p"], P["K_d"], P["k_I"], P["f_des"], x, v, f, x_des, v_des, z, T)
+    F, z2 = np.empty(np.shape(x)), np.empty(np.shape(x))
+    k.squeeze(P["K_p"], P["K_d"], P["k_I"], P["f_des"], x, v, f, x_des, v_des, z, T, F, z2)
+    return F, z2
 
 
 def _law_squeeze_plan(P, x, v, f, x_des, v_des, th_des, z, T, k=_py_kernels):
     """(B14) + (B20) with the setpoint turned by the robot's own planned load angle:
     f_set,i = R(θ_des(t_i)) f_s,des,i, F = F_m − k_I z + f_set, z ← z + T (f − f_set)."""
-    return k.squeeze_plan(
-        P["K_p"], P["K_d"], P["k_I"], P["f_des"], x, v, f, x_des, v_des, th_des, z, T
+    F, z2 = np.empty(np.shape(x)), np.empty(np.shape(x))
+    k.squeeze_plan(
+        P["K_p"], P["K_d"], P["k_I"], P["f_des"], x, v, f, x_des, v_des, th_des, z, T, F, z2
     )
+    return F, z2
 
 
 def _law_admittance(P, x, v, f, x_des, v_des, th_des, mem, T, k=_py_kernels):
     """Follower admittance (module docstring); F = f_s,des + PD to the reference (x_r, ẋ_r)."""
     xr, vr = mem
-    F, xr_n, vr_n = k.admittance(
+    F, xr_n, vr_n = np.empty(np.shape(x)), np.empty(np.shape(x)), np.empty(np.shape(x))
+    k.admittance(
         P["K_p"],
         P["K_d"],
         P["f_des"],
@@ -176,6 +185,9 @@ def _law_admittance(P, x, v, f, x_des, v_des, th_des, mem, T, k=_py_kernels):
         xr,
         vr,
         T,
+        F,
+        xr_n,
+        vr_n,
     )
     return F, (xr_n, vr_n)
 

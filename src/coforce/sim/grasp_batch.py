@@ -119,6 +119,7 @@ def simulate_grasp_batch(
         else np.broadcast_to(np.asarray(clock_offsets_s, float), (B, n))
     )
     r_rows = np.tile(plant.grasp.r, (B, 1))
+    law_k = banks[0]._k  # the law's kernels as the banks run them (compiled or not)
     bp = BatchGraspPlant(plant)
     xc = np.tile(plan.at(0.0)[0], (B, 1)) if xc0 is None else np.array(xc0, float)
     vc = np.zeros((B, 3))
@@ -148,7 +149,7 @@ def simulate_grasp_batch(
             ).reshape(B * n, 2)  # A_i ẋ_c (B3)
             x_des, v_des = desired_robot_states(plan, r_rows, (t + offs).ravel())
             F, z = _law_squeeze(
-                P, x, v, f_before.reshape(B * n, 2), x_des, v_des, None, z, T
+                P, x, v, f_before.reshape(B * n, 2), x_des, v_des, None, z, T, law_k
             )  # (B14) + (B20), all rows at once
             F = F.reshape(B, n, 2)
             xn, vn, f_after = bp.step(xc, vc, F, h)

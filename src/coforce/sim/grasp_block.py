@@ -16,9 +16,9 @@ with no range, a :class:`~coforce.control.rigid_grasp.RobotBank` of the kind's o
 :class:`~coforce.sim.grasp_simulate.GraspLog`.
 
 The bank's groups: ``codes`` (G,) (PD, SQUEEZE, SQUEEZE_PLAN, ADMITTANCE), group g is the robots
-``order[starts[g]:starts[g + 1]]``; their parameters are the rows of ``Pm`` (n, 8): K_p, K_d,
+``starts[g]:starts[g + 1]`` (contiguous ranges of robots); their parameters are the rows of ``Pm`` (n, 8): K_p, K_d,
 k_I, f_s,des (or f_ff) x and y, M_a, D_a, K_a; their memory the rows of ``mem`` (n, 4): z (2)
-or x_r, ẋ_r (4), in the same order.
+or x_r, ẋ_r (4).
 """
 
 from __future__ import annotations
@@ -63,28 +63,38 @@ def _max_abs(a):
 
 
 @kernel
-def laws(codes, starts, order, Pm, mem, x, v, f, x_des, v_des, th_des, T, F_out, mem_out):
+def laws(codes, starts, Pm, mem, x, v, f, x_des, v_des, th_des, T, F_out, mem_out):
     """Every group's law on its own rows (the kernels of the Python path's bank)."""
     for g in range(codes.shape[0]):
         s0, s1 = starts[g], starts[g + 1]
-        rows = order[s0:s1]
         P = Pm[s0:s1]
-        Kp, Kd, kI = P[:, 0], P[:, 1], P[:, 2]
-        fd = P[:, 3:5]
-        xg, vg, fg, xd, vd = x[rows], v[rows], f[rows], x_des[rows], v_des[rows]
+        Kp, Kd, kI, fd = P[:, 0], P[:, 1], P[:, 2], P[:, 3:5]
+        xg, vg, fg, xd, vd = x[s0:s1], v[s0:s1], f[s0:s1], x_des[s0:s1], v_des[s0:s1]
+        Fg, mg = F_out[s0:s1], mem_out[s0:s1]
         code = codes[g]
         if code == PD:
-            Fg = pd_ff(Kp, Kd, fd, xg, vg, xd, vd)
+            pd_ff(Kp, Kd, fd, xg, vg, xd, vd, Fg)
         elif code == SQUEEZE:
-            Fg, z = squeeze(Kp, Kd, kI, fd, xg, vg, fg, xd, vd, mem[s0:s1, 0:2], T)
-            mem_out[s0:s1, 0:2] = z
+            squeeze(Kp, Kd, kI, fd, xg, vg, fg, xd, vd, mem[s0:s1, 0:2], T, Fg, mg[:, 0:2])
         elif code == SQUEEZE_PLAN:
-            Fg, z = squeeze_plan(
-                Kp, Kd, kI, fd, xg, vg, fg, xd, vd, th_des[rows], mem[s0:s1, 0:2], T
+            squeeze_plan(
+                Kp,
+                Kd,
+                kI,
+                fd,
+                xg,
+                vg,
+                fg,
+                xd,
+                vd,
+                th_des[s0:s1],
+                mem[s0:s1, 0:2],
+                T,
+                Fg,
+                mg[:, 0:2],
             )
-            mem_out[s0:s1, 0:2] = z
         else:
-            Fg, xr, vr = admittance(
+            admittance(
                 Kp,
                 Kd,
                 fd,
@@ -99,12 +109,10 @@ def laws(codes, starts, order, Pm, mem, x, v, f, x_des, v_des, th_des, T, F_out,
                 mem[s0:s1, 0:2],
                 mem[s0:s1, 2:4],
                 T,
+                Fg,
+                mg[:, 0:2],
+                mg[:, 2:4],
             )
-            mem_out[s0:s1, 0:2] = xr
-            mem_out[s0:s1, 2:4] = vr
-        for i in range(rows.shape[0]):
-            F_out[rows[i], 0] = Fg[i, 0]
-            F_out[rows[i], 1] = Fg[i, 1]
 
 
 @kernel
@@ -124,7 +132,6 @@ def run_samples(
     F,
     codes,
     starts,
-    order,
     Pm,
     mem,
     Pp,
@@ -170,7 +177,7 @@ def run_samples(
         robot_states(r, xc, vc, x, v)  # (B2), (B3)
         # 2. the laws, each robot at its own clock
         desired(r_law, Pp[j], Pv[j], x_des, v_des, th_des)
-        laws(codes, starts, order, Pm, mem, x, v, f_read, x_des, v_des, th_des, T, F_new, mem_new)
+        laws(codes, starts, Pm, mem, x, v, f_read, x_des, v_des, th_des, T, F_new, mem_new)
         if not np.isfinite(_max_abs(F_new)):
             break
         # 3. the truth after the update: the first integrator stage

@@ -113,7 +113,7 @@ class GraspPlant:
         sig = [np.zeros((K, w)) for w in (3, 3, 2 * n, 2 * n, 2 * n, 2 * n, 2 * n, 2 * n, n, 3)]
         B.run_samples(
             self._r, self.m, self._r, self._c, 1e-3, 1, self._method, 0, 0, 1e-3,
-            z3.copy(), z3.copy(), F.copy(), ints, np.zeros(2, np.int64), np.zeros(n, np.int64),
+            z3.copy(), z3.copy(), F.copy(), ints, np.zeros(2, np.int64),
             np.zeros((n, 8)), np.zeros((n, 4)), np.zeros((1, 1, 3)), np.zeros((1, 1, 3)),
             np.zeros((1, 3)), F, np.zeros(n), False, 1.0, 1.0, 1.0, 1.0, 1.0, *sig, np.zeros(K),
         )  # fmt: skip

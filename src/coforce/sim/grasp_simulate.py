@@ -159,7 +159,9 @@ class GraspLoad:
         n = self.grasp.n
         n_sub, h = self._steps.of(T)
         codes = np.array([codes_of[cls] for cls, _, _ in group.groups], np.int64)
-        order = np.concatenate([idx for _, idx, _ in group.groups]).astype(np.int64)
+        order = np.concatenate([idx for _, idx, _ in group.groups])
+        if not np.array_equal(order, np.arange(n)):  # the groups must be ranges of robots
+            return None
         starts = np.cumsum([0] + [len(idx) for _, idx, _ in group.groups]).astype(np.int64)
         Pm = np.zeros((n, 8))
         Pm[:, 5] = 1.0
@@ -206,7 +208,6 @@ class GraspLoad:
                 F,
                 codes,
                 starts,
-                order,
                 Pm,
                 M,
                 np.ascontiguousarray(Pp),
