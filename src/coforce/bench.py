@@ -309,9 +309,10 @@ def _setup_bench(quick: bool) -> dict:
     return out
 
 
-def _grasp_setup(n: int, integrator: str, *, k_I: float = 2.0, plan=None):
+def _grasp_setup(n: int, integrator: str, *, k_I: float = 2.0, plan=None, inner_loop: str = "auto"):
     """N robots evenly on the rim of the paper's load, inward squeeze of 21.9 N each, the
-    shipped scenario's gains, decentralized law (B14 + B20), trapezoid of the paper's Sec. III.C, case (a)."""
+    shipped scenario's gains, decentralized law (B14 + B20), trapezoid of the paper's Sec. III.C,
+    case (a); ``inner_loop``: the plant's and the bank's path (coforce.kernels)."""
     from coforce.control.rigid_grasp import (
         DecentralizedSqueezeController,
         GraspGains,
@@ -323,7 +324,9 @@ def _grasp_setup(n: int, integrator: str, *, k_I: float = 2.0, plan=None):
     from coforce.trajectories.load import Trapezoid
 
     g = Grasp(grasp_points_on_circle(0.1, 0.3 + 2 * np.pi * np.arange(n) / n))
-    plant = GraspPlant(g, 1.5, LoadParams(1.0, 0.004), dt_s=1e-3, integrator=integrator)
+    plant = GraspPlant(
+        g, 1.5, LoadParams(1.0, 0.004), dt_s=1e-3, integrator=integrator, inner_loop=inner_loop
+    )
     plan = plan or Trapezoid((0, 0, 0), (0, 0.3, 0.1), 2.0, 0.5, 0.5)
     f = 21.9 * g.inward_normals(0.0)
     ctls = [
@@ -336,10 +339,13 @@ def _grasp_setup(n: int, integrator: str, *, k_I: float = 2.0, plan=None):
         )
         for i in range(n)
     ]
-    return plant, RobotBank(ctls, plan, g.r), plan, f
+    return plant, RobotBank(ctls, plan, g.r, inner_loop=inner_loop), plan, f
 
 
 def _grasp_bench(quick: bool) -> dict:
+    """The planar load under the decentralized law, N = 3, 100, 1000: the compiled inner loop
+    and the Python path (the same kernels interpreted; shorter runs where it is slow),
+    interleaved in one run so their ratio is measured under the same load."""
     from coforce.signals import StackedMeasurements
     from coforce.sim.grasp_simulate import simulate_grasp
 
@@ -347,26 +353,43 @@ def _grasp_bench(quick: bool) -> dict:
     dur = 0.5 if quick else 2.0
     for integ in ("rk4", "euler"):
         for n in (3, 100, 1000):
-            plant, bank, plan, f = _grasp_setup(n, integ)
-            rtf = []
+            setups = {m: _grasp_setup(n, integ, inner_loop=m) for m in ("compiled", "python")}
+            durs = {"compiled": dur, "python": dur if n <= 3 else (0.02 if quick else 0.1)}
+            rtf = {"compiled": [], "python": []}
             for _ in range(2 if quick else 3):
-                res = simulate_grasp(plant, bank, plan=plan, duration_s=dur, f_des=f)
-                rtf.append(dur / res.wall_time_s)
-            out[f"rigid grasp N = {n}, decentralized, {integ} 1 ms"] = {
-                "median": statistics.median(rtf),
-                "min": min(rtf),
-                "max": max(rtf),
-                "simulated_s": dur,
-                "runs": len(rtf),
-                "wall_per_step_us": 1e3 / statistics.median(rtf),
+                for mode, (plant, bank, plan, f) in setups.items():
+                    res = simulate_grasp(plant, bank, plan=plan, duration_s=durs[mode], f_des=f)
+                    rtf[mode].append(durs[mode] / res.wall_time_s)
+            for mode in ("compiled", "python"):
+                med = statistics.median(rtf[mode])
+                # the compiled path's figure carries the target (bench_rows); the Python path's
+                # is named apart
+                key = (
+                    f"rigid grasp N = {n}, decentralized, {integ} 1 ms"
+                    if mode == "compiled"
+                    else f"planar load N = {n}, decentralized, {integ} 1 ms, Python path"
+                )
+                out[key] = {
+                    "median": med,
+                    "min": min(rtf[mode]),
+                    "max": max(rtf[mode]),
+                    "simulated_s": durs[mode],
+                    "runs": len(rtf[mode]),
+                    "wall_per_step_us": 1e3 / med,
+                }
+            out[f"planar load N = {n}, {integ}: compiled inner loop / Python path"] = {
+                "ratio": statistics.median(rtf["compiled"]) / statistics.median(rtf["python"])
             }
-    plant, bank, plan, f = _grasp_setup(3, "rk4")
-    x, v, fm = plant.grasp.positions(np.zeros(3)), np.zeros((3, 2)), f.copy()
-    mem = bank.initial_memory()
-    ys = StackedMeasurements(np.full(3, 0.7), x, v, fm)
-    out["rigid grasp bank step, N = 3 (all robots)"] = _time_calls(
-        lambda: bank.step_all(0.7, ys, mem), calls=300 if quick else 1000, repeats=5
-    )
+    for mode in ("compiled", "python"):
+        plant, bank, plan, f = _grasp_setup(3, "rk4", inner_loop=mode)
+        x, v, fm = plant.grasp.positions(np.zeros(3)), np.zeros((3, 2)), f.copy()
+        mem = bank.initial_memory()
+        ys = StackedMeasurements(np.full(3, 0.7), x, v, fm)
+        out[f"rigid grasp bank step, N = 3 (all robots), {mode} kernels"] = _time_calls(
+            lambda bank=bank, ys=ys, mem=mem: bank.step_all(0.7, ys, mem),
+            calls=300 if quick else 1000,
+            repeats=5,
+        )
     return out
 
 
@@ -539,15 +562,29 @@ def _law_bench(quick: bool) -> dict:
     calls, reps = (300, 5) if quick else (2000, 9)
     for name, c in laws.items():
         m = c.initial_memory()
-        out[f"rigid-grasp controller step, {name}, one robot"] = _time_calls(
-            lambda c=c, m=m: c.step(0.7, y, m), calls=calls, repeats=reps
-        )
-    cen = CentralizedSqueezeController(g, plan, [gains] * 3, period_s=1e-3, f_des=f)
-    x, v, mem = g.positions(np.zeros(3)), np.zeros((3, 2)), cen.initial_memory()
+        for mode in ("compiled", "python"):  # the law's kernels compiled (as in a bank) or not
+            c.compiled = mode == "compiled"
+            key = (
+                f"rigid-grasp controller step, {name}, one robot"
+                if mode == "compiled"
+                else f"rigid-grasp law on the Python path, {name}, one robot"
+            )
+            out[key] = _time_calls(lambda c=c, m=m: c.step(0.7, y, m), calls=calls, repeats=reps)
+    x, v = g.positions(np.zeros(3)), np.zeros((3, 2))
     ys = StackedMeasurements(np.full(3, 0.7), x, v, f)
-    out["rigid-grasp controller step, centralized (B18), all 3 robots"] = _time_calls(
-        lambda: cen.step_all(0.7, ys, mem), calls=calls, repeats=reps
-    )
+    for mode in ("compiled", "python"):
+        cen = CentralizedSqueezeController(
+            g, plan, [gains] * 3, period_s=1e-3, f_des=f, inner_loop=mode
+        )
+        mem = cen.initial_memory()
+        key = (
+            "rigid-grasp controller step, centralized (B18), all 3 robots"
+            if mode == "compiled"
+            else "rigid-grasp law on the Python path, centralized (B18), all 3 robots"
+        )
+        out[key] = _time_calls(
+            lambda cen=cen, mem=mem: cen.step_all(0.7, ys, mem), calls=calls, repeats=reps
+        )
     return out
 
 
@@ -638,19 +675,31 @@ def _rtb_bench(quick: bool) -> dict:
 
 
 def _scaling(quick: bool) -> dict:
-    """Wall time per simulated second against N, decentralized (RobotBank) and centralized (B18)."""
+    """Wall time per simulated second against N, decentralized (RobotBank) and centralized (B18),
+    on the compiled path (the kernels compiled; the decentralized bank in the compiled inner
+    loop, the centralized law sample by sample)."""
     from coforce.control.rigid_grasp import CentralizedSqueezeController, GraspGains
     from coforce.sim.grasp_simulate import simulate_grasp
 
     Ns = (3, 10, 30, 100) if quick else (3, 10, 30, 100, 300, 1000)
     dur = 0.2 if quick else 0.5
-    out = {"N": list(Ns), "decentralized_s_per_s": [], "centralized_s_per_s": []}
+    out = {
+        "N": list(Ns),
+        "inner_loop": "compiled",
+        "decentralized_s_per_s": [],
+        "centralized_s_per_s": [],
+    }
     for n in Ns:
-        plant, bank, plan, f = _grasp_setup(n, "rk4")
+        plant, bank, plan, f = _grasp_setup(n, "rk4", inner_loop="compiled")
         res = simulate_grasp(plant, bank, plan=plan, duration_s=dur, f_des=f)
         out["decentralized_s_per_s"].append(res.wall_time_s / dur)
         cen = CentralizedSqueezeController(
-            plant.grasp, plan, [GraspGains(3000.0, 100.0, 2.0)] * n, period_s=1e-3, f_des=f
+            plant.grasp,
+            plan,
+            [GraspGains(3000.0, 100.0, 2.0)] * n,
+            period_s=1e-3,
+            f_des=f,
+            inner_loop="compiled",
         )
         res = simulate_grasp(plant, cen, plan=plan, duration_s=dur, f_des=f)
         out["centralized_s_per_s"].append(res.wall_time_s / dur)

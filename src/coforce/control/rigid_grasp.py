@@ -125,15 +125,20 @@ class RobotPlan:
         x, v, _ = self.states(t)
         return x, v
 
-    def states(self, t: float) -> tuple[np.ndarray, np.ndarray, float]:
-        """(x_des,i (2,), ẋ_des,i (2,), θ_des) at robot i's own clock t."""
-        x, v, th = _desired(self.plan, np.asarray([self.r], float), np.array([t]))
+    def states(self, t: float, k=_py_kernels) -> tuple[np.ndarray, np.ndarray, float]:
+        """(x_des,i (2,), ẋ_des,i (2,), θ_des) at robot i's own clock t (``k``: the kernels)."""
+        x, v, th = _desired(self.plan, np.asarray([self.r], float), np.array([t]), k)
         return x[0], v[0], float(th[0])
 
 
 # ----------------------------------------------------------------------------- row-wise laws
 # Every law: (P, x, v, f, x_des, v_des, th_des, memory, T) -> (F, memory); th_des (n,) is the
 # planned load angle at each robot's own clock (only the plan-frame squeeze uses it).
+def _kernels_of(compiled: bool):
+    """The law kernels: the module itself or its compiled twin (loaded once)."""
+    return kernels.compiled("coforce.control.rigid_grasp_kernels") if compiled else _py_kernels
+
+
 # The row-wise laws are the kernels of coforce.control.rigid_grasp_kernels; ``k`` is that module
 # or its compiled twin (the same source).
 def _pd(x, v, x_des, v_des, Kp, Kd, k=_py_kernels):
@@ -222,7 +227,8 @@ class _PerRobot:
         P = self.__dict__.get("_P")
         if P is None:  # the parameters are fixed after construction: build the one-row arrays once
             P = self._P = self.params()
-        x_des, v_des, th_des = self.plan.states(t)  # t is this robot's own clock
+        k = _kernels_of(self.__dict__.get("compiled", False))  # a bank's, when in one
+        x_des, v_des, th_des = self.plan.states(t, k)  # t is this robot's own clock
         F, m2 = type(self).law(
             P,
             y.q[None, :],
@@ -233,6 +239,7 @@ class _PerRobot:
             np.array([th_des]),
             self._row_memory(m),
             self.period_s,
+            k,
         )
         info = {"x_des": x_des, "v_des": v_des} if want_info else NO_INFO
         return Step(Command(tau=F[0], robot=self.robot), self._unrow(m2), info)
@@ -378,6 +385,8 @@ class RobotBank:
             else _py_kernels
         )
         self._r = np.ascontiguousarray(self.r)
+        for c in self.controllers:  # a robot's own step (e.g. in its own process) runs them too
+            c.compiled = self.compiled
         if self.compiled:  # compile (or load from numba's cache) now, at build time
             _desired(self.plan, self._r, np.zeros(len(self.r)), self._k)
             for cls, idx, P in self.groups:
