@@ -124,6 +124,18 @@ def test_a_file_asking_for_the_compiled_path_where_it_can_not_run_is_refused(mon
     assert not setup.plant.compiled and not setup.controller.compiled
 
 
+def test_a_grasp_file_asking_for_the_compiled_path_where_it_can_not_run_is_refused(monkeypatch):
+    from coforce.errors import ScenarioError
+    from coforce.kinds.pipeline import load_and_build
+    from coforce.scenarios.library import library_path
+
+    monkeypatch.setenv("COFORCE_INNER_LOOP", "python")  # the machine can not
+    with pytest.raises(ScenarioError, match="sim.inner_loop.*COFORCE_INNER_LOOP=python"):
+        load_and_build(str(library_path("rigid-grasp-trapezoid")), ["sim.inner_loop='compiled'"])
+    setup, _ = load_and_build(str(library_path("rigid-grasp-trapezoid")), [])  # auto: Python
+    assert not setup.plant.compiled and not setup.controller.compiled
+
+
 #: the shipped scenarios with a compiled path (the liu-arimoto kind on coforce's plant, and its
 #: MuJoCo cross-check, whose coforce run and law are compiled)
 COMPILED_SCENARIOS = [

@@ -6,7 +6,13 @@ relative (timings excluded), on the Python path (coforce.kernels).
 One exception: a constraint residual (a metric named ``*residual*``) is round-off, |φ| ≈ 1e-12
 m, so it keeps no relative digits under a reordering of the arithmetic (the compiled inner
 loop's, coforce.kernels); it is compared absolutely, to RESIDUAL_ATOL, a millionth of a
-micrometre and nine orders below the plant's own limit (max_residual = 1e-3)."""
+micrometre and nine orders below the plant's own limit (max_residual = 1e-3).
+
+Likewise a metric whose recorded value is itself below ROUNDOFF_ATOL (SI units: rad, m, N) is
+the round-off of a quantity that is zero in exact arithmetic (the load angle of a symmetric
+rigid-grasp run, ≈ 1e-17 rad; its squeeze error, ≈ 1e-14 N): any reordering of the arithmetic
+(the rigid-grasp kernels' loops) changes all its digits, so it is compared absolutely, to
+ROUNDOFF_ATOL."""
 
 from __future__ import annotations
 
@@ -22,6 +28,7 @@ from golden import DURATIONS, REAL_TIME, comparable
 GOLDEN = json.loads((Path(__file__).parent / "golden_metrics.json").read_text())
 RTOL = 1e-9
 RESIDUAL_ATOL = 1e-14  # [m] (module docstring)
+ROUNDOFF_ATOL = 1e-12  # (module docstring)
 
 
 def _diff(path: str, want, got, out: list[str]) -> None:
@@ -40,6 +47,8 @@ def _diff(path: str, want, got, out: list[str]) -> None:
             _diff(f"{path}[{i}]", a, b, out)
     elif isinstance(want, float) and isinstance(got, (int, float)) and not isinstance(got, bool):
         atol = RESIDUAL_ATOL if "residual" in path.rsplit(".", 1)[-1] else 0.0
+        if abs(want) < ROUNDOFF_ATOL:
+            atol = max(atol, ROUNDOFF_ATOL)
         if not (
             math.isclose(want, got, rel_tol=RTOL, abs_tol=atol)
             or (math.isnan(want) and math.isnan(got))
@@ -74,3 +83,5 @@ def test_the_comparison_can_fail():
     problems: list[str] = []
     _diff("x", {"a": 1.0, "b": [1, 2]}, {"a": 1.0 + 1e-8, "b": [1, 3]}, problems)
     assert len(problems) == 2
+    _diff("y", {"a": 1e-17, "b": 1e-11}, {"a": 5e-13, "b": 2e-11}, problems)
+    assert len(problems) == 3  # round-off compared absolutely, a small value that is not is not

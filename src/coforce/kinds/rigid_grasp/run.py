@@ -318,4 +318,5 @@ def _crosscheck(setup: GraspSetup, *, source: str) -> CrossCheck:
         pairs=pairs,
         title=f"{sc.name}: coforce's rigid grasp and MuJoCo's soft welds, same controllers",
         attrs={"scenario": sc.name},
+        meta={"inner_loop": inner_loop_of(setup.plant, setup.controller)},
     )
