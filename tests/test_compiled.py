@@ -183,3 +183,30 @@ def test_both_paths_give_the_same_run(name, tmp_path):
         scale = max(1.0, float(np.nanmax(np.abs(x), initial=0.0)))
         same_nan = np.array_equal(np.isnan(x), np.isnan(y))
         assert same_nan and float(np.nanmax(np.abs(x - y), initial=0.0)) <= TOL * scale, k
+
+
+def test_the_grasp_inner_loop_applies_where_it_should():
+    """The shipped decentralized grasp runs its ordinary samples in the compiled inner loop; a
+    noisy sensor or the Python path leaves every sample to the loop (the kernels still used)."""
+    from coforce.kinds.pipeline import load_and_build
+    from coforce.scenarios.library import library_path
+    from coforce.sim.grasp_simulate import GraspLoad, GraspLog
+    from coforce.sim.guards import ReadingGuard
+    from coforce.sim.sensors import ForceSensor
+
+    def fast(overrides, sensor=None):
+        setup, _ = load_and_build(str(library_path("rigid-grasp-trapezoid")), overrides)
+        n, T = setup.grasp.n, setup.controller.period_s
+        load = GraspLoad(
+            setup.plant,
+            sensor or setup.sensor,
+            xc0=setup.plan.at(0.0)[0],
+            vc0=np.zeros(3),
+            F_init=setup.f_des,
+        )
+        log = GraspLog(setup.plan, f_des=setup.f_des, period_s=T, duration_s=0.1)
+        return load.fast_samples(setup.controller, log, ReadingGuard(n), True, T)
+
+    assert fast([]) is not None
+    assert fast(["sim.inner_loop='python'"]) is None
+    assert fast([], ForceSensor(period_s=1e-3, noise_std_N=0.1)) is None

@@ -134,9 +134,16 @@ class RobotPlan:
 # ----------------------------------------------------------------------------- row-wise laws
 # Every law: (P, x, v, f, x_des, v_des, th_des, memory, T) -> (F, memory); th_des (n,) is the
 # planned load angle at each robot's own clock (only the plan-frame squeeze uses it).
+_twin: list = []  # the compiled twin, once loaded
+
+
 def _kernels_of(compiled: bool):
     """The law kernels: the module itself or its compiled twin (loaded once)."""
-    return kernels.compiled("coforce.control.rigid_grasp_kernels") if compiled else _py_kernels
+    if not compiled:
+        return _py_kernels
+    if not _twin:
+        _twin.append(kernels.compiled("coforce.control.rigid_grasp_kernels"))
+    return _twin[0]
 
 
 # The row-wise laws are the kernels of coforce.control.rigid_grasp_kernels; ``k`` is that module

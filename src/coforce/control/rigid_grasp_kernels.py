@@ -22,10 +22,13 @@ def desired(r, p, v, x_des, v_des, th_des):
     θ_des(t_i) into ``th_des`` (n,): ``p``, ``v`` (n, 3) are the planned load pose and velocity
     at each robot's own clock, or (1, 3) for all robots at one clock."""
     one = p.shape[0] == 1
+    th = p[0, 0]
+    cs, sn = np.cos(th), np.sin(th)  # one clock: one rotation for every robot
     for i in range(r.shape[0]):
         k = 0 if one else i
-        th = p[k, 0]
-        cs, sn = np.cos(th), np.sin(th)
+        if not one:
+            th = p[k, 0]
+            cs, sn = np.cos(th), np.sin(th)
         rhx = cs * r[i, 0] - sn * r[i, 1]  # ρ_i = R(θ_des) r_i
         rhy = sn * r[i, 0] + cs * r[i, 1]
         x_des[i, 0] = p[k, 1] + rhx
