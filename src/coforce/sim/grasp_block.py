@@ -162,7 +162,7 @@ def run_samples(
     ``r_law`` the laws'. Row j of ``Pp``/``Pv`` (the plan at
     the robots' clocks) and of ``X_des`` (the log's plan) is sample k + j."""
     n = r.shape[0]
-    f_read, f_after, f_sub = np.empty((n, 2)), np.empty((n, 2)), np.empty((n, 2))
+    f_read, f_after, f_sub = np.empty((n, 2)), np.empty((n, 2)), np.empty((0, 2))
     x, v = np.empty((n, 2)), np.empty((n, 2))
     x_des, v_des, th_des = np.empty((n, 2)), np.empty((n, 2)), np.empty(n)
     F_new, mem_new = np.empty((n, 2)), mem.copy()

@@ -31,7 +31,8 @@ def accel(r, m, c, xc, vc, F, a_out, f_out):
 
     M_c + AᵀMA = [[a, b, c], [b, m, 0], [c, 0, m]] with a = I_c + Σm_i|r_i|², (c, −b) = Σ m_i ρ_i,
     m = m_c + Σm_i, so the solve is closed-form: θ̈ = (r₀ − (b r₁ + c r₂)/m) / (a − (b² + c²)/m);
-    then f = F − M(Aẍ_c + Ȧẋ_c) (B1, B5, B16). Two passes over the robots."""
+    then f = F − M(Aẍ_c + Ȧẋ_c) (B1, B5, B16). Two passes over the robots; the second (f) is
+    skipped when ``f_out`` has no rows (an integrator stage needs ẍ_c only)."""
     th, w, vx, vy = xc[0], vc[0], vc[1], vc[2]
     cs, sn = np.cos(th), np.sin(th)
     ww = w * w
@@ -55,7 +56,7 @@ def accel(r, m, c, xc, vc, F, a_out, f_out):
     tdd = (r0 - (b * r1 + cc * r2) / mt) / (c[3] - (b * b + cc * cc) / mt)
     xdd, ydd = (r1 - b * tdd) / mt, (r2 - cc * tdd) / mt
     a_out[0], a_out[1], a_out[2] = tdd, xdd, ydd
-    for i in range(r.shape[0]):  # f = F − M(Aẍ_c + Ȧẋ_c) (B1, B5)
+    for i in range(f_out.shape[0]):  # f = F − M(Aẍ_c + Ȧẋ_c) (B1, B5)
         rhx = cs * r[i, 0] - sn * r[i, 1]
         rhy = sn * r[i, 0] + cs * r[i, 1]
         f_out[i, 0] = F[i, 0] + ww * (m[i] * rhx) - m[i] * xdd + tdd * (m[i] * rhy)
@@ -71,7 +72,7 @@ def step(r, m, c, xc, vc, F, h, method, a1, out):
             out[3 + j] = vc[j] + h * a1[j]
             out[j] = xc[j] + h * out[3 + j]
     else:  # classical RK4
-        f = np.empty_like(F)
+        f = np.empty((0, 2))  # the stages need ẍ_c only
         a2, a3, a4 = np.empty(3), np.empty(3), np.empty(3)
         xs, vs = np.empty(3), np.empty(3)
         h2 = 0.5 * h
