@@ -367,9 +367,10 @@ def _grasp_bench(quick: bool) -> dict:
                 key = (
                     f"rigid grasp N = {n}, decentralized, {integ} 1 ms"
                     if mode == "compiled"
-                    else f"planar load N = {n}, decentralized, {integ} 1 ms, Python path"
+                    else f"planar load N = {n}, decentralized, {integ} 1 ms, Python path, real-time factor"
                 )
                 out[key] = {
+                    **({} if mode == "compiled" else {"ratio": med}),  # (the table's row)
                     "median": med,
                     "min": min(rtf[mode]),
                     "max": max(rtf[mode]),
