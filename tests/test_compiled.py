@@ -124,10 +124,28 @@ def test_a_file_asking_for_the_compiled_path_where_it_can_not_run_is_refused(mon
     assert not setup.plant.compiled and not setup.controller.compiled
 
 
+def test_a_grasp_file_asking_for_the_compiled_path_where_it_can_not_run_is_refused(monkeypatch):
+    from coforce.errors import ScenarioError
+    from coforce.kinds.pipeline import load_and_build
+    from coforce.scenarios.library import library_path
+
+    monkeypatch.setenv("COFORCE_INNER_LOOP", "python")  # the machine can not
+    with pytest.raises(ScenarioError, match="sim.inner_loop.*COFORCE_INNER_LOOP=python"):
+        load_and_build(str(library_path("rigid-grasp-trapezoid")), ["sim.inner_loop='compiled'"])
+    setup, _ = load_and_build(str(library_path("rigid-grasp-trapezoid")), [])  # auto: Python
+    assert not setup.plant.compiled and not setup.controller.compiled
+
+
 #: the shipped scenarios with a compiled path (the liu-arimoto kind on coforce's plant, and its
 #: MuJoCo cross-check, whose coforce run and law are compiled)
 COMPILED_SCENARIOS = [
     n for n in DURATIONS if n.startswith(("liu-arimoto", "panda-", "ur5-", "mujoco-liu"))
+]
+#: and the rigid-grasp kind (its motion scenarios and its MuJoCo cross-check's coforce run)
+COMPILED_SCENARIOS += [
+    n
+    for n in DURATIONS
+    if n.startswith(("rigid-grasp", "mujoco-rigid-grasp")) and n != "rigid-grasp-squeeze-id"
 ]
 
 
@@ -240,3 +258,30 @@ def test_a_cooperation_file_asking_for_the_compiled_path_where_it_can_not_run_is
         load_and_build(path, ["sim.inner_loop='compiled'"])
     setup, _ = load_and_build(path, [])  # auto: Python
     assert not setup.plant.compiled and not any(c.compiled for c in setup.controllers)
+
+
+def test_the_grasp_inner_loop_applies_where_it_should():
+    """The shipped decentralized grasp runs its ordinary samples in the compiled inner loop; a
+    noisy sensor or the Python path leaves every sample to the loop (the kernels still used)."""
+    from coforce.kinds.pipeline import load_and_build
+    from coforce.scenarios.library import library_path
+    from coforce.sim.grasp_simulate import GraspLoad, GraspLog
+    from coforce.sim.guards import ReadingGuard
+    from coforce.sim.sensors import ForceSensor
+
+    def fast(overrides, sensor=None):
+        setup, _ = load_and_build(str(library_path("rigid-grasp-trapezoid")), overrides)
+        n, T = setup.grasp.n, setup.controller.period_s
+        load = GraspLoad(
+            setup.plant,
+            sensor or setup.sensor,
+            xc0=setup.plan.at(0.0)[0],
+            vc0=np.zeros(3),
+            F_init=setup.f_des,
+        )
+        log = GraspLog(setup.plan, f_des=setup.f_des, period_s=T, duration_s=0.1)
+        return load.fast_samples(setup.controller, log, ReadingGuard(n), True, T)
+
+    assert fast([]) is not None
+    assert fast(["sim.inner_loop='python'"]) is None
+    assert fast([], ForceSensor(period_s=1e-3, noise_std_N=0.1)) is None

@@ -3,11 +3,15 @@ tests/golden.py, gives the metrics recorded in tests/golden_metrics.json before 
 redesign (by tools/record_golden.py on the main of 2026-12-16), every number equal to 1e-9
 relative (timings excluded), on the Python path (coforce.kernels).
 
-One exception: a metric that is round-off by construction — a constraint residual (named
-``*residual*``, |φ| ≈ 1e-12 m) and the cooperation's ``sum_dP_max`` (the sum over the arms of
-the internal-force integrals, zero in exact arithmetic, ≈ 1e-11) — keeps no relative digits
-under a reordering of the arithmetic (the kernels of coforce.kernels); it is compared
-absolutely, to ROUNDOFF_ATOL, many orders below what its claims require (1e-9)."""
+One exception: a metric that is round-off by construction keeps no relative digits under a
+reordering of the arithmetic (the kernels of coforce.kernels), so it is compared absolutely:
+- a constraint residual (named ``*residual*``, |φ| ≈ 1e-12 m) and the cooperation's
+  ``sum_dP_max`` (the sum over the arms of the internal-force integrals, zero in exact
+  arithmetic, ≈ 1e-11), to NAMED_ATOL;
+- a metric whose recorded value is itself below ROUNDOFF_ATOL (SI units: rad, m, N), the
+  round-off of a quantity zero in exact arithmetic (the load angle of a symmetric rigid-grasp
+  run, ≈ 1e-17 rad; its squeeze error, ≈ 1e-14 N), to ROUNDOFF_ATOL.
+Both are many orders below what the claims on them require (1e-9)."""
 
 from __future__ import annotations
 
@@ -22,8 +26,9 @@ from golden import DURATIONS, REAL_TIME, comparable
 
 GOLDEN = json.loads((Path(__file__).parent / "golden_metrics.json").read_text())
 RTOL = 1e-9
-ROUNDOFF_ATOL = 1e-14  # (module docstring)
-ROUNDOFF = ("residual", "sum_dP_max")
+NAMED_ATOL = 1e-14  # (module docstring)
+NAMED = ("residual", "sum_dP_max")
+ROUNDOFF_ATOL = 1e-12  # (module docstring)
 
 
 def _diff(path: str, want, got, out: list[str]) -> None:
@@ -42,7 +47,9 @@ def _diff(path: str, want, got, out: list[str]) -> None:
             _diff(f"{path}[{i}]", a, b, out)
     elif isinstance(want, float) and isinstance(got, (int, float)) and not isinstance(got, bool):
         leaf = path.rsplit(".", 1)[-1]
-        atol = ROUNDOFF_ATOL if any(r in leaf for r in ROUNDOFF) else 0.0
+        atol = NAMED_ATOL if any(r in leaf for r in NAMED) else 0.0
+        if abs(want) < ROUNDOFF_ATOL:
+            atol = max(atol, ROUNDOFF_ATOL)
         if not (
             math.isclose(want, got, rel_tol=RTOL, abs_tol=atol)
             or (math.isnan(want) and math.isnan(got))
@@ -77,3 +84,5 @@ def test_the_comparison_can_fail():
     problems: list[str] = []
     _diff("x", {"a": 1.0, "b": [1, 2]}, {"a": 1.0 + 1e-8, "b": [1, 3]}, problems)
     assert len(problems) == 2
+    _diff("y", {"a": 1e-17, "b": 1e-11}, {"a": 5e-13, "b": 2e-11}, problems)
+    assert len(problems) == 3  # round-off compared absolutely, a small value that is not is not

@@ -37,16 +37,20 @@ Implementation: every per-robot law is a row-wise function on stacked arrays (a 
 robot axis, no operation mixes rows). A per-robot controller calls it with one row; a
 :class:`RobotBank` calls it with all rows at once (the same function, so it is the same law),
 which is how N = 1000 robots stay fast. Integrators use the rectangle rule at the period.
+The arithmetic of every law is :mod:`coforce.control.rigid_grasp_kernels`, run by the
+interpreter or compiled (a bank's ``inner_loop``; :mod:`coforce.kernels`).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from coforce.models.grasp import _ROT90, Grasp
+from coforce import kernels
+from coforce.control import rigid_grasp_kernels as _py_kernels
+from coforce.control.rigid_grasp_kernels import grasp_backend
+from coforce.models.grasp import Grasp
 from coforce.signals import NO_INFO, Command, GroupStep, Measurement, StackedMeasurements, Step
 from coforce.trajectories.load import LoadPlan
 
@@ -91,23 +95,23 @@ def desired_robot_states(
     return x_des, v_des
 
 
-def _desired(plan: LoadPlan, r: np.ndarray, clocks) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _desired(
+    plan: LoadPlan, r: np.ndarray, clocks, k=_py_kernels
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`desired_robot_states` and θ_des(t_i), the planned load angle at each robot's own
-    clock, shape (n,)."""
+    clock, shape (n,) (the kernel :func:`coforce.control.rigid_grasp_kernels.desired`)."""
     clocks = np.asarray(clocks, float)
     if clocks.size == 1 or np.all(
         clocks == clocks.flat[0]
     ):  # one robot, or synchronous clocks: one scalar plan lookup
         p, v, _ = plan.at(float(clocks.flat[0]))
-        c, s = math.cos(p[0]), math.sin(p[0])
-        rho = r.dot(np.array([[c, s], [-s, c]]))  # R(θ) r_i for every robot (row-wise)
-        return p[1:3] + rho, v[1:3] + v[0] * rho.dot(_ROT90), np.full(len(r), p[0])
-    p, v, _ = plan.at(clocks)  # (n, 3): each robot at its own clock
-    c, s = np.cos(p[:, 0]), np.sin(p[:, 0])
-    rho = np.column_stack([c * r[:, 0] - s * r[:, 1], s * r[:, 0] + c * r[:, 1]])
-    x_des = p[:, 1:3] + rho
-    v_des = v[:, 1:3] + v[:, 0:1] * np.column_stack([-rho[:, 1], rho[:, 0]])
-    return x_des, v_des, p[:, 0]
+        p, v = p.reshape(1, 3), v.reshape(1, 3)
+    else:
+        p, v, _ = plan.at(clocks.ravel())  # (n, 3): each robot at its own clock
+    n = len(r)
+    x_des, v_des, th = np.empty((n, 2)), np.empty((n, 2)), np.empty(n)
+    k.desired(r, np.ascontiguousarray(p), np.ascontiguousarray(v), x_des, v_des, th)
+    return x_des, v_des, th
 
 
 @dataclass(frozen=True)
@@ -121,50 +125,83 @@ class RobotPlan:
         x, v, _ = self.states(t)
         return x, v
 
-    def states(self, t: float) -> tuple[np.ndarray, np.ndarray, float]:
-        """(x_des,i (2,), ẋ_des,i (2,), θ_des) at robot i's own clock t."""
-        x, v, th = _desired(self.plan, np.asarray([self.r], float), np.array([t]))
+    def states(self, t: float, k=_py_kernels) -> tuple[np.ndarray, np.ndarray, float]:
+        """(x_des,i (2,), ẋ_des,i (2,), θ_des) at robot i's own clock t (``k``: the kernels)."""
+        x, v, th = _desired(self.plan, np.asarray([self.r], float), np.array([t]), k)
         return x[0], v[0], float(th[0])
 
 
 # ----------------------------------------------------------------------------- row-wise laws
 # Every law: (P, x, v, f, x_des, v_des, th_des, memory, T) -> (F, memory); th_des (n,) is the
 # planned load angle at each robot's own clock (only the plan-frame squeeze uses it).
-def _pd(x, v, x_des, v_des, Kp, Kd):
-    return -Kp[:, None] * (x - x_des) - Kd[:, None] * (v - v_des)  # (B14)
+_twin: list = []  # the compiled twin, once loaded
 
 
-def _law_pd(P, x, v, f, x_des, v_des, th_des, mem, T):
+def _kernels_of(compiled: bool):
+    """The law kernels: the module itself or its compiled twin (loaded once)."""
+    if not compiled:
+        return _py_kernels
+    if not _twin:
+        _twin.append(kernels.compiled("coforce.control.rigid_grasp_kernels"))
+    return _twin[0]
+
+
+# The row-wise laws are the kernels of coforce.control.rigid_grasp_kernels; ``k`` is that module
+# or its compiled twin (the same source).
+def _pd(x, v, x_des, v_des, Kp, Kd, k=_py_kernels):
+    F = np.empty(np.shape(x))
+    k.pd(Kp, Kd, x, v, x_des, v_des, F)  # (B14)
+    return F
+
+
+def _law_pd(P, x, v, f, x_des, v_des, th_des, mem, T, k=_py_kernels):
     """(B14) plus an optional constant feedforward (f_ff = 0 for identification)."""
-    return _pd(x, v, x_des, v_des, P["K_p"], P["K_d"]) + P["f_ff"], mem
+    F = np.empty(np.shape(x))
+    k.pd_ff(P["K_p"], P["K_d"], P["f_ff"], x, v, x_des, v_des, F)
+    return F, mem
 
 
-def _law_squeeze(P, x, v, f, x_des, v_des, th_des, z, T):
+def _law_squeeze(P, x, v, f, x_des, v_des, th_des, z, T, k=_py_kernels):
     """(B14) + (B20): F = F_m − k_I z + f_s,des, z ← z + T (f − f_s,des)."""
-    F = (
-        _pd(x, v, x_des, v_des, P["K_p"], P["K_d"]) - P["k_I"][:, None] * z + P["f_des"]
-    )  # (B11), (B20)
-    return F, z + T * (f - P["f_des"])
+    F, z2 = np.empty(np.shape(x)), np.empty(np.shape(x))
+    k.squeeze(P["K_p"], P["K_d"], P["k_I"], P["f_des"], x, v, f, x_des, v_des, z, T, F, z2)
+    return F, z2
 
 
-def _law_squeeze_plan(P, x, v, f, x_des, v_des, th_des, z, T):
+def _law_squeeze_plan(P, x, v, f, x_des, v_des, th_des, z, T, k=_py_kernels):
     """(B14) + (B20) with the setpoint turned by the robot's own planned load angle:
     f_set,i = R(θ_des(t_i)) f_s,des,i, F = F_m − k_I z + f_set, z ← z + T (f − f_set)."""
-    fd = P["f_des"]
-    f_set = np.cos(th_des)[:, None] * fd + np.sin(th_des)[:, None] * fd.dot(_ROT90)  # R(θ_des) f
-    F = _pd(x, v, x_des, v_des, P["K_p"], P["K_d"]) - P["k_I"][:, None] * z + f_set  # (B11), (B20)
-    return F, z + T * (f - f_set)
+    F, z2 = np.empty(np.shape(x)), np.empty(np.shape(x))
+    k.squeeze_plan(
+        P["K_p"], P["K_d"], P["k_I"], P["f_des"], x, v, f, x_des, v_des, th_des, z, T, F, z2
+    )
+    return F, z2
 
 
-def _law_admittance(P, x, v, f, x_des, v_des, th_des, mem, T):
+def _law_admittance(P, x, v, f, x_des, v_des, th_des, mem, T, k=_py_kernels):
     """Follower admittance (module docstring); F = f_s,des + PD to the reference (x_r, ẋ_r)."""
     xr, vr = mem
-    F = P["f_des"] - P["K_p"][:, None] * (x - xr) - P["K_d"][:, None] * (v - vr)
-    ar = (
-        -(f - P["f_des"]) - P["D_a"][:, None] * (vr - v_des) - P["K_a"][:, None] * (xr - x_des)
-    ) / P["M_a"][:, None]
-    vr_n = vr + T * ar
-    return F, (xr + T * vr_n, vr_n)
+    F, xr_n, vr_n = np.empty(np.shape(x)), np.empty(np.shape(x)), np.empty(np.shape(x))
+    k.admittance(
+        P["K_p"],
+        P["K_d"],
+        P["f_des"],
+        P["M_a"],
+        P["D_a"],
+        P["K_a"],
+        x,
+        v,
+        f,
+        x_des,
+        v_des,
+        xr,
+        vr,
+        T,
+        F,
+        xr_n,
+        vr_n,
+    )
+    return F, (xr_n, vr_n)
 
 
 class _PerRobot:
@@ -197,7 +234,8 @@ class _PerRobot:
         P = self.__dict__.get("_P")
         if P is None:  # the parameters are fixed after construction: build the one-row arrays once
             P = self._P = self.params()
-        x_des, v_des, th_des = self.plan.states(t)  # t is this robot's own clock
+        k = _kernels_of(self.__dict__.get("compiled", False))  # a bank's, when in one
+        x_des, v_des, th_des = self.plan.states(t, k)  # t is this robot's own clock
         F, m2 = type(self).law(
             P,
             y.q[None, :],
@@ -208,6 +246,7 @@ class _PerRobot:
             np.array([th_des]),
             self._row_memory(m),
             self.period_s,
+            k,
         )
         info = {"x_des": x_des, "v_des": v_des} if want_info else NO_INFO
         return Step(Command(tau=F[0], robot=self.robot), self._unrow(m2), info)
@@ -323,7 +362,14 @@ class RobotBank:
     (tests/test_rigid_grasp.py checks the bank against the per-robot controllers one by one).
     """
 
-    def __init__(self, controllers: list[_PerRobot], plan: LoadPlan, r: np.ndarray):
+    def __init__(
+        self,
+        controllers: list[_PerRobot],
+        plan: LoadPlan,
+        r: np.ndarray,
+        *,
+        inner_loop: str = "auto",
+    ):
         self.controllers = list(controllers)
         self.period_s = self.controllers[0].period_s
         if any(c.period_s != self.period_s for c in self.controllers):
@@ -339,6 +385,25 @@ class RobotBank:
             idx = np.array([i for i, c in enumerate(self.controllers) if type(c) is cls])
             ps = [self.controllers[i].params() for i in idx]
             self.groups.append((cls, idx, {k: np.concatenate([p[k] for p in ps]) for k in ps[0]}))
+        self.compiled, self.why_python = grasp_backend(inner_loop)
+        self._k = (
+            kernels.compiled("coforce.control.rigid_grasp_kernels")
+            if self.compiled
+            else _py_kernels
+        )
+        self._r = np.ascontiguousarray(self.r)
+        for c in self.controllers:  # a robot's own step (e.g. in its own process) runs them too
+            c.compiled = self.compiled
+        if self.compiled:  # compile (or load from numba's cache) now, at build time
+            _desired(self.plan, self._r, np.zeros(len(self.r)), self._k)
+            for cls, idx, P in self.groups:
+                m = self.controllers[idx[0]].initial_memory()
+                z = np.zeros((len(idx), 2))
+                if isinstance(m, tuple):
+                    mem = (z, z)
+                else:
+                    mem = None if m is None else z
+                cls.law(P, z, z, z, z, z, np.zeros(len(idx)), mem, self.period_s, self._k)
 
     def initial_memory(self):
         mems = []
@@ -357,12 +422,27 @@ class RobotBank:
         velocity, force); the commands are the rows of F (N, 2)."""
         ys = StackedMeasurements.stack(ys)
         clocks, x, v, f = ys.t, ys.q, ys.dq, ys.f
-        x_des, v_des, th_des = _desired(self.plan, self.r, clocks)
+        k = self._k
+        x_des, v_des, th_des = _desired(self.plan, self._r, clocks, k)
+        if len(self.groups) == 1:  # every robot under one law: no row selection
+            (cls, _, P), mem = self.groups[0], memory[0]
+            F, mg = cls.law(P, x, v, f, x_des, v_des, th_des, mem, self.period_s, k)
+            info = {"x_des": x_des, "v_des": v_des} if want_info else NO_INFO
+            return GroupStep(F, [mg], info)
         F = np.empty_like(x)
         out = []
         for (cls, idx, P), mem in zip(self.groups, memory):
             Fg, mg = cls.law(
-                P, x[idx], v[idx], f[idx], x_des[idx], v_des[idx], th_des[idx], mem, self.period_s
+                P,
+                x[idx],
+                v[idx],
+                f[idx],
+                x_des[idx],
+                v_des[idx],
+                th_des[idx],
+                mem,
+                self.period_s,
+                k,
             )
             F[idx] = Fg
             out.append(mg)
@@ -395,6 +475,7 @@ class CentralizedSqueezeController:
         f_des: np.ndarray,
         adapt_alpha_per_s: float = 0.0,
         adapt_beta: float = 0.0,
+        inner_loop: str = "auto",
     ):
         self.grasp, self.plan, self.period_s = grasp, plan, float(period_s)
         self.Kp = np.array([g.K_p for g in gains])
@@ -402,36 +483,47 @@ class CentralizedSqueezeController:
         self.kI0 = np.array([g.k_I for g in gains])
         self.f_des = np.asarray(f_des, float).reshape(grasp.n, 2)
         self.alpha, self.beta = float(adapt_alpha_per_s), float(adapt_beta)
+        self.compiled, self.why_python = grasp_backend(inner_loop)
+        self._k = (
+            kernels.compiled("coforce.control.rigid_grasp_kernels")
+            if self.compiled
+            else _py_kernels
+        )
+        self._r = np.ascontiguousarray(grasp.r, float)
+        if self.compiled:  # compile (or load from numba's cache) now, at build time
+            z = np.zeros((grasp.n, 2))
+            self.step_all(
+                0.0, StackedMeasurements(np.zeros(grasp.n), z, z, z), self.initial_memory()
+            )
 
     def initial_memory(self):
         return (np.zeros((self.grasp.n, 2)), self.kI0.copy())
-
-    def _theta(self, x):
-        r, xc = self.grasp.r, x - x.mean(axis=0)
-        rc = r - r.mean(axis=0)
-        return float(np.arctan2(np.sum(rc[:, 0] * xc[:, 1] - rc[:, 1] * xc[:, 0]), np.sum(rc * xc)))
 
     def step_all(self, t: float, ys, memory, /, *, want_info: bool = False) -> GroupStep:
         """All robots at once: it needs every robot's force (that is what makes it central)."""
         ys = StackedMeasurements.stack(ys)
         clocks, x, v, f = ys.t, ys.q, ys.dq, ys.f
         z, kI = memory
-        x_des, v_des = desired_robot_states(self.plan, self.grasp.r, clocks)
-        th = self._theta(x)
-        fs = self.grasp.project_squeeze(f.ravel(), th).reshape(
-            -1, 2
-        )  # f_s = A⊥ᵀ(A⊥A⊥ᵀ)⁻¹A⊥ f  (B18), O(N)
-        c, s_ = np.cos(th), np.sin(th)
-        f_des = self.f_des @ np.array(
-            [[c, s_], [-s_, c]]
-        )  # R(θ̂) f_s,des,i: the squeeze turns with the load
-        err = fs - f_des
-        # F_s = −C(s)(f_s − f_s,des) + f_s,des (B18), kept in N(Aᵀ) (B12): with unequal adapted gains
-        # −diag(k_I) z would otherwise leave it and move the load
-        Fs = self.grasp.project_squeeze((-kI[:, None] * z).ravel(), th).reshape(-1, 2) + f_des
-        F = _pd(x, v, x_des, v_des, self.Kp, self.Kd) + Fs  # (B11): F = F_m + F_s
-        kI_n = kI + self.period_s * (
-            -self.alpha * (kI - self.kI0) + self.beta * np.sum(err * err, axis=1)
-        )  # adaptation
+        k = self._k
+        x_des, v_des, _ = _desired(self.plan, self._r, clocks, k)
+        fs = np.empty((self.grasp.n, 2))
+        F, z_n, kI_n = k.centralized(
+            self._r,
+            self.Kp,
+            self.Kd,
+            self.kI0,
+            self.f_des,
+            self.alpha,
+            self.beta,
+            x,
+            v,
+            f,
+            x_des,
+            v_des,
+            z,
+            kI,
+            self.period_s,
+            fs,
+        )  # (B14), (B18), (B11) and the adaptation
         info = {"x_des": x_des, "v_des": v_des, "f_s": fs} if want_info else NO_INFO
-        return GroupStep(F, (z + self.period_s * err, kI_n), info)
+        return GroupStep(F, (z_n, kI_n), info)
