@@ -877,8 +877,9 @@ def _target(k: str, v: dict) -> tuple[str, bool | None]:
         return f"≤ {v['ratio_max']:g}×", v["ratio"] <= v["ratio_max"]
     if "ratio_with_startup" in v:
         return "≥ 1.8×", v["ratio"] >= 1.8
-    if "target" in v:
-        return f"≥ {v['target']:g}×", v["ratio"] >= v["target"]
+    if "target" in v:  # a ratio, or a real-time factor (median)
+        val = v["ratio"] if "ratio" in v else v["median"]
+        return f"≥ {v['target']:g}×", val >= v["target"]
     if "rigid grasp N" in k and "rk4" in k:
         n = int(k.split("N = ")[1].split(",")[0])
         goal = {3: 200.0, 100: 20.0, 1000: 2.0}[n]
