@@ -47,6 +47,7 @@ __all__ = [
     "plant_terms",
     "law_terms",
     "spd_inverse",
+    "max_abs",
 ]
 
 
@@ -259,6 +260,19 @@ def _vv(a, b):
     for i in range(a.shape[0]):
         s += a[i] * b[i]
     return s
+
+
+@kernel
+def max_abs(a):
+    """max |a_i| by a loop; NaN when any a_i is NaN (the fast paths' limit tests)."""
+    m = 0.0
+    for x in a.ravel():
+        ax = abs(x)
+        if ax != ax:  # NaN
+            return ax
+        if ax > m:
+            m = ax
+    return m
 
 
 @kernel

@@ -26,26 +26,16 @@ COMPILED = globals().get("__coforce_compiled__", False)
 if COMPILED:
     from coforce.kernels import compiled as _compiled
 
+    _max_abs = _compiled("coforce.models.rbd").max_abs
     _plant = _compiled("coforce.sim.arm_kernels")
     _law = _compiled("coforce.control.liu_arimoto_kernels")
 else:  # the Python path runs its samples one by one in the loop itself
     from coforce.control import liu_arimoto_kernels as _law
+    from coforce.models.rbd import max_abs as _max_abs
     from coforce.sim import arm_kernels as _plant
 
 prepare_force, step, terms_view = _plant.prepare_force, _plant.step, _plant.terms_view
 law = _law.law
-
-
-@kernel
-def _max_abs(a):
-    m = 0.0
-    for x in a.ravel():
-        ax = abs(x)
-        if ax != ax:  # NaN
-            return ax
-        if ax > m:
-            m = ax
-    return m
 
 
 @kernel

@@ -33,10 +33,12 @@ COMPILED = globals().get("__coforce_compiled__", False)
 if COMPILED:
     from coforce.kernels import compiled as _compiled
 
+    _max_abs = _compiled("coforce.models.rbd").max_abs
     _plant = _compiled("coforce.sim.grasp_kernels")
     _law = _compiled("coforce.control.rigid_grasp_kernels")
 else:  # the Python path runs its samples one by one in the loop itself
     from coforce.control import rigid_grasp_kernels as _law
+    from coforce.models.rbd import max_abs as _max_abs
     from coforce.sim import grasp_kernels as _plant
 
 accel, step, robot_states = _plant.accel, _plant.step, _plant.robot_states
@@ -48,18 +50,6 @@ desired, pd_ff, squeeze, squeeze_plan, admittance = (
     _law.squeeze_plan,
     _law.admittance,
 )
-
-
-@kernel
-def _max_abs(a):
-    m = 0.0
-    for x in a.ravel():
-        ax = abs(x)
-        if ax != ax:  # NaN
-            return ax
-        if ax > m:
-            m = ax
-    return m
 
 
 @kernel
