@@ -32,7 +32,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import pinocchio as pin
 
 from coforce import kernels
 from coforce.control import liu_arimoto_kernels as _py_kernels
@@ -235,11 +234,6 @@ class _LiuArimoto:
             out[o : o + M],
             float(out[o + M]),
         )
-
-    def _V(self, q: np.ndarray, s: np.ndarray) -> float:
-        """½ sᵀ H(q) s (the first term of A15/A24), with this controller's model."""
-        H = pin.crba(self.robot.model, self._data, q)
-        return 0.5 * float(s @ H @ s)
 
 
 class ImplicitForceController(_LiuArimoto):
