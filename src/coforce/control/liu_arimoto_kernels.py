@@ -3,8 +3,9 @@ of (A10)–(A13) or (A19)–(A22), written once for both paths; the equations an
 form are documented in :mod:`coforce.control.liu_arimoto`.
 
 Python path: ``A`` is a :class:`coforce.models.rbd.PinocchioArm`, ``S`` a
-:class:`~coforce.models.surfaces.Surface`. Compiled path: ``A`` an
-:class:`~coforce.models.rbd.ArmArrays`, ``S`` a packed built-in surface.
+:class:`~coforce.models.surfaces.Surface`. Compiled path: ``A`` a packed arm
+(:func:`coforce.models.rbd.pack_arm`; :func:`law_arm` takes it unpacked), ``S`` a packed
+built-in surface.
 """
 
 from __future__ import annotations
@@ -20,15 +21,18 @@ COMPILED = globals().get("__coforce_compiled__", False)
 if COMPILED:
     from coforce.kernels import compiled as _compiled
 
-    rb_law_terms = _compiled("coforce.models.rbd").packed_law_terms
-    surface_terms = _compiled("coforce.models.surface_kernels").surface_terms
     _r = _compiled("coforce.models.rbd")
+    rb_law_terms, arm_of = _r.law_terms, _r.unpack
+    surface_terms = _compiled("coforce.models.surface_kernels").surface_terms
     mm, mv, vv = _r._mm, _r._mv, _r._vv  # small products by loops (BLAS calls cost more)
 else:
     mm = mv = vv = np.dot
 
     def rb_law_terms(A, q, dq):
         return A.law_terms(q, dq)
+
+    def arm_of(A):
+        return A
 
     def surface_terms(S, x, v, t):
         return S.evaluate(x, v, t)
@@ -77,7 +81,43 @@ def law(A, S, t, q, dq, f, q_d, dq_d, ddq_d, f_d, gamma, lam, dF, K_f, K_s, out)
     because H q̈_r + C q̇_r + G = H q̈_r + h − C s: (A13)/(A22). V = ½ sᵀH s + (λ/2) ΔFᵀΔF
     (A15)/(A24). ``a``: J_φJ_φᵀ's smallest eigenvalue when status is SINGULAR.
     """
+    return law_arm(arm_of(A), S, t, q, dq, f, q_d, dq_d, ddq_d, f_d, gamma, lam, dF, K_f, K_s, out)
+
+
+@kernel
+def law_arm(A, S, t, q, dq, f, q_d, dq_d, ddq_d, f_d, gamma, lam, dF, K_f, K_s, out):
+    """:func:`law` of an unpacked arm."""
     p_WE, J_v, Jdot_v, H, C, h = rb_law_terms(A, q, dq)
+    return law_with(
+        S,
+        t,
+        q,
+        dq,
+        f,
+        q_d,
+        dq_d,
+        ddq_d,
+        f_d,
+        gamma,
+        lam,
+        dF,
+        K_f,
+        K_s,
+        out,
+        p_WE,
+        J_v,
+        Jdot_v,
+        H,
+        C,
+        h,
+    )
+
+
+@kernel
+def law_with(
+    S, t, q, dq, f, q_d, dq_d, ddq_d, f_d, gamma, lam, dF, K_f, K_s, out, p_WE, J_v, Jdot_v, H, C, h
+):
+    """:func:`law` from the arm's terms at (q, q̇) (:func:`coforce.models.rbd.law_terms`)."""
     _, gx, pt, gx_rate, pt_rate = surface_terms(S, p_WE, mv(J_v, dq), t)
     J = mm(gx, J_v)  # (A2) J_φ = ∂φ/∂x J_v                                   (M, N)
     Jd = mm(gx_rate, J_v) + mm(gx, Jdot_v)  # J̇_φ = (d/dt ∂φ/∂x) J_v + ∂φ/∂x J̇_v   (M, N)

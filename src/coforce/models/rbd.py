@@ -276,6 +276,15 @@ def max_abs(a):
 
 
 @kernel
+def all_finite(a):
+    """Whether every a_i is finite, by a loop (no temporary; the Python path uses NumPy's)."""
+    for x in a.ravel():
+        if not x - x == 0.0:  # NaN or ±Inf
+            return False
+    return True
+
+
+@kernel
 def _mtv(A, x):
     """Aᵀ x by loops."""
     m, n = A.shape
@@ -393,7 +402,9 @@ def _tool(A, q, dq, R, o, z, w, v):
 
 @kernel
 def _bodies(A, q, dq, R, o, z, w, v, want_C):
-    """H (armature included), G, and C (when want_C) or the vector C q̇ in its first column.
+    """(H (armature included), C (when want_C, else zeros), G, the vector C q̇): C q̇ is
+    computed by its own recursion, so it is the same numbers whether or not C is wanted.
+    Without C only H's lower triangle is filled (all that :func:`spd_inverse` reads).
 
     Written as scalar loops into buffers allocated once: for arms of 6-7 joints the
     temporaries of matrix expressions cost more than the arithmetic."""
@@ -401,6 +412,7 @@ def _bodies(A, q, dq, R, o, z, w, v, want_C):
     H = np.zeros((n, n))
     C = np.zeros((n, n))
     G = np.zeros(n)
+    Cv = np.zeros(n)  # C q̇
     Jc = np.zeros((3, n))
     Jcd = np.zeros((3, n))
     IJw = np.zeros((3, n))  # I J_ω
@@ -493,12 +505,11 @@ def _bodies(A, q, dq, R, o, z, w, v, want_C):
             G[i] -= m * (cix * gx + ciy * gy + ciz * gz)
             rev_i = A.prismatic[i] == 0
             zx, zy, zz = z[i, 0], z[i, 1], z[i, 2]
-            if not want_C:
-                acc = m * (cix * a0x + ciy * a0y + ciz * a0z)
-                if rev_i:
-                    acc += zx * t0x + zy * t0y + zz * t0z
-                C[i, 0] += acc
-            for j in range(n):
+            acc = m * (cix * a0x + ciy * a0y + ciz * a0z)
+            if rev_i:
+                acc += zx * t0x + zy * t0y + zz * t0z
+            Cv[i] += acc
+            for j in range(n if want_C else i + 1):  # H's lower triangle is what H⁻¹ reads
                 if A.above[b, j] == 0:
                     continue
                 hij = m * (cix * Jc[0, j] + ciy * Jc[1, j] + ciz * Jc[2, j])
@@ -512,7 +523,7 @@ def _bodies(A, q, dq, R, o, z, w, v, want_C):
                     C[i, j] += cij
     for k in range(n):
         H[k, k] += A.armature[k]
-    return H, C, G
+    return H, C, G, Cv
 
 
 @kernel
@@ -548,8 +559,8 @@ def plant_terms(A, q, dq):
     """(x_E, J_v, J̇_v, H⁻¹, h = C q̇ + G): what the constrained plant needs (A4)."""
     R, o, z, w, v = _forward(A, q, dq)
     p, J, Jd = _tool(A, q, dq, R, o, z, w, v)
-    H, C, G = _bodies(A, q, dq, R, o, z, w, v, False)
-    return p, J, Jd, spd_inverse(H), C[:, 0] + G
+    H, _, G, Cv = _bodies(A, q, dq, R, o, z, w, v, False)
+    return p, J, Jd, spd_inverse(H), Cv + G
 
 
 @kernel
@@ -557,8 +568,26 @@ def law_terms(A, q, dq):
     """(x_E, J_v, J̇_v, H, C, h = C q̇ + G): what the Liu-Arimoto laws need (A13, A22)."""
     R, o, z, w, v = _forward(A, q, dq)
     p, J, Jd = _tool(A, q, dq, R, o, z, w, v)
-    H, C, G = _bodies(A, q, dq, R, o, z, w, v, True)
+    H, C, G, _ = _bodies(A, q, dq, R, o, z, w, v, True)
     return p, J, Jd, H, C, _mv(C, dq) + G
+
+
+@kernel
+def plant_and_law_terms(A, q, dq):
+    """(x_E, J_v, J̇_v, H⁻¹, h_plant, H, C, h_law): :func:`plant_terms` and :func:`law_terms`
+    at one state from one pass, each the same numbers as its own function gives (for a law
+    whose model is the plant's, observed at the plant's state)."""
+    R, o, z, w, v = _forward(A, q, dq)
+    p, J, Jd = _tool(A, q, dq, R, o, z, w, v)
+    H, C, G, Cv = _bodies(A, q, dq, R, o, z, w, v, True)
+    return p, J, Jd, spd_inverse(H), Cv + G, H, C, _mv(C, dq) + G
+
+
+@kernel
+def unpack(A):
+    """The :class:`ArmArrays` of the packed arm ``A`` = (floats, integers): a kernel called
+    from Python unpacks once and hands the views on (each unpacking costs ~0.4 µs)."""
+    return arm_view(A[0], A[1])
 
 
 @kernel
@@ -678,8 +707,8 @@ def frame_plant_terms(A, q, dq):
     what the closed-chain plant needs of one arm (A4, A29)."""
     R, o, z, w, v = _forward(A, q, dq)
     p, Rt, J, Jd = _tool_frame(A, q, dq, R, o, z, w, v)
-    H, C, G = _bodies(A, q, dq, R, o, z, w, v, False)
-    return p, Rt, J, Jd, spd_inverse(H), C[:, 0] + G
+    H, _, G, Cv = _bodies(A, q, dq, R, o, z, w, v, False)
+    return p, Rt, J, Jd, spd_inverse(H), Cv + G
 
 
 @kernel
@@ -688,7 +717,7 @@ def frame_law_terms(A, q, dq):
     laws need of one arm (A13, A22 per arm)."""
     R, o, z, w, v = _forward(A, q, dq)
     p, Rt, J, Jd = _tool_frame(A, q, dq, R, o, z, w, v)
-    H, C, G = _bodies(A, q, dq, R, o, z, w, v, True)
+    H, C, G, _ = _bodies(A, q, dq, R, o, z, w, v, True)
     return p, Rt, J, Jd, H, C, _mv(C, dq) + G
 
 

@@ -26,16 +26,18 @@ COMPILED = globals().get("__coforce_compiled__", False)
 if COMPILED:
     from coforce.kernels import compiled as _compiled
 
-    _max_abs = _compiled("coforce.models.rbd").max_abs
+    _r = _compiled("coforce.models.rbd")
     _plant = _compiled("coforce.sim.arm_kernels")
     _law = _compiled("coforce.control.liu_arimoto_kernels")
 else:  # the Python path runs its samples one by one in the loop itself
     from coforce.control import liu_arimoto_kernels as _law
-    from coforce.models.rbd import max_abs as _max_abs
+    from coforce.models import rbd as _r
     from coforce.sim import arm_kernels as _plant
 
-prepare_force, step, terms_view = _plant.prepare_force, _plant.step, _plant.terms_view
-law = _law.law
+_max_abs, both_terms = _r.max_abs, _r.plant_and_law_terms
+arm_of, prepare_arm, prepare_with = _plant.arm_of, _plant.prepare_arm, _plant.prepare_with
+solve, step_arm, terms_view = _plant.solve, _plant.step_arm, _plant.terms_view
+law_arm, law_with = _law.law_arm, _law.law_with
 
 
 @kernel
@@ -44,6 +46,7 @@ def run_samples(
     S,
     A_law,
     S_law,
+    shared,
     k,
     k_end,
     T,
@@ -87,8 +90,11 @@ def run_samples(
 ):
     """Samples k, k + 1, … (before k_end) into the logged arrays; (q, q̇, τ held, ΔF) are
     updated in place; returns the first sample not done. Row j of the desired arrays is sample
-    k + j (Q_d… the law's, Q_log… the log's)."""
+    k + j (Q_d… the law's, Q_log… the log's). ``shared``: the law's arm model is the plant's
+    (its arrays equal), so the arm's terms at the observed state serve both (one pass,
+    :func:`coforce.models.rbd.plant_and_law_terms`: the same numbers as two)."""
     N, M = q.shape[0], F_d.shape[1]
+    Av, Av_law = arm_of(A), arm_of(A_law)
     f_read = np.empty(M)
     out = np.empty(4 * N + M * N + M + 2)
     out2 = np.empty(4 * N + M + 1)
@@ -97,15 +103,45 @@ def run_samples(
         t = k * T
         j = k - k0
         # 1. observe: the force under the torque held so far (ideal sensor: the reading)
-        if prepare_force(A, S, t, q, dq, al, be, tau, st, f_read) != 0:
+        if shared:
+            p_WE, J_v, Jd_v, Minv, h_p, H, C, h_l = both_terms(Av, q, dq)
+            status = prepare_with(S, t, dq, al, be, st, p_WE, J_v, Jd_v, Minv, h_p)
+        else:
+            status = prepare_arm(Av, S, t, q, dq, al, be, st)
+        if status != 0:
             break
+        f_read[:] = solve(st, tau)[1]
         # 2. the reading guard: a reading that is not finite or at the rail goes to the loop
         if not _max_abs(f_read) < range_N:  # NaN, Inf or saturated
             break
         # 3. the law
-        if (
-            law(
-                A_law,
+        if shared:
+            status = law_with(
+                S_law,
+                t,
+                q,
+                dq,
+                f_read,
+                Q_d[j],
+                DQ_d[j],
+                DDQ_d[j],
+                F_d[j],
+                gamma,
+                lam,
+                dF,
+                K_f,
+                K_s,
+                out,
+                p_WE,
+                J_v,
+                Jd_v,
+                H,
+                C,
+                h_l,
+            )
+        else:
+            status = law_arm(
+                Av_law,
                 S_law,
                 t,
                 q,
@@ -122,17 +158,16 @@ def run_samples(
                 K_s,
                 out,
             )
-            != 0
-        ):
+        if status != 0:
             break
         tau_k = out[:N]
         if not np.isfinite(_max_abs(tau_k)):
             break
         # 4. the truth after the update: the first integrator step, whose first stage is f
-        if step(A, S, st, t, q, dq, tau_k, h, al, be, method, out2) != 0:
+        if step_arm(Av, S, st, t, q, dq, tau_k, h, al, be, method, out2) != 0:
             break
         f = out2[2 * N : 2 * N + M]
-        phi, _, _, p_WE, _, _, _, _, _ = terms_view(st)
+        phi, _, _, x_E, _, _, _, _, _ = terms_view(st)
         # 5. the limits (the plant's, then the log's): a sample that crosses one goes to the loop
         if _max_abs(phi) > max_residual or not _max_abs(f) <= max_force:
             break
@@ -148,7 +183,7 @@ def run_samples(
         sig_f[k] = f
         sig_f_d[k] = F_log[j]
         sig_f_meas[k] = f_read
-        sig_p_WE[k] = p_WE
+        sig_p_WE[k] = x_E
         sig_phi[k] = phi
         sig_V[k] = out[o + M]
         if explicit:

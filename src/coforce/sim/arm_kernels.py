@@ -3,8 +3,9 @@ solve of (A4) with (A2) differentiated, and its integrators, written once for bo
 
 Python path: ``A`` is a :class:`coforce.models.rbd.PinocchioArm` (Pinocchio's algorithms) and
 ``S`` a :class:`~coforce.models.surfaces.Surface` (its ``evaluate``). Compiled path: ``A`` is
-an :class:`~coforce.models.rbd.ArmArrays`, ``S`` a packed built-in surface
-(:mod:`coforce.models.surface_kernels`). :class:`coforce.sim.plant.ConstrainedPlant` holds
+a packed arm (:func:`coforce.models.rbd.pack_arm`), unpacked once per call from Python
+(``arm_of``) into the :class:`~coforce.models.rbd.ArmArrays` the ``*_arm`` kernels take, and
+``S`` a packed built-in surface (:mod:`coforce.models.surface_kernels`). :class:`coforce.sim.plant.ConstrainedPlant` holds
 the documentation of the equations and turns the status codes into errors.
 
 Status codes: OK; NONFINITE (NaN/Inf in the dynamics); SINGULAR (J_φ H⁻¹ J_φᵀ has an
@@ -25,9 +26,9 @@ COMPILED = globals().get("__coforce_compiled__", False)
 if COMPILED:
     from coforce.kernels import compiled as _compiled
 
-    rb_plant_terms = _compiled("coforce.models.rbd").packed_plant_terms
-    surface_terms = _compiled("coforce.models.surface_kernels").surface_terms
     _r = _compiled("coforce.models.rbd")
+    rb_plant_terms, arm_of, _finite = _r.plant_terms, _r.unpack, _r.all_finite
+    surface_terms = _compiled("coforce.models.surface_kernels").surface_terms
     mm, mv, vv = _r._mm, _r._mv, _r._vv  # small products by loops (BLAS calls cost more)
 else:
     mm = mv = vv = np.dot
@@ -35,13 +36,14 @@ else:
     def rb_plant_terms(A, q, dq):
         return A.plant_terms(q, dq)
 
+    def arm_of(A):
+        return A
+
+    def _finite(a):
+        return np.all(np.isfinite(a))
+
     def surface_terms(S, x, v, t):
         return S.evaluate(x, v, t)
-
-
-@kernel
-def _finite(a):
-    return np.all(np.isfinite(a))
 
 
 def terms_size(M: int, N: int) -> int:
@@ -79,14 +81,20 @@ def terms_view(st):
 def prepare(A, S, t, q, dq, al, be, st):
     """The τ-independent part of the KKT solve at (t, q, q̇) into the flat buffer ``st``
     (:func:`terms_view`); returns the status (ConstrainedPlant has the equations)."""
+    return prepare_arm(arm_of(A), S, t, q, dq, al, be, st)
+
+
+@kernel
+def prepare_arm(A, S, t, q, dq, al, be, st):
+    """:func:`prepare` of an unpacked arm."""
     p_WE, J_v, Jdot_v, Minv, h = rb_plant_terms(A, q, dq)
-    phi, g, pt, g_rate, pt_rate = surface_terms(S, p_WE, mv(J_v, dq), t)
-    J = mm(g, J_v)  # (A2) J_φ = ∂φ/∂x J_v                      (M, N)
-    Jdot = mm(g_rate, J_v) + mm(g, Jdot_v)  # J̇_φ                   (M, N)
-    # p = −∂φ/∂t (A3), ṗ = −d/dt ∂φ/∂t, so J_φq̇ − p = J_φq̇ + ∂φ/∂t
-    rhs = -pt_rate - mv(Jdot, dq) - (2 * al) * (mv(J, dq) + pt) - (be * be) * phi
-    HiJT = mm(Minv, J.T)
-    D = mm(J, HiJT)  # (M, M) J_φ H⁻¹ J_φᵀ
+    return prepare_with(S, t, dq, al, be, st, p_WE, J_v, Jdot_v, Minv, h)
+
+
+@kernel
+def prepare_with(S, t, dq, al, be, st, p_WE, J_v, Jdot_v, Minv, h):
+    """:func:`prepare` from the arm's terms at (q, q̇) (:func:`coforce.models.rbd.plant_terms`)."""
+    status, phi, J, pt, a0, HiJT, Dinv, rhs = kkt(S, t, dq, al, be, p_WE, J_v, Jdot_v, Minv, h)
     st[0], st[1] = J.shape[0], J.shape[1]
     v_phi, v_J, v_p, v_x, v_Minv, v_a0, v_HiJT, v_Dinv, v_rhs = terms_view(st)
     v_phi[:] = phi
@@ -94,29 +102,70 @@ def prepare(A, S, t, q, dq, al, be, st):
     v_p[:] = -pt
     v_x[:] = p_WE
     v_Minv[:, :] = Minv
-    v_a0[:] = -mv(Minv, h)
+    v_a0[:] = a0
     v_HiJT[:, :] = HiJT
     v_rhs[:] = rhs
+    if status == OK:
+        v_Dinv[:, :] = Dinv
+    return status
+
+
+@kernel
+def kkt(S, t, dq, al, be, p_WE, J_v, Jdot_v, Minv, h):
+    """The τ-independent terms of the KKT solve from the arm's terms at (q, q̇):
+    (status, φ, J_φ, ∂φ/∂t, a0 = −H⁻¹h, H⁻¹J_φᵀ, D⁻¹, rhs); D⁻¹ is zero unless status is OK."""
+    v = mv(J_v, dq)  # ẋ_E
+    phi, g, pt, g_rate, pt_rate = surface_terms(S, p_WE, v, t)
+    J = mm(g, J_v)  # (A2) J_φ = ∂φ/∂x J_v                      (M, N)
+    # J̇_φ = (d/dt ∂φ/∂x) J_v + ∂φ/∂x J̇_v, so J̇_φq̇ = (d/dt ∂φ/∂x) ẋ_E + ∂φ/∂x (J̇_v q̇) and
+    # J_φq̇ = ∂φ/∂x ẋ_E: no (M, N) products. p = −∂φ/∂t (A3), ṗ = −d/dt ∂φ/∂t, so
+    # J_φq̇ − p = J_φq̇ + ∂φ/∂t
+    Jdq_rate = mv(g_rate, v) + mv(g, mv(Jdot_v, dq))  # J̇_φ q̇
+    rhs = -pt_rate - Jdq_rate - (2 * al) * (mv(g, v) + pt) - (be * be) * phi
+    HiJT = mm(Minv, J.T)
+    D = mm(J, HiJT)  # (M, M) J_φ H⁻¹ J_φᵀ
+    a0 = -mv(Minv, h)
+    M = D.shape[0]
+    Dinv = np.zeros((M, M))
+    status = OK
     if not (_finite(D) and _finite(rhs) and _finite(h)):
-        return NONFINITE
-    if D.shape[0] == 1:
-        if not D[0, 0] > RANK_TOL:
-            return SINGULAR
-        v_Dinv[0, 0] = 1.0 / D[0, 0]
-        return OK
-    if not np.linalg.eigvalsh(D)[0] > RANK_TOL:
-        return SINGULAR
-    v_Dinv[:, :] = np.linalg.inv(D)
-    return OK
+        status = NONFINITE
+    elif M == 1:
+        if D[0, 0] > RANK_TOL:
+            Dinv[0, 0] = 1.0 / D[0, 0]
+        else:
+            status = SINGULAR
+    elif np.linalg.eigvalsh(D)[0] > RANK_TOL:
+        Dinv[:, :] = np.linalg.inv(D)
+    else:
+        status = SINGULAR
+    return status, phi, J, pt, a0, HiJT, Dinv, rhs
+
+
+@kernel
+def accel(J, Minv, a0, HiJT, Dinv, rhs, tau):
+    """(q̈, f) under torque τ from the KKT terms: f = D⁻¹(rhs − J_φ H⁻¹(τ − Cq̇ − G))."""
+    a_free = mv(Minv, tau) + a0  # H⁻¹(τ − (½Ḣ + C)q̇ − G)
+    f = mv(Dinv, rhs - mv(J, a_free))
+    return a_free + mv(HiJT, f), f  # (A4): H q̈ = τ − Cq̇ − G + J_φᵀ f
 
 
 @kernel
 def solve(st, tau):
-    """(q̈, f) under torque τ: f = D⁻¹(rhs − J_φ H⁻¹(τ − Cq̇ − G)) (ConstrainedPlant)."""
+    """(q̈, f) under torque τ from the prepared terms ``st`` (:func:`accel`)."""
     _, J, _, _, Minv, a0, HiJT, Dinv, rhs = terms_view(st)
-    a_free = mv(Minv, tau) + a0  # H⁻¹(τ − (½Ḣ + C)q̇ − G)
-    f = mv(Dinv, rhs - mv(J, a_free))
-    return a_free + mv(HiJT, f), f  # (A4): H q̈ = τ − Cq̇ − G + J_φᵀ f
+    return accel(J, Minv, a0, HiJT, Dinv, rhs, tau)
+
+
+@kernel
+def stage_accel(A, S, t, q, dq, al, be, tau):
+    """(status, q̈) at (t, q, q̇) under τ: :func:`prepare_arm` and :func:`solve` without the
+    flat buffer (an integrator's inner stage)."""
+    p_WE, J_v, Jdot_v, Minv, h = rb_plant_terms(A, q, dq)
+    status, _, J, _, a0, HiJT, Dinv, rhs = kkt(S, t, dq, al, be, p_WE, J_v, Jdot_v, Minv, h)
+    if status != OK:
+        return status, dq
+    return status, accel(J, Minv, a0, HiJT, Dinv, rhs, tau)[0]
 
 
 @kernel
@@ -128,7 +177,7 @@ def force(st, tau, out):
 @kernel
 def prepare_force(A, S, t, q, dq, al, be, tau, st, f):
     """:func:`prepare` into ``st``, then the force under τ into ``f``: one call."""
-    status = prepare(A, S, t, q, dq, al, be, st)
+    status = prepare_arm(arm_of(A), S, t, q, dq, al, be, st)
     if status == OK:
         f[:] = solve(st, tau)[1]
     return status
@@ -139,8 +188,13 @@ def step(A, S, st, t, q, dq, tau, h, al, be, method, out):
     """One integrator step of size h from (q, q̇) under constant τ, from the prepared terms
     ``st`` of (t, q, q̇). ``out`` (4N + M + 1): q, q̇, f(t), then the stage that failed when
     the status returned is not OK: t_s, q_s, q̇_s."""
+    return step_arm(arm_of(A), S, st, t, q, dq, tau, h, al, be, method, out)
+
+
+@kernel
+def step_arm(A, S, st, t, q, dq, tau, h, al, be, method, out):
+    """:func:`step` of an unpacked arm."""
     N, M = q.shape[0], int(st[0])
-    s2 = np.empty_like(st)
     a1, f1 = solve(st, tau)
     out[2 * N : 2 * N + M] = f1
     status = OK
@@ -151,26 +205,22 @@ def step(A, S, st, t, q, dq, tau, h, al, be, method, out):
         q_n = q + h * dq_n
     elif method == RK2:  # Heun
         ts, qs, vs = t + h, q + h * dq, dq + h * a1
-        status = prepare(A, S, ts, qs, vs, al, be, s2)
-        a2 = solve(s2, tau)[0]
+        status, a2 = stage_accel(A, S, ts, qs, vs, al, be, tau)
         q_n = q + 0.5 * h * (dq + dq + h * a1)
         dq_n = dq + 0.5 * h * (a1 + a2)
     else:  # classical RK4
         h2 = 0.5 * h
         ts, qs, vs = t + h2, q + h2 * dq, dq + h2 * a1
-        status = prepare(A, S, ts, qs, vs, al, be, s2)
+        status, a2 = stage_accel(A, S, ts, qs, vs, al, be, tau)
         if status == OK:
-            a2 = solve(s2, tau)[0]
             v3 = dq + h2 * a2
             ts, qs, vs = t + h2, q + h2 * vs, v3
-            status = prepare(A, S, ts, qs, vs, al, be, s2)
+            status, a3 = stage_accel(A, S, ts, qs, vs, al, be, tau)
         if status == OK:
-            a3 = solve(s2, tau)[0]
             v4 = dq + h * a3
             ts, qs, vs = t + h, q + h * v3, v4
-            status = prepare(A, S, ts, qs, vs, al, be, s2)
+            status, a4 = stage_accel(A, S, ts, qs, vs, al, be, tau)
         if status == OK:
-            a4 = solve(s2, tau)[0]
             v2 = dq + h2 * a1
             q_n = q + (h / 6) * (dq + 2 * v2 + 2 * v3 + v4)
             dq_n = dq + (h / 6) * (a1 + 2 * a2 + 2 * a3 + a4)

@@ -295,6 +295,7 @@ def _warm_block(plant: ConstrainedPlant) -> None:
         plant._S,
         plant._A,
         plant._S,
+        True,
         0,
         0,
         1e-3,

@@ -184,8 +184,12 @@ class SurfaceArm:
         consts = (law._gamma, law._lam)
         gains = (law._Kf_law, law._Ks)
         limits = (np.inf, self.max_residual, self.max_force_N, log.divergence_rad)
+        # the law's arm model is the plant's: one pass of the arm's terms serves both
+        shared = all(np.array_equal(a, b) for a, b in zip(plant._A, law._A))
 
         def rows(desired, k, k_end):
+            if hasattr(desired, "block"):
+                return desired.block(k, k_end, T)
             ds = [desired.at(j * T) for j in range(k, k_end)]
             return tuple(np.array([getattr(d, a) for d in ds]) for a in ("q", "dq", "ddq", "f"))
 
@@ -203,6 +207,7 @@ class SurfaceArm:
                 plant._S,
                 law._A,
                 law._S,
+                shared,
                 k,
                 k_end,
                 T,

@@ -50,6 +50,12 @@ class Sampled:
     def duration_s(self) -> float:
         return (self._count() - 1) * self.dt_s
 
+    def block(self, k: int, k_end: int, T: float) -> tuple[np.ndarray, ...]:
+        """(Q_d, Q̇_d, Q̈_d, F_d): ``at(j·T)`` for j = k … k_end − 1 stacked into arrays (the
+        compiled inner loop's rows)."""
+        ds = [self.at(j * T) for j in range(k, k_end)]
+        return tuple(np.array([getattr(d, a) for d in ds]) for a in ("q", "dq", "ddq", "f"))
+
     def at(self, t: float) -> DesiredSample:
         u = t / self.dt_s
         k = int(round(u))
@@ -101,6 +107,13 @@ class DesiredTrajectory(Sampled):
 
     def _row(self, k: int) -> DesiredSample:
         return self._samples[k]
+
+    def block(self, k: int, k_end: int, T: float) -> tuple[np.ndarray, ...]:
+        """:meth:`Sampled.block`; on this grid and within it, slices of the arrays (the same
+        numbers as ``at``: its on-grid samples are these rows)."""
+        if T == self.dt_s and 0 <= k <= k_end <= len(self.q):
+            return tuple(a[k:k_end] for a in (self.q, self.dq, self.ddq, self.f))
+        return Sampled.block(self, k, k_end, T)
 
 
 Rows = Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]
