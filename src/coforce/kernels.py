@@ -40,13 +40,19 @@ _lock = threading.RLock()  # a twin imports the twins of its own kernels
 _twins: dict[str, ModuleType] = {}
 
 
-def kernel(fn):
+def kernel(fn=None, *, inline: bool = False):
     """Mark a function of a kernel module: compiled (numba ``njit``, cached) in the module's
-    compiled twin, left as it is in the module itself."""
+    compiled twin, left as it is in the module itself. ``@kernel(inline=True)``: a small
+    helper (a product, a test) inlined into its callers in the twin, which saves a call and
+    lets the compiler keep its temporaries out of memory (measured: the arm's 1 ms sample
+    ~6 % cheaper)."""
+    if fn is None:
+        return lambda f: kernel(f, inline=inline)
     if fn.__globals__.get("__coforce_compiled__", False):
         import numba
 
-        return numba.njit(cache=True, nogil=True, error_model="numpy")(fn)
+        extra = {"inline": "always"} if inline else {}
+        return numba.njit(cache=True, nogil=True, error_model="numpy", **extra)(fn)
     return fn
 
 

@@ -205,14 +205,14 @@ def arm_view(Af, Ai):
     )
 
 
-@kernel
+@kernel(inline=True)
 def _cross(a, b):
     return np.array(
         [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
     )
 
 
-@kernel
+@kernel(inline=True)
 def _mm(A, B):
     """A B by loops: for the small matrices here, several times faster than BLAS."""
     n, m, p = A.shape[0], A.shape[1], B.shape[1]
@@ -226,7 +226,7 @@ def _mm(A, B):
     return out
 
 
-@kernel
+@kernel(inline=True)
 def _mtm(A, B):
     """Aᵀ B by loops."""
     n, m, p = A.shape[1], A.shape[0], B.shape[1]
@@ -240,7 +240,7 @@ def _mtm(A, B):
     return out
 
 
-@kernel
+@kernel(inline=True)
 def _mv(A, x):
     """A x by loops."""
     n, m = A.shape
@@ -253,7 +253,7 @@ def _mv(A, x):
     return out
 
 
-@kernel
+@kernel(inline=True)
 def _vv(a, b):
     """aᵀ b by a loop."""
     s = 0.0
@@ -262,7 +262,7 @@ def _vv(a, b):
     return s
 
 
-@kernel
+@kernel(inline=True)
 def max_abs(a):
     """max |a_i| by a loop; NaN when any a_i is NaN (the fast paths' limit tests)."""
     m = 0.0
@@ -275,7 +275,7 @@ def max_abs(a):
     return m
 
 
-@kernel
+@kernel(inline=True)
 def all_finite(a):
     """Whether every a_i is finite, by a loop (no temporary; the Python path uses NumPy's)."""
     for x in a.ravel():
@@ -284,7 +284,7 @@ def all_finite(a):
     return True
 
 
-@kernel
+@kernel(inline=True)
 def _mtv(A, x):
     """Aᵀ x by loops."""
     m, n = A.shape
@@ -418,6 +418,7 @@ def _bodies(A, q, dq, R, o, z, w, v, want_C):
     IJw = np.zeros((3, n))  # I J_ω
     T = np.zeros((3, n))  # I J̇_ω + B J_ω
     Iw = np.zeros((3, 3))
+    IRt = np.zeros((3, 3))
     B = np.zeros((3, 3))
     gx, gy, gz = A.gravity[0], A.gravity[1], A.gravity[2]
     for b in range(n):
@@ -434,14 +435,12 @@ def _bodies(A, q, dq, R, o, z, w, v, want_C):
             v[b, 2] + wx * dy - wy * dx,
         )
         _point_jacobian(A, b, o, z, w, v, cx, cy, cz, ux, uy, uz, Jc, Jcd)
-        for r in range(3):  # I = R I_com Rᵀ
+        for a in range(3):  # I_com Rᵀ
             for s in range(3):
-                acc = 0.0
-                for a in range(3):
-                    acc += Rb[r, a] * (
-                        Il[a, 0] * Rb[s, 0] + Il[a, 1] * Rb[s, 1] + Il[a, 2] * Rb[s, 2]
-                    )
-                Iw[r, s] = acc
+                IRt[a, s] = Il[a, 0] * Rb[s, 0] + Il[a, 1] * Rb[s, 1] + Il[a, 2] * Rb[s, 2]
+        for r in range(3):  # I = R (I_com Rᵀ)
+            for s in range(3):
+                Iw[r, s] = Rb[r, 0] * IRt[0, s] + Rb[r, 1] * IRt[1, s] + Rb[r, 2] * IRt[2, s]
         Lx = Iw[0, 0] * wx + Iw[0, 1] * wy + Iw[0, 2] * wz  # I ω
         Ly = Iw[1, 0] * wx + Iw[1, 1] * wy + Iw[1, 2] * wz
         Lz = Iw[2, 0] * wx + Iw[2, 1] * wy + Iw[2, 2] * wz
@@ -474,14 +473,15 @@ def _bodies(A, q, dq, R, o, z, w, v, want_C):
                 dzx, dzy, dzz = ky * zz - kz * zy, kz * zx - kx * zz, kx * zy - ky * zx
                 for r in range(3):
                     IJw[r, k] = Iw[r, 0] * zx + Iw[r, 1] * zy + Iw[r, 2] * zz
-                    T[r, k] = (
-                        Iw[r, 0] * dzx
-                        + Iw[r, 1] * dzy
-                        + Iw[r, 2] * dzz
-                        + B[r, 0] * zx
-                        + B[r, 1] * zy
-                        + B[r, 2] * zz
-                    )
+                    if want_C:
+                        T[r, k] = (
+                            Iw[r, 0] * dzx
+                            + Iw[r, 1] * dzy
+                            + Iw[r, 2] * dzz
+                            + B[r, 0] * zx
+                            + B[r, 1] * zy
+                            + B[r, 2] * zz
+                        )
                 qx += dzx * dq[k]
                 qy += dzy * dq[k]
                 qz += dzz * dq[k]

@@ -19,10 +19,14 @@ from coforce.kernels import kernel
 OK, DIVERGED = 0, 3
 RK4, EULER = 0, 2
 
+if globals().get("__coforce_compiled__", False):
+    from coforce.kernels import compiled as _compiled
 
-@kernel
-def _finite(a):
-    return np.all(np.isfinite(a))
+    _finite = _compiled("coforce.models.rbd").all_finite
+else:
+
+    def _finite(a):
+        return np.all(np.isfinite(a))
 
 
 @kernel

@@ -30,6 +30,7 @@ if COMPILED:
 
     _r = _compiled("coforce.models.rbd")
     mm, mv, vv = _r._mm, _r._mv, _r._vv  # small products by loops (BLAS calls cost more)
+    _finite = _r.all_finite
     _packed_plant_terms, _packed_frame = _r.packed_frame_plant_terms, _r.packed_frame
     _own = _compiled("coforce.control.cooperation_kernels")
 
@@ -47,6 +48,9 @@ else:
     from coforce.control import cooperation_kernels as _own
 
     mm = mv = vv = np.dot
+
+    def _finite(a):
+        return np.all(np.isfinite(a))
 
     def arm_plant_terms(arms, i, q, dq):
         return arms[i].frame_plant_terms(q, dq)
@@ -67,11 +71,6 @@ def pack_arms(packed: list) -> tuple:
     F = np.concatenate([f for f, _ in packed])
     Ii = np.concatenate([i for _, i in packed]).astype(np.int64)
     return F, Ii, fo, io
-
-
-@kernel
-def _finite(a):
-    return np.all(np.isfinite(a))
 
 
 @kernel
