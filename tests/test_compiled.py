@@ -69,6 +69,25 @@ def test_rigid_body_terms_equal_pinocchio(robot):
         assert np.abs(Minv @ want["H"] - np.eye(m.nv)).max() < 1e-10
 
 
+@pytest.mark.parametrize("robot", _arms()[:2], ids=lambda r: r.name)
+def test_one_pass_terms_are_the_two_passes_numbers(robot):
+    """The fast paths hand a law whose model is the plant's the terms of the plant's own pass
+    (plant_and_law_terms, frame_plant_and_law_terms): they must be the very numbers of
+    plant_terms and law_terms (frame_*) called apart, to the last bit."""
+    R = kernels.compiled("coforce.models.rbd")
+    A = rbd.arm_arrays(robot)
+    rng = np.random.default_rng(11)
+    for _ in range(3):
+        q, dq = rng.uniform(-2, 2, robot.n), rng.uniform(-2, 2, robot.n)
+        both = R.plant_and_law_terms(A, q, dq)
+        for got, want in zip(both, (*R.plant_terms(A, q, dq), *R.law_terms(A, q, dq)[3:])):
+            assert np.array_equal(got, want)
+        both = R.frame_plant_and_law_terms(A, q, dq)
+        want = (*R.frame_plant_terms(A, q, dq), *R.frame_law_terms(A, q, dq)[4:])
+        for got, w in zip(both, want):
+            assert np.array_equal(got, w)
+
+
 @pytest.mark.parametrize("robot", _arms()[:1], ids=lambda r: r.name)
 def test_coriolis_matrix_is_the_rate_of_the_inertia(robot):
     """Ḣ = C + Cᵀ (the property the laws' Lyapunov functions rest on, A15/A24), Ḣ by a

@@ -118,12 +118,6 @@ def to_world(Rb, tb, p, R, J, Jd):
 
 
 @kernel
-def _skew(r):
-    """[r]×: [r]× x = r × x."""
-    return np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
-
-
-@kernel
 def own_block(i, L, rows, d, R, J, Jd, dq):
     """(J_φi, J̇_φi), each (M, N_i), of arm i from its *own* world tool frame (R, J, J̇) and
     joint velocity (:meth:`coforce.sim.multiarm.ClosedChain.own_block`): the rows of pair j
@@ -140,19 +134,32 @@ def own_block(i, L, rows, d, R, J, Jd, dq):
         Bd[(i - 1) * k : i * k] = Jd[rows]
         return B, Bd
     Jw, Jdw = J[3:], Jd[3:]
-    w = mv(Jw, dq)
+    w = mv(Jw, dq)  # ω_0
     full = np.zeros((6, n))
     fulld = np.zeros((6, n))
     for j in range(1, L):
         rj = mv(R, d[j])
-        wr = mv(_skew(w), rj)  # ω_0 × r_j
-        Sr = _skew(rj)
-        full[:3] = mm(Sr, Jw) - J[:3]
-        full[3:] = -Jw
-        fulld[:3] = mm(_skew(wr), Jw) + mm(Sr, Jdw) - Jd[:3]
-        fulld[3:] = -Jdw
-        B[(j - 1) * k : j * k] = full[rows]
-        Bd[(j - 1) * k : j * k] = fulld[rows]
+        rx, ry, rz = rj[0], rj[1], rj[2]
+        ux, uy, uz = (
+            w[1] * rz - w[2] * ry,
+            w[2] * rx - w[0] * rz,
+            w[0] * ry - w[1] * rx,
+        )  # ω_0 × r_j
+        for c in range(n):  # column by column: [r]× a = r × a
+            ax, ay, az = Jw[0, c], Jw[1, c], Jw[2, c]
+            bx, by, bz = Jdw[0, c], Jdw[1, c], Jdw[2, c]
+            full[0, c] = (ry * az - rz * ay) - J[0, c]
+            full[1, c] = (rz * ax - rx * az) - J[1, c]
+            full[2, c] = (rx * ay - ry * ax) - J[2, c]
+            fulld[0, c] = (uy * az - uz * ay) + (ry * bz - rz * by) - Jd[0, c]
+            fulld[1, c] = (uz * ax - ux * az) + (rz * bx - rx * bz) - Jd[1, c]
+            fulld[2, c] = (ux * ay - uy * ax) + (rx * by - ry * bx) - Jd[2, c]
+            for r in range(3):
+                full[3 + r, c] = -Jw[r, c]
+                fulld[3 + r, c] = -Jdw[r, c]
+        for a in range(k):
+            B[(j - 1) * k + a] = full[rows[a]]
+            Bd[(j - 1) * k + a] = fulld[rows[a]]
     return B, Bd
 
 
@@ -218,9 +225,22 @@ def law(
     H q̈_r + C q̇_r + G − K_s s − J_φᵀ f_ff: (A13)/(A22) per arm. V_i = ½ sᵀH s [+ (λ/2)ΔFᵀΔF],
     arm i's share of (A36).
     """
+    p, R, J6, Jd6, H, C, h = rb_law_terms(A, q, dq)
+    return law_with(
+        G, i, q, dq, f, q_d, dq_d, ddq_d, p_d, pdot_d, P_d, f_d, P, dF, gamma, beta, lam, K_s,
+        K_f, explicit, T, out, p, R, J6, Jd6, H, C, h,
+    )  # fmt: skip
+
+
+@kernel
+def law_with(
+    G, i, q, dq, f, q_d, dq_d, ddq_d, p_d, pdot_d, P_d, f_d, P, dF, gamma, beta, lam, K_s,
+    K_f, explicit, T, out, p, R, J6, Jd6, H, C, h,
+):  # fmt: skip
+    """:func:`law` from arm i's terms at (q, q̇) in its base's axes (the tuple of
+    :func:`coforce.models.rbd.frame_law_terms`)."""
     bR, bt, noff, rows, d, _ = G
     L = noff.shape[0] - 1
-    p, R, J6, Jd6, H, C, h = rb_law_terms(A, q, dq)
     p, R, J6, Jd6 = to_world(bR[i], bt[i], p, R, J6, Jd6)
     J, Jd = own_block(i, L, rows, d, R, J6, Jd6, dq)  # own joint state only
     status, Jp, Jpd = pinv_rate(J, Jd)

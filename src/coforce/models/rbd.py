@@ -722,6 +722,23 @@ def frame_law_terms(A, q, dq):
 
 
 @kernel
+def frame_plant_and_law_terms(A, q, dq):
+    """(x_E, R_E, J, J̇, H⁻¹, h_plant, H, C, h_law): :func:`frame_plant_terms` and
+    :func:`frame_law_terms` at one state from one pass, each the same numbers as its own
+    function gives."""
+    R, o, z, w, v = _forward(A, q, dq)
+    p, Rt, J, Jd = _tool_frame(A, q, dq, R, o, z, w, v)
+    H, C, G, Cv = _bodies(A, q, dq, R, o, z, w, v, True)
+    return p, Rt, J, Jd, spd_inverse(H), Cv + G, H, C, _mv(C, dq) + G
+
+
+@kernel
+def packed_frame_plant_and_law_terms(A, q, dq):
+    """:func:`frame_plant_and_law_terms` of the packed arm ``A`` = (floats, integers)."""
+    return frame_plant_and_law_terms(arm_view(A[0], A[1]), q, dq)
+
+
+@kernel
 def packed_frame_plant_terms(A, q, dq):
     """:func:`frame_plant_terms` of the packed arm ``A`` = (floats, integers)."""
     return frame_plant_terms(arm_view(A[0], A[1]), q, dq)

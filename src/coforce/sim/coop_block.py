@@ -37,7 +37,8 @@ else:  # the Python path runs its samples one by one in the loop itself
     from coforce.sim import multiarm_kernels as _plant
 
 prepare, solve, step, terms_view = _plant.prepare, _plant.solve, _plant.step, _plant.terms_view
-law = _law.law
+prepare_with, law, law_with = _plant.prepare_with, _law.law, _law.law_with
+arm_both_terms = getattr(_plant, "arm_both_terms", None)
 
 
 @kernel
@@ -53,6 +54,7 @@ def run_samples(
     G,
     law_arms,
     G_law,
+    shared,
     k,
     k_end,
     T,
@@ -97,7 +99,9 @@ def run_samples(
     and every arm's memory P (L, M), ΔF (L, M) are updated in place; returns the first sample
     not done. Arm i's law: its packed arm in ``law_arms``, its gains γ[i], β[i], λ[i], K_s[i]
     (N_i × N_i in the corner of nmax × nmax), K_f[i]; its plan's rows of Q_d… (stacked like q)
-    and p_d[i]…; the shared setpoint f_d[0] is logged."""
+    and p_d[i]…; the shared setpoint f_d[0] is logged. ``shared``: every law's arm model is
+    the plant's arm (their arrays equal), so each arm's terms at the observed state serve both
+    (one pass, :func:`coforce.models.rbd.frame_plant_and_law_terms`: the same numbers as two)."""
     Nt, M = q.shape[0], P.shape[1]
     noff = G_law[2]
     L = noff.shape[0] - 1
@@ -111,7 +115,15 @@ def run_samples(
     while k < k_end:
         t = k * T
         # 1. observe: the multiplier under the torques held so far (every arm's reading)
-        if prepare(arms, G, q, dq, al, be, st) != 0:
+        if shared:
+            both = [
+                arm_both_terms(arms, i, q[noff[i] : noff[i + 1]], dq[noff[i] : noff[i + 1]])
+                for i in range(L)
+            ]
+            status = prepare_with(G, dq, al, be, st, [b[:6] for b in both])
+        else:
+            status = prepare(arms, G, q, dq, al, be, st)
+        if status != 0:
             break
         f_read[:] = solve(st, tau)[1]
         # 2. the reading guard: a reading that is not finite or at the rail goes to the loop
@@ -126,11 +138,7 @@ def run_samples(
             n0, n1 = noff[i], noff[i + 1]
             n = n1 - n0
             out = np.empty(2 * n + 4 * M + 1)
-            A = (Fl[flo[i] : flo[i + 1]], Il[ilo[i] : ilo[i + 1]])
-            status = law(
-                A,
-                G_law,
-                i,
+            args = (
                 q[n0:n1],
                 dq[n0:n1],
                 f_read,
@@ -152,6 +160,12 @@ def run_samples(
                 T,
                 out,
             )
+            if shared:
+                p, R, J6, Jd6, _, _, H, C, h_l = both[i]
+                status = law_with(G_law, i, *args, p, R, J6, Jd6, H, C, h_l)
+            else:
+                A = (Fl[flo[i] : flo[i + 1]], Il[ilo[i] : ilo[i + 1]])
+                status = law(A, G_law, i, *args)
             if status != 0 or not np.isfinite(_max_abs(out[:n])):
                 bad = True
                 break

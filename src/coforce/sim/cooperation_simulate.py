@@ -142,6 +142,10 @@ class CooperatingArms:
         if any(c.explicit != explicit for c in laws):
             return None
         law_arms = pack_arms([c._A for c in laws])
+        # every law's arm model is the plant's arm: one pass of each arm's terms serves both
+        shared = len(law_arms) == len(plant._arms) and all(
+            np.array_equal(a, b) for a, b in zip(law_arms, plant._arms)
+        )
         G_law = laws[0].chain.G
         gamma = np.array([c._g for c in laws])
         beta = np.array([c._beta for c in laws])
@@ -167,6 +171,7 @@ class CooperatingArms:
                 plant._G,
                 law_arms,
                 G_law,
+                shared,
                 k,
                 k_end,
                 T,

@@ -32,12 +32,19 @@ if COMPILED:
     mm, mv, vv = _r._mm, _r._mv, _r._vv  # small products by loops (BLAS calls cost more)
     _finite = _r.all_finite
     _packed_plant_terms, _packed_frame = _r.packed_frame_plant_terms, _r.packed_frame
+    _packed_both = _r.packed_frame_plant_and_law_terms
     _own = _compiled("coforce.control.cooperation_kernels")
 
     @kernel
     def arm_plant_terms(arms, i, q, dq):
         F, I, fo, io = arms
         return _packed_plant_terms((F[fo[i] : fo[i + 1]], I[io[i] : io[i + 1]]), q, dq)
+
+    @kernel
+    def arm_both_terms(arms, i, q, dq):
+        """Arm i's frame_plant_terms and frame_law_terms from one pass (compiled only)."""
+        F, I, fo, io = arms
+        return _packed_both((F[fo[i] : fo[i + 1]], I[io[i] : io[i + 1]]), q, dq)
 
     @kernel
     def arm_frame(arms, i, q, dq):
@@ -167,6 +174,18 @@ def terms_view(st):
 def prepare(arms, G, q, dq, al, be, st):
     """The τ-independent part of the one KKT system of all arms at (q, q̇) into ``st``
     (:func:`terms_view`); returns the status (:class:`coforce.sim.multiarm.MultiArmPlant`)."""
+    noff = G[2]
+    terms = [
+        arm_plant_terms(arms, i, q[noff[i] : noff[i + 1]], dq[noff[i] : noff[i + 1]])
+        for i in range(noff.shape[0] - 1)
+    ]
+    return prepare_with(G, dq, al, be, st, terms)
+
+
+@kernel
+def prepare_with(G, dq, al, be, st, terms):
+    """:func:`prepare` from every arm's terms at its (q_i, q̇_i) (``terms[i]``, the tuple of
+    :func:`coforce.models.rbd.frame_plant_terms`)."""
     bR, bt, noff, rows, _, _ = G
     L = noff.shape[0] - 1
     M, Nt = rows.shape[0] * (L - 1), noff[L]
@@ -183,8 +202,8 @@ def prepare(arms, G, q, dq, al, be, st):
     finite = True
     for i in range(L):
         n0, n1 = noff[i], noff[i + 1]
-        qi, vi = q[n0:n1], dq[n0:n1]
-        p, R, J, Jd, Hi, h = arm_plant_terms(arms, i, qi, vi)
+        vi = dq[n0:n1]
+        p, R, J, Jd, Hi, h = terms[i]
         p, R, J, Jd = to_world(bR[i], bt[i], p, R, J, Jd)
         Bi = _arm_rows(G, i, p, R, J, Jd, vi, p0, R0, phi, B, drift, Jdq)
         HB = mm(Hi, Bi.T)  # H_i⁻¹ J_φiᵀ
