@@ -126,9 +126,12 @@ class RobotPlan:
         return x, v
 
     def states(self, t: float, k=_py_kernels) -> tuple[np.ndarray, np.ndarray, float]:
-        """(x_des,i (2,), ẋ_des,i (2,), θ_des) at robot i's own clock t (``k``: the kernels)."""
-        x, v, th = _desired(self.plan, np.asarray([self.r], float), np.array([t]), k)
-        return x[0], v[0], float(th[0])
+        """(x_des,i (2,), ẋ_des,i (2,), θ_des) at robot i's own clock t (``k``: the kernels):
+        :func:`_desired` for one robot at one clock, the kernel called directly."""
+        p, v, _ = self.plan.at(float(t))
+        x_des, v_des, th = np.empty((1, 2)), np.empty((1, 2)), np.empty(1)
+        k.desired(np.array([self.r], float), p.reshape(1, 3), v.reshape(1, 3), x_des, v_des, th)
+        return x_des[0], v_des[0], float(th[0])
 
 
 # ----------------------------------------------------------------------------- row-wise laws
@@ -238,11 +241,11 @@ class _PerRobot:
         x_des, v_des, th_des = self.plan.states(t, k)  # t is this robot's own clock
         F, m2 = type(self).law(
             P,
-            y.q[None, :],
-            y.dq[None, :],
-            y.f[None, :],
-            x_des[None, :],
-            v_des[None, :],
+            y.q.reshape(1, 2),
+            y.dq.reshape(1, 2),
+            y.f.reshape(1, 2),
+            x_des.reshape(1, 2),
+            v_des.reshape(1, 2),
             np.array([th_des]),
             self._row_memory(m),
             self.period_s,

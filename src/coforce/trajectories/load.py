@@ -53,6 +53,8 @@ class Trapezoid(LoadPlan):
     def __post_init__(self):
         if not self.move_time_s > 0 or not 0 < self.accel_time_s <= self.move_time_s / 2:
             raise ValueError("need move_time_s > 0 and 0 < accel_time_s <= move_time_s / 2")
+        p0 = np.asarray(self.start, float)
+        object.__setattr__(self, "_p0_d", (p0, np.asarray(self.goal, float) - p0))
 
     def _s_scalar(self, t: float) -> tuple[float, float, float]:
         T, ta = self.move_time_s, self.accel_time_s
@@ -91,11 +93,13 @@ class Trapezoid(LoadPlan):
         return s, ds * moving, dds * moving
 
     def at(self, t):
+        p0, d = self._p0_d  # start and goal − start, as arrays
+        if (
+            isinstance(t, float) or np.ndim(t) == 0
+        ):  # one time (a robot's own clock): scalars, no array temporaries
+            s, ds, dds = self._s_scalar(float(t))
+            return p0 + s * d, ds * d, dds * d
         s, ds, dds = self._s(t)
-        p0, d = (
-            np.asarray(self.start, float),
-            np.asarray(self.goal, float) - np.asarray(self.start, float),
-        )
         return p0 + s[..., None] * d, ds[..., None] * d, dds[..., None] * d
 
 
