@@ -825,15 +825,15 @@ def _sweep_bench(quick: bool) -> dict:
     import tempfile
     from pathlib import Path
 
-    from coforce.sweep import ONE_THREAD, SweepSpec, parse_param, run_sweep
+    from coforce.sweep import ONE_THREAD, SweepSpec, parse_param, run_sweep, warm_worker
 
-    n = 4 if quick else 8
+    n = 4 if quick else 100  # full: a hundred short PUMA runs
     spec = SweepSpec(
         "liu-arimoto-explicit",
-        [parse_param("gains.lam=" + ",".join(f"{0.005 * (k + 1):g}" for k in range(n)))],
-        fixed=[f"scenario.duration_s={1.0 if quick else 3.0}"],
+        [parse_param("gains.lam=" + ",".join(f"{0.0005 * (k + 1):g}" for k in range(n)))],
+        fixed=[f"scenario.duration_s={1.0 if quick else 0.25}"],
     )
-    reps = 1 if quick else 3
+    reps = 1
     with tempfile.TemporaryDirectory() as tmp:
         # serial first, with no cluster alive (idle workers and the scheduler would slow it: measured)
         serials = [
@@ -850,7 +850,7 @@ def _sweep_bench(quick: bool) -> dict:
             env=ONE_THREAD,
         )
         client = Client(cluster)
-        client.run(lambda: __import__("coforce.kinds.pipeline"))  # workers ready, coforce imported
+        client.run(warm_worker, spec.scenario)  # workers ready: coforce and its kernels loaded
         startup = time.perf_counter() - t0
         try:
             pars = [
@@ -868,6 +868,8 @@ def _sweep_bench(quick: bool) -> dict:
     serial, par = statistics.median(serials), statistics.median(pars)
     return {
         f"dask sweep, {n} runs, 2 workers vs serial": {
+            "runs_per_s": n / par,
+            "serial_runs_per_s": n / serial,
             "ratio": serial / par,
             "min": min(serials) / max(pars),
             "max": max(serials) / min(pars),
@@ -938,7 +940,8 @@ def bench_rows(res: dict) -> list[tuple]:
             row = (
                 k
                 + f" (serial {v['serial_s']:.1f} s, dask {v['dask_s']:.1f} s + start-up {v['startup_s']:.1f} s; "
-                f"{v['ratio_with_startup']:.2f}× with start-up)",
+                f"{v['ratio_with_startup']:.2f}× with start-up; {v['runs_per_s']:.1f} runs/s against "
+                f"{v['serial_runs_per_s']:.1f} serially)",
                 f"{v['ratio']:.2f}×",
                 f"{v['min']:.2f}",
                 f"{v['max']:.2f}",

@@ -342,6 +342,17 @@ def run_point(scenario: str, overrides: list[str], folder: str) -> dict:
     return row
 
 
+def warm_worker(scenario: str) -> None:
+    """Build ``scenario`` once, writing nothing: a fresh worker imports coforce and loads the
+    scenario's compiled kernels from numba's cache (seconds), before its first point."""
+    from coforce.kinds.pipeline import prepare
+
+    try:
+        prepare(scenario, [])
+    except CoforceError:  # the points say what is wrong, each in its row
+        pass
+
+
 def _done(folder: Path, overrides: list[str], h: str) -> dict | None:
     p = folder / "point.json"
     if not p.exists():
@@ -420,6 +431,7 @@ def run_sweep(
             )
             client = Client(cluster)
         try:
+            client.run(warm_worker, spec.scenario)  # every worker ready before the first point
             futs = {
                 client.submit(
                     run_point,
