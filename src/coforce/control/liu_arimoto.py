@@ -190,10 +190,10 @@ class _LiuArimoto:
                 np.empty(4 * n + m * n + m + 2),
             )
 
-    def _law(self, t: float, y: Measurement, dF: np.ndarray) -> tuple:
+    def _law_out(self, t: float, y: Measurement, dF: np.ndarray) -> np.ndarray:
         """One evaluation of (A10)–(A13) (λ = 0, K_f = 0) or (A19)–(A22): the kernel
         :func:`coforce.control.liu_arimoto_kernels.law`, which documents the compact form
-        evaluated; returns (τ, s, q̇_r, q̈_r, J_φ, Δf, V)."""
+        evaluated and the layout of the array returned (τ, s, q̇_r, q̈_r, J_φ, Δf, V, a)."""
         d = self.desired.at(t)
         N, M = self._n, self._m
         out = np.empty(4 * N + M * N + M + 2)
@@ -215,9 +215,8 @@ class _LiuArimoto:
             self._Ks,
             out,
         )
-        o = 4 * N + M * N
         if status:
-            a = float(out[o + M + 1])
+            a = float(out[4 * N + M * N + M + 1])
             if M == 1:
                 raise ConstraintError(
                     f"constraint Jacobian J_phi is singular (J_phi J_phiᵀ = {a:.3g})"
@@ -225,6 +224,13 @@ class _LiuArimoto:
             raise ConstraintError(
                 f"constraint Jacobian J_phi has rank < {M} (smallest eigenvalue of J_phi J_phiᵀ = {a:.3g})"
             )
+        return out
+
+    def _law(self, t: float, y: Measurement, dF: np.ndarray) -> tuple:
+        """:meth:`_law_out` as (τ, s, q̇_r, q̈_r, J_φ, Δf, V)."""
+        out = self._law_out(t, y, dF)
+        N, M = self._n, self._m
+        o = 4 * N + M * N
         return (
             out[:N],
             out[N : 2 * N],
@@ -264,10 +270,11 @@ class ImplicitForceController(_LiuArimoto):
 
     def step(self, t: float, y: Measurement, m: None, /, *, want_info: bool = False) -> Step:
         """One sample (A10–A13); with ``want_info`` the diagnostics ``{"V": (A15), "s": (A12)}``."""
-        tau, s, _, _, _, _, V = self._law(t, y, self._zero)
+        out, N = self._law_out(t, y, self._zero), self._n
         if not want_info:
-            return Step(Command(tau=tau, robot=y.robot), None, NO_INFO)
-        return Step(Command(tau=tau, robot=y.robot), None, {"V": V, "s": s})  # (A15) V = ½ sᵀHs
+            return Step(Command(tau=out[:N], robot=y.robot), None, NO_INFO)
+        V = float(out[4 * N + self._m * N + self._m])  # (A15) V = ½ sᵀHs
+        return Step(Command(tau=out[:N], robot=y.robot), None, {"V": V, "s": out[N : 2 * N]})
 
 
 class ExplicitForceController(_LiuArimoto):
@@ -308,8 +315,12 @@ class ExplicitForceController(_LiuArimoto):
     ) -> Step:
         """One sample (A19–A22); with ``want_info`` the diagnostics ``{"V": (A24), "s": (A21),
         "dF": ΔF}``."""
-        tau, s, _, _, _, df, V = self._law(t, y, m.dF)
-        m_next = ExplicitMemory(dF=m.dF + self.period_s * df)  # ΔF(t_{k+1}) = ΔF(t_k) + T·Δf(t_k)
+        out, N, M = self._law_out(t, y, m.dF), self._n, self._m
+        o = 4 * N + M * N
+        # ΔF(t_{k+1}) = ΔF(t_k) + T·Δf(t_k)
+        m_next = ExplicitMemory(dF=m.dF + self.period_s * out[o : o + M])
+        tau = out[:N]
         if not want_info:
             return Step(Command(tau=tau, robot=y.robot), m_next, NO_INFO)
-        return Step(Command(tau=tau, robot=y.robot), m_next, {"V": V, "s": s, "dF": m.dF})
+        info = {"V": float(out[o + M]), "s": out[N : 2 * N], "dF": m.dF}  # (A24), (A21)
+        return Step(Command(tau=tau, robot=y.robot), m_next, info)
