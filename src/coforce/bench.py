@@ -716,9 +716,9 @@ def _rtb_bench(quick: bool) -> dict:
 
 
 def _scaling(quick: bool) -> dict:
-    """Wall time per simulated second against N, decentralized (RobotBank) and centralized (B18),
-    on the compiled path (the kernels compiled; the decentralized bank in the compiled inner
-    loop, the centralized law sample by sample)."""
+    """Wall time per simulated second against N: decentralized (RobotBank) and centralized (B18)
+    on the compiled path (the decentralized bank in the compiled inner loop, the centralized law
+    sample by sample), and decentralized on the Python path (shorter runs)."""
     from coforce.control.rigid_grasp import CentralizedSqueezeController, GraspGains
     from coforce.sim.grasp_simulate import simulate_grasp
 
@@ -729,11 +729,17 @@ def _scaling(quick: bool) -> dict:
         "inner_loop": "compiled",
         "decentralized_s_per_s": [],
         "centralized_s_per_s": [],
+        "python_decentralized_s_per_s": [],
     }
     for n in Ns:
         plant, bank, plan, f = _grasp_setup(n, "rk4", inner_loop="compiled")
         res = simulate_grasp(plant, bank, plan=plan, duration_s=dur, f_des=f)
         out["decentralized_s_per_s"].append(res.wall_time_s / dur)
+        # the Python path (the same kernels interpreted), shorter runs where it is slow
+        d_py = (0.05 if quick else 0.2) if n <= 30 else (0.01 if quick else 0.03)
+        p_py, b_py, _, _ = _grasp_setup(n, "rk4", inner_loop="python")
+        res = simulate_grasp(p_py, b_py, plan=plan, duration_s=d_py, f_des=f)
+        out["python_decentralized_s_per_s"].append(res.wall_time_s / d_py)
         cen = CentralizedSqueezeController(
             plant.grasp,
             plan,
@@ -745,7 +751,7 @@ def _scaling(quick: bool) -> dict:
         res = simulate_grasp(plant, cen, plan=plan, duration_s=dur, f_des=f)
         out["centralized_s_per_s"].append(res.wall_time_s / dur)
     N = np.log(np.asarray(Ns, float))
-    for k in ("decentralized", "centralized"):
+    for k in ("decentralized", "centralized", "python_decentralized"):
         y = np.log(np.asarray(out[f"{k}_s_per_s"]))
         out[f"{k}_slope_large_N"] = float(np.polyfit(N[-3:], y[-3:], 1)[0])  # ≈ 1: linear in N
     return out
@@ -759,9 +765,12 @@ def plot_scaling(sc: dict, path) -> None:
 
     fig, ax = plt.subplots(figsize=(6, 4.2), constrained_layout=True)
     for k, lab in (
-        ("decentralized", "decentralized (B14 + B20), one bank"),
-        ("centralized", "centralized (B18)"),
+        ("decentralized", "decentralized (B14 + B20), one bank, compiled"),
+        ("centralized", "centralized (B18), compiled"),
+        ("python_decentralized", "decentralized, the Python path"),
     ):
+        if f"{k}_s_per_s" not in sc:
+            continue
         ax.loglog(
             sc["N"], sc[f"{k}_s_per_s"], "o-", label=f"{lab}: slope {sc[f'{k}_slope_large_N']:.2f}"
         )
@@ -1010,12 +1019,19 @@ def print_bench(res: dict) -> None:
     sc = res.get("scaling")
     if sc:
         c.print(
-            "scaling, wall time per simulated second [s] (N: decentralized / centralized): "
+            "scaling, wall time per simulated second [s] (N: decentralized / centralized, "
+            "compiled / decentralized, the Python path): "
             + ", ".join(
-                f"{n}: {d:.3g} / {z:.3g}"
-                for n, d, z in zip(sc["N"], sc["decentralized_s_per_s"], sc["centralized_s_per_s"])
+                f"{n}: {d:.3g} / {z:.3g} / {p:.3g}"
+                for n, d, z, p in zip(
+                    sc["N"],
+                    sc["decentralized_s_per_s"],
+                    sc["centralized_s_per_s"],
+                    sc.get("python_decentralized_s_per_s", [float("nan")] * len(sc["N"])),
+                )
             )
-            + f"; log-log slope at large N {sc['decentralized_slope_large_N']:.2f} / {sc['centralized_slope_large_N']:.2f}"
+            + f"; log-log slope at large N {sc['decentralized_slope_large_N']:.2f} / "
+            f"{sc['centralized_slope_large_N']:.2f} / {sc.get('python_decentralized_slope_large_N', float('nan')):.2f}"
         )
     if res.get("profile"):
         c.print("where the PUMA closed loop spends its time (cProfile, own time):")
