@@ -14,7 +14,7 @@ What is checked, against independent references:
   a source that does not close (in q_d, q̇_d or q̈_d) is solved row by row;
 - ``on_chunk(t_first, t_last)`` is called once per chunk and what it raises leaves ``at``;
 - on the PUMA 560 and the paper's task the chunked rows are a per-sample Newton IK written
-  here (to 1e-12), and building a 600 s trajectory solves one chunk, as a 4 s one does.
+  here (to the IK tolerance), on both paths, and building a 600 s trajectory solves one chunk, as a 4 s one does.
 """
 
 from __future__ import annotations
@@ -24,7 +24,6 @@ import math
 import numpy as np
 import pytest
 
-from coforce.trajectories.ik import solve_ik
 from coforce.trajectories.joint import CHUNK_SAMPLES, ChunkedTrajectory, DesiredTrajectory
 from coforce.trajectories.tasks import circle_on_tilting_plane, common_period, joint_trajectory
 
@@ -263,8 +262,9 @@ def paper_task(plane):
 
 
 def _direct_rows(robot, task, dt, count, q_guess):
-    """Per-sample IK written out: Newton from the previous sample, q̇ = J⁻¹[v; ω],
-    q̈ = J⁻¹([a; ω̇] − J̇q̇), J and J̇ of the tool in world-aligned axes."""
+    """Per-sample IK written out with Pinocchio: Newton (least-squares steps, pin.log3) from
+    the previous sample, iterated to rounding (residual below 1e-14, or no further progress),
+    q̇ = J⁻¹[v; ω], q̈ = J⁻¹([a; ω̇] − J̇q̇), J and J̇ of the tool in world-aligned axes."""
     import pinocchio as pin
 
     model, data = robot.model, robot.new_data()
@@ -272,7 +272,17 @@ def _direct_rows(robot, task, dt, count, q_guess):
     q = np.asarray(q_guess, float)
     for k in range(count):
         s = task(k * dt)
-        q = solve_ik(robot, data, q, s.p, s.R)
+        best = np.inf
+        for _ in range(60):
+            J = pin.computeFrameJacobian(model, data, q, robot.ee_id, lwa)
+            M = pin.updateFramePlacement(model, data, robot.ee_id)
+            e = np.concatenate([s.p - M.translation, pin.log3(s.R @ M.rotation.T)])
+            err = np.max(np.abs(e))
+            if err < 1e-14 or (err < 1e-11 and err >= best):
+                break
+            best = min(best, err)
+            dq = np.linalg.lstsq(J, e, rcond=None)[0]
+            q = q + dq * min(1.0, 0.5 / np.max(np.abs(dq)))
         J = pin.computeFrameJacobian(model, data, q, robot.ee_id, lwa)
         dq = np.linalg.solve(J, np.concatenate([s.v, s.w]))
         pin.computeJointJacobiansTimeVariation(model, data, q, dq)
@@ -282,20 +292,34 @@ def _direct_rows(robot, task, dt, count, q_guess):
         yield q, dq, ddq
 
 
-def test_square_arm_rows_are_the_per_sample_ik(puma, plane, paper_task):
+@pytest.mark.parametrize("inner_loop", ["python", "compiled"])
+def test_square_arm_rows_are_the_per_sample_ik(puma, plane, paper_task, inner_loop):
+    """The rows agree with the written-out IK to the IK tolerance: Newton stops at a residual
+    below 1e-12, so q_d may differ by ‖J⁻¹‖·1e-12 (‖J⁻¹‖ of the PUMA here is below 10), q̇_d
+    and q̈_d by as much times their scale."""
+    if inner_loop == "compiled":
+        pytest.importorskip("numba")
     dt, duration = 1e-3, 2.5  # one period (2 s) solved, then 0.5 s of it reused
     P_s = common_period(plane.omega_rad_s, np.pi)
     assert P_s == pytest.approx(2.0)
     traj = joint_trajectory(
-        puma, paper_task, duration_s=duration, dt_s=dt, q_guess=GUESS, f_d=[10.0], period_s=P_s
+        puma,
+        paper_task,
+        duration_s=duration,
+        dt_s=dt,
+        q_guess=GUESS,
+        f_d=[10.0],
+        period_s=P_s,
+        inner_loop=inner_loop,
     )
     K = int(round(duration / dt)) + 1
-    worst = np.zeros(3)
+    worst, scale = np.zeros(3), np.zeros(3)
     for k, (q, dq, ddq) in enumerate(_direct_rows(puma, paper_task, dt, K, GUESS)):
         s = traj.at(k * dt)
         err = [np.max(np.abs(a - b)) for a, b in ((s.q, q), (s.dq, dq), (s.ddq, ddq))]
         worst = np.maximum(worst, err)
-    assert np.all(worst <= 1e-12), worst
+        scale = np.maximum(scale, [np.max(np.abs(x)) for x in (q, dq, ddq)])
+    assert np.all(worst <= 1e-11 * np.maximum(scale, 1.0)), (worst, scale)
     P = int(round(P_s / dt))
     assert traj.solved == (P // CHUNK_SAMPLES + 1) * CHUNK_SAMPLES < K  # the period reused
 

@@ -18,7 +18,8 @@ import numpy as np
 from coforce.errors import ModelError
 from coforce.models.robot import Robot
 from coforce.models.surfaces import TiltingPlane
-from coforce.trajectories.ik import solve_ik
+from coforce.trajectories import ik_kernels
+from coforce.trajectories.ik import IK_MAX_ITER, IK_TOL, ik_backend, not_converged
 from coforce.trajectories.joint import CHUNK_SAMPLES, ChunkedTrajectory
 from coforce.trajectories.redundancy import ORIENTATIONS, JointLimits, posture_ik, resolved_rows
 
@@ -58,14 +59,28 @@ def circle_on_tilting_plane(
     axis = np.cross(n0, b0)  # the plane tilts about this in-plane axis
     R_tool0 = np.column_stack([b0, -axis, -n0])  # tool frame at α = 0: z = −n0, x = b0
 
-    def task(t: float) -> TaskSample:
-        n, dn, ddn = plane.normal(t)
-        al, ald, aldd = plane.alpha(t)
+    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    KK = K @ K
+    own_normal = type(plane).normal is TiltingPlane.normal
+
+    def block(ts) -> TaskSample:
+        """The task at the times ``ts`` (K,): each field with a leading axis of K samples."""
+        ts = np.asarray(ts, float)
+        al, ald, aldd = (
+            x[:, None] for x in np.array([plane.alpha(t) for t in ts]).reshape(-1, 3).T
+        )
+        ca, sa = np.cos(al), np.sin(al)
+        if own_normal:  # (A38) n(α) = cos α n0 + sin α b0, and its time derivatives
+            n = ca * n0 + sa * b0
+            dn_da = ca * b0 - sa * n0
+            dn = ald * dn_da
+        else:  # a plane of one's own: its normal
+            n, dn = (np.array(x) for x in zip(*(plane.normal(t)[:2] for t in ts)))
         # u(α) = dn/dα = −sin α n0 + cos α b0; du/dα = −n
-        ua = -np.sin(al) * n0 + np.cos(al) * b0
+        ua = -sa * n0 + ca * b0
         du = ald * (-n)
         ddu = aldd * (-n) - ald * dn
-        th = omega_rad_s * t + phase_rad
+        th = (omega_rad_s * ts + phase_rad)[:, None]
         w_ = omega_rad_s
         ct, st = np.cos(th), np.sin(th)
         p = c + radius_m * (ct * ua + st * axis)
@@ -74,11 +89,17 @@ def circle_on_tilting_plane(
         if not orient:
             return TaskSample(p, v, a)
         # n(α) = R_axis(α) n0, since axis × n0 = b0: the plane turns by α about `axis`
-        ang = al
-        K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-        Rax = np.eye(3) + np.sin(ang) * K + (1 - np.cos(ang)) * K @ K
+        s3, c3 = sa[:, :, None], ca[:, :, None]
+        Rax = np.eye(3) + s3 * K + (1 - c3) * KK
         return TaskSample(p, v, a, R=Rax @ R_tool0, w=ald * axis, dw=aldd * axis)
 
+    def task(t: float) -> TaskSample:
+        s = block((t,))
+        if not orient:
+            return TaskSample(s.p[0], s.v[0], s.a[0])
+        return TaskSample(s.p[0], s.v[0], s.a[0], R=s.R[0], w=s.w[0], dw=s.dw[0])
+
+    task.block = block
     return task
 
 
@@ -114,6 +135,7 @@ def joint_trajectory(
     period_s: float | None = None,
     chunk: int = CHUNK_SAMPLES,
     q_start: np.ndarray | None = None,
+    inner_loop: str = "auto",
 ) -> ChunkedTrajectory:
     """The desired joint trajectory of ``task`` on a grid of step ``dt_s``, solved in chunks as
     the run reaches them (the first one now, so the start's errors show at build time).
@@ -125,7 +147,8 @@ def joint_trajectory(
     coforce.trajectories.redundancy (start by pin-pink near ``q_rest``, default ``q_guess``).
     ``period_s``: the task repeats with this period (a square arm's joint motion then repeats
     too; checked on the first period before it is reused). ``q_start``: a redundant arm's q_d(0)
-    already solved for this task and rest posture (e.g. by another grid's trajectory)."""
+    already solved for this task and rest posture (e.g. by another grid's trajectory).
+    ``inner_loop``: the square arm's path, as the plant's ("auto": compiled when it can)."""
     mode = orientation or ("free" if task(0.0).R is None else "full")
     if mode not in ORIENTATIONS:
         raise ModelError(f"orientation must be one of {', '.join(ORIENTATIONS)}, got {mode!r}")
@@ -142,7 +165,7 @@ def joint_trajectory(
     if robot.n == dim and mode != "normal":
 
         def source():
-            return _square_rows(robot, task, dim, dt_s, K, q_guess)
+            return _square_rows(robot, task, dim, dt_s, K, q_guess, inner_loop)
 
         if period_s is not None and period_s > 0:
             P = period_s / dt_s
@@ -164,40 +187,94 @@ def joint_trajectory(
     return traj
 
 
-def _square_rows(robot: Robot, task, dim: int, dt_s: float, K: int, q_guess: np.ndarray):
-    """Rows of an arm with as many joints as task coordinates: Newton IK from the previous
-    sample, q̇_d = J⁻¹ V_d, q̈_d = J⁻¹ (A_d − J̇ q̇_d); joint limits and finiteness checked."""
-    data = robot.new_data()
+#: task samples solved at once by the square arm's kernel (chosen: a chunk of the trajectory)
+BLOCK_SAMPLES = CHUNK_SAMPLES
+
+
+def task_block(task, ts: np.ndarray, m: int):
+    """(P, V, A, R, W, dW, exc): the task at the times ``ts`` (K,) as arrays with a leading
+    axis of samples (R, W, dW zeros when m = 3). A task with a ``block(ts)`` method (the
+    built-in ones) is evaluated once for all; any other time by time, and what it raises at
+    the j-th time is returned as ``exc`` with the samples before it."""
+    blk = getattr(task, "block", None)
+    K = len(ts)
+    if blk is not None:
+        s = blk(ts)
+        parts = [s.p, s.v, s.a]
+        parts += (
+            [s.R, s.w, s.dw]
+            if m == 6
+            else [np.zeros((K, 3, 3)), np.zeros((K, 3)), np.zeros((K, 3))]
+        )
+        return (*(np.ascontiguousarray(x, float) for x in parts), None)
+    P, V, A, W, dW = (np.zeros((K, 3)) for _ in range(5))
+    R = np.zeros((K, 3, 3))
+    for j, t in enumerate(ts):
+        try:
+            s = task(float(t))
+        except Exception as exc:  # noqa: BLE001 - raised again after the samples before it
+            return P[:j], V[:j], A[:j], R[:j], W[:j], dW[:j], exc
+        P[j], V[j], A[j] = s.p, s.v, s.a
+        if m == 6:
+            R[j], W[j], dW[j] = s.R, s.w, s.dw
+    return P, V, A, R, W, dW, None
+
+
+def _square_rows(
+    robot: Robot,
+    task,
+    dim: int,
+    dt_s: float,
+    K: int,
+    q_guess: np.ndarray,
+    inner_loop: str = "auto",
+    block: int = BLOCK_SAMPLES,
+):
+    """Rows of an arm with as many joints as task coordinates, solved ``block`` samples at a
+    time by :func:`coforce.trajectories.ik_kernels.square_block` (Newton IK from the prediction
+    of the previous sample, q̇_d = J⁻¹ V_d, q̈_d = J⁻¹ (A_d − J̇ q̇_d); singular configurations,
+    finiteness and joint limits checked); its failures become :class:`ModelError` at the
+    sample that failed, after the rows before it."""
+    kern, arm, _ = ik_backend(robot, inner_loop)
     limits = JointLimits(robot)
-    q = q_guess
-    for k in range(K):
-        t = k * dt_s
-        s = task(t)
-        q = solve_ik(robot, data, q, s.p, s.R)
-        J6, dJ6 = robot.ee_jacobian6_rate(data, q, np.zeros(robot.n))
-        if dim == 3:
-            J = J6[:3]
-            V, A = s.v, s.a
-        else:
-            J = J6
-            V, A = np.concatenate([s.v, s.w]), np.concatenate([s.a, s.dw])
-        sv = np.linalg.svd(J, compute_uv=False)
-        if sv[-1] < 1e-4 * sv[0]:
-            raise ModelError(
-                f"desired trajectory passes a singular configuration at t = {t:.4g} s (σ_min/σ_max = {sv[-1] / sv[0]:.2g})"
-            )
-        dq = np.linalg.solve(J, V)
-        _, dJ6 = robot.ee_jacobian6_rate(data, q, dq)
-        dJ = dJ6[:3] if dim == 3 else dJ6
-        ddq = np.linalg.solve(J, A - dJ @ dq)
-        if not (np.all(np.isfinite(dq)) and np.all(np.isfinite(ddq))):
-            raise ModelError(
-                f"the desired trajectory is not finite at t = {t:.4g} s (IK or its derivatives blew up)"
-            )
-        j = limits.outside(q)
-        if j is not None:
-            raise ModelError(
-                f"the desired trajectory leaves joint {j + 1}'s limits {limits.range_text(j)} "
-                f"(q_d = {q[j]:.4g} rad at t = {t:.4g} s); choose another ik_guess_rad branch"
-            )
-        yield q, dq, ddq
+    lo, hi, limited = limits.lo, limits.hi, limits.limited.astype(np.int64)
+    n = robot.n
+    q, dq, ddq = np.asarray(q_guess, float).copy(), np.zeros(n), np.zeros(n)
+    info = np.zeros(3)
+    for k0 in range(0, K, block):
+        ts = np.arange(k0, min(K, k0 + block)) * dt_s
+        P, V, A, R, W, dW, exc = task_block(task, ts, dim)
+        rows = len(P)
+        Q, DQ, DDQ = np.empty((rows, n)), np.empty((rows, n)), np.empty((rows, n))
+        status, kf = kern.square_block(
+            arm, P, V, A, R, W, dW, dim, q, dq, ddq, k0 == 0, dt_s, lo, hi, limited,
+            IK_TOL, IK_MAX_ITER, Q, DQ, DDQ, info,
+        )  # fmt: skip
+        for x in (Q, DQ, DDQ):
+            x.flags.writeable = False  # rows are views: shared, never changed
+        for i in range(kf):
+            yield Q[i], DQ[i], DDQ[i]
+        if status != ik_kernels.OK:
+            raise _failure(status, float(ts[kf]), P[kf], Q[kf], info, limits)
+        if exc is not None:
+            raise exc
+        q, dq, ddq = Q[-1].copy(), DQ[-1].copy(), DDQ[-1].copy()  # writable: one signature
+
+
+def _failure(status: int, t: float, p_des, q, info, limits: JointLimits) -> ModelError:
+    """The error of a sample the square arm's kernel refused (status, info: see square_block)."""
+    if status == ik_kernels.NO_CONVERGENCE:
+        return not_converged(float(info[0]), p_des)
+    if status == ik_kernels.SINGULAR:
+        return ModelError(
+            f"desired trajectory passes a singular configuration at t = {t:.4g} s (σ_min/σ_max = {info[1]:.2g})"
+        )
+    if status == ik_kernels.NONFINITE:
+        return ModelError(
+            f"the desired trajectory is not finite at t = {t:.4g} s (IK or its derivatives blew up)"
+        )
+    j = int(info[2])
+    return ModelError(
+        f"the desired trajectory leaves joint {j + 1}'s limits {limits.range_text(j)} "
+        f"(q_d = {q[j]:.4g} rad at t = {t:.4g} s); choose another ik_guess_rad branch"
+    )
