@@ -1,18 +1,19 @@
 """The desired joint motion of a square arm (a kernel module, :mod:`coforce.kernels`): Newton's
 inverse kinematics and q̇_d, q̈_d of a block of task samples, written once for both paths.
 
-Python path: ``A`` has a method ``frame(q, q̇) -> (x_E, R_E, J, J̇)`` (Pinocchio's, e.g.
-:class:`coforce.models.rbd.PinocchioFrameArm`). Compiled path: ``A`` is a packed arm
-(:func:`coforce.models.rbd.pack_arm`) and the frame comes from
-:func:`coforce.models.rbd.packed_frame` (tested equal to Pinocchio's). J is the tool's 6-D
-Jacobian [J_v; J_ω] in world axes (LOCAL_WORLD_ALIGNED), [ẍ; ω̇] = J q̈ + J̇ q̇.
+Python path: ``A`` is a :class:`coforce.trajectories.ik.PinocchioIKArm` (Pinocchio's
+kinematics: ``pose(q) -> (x_E, R_E, J)``, ``frame(q, q̇) -> (x_E, R_E, J, J̇)``), the linear
+algebra NumPy's and log3 Pinocchio's. Compiled path: ``A`` is a packed arm
+(:func:`coforce.models.rbd.pack_arm`), the kinematics :func:`coforce.models.rbd.packed_frame`
+(tested equal to Pinocchio's), the small inverses by loops and log3 :func:`log3` (tested equal to
+Pinocchio's). J is the tool's 6-D Jacobian [J_v; J_ω] in world axes (LOCAL_WORLD_ALIGNED),
+[ẍ; ω̇] = J q̈ + J̇ q̇.
 
 Per sample t_k of the block (an arm with as many joints as task coordinates, m = 6 for the tool
 pose, 3 for its position):
 
     Newton:  q ← q + Δq,  J Δq = e,  e = [x_d − x_E; log(R_d R_Eᵀ)] (or x_d − x_E),
-             until max|e| < tol; from the prediction q_d + q̇_d h + ½ q̈_d h² of the previous
-             sample (from the guess at the first)
+             until max|e| < tol; from the previous sample's q_d (from the guess at the first)
     rates:   q̇_d = J⁻¹ V_d,  q̈_d = J⁻¹ (A_d − J̇(q_d, q̇_d) q̇_d),  V_d = [v_d; ω_d], A_d = [a_d; ω̇_d]
 
 then the checks, in this order: Newton converged, J not near singular (σ_min/σ_max ≥
@@ -43,11 +44,29 @@ if COMPILED:
     _r = _compiled("coforce.models.rbd")
     rb_frame = _r.packed_frame
     mv = _r._mv  # small products by loops (BLAS calls cost more)
+
+    @kernel
+    def rb_pose(A, q):
+        p, R, J, _ = _r.packed_frame(A, q, np.zeros(q.shape[0]))
+        return p, R, J
+
+    @kernel
+    def rate_jacobian(A, q, J, m):
+        return J  # rb_pose's J is the frame's at any q̇: the same numbers
 else:
+    import pinocchio as _pin
+
     mv = np.dot
 
     def rb_frame(A, q, dq):
         return A.frame(q, dq)
+
+    def rb_pose(A, q):
+        return A.pose(q)
+
+    def rate_jacobian(A, q, J, m):
+        """J of Pinocchio's pass that also gives J̇ (it may differ from pose's in the last bit)."""
+        return A.frame(q, np.zeros(q.shape[0]))[2][:m].copy()
 
 
 @kernel
@@ -108,42 +127,55 @@ def _inverse_numpy(M):
         return M, False
 
 
-if COMPILED:
-    inverse = _inverse_loops
+@kernel
+def _step_loops(J, e):
+    """The Newton step Δq of J Δq = e: J⁻¹ e for a square, invertible J, else the least-squares
+    (minimum-norm) step (numba's lstsq, rcond = machine precision)."""
+    if J.shape[0] == J.shape[1]:
+        Ji, ok = _inverse_loops(J)
+        if ok:
+            return mv(Ji, e)
+    return np.linalg.lstsq(J, e)[0]
 
-    def _lstsq_impl(J, e):  # numba's lstsq: rcond = machine precision (the default)
-        return np.linalg.lstsq(J, e)[0]
 
-    lstsq = kernel(_lstsq_impl)
-else:
-    inverse = _inverse_numpy
+def _step_numpy(J, e):
+    """The Newton step Δq of J Δq = e by NumPy's least squares (the minimum-norm step)."""
+    return np.linalg.lstsq(J, e, rcond=None)[0]
 
-    def lstsq(J, e):
-        return np.linalg.lstsq(J, e, rcond=None)[0]
+
+def _solve_numpy(J, Ji, b):
+    """J⁻¹ b by NumPy's solve (the Python path; Ji unused)."""
+    return np.linalg.solve(J, b)
+
+
+@kernel
+def _solve_loops(J, Ji, b):
+    """J⁻¹ b as the product with the inverse Ji already formed (the compiled path)."""
+    return mv(Ji, b)
 
 
 @kernel
 def log3(R):
     """The rotation vector θ a of R = exp([θ a]×), 0 ≤ θ ≤ π (the inverse of Rodrigues' formula
-    R = I + sin θ [a]× + (1 − cos θ) [a]×²):
+    R = I + sin θ [a]× + (1 − cos θ) [a]×²): with vee(R − Rᵀ) = 2 sin θ a and tr R = 1 + 2 cos θ,
 
-        θ = arccos((tr R − 1)/2),  θ a = θ/(2 sin θ) vee(R − Rᵀ)
+        θ = atan2(|vee(R − Rᵀ)|/2, (tr R − 1)/2),  θ a = θ/(2 sin θ) vee(R − Rᵀ),
 
-    with the series θ/(2 sin θ) = ½ (1 + θ²/6 + 7θ⁴/360) for small θ, and near θ = π (where
-    sin θ → 0) a from the diagonal, a_i² = (R_ii − cos θ)/(1 − cos θ), signs from vee(R − Rᵀ)
-    and the off-diagonal sums R_ij + R_ji = 2 (1 − cos θ) a_i a_j."""
+    with the series θ/(2 sin θ) = ½ (1 + θ²/6 + 7θ⁴/360) for small θ; near θ = π (sin θ → 0)
+    a from the diagonal, a_i² = (R_ii − cos θ)/(1 − cos θ), its sign from vee(R − Rᵀ), and the
+    other components from R_ij + R_ji = 2 (1 − cos θ) a_i a_j."""
     v0, v1, v2 = R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]  # 2 sin θ a
+    s = 0.5 * np.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
     c = 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)
-    c = min(1.0, max(-1.0, c))
-    th = np.arccos(c)
+    th = np.arctan2(s, c)
     out = np.zeros(3)
     if th < 1e-3:  # chosen: the series' next term θ⁶ is below rounding there
         t2 = th * th
         f = 0.5 * (1.0 + t2 / 6.0 + 7.0 * t2 * t2 / 360.0)
         out[0], out[1], out[2] = f * v0, f * v1, f * v2
         return out
-    if th < np.pi - 1e-3:  # chosen: 2 sin θ ≥ 2e-3 keeps θ/(2 sin θ) accurate
-        f = th / (2.0 * np.sin(th))
+    if th < np.pi - 1e-2:  # chosen (Pinocchio's bound): sin θ ≥ 1e-2 keeps θ/(2 sin θ) accurate
+        f = th / (2.0 * s)
         out[0], out[1], out[2] = f * v0, f * v1, f * v2
         return out
     omc = 1.0 - c
@@ -151,8 +183,7 @@ def log3(R):
     i = int(np.argmax(d))  # the largest |a_i|: the best conditioned
     a = np.zeros(3)
     a[i] = np.sqrt(max(0.0, (d[i] - c) / omc))
-    sv = (v0, v1, v2)[i]
-    if sv < 0.0:  # sin θ a_i has the sign of vee_i (θ < π)
+    if (v0, v1, v2)[i] < 0.0:  # sin θ a_i has the sign of vee_i (θ < π)
         a[i] = -a[i]
     for j in range(3):
         if j != i:
@@ -163,14 +194,28 @@ def log3(R):
     return out
 
 
+# the per-path primitives: the same numbers to rounding (tests/test_ik_kernels.py)
 @kernel
-def _abt(A, B):
+def _abt_loops(A, B):
     """A Bᵀ of 3 × 3 matrices by loops."""
     out = np.zeros((3, 3))
     for i in range(3):
         for j in range(3):
             out[i, j] = A[i, 0] * B[j, 0] + A[i, 1] * B[j, 1] + A[i, 2] * B[j, 2]
     return out
+
+
+def _abt_numpy(A, B):
+    return A @ B.T
+
+
+# the per-path primitives: the same numbers to rounding (tests/test_ik_kernels.py)
+if COMPILED:
+    inverse, newton_step, solve_with = _inverse_loops, _step_loops, _solve_loops
+    rot_log, abt = log3, _abt_loops
+else:
+    inverse, newton_step, solve_with = _inverse_numpy, _step_numpy, _solve_numpy
+    rot_log, abt = _pin.log3, _abt_numpy
 
 
 @kernel
@@ -180,7 +225,7 @@ def pose_error(p, R, p_des, R_des, m):
     for r in range(3):
         e[r] = p_des[r] - p[r]
     if m == 6:
-        w = log3(_abt(R_des, R))
+        w = rot_log(abt(R_des, R))
         for r in range(3):
             e[3 + r] = w[r]
     return e
@@ -189,14 +234,12 @@ def pose_error(p, R, p_des, R_des, m):
 @kernel
 def newton(A, q0, p_des, R_des, m, tol, max_iter):
     """(q, J, residual, status) of Newton's method from q0 on the tool pose (m = 6) or position
-    (m = 3): Δq = J⁻¹ e for a square J, the least-squares (minimum-norm) step otherwise; a step
-    longer than MAX_STEP is shortened to it. J (m, n) is the Jacobian at the q returned."""
-    n = q0.shape[0]
+    (m = 3): J Δq = e (:func:`_step_loops`, :func:`_step_numpy`); a step longer than MAX_STEP is
+    shortened to it. J (m, n) is the Jacobian at the q returned."""
     q = q0.copy()
-    zero = np.zeros(n)
     err = np.inf
     for _ in range(max_iter):
-        p, R, J6, _ = rb_frame(A, q, zero)
+        p, R, J6 = rb_pose(A, q)
         J = J6[:m].copy()
         e = pose_error(p, R, p_des, R_des, m)
         err = _max_abs(e)
@@ -204,18 +247,12 @@ def newton(A, q0, p_des, R_des, m, tol, max_iter):
             return q, J, err, OK
         if not err < np.inf:  # NaN or Inf: no step will help
             return q, J, err, NO_CONVERGENCE
-        ok = False
-        if m == n:
-            Ji, ok = inverse(J)
-            if ok:
-                dq = mv(Ji, e)
-        if not ok:
-            dq = lstsq(J, e)
+        dq = newton_step(J, e)
         step = _max_abs(dq)
         if step > MAX_STEP:
             dq = dq * (MAX_STEP / step)
         q = q + dq
-    p, R, J6, _ = rb_frame(A, q, zero)
+    p, R, J6 = rb_pose(A, q)
     return q, J6[:m].copy(), err, NO_CONVERGENCE
 
 
@@ -254,30 +291,25 @@ def _outside(q, lo, hi, limited):
 
 @kernel
 def square_block(
-    A, P, V, Acc, Rd, W, dW, m, q_prev, dq_prev, ddq_prev, first, h, lo, hi, limited, tol,
-    max_iter, Q, DQ, DDQ, info,
+    A, P, V, Acc, Rd, W, dW, m, q_prev, lo, hi, limited, tol, max_iter, Q, DQ, DDQ, info,
 ):  # fmt: skip
     """Rows (q_d, q̇_d, q̈_d) of the task samples k = 0 … K−1 of the block (module docstring)
     into Q, DQ, DDQ (K, n): positions P, velocities V, accelerations Acc (K, 3), and for m = 6
-    orientations Rd (K, 3, 3), angular velocities W and accelerations dW (K, 3). The previous
-    sample (q_prev, dq_prev, ddq_prev) is the start of the prediction, unless ``first`` (then
-    q_prev is the guess). Returns (status, k): k the sample that failed (K when all are OK);
+    orientations Rd (K, 3, 3), angular velocities W and accelerations dW (K, 3). Newton starts
+    from q_prev, the previous sample's q_d (or the guess). Returns (status, k): k the sample that failed (K when all are OK);
     ``info`` (3): the residual, σ_min/σ_max and the joint of that sample."""
     K, n = Q.shape[0], Q.shape[1]
-    q, dq, ddq = q_prev.copy(), dq_prev.copy(), ddq_prev.copy()
+    q = q_prev.copy()
     Vk = np.zeros(m)
     Ak = np.zeros(m)
     for k in range(K):
-        if first and k == 0:
-            q0 = q
-        else:
-            q0 = q + h * dq + (0.5 * h * h) * ddq
-        q, J, err, status = newton(A, q0, P[k], Rd[k], m, tol, max_iter)
+        q, J, err, status = newton(A, q, P[k], Rd[k], m, tol, max_iter)
         info[0] = err
         for i in range(n):
             Q[k, i] = q[i]  # row k, also when a check below refuses it (the error shows q_d)
         if status != OK:
             return status, k
+        J = rate_jacobian(A, q, J, m)
         Ji, ok = inverse(J)
         ratio = sigma_ratio(J, Ji, ok)
         info[1] = ratio
@@ -287,9 +319,9 @@ def square_block(
             Vk[r], Ak[r] = V[k, r], Acc[k, r]
             if m == 6:
                 Vk[3 + r], Ak[3 + r] = W[k, r], dW[k, r]
-        dq = mv(Ji, Vk)
+        dq = solve_with(J, Ji, Vk)
         Jd = rb_frame(A, q, dq)[3]
-        ddq = mv(Ji, Ak - mv(Jd[:m].copy(), dq))
+        ddq = solve_with(J, Ji, Ak - mv(Jd[:m].copy(), dq))
         if not (_finite(dq) and _finite(ddq)):
             return NONFINITE, k
         j = _outside(q, lo, hi, limited)

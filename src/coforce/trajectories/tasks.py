@@ -231,15 +231,15 @@ def _square_rows(
     block: int = BLOCK_SAMPLES,
 ):
     """Rows of an arm with as many joints as task coordinates, solved ``block`` samples at a
-    time by :func:`coforce.trajectories.ik_kernels.square_block` (Newton IK from the prediction
-    of the previous sample, q̇_d = J⁻¹ V_d, q̈_d = J⁻¹ (A_d − J̇ q̇_d); singular configurations,
+    time by :func:`coforce.trajectories.ik_kernels.square_block` (Newton IK from the previous
+    sample, q̇_d = J⁻¹ V_d, q̈_d = J⁻¹ (A_d − J̇ q̇_d); singular configurations,
     finiteness and joint limits checked); its failures become :class:`ModelError` at the
     sample that failed, after the rows before it."""
     kern, arm, _ = ik_backend(robot, inner_loop)
     limits = JointLimits(robot)
     lo, hi, limited = limits.lo, limits.hi, limits.limited.astype(np.int64)
     n = robot.n
-    q, dq, ddq = np.asarray(q_guess, float).copy(), np.zeros(n), np.zeros(n)
+    q = np.asarray(q_guess, float).copy()
     info = np.zeros(3)
     for k0 in range(0, K, block):
         ts = np.arange(k0, min(K, k0 + block)) * dt_s
@@ -247,9 +247,8 @@ def _square_rows(
         rows = len(P)
         Q, DQ, DDQ = np.empty((rows, n)), np.empty((rows, n)), np.empty((rows, n))
         status, kf = kern.square_block(
-            arm, P, V, A, R, W, dW, dim, q, dq, ddq, k0 == 0, dt_s, lo, hi, limited,
-            IK_TOL, IK_MAX_ITER, Q, DQ, DDQ, info,
-        )  # fmt: skip
+            arm, P, V, A, R, W, dW, dim, q, lo, hi, limited, IK_TOL, IK_MAX_ITER, Q, DQ, DDQ, info
+        )
         for x in (Q, DQ, DDQ):
             x.flags.writeable = False  # rows are views: shared, never changed
         for i in range(kf):
@@ -258,7 +257,7 @@ def _square_rows(
             raise _failure(status, float(ts[kf]), P[kf], Q[kf], info, limits)
         if exc is not None:
             raise exc
-        q, dq, ddq = Q[-1].copy(), DQ[-1].copy(), DDQ[-1].copy()  # writable: one signature
+        q = Q[-1].copy()  # writable: one signature
 
 
 def _failure(status: int, t: float, p_des, q, info, limits: JointLimits) -> ModelError:
