@@ -212,6 +212,37 @@ def test_source_that_does_not_close_is_solved_row_by_row(drift):
     assert len(traj._chunks) <= keep  # the first period is no longer pinned
 
 
+def _stacked_at(traj, k, k_end):
+    ds = [traj.at(j * DT) for j in range(k, k_end)]
+    return [np.array([getattr(d, a) for d in ds]) for a in ("q", "dq", "ddq", "f")]
+
+
+@pytest.mark.parametrize("f", [np.array([10.0]), _f_of_t], ids=["f const", "f(t)"])
+@pytest.mark.parametrize("period", [None, 40, "drift"])
+@pytest.mark.parametrize("chunk", [1, 8, 64])
+def test_block_is_the_stacked_lookups(chunk, period, f):
+    """block(k, k_end, T) has exactly the numbers of at(j·T), j = k … k_end − 1, for blocks
+    within a chunk, across chunks, across the period's end (reused rows, f_d of the sample's
+    own time), a source that does not close, past the end and off the grid."""
+    count = 200
+    P = 40 if period is not None else None
+    src = Source(count, period=40, drift="q" if period == "drift" else None)
+    traj = ChunkedTrajectory(DT, count, src, f=f, chunk=chunk, keep=2, period=P)
+    rng = np.random.default_rng(chunk)
+    spans = [(0, 1), (0, count), (3, 7), (35, 45), (39, 42), (40, 41), (41, 120), (150, 200)]
+    spans += [tuple(sorted(rng.integers(0, count + 1, 2))) for _ in range(20)]
+    for k, k_end in spans + [(190, 205)]:
+        if k == k_end:
+            continue
+        got = traj.block(k, k_end, DT)
+        for name, a, b in zip(("q", "dq", "ddq", "f"), got, _stacked_at(traj, k, k_end)):
+            np.testing.assert_array_equal(a, b, err_msg=f"{name} [{k}, {k_end})")
+    T2 = 2 * DT  # off this grid: the lookups themselves
+    got = traj.block(3, 20, T2)
+    want = [traj.at(j * T2) for j in range(3, 20)]
+    np.testing.assert_array_equal(got[0], np.array([w.q for w in want]))
+
+
 def test_on_chunk_once_per_chunk_with_its_times():
     chunk, keep, count = 6, 2, 40
     src = Source(count, period=9, drift="q")

@@ -42,12 +42,17 @@ if COMPILED:
     from coforce.kernels import compiled as _compiled
 
     _r = _compiled("coforce.models.rbd")
-    rb_frame = _r.packed_frame
-    mv = _r._mv  # small products by loops (BLAS calls cost more)
+    mv, max_abs, all_finite = _r._mv, _r.max_abs, _r.all_finite  # loops: no BLAS, no temporaries
+    arm_of, _forward, _tool_frame = _r.unpack, _r._forward, _r._tool_frame
+
+    @kernel
+    def rb_frame(A, q, dq):  # rbd's packed_frame, of the arm unpacked once (arm_of)
+        R, o, z, w, v = _forward(A, q, dq)
+        return _tool_frame(A, q, dq, R, o, z, w, v)
 
     @kernel
     def rb_pose(A, q):
-        p, R, J, _ = _r.packed_frame(A, q, np.zeros(q.shape[0]))
+        p, R, J, _ = rb_frame(A, q, np.zeros(q.shape[0]))
         return p, R, J
 
     @kernel
@@ -58,6 +63,15 @@ else:
 
     mv = np.dot
 
+    def max_abs(a):
+        return float(np.max(np.abs(a)))
+
+    def all_finite(a):
+        return bool(np.all(np.isfinite(a)))
+
+    def arm_of(A):
+        return A
+
     def rb_frame(A, q, dq):
         return A.frame(q, dq)
 
@@ -67,24 +81,6 @@ else:
     def rate_jacobian(A, q, J, m):
         """J of Pinocchio's pass that also gives J̇ (it may differ from pose's in the last bit)."""
         return A.frame(q, np.zeros(q.shape[0]))[2][:m].copy()
-
-
-@kernel
-def _finite(a):
-    return np.all(np.isfinite(a))
-
-
-@kernel
-def _max_abs(a):
-    """max |a_i|; NaN when any a_i is NaN."""
-    m = 0.0
-    for x in a.ravel():
-        ax = abs(x)
-        if ax != ax:
-            return ax
-        if ax > m:
-            m = ax
-    return m
 
 
 @kernel
@@ -233,6 +229,12 @@ def pose_error(p, R, p_des, R_des, m):
 
 @kernel
 def newton(A, q0, p_des, R_des, m, tol, max_iter):
+    """:func:`unpacked_newton` of the arm ``A`` (packed, on the compiled path)."""
+    return unpacked_newton(arm_of(A), q0, p_des, R_des, m, tol, max_iter)
+
+
+@kernel
+def unpacked_newton(A, q0, p_des, R_des, m, tol, max_iter):
     """(q, J, residual, status) of Newton's method from q0 on the tool pose (m = 6) or position
     (m = 3): J Δq = e (:func:`_step_loops`, :func:`_step_numpy`); a step longer than MAX_STEP is
     shortened to it. J (m, n) is the Jacobian at the q returned."""
@@ -242,13 +244,13 @@ def newton(A, q0, p_des, R_des, m, tol, max_iter):
         p, R, J6 = rb_pose(A, q)
         J = J6[:m].copy()
         e = pose_error(p, R, p_des, R_des, m)
-        err = _max_abs(e)
+        err = max_abs(e)
         if err < tol:
             return q, J, err, OK
         if not err < np.inf:  # NaN or Inf: no step will help
             return q, J, err, NO_CONVERGENCE
         dq = newton_step(J, e)
-        step = _max_abs(dq)
+        step = max_abs(dq)
         if step > MAX_STEP:
             dq = dq * (MAX_STEP / step)
         q = q + dq
@@ -299,11 +301,12 @@ def square_block(
     from q_prev, the previous sample's q_d (or the guess). Returns (status, k): k the sample that failed (K when all are OK);
     ``info`` (3): the residual, σ_min/σ_max and the joint of that sample."""
     K, n = Q.shape[0], Q.shape[1]
+    A = arm_of(A)  # unpacked once for the block (compiled path)
     q = q_prev.copy()
     Vk = np.zeros(m)
     Ak = np.zeros(m)
     for k in range(K):
-        q, J, err, status = newton(A, q, P[k], Rd[k], m, tol, max_iter)
+        q, J, err, status = unpacked_newton(A, q, P[k], Rd[k], m, tol, max_iter)
         info[0] = err
         for i in range(n):
             Q[k, i] = q[i]  # row k, also when a check below refuses it (the error shows q_d)
@@ -322,7 +325,7 @@ def square_block(
         dq = solve_with(J, Ji, Vk)
         Jd = rb_frame(A, q, dq)[3]
         ddq = solve_with(J, Ji, Ak - mv(Jd[:m].copy(), dq))
-        if not (_finite(dq) and _finite(ddq)):
+        if not (all_finite(dq) and all_finite(ddq)):
             return NONFINITE, k
         j = _outside(q, lo, hi, limited)
         info[2] = j

@@ -16,9 +16,10 @@ import numpy as np
 
 __all__ = ["DesiredTrajectory", "DesiredSample", "ChunkedTrajectory", "Sampled", "CHUNK_SAMPLES"]
 
-#: samples solved at once by a chunked trajectory (chosen: 250 samples of the paper's arm cost
-#: about 0.15 s, so Ctrl-C is answered within well under a second in any phase)
-CHUNK_SAMPLES = 250
+#: samples solved at once by a chunked trajectory (chosen: the simulation loop's progress step,
+#: coforce.sim.progress.EVERY, so the compiled loop's blocks of rows are slices of one chunk;
+#: 256 samples of a redundant arm cost about 0.3 s, so Ctrl-C is answered within a second)
+CHUNK_SAMPLES = 256
 
 
 @dataclass(frozen=True, slots=True)
@@ -154,7 +155,8 @@ class ChunkedTrajectory(Sampled):
         self._f_of = f if callable(f) else None
         self._period = period if period is not None and 0 < period < count - 1 else None
         self._periodic: bool | None = None  # decided once row `period` is solved
-        self._chunks: OrderedDict[int, list[DesiredSample]] = OrderedDict()
+        # chunk c: its rows, and the same numbers stacked (Q_d, Q̇_d, Q̈_d, F_d) for block()
+        self._chunks: OrderedDict[int, tuple[list[DesiredSample], tuple]] = OrderedDict()
         self._gen: Rows | None = None
         self._next = 0  # the next sample the iterator gives
         self.solved = 0  # samples solved so far (re-solves included): the set-up's cost measure
@@ -171,20 +173,21 @@ class ChunkedTrajectory(Sampled):
             return self._f_const
         return np.asarray(self._f_of(k * self.dt_s), float)
 
-    def _solve_chunk(self, c: int) -> list[DesiredSample]:
+    def _solve_chunk(self, c: int) -> tuple[list[DesiredSample], tuple]:
         start = c * self._chunk
         if self._gen is None or start < self._next:  # first use, or a dropped chunk asked again
             self._gen, self._next = self._source(), 0
         while True:
             stop = min(self._K, (self._next // self._chunk + 1) * self._chunk)
             start_k = self._next
-            rows = []
-            for k in range(self._next, stop):
-                q, dq, ddq = next(self._gen)
-                rows.append(DesiredSample(q, dq, ddq, self._f(k)))
+            got = [next(self._gen) for _ in range(self._next, stop)]
+            F = np.array([self._f(k) for k in range(start_k, stop)], float)
+            # stacked once: the rows are views of these (not to be changed by the callers)
+            arrays = tuple(np.array([r[i] for r in got], float) for i in range(3)) + (F,)
+            rows = [DesiredSample(*row) for row in zip(*arrays)]
             cc = self._next // self._chunk
             self._next, self.solved = stop, self.solved + len(rows)
-            self._store(cc, rows)
+            self._store(cc, (rows, arrays))
             if self.on_chunk is not None and cc > self._checked:
                 try:
                     self.on_chunk(start_k * self.dt_s, (stop - 1) * self.dt_s)
@@ -195,10 +198,10 @@ class ChunkedTrajectory(Sampled):
                     raise
                 self._checked = cc
             if cc == c:
-                return rows
+                return rows, arrays
 
-    def _store(self, c: int, rows: list[DesiredSample]) -> None:
-        self._chunks[c] = rows
+    def _store(self, c: int, chunk: tuple[list[DesiredSample], tuple]) -> None:
+        self._chunks[c] = chunk
         self._chunks.move_to_end(c)
         # a periodic motion's first period is kept whole (unless it turned out not to repeat)
         pinned = (
@@ -207,25 +210,59 @@ class ChunkedTrajectory(Sampled):
         while sum(1 for c in self._chunks if c > pinned) > self._keep:
             del self._chunks[next(c for c in self._chunks if c > pinned)]
 
+    def _chunk_of(self, c: int) -> tuple[list[DesiredSample], tuple]:
+        chunk = self._chunks.get(c)
+        if chunk is None:
+            return self._solve_chunk(c)
+        self._chunks.move_to_end(c)
+        return chunk
+
     def _solved_row(self, k: int) -> DesiredSample:
         c, i = divmod(k, self._chunk)
-        rows = self._chunks.get(c)
-        if rows is None:
-            rows = self._solve_chunk(c)
-        else:
-            self._chunks.move_to_end(c)
-        return rows[i]
+        return self._chunk_of(c)[0][i]
+
+    def _decide_periodic(self) -> bool:
+        """Whether row ``period`` equals row 0 to 1e-9 (decided once)."""
+        if self._periodic is None:
+            P = self._period
+            end, first = self._solved_row(P), self._solved_row(0)
+            self._periodic = all(
+                np.allclose(a, b, rtol=0.0, atol=1e-9)
+                for a, b in ((end.q, first.q), (end.dq, first.dq), (end.ddq, first.ddq))
+            )
+        return self._periodic
+
+    def block(self, k: int, k_end: int, T: float) -> tuple[np.ndarray, ...]:
+        """:meth:`Sampled.block`; on this grid and within it, slices of the chunks' arrays (the
+        same numbers as ``at``: its on-grid samples are views of them), joined when the rows
+        span chunks or a period's end. Not to be changed by the callers."""
+        if T != self.dt_s or not 0 <= k < k_end <= self._K:
+            return Sampled.block(self, k, k_end, T)
+        P = self._period
+        wrap = P is not None and k_end - 1 > P and self._decide_periodic()
+        parts, j = [], k
+        while j < k_end:  # runs of consecutive solved rows, each within one chunk
+            src = j % P if wrap and j > P else j  # the solved row that sample j repeats
+            n = k_end - j
+            if wrap:
+                n = min(n, (P + 1 - j) if j <= P else (P - src))
+            c, i = divmod(src, self._chunk)
+            Q, DQ, DDQ, F = self._chunk_of(c)[1]
+            n = min(n, len(Q) - i)
+            if self._f_const is None and src != j:  # f_d of the sample's own time
+                F = np.array([self._f(x) for x in range(j, j + n)], float)
+            else:
+                F = F[i : i + n]
+            parts.append((Q[i : i + n], DQ[i : i + n], DDQ[i : i + n], F))
+            j += n
+        if len(parts) == 1:
+            return parts[0]
+        return tuple(np.concatenate([p[a] for p in parts]) for a in range(4))
 
     def _row(self, k: int) -> DesiredSample:
         P = self._period
         if P is not None and k > P:
-            if self._periodic is None:
-                end, first = self._solved_row(P), self._solved_row(0)
-                self._periodic = all(
-                    np.allclose(a, b, rtol=0.0, atol=1e-9)
-                    for a, b in ((end.q, first.q), (end.dq, first.dq), (end.ddq, first.ddq))
-                )
-            if self._periodic:
+            if self._decide_periodic():
                 base = self._solved_row(k % P)
                 if self._f_const is not None:
                     return base

@@ -187,7 +187,8 @@ def joint_trajectory(
     return traj
 
 
-#: task samples solved at once by the square arm's kernel (chosen: a chunk of the trajectory)
+#: task samples solved at once by the square arm's kernel (chosen: a chunk of the trajectory,
+#: so each chunk is one call)
 BLOCK_SAMPLES = CHUNK_SAMPLES
 
 
@@ -249,15 +250,13 @@ def _square_rows(
         status, kf = kern.square_block(
             arm, P, V, A, R, W, dW, dim, q, lo, hi, limited, IK_TOL, IK_MAX_ITER, Q, DQ, DDQ, info
         )
-        for x in (Q, DQ, DDQ):
-            x.flags.writeable = False  # rows are views: shared, never changed
         for i in range(kf):
             yield Q[i], DQ[i], DDQ[i]
         if status != ik_kernels.OK:
             raise _failure(status, float(ts[kf]), P[kf], Q[kf], info, limits)
         if exc is not None:
             raise exc
-        q = Q[-1].copy()  # writable: one signature
+        q = Q[-1].copy()
 
 
 def _failure(status: int, t: float, p_des, q, info, limits: JointLimits) -> ModelError:
