@@ -60,27 +60,17 @@ def circle_on_tilting_plane(
     R_tool0 = np.column_stack([b0, -axis, -n0])  # tool frame at α = 0: z = −n0, x = b0
 
     K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-    KK = K @ K
     own_normal = type(plane).normal is TiltingPlane.normal
 
-    def block(ts) -> TaskSample:
-        """The task at the times ``ts`` (K,): each field with a leading axis of K samples."""
-        ts = np.asarray(ts, float)
-        al, ald, aldd = (
-            x[:, None] for x in np.array([plane.alpha(t) for t in ts]).reshape(-1, 3).T
-        )
-        ca, sa = np.cos(al), np.sin(al)
-        if own_normal:  # (A38) n(α) = cos α n0 + sin α b0, and its time derivatives
-            n = ca * n0 + sa * b0
-            dn_da = ca * b0 - sa * n0
-            dn = ald * dn_da
-        else:  # a plane of one's own: its normal
-            n, dn = (np.array(x) for x in zip(*(plane.normal(t)[:2] for t in ts)))
+    def at(t, al, ald, aldd, n, dn) -> TaskSample:
+        """The task at t, from α, α̇, α̈ and n, ṅ of the plane: floats and (3,) arrays, or a
+        block of K times, (K, 1) and (K, 3) (each field then with a leading axis of K)."""
         # u(α) = dn/dα = −sin α n0 + cos α b0; du/dα = −n
+        sa, ca = np.sin(al), np.cos(al)
         ua = -sa * n0 + ca * b0
         du = ald * (-n)
         ddu = aldd * (-n) - ald * dn
-        th = (omega_rad_s * ts + phase_rad)[:, None]
+        th = omega_rad_s * t + phase_rad
         w_ = omega_rad_s
         ct, st = np.cos(th), np.sin(th)
         p = c + radius_m * (ct * ua + st * axis)
@@ -89,15 +79,24 @@ def circle_on_tilting_plane(
         if not orient:
             return TaskSample(p, v, a)
         # n(α) = R_axis(α) n0, since axis × n0 = b0: the plane turns by α about `axis`
-        s3, c3 = sa[:, :, None], ca[:, :, None]
-        Rax = np.eye(3) + s3 * K + (1 - c3) * KK
+        s3, c3 = np.asarray(sa)[..., None], np.asarray(1 - ca)[..., None]
+        Rax = np.eye(3) + s3 * K + (c3 * K) @ K
         return TaskSample(p, v, a, R=Rax @ R_tool0, w=ald * axis, dw=aldd * axis)
 
     def task(t: float) -> TaskSample:
-        s = block((t,))
-        if not orient:
-            return TaskSample(s.p[0], s.v[0], s.a[0])
-        return TaskSample(s.p[0], s.v[0], s.a[0], R=s.R[0], w=s.w[0], dw=s.dw[0])
+        n, dn, _ = plane.normal(t)
+        return at(t, *plane.alpha(t), n, dn)
+
+    def block(ts) -> TaskSample:
+        """The task at the times ``ts`` (K,): each field with a leading axis of K samples."""
+        ts = np.asarray(ts, float).reshape(-1, 1)
+        al, ald, aldd = np.array([plane.alpha(t) for t in ts[:, 0]]).reshape(-1, 3).T[:, :, None]
+        if own_normal:  # (A38) n(α) = cos α n0 + sin α b0, ṅ = α̇ dn/dα (TiltingPlane.normal)
+            ca, sa = np.cos(al), np.sin(al)
+            n, dn = ca * n0 + sa * b0, ald * (ca * b0 - sa * n0)
+        else:  # a plane of one's own: its normal
+            n, dn = (np.array(x) for x in zip(*(plane.normal(t)[:2] for t in ts[:, 0])))
+        return at(ts, al, ald, aldd, n, dn)
 
     task.block = block
     return task
