@@ -42,6 +42,10 @@ __all__ = ["ORIENTATIONS", "JointLimits", "Resolution", "posture_ik", "resolved_
 #: task coordinates of each orientation mode
 ORIENTATIONS = {"full": 6, "normal": 5, "free": 3}
 
+#: samples whose task stages are evaluated as one block, for a task with ``block`` (chosen: a
+#: chunk of coforce.trajectories.joint)
+_AHEAD = 256
+
 
 @dataclass(frozen=True)
 class Resolution:
@@ -240,10 +244,32 @@ def resolved_rows(
     eye = np.eye(n)
 
     memo: list = [None, None]  # the last (t, task(t)): RK4 asks each instant twice
+    from coforce.trajectories.tasks import TaskSample  # (tasks imports this module)
+
+    ahead: dict = {}  # task samples of the block ahead, by their time (a task with ``block``)
+    block = getattr(task, "block", None)
+
+    def task_at(t):
+        s = ahead.pop(t, None)
+        return task(t) if s is None else s
+
+    def look_ahead(k0):
+        """The task at the RK4 stages' times of samples k0 … k0 + BLOCK − 1, t + h/2 and t + h
+        with t = k·h (the same floats as the loop's), evaluated as one block."""
+        ahead.clear()
+        ts = np.arange(k0, min(count, k0 + _AHEAD)) * dt_s
+        times = np.concatenate([ts + 0.5 * dt_s, ts + dt_s])
+        b = block(times)
+        rows = zip(*(getattr(b, f) for f in ("p", "v", "a")))
+        if b.R is None:
+            ahead.update((t, TaskSample(*r)) for t, r in zip(times.tolist(), rows))
+        else:
+            more = zip(b.R, b.w, b.dw)
+            ahead.update((t, TaskSample(*r, *m)) for t, r, m in zip(times.tolist(), rows, more))
 
     def accel(t, q, dq, check=False):
         if memo[0] != t:
-            memo[0], memo[1] = t, task(t)
+            memo[0], memo[1] = t, task_at(t)
         s = memo[1]
         e, de, ydd, J, bias = task_terms(robot, data, q, dq, s, mode)
         Jp, smin = _pinv(J, res)
@@ -268,6 +294,8 @@ def resolved_rows(
     a = accel(0.0, q, dq, check=True)
     for k in range(count):
         t = k * h
+        if block is not None and k % _AHEAD == 0:
+            look_ahead(k)
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq)) and np.all(np.isfinite(a))):
             raise ModelError(
                 f"the desired joint motion of {robot.name} is not finite at t = {t:.4g} s"
