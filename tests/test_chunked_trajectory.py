@@ -14,7 +14,7 @@ What is checked, against independent references:
   a source that does not close (in q_d, q̇_d or q̈_d) is solved row by row;
 - ``on_chunk(t_first, t_last)`` is called once per chunk and what it raises leaves ``at``;
 - on the PUMA 560 and the paper's task the chunked rows are a per-sample Newton IK written
-  here (to 1e-12), and building a 600 s trajectory solves one chunk, as a 4 s one does.
+  here (to the IK tolerance), on both paths, and building a 600 s trajectory solves one chunk, as a 4 s one does.
 """
 
 from __future__ import annotations
@@ -24,7 +24,6 @@ import math
 import numpy as np
 import pytest
 
-from coforce.trajectories.ik import solve_ik
 from coforce.trajectories.joint import CHUNK_SAMPLES, ChunkedTrajectory, DesiredTrajectory
 from coforce.trajectories.tasks import circle_on_tilting_plane, common_period, joint_trajectory
 
@@ -213,6 +212,37 @@ def test_source_that_does_not_close_is_solved_row_by_row(drift):
     assert len(traj._chunks) <= keep  # the first period is no longer pinned
 
 
+def _stacked_at(traj, k, k_end):
+    ds = [traj.at(j * DT) for j in range(k, k_end)]
+    return [np.array([getattr(d, a) for d in ds]) for a in ("q", "dq", "ddq", "f")]
+
+
+@pytest.mark.parametrize("f", [np.array([10.0]), _f_of_t], ids=["f const", "f(t)"])
+@pytest.mark.parametrize("period", [None, 40, "drift"])
+@pytest.mark.parametrize("chunk", [1, 8, 64])
+def test_block_is_the_stacked_lookups(chunk, period, f):
+    """block(k, k_end, T) has exactly the numbers of at(j·T), j = k … k_end − 1, for blocks
+    within a chunk, across chunks, across the period's end (reused rows, f_d of the sample's
+    own time), a source that does not close, past the end and off the grid."""
+    count = 200
+    P = 40 if period is not None else None
+    src = Source(count, period=40, drift="q" if period == "drift" else None)
+    traj = ChunkedTrajectory(DT, count, src, f=f, chunk=chunk, keep=2, period=P)
+    rng = np.random.default_rng(chunk)
+    spans = [(0, 1), (0, count), (3, 7), (35, 45), (39, 42), (40, 41), (41, 120), (150, 200)]
+    spans += [tuple(sorted(rng.integers(0, count + 1, 2))) for _ in range(20)]
+    for k, k_end in spans + [(190, 205)]:
+        if k == k_end:
+            continue
+        got = traj.block(k, k_end, DT)
+        for name, a, b in zip(("q", "dq", "ddq", "f"), got, _stacked_at(traj, k, k_end)):
+            np.testing.assert_array_equal(a, b, err_msg=f"{name} [{k}, {k_end})")
+    T2 = 2 * DT  # off this grid: the lookups themselves
+    got = traj.block(3, 20, T2)
+    want = [traj.at(j * T2) for j in range(3, 20)]
+    np.testing.assert_array_equal(got[0], np.array([w.q for w in want]))
+
+
 def test_on_chunk_once_per_chunk_with_its_times():
     chunk, keep, count = 6, 2, 40
     src = Source(count, period=9, drift="q")
@@ -263,8 +293,9 @@ def paper_task(plane):
 
 
 def _direct_rows(robot, task, dt, count, q_guess):
-    """Per-sample IK written out: Newton from the previous sample, q̇ = J⁻¹[v; ω],
-    q̈ = J⁻¹([a; ω̇] − J̇q̇), J and J̇ of the tool in world-aligned axes."""
+    """Per-sample IK written out with Pinocchio: Newton (least-squares steps, pin.log3) from
+    the previous sample, iterated to rounding (residual below 1e-14, or no further progress),
+    q̇ = J⁻¹[v; ω], q̈ = J⁻¹([a; ω̇] − J̇q̇), J and J̇ of the tool in world-aligned axes."""
     import pinocchio as pin
 
     model, data = robot.model, robot.new_data()
@@ -272,7 +303,17 @@ def _direct_rows(robot, task, dt, count, q_guess):
     q = np.asarray(q_guess, float)
     for k in range(count):
         s = task(k * dt)
-        q = solve_ik(robot, data, q, s.p, s.R)
+        best = np.inf
+        for _ in range(60):
+            J = pin.computeFrameJacobian(model, data, q, robot.ee_id, lwa)
+            M = pin.updateFramePlacement(model, data, robot.ee_id)
+            e = np.concatenate([s.p - M.translation, pin.log3(s.R @ M.rotation.T)])
+            err = np.max(np.abs(e))
+            if err < 1e-14 or (err < 1e-11 and err >= best):
+                break
+            best = min(best, err)
+            dq = np.linalg.lstsq(J, e, rcond=None)[0]
+            q = q + dq * min(1.0, 0.5 / np.max(np.abs(dq)))
         J = pin.computeFrameJacobian(model, data, q, robot.ee_id, lwa)
         dq = np.linalg.solve(J, np.concatenate([s.v, s.w]))
         pin.computeJointJacobiansTimeVariation(model, data, q, dq)
@@ -282,20 +323,34 @@ def _direct_rows(robot, task, dt, count, q_guess):
         yield q, dq, ddq
 
 
-def test_square_arm_rows_are_the_per_sample_ik(puma, plane, paper_task):
+@pytest.mark.parametrize("inner_loop", ["python", "compiled"])
+def test_square_arm_rows_are_the_per_sample_ik(puma, plane, paper_task, inner_loop):
+    """The rows agree with the written-out IK to the IK tolerance: Newton stops at a residual
+    below 1e-12, so q_d may differ by ‖J⁻¹‖·1e-12 (‖J⁻¹‖ of the PUMA here is below 10), q̇_d
+    and q̈_d by as much times their scale."""
+    if inner_loop == "compiled":
+        pytest.importorskip("numba")
     dt, duration = 1e-3, 2.5  # one period (2 s) solved, then 0.5 s of it reused
     P_s = common_period(plane.omega_rad_s, np.pi)
     assert P_s == pytest.approx(2.0)
     traj = joint_trajectory(
-        puma, paper_task, duration_s=duration, dt_s=dt, q_guess=GUESS, f_d=[10.0], period_s=P_s
+        puma,
+        paper_task,
+        duration_s=duration,
+        dt_s=dt,
+        q_guess=GUESS,
+        f_d=[10.0],
+        period_s=P_s,
+        inner_loop=inner_loop,
     )
     K = int(round(duration / dt)) + 1
-    worst = np.zeros(3)
+    worst, scale = np.zeros(3), np.zeros(3)
     for k, (q, dq, ddq) in enumerate(_direct_rows(puma, paper_task, dt, K, GUESS)):
         s = traj.at(k * dt)
         err = [np.max(np.abs(a - b)) for a, b in ((s.q, q), (s.dq, dq), (s.ddq, ddq))]
         worst = np.maximum(worst, err)
-    assert np.all(worst <= 1e-12), worst
+        scale = np.maximum(scale, [np.max(np.abs(x)) for x in (q, dq, ddq)])
+    assert np.all(worst <= 1e-11 * np.maximum(scale, 1.0)), (worst, scale)
     P = int(round(P_s / dt))
     assert traj.solved == (P // CHUNK_SAMPLES + 1) * CHUNK_SAMPLES < K  # the period reused
 
