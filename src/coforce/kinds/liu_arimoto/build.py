@@ -352,7 +352,7 @@ def build(
     """Build every object of a run; semantic errors name the scenario field. ``robot``: use this
     model instead of the scenario's (e.g. the MuJoCo-compatible copy, coforce.sim.mujoco_plant).
     ``whole``: solve the whole desired motion now, in one chunk (a real-time run cannot wait
-    for a chunk to be solved: 250 samples of a redundant arm take about 0.3 s)."""
+    for a chunk to be solved: a chunk of a redundant arm's resolved motion takes about 0.15 s)."""
     robot = robot if robot is not None else _robot(sc, base_dir, source)
     n = robot.n
     mode = sc.task.orientation
@@ -402,6 +402,11 @@ def build(
     cover = (
         math.ceil(sc.scenario.duration_s / T - 1e-9) * T
     )  # the last control sample too, when T does not divide the duration
+    if sc.sim.inner_loop == "compiled":  # before the desired motion, which takes it too
+        try:
+            arm_backend(robot, surface, "compiled")
+        except ModelError as exc:
+            raise ScenarioError(str(exc), source=source, field="sim.inner_loop") from None
     try:
         desired = joint_trajectory(
             robot,
@@ -413,6 +418,7 @@ def build(
             orientation=mode,
             q_rest=np.asarray(rest, float),
             period_s=period if sc.task.f_profile is None else None,
+            inner_loop=sc.sim.inner_loop,
             **({"chunk": 10**9} if whole else {}),
         )
     except (
@@ -502,6 +508,7 @@ def build(
                 q_rest=np.asarray(rest, float),
                 chunk=10**9,
                 q_start=desired.at(0.0).q,  # the run's own start (pink once, not twice)
+                inner_loop=sc.sim.inner_loop,
             )
 
         try:
