@@ -108,16 +108,20 @@ def run_bench(*, quick: bool = False, progress=None) -> dict:
     )
     step = out["liu-arimoto-explicit controller step"]["median_us"]
     out["explicit step / rnea"] = {"ratio": step / out["pin.rnea (PUMA 560)"]["median_us"]}
-    # closed loop, with the scenario's integrator (RK4 at 1 ms) and the cheaper alternatives
+    # closed loop, with the scenario's integrator (RK4 at 1 ms) and the cheaper alternatives:
+    # the loop (the desired motion tabulated first), and a normal run, which solves the desired
+    # motion as it goes (every sample within the task's first period)
     stage("closed loop, three integrators")
     dur = 0.5 if quick else 2.0
-    for integ in ("rk4", "rk2", "euler"):
+    for integ, normal in (("rk4", False), ("rk2", False), ("euler", False), ("rk4", True)):
         rtf, cpu, resid = [], [], 0.0
         for _ in range(3 if quick else 5):
             setup, _ = load_and_build(
                 str(library_path("liu-arimoto-explicit")),
                 [f"scenario.duration_s={dur}", f"sim.integrator={integ!r}"],
             )
+            if not normal:
+                setup = _tabulated(setup, setup.controller.period_s, dur)
             c0 = time.thread_time()
             res = simulate(
                 setup.plant,
@@ -132,11 +136,14 @@ def run_bench(*, quick: bool = False, progress=None) -> dict:
             cpu.append(dur / max(time.thread_time() - c0, 1e-9))
             rtf.append(dur / res.wall_time_s)
             resid = float(np.max(np.abs(res.trajectory["phi"])))
-        label = (
-            "closed loop real-time factor (explicit, 1 kHz, RK4 1 ms)"
-            if integ == "rk4"
-            else f"closed loop real-time factor, {integ} 1 ms"
-        )
+        if normal:
+            label = (
+                "a normal run's real-time factor, desired motion solved during the run (RK4 1 ms)"
+            )
+        elif integ == "rk4":
+            label = "closed loop real-time factor (explicit, 1 kHz, RK4 1 ms)"
+        else:
+            label = f"closed loop real-time factor, {integ} 1 ms"
         out[label] = {
             "median": statistics.median(rtf),
             "min": min(rtf),
