@@ -343,7 +343,9 @@ def test_realtime_mode_paces_on_the_wall_clock_and_counts_misses(tmp_path):
     assert rt["mode"] == "realtime" and meta["status"] == "complete"
     assert meta["wall_time_s"] >= 0.95  # paced: 1 s simulated took at least about 1 s
     assert rt["plant_step_us"]["median"] > 0 and rt["warm_up"] is not None
-    assert set(rt["scheduling"]) == {"fifo_priority", "cpu"}
+    assert set(rt["scheduling"]) == {"fifo_priority", "cpu", "slice"}
+    for r in rt["robots"]:  # the controller says what held in its process too
+        assert set(r["controller"]["scheduling"]) == {"fifo_priority", "cpu", "slice"}
     for r in rt["robots"]:
         assert (
             r["sent"] == 251

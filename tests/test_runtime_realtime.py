@@ -88,12 +88,13 @@ def test_warm_up_solves_ahead_what_the_run_looks_up_and_the_numbers_are_the_same
     done = realtime.warm_up([_Law(traj, dt)], period_s=dt, duration_s=(count - 1) * dt)
     assert done["samples_looked_up"] > 0
     solved = calls[0]
-    keep = 4 * 25  # the chunks a non-periodic trajectory keeps
-    for k in range(count if period else keep):  # what the run looks up: nothing left to solve
+    for k in range(count):  # what the run looks up: nothing left to solve, in order
         d, e = traj.at(k * dt), fresh.at(k * dt)
         assert all(np.array_equal(x, y) for x, y in zip((d.q, d.dq, d.ddq), (e.q, e.dq, e.ddq)))
     assert calls[0] == solved
-    assert solved <= (period + 25 if period else keep)  # not the whole run solved ahead
+    # periodic: the first period (and the chunk past it), not the whole run; else the whole run
+    # (longer than the 4 chunks the trajectory keeps), each sample solved once
+    assert solved <= period + 25 if period else solved == count
 
 
 def test_warm_up_never_solves_past_the_run():
@@ -130,3 +131,51 @@ def test_zenoh_floor_pings_every_period():
     r = floor(0.3, rate_hz=1000.0, size=200)  # two processes on 127.0.0.1; the child is waited
     assert r["sent"] == 300 and 0.0 <= r["miss_rate"] <= 1.0
     assert r["rtt_median_us"] is not None and r["rtt_median_us"] > 0
+
+
+_SLICE_PROBE = """
+import ctypes, json, os, struct, sys, threading
+from coforce.runtime import realtime
+ev = threading.Event()
+th = threading.Thread(target=ev.wait)
+th.start()
+nice = os.getpriority(os.PRIO_PROCESS, 0)
+out = realtime.set_short_slice()
+libc = ctypes.CDLL(None, use_errno=True)
+got = []
+for tid in sorted(int(t) for t in os.listdir("/proc/self/task")):
+    b = ctypes.create_string_buffer(56)
+    libc.syscall(315, tid, b, 56, 0)  # sched_getattr (x86_64)
+    got.append(struct.unpack_from("<IIQiIQ", b.raw)[5])
+ev.set()
+th.join()
+print(json.dumps({"out": out, "runtime_ns": got, "nice": [nice, os.getpriority(os.PRIO_PROCESS, 0)]}))
+"""
+
+
+@pytest.mark.parametrize("env,want_us", [(None, 100.0), ("0", None), ("250", 250.0)])
+def test_short_slice_reaches_every_thread_and_can_be_turned_off(env, want_us):
+    import json
+    import os
+    import platform
+    import subprocess
+    import sys
+
+    if not sys.platform.startswith("linux") or platform.machine() != "x86_64":
+        pytest.skip("the probe reads sched_getattr on x86-64 Linux")
+    e = {k: v for k, v in os.environ.items() if k != realtime.SLICE_ENV}
+    if env is not None:
+        e[realtime.SLICE_ENV] = env
+    r = subprocess.run(
+        [sys.executable, "-c", _SLICE_PROBE], env=e, capture_output=True, text=True, timeout=60
+    )
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    if want_us is None:
+        assert d["out"]["slice_us"] is None and d["out"]["threads"] == 0
+        return
+    if d["out"]["slice_us"] is None or not any(d["runtime_ns"]):
+        pytest.skip(f"this kernel takes no slice for SCHED_OTHER ({d['out']})")
+    assert d["out"] == {"slice_us": want_us, "threads": len(d["runtime_ns"])}
+    assert d["nice"][0] == d["nice"][1]  # the nice value is left as it was
+    assert d["runtime_ns"] == [int(want_us * 1000)] * len(d["runtime_ns"])  # both threads

@@ -36,7 +36,13 @@ from coforce.results.run_folder import (
     scenario_hash,  # moved to the run folder's module; re-exported here
 )
 from coforce.runtime.link import NetworkModel, RemoteGroup
-from coforce.runtime.realtime import apply_scheduling, quiet_gc, set_timer_slack, warm_up
+from coforce.runtime.realtime import (
+    apply_scheduling,
+    quiet_gc,
+    set_short_slice,
+    set_timer_slack,
+    warm_up,
+)
 from coforce.runtime.wire import (
     BYE,
     CMD,
@@ -153,6 +159,7 @@ def serve_controller(
     session = zenoh.open(zenoh_config(listen=[], connect=[connect], secret=secret))
     sub = session.declare_subscriber(measurement_key(run_id, robot), on_sample)  # its own key only
     pub = session.declare_publisher(command_key(run_id, robot))
+    sched["slice"] = set_short_slice()  # every thread, Zenoh's now included
     hello = encode(
         Message(
             HELLO,

@@ -18,7 +18,13 @@ import time
 
 import numpy as np
 
-from coforce.runtime.realtime import apply_scheduling, quiet_gc, set_timer_slack, sleep_until
+from coforce.runtime.realtime import (
+    apply_scheduling,
+    quiet_gc,
+    set_short_slice,
+    set_timer_slack,
+    sleep_until,
+)
 from coforce.runtime.wire import zenoh_config
 
 __all__ = ["floor", "ping", "pong"]
@@ -46,6 +52,7 @@ def pong(connect: str, *, idle_s: float = 5.0) -> None:
             pub.put(b)
 
     sub = s.declare_subscriber(_PING, cb)
+    set_short_slice()  # every thread, Zenoh's included, as the nodes do
     try:
         while time.monotonic() - last[0] < idle_s and not stop.wait(0.05):
             pass
@@ -74,6 +81,7 @@ def ping(listen: str, *, seconds: float, rate_hz: float = 1000.0, size: int = 20
             cv.notify_all()
 
     sub = s.declare_subscriber(_PONG, cb)
+    sched = {**sched, "slice": set_short_slice()}  # every thread, as the nodes do
     pad = bytes(max(0, size - 8))
     try:
         end = time.monotonic() + 30.0  # the ponger connects

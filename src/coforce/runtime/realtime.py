@@ -7,8 +7,10 @@ what each cost:
   (coforce.trajectories.joint.ChunkedTrajectory) solves 250 samples at once when the run
   reaches them, ~0.15 s of inverse kinematics on the PUMA: 150 missed periods each time, in the
   plant (its log) and in the controller. :func:`warm_up` solves, before the clock starts, what
-  the run will ask for: a periodic motion's first period (then every sample is held), else the
-  chunks the trajectory keeps.
+  the run will ask for: a periodic motion's first period (then every sample is held), else
+  every sample of the run, with the trajectory told to keep them all (a run no longer than one
+  period, e.g. 2 s of the 2 s circle, is not periodic: it used to solve its chunks past the
+  first second in the run, a 105 ms stall at t = 1 s).
 - **Pacing.** ``time.sleep`` oversleeps by the kernel's timer slack (50 µs by default) and more;
   :func:`sleep_until` sleeps to ``SPIN_S`` before the instant, then polls the clock, and the
   node's timer slack is set to 1 µs (PR_SET_TIMERSLACK).
@@ -38,6 +40,9 @@ __all__ = [
     "quiet_gc",
     "apply_scheduling",
     "set_timer_slack",
+    "SLICE_ENV",
+    "SLICE_NS",
+    "set_short_slice",
 ]
 
 #: the last part of a wait spent polling the clock instead of sleeping [s] (chosen: above the
@@ -47,6 +52,10 @@ SPIN_S = 150e-6
 FIFO_ENV = "COFORCE_RUNTIME_FIFO"
 #: opt-in cores: the plant on the first, robot i's controller on entry i + 1 (cycled)
 CPUS_ENV = "COFORCE_RUNTIME_CPUS"
+#: the scheduler slice of a node's threads [ns] (Linux ≥ 6.12, EEVDF; the kernel's floor, 0.1 ms)
+SLICE_NS = 100_000
+#: ``COFORCE_RUNTIME_SLICE=0`` keeps the kernel's default slice (else the nodes ask for SLICE_NS)
+SLICE_ENV = "COFORCE_RUNTIME_SLICE"
 
 
 def sleep_until(deadline: float, *, spin_s: float = SPIN_S) -> None:
@@ -69,6 +78,57 @@ def set_timer_slack(ns: int = 1000) -> bool:
         return libc.prctl(29, int(ns), 0, 0, 0) == 0  # PR_SET_TIMERSLACK
     except (OSError, AttributeError):
         return False
+
+
+def set_short_slice(ns: int | None = None) -> dict:
+    """Ask the kernel for a short scheduler slice (``sched_attr.sched_runtime`` of SCHED_OTHER,
+    Linux ≥ 6.12) for every thread of this process, Zenoh's included (a slice is not inherited
+    by new threads: call it once the session is open). With EEVDF a task's virtual deadline is
+    its slice ahead, so a node woken by a message preempts a busy process at once instead of
+    waiting out that process's slice (1.4 ms on a 2-core machine). It needs no privilege and
+    leaves the policy and the nice value as they are; threads under SCHED_FIFO are left alone.
+    ``COFORCE_RUNTIME_SLICE=0`` turns it off, another value gives the slice [µs]. Returns what
+    held (for the reports): the slice and how many threads took it."""
+    raw = os.environ.get(SLICE_ENV, "").strip()
+    if ns is None:
+        try:
+            ns = int(float(raw) * 1000) if raw else SLICE_NS
+        except ValueError:
+            ns = SLICE_NS
+    out = {"slice_us": None, "threads": 0}
+    if ns <= 0 or not sys.platform.startswith("linux"):
+        return out
+    try:
+        import ctypes
+        import platform
+        import struct
+
+        nr = {"x86_64": (314, 315), "aarch64": (274, 275)}.get(platform.machine())
+        if nr is None:
+            return out
+        libc = ctypes.CDLL(None, use_errno=True)
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+    except (OSError, AttributeError, ValueError):
+        return out
+    done, why = 0, None
+    for tid in tids:
+        try:
+            if os.sched_getscheduler(tid) != os.SCHED_OTHER:
+                continue  # SCHED_FIFO (opt-in) or another policy: not ours to change
+            nice = os.getpriority(os.PRIO_PROCESS, tid)
+        except OSError:
+            continue  # the thread is gone
+        # struct sched_attr (VER0, 48 bytes): size, policy, flags, nice, priority, runtime, ...
+        attr = ctypes.create_string_buffer(struct.pack("<IIQiIQQQ", 48, 0, 0, nice, 0, ns, 0, 0))
+        if libc.syscall(nr[0], tid, attr, 0) == 0:
+            done += 1
+        else:
+            why = os.strerror(ctypes.get_errno())
+    if done:
+        out = {"slice_us": ns / 1000, "threads": done}
+    elif why is not None:
+        out["refused"] = why
+    return out
 
 
 def _sampled_attrs(law):
@@ -98,9 +158,14 @@ def warm_up(laws, *, period_s: float, duration_s: float) -> dict:
             if period is not None:
                 # the first period and one sample past it: then every lookup is a held row
                 last_t = min(duration_s, (period + 1) * traj.dt_s)
-            else:  # what the trajectory keeps from its start (later chunks are solved in the run)
-                keep = getattr(traj, "_keep", 1) * getattr(traj, "_chunk", 1)
-                last_t = min(duration_s, (keep - 1) * traj.dt_s)
+            else:
+                # every sample of the run, kept: the trajectory holds ``keep`` chunks, so a run
+                # longer than that would solve its later chunks (~0.15 s each) inside the run
+                chunk = max(1, int(getattr(traj, "_chunk", 1)))
+                need = -(-min(n_steps, traj._count()) // chunk)  # the chunks the run looks up
+                if getattr(traj, "_keep", need) < need:
+                    traj._keep = need
+                last_t = duration_s
             k = 0
             while k < n_steps and k * period_s <= last_t + 1e-12:
                 traj.at(k * period_s)

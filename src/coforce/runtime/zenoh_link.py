@@ -13,7 +13,7 @@ import numpy as np
 
 from coforce.errors import CoforceError
 from coforce.runtime.link import Fallback, Link
-from coforce.runtime.realtime import sleep_until
+from coforce.runtime.realtime import set_short_slice, sleep_until
 from coforce.runtime.wire import (
     BYE,
     CMD,
@@ -106,6 +106,8 @@ class ZenohPlantLink(Link):
             self._session.declare_subscriber(command_key(run_id, i), self._on_command(i))
             for i in range(self.n)
         ]
+        # every thread of this process, Zenoh's now included: a short scheduler slice
+        self.slice = set_short_slice()
         self._t0: float | None = None
         self.plant_overruns = 0
         self.run_steps = run_steps  # samples of the run: automatic GC returns after the last
@@ -304,7 +306,7 @@ class ZenohPlantLink(Link):
                 "plant_step_us": _quantiles(self._plant_s),
                 "put_us": _quantiles(self._put_s),
                 "warm_up": self.warm_up,
-                "scheduling": self.scheduling,
+                "scheduling": {**(self.scheduling or {}), "slice": self.slice},
                 "authenticated": self.authenticated,
                 "keys": {
                     "measurement": measurement_key(self.run_id, 0).replace("robot0", "robot<i>"),
