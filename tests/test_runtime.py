@@ -461,3 +461,11 @@ def test_launch_stopped_early_leaves_the_plant_folder_interrupted_with_its_data(
     assert meta["status"] == "interrupted" and "SIGTERM" in meta["diagnosis"]
     tr = read_trajectory(folder / "trajectory.h5")
     assert len(tr) >= 50 and np.all(np.isfinite(tr["x_c"]))
+
+
+def test_miss_runs_tell_one_long_stall_from_many_short_ones():
+    from coforce.runtime.link import _runs
+
+    assert _runs([]) == {"count": 0, "longest": []}
+    r = _runs([3, 4, 5, 9, 20, 21], top=2)
+    assert r == {"count": 3, "longest": [{"k": 3, "length": 3}, {"k": 20, "length": 2}]}

@@ -153,7 +153,9 @@ print(json.dumps({"out": out, "runtime_ns": got, "nice": [nice, os.getpriority(o
 """
 
 
-@pytest.mark.parametrize("env,want_us", [(None, 100.0), ("0", None), ("250", 250.0)])
+@pytest.mark.parametrize(
+    "env,want_us", [(None, realtime.SLICE_NS / 1000), ("0", None), ("250", 250.0)]
+)
 def test_short_slice_reaches_every_thread_and_can_be_turned_off(env, want_us):
     import json
     import os

@@ -85,6 +85,7 @@ class RobotStats:
     refused: int = 0  # a second controller's HELLO for this robot (only the first is accepted)
     held: int = 0
     rtt_s: list = field(default_factory=list)
+    miss_k: list = field(default_factory=list)  # the samples missed (the first 100000)
     fault: dict | None = None
     controller: dict | None = None  # what the controller reported when it left (BYE)
 
@@ -109,11 +110,26 @@ class RobotStats:
                 "rtt_median_us": float(np.median(r)) if r.size else None,
                 "rtt_p99_us": float(np.percentile(r, 99)) if r.size else None,
                 "rtt_max_us": float(r.max()) if r.size else None,
+                # runs of consecutive misses: one long stall or many short ones
+                "miss_runs": _runs(self.miss_k),
                 "fault": self.fault,
                 "controller": self.controller,
             }
         )
         return out
+
+
+def _runs(ks: list, top: int = 5) -> dict:
+    """Runs of consecutive sample indices: how many, the longest ``top`` (first sample,
+    length)."""
+    runs: list[list[int]] = []
+    for k in ks:
+        if runs and k == runs[-1][0] + runs[-1][1]:
+            runs[-1][1] += 1
+        else:
+            runs.append([k, 1])
+    longest = sorted(runs, key=lambda r: (-r[1], r[0]))[:top]
+    return {"count": len(runs), "longest": [{"k": k, "length": n} for k, n in longest]}
 
 
 class Fallback:
@@ -194,6 +210,8 @@ class Link:
             elif i in sends and self._fault_t[i] is None:
                 self._misses[i] += 1
                 self.stats[i].deadline_misses += 1
+                if len(self.stats[i].miss_k) < 100_000:
+                    self.stats[i].miss_k.append(k)
                 if self.mode == "lockstep" or self._misses[i] >= self.watchdog:
                     self._declare_fault(
                         i,

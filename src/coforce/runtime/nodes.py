@@ -248,10 +248,10 @@ def serve_controller(
                 if stop:
                     stats["ended"] = "the plant said stop"
                     break
-        us = np.asarray(stats.pop("compute_us"))
-        stats["compute_median_us"] = float(np.median(us)) if us.size else None
-        us = np.asarray(stats.pop("handoff_us"))
-        stats["handoff_median_us"] = float(np.median(us)) if us.size else None
+        for what in ("compute", "handoff"):
+            us = np.asarray(stats.pop(f"{what}_us"))
+            stats[f"{what}_median_us"] = float(np.median(us)) if us.size else None
+            stats[f"{what}_p99_us"] = float(np.percentile(us, 99)) if us.size else None
         pub.put(encode(Message(BYE, rid, robot, 0, 0.0, text=json.dumps(stats))))
         time.sleep(0.05)
     finally:

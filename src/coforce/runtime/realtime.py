@@ -53,7 +53,7 @@ FIFO_ENV = "COFORCE_RUNTIME_FIFO"
 #: opt-in cores: the plant on the first, robot i's controller on entry i + 1 (cycled)
 CPUS_ENV = "COFORCE_RUNTIME_CPUS"
 #: the scheduler slice of a node's threads [ns] (Linux ≥ 6.12, EEVDF; the kernel's floor, 0.1 ms)
-SLICE_NS = 100_000
+SLICE_NS = 500_000
 #: ``COFORCE_RUNTIME_SLICE=0`` keeps the kernel's default slice (else the nodes ask for SLICE_NS)
 SLICE_ENV = "COFORCE_RUNTIME_SLICE"
 
