@@ -181,3 +181,33 @@ def test_short_slice_reaches_every_thread_and_can_be_turned_off(env, want_us):
     assert d["out"] == {"slice_us": want_us, "threads": len(d["runtime_ns"])}
     assert d["nice"][0] == d["nice"][1]  # the nice value is left as it was
     assert d["runtime_ns"] == [int(want_us * 1000)] * len(d["runtime_ns"])  # both threads
+
+
+def test_a_layout_read_before_decodes_the_same_and_a_new_one_is_parsed():
+    from coforce.runtime import wire
+
+    def msg(names, shapes, k):
+        rng = np.random.default_rng(k)
+        return Message(
+            CMD, bytes(16), 1, k, 0.1 * k, {n: rng.normal(size=s) for n, s in zip(names, shapes)}
+        )
+
+    first = msg(("tau", "i:V", "i:M"), ((6,), (), (2, 3)), 1)
+    again = msg(("tau", "i:V", "i:M"), ((6,), (), (2, 3)), 2)  # the same layout, other numbers
+    other = msg(("tax", "i:W", "i:M"), ((6,), (), (3, 2)), 3)  # the same length, other layout
+    assert len(encode(first)) == len(encode(again)) == len(encode(other))
+    for m in (first, again, other, again):
+        b = encode(m)
+        got, ref = decode(b), wire._parse(b, *wire._HEAD.unpack_from(b, 0)[2:])
+        assert (
+            (got.k, got.t, list(got.arrays))
+            == (m.k, m.t, list(m.arrays))
+            == (ref.k, ref.t, list(ref.arrays))
+        )
+        for name, a in m.arrays.items():
+            g = got.arrays[name]
+            assert g.shape == a.shape and g.tobytes() == a.tobytes()  # bit for bit
+            assert g.flags.writeable and g.flags.aligned
+    b = bytearray(encode(again))
+    b[wire._HEAD.size + 2] ^= 1  # a name's byte changed: not the layout seen, parsed again
+    assert list(decode(bytes(b)).arrays)[0] != "tau"

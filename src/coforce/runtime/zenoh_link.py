@@ -5,6 +5,7 @@ from __future__ import annotations
 import gc
 import json
 import os
+import queue
 import tempfile
 import threading
 import time
@@ -76,6 +77,10 @@ class ZenohPlantLink(Link):
             listen,
         )
         self._cv = threading.Condition()
+        # a command's arrival wakes the run's thread through this queue, put once Zenoh's thread
+        # has let go of the lock: a Condition notified under its lock woke the run's thread
+        # only to wait for that lock (the plant's hand-off was ~90 µs, now in runtime.json)
+        self._wake: queue.SimpleQueue = queue.SimpleQueue()
         self._inbox: list[dict[int, tuple]] = [{} for _ in range(self.n)]
         self._hello: list[dict | None] = [None] * self.n
         self._node: list[int | None] = [None] * self.n  # the accepted controller's node id
@@ -117,6 +122,9 @@ class ZenohPlantLink(Link):
         self._returned: float | None = None  # when the last exchange handed its commands back
         self._plant_s: list[float] = []  # the plant's own time between two exchanges
         self._put_s: list[float] = []  # how long Zenoh's put of a measurement took
+        self._arrived = 0.0  # when Zenoh's thread took the last command in (perf_counter)
+        self._handoff_s: list[float] = []  # from then to this thread's taking the commands
+        self._start_late_s: list[float] = []  # how late each real-time sample was published
 
     # ------------------------------------------------------------------ receiving (Zenoh's threads)
     def _on_command(self, i: int):
@@ -144,6 +152,8 @@ class ZenohPlantLink(Link):
                 else:
                     self.stats[i].ignored += 1
                 self._cv.notify_all()
+            if m.kind == CMD:
+                self._wake.put(None)
 
         return cb
 
@@ -182,6 +192,7 @@ class ZenohPlantLink(Link):
             k[2:]: (v if v.ndim else float(v)) for k, v in m.arrays.items() if k.startswith("i:")
         }
         self._inbox[i][m.k] = (tau, info)
+        self._arrived = now
         self.stats[i].rtt_s.append(now - sent)
 
     # ------------------------------------------------------------------ the run
@@ -220,6 +231,10 @@ class ZenohPlantLink(Link):
                 sleep_until(due)  # pace the plant on the wall clock (sleep, then poll the clock)
             elif now > due + self.period_s:
                 self.plant_overruns += 1  # the plant itself is slower than real time here
+            self._start_late_s.append(max(0.0, time.perf_counter() - due))
+        wake = self._wake
+        while not wake.empty():  # tokens of earlier commands: none of this sample's yet
+            wake.get_nowait()
         for i, y in sends.items():
             msg = Message(
                 MEAS,
@@ -242,8 +257,8 @@ class ZenohPlantLink(Link):
         wait = self.lockstep_timeout_s if self.mode == "lockstep" or first else self.period_s
         end = time.perf_counter() + wait
         out = {}
-        with self._cv:
-            while True:
+        while True:
+            with self._cv:
                 for i in sends:
                     if self._intruder[i] is not None and self._fault_t[i] is None:
                         self._declare_fault(i, t, self._intruder[i])
@@ -254,16 +269,20 @@ class ZenohPlantLink(Link):
                             continue
                         out[i] = (tau, info)
                         self.stats[i].answered += 1
-                if len(out) == len(sends):
-                    break
                 left = end - time.perf_counter()
-                if left <= 0:
+                if len(out) == len(sends) or left <= 0:
+                    for i in sends:  # given up on: a command that still comes is late
+                        self._sent_at[i].pop(k, None)
                     break
-                self._cv.wait(timeout=left)
-            for i in sends:  # given up on: a command that still comes is late
-                self._sent_at[i].pop(k, None)
+            try:
+                wake.get(timeout=left)
+            except queue.Empty:
+                pass
+        now = time.perf_counter()
+        if out and len(out) == len(sends):
+            self._handoff_s.append(now - self._arrived)
         if first:
-            self._t0 = time.perf_counter() - k * self.period_s  # sample k + 1 is due in T
+            self._t0 = now - k * self.period_s  # sample k + 1 is due in T
         if self.run_steps is not None and k + 1 >= self.run_steps:
             self._quiet_gc(False)  # the run's last sample: figures and files follow
         self._returned = time.perf_counter()
@@ -305,6 +324,8 @@ class ZenohPlantLink(Link):
                 "plant_overruns": self.plant_overruns,
                 "plant_step_us": _quantiles(self._plant_s),
                 "put_us": _quantiles(self._put_s),
+                "handoff_us": _quantiles(self._handoff_s),
+                "publish_late_us": _quantiles(self._start_late_s),
                 "warm_up": self.warm_up,
                 "scheduling": {**(self.scheduling or {}), "slice": self.slice},
                 "authenticated": self.authenticated,
