@@ -465,71 +465,95 @@ def _runtime_bench(quick: bool, seconds: float | None = None) -> dict:
                 "steps_per_s": steps / meta["wall_time_s"],
                 "status": meta["status"],
             }
-        for busy in (False,) if quick else (False, True):
+        passes = [(False, None)] if quick else [(False, None), (True, None), (True, 50)]
+        for busy, fifo in passes:
             with _busy_core(busy):
-                out.update(_realtime_figures(Path(tmp), seconds, busy=busy))
+                out.update(_realtime_figures(Path(tmp), seconds, busy=busy, fifo=fifo))
     return out
 
 
-def _realtime_figures(tmp, seconds: float, *, busy: bool) -> dict:
-    """The floor and the two real-time runs of :func:`_runtime_bench`, ``seconds`` each."""
+def _realtime_figures(tmp, seconds: float, *, busy: bool, fifo: int | None = None) -> dict:
+    """The floor and the two real-time runs of :func:`_runtime_bench`, ``seconds`` each;
+    ``fifo``: every node (and both ping-pong processes) under SCHED_FIFO at this priority, by
+    the opt-in environment (coforce.runtime.realtime; each figure says what held)."""
     import json
     from pathlib import Path
 
     from coforce.runtime.nodes import launch
     from coforce.runtime.pingpong import floor
+    from coforce.runtime.realtime import FIFO_ENV
 
-    tag = ", one core busy" if busy else ""
+    tag = (", one core busy" if busy else "") + (f", SCHED_FIFO {fifo}" if fifo else "")
+    was = os.environ.get(FIFO_ENV)
+    if fifo:
+        os.environ[FIFO_ENV] = str(int(fifo))  # the nodes' environment (never this process's)
+    else:
+        os.environ.pop(FIFO_ENV, None)
     out = {}
-    fl = floor(seconds, rate_hz=1000.0, size=200)
-    out[f"Zenoh ping-pong floor, 1 kHz, 200 B{tag} (overruns: the pinger's late starts)"] = {
-        "miss_rate": fl["miss_rate"],
-        "rtt_median_us": fl["rtt_median_us"],
-        "rtt_p99_us": fl["rtt_p99_us"],
-        "plant_overruns": fl["late_start"],
-        "seconds": seconds,
-        "load_average": os.getloadavg(),
-        "scheduling": fl["scheduling"],
-    }
-    for name, period, label in (
-        ("liu-arimoto-explicit", 1e-3, "1 kHz, 1 arm"),
-        ("cooperation-planar-explicit", 2e-3, "500 Hz, 2 arms"),
-    ):
-        rc, folder, _ = launch(
-            name,
-            out_dir=Path(tmp) / "rt",
-            mode="realtime",
-            duration_s=seconds,
-            overrides=[f"control.period_s={period}"],
-            watchdog_periods=10**6,  # count the misses, never stop the run
-            timeout_s=300 + 3 * seconds,
-        )
-        if folder is None:
-            continue
-        rt = json.loads((folder / "runtime.json").read_text())
-        meta = json.loads((folder / "meta.json").read_text())
-        rob = rt["robots"]
-        sent = max(1, sum(r["sent"] for r in rob))
-        out[f"distributed real-time {label} ({name}){tag}"] = {
-            "rtt_median_us": float(
-                np.median([r["rtt_median_us"] for r in rob if r["rtt_median_us"]] or [np.nan])
-            ),
-            "rtt_p99_us": float(
-                np.max([r["rtt_p99_us"] for r in rob if r["rtt_p99_us"]] or [np.nan])
-            ),
-            "miss_rate": sum(r["deadline_misses"] for r in rob) / sent,
-            "plant_overruns": rt["plant_overruns"],
-            "plant_overrun_rate": rt["plant_overruns"] / max(1, rob[0]["sent"]),
-            "plant_step_us": rt.get("plant_step_us"),
-            "controller_compute_median_us": [
-                (r.get("controller") or {}).get("compute_median_us") for r in rob
-            ],
-            "wall_per_simulated_s": meta["wall_time_s"] / seconds,
-            "status": meta["status"],
+    try:
+        fl = floor(seconds, rate_hz=1000.0, size=200)
+        out[f"Zenoh ping-pong floor, 1 kHz, 200 B{tag} (overruns: the pinger's late starts)"] = {
+            "miss_rate": fl["miss_rate"],
+            "rtt_median_us": fl["rtt_median_us"],
+            "rtt_p99_us": fl["rtt_p99_us"],
+            "plant_overruns": fl["late_start"],
             "seconds": seconds,
             "load_average": os.getloadavg(),
-            "scheduling": rt.get("scheduling"),
+            "scheduling": fl["scheduling"],
         }
+        for name, period, label in (
+            ("liu-arimoto-explicit", 1e-3, "1 kHz, 1 arm"),
+            ("cooperation-planar-explicit", 2e-3, "500 Hz, 2 arms"),
+        ):
+            rc, folder, _ = launch(
+                name,
+                out_dir=Path(tmp) / "rt",
+                mode="realtime",
+                duration_s=seconds,
+                overrides=[f"control.period_s={period}"],
+                watchdog_periods=10**6,  # count the misses, never stop the run
+                timeout_s=300 + 3 * seconds,
+            )
+            if folder is None:
+                continue
+            rt = json.loads((folder / "runtime.json").read_text())
+            meta = json.loads((folder / "meta.json").read_text())
+            rob = rt["robots"]
+            sent = max(1, sum(r["sent"] for r in rob))
+            out[f"distributed real-time {label} ({name}){tag}"] = {
+                "rtt_median_us": float(
+                    np.median([r["rtt_median_us"] for r in rob if r["rtt_median_us"]] or [np.nan])
+                ),
+                "rtt_p99_us": float(
+                    np.max([r["rtt_p99_us"] for r in rob if r["rtt_p99_us"]] or [np.nan])
+                ),
+                "miss_rate": sum(r["deadline_misses"] for r in rob) / sent,
+                "plant_overruns": rt["plant_overruns"],
+                "plant_overrun_rate": rt["plant_overruns"] / max(1, rob[0]["sent"]),
+                "plant_step_us": rt.get("plant_step_us"),
+                "plant_handoff_us": rt.get("handoff_us"),  # Zenoh's thread to the plant's
+                "longest_miss_run": max(
+                    [
+                        x["length"]
+                        for r in rob
+                        for x in (r.get("miss_runs") or {}).get("longest", [])
+                    ]
+                    or [0]
+                ),
+                "controller_compute_median_us": [
+                    (r.get("controller") or {}).get("compute_median_us") for r in rob
+                ],
+                "wall_per_simulated_s": meta["wall_time_s"] / seconds,
+                "status": meta["status"],
+                "seconds": seconds,
+                "load_average": os.getloadavg(),
+                "scheduling": rt.get("scheduling"),
+            }
+    finally:
+        if was is None:
+            os.environ.pop(FIFO_ENV, None)
+        else:
+            os.environ[FIFO_ENV] = was
     return out
 
 

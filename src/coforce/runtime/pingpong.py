@@ -1,6 +1,6 @@
 """The middleware's floor: a bare Zenoh ping-pong between two processes on loopback, paced like
 the plant (coforce.runtime.realtime.sleep_until at t₀ + k·T, the answer awaited until
-t₀ + (k+1)·T, the same session settings and the same hand-off from Zenoh's thread), with
+t₀ + (k+1)·T, the same session settings, scheduler slice and hand-off from Zenoh's thread), with
 messages of about the plant's size and nothing else: no simulation, no law, no codec.
 
 ``python -m coforce.runtime.pingpong --seconds 2`` prints one JSON line (miss rate, round trip
@@ -136,24 +136,47 @@ def ping(listen: str, *, seconds: float, rate_hz: float = 1000.0, size: int = 20
 
 
 def floor(seconds: float, *, rate_hz: float = 1000.0, size: int = 200) -> dict:
-    """Ping here, pong in a child process (stopped by its id after), on 127.0.0.1."""
+    """Ping and pong in two child processes on 127.0.0.1, each in a session of its own as
+    ``coforce launch`` starts the nodes (so the scheduler treats them alike, and the caller's
+    scheduling is never changed by the opt-in environment); both are stopped by their ids."""
     from coforce.runtime.nodes import free_port
 
     ep = f"tcp/127.0.0.1:{free_port()}"
-    child = subprocess.Popen(
-        [sys.executable, "-m", "coforce.runtime.pingpong", "--pong", "--endpoint", ep],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-        env={**os.environ},
-    )
+    mod = [sys.executable, "-m", "coforce.runtime.pingpong", "--endpoint", ep]
+    env = {**os.environ}
+    kids = []
     try:
-        return ping(ep, seconds=seconds, rate_hz=rate_hz, size=size)
+        kids.append(
+            subprocess.Popen(
+                mod
+                + ["--seconds", repr(float(seconds)), "--rate", repr(float(rate_hz))]
+                + ["--size", str(int(size))],
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                env=env,
+                start_new_session=True,
+            )
+        )
+        kids.append(
+            subprocess.Popen(
+                mod + ["--pong"],
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+                env=env,
+                start_new_session=True,
+            )
+        )
+        out, err = kids[0].communicate(timeout=60 + 2 * seconds)
+        if kids[0].returncode != 0:
+            raise RuntimeError(f"the ping process failed: {err.decode()[-2000:]}")
+        return json.loads(out.decode().strip().splitlines()[-1])
     finally:
-        try:
-            child.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            child.kill()
-            child.wait(timeout=5)
+        for p in kids:
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(timeout=5)
 
 
 def main(argv=None) -> None:
