@@ -516,8 +516,16 @@ def _realtime_figures(tmp, seconds: float, *, busy: bool, fifo: int | None = Non
             )
             if folder is None:
                 continue
-            rt = json.loads((folder / "runtime.json").read_text())
             meta = json.loads((folder / "meta.json").read_text())
+            if not (folder / "runtime.json").exists():  # the plant stopped before its run
+                out[f"distributed real-time {label} ({name}){tag}"] = {
+                    "status": meta.get("status"),
+                    "diagnosis": meta.get("diagnosis"),
+                    "seconds": seconds,
+                    "load_average": os.getloadavg(),
+                }
+                continue
+            rt = json.loads((folder / "runtime.json").read_text())
             rob = rt["robots"]
             sent = max(1, sum(r["sent"] for r in rob))
             out[f"distributed real-time {label} ({name}){tag}"] = {

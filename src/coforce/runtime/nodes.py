@@ -128,9 +128,13 @@ def serve_controller(
     idle_timeout_s: float = 30.0,
     hello_period_s: float = 0.2,
     secret: str | None = None,
+    start_timeout_s: float = 300.0,
 ) -> dict:
     """Run robot ``robot``'s controller until the plant says stop (or is silent for
-    ``idle_timeout_s``). Returns the statistics it also sends to the plant (BYE)."""
+    ``idle_timeout_s`` once the run has started; before the plant's first message, for
+    ``start_timeout_s``: the plant may still be building a scenario whose set-up grows with the
+    run, ~80 s for 60 s of a cooperation). Returns the statistics it also sends to the plant
+    (BYE)."""
     import zenoh
 
     check_endpoint(connect, what="--connect")
@@ -191,8 +195,9 @@ def serve_controller(
                 except queue.Empty:
                     if not started:
                         pub.put(hello)  # until the plant's first measurement
-                    if time.monotonic() - last > idle_timeout_s:
-                        stats["ended"] = f"no message from the plant for {idle_timeout_s:g} s"
+                    silent = idle_timeout_s if started else max(idle_timeout_s, start_timeout_s)
+                    if time.monotonic() - last > silent:
+                        stats["ended"] = f"no message from the plant for {silent:g} s"
                         break
                     continue
                 last = time.monotonic()
@@ -359,8 +364,13 @@ def launch(
     ov = list(overrides or []) + (
         [f"scenario.duration_s={float(duration_s)!r}"] if duration_s is not None else []
     )
+    built = time.perf_counter()
     p = prepare(name_or_file, ov)  # bad input: one line, nothing started
     n = len(_laws(p.kind, p.setup, name_or_file))
+    # the controllers build the same scenario while the plant waits for their hellos: a set-up
+    # that grows with the run (60 s of a cooperation: ~40 s) outlasted the plant's 30 s, run
+    # side by side with the plant's and each other's on a shared machine
+    hello_s = max(30.0, 30.0 + 4.0 * (time.perf_counter() - built))
     port, run_id = free_port(), uuid.uuid4().hex
     ep = f"tcp/127.0.0.1:{port}"
     sets = [a for o in ov for a in ("--set", o)]
@@ -397,6 +407,8 @@ def launch(
                 str(out_dir),
                 "--lockstep-timeout",
                 str(lockstep_timeout_s),
+                "--hello-timeout",
+                f"{hello_s:.0f}",
                 *(["--watchdog-periods", str(watchdog_periods)] if watchdog_periods else []),
                 *(net_args or []),
                 *sets,
