@@ -17,6 +17,9 @@ what each cost:
 - **Garbage collection.** A full collection walks every object of the set-up (the scenario, the
   models): milliseconds. :func:`quiet_gc` freezes what exists (gc.freeze) and disables automatic
   collection during the run, and restores both after.
+- **The scheduler slice.** With EEVDF (Linux ≥ 6.12) a node woken by a message waited out a
+  busy process's slice (1.4 ms by default here); :func:`set_short_slice` gives every thread of a
+  node a 0.5 ms slice (no privilege needed), so the woken node's deadline comes first.
 - **Scheduling** (opt-in, environment): ``COFORCE_RUNTIME_FIFO=PRIO`` runs the node's threads
   under SCHED_FIFO at priority PRIO (1-99); ``COFORCE_RUNTIME_CPUS=A,B,...`` pins the plant to
   core A and robot i's controller to entry i + 1 (cycled). Where the OS refuses (EPERM in a
