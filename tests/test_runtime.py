@@ -343,7 +343,9 @@ def test_realtime_mode_paces_on_the_wall_clock_and_counts_misses(tmp_path):
     assert rt["mode"] == "realtime" and meta["status"] == "complete"
     assert meta["wall_time_s"] >= 0.95  # paced: 1 s simulated took at least about 1 s
     assert rt["plant_step_us"]["median"] > 0 and rt["warm_up"] is not None
-    assert set(rt["scheduling"]) == {"fifo_priority", "cpu"}
+    assert set(rt["scheduling"]) == {"fifo_priority", "cpu", "slice"}
+    for r in rt["robots"]:  # the controller says what held in its process too
+        assert set(r["controller"]["scheduling"]) == {"fifo_priority", "cpu", "slice"}
     for r in rt["robots"]:
         assert (
             r["sent"] == 251
@@ -459,3 +461,11 @@ def test_launch_stopped_early_leaves_the_plant_folder_interrupted_with_its_data(
     assert meta["status"] == "interrupted" and "SIGTERM" in meta["diagnosis"]
     tr = read_trajectory(folder / "trajectory.h5")
     assert len(tr) >= 50 and np.all(np.isfinite(tr["x_c"]))
+
+
+def test_miss_runs_tell_one_long_stall_from_many_short_ones():
+    from coforce.runtime.link import _runs
+
+    assert _runs([]) == {"count": 0, "longest": []}
+    r = _runs([3, 4, 5, 9, 20, 21], top=2)
+    assert r == {"count": 3, "longest": [{"k": 3, "length": 3}, {"k": 20, "length": 2}]}
