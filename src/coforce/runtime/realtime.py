@@ -4,9 +4,10 @@ Measured on a 2-core machine (the plant and one arm's controller at 1 kHz), in t
 what each cost:
 
 - **The desired motion's chunks.** A chunked desired joint trajectory
-  (coforce.trajectories.joint.ChunkedTrajectory) solves 250 samples at once when the run
-  reaches them, ~0.15 s of inverse kinematics on the PUMA: 150 missed periods each time, in the
-  plant (its log) and in the controller. :func:`warm_up` solves, before the clock starts, what
+  (coforce.trajectories.joint.ChunkedTrajectory) solves 256 samples at once when the run
+  reaches them: on the PUMA ~0.15 s of inverse kinematics on the Python path (150 missed
+  periods each time, in the plant (its log) and in the controller), ~5 ms compiled (still
+  several periods). :func:`warm_up` solves, before the clock starts, what
   the run will ask for: a periodic motion's first period (then every sample is held), else
   every sample of the run, with the trajectory told to keep them all (a run no longer than one
   period, e.g. 2 s of the 2 s circle, is not periodic: it used to solve its chunks past the
@@ -157,17 +158,14 @@ def warm_up(laws, *, period_s: float, duration_s: float) -> dict:
         for traj in _sampled_attrs(law):
             if not isinstance(traj, ChunkedTrajectory):
                 continue  # every sample already in memory
-            period = getattr(traj, "_period", None)
+            period = traj.period
             if period is not None:
                 # the first period and one sample past it: then every lookup is a held row
                 last_t = min(duration_s, (period + 1) * traj.dt_s)
             else:
-                # every sample of the run, kept: the trajectory holds ``keep`` chunks, so a run
-                # longer than that would solve its later chunks (~0.15 s each) inside the run
-                chunk = max(1, int(getattr(traj, "_chunk", 1)))
-                need = -(-min(n_steps, traj._count()) // chunk)  # the chunks the run looks up
-                if getattr(traj, "_keep", need) < need:
-                    traj._keep = need
+                # every sample of the run, kept: the trajectory holds a few chunks only, so a
+                # longer run would solve its later chunks inside the run
+                traj.keep_at_least(min(n_steps, traj.count))
                 last_t = duration_s
             k = 0
             while k < n_steps and k * period_s <= last_t + 1e-12:

@@ -168,6 +168,21 @@ class ChunkedTrajectory(Sampled):
     def _count(self) -> int:
         return self._K
 
+    @property
+    def count(self) -> int:
+        """Grid samples."""
+        return self._K
+
+    @property
+    def period(self) -> int | None:
+        """The period in samples the motion may repeat with (None: every sample is solved)."""
+        return self._period
+
+    def keep_at_least(self, samples: int) -> None:
+        """Hold the chunks of this many samples once solved (a real-time run solves its whole
+        motion before its clock starts, and must not solve any of it again inside the run)."""
+        self._keep = max(self._keep, -(-int(samples) // self._chunk))
+
     def _f(self, k: int) -> np.ndarray:
         if self._f_const is not None:
             return self._f_const
