@@ -549,6 +549,7 @@ def _realtime_figures(tmp, seconds: float, *, busy: bool, fifo: int | None = Non
                     np.max([r["rtt_p99_us"] for r in rob if r["rtt_p99_us"]] or [np.nan])
                 ),
                 "miss_rate": sum(r["deadline_misses"] for r in rob) / sent,
+                "miss_rate_max": 0.01,  # the target: at most 1 % of the deadlines missed
                 "plant_overruns": rt["plant_overruns"],
                 "plant_overrun_rate": rt["plant_overruns"] / max(1, rob[0]["sent"]),
                 "plant_step_us": rt.get("plant_step_us"),
@@ -875,19 +876,28 @@ def _sweep_bench(quick: bool) -> dict:
 
     from coforce.sweep import ONE_THREAD, SweepSpec, parse_param, run_sweep, warm_worker
 
-    n = 4 if quick else 100  # full: a hundred short PUMA runs
-    spec = SweepSpec(
-        "liu-arimoto-explicit",
-        [parse_param("gains.lam=" + ",".join(f"{0.0005 * (k + 1):g}" for k in range(n)))],
-        fixed=[f"scenario.duration_s={1.0 if quick else 0.25}"],
-    )
-    reps = 1
+    def spec_of(n: int, dur: float) -> SweepSpec:
+        return SweepSpec(
+            "liu-arimoto-explicit",
+            [parse_param("gains.lam=" + ",".join(f"{0.0005 * (k + 1):g}" for k in range(n)))],
+            fixed=[f"scenario.duration_s={dur:g}"],
+        )
+
+    # (runs, simulated seconds each, repeats, judged against the >= 1.8x target): a few runs
+    # long enough for the steady-state ratio, and (full) a hundred short ones: their throughput
+    plans = [(4, 1.0, 1, True)] if quick else [(8, 3.0, 3, True), (100, 0.25, 1, False)]
+    out = {}
     with tempfile.TemporaryDirectory() as tmp:
         # serial first, with no cluster alive (idle workers and the scheduler would slow it: measured)
-        serials = [
-            run_sweep(spec, out_dir=Path(tmp) / f"s{rep}", serial=True, figures=False)["wall_s"]
-            for rep in range(reps)
-        ]
+        serials = {
+            n: [
+                run_sweep(
+                    spec_of(n, dur), out_dir=Path(tmp) / f"s{n}-{rep}", serial=True, figures=False
+                )["wall_s"]
+                for rep in range(reps)
+            ]
+            for n, dur, reps, _ in plans
+        }
         t0 = time.perf_counter()
         cluster = LocalCluster(
             n_workers=2,
@@ -898,39 +908,45 @@ def _sweep_bench(quick: bool) -> dict:
             env=ONE_THREAD,
         )
         client = Client(cluster)
-        client.run(warm_worker, spec.scenario)  # workers ready: coforce and its kernels loaded
+        client.run(warm_worker, "liu-arimoto-explicit")  # workers ready: coforce, its kernels
         startup = time.perf_counter() - t0
         try:
-            pars = [
-                run_sweep(
-                    spec,
-                    out_dir=Path(tmp) / f"p{rep}",
-                    scheduler=cluster.scheduler_address,
-                    figures=False,
-                )["wall_s"]
-                for rep in range(reps)
-            ]
+            pars = {
+                n: [
+                    run_sweep(
+                        spec_of(n, dur),
+                        out_dir=Path(tmp) / f"p{n}-{rep}",
+                        scheduler=cluster.scheduler_address,
+                        figures=False,
+                    )["wall_s"]
+                    for rep in range(reps)
+                ]
+                for n, dur, reps, _ in plans
+            }
         finally:
             client.close()
             cluster.close()
-    serial, par = statistics.median(serials), statistics.median(pars)
-    return {
-        f"dask sweep, {n} runs, 2 workers vs serial": {
+    for n, dur, _, judged in plans:
+        serial, par = statistics.median(serials[n]), statistics.median(pars[n])
+        out[f"dask sweep, {n} runs of {dur:g} s, 2 workers vs serial"] = {
             "runs_per_s": n / par,
             "serial_runs_per_s": n / serial,
             "ratio": serial / par,
-            "min": min(serials) / max(pars),
-            "max": max(serials) / min(pars),
+            "min": min(serials[n]) / max(pars[n]),
+            "max": max(serials[n]) / min(pars[n]),
             "serial_s": serial,
             "dask_s": par,
             "startup_s": startup,
             "ratio_with_startup": serial / (par + startup),
+            "judged": judged,
         }
-    }
+    return out
 
 
 def _target(k: str, v: dict) -> tuple[str, bool | None]:
     """The project's target for a figure (docs/performance.md), and whether this run met it (None: no target)."""
+    if "miss_rate_max" in v:
+        return f"≤ {100 * v['miss_rate_max']:g} % missed", v["miss_rate"] <= v["miss_rate_max"]
     if "median_us" in v and "controller step" in k:
         return "≤ 20 µs", v["median_us"] <= 20.0
     if k == "explicit step / rnea":
@@ -938,6 +954,8 @@ def _target(k: str, v: dict) -> tuple[str, bool | None]:
     if "ratio_max" in v:
         return f"≤ {v['ratio_max']:g}×", v["ratio"] <= v["ratio_max"]
     if "ratio_with_startup" in v:
+        if not v.get("judged", True):  # a throughput, reported
+            return "", None
         return "≥ 1.8×", v["ratio"] >= 1.8
     if "target" in v:  # a ratio, or a real-time factor (in CPU time where measured, else wall)
         val = v["ratio"] if "ratio" in v else v.get("cpu_time_median", v["median"])
@@ -971,7 +989,7 @@ def bench_rows(res: dict) -> list[tuple]:
             row = (
                 k + f" (round trip median / p99; {v['plant_overruns']} plant overruns)",
                 f"{v['rtt_median_us']:.0f} / {v['rtt_p99_us']:.0f} µs",
-                f"misses {100 * v['miss_rate']:.1f} %",
+                f"misses {100 * v['miss_rate']:.2f} %",
                 "",
             )
         elif "median_us" in v:

@@ -101,16 +101,16 @@ def _desired(
     """:func:`desired_robot_states` and θ_des(t_i), the planned load angle at each robot's own
     clock, shape (n,) (the kernel :func:`coforce.control.rigid_grasp_kernels.desired`)."""
     clocks = np.asarray(clocks, float)
-    if clocks.size == 1 or np.all(
-        clocks == clocks.flat[0]
-    ):  # one robot, or synchronous clocks: one scalar plan lookup
-        p, v, _ = plan.at(float(clocks.flat[0]))
+    c0 = float(clocks.flat[0])
+    if clocks.size == 1 or (clocks == c0).all():  # one robot, or synchronous clocks: one lookup
+        p, v, _ = plan.at(c0)
         p, v = p.reshape(1, 3), v.reshape(1, 3)
     else:
         p, v, _ = plan.at(clocks.ravel())  # (n, 3): each robot at its own clock
+        p, v = np.ascontiguousarray(p), np.ascontiguousarray(v)
     n = len(r)
     x_des, v_des, th = np.empty((n, 2)), np.empty((n, 2)), np.empty(n)
-    k.desired(r, np.ascontiguousarray(p), np.ascontiguousarray(v), x_des, v_des, th)
+    k.desired(r, p, v, x_des, v_des, th)
     return x_des, v_des, th
 
 
@@ -121,6 +121,9 @@ class RobotPlan:
     plan: LoadPlan
     r: tuple[float, float]
 
+    def __post_init__(self):
+        object.__setattr__(self, "_r_row", np.array([self.r], float))  # r as the kernel's (1, 2)
+
     def at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         x, v, _ = self.states(t)
         return x, v
@@ -130,7 +133,7 @@ class RobotPlan:
         :func:`_desired` for one robot at one clock, the kernel called directly."""
         p, v, _ = self.plan.at(float(t))
         x_des, v_des, th = np.empty((1, 2)), np.empty((1, 2)), np.empty(1)
-        k.desired(np.array([self.r], float), p.reshape(1, 3), v.reshape(1, 3), x_des, v_des, th)
+        k.desired(self._r_row, p.reshape(1, 3), v.reshape(1, 3), x_des, v_des, th)
         return x_des[0], v_des[0], float(th[0])
 
 
@@ -351,7 +354,7 @@ class AdmittanceFollower(_PerRobot):
         return (self.x0.copy(), np.zeros(2))
 
     def _row_memory(self, m):
-        return (m[0][None, :], m[1][None, :])
+        return (m[0].reshape(1, 2), m[1].reshape(1, 2))
 
     def _unrow(self, m):
         return (m[0][0], m[1][0])

@@ -115,49 +115,11 @@ def run_samples(
         if not _max_abs(f_read) < range_N:  # NaN, Inf or saturated
             break
         # 3. the law
+        args = (t, q, dq, f_read, Q_d[j], DQ_d[j], DDQ_d[j], F_d[j], gamma, lam, dF, K_f, K_s, out)
         if shared:
-            status = law_with(
-                S_law,
-                t,
-                q,
-                dq,
-                f_read,
-                Q_d[j],
-                DQ_d[j],
-                DDQ_d[j],
-                F_d[j],
-                gamma,
-                lam,
-                dF,
-                K_f,
-                K_s,
-                out,
-                p_WE,
-                J_v,
-                Jd_v,
-                H,
-                C,
-                h_l,
-            )
+            status = law_with(S_law, *args, p_WE, J_v, Jd_v, H, C, h_l)
         else:
-            status = law_arm(
-                Av_law,
-                S_law,
-                t,
-                q,
-                dq,
-                f_read,
-                Q_d[j],
-                DQ_d[j],
-                DDQ_d[j],
-                F_d[j],
-                gamma,
-                lam,
-                dF,
-                K_f,
-                K_s,
-                out,
-            )
+            status = law_arm(Av_law, S_law, *args)
         if status != 0:
             break
         tau_k = out[:N]
