@@ -129,12 +129,17 @@ class RobotPlan:
         return x, v
 
     def states(self, t: float, k=_py_kernels) -> tuple[np.ndarray, np.ndarray, float]:
-        """(x_des,i (2,), ẋ_des,i (2,), θ_des) at robot i's own clock t (``k``: the kernels):
+        """(x_des,i (2,), ẋ_des,i (2,), θ_des) at robot i's own clock t (``k``: the kernels)."""
+        x_des, v_des, th = self.rows(t, k)
+        return x_des[0], v_des[0], float(th[0])
+
+    def rows(self, t: float, k=_py_kernels) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`states` as one-row arrays (1, 2), (1, 2), (1,), what the row-wise laws take:
         :func:`_desired` for one robot at one clock, the kernel called directly."""
         p, v, _ = self.plan.at(float(t))
         x_des, v_des, th = np.empty((1, 2)), np.empty((1, 2)), np.empty(1)
         k.desired(self._r_row, p.reshape(1, 3), v.reshape(1, 3), x_des, v_des, th)
-        return x_des[0], v_des[0], float(th[0])
+        return x_des, v_des, th
 
 
 # ----------------------------------------------------------------------------- row-wise laws
@@ -241,20 +246,20 @@ class _PerRobot:
         if P is None:  # the parameters are fixed after construction: build the one-row arrays once
             P = self._P = self.params()
         k = _kernels_of(self.__dict__.get("compiled", False))  # a bank's, when in one
-        x_des, v_des, th_des = self.plan.states(t, k)  # t is this robot's own clock
+        x_des, v_des, th_des = self.plan.rows(t, k)  # t is this robot's own clock
         F, m2 = type(self).law(
             P,
             y.q.reshape(1, 2),
             y.dq.reshape(1, 2),
             y.f.reshape(1, 2),
-            x_des.reshape(1, 2),
-            v_des.reshape(1, 2),
-            np.array([th_des]),
+            x_des,
+            v_des,
+            th_des,
             self._row_memory(m),
             self.period_s,
             k,
         )
-        info = {"x_des": x_des, "v_des": v_des} if want_info else NO_INFO
+        info = {"x_des": x_des[0], "v_des": v_des[0]} if want_info else NO_INFO
         return Step(Command(tau=F[0], robot=self.robot), self._unrow(m2), info)
 
     def _unrow(self, m):
