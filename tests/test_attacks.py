@@ -565,10 +565,19 @@ def test_nodes_stop_when_their_launcher_is_killed(tmp_path):
     )
     try:
         folder = out / "rigid-grasp-trapezoid"
-        end = time.monotonic() + 60
-        while time.monotonic() < end and not (folder / "meta.json").exists():
+
+        def running() -> bool:  # every node built and connected: the run is stepping
+            try:
+                return read_meta(folder)["status"] == "running"
+            except (OSError, ValueError, KeyError):
+                return False
+
+        # (a node still building, e.g. compiling its kernels into a cold numba cache, answers
+        # SIGTERM only when the compiler returns: the run's nodes are what this is about)
+        end = time.monotonic() + 180
+        while time.monotonic() < end and not running():
             time.sleep(0.1)
-        assert (folder / "meta.json").exists(), log.read_text()[-2000:]
+        assert running(), log.read_text()[-2000:]
         nodes = _children(proc.pid)
         assert len(nodes) >= 2, nodes
         os.kill(proc.pid, signal.SIGKILL)

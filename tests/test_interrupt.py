@@ -42,8 +42,9 @@ ENV = dict(
 EXIT = {signal.SIGINT: 130, signal.SIGTERM: 143}
 SCENARIO, DURATION_S = (
     "liu-arimoto-explicit",
-    6.0,
-)  # about 1 s of simulation: long enough to be caught in it
+    30.0,
+)  # about 1 s of simulation on the compiled inner loop (its first 2 s period solved, then held):
+# long enough to be caught in it
 
 
 def _default_sigint():
@@ -147,7 +148,8 @@ def _check_files(folder: Path, duration_s: float | None = None) -> dict:
     elif status == "interrupted":
         assert "interrupted" in meta["diagnosis"]
         if t is not None:  # the samples up to the stop, every one of them
-            assert np.all(np.diff(t) > 0) and (duration_s is None or t[-1] < duration_s)
+            # (all of them when the stop came after the last sample, while writing)
+            assert np.all(np.diff(t) > 0) and (duration_s is None or t[-1] <= duration_s + 1e-9)
             if "simulated_s" in meta:
                 assert t[-1] == pytest.approx(meta["simulated_s"])
             period = float(np.median(np.diff(t))) if len(t) > 1 else 1.0

@@ -404,6 +404,10 @@ def run_sweep(
     skipped = len(rows)
     if progress:
         progress(len(rows), len(pts))
+    # the summary first (ran: None, not finished), so that a sweep stopped anywhere after this,
+    # in a point, in its table or its figures, leaves a folder that is recognisably this
+    # sweep's and is resumed
+    _write_summary(root, spec, len(pts), skipped, None, None)
     t0 = time.perf_counter()
     if todo and serial:
         for p in todo:
@@ -453,8 +457,17 @@ def run_sweep(
     wall = time.perf_counter() - t0
     table = _table(spec, pts, rows)
     _write_table(root, table)
+    _write_summary(root, spec, len(pts), skipped, len(todo), wall)
     if figures:
         _figures(spec, root, table)
+    return {"rows": table, "skipped": skipped, "ran": len(todo), "wall_s": wall, "folder": root}
+
+
+def _write_summary(
+    root: Path, spec: SweepSpec, points: int, skipped: int, ran: int | None, wall: float | None
+) -> None:
+    """``sweep.json``, atomically (a killed sweep never leaves half a file); ``ran`` and
+    ``wall_s`` are None until the sweep has run its points."""
     from coforce.results.atomic import atomic_write
 
     summary = json.dumps(
@@ -463,18 +476,16 @@ def run_sweep(
             "params": spec.params,
             "seeds": spec.seeds,
             "text": spec.text,
-            "points": len(pts),
+            "points": points,
             "skipped": skipped,
-            "ran": len(todo),
+            "ran": ran,
             "wall_s": wall,
         },
         indent=2,
         default=str,
     )
-    atomic_write(
-        root / "sweep.json", lambda p: p.write_text(summary)
-    )  # a killed sweep never leaves half a file
-    return {"rows": table, "skipped": skipped, "ran": len(todo), "wall_s": wall, "folder": root}
+    root.mkdir(parents=True, exist_ok=True)
+    atomic_write(root / "sweep.json", lambda p: p.write_text(summary))
 
 
 def _table(spec: SweepSpec, pts: list[dict], rows: dict) -> list[dict]:

@@ -36,6 +36,7 @@ import pinocchio as pin
 from coforce.errors import ModelError
 from coforce.models.robot import Robot
 from coforce.models.vec3 import cross3, skew
+from coforce.trajectories.task_sample import TaskSample
 
 __all__ = ["ORIENTATIONS", "JointLimits", "Resolution", "posture_ik", "resolved_rows", "task_terms"]
 
@@ -244,7 +245,6 @@ def resolved_rows(
     eye = np.eye(n)
 
     memo: list = [None, None]  # the last (t, task(t)): RK4 asks each instant twice
-    from coforce.trajectories.tasks import TaskSample  # (tasks imports this module)
 
     ahead: dict = {}  # task samples of the block ahead, by their time (a task with ``block``)
     block = getattr(task, "block", None)

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -22,18 +21,9 @@ from coforce.trajectories import ik_kernels
 from coforce.trajectories.ik import IK_MAX_ITER, IK_TOL, ik_backend, not_converged
 from coforce.trajectories.joint import CHUNK_SAMPLES, ChunkedTrajectory
 from coforce.trajectories.redundancy import ORIENTATIONS, JointLimits, posture_ik, resolved_rows
+from coforce.trajectories.task_sample import TaskSample
 
 __all__ = ["TaskSample", "circle_on_tilting_plane", "common_period", "joint_trajectory"]
-
-
-@dataclass(frozen=True, slots=True)
-class TaskSample:
-    p: np.ndarray  # (3,) position [m]
-    v: np.ndarray  # (3,) velocity [m/s]
-    a: np.ndarray  # (3,) acceleration [m/s²]
-    R: np.ndarray | None = None  # (3, 3) orientation, world ← tool
-    w: np.ndarray | None = None  # (3,) angular velocity, world axes [rad/s]
-    dw: np.ndarray | None = None  # (3,) angular acceleration [rad/s²]
 
 
 def circle_on_tilting_plane(
