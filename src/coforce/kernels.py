@@ -31,7 +31,7 @@ import sys
 import threading
 from types import ModuleType
 
-__all__ = ["kernel", "compiled", "available", "why_unavailable", "BACKENDS"]
+__all__ = ["kernel", "compiled", "available", "why_unavailable", "inner_loop_of", "BACKENDS"]
 
 #: the values of a scenario's ``[sim] inner_loop``
 BACKENDS = ("auto", "compiled", "python")
@@ -92,3 +92,15 @@ def compiled(module_name: str) -> ModuleType:
             raise
         _twins[module_name] = twin
         return twin
+
+
+def inner_loop_of(plant, controller) -> dict:
+    """For a run's ``meta.json``: which path the plant and the law(s) ran ("compiled" or
+    "python", for each that has a ``compiled`` attribute) and, on the Python path, why."""
+    out = {}
+    for who, obj in (("plant", plant), ("controller", controller)):
+        if hasattr(obj, "compiled"):
+            out[who] = "compiled" if obj.compiled else "python"
+            if not obj.compiled:
+                out[f"{who}_why_python"] = obj.why_python
+    return out

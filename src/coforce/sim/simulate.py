@@ -38,7 +38,7 @@ from coforce.sim.guards import ReadingGuard
 from coforce.sim.loop import HeldSteps, SimulationResult, run_loop, substeps
 from coforce.sim.plant import ConstrainedPlant, StateTerms
 from coforce.sim.sensors import ForceSensor
-from coforce.trajectories.joint import DesiredTrajectory
+from coforce.trajectories.joint import DesiredTrajectory, Sampled
 
 __all__ = ["simulate", "SimulationResult", "SurfaceArm", "ArmLog", "ARM_UNITS"]
 
@@ -190,8 +190,7 @@ class SurfaceArm:
         def rows(desired, k, k_end):
             if hasattr(desired, "block"):
                 return desired.block(k, k_end, T)
-            ds = [desired.at(j * T) for j in range(k, k_end)]
-            return tuple(np.array([getattr(d, a) for d in ds]) for a in ("q", "dq", "ddq", "f"))
+            return Sampled.block(desired, k, k_end, T)  # any object with at(t)
 
         def run(k, k_end, s, m, sig):
             Q, DQ, DDQ, F = rows(law.desired, k, k_end)

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from coforce.errors import ScenarioError
+from coforce.kernels import inner_loop_of
 from coforce.kinds.base import Outcome
 from coforce.kinds.crosscheck import CrossCheck, moving_average
 from coforce.kinds.liu_arimoto.build import Setup, _robot, build
@@ -86,17 +87,6 @@ def execute_liu_arimoto(setup: Setup, *, remote=None) -> Outcome:
     )
     out = Outcome.of(res)
     out.meta["inner_loop"] = inner_loop_of(setup.plant, setup.controller)
-    return out
-
-
-def inner_loop_of(plant, controller) -> dict:
-    """Which path the plant and the law ran (coforce.kernels) and why not the compiled one."""
-    out = {}
-    for who, obj in (("plant", plant), ("controller", controller)):
-        if hasattr(obj, "compiled"):
-            out[who] = "compiled" if obj.compiled else "python"
-            if not obj.compiled:
-                out[f"{who}_why_python"] = obj.why_python
     return out
 
 

@@ -11,6 +11,7 @@ import numpy as np
 
 from coforce.errors import ScenarioError
 from coforce.identify.squeeze import identify_squeeze, squeeze_setpoint
+from coforce.kernels import inner_loop_of
 from coforce.kinds.base import Outcome
 from coforce.kinds.crosscheck import CrossCheck
 from coforce.kinds.rigid_grasp.build import GraspSetup, build_grasp
@@ -125,17 +126,6 @@ def execute_grasp(setup: GraspSetup, *, remote=None) -> Outcome:
     ):  # finding 5: a turned goal, a world-fixed setpoint
         meta["goal_setpoint_outside_squeeze_N"] = setup.goal_setpoint_outside_N
     return Outcome.of(res, meta=meta)
-
-
-def inner_loop_of(plant, controller) -> dict:
-    """Which path the plant and the laws ran (coforce.kernels) and why not the compiled one."""
-    out = {}
-    for who, obj in (("plant", plant), ("controller", controller)):
-        if hasattr(obj, "compiled"):
-            out[who] = "compiled" if obj.compiled else "python"
-            if not obj.compiled:
-                out[f"{who}_why_python"] = obj.why_python
-    return out
 
 
 def _motion_metrics(setup: GraspSetup, tr: Trajectory, wall_time_s: float) -> dict:
